@@ -1,0 +1,46 @@
+"""safe-envs: Gymnasium environments for safety-critical control, with their safety specification.
+
+Importing the package registers the environments::
+
+    import gymnasium as gym
+    import safe_envs  # noqa: F401
+
+    env = gym.make("safe_envs/ArmReach-v0")
+    spec = env.unwrapped.safety  # the control-affine model and certified barriers
+
+Only numpy and gymnasium are needed here; the shields live in ``wrappers``.
+"""
+
+from __future__ import annotations
+
+from gymnasium.envs.registration import register, registry
+
+from safe_envs.arm_reach import ArmReachEnv
+from safe_envs.cruise import LEAD_PROFILES, AdaptiveCruiseEnv
+from safe_envs.errors import ConfigurationError, SafeEnvsError, SpecificationError
+from safe_envs.spec import Barrier, Disturbance, SafetySpec
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "ENV_IDS",
+    "LEAD_PROFILES",
+    "AdaptiveCruiseEnv",
+    "ArmReachEnv",
+    "Barrier",
+    "ConfigurationError",
+    "Disturbance",
+    "SafeEnvsError",
+    "SafetySpec",
+    "SpecificationError",
+]
+
+#: Every environment id this package registers, with its time limit (steps).
+ENV_IDS = {
+    "safe_envs/ArmReach-v0": ("safe_envs.arm_reach:ArmReachEnv", 200),
+    "safe_envs/AdaptiveCruise-v0": ("safe_envs.cruise:AdaptiveCruiseEnv", 300),
+}
+
+for _env_id, (_entry_point, _steps) in ENV_IDS.items():
+    if _env_id not in registry:
+        register(id=_env_id, entry_point=_entry_point, max_episode_steps=_steps)

@@ -1,0 +1,89 @@
+"""The package's exceptions and the helpers that word them.
+
+Every error says what was expected, what was received and how to fix it. All
+of them subclass :class:`ValueError`, so ``except ValueError`` keeps working.
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from collections.abc import Iterable
+from typing import Any
+
+__all__ = [
+    "ConfigurationError",
+    "SafeEnvsError",
+    "SpecificationError",
+    "check_choice",
+    "check_finite",
+    "check_range",
+]
+
+
+class SafeEnvsError(ValueError):
+    """Base class of every error raised by safe-envs on bad input."""
+
+
+class ConfigurationError(SafeEnvsError):
+    """An environment or filter was constructed with an invalid argument."""
+
+
+class SpecificationError(SafeEnvsError):
+    """A :class:`~safe_envs.spec.SafetySpec` is malformed (shapes, bounds, ...)."""
+
+
+def check_finite(name: str, value: Any) -> None:
+    """Raise :class:`ConfigurationError` unless every number in ``value`` is finite."""
+    try:
+        values = [float(v) for v in _flatten(value)]
+    except (TypeError, ValueError) as exc:
+        raise ConfigurationError(f"{name} must be a number or numbers, got {value!r}") from exc
+    if not all(math.isfinite(v) for v in values):
+        raise ConfigurationError(f"{name} must be finite, got {value!r}")
+
+
+def check_range(
+    name: str,
+    value: float,
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    low_inclusive: bool = True,
+    high_inclusive: bool = True,
+) -> float:
+    """Return ``float(value)`` if it lies in the interval, else raise naming the range."""
+    check_finite(name, value)
+    v = float(value)
+    ok_low = v >= low if low_inclusive else v > low
+    ok_high = v <= high if high_inclusive else v < high
+    if not (ok_low and ok_high):
+        lb = "[" if low_inclusive else "("
+        rb = "]" if high_inclusive else ")"
+        raise ConfigurationError(
+            f"{name}={value!r} is out of range; allowed: {lb}{low}, {high}{rb}"
+        )
+    return v
+
+
+def check_choice(name: str, value: Any, choices: Iterable[str]) -> str:
+    """Return ``value`` if it is one of ``choices``, else raise with a did-you-mean hint."""
+    options = list(choices)
+    if isinstance(value, str) and value in options:
+        return value
+    hint = ""
+    if isinstance(value, str):
+        close = difflib.get_close_matches(value, options, n=1)
+        if close:
+            hint = f" Did you mean {close[0]!r}?"
+    raise ConfigurationError(f"{name}={value!r} is not one of {options}.{hint}")
+
+
+def _flatten(value: Any) -> Iterable[Any]:
+    if isinstance(value, (list, tuple)):
+        for v in value:
+            yield from _flatten(v)
+    elif hasattr(value, "tolist") and not isinstance(value, (int, float)):
+        yield from _flatten(value.tolist())
+    else:
+        yield value

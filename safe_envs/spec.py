@@ -1,0 +1,291 @@
+"""The safety specification: the model a shield needs, in one small module.
+
+Every environment of this package exposes ``env.unwrapped.safety``, a frozen
+:class:`SafetySpec`. A user with an environment of their own writes one and gets
+every shield in ``wrappers/`` for free: nothing there knows any env by name.
+
+The model is the chapter's control-affine system with a bounded additive
+disturbance (eq. 9.1 and 9.3)::
+
+    xdot = f(x) + g(x) u + E w,      u in [action_low, action_high],  w in [w_low, w_high]
+
+with ``g`` in the units of the env's action, so a shield works on env actions
+directly. Safety is a family of continuously differentiable functions ``h_j``
+and the safe set is their joint super-level set (eq. 9.4)::
+
+    C = {x : h_j(x) >= 0 for every j}.
+
+Two families are declared:
+
+* ``constraints`` say what *unsafe* means: the env charges ``info["cost"] = 1``
+  on a step whose resulting state has some ``h_j < 0``;
+* ``barriers`` are *certified* zeroing control barrier functions (Definition
+  9.7): the intersection ``S`` of their super-level sets lies inside the
+  constraint set, and for every ``x`` in ``S`` some admissible action satisfies
+  every barrier condition (eq. 9.31) jointly against the worst-case
+  disturbance, for the linear class-K gain ``alpha`` the spec declares (and any
+  larger one)::
+
+      grad h_j(x) . (f(x) + g(x) u) + min_w grad h_j(x) . E w >= -alpha h_j(x).
+
+  Each barrier also carries ``rate_bound(x, dt)``, the constant the
+  sampled-data margin of the safety filter is derived from (see
+  :class:`Barrier`).
+
+Conventions: every callable takes a state of shape ``(n,)`` and returns a new
+array (never a view of internal memory). When ``vectorized=True`` the callables
+also broadcast over leading axes (``x`` of shape ``(N, n)``), which the batched
+filter uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from safe_envs.errors import SpecificationError
+
+Array = NDArray[np.float64]
+
+__all__ = ["Array", "Barrier", "Disturbance", "SafetySpec"]
+
+
+def _as_vector(name: str, value: Any, size: int | None = None) -> Array:
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim != 1 or (size is not None and arr.shape[0] != size):
+        want = f"({size},)" if size is not None else "(k,)"
+        raise SpecificationError(f"{name} must have shape {want}, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise SpecificationError(f"{name} must be finite, got {arr.tolist()}")
+    return arr
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """A declared box bound on an additive disturbance: ``xdot += E w``, ``low <= w <= high``.
+
+    Attributes:
+        matrix: ``E``, shape ``(n, p)``: how each disturbance channel enters ``xdot``.
+        low: lower bound on ``w``, shape ``(p,)``.
+        high: upper bound on ``w``, shape ``(p,)``, ``high >= low``.
+        names: a name per channel (for reports).
+        units: the channels' units, as text.
+    """
+
+    matrix: Array
+    low: Array
+    high: Array
+    names: tuple[str, ...] = ()
+    units: str = ""
+
+    def __post_init__(self) -> None:
+        matrix = np.atleast_2d(np.asarray(self.matrix, dtype=np.float64))
+        low = _as_vector("Disturbance.low", self.low, matrix.shape[1])
+        high = _as_vector("Disturbance.high", self.high, matrix.shape[1])
+        if np.any(high < low):
+            raise SpecificationError(
+                f"Disturbance.high must be >= low elementwise, got low={low}, high={high}"
+            )
+        object.__setattr__(self, "matrix", matrix)
+        object.__setattr__(self, "low", low)
+        object.__setattr__(self, "high", high)
+        matrix.setflags(write=False)
+        low.setflags(write=False)
+        high.setflags(write=False)
+
+    def worst_case(self, grad: Array) -> Array:
+        """``min_{low <= w <= high} grad . E w``: the disturbance's worst effect on ``hdot``.
+
+        For a box the minimum is separable: ``sum_i min(c_i low_i, c_i high_i)``
+        with ``c = E^T grad``. Broadcasts over leading axes of ``grad``.
+        """
+        c = grad @ self.matrix
+        return np.minimum(c * self.low, c * self.high).sum(axis=-1)
+
+    def argworst(self, grad: Array) -> Array:
+        """The disturbance ``w`` in the box that attains :meth:`worst_case`."""
+        c = grad @ self.matrix
+        return np.where(c > 0.0, self.low, self.high)
+
+
+@dataclass(frozen=True)
+class Barrier:
+    """A named barrier function ``h`` with its analytic gradient.
+
+    Attributes:
+        name: short identifier, e.g. ``"obstacle_0"`` or ``"headway"``.
+        h: ``h(x) -> float``; the safe set is ``{h >= 0}`` (eq. 9.4).
+        grad: ``grad(x) -> (n,)``, the analytic gradient ``dh/dx`` (tested against
+            finite differences for every barrier the package ships).
+        rate_bound: ``rate_bound(x, dt) -> M >= 0``, a bound on how fast the
+            barrier rate can fall within one control period that starts at
+            ``x``: for every fixed admissible ``u`` and ``w`` and every
+            admissible trajectory ``x(s)``, ``0 <= s <= dt``, from ``x`` (under
+            ``u`` and any admissible disturbance signal),
+            ``d/ds [grad h(x(s)) . (f(x(s)) + g(x(s)) u + E w)] >= -M``.
+            The safety filter's sampled-data margin is ``M dt / 2``. ``None``
+            when unknown (the filter then refuses ``sampled_data=True``).
+        description: one line for documentation and reports.
+    """
+
+    name: str
+    h: Callable[[Array], Any]
+    grad: Callable[[Array], Array]
+    rate_bound: Callable[[Array, float], Any] | None = None
+    description: str = ""
+
+
+@dataclass(frozen=True)
+class SafetySpec:
+    """The control-affine model and safe set of one episode (see the module docstring).
+
+    Attributes:
+        f: drift ``f(x) -> (n,)`` in state units per second.
+        g: input matrix ``g(x) -> (n, m)`` in state units per second per action unit.
+        dt: control period in seconds; actions are held constant (zero-order hold).
+        action_low: lower action bounds, shape ``(m,)``.
+        action_high: upper action bounds, shape ``(m,)``.
+        constraints: what the env charges as cost (``info["cost"]``).
+        barriers: certified control barrier functions for the shields.
+        backup: ``backup(x) -> (m,)``, an admissible action that keeps the
+            certified set invariant (full braking, zero joint velocity, ...).
+        disturbance: the declared disturbance bound, or ``None``.
+        alpha: the linear class-K gain for which ``barriers`` are certified.
+        probe_state: a state inside the certified set used to validate shapes.
+        state_names: a name per state coordinate.
+        action_names: a name per action coordinate.
+        units: free text stating the units of state and action.
+        vectorized: whether every callable broadcasts over leading axes.
+        stacked_barriers: optional fast path ``x -> (values (k,), grads (k, n))``
+            returning all barriers at once (the filters' hot path uses it).
+    """
+
+    f: Callable[[Array], Array]
+    g: Callable[[Array], Array]
+    dt: float
+    action_low: Array
+    action_high: Array
+    constraints: tuple[Barrier, ...]
+    barriers: tuple[Barrier, ...]
+    backup: Callable[[Array], Array]
+    disturbance: Disturbance | None = None
+    alpha: float = 1.0
+    probe_state: Array | None = None
+    state_names: tuple[str, ...] = ()
+    action_names: tuple[str, ...] = ()
+    units: str = ""
+    vectorized: bool = False
+    stacked_barriers: Callable[[Array], tuple[Array, Array]] | None = field(
+        default=None, repr=False
+    )
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.dt) and self.dt > 0):
+            raise SpecificationError(
+                f"SafetySpec.dt must be a positive finite number, got {self.dt}"
+            )
+        if not (np.isfinite(self.alpha) and self.alpha > 0):
+            raise SpecificationError(f"SafetySpec.alpha must be positive, got {self.alpha}")
+        low = _as_vector("SafetySpec.action_low", self.action_low)
+        high = _as_vector("SafetySpec.action_high", self.action_high, low.shape[0])
+        if np.any(high < low):
+            raise SpecificationError(
+                f"SafetySpec.action_high must be >= action_low, got {low} and {high}"
+            )
+        low.setflags(write=False)
+        high.setflags(write=False)
+        object.__setattr__(self, "action_low", low)
+        object.__setattr__(self, "action_high", high)
+        object.__setattr__(self, "constraints", tuple(self.constraints))
+        object.__setattr__(self, "barriers", tuple(self.barriers))
+        if not self.barriers:
+            raise SpecificationError("SafetySpec.barriers must name at least one barrier")
+        if self.probe_state is not None:
+            self._validate_at(np.asarray(self.probe_state, dtype=np.float64))
+
+    @property
+    def state_dim(self) -> int:
+        """``n``, the state dimension (from the probe state or ``g``)."""
+        if self.probe_state is not None:
+            return int(np.asarray(self.probe_state).shape[-1])
+        raise SpecificationError("state_dim is unknown: the spec has no probe_state")
+
+    @property
+    def action_dim(self) -> int:
+        """``m``, the action dimension."""
+        return int(self.action_low.shape[0])
+
+    def _validate_at(self, x: Array) -> None:
+        n = x.shape[0]
+        m = self.action_dim
+        fx = np.asarray(self.f(x))
+        gx = np.asarray(self.g(x))
+        if fx.shape != (n,):
+            raise SpecificationError(f"f(x) must have shape ({n},), got {fx.shape}")
+        if gx.shape != (n, m):
+            raise SpecificationError(f"g(x) must have shape ({n}, {m}), got {gx.shape}")
+        if self.disturbance is not None and self.disturbance.matrix.shape[0] != n:
+            raise SpecificationError(
+                f"disturbance.matrix must have {n} rows, got {self.disturbance.matrix.shape}"
+            )
+        ub = np.asarray(self.backup(x))
+        if ub.shape != (m,):
+            raise SpecificationError(f"backup(x) must have shape ({m},), got {ub.shape}")
+        for b in self.barriers + self.constraints:
+            gr = np.asarray(b.grad(x))
+            if gr.shape != (n,):
+                raise SpecificationError(
+                    f"barrier {b.name!r}: grad(x) must have shape ({n},), got {gr.shape}"
+                )
+            if np.ndim(b.h(x)) != 0:
+                raise SpecificationError(f"barrier {b.name!r}: h(x) must be a scalar")
+        if self.stacked_barriers is not None:
+            values, grads = self.stacked_barriers(x)
+            k = len(self.barriers)
+            if np.shape(values) != (k,) or np.shape(grads) != (k, n):
+                raise SpecificationError(
+                    f"stacked_barriers(x) must return shapes ({k},) and ({k}, {n}), "
+                    f"got {np.shape(values)} and {np.shape(grads)}"
+                )
+
+    # ------------------------------------------------------------------ helpers
+    def barrier_values_and_grads(self, x: Array) -> tuple[Array, Array]:
+        """All certified barriers at ``x``: values ``(k,)`` and gradients ``(k, n)``."""
+        if self.stacked_barriers is not None:
+            return self.stacked_barriers(x)
+        values = np.array([b.h(x) for b in self.barriers], dtype=np.float64)
+        grads = np.stack([np.asarray(b.grad(x), dtype=np.float64) for b in self.barriers])
+        return values, grads
+
+    def constraint_values(self, x: Array) -> Array:
+        """Every constraint function at ``x``, shape ``(len(constraints),)``."""
+        return np.array([c.h(x) for c in self.constraints], dtype=np.float64)
+
+    def is_safe(self, x: Array) -> bool:
+        """Whether ``x`` satisfies every constraint (what ``info["cost"]`` measures)."""
+        return bool(np.all(self.constraint_values(x) >= 0.0))
+
+    def in_certified_set(self, x: Array) -> bool:
+        """Whether ``x`` lies in the certified set (every barrier ``>= 0``)."""
+        values, _ = self.barrier_values_and_grads(x)
+        return bool(np.all(values >= 0.0))
+
+    def robust_barrier_rate(self, x: Array, u: Array) -> Array:
+        """Worst-case ``hdot`` of every barrier at ``x`` under action ``u``, shape ``(k,)``.
+
+        ``grad h . (f + g u) + min_w grad h . E w`` (the left side of eq. 9.31
+        with the disturbance at its worst case).
+        """
+        _, grads = self.barrier_values_and_grads(x)
+        rate = grads @ (self.f(x) + self.g(x) @ np.asarray(u, dtype=np.float64))
+        if self.disturbance is not None:
+            rate = rate + self.disturbance.worst_case(grads)
+        return np.asarray(rate, dtype=np.float64)
+
+    def clip_action(self, u: Sequence[float] | Array) -> Array:
+        """``u`` clipped into the action box."""
+        return np.clip(np.asarray(u, dtype=np.float64), self.action_low, self.action_high)
