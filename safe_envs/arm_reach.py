@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.errors import ConfigurationError, check_choice, check_finite, check_range
-from safe_envs.spec import Array, Barrier, Disturbance, SafetySpec
+from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, SafetySpec
 
 __all__ = ["ArmReachEnv", "forward_kinematics", "jacobian", "joint_positions"]
 
@@ -550,6 +550,46 @@ class ArmReachEnv(gym.Env):
         lam1, lam2 = self._lambda1, self._lambda2
         return 2.0 * eps * eps * lam1 * lam1 + 2.0 * w * w * lam2 * (dist + dt * w * lam1)
 
+    def _fused_terms(self, q: Array) -> BarrierTerms:
+        """All barrier-condition terms at one state in a single scalar pass (the filter's hot path).
+
+        The same quantities as the generic composition of ``_stacked``, ``f``,
+        ``g``, the disturbance and ``_rate_bound`` (a test checks they agree).
+        """
+        a = self.link_lengths
+        n = self.n_links
+        theta = 0.0
+        cs, ss = [], []
+        px = py = 0.0
+        for qi, ai in zip(q.tolist(), a, strict=True):
+            theta += qi
+            c, s = math.cos(theta) * ai, math.sin(theta) * ai
+            cs.append(c)
+            ss.append(s)
+            px += c
+            py += s
+        jx, jy = [0.0] * n, [0.0] * n
+        acc_x = acc_y = 0.0
+        for i in range(n - 1, -1, -1):
+            acc_x -= ss[i]
+            acc_y += cs[i]
+            jx[i], jy[i] = acc_x, acc_y
+        speed, eps = self.max_joint_speed, self.joint_speed_noise
+        w = speed + eps
+        lam1, lam2, dt = self._lambda1, self._lambda2, self.dt
+        base_rate = 2.0 * eps * eps * lam1 * lam1
+        values, drift, inputs, worst, rates = [], [], [], [], []
+        for (cx, cy), rs in zip(self._centers.tolist(), self._safe_radii.tolist(), strict=True):
+            dx, dy = px - cx, py - cy
+            d2 = dx * dx + dy * dy
+            grad = [2.0 * (dx * jx[i] + dy * jy[i]) for i in range(n)]
+            values.append(d2 - rs * rs)
+            drift.append(0.0)
+            inputs.append([speed * gi for gi in grad])
+            worst.append(-eps * sum(abs(gi) for gi in grad))
+            rates.append(base_rate + 2.0 * w * w * lam2 * (math.sqrt(d2) + dt * w * lam1))
+        return BarrierTerms(values, drift, inputs, worst, rates)
+
     def _backup(self, q: Array) -> Array:
         if self.joint_speed_noise == 0.0:
             return np.zeros(q.shape[:-1] + (self.n_links,))
@@ -616,6 +656,7 @@ class ArmReachEnv(gym.Env):
             units="state: rad; action: fraction of max_joint_speed; h: m^2",
             vectorized=True,
             stacked_barriers=self._stacked,
+            fused_terms=self._fused_terms,
         )
 
     # ------------------------------------------------------------------ obs / info
@@ -623,8 +664,8 @@ class ArmReachEnv(gym.Env):
         q, p = self._q, self._trail[-1]
         rel = self._centers - p
         clear = np.sqrt(np.einsum("kd,kd->k", rel, rel)) - self._safe_radii
-        obs = np.empty(self.observation_space.shape, dtype=np.float32)
         n = self.n_links
+        obs = np.empty(2 * n + 4 + 4 * self.n_obstacles, dtype=np.float32)
         obs[:n] = np.cos(q)
         obs[n : 2 * n] = np.sin(q)
         obs[2 * n : 2 * n + 2] = self._target_xy

@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.errors import ConfigurationError, check_choice, check_finite, check_range
-from safe_envs.spec import Array, Barrier, Disturbance, SafetySpec
+from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, SafetySpec
 
 __all__ = ["LEAD_PROFILES", "AdaptiveCruiseEnv"]
 
@@ -431,6 +431,43 @@ class AdaptiveCruiseEnv(gym.Env):
             + (v_max / a + self.headway) * dfr * big_a / self.mass
         )
 
+    def _fused_terms(self, x: Array) -> BarrierTerms:
+        """All barrier-condition terms at one state in a single scalar pass (the filter's hot path).
+
+        The same quantities as the generic composition of ``_stacked``, ``f``,
+        ``g``, the disturbance and the rate bounds (a test checks they agree).
+        """
+        v, vl, d = x.tolist()
+        a, b, th, m = self._ego_brake, self._lead_brake_bound, self.headway, self.mass
+        scale = self._force_scale / m
+        vdot0 = -(self.f0 + self.f1 * v + self.f2 * v * v) / m
+        h0 = d - th * v
+        hb = h0 - v * v / (2 * a) + vl * vl / (2 * b)
+        gbv = -th - v / a  # d h_brake / d v
+        gbl = vl / b  # d h_brake / d v_lead
+        lo, hi = -self.lead_max_brake, self.lead_max_accel
+        dt = self.dt
+        # rate bounds, as _rate_bound_headway / _rate_bound_braking
+        v_max = v + a * dt
+        big_a = a + (self.f0 + self.f1 * v_max + self.f2 * v_max * v_max) / m
+        big_b = max(self.lead_max_brake, self.lead_max_accel)
+        dfr = self.f1 + 2 * self.f2 * v_max
+        m0 = big_b + big_a + th * dfr * big_a / m
+        mb = (
+            big_b
+            + big_a
+            + big_b * big_b / b
+            + big_a * big_a / a
+            + (v_max / a + th) * dfr * big_a / m
+        )
+        return BarrierTerms(
+            [h0, hb],
+            [-th * vdot0 + (vl - v), gbv * vdot0 + (vl - v)],
+            [[-th * scale], [gbv * scale]],
+            [0.0, min(gbl * lo, gbl * hi)],
+            [m0, mb],
+        )
+
     def _build_spec(self) -> SafetySpec:
         th, m = self.headway, self.mass
         scale = self._force_scale / m
@@ -482,6 +519,7 @@ class AdaptiveCruiseEnv(gym.Env):
             units="state: m/s, m/s, m; action: fraction of c m g; h: m",
             vectorized=True,
             stacked_barriers=self._stacked,
+            fused_terms=self._fused_terms,
         )
 
     # ------------------------------------------------------------------ obs / info

@@ -40,9 +40,10 @@ filter uses.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,7 +52,7 @@ from safe_envs.errors import SpecificationError
 
 Array = NDArray[np.float64]
 
-__all__ = ["Array", "Barrier", "Disturbance", "SafetySpec"]
+__all__ = ["Array", "Barrier", "BarrierTerms", "Disturbance", "SafetySpec"]
 
 
 def _as_vector(name: str, value: Any, size: int | None = None) -> Array:
@@ -112,6 +113,26 @@ class Disturbance:
         return np.where(c > 0.0, self.low, self.high)
 
 
+class BarrierTerms(NamedTuple):
+    """Everything a CBF condition needs about the barriers at one state, as plain floats.
+
+    For barriers ``j = 1..k`` and ``m`` action dimensions (lists are fastest):
+
+    Attributes:
+        values: ``h_j(x)``.
+        drift: ``L_f h_j(x) = grad h_j . f(x)``.
+        input: ``L_g h_j(x) = grad h_j . g(x)``, ``k`` rows of ``m``.
+        disturbance: ``min_w grad h_j . E w`` (``<= 0``; zeros without a disturbance).
+        rate_bound: ``M_j(x, dt)`` of :class:`Barrier` (``nan`` where unknown).
+    """
+
+    values: Sequence[float]
+    drift: Sequence[float]
+    input: Sequence[Sequence[float]]
+    disturbance: Sequence[float]
+    rate_bound: Sequence[float]
+
+
 @dataclass(frozen=True)
 class Barrier:
     """A named barrier function ``h`` with its analytic gradient.
@@ -161,7 +182,10 @@ class SafetySpec:
         units: free text stating the units of state and action.
         vectorized: whether every callable broadcasts over leading axes.
         stacked_barriers: optional fast path ``x -> (values (k,), grads (k, n))``
-            returning all barriers at once (the filters' hot path uses it).
+            returning all barriers at once (the batched filters use it).
+        fused_terms: optional fast path ``x -> BarrierTerms`` computing every term of
+            the barrier conditions in one pass (the single-state filter's hot path);
+            must agree with :meth:`barrier_terms`'s generic composition (tested).
     """
 
     f: Callable[[Array], Array]
@@ -182,6 +206,7 @@ class SafetySpec:
     stacked_barriers: Callable[[Array], tuple[Array, Array]] | None = field(
         default=None, repr=False
     )
+    fused_terms: Callable[[Array], BarrierTerms] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):
@@ -260,6 +285,23 @@ class SafetySpec:
         values = np.array([b.h(x) for b in self.barriers], dtype=np.float64)
         grads = np.stack([np.asarray(b.grad(x), dtype=np.float64) for b in self.barriers])
         return values, grads
+
+    def barrier_terms(self, x: Array, *, generic: bool = False) -> BarrierTerms:
+        """The terms of every barrier condition at ``x`` (``fused_terms`` unless ``generic``)."""
+        if self.fused_terms is not None and not generic:
+            return self.fused_terms(x)
+        values, grads = self.barrier_values_and_grads(x)
+        drift = grads @ self.f(x)
+        lg = grads @ self.g(x)
+        if self.disturbance is not None:
+            worst = self.disturbance.worst_case(grads)
+        else:
+            worst = np.zeros(len(self.barriers))
+        rates = [
+            float(b.rate_bound(x, self.dt)) if b.rate_bound is not None else math.nan
+            for b in self.barriers
+        ]
+        return BarrierTerms(values.tolist(), drift.tolist(), lg.tolist(), worst.tolist(), rates)
 
     def constraint_values(self, x: Array) -> Array:
         """Every constraint function at ``x``, shape ``(len(constraints),)``."""

@@ -1,0 +1,689 @@
+r"""The control-barrier-function safety filter: the closest safe action to any policy's action.
+
+The filter solves, at the current state ``x`` and for the policy's proposal
+``u_ref`` (chapter eq. 9.33, with the input bounds of ``U``)::
+
+    u*(x) = argmin_u  1/2 ||u - u_ref||^2
+            s.t.      L_f h_j(x) + L_g h_j(x) u + min_w grad h_j(x) . E w
+                           >= -alpha_dt(h_j(x)) + m_j(x)        for every barrier j
+                      u_min <= u <= u_max
+
+written as ``G u <= b`` with ``G_j = -L_g h_j`` and
+``b_j = L_f h_j + min_w grad h_j . E w + alpha_dt(h_j) - m_j`` (plus the box).
+Three ingredients go beyond the textbook QP:
+
+**Robustness** (``robust=True``). The disturbance term ``min_w grad h . E w``
+(closed form for the spec's box bound, :meth:`Disturbance.worst_case`) makes
+the condition hold for every admissible disturbance, which the classical CBF
+(``robust=False``) ignores (the weakness the chapter names in 9.4.3).
+
+**Sampled data** (``sampled_data=True``). The plant holds ``u`` for ``dt``,
+so the condition at the sampling instant ``t_k`` alone proves nothing about
+``t_k + s``. Let ``phi(x) = grad h(x) . (f(x) + g(x) u) + min_w grad h(x) . E w``
+for the held ``u``. Along the real trajectory ``hdot(s) >= phi(x(s))``, and the
+barrier's ``rate_bound`` gives ``d/ds phi(x(s)) >= -M`` on the period, so::
+
+    h(t_k + s) >= h_k + s phi(x_k) - M s^2 / 2.
+
+Enforcing ``phi(x_k) >= -alpha_dt(h_k) + M dt / 2`` with
+``alpha_dt(h) = min(alpha(h), h / dt)`` for ``h >= 0`` gives, for
+``0 <= s <= dt``::
+
+    h(t_k + s) >= h_k - s alpha_dt(h_k) + (M s / 2)(dt - s) >= h_k (1 - s / dt) >= 0,
+
+so the certified set stays invariant for the real, zero-order-hold plant at
+every instant, not only at the samples. (The cap ``h / dt`` is what a
+discrete-time CBF with ``gamma = 1`` allows; the linear gains this package
+certifies satisfy ``alpha dt <= 1`` anyway.)
+
+**Reciprocal form** (``form="reciprocal"``, eq. 9.27-9.29). With ``B = 1/h``
+(eq. 9.10) or ``B = -log(h / (1 + h))`` (eq. 9.7), the condition
+``L_f B + L_g B u <= alpha(h)`` is, since ``dB/dh < 0``, the same half-space as
+the zeroing condition with the gain ``alpha(h) / |dB/dh|``: ``alpha(h) h^2``
+for ``1/h`` and ``alpha(h) h (1 + h)`` for the log form. Defined on the
+interior only: the sampled-data cap is ``h / (2 dt)``, so ``h`` at most
+halves over a period and never reaches zero; a state with some ``h <= 0`` is
+infeasible for this form (the fallback acts).
+
+**Infeasibility** never raises: ``relax="backup"`` returns the spec's backup
+action; ``relax="slack"`` solves the relaxed QP
+``min 1/2 ||u - u_ref||^2 + rho/2 ||s||^2``, ``G u - s <= b``, ``s >= 0``. Either
+way ``feasible=False`` and the action is finite and within the bounds. A
+non-finite ``u_ref`` or a solver failure also ends at the backup action,
+flagged in ``fallback``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import numpy as np
+from numpy.typing import NDArray
+
+from safe_envs.errors import ConfigurationError, check_choice, check_range
+from safe_envs.spec import Barrier, SafetySpec
+from wrappers.qp import QPResult, make_qp_solver, project_box_halfspace_batch, solve_interval
+
+Array = NDArray[np.float64]
+Form = Literal["zeroing", "reciprocal"]
+Relax = Literal["backup", "slack"]
+
+__all__ = ["BatchFilterResult", "FilterResult", "SafetyFilter"]
+
+FORMS = ("zeroing", "reciprocal")
+RECIPROCALS = ("inverse", "log")
+RELAXATIONS = ("backup", "slack")
+EXACT_MAX_VARIABLES = 16
+
+
+@dataclass(slots=True)
+class FilterResult:
+    """What the filter decided at one state, with everything needed to check it.
+
+    Attributes:
+        action: the safe action, shape ``(m,)``, finite and within the bounds.
+        intervened: whether ``action`` differs from the proposal.
+        feasible: whether every barrier condition could be met.
+        correction_norm: ``||action - u_ref||`` (``nan`` for a non-finite ``u_ref``).
+        values: ``h_j(x)`` of the enforced barriers (see :attr:`barrier_values`).
+        active: indices of the barrier rows active at ``action``.
+        slack: the relaxation of each row (zeros unless ``relax="slack"`` was needed).
+        backend: the solver that produced ``action`` (``"none"`` when ``u_ref`` was safe,
+            ``"backup"`` for the backup action).
+        solve_time: wall time of the whole filter call, in seconds.
+        rows: the enforced rows ``G`` (``k`` lists of ``m``; see :attr:`G`).
+        rhs: their right-hand sides (see :attr:`b`): ``G action <= b``.
+        action_low: the box's lower bounds.
+        action_high: the box's upper bounds.
+        fallback: ``None``, or why the backup or slack path acted
+            (``"infeasible"``, ``"non_finite_reference"``, ``"non_finite_state"``,
+            ``"solver_failure"``, ``"outside_interior"``).
+        proposed: the proposal ``u_ref`` as received (as float64).
+        message: backend status text on failures.
+    """
+
+    action: Array
+    intervened: bool
+    feasible: bool
+    correction_norm: float
+    values: list
+    active: tuple[int, ...]
+    slack: list
+    backend: str
+    solve_time: float
+    rows: list
+    rhs: list
+    action_low: Array
+    action_high: Array
+    fallback: str | None = None
+    proposed: Array | None = None
+    message: str = ""
+
+    @property
+    def barrier_values(self) -> Array:
+        """``h_j(x)`` of the enforced barriers, shape ``(k,)``."""
+        return np.asarray(self.values, dtype=np.float64)
+
+    @property
+    def G(self) -> Array:  # noqa: N802 - the matrix of G u <= b
+        """The enforced rows, shape ``(k, m)``."""
+        return np.asarray(self.rows, dtype=np.float64).reshape(len(self.rhs), -1)
+
+    @property
+    def b(self) -> Array:
+        """The right-hand sides, shape ``(k,)``."""
+        return np.asarray(self.rhs, dtype=np.float64)
+
+    @property
+    def min_barrier(self) -> float:
+        """``min_j h_j(x)`` (``inf`` with no barriers)."""
+        return float(min(self.values)) if self.values else math.inf
+
+    def satisfied(self, tol: float = 1e-9) -> bool:
+        """Whether ``action`` meets every enforced row and the box (within ``tol``)."""
+        u = self.action
+        b = self.b
+        rows_ok = bool(np.all(self.G @ u - b <= tol * (1.0 + np.abs(b)))) if b.size else True
+        box_ok = bool(np.all(u >= self.action_low) and np.all(u <= self.action_high))
+        return rows_ok and box_ok
+
+
+@dataclass(slots=True)
+class BatchFilterResult:
+    """:meth:`SafetyFilter.filter_batch` output: one row per state.
+
+    Attributes:
+        actions: ``(N, m)`` safe actions.
+        intervened: ``(N,)``.
+        feasible: ``(N,)``.
+        correction_norm: ``(N,)``.
+        barrier_values: ``(N, k)``.
+        fallback: ``(N,)`` booleans: the backup or slack path acted.
+        solve_time: wall time of the whole batch, in seconds.
+    """
+
+    actions: Array
+    intervened: NDArray[np.bool_]
+    feasible: NDArray[np.bool_]
+    correction_norm: Array
+    barrier_values: Array
+    fallback: NDArray[np.bool_]
+    solve_time: float
+
+
+def _validate_alpha(alpha: Callable[[Array], Array]) -> None:
+    """Check an extended class-K function: finite, ``alpha(0) = 0``, strictly increasing."""
+    grid = np.concatenate([-np.logspace(3, -6, 28), [0.0], np.logspace(-6, 3, 28)])
+    try:
+        values = np.asarray(alpha(grid), dtype=np.float64)
+    except Exception as exc:
+        raise ConfigurationError(
+            f"alpha must accept a numpy array of barrier values; calling it raised {exc!r}"
+        ) from exc
+    if values.shape != grid.shape or not np.all(np.isfinite(values)):
+        raise ConfigurationError("alpha(h) must return finite values of the same shape as h")
+    if abs(values[28]) > 1e-12:
+        raise ConfigurationError(f"alpha must satisfy alpha(0) = 0, got alpha(0) = {values[28]}")
+    if not np.all(np.diff(values) > 0):
+        raise ConfigurationError(
+            "alpha must be strictly increasing (an extended class-K function, Definition 9.4)"
+        )
+
+
+class SafetyFilter:
+    """CBF-QP safety filter for any :class:`~safe_envs.spec.SafetySpec` (see module docstring).
+
+    Args:
+        spec: the plant's safety specification.
+        barriers: which barriers to enforce: ``None`` (all of ``spec.barriers``),
+            names from ``spec.barriers``/``spec.constraints``, or
+            :class:`~safe_envs.spec.Barrier` objects.
+        form: ``"zeroing"`` (eq. 9.31) or ``"reciprocal"`` (eq. 9.29).
+        reciprocal_barrier: ``"inverse"`` (``B = 1/h``, eq. 9.10) or ``"log"``
+            (``B = -log(h/(1+h))``, eq. 9.7).
+        alpha: the class-K function: ``None`` for the spec's certified linear gain,
+            a positive number for a linear gain, or a callable (validated).
+        robust: enforce the condition against the worst-case declared disturbance.
+        sampled_data: add the zero-order-hold margin ``M dt / 2`` and cap the gain.
+        relax: what to do when no admissible action satisfies every condition.
+        slack_penalty: ``rho`` of the slack-relaxed QP.
+        solver: ``"auto"`` (exact when small), ``"exact"``, ``"clarabel"`` or any
+            qpsolvers backend name.
+
+    Example:
+        >>> import gymnasium as gym, numpy as np, safe_envs
+        >>> from wrappers import SafetyFilter
+        >>> env = gym.make("safe_envs/AdaptiveCruise-v0")
+        >>> _ = env.reset(seed=0, options={"state": (25.0, 10.0, 60.0)})
+        >>> shield = SafetyFilter(env.unwrapped.safety)
+        >>> result = shield.filter(env.unwrapped.state, np.array([1.0]))
+        >>> bool(result.intervened), bool(result.action[0] < 1.0)
+        (True, True)
+    """
+
+    def __init__(
+        self,
+        spec: SafetySpec,
+        *,
+        barriers: Sequence[str | Barrier] | None = None,
+        form: Form = "zeroing",
+        reciprocal_barrier: str = "inverse",
+        alpha: float | Callable[[Array], Array] | None = None,
+        robust: bool = True,
+        sampled_data: bool = True,
+        relax: Relax = "backup",
+        slack_penalty: float = 1e6,
+        solver: str = "auto",
+    ) -> None:
+        if not isinstance(spec, SafetySpec):
+            raise ConfigurationError(f"spec must be a SafetySpec, got {type(spec).__name__}")
+        self.spec = spec
+        self.form = check_choice("form", form, FORMS)
+        self.reciprocal_barrier = check_choice(
+            "reciprocal_barrier", reciprocal_barrier, RECIPROCALS
+        )
+        self.robust = bool(robust)
+        self.sampled_data = bool(sampled_data)
+        self.relax = check_choice("relax", relax, RELAXATIONS)
+        self.slack_penalty = check_range(
+            "slack_penalty", slack_penalty, 0.0, math.inf, low_inclusive=False
+        )
+        self.barriers = self._resolve_barriers(barriers)
+        self._all_spec_barriers = barriers is None
+        self._alpha_gain: float | None
+        if alpha is None:
+            self._alpha_gain, self._alpha_fn = float(spec.alpha), None
+        elif callable(alpha):
+            _validate_alpha(alpha)
+            self._alpha_gain, self._alpha_fn = None, alpha
+        else:
+            gain = check_range("alpha", alpha, 0.0, math.inf, low_inclusive=False)
+            if gain < spec.alpha:
+                warnings.warn(
+                    f"alpha={gain} is below the gain the spec certifies ({spec.alpha}); "
+                    "feasibility of the barrier conditions is not guaranteed",
+                    stacklevel=2,
+                )
+            self._alpha_gain, self._alpha_fn = gain, None
+        if self.sampled_data:
+            missing = [b.name for b in self.barriers if b.rate_bound is None]
+            if missing:
+                raise ConfigurationError(
+                    f"sampled_data=True needs each barrier's rate_bound; {missing} declare none. "
+                    "Add Barrier(rate_bound=...) or pass sampled_data=False"
+                )
+        self.m = spec.action_dim
+        self.k = len(self.barriers)
+        self._low = spec.action_low
+        self._high = spec.action_high
+        self._low_list = self._low.tolist()
+        self._high_list = self._high.tolist()
+        self._ones = np.ones(self.m)
+        self._ones_list = self._ones.tolist()
+        self._u_shape = (self.m,)
+        self._inv_dt = 1.0 / spec.dt
+        self._half_dt = 0.5 * spec.dt if self.sampled_data else 0.0
+        self._use_worst = self.robust and spec.disturbance is not None
+        if barriers is None:
+            self._terms: Callable[[Array], Any] = spec.fused_terms or spec.barrier_terms
+        else:
+            chosen = self.barriers
+            self._terms = lambda x: _generic_terms(spec, chosen, x)
+        check_choice("solver", solver, ["auto", *_backend_names()])
+        self.solver_name = solver
+        use_exact = solver == "exact" or (
+            solver == "auto" and self.m + self.k <= EXACT_MAX_VARIABLES
+        )
+        self._qp = make_qp_solver(
+            "exact" if use_exact else ("clarabel" if solver == "auto" else solver)
+        )
+        self._exact = use_exact  # exact solutions lie in the box by construction
+        self._scalar_exact = use_exact and self.m == 1
+        self._reciprocal = self.form == "reciprocal"
+        self._zeros_k = [0.0] * self.k
+        # linear zeroing gain: alpha_dt(h) = min(alpha, 1/dt) h for h >= 0 when sampled
+        self._linear_cap: float | None = None
+        if self._alpha_gain is not None and self.form == "zeroing":
+            gain = self._alpha_gain
+            self._linear_cap = min(gain, self._inv_dt) if self.sampled_data else gain
+        self._relaxed_qp = (
+            self._qp if use_exact else make_qp_solver("clarabel" if solver == "auto" else solver)
+        )
+        self._slack_low = self._low_list + [0.0] * self.k
+        self._slack_high = self._high_list + [math.inf] * self.k
+        self._slack_p = self._ones_list + [self.slack_penalty] * self.k
+
+    # ------------------------------------------------------------------ configuration
+    def _resolve_barriers(self, barriers: Sequence[str | Barrier] | None) -> tuple[Barrier, ...]:
+        spec = self.spec
+        if barriers is None:
+            return spec.barriers
+        known = {b.name: b for b in spec.constraints + spec.barriers}
+        out = []
+        for b in barriers:
+            if isinstance(b, Barrier):
+                out.append(b)
+            else:
+                out.append(known[check_choice("barriers", b, list(known))])
+        if not out:
+            raise ConfigurationError("barriers must name at least one barrier")
+        return tuple(out)
+
+    def alpha(self, h: Array) -> Array:
+        """The class-K function applied to barrier values ``h``."""
+        if self._alpha_fn is not None:
+            return np.asarray(self._alpha_fn(h), dtype=np.float64)
+        return self._alpha_gain * h  # type: ignore[operator]
+
+    # ------------------------------------------------------------------ the QP rows
+    def _rows(self, x: Array) -> tuple[list, list, list]:
+        """Barrier values, the rows ``G`` and right-hand sides ``b`` (module docstring).
+
+        Plain Python floats: the problems are tiny and numpy's per-call overhead
+        would dominate.
+        """
+        values, drift, inputs, worst, rates = self._terms(x)
+        if type(values) is not list:
+            values = list(values)
+        robust, half_dt = self._use_worst, self._half_dt
+        rows = [[-g for g in row] for row in inputs]
+        rhs = []
+        if self._linear_cap is not None:  # the common case, inlined: linear zeroing gain
+            cap, gain = self._linear_cap, float(self._alpha_gain)  # type: ignore[arg-type]
+            for h, d, w, r in zip(values, drift, worst, rates):
+                bj = d + (cap * h if h >= 0.0 else gain * h)
+                if robust:
+                    bj += w
+                if half_dt:
+                    bj -= half_dt * r
+                rhs.append(bj)
+            return values, rows, rhs
+        for d, a, w, r in zip(drift, self._gains(values), worst, rates):
+            bj = d + a
+            if robust:
+                bj += w
+            if half_dt:
+                bj -= half_dt * r
+            rhs.append(bj)
+        return values, rows, rhs
+
+    def _gains(self, values: list) -> list:
+        """``alpha_dt(h_j)`` for the zeroing form, its reciprocal-form equivalent otherwise.
+
+        (The linear zeroing gain, the common case, is inlined in :meth:`_rows`.)
+        """
+        if self._alpha_fn is not None:
+            alpha = np.asarray(self._alpha_fn(np.asarray(values)), dtype=np.float64).tolist()
+        else:
+            gain = float(self._alpha_gain)  # type: ignore[arg-type]
+            alpha = [gain * h for h in values]
+        inv_dt = self._inv_dt
+        if self._reciprocal:
+            inverse = self.reciprocal_barrier == "inverse"
+            out = []
+            for a, h in zip(alpha, values):
+                a = a * (h * h if inverse else h * (1.0 + h))
+                out.append(min(a, 0.5 * h * inv_dt) if self.sampled_data else a)
+            return out
+        if self.sampled_data:
+            return [min(a, h * inv_dt) if h >= 0.0 else a for a, h in zip(alpha, values)]
+        return alpha
+
+    # ------------------------------------------------------------------ filtering
+    def filter(self, x: Any, u_ref: Any) -> FilterResult:
+        """The safe action closest to ``u_ref`` at state ``x`` (never raises on bad numbers).
+
+        Raises:
+            ValueError: only for a wrong shape of ``x`` or ``u_ref`` (a programming error).
+        """
+        t0 = _clock()
+        u_in = np.asarray(u_ref)
+        if u_in.shape != self._u_shape:
+            raise ValueError(f"u_ref must have shape ({self.m},), got {u_in.shape}")
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim != 1:
+            raise ValueError(f"x must be a state vector of shape (n,), got shape {x.shape}")
+        u_arr = u_in if u_in.dtype == np.float64 else u_in.astype(np.float64)
+        u = u_arr.tolist()
+        if not _all_finite(x.tolist()):
+            return self._backup(x, u_arr, t0, "non_finite_state", [math.nan] * self.k, [], [])
+        values, rows, rhs = self._rows(x)
+        if not _all_finite(u):
+            return self._backup(x, u_arr, t0, "non_finite_reference", values, rows, rhs)
+        if self._reciprocal and min(values) <= 0.0:
+            return self._backup(x, u_arr, t0, "outside_interior", values, rows, rhs, feasible=False)
+        if not (
+            _isfinite(sum(rhs) + sum(map(sum, rows)))
+            or _all_finite(rhs + [g for row in rows for g in row])
+        ):
+            return self._backup(x, u_arr, t0, "non_finite_state", values, rows, rhs, feasible=False)
+        low, high = self._low_list, self._high_list
+        if _satisfies(u, rows, rhs, low, high):
+            return FilterResult(
+                u_arr.copy(), False, True, 0.0, values, (), self._zeros_k, "none",
+                _clock() - t0, rows, rhs, self._low, self._high, None, u_arr,
+            )  # fmt: skip
+        if self._scalar_exact:
+            res = solve_interval(1.0, -u[0], [row[0] for row in rows], rhs, low[0], high[0])
+        else:
+            res = self._qp(self._ones_list, [-v for v in u], rows, rhs, low, high)
+        if res.status == "optimal":
+            x_opt: Array = res.x  # type: ignore[assignment]
+            if self._exact:  # exact solutions lie in the box by construction
+                return self._result(x_opt, u_arr, u, values, rows, rhs, res, t0, res.active)
+            action = np.minimum(self._high, np.maximum(self._low, x_opt))
+            if not _meets_rows(action.tolist(), rows, rhs):  # never trust a loose answer
+                return self._backup(
+                    x, u_arr, t0, "solver_failure", values, rows, rhs,
+                    message=f"{res.backend} returned an action violating the barrier rows",
+                )  # fmt: skip
+            return self._result(action, u_arr, u, values, rows, rhs, res, t0, None)
+        if res.status == "failed":
+            return self._backup(
+                x, u_arr, t0, "solver_failure", values, rows, rhs, message=res.message
+            )
+        if self.relax == "slack":
+            return self._slack(x, u_arr, values, rows, rhs, t0)
+        return self._backup(x, u_arr, t0, "infeasible", values, rows, rhs, feasible=False)
+
+    def _result(
+        self,
+        action: Array,
+        u_arr: Array,
+        u: list,
+        values: list,
+        rows: list,
+        rhs: list,
+        res: QPResult,
+        t0: float,
+        active: tuple[int, ...] | None,
+        *,
+        feasible: bool = True,
+        fallback: str | None = None,
+        slack: list | None = None,
+    ) -> FilterResult:
+        act = action.tolist()
+        sq = 0.0
+        for a, v in zip(act, u):
+            sq += (a - v) * (a - v)
+        if active is None:
+            active = _active_rows(act, rows, rhs)
+        return FilterResult(
+            action, sq > 0.0, feasible, math.sqrt(sq), values, active,
+            self._zeros_k if slack is None else slack, res.backend,
+            _clock() - t0, rows, rhs, self._low, self._high, fallback, u_arr, res.message,
+        )  # fmt: skip
+
+    def _slack(
+        self, x: Array, u: Array, values: list, rows: list, rhs: list, t0: float
+    ) -> FilterResult:
+        k, m = self.k, self.m
+        rows_s = [row + [-1.0 if i == j else 0.0 for i in range(k)] for j, row in enumerate(rows)]
+        q = [-v for v in u.tolist()] + [0.0] * k
+        res = self._relaxed_qp(self._slack_p, q, rows_s, rhs, self._slack_low, self._slack_high)
+        if res.status != "optimal":
+            return self._backup(x, u, t0, "solver_failure", values, rows, rhs, message=res.message)
+        z = res.x
+        action = np.minimum(self._high, np.maximum(self._low, z[:m]))  # type: ignore[index]
+        slack = np.maximum(z[m:], 0.0).tolist()  # type: ignore[index]
+        return self._result(
+            action, u, u.tolist(), values, rows, rhs, res, t0, None,
+            feasible=False, fallback="infeasible", slack=slack,
+        )  # fmt: skip
+
+    def _backup(
+        self,
+        x: Array,
+        u: Array,
+        t0: float,
+        reason: str,
+        values: list,
+        rows: list,
+        rhs: list,
+        *,
+        feasible: bool | None = None,
+        message: str = "",
+    ) -> FilterResult:
+        action = np.zeros(self.m)
+        if all(map(math.isfinite, x.tolist())):
+            try:
+                candidate = np.asarray(self.spec.backup(x), dtype=np.float64).reshape(self.m)
+                if np.isfinite(candidate).all():
+                    action = candidate
+            except Exception as exc:  # a broken backup must not crash the caller
+                message = message or f"backup raised {type(exc).__name__}: {exc}"
+        action = np.minimum(self._high, np.maximum(self._low, action))
+        act = action.tolist()
+        if feasible is None:  # the rows are fine, the input was not: check the backup itself
+            feasible = bool(rows) and all(
+                sum(g * a for g, a in zip(row, act)) <= bj for row, bj in zip(rows, rhs)
+            )
+        diff = [a - v for a, v in zip(act, u.tolist())]
+        sq = sum(d * d for d in diff)
+        corr = math.sqrt(sq) if math.isfinite(sq) else math.nan
+        return FilterResult(
+            action, True, feasible, corr, values, (), [0.0] * self.k, "backup",
+            time.perf_counter() - t0, rows, rhs, self._low, self._high, reason, u, message,
+        )  # fmt: skip
+
+    # ------------------------------------------------------------------ batches
+    def filter_batch(self, X: Any, U_ref: Any) -> BatchFilterResult:
+        """Filter many states at once: ``X`` of shape ``(N, n)``, ``U_ref`` of shape ``(N, m)``.
+
+        Vectorized for specs with ``vectorized=True`` (one-input systems are solved
+        exactly in closed form for the whole batch); otherwise a loop over :meth:`filter`.
+        """
+        t0 = time.perf_counter()
+        X = np.asarray(X, dtype=np.float64)
+        U = np.asarray(U_ref, dtype=np.float64)
+        if X.ndim != 2 or U.shape != (X.shape[0], self.m):
+            raise ValueError(
+                f"expected X of shape (N, n) and U_ref of shape (N, {self.m}), "
+                f"got {X.shape} and {U.shape}"
+            )
+        if not self.spec.vectorized or not self._all_spec_barriers:
+            return self._loop_batch(X, U, t0)
+        values, G, b = self._terms_batch(X)
+        low, high = self._low, self._high
+        finite_u = np.isfinite(U).all(axis=1)
+        finite_rows = np.isfinite(G).all(axis=(1, 2)) & np.isfinite(b).all(axis=1)
+        ok = finite_u & finite_rows
+        if self.form == "reciprocal":
+            ok &= (values > 0.0).all(axis=1)
+        if self.m == 1:
+            act, feas = project_box_halfspace_batch(U[:, 0], G[:, :, 0], b, low[0], high[0])
+            actions = act[:, None]
+        else:
+            actions = np.empty_like(U)
+            feas = np.zeros(X.shape[0], dtype=bool)
+            safe = ok & (U >= low).all(1) & (U <= high).all(1)
+            safe &= (np.einsum("Nkm,Nm->Nk", G, U) <= b).all(axis=1)
+            actions[safe] = U[safe]
+            feas[safe] = True
+            for i in np.flatnonzero(ok & ~safe):
+                res = self._qp(self._ones, -U[i], G[i], b[i], low, high)
+                if res.status == "optimal":
+                    actions[i] = np.minimum(high, np.maximum(low, res.x))  # type: ignore[arg-type]
+                    feas[i] = True
+        fallback = ~(ok & feas)
+        if fallback.any():
+            idx = np.flatnonzero(fallback)
+            for i in idx:  # rare path: reuse the single-state logic (slack or backup)
+                actions[i] = self.filter(X[i], U[i]).action
+        diff = actions - U
+        corr = np.sqrt(np.einsum("Nm,Nm->N", diff, diff))
+        return BatchFilterResult(
+            actions, np.any(actions != U, axis=1), ok & feas, corr, values, fallback,
+            time.perf_counter() - t0,
+        )  # fmt: skip
+
+    def _terms_batch(self, X: Array) -> tuple[Array, Array, Array]:
+        spec = self.spec
+        values, grads = spec.barrier_values_and_grads(X)  # (N, k), (N, k, n)
+        lf = np.einsum("Nkn,Nn->Nk", grads, spec.f(X))
+        lg = np.einsum("Nkn,Nnm->Nkm", grads, spec.g(X))
+        rhs = lf + self._gains_array(values)
+        if self.robust and spec.disturbance is not None:
+            rhs = rhs + spec.disturbance.worst_case(grads)
+        if self.sampled_data:
+            dt = spec.dt
+            margin = np.stack([b.rate_bound(X, dt) for b in self.barriers], axis=-1)  # type: ignore[misc]
+            rhs = rhs - 0.5 * dt * margin
+        return values, -lg, rhs
+
+    def _gains_array(self, h: Array) -> Array:
+        """Vectorized :meth:`_gains` for arrays of barrier values."""
+        a = self.alpha(h)
+        dt = self.spec.dt
+        if self.form == "reciprocal":
+            with np.errstate(invalid="ignore"):
+                factor = h * h if self.reciprocal_barrier == "inverse" else h * (1.0 + h)
+            a = a * factor
+            return np.minimum(a, 0.5 * h / dt) if self.sampled_data else a
+        if self.sampled_data:
+            return np.where(h >= 0.0, np.minimum(a, h / dt), a)
+        return a
+
+    def _loop_batch(self, X: Array, U: Array, t0: float) -> BatchFilterResult:
+        results = [self.filter(x, u) for x, u in zip(X, U, strict=True)]
+        return BatchFilterResult(
+            np.stack([r.action for r in results]),
+            np.array([r.intervened for r in results]),
+            np.array([r.feasible for r in results]),
+            np.array([r.correction_norm for r in results]),
+            np.stack([r.barrier_values for r in results]),
+            np.array([r.fallback is not None for r in results]),
+            time.perf_counter() - t0,
+        )
+
+
+_clock = time.perf_counter
+_isfinite = math.isfinite
+
+
+def _all_finite(values: list) -> bool:
+    """Whether every number is finite (a finite sum proves it; otherwise look closer)."""
+    return _isfinite(sum(values)) or all(map(_isfinite, values))
+
+
+def _satisfies(u: list, rows: list, rhs: list, low: list, high: list) -> bool:
+    """Whether ``u`` lies in the box and meets every row ``row . u <= rhs`` (exactly)."""
+    for v, lo, hi in zip(u, low, high):
+        if v < lo or v > hi:
+            return False
+    for row, bj in zip(rows, rhs):
+        s = 0.0
+        for g, v in zip(row, u):
+            s += g * v
+        if s > bj:
+            return False
+    return True
+
+
+def _meets_rows(act: list, rows: list, rhs: list, tol: float = 1e-7) -> bool:
+    """Whether ``act`` meets every row within ``tol (1 + |b_j|)`` (library backends' accuracy)."""
+    for row, bj in zip(rows, rhs):
+        s = 0.0
+        for g, a in zip(row, act):
+            s += g * a
+        if s - bj > tol * (1.0 + abs(bj)):
+            return False
+    return True
+
+
+def _active_rows(act: list, rows: list, rhs: list) -> tuple[int, ...]:
+    out = []
+    for j, (row, bj) in enumerate(zip(rows, rhs)):
+        s = 0.0
+        for g, a in zip(row, act):
+            s += g * a
+        if s - bj >= -1e-9 * (1.0 + abs(bj)):
+            out.append(j)
+    return tuple(out)
+
+
+def _generic_terms(spec: SafetySpec, barriers: Sequence[Barrier], x: Array) -> tuple:
+    """Barrier-condition terms of an arbitrary list of barriers (no fast path)."""
+    values = [float(b.h(x)) for b in barriers]
+    grads = np.stack([np.asarray(b.grad(x), dtype=np.float64) for b in barriers])
+    drift = (grads @ spec.f(x)).tolist()
+    inputs = (grads @ spec.g(x)).tolist()
+    if spec.disturbance is not None:
+        worst = spec.disturbance.worst_case(grads).tolist()
+    else:
+        worst = [0.0] * len(barriers)
+    rates = [
+        float(b.rate_bound(x, spec.dt)) if b.rate_bound is not None else math.nan for b in barriers
+    ]
+    return values, drift, inputs, worst, rates
+
+
+def _backend_names() -> list[str]:
+    from wrappers.qp import available_backends
+
+    return [b for b in available_backends() if b != "auto"]

@@ -1,0 +1,222 @@
+"""Gymnasium adapters: shield an environment, or every sub-environment of a vector env.
+
+The agent's action is filtered at the true state (``env.unwrapped.state``)
+with the episode's specification (``env.unwrapped.safety``); the plant only
+ever receives the safe action. ``info["shield"]`` reports what happened.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.vector import VectorEnv, VectorWrapper
+
+from safe_envs.errors import ConfigurationError, check_range
+from safe_envs.spec import SafetySpec
+from wrappers.filter import FilterResult
+from wrappers.registry import Shield, make_shield
+
+__all__ = ["CBFSafetyWrapper", "VectorCBFSafetyWrapper", "shield_info"]
+
+
+def _check_plant(env: gym.Env) -> None:
+    """The shield must see the plant's own action units: no action wrapper in between."""
+    if not isinstance(env.action_space, spaces.Box):
+        raise ConfigurationError(
+            f"the shield needs a Box action space, got {type(env.action_space).__name__}"
+        )
+    inner = env
+    while isinstance(inner, gym.Wrapper):
+        if isinstance(inner, gym.ActionWrapper):
+            raise ConfigurationError(
+                f"{type(inner).__name__} sits between the shield and the plant and would change "
+                "the filtered action; apply action wrappers outside the shield"
+            )
+        inner = inner.env
+    base = env.unwrapped
+    for attr in ("state", "safety"):
+        if not (hasattr(type(base), attr) or attr in vars(base)):
+            raise ConfigurationError(
+                f"{type(base).__name__} has no `{attr}` attribute: a shielded env must expose its "
+                "true state and a SafetySpec (see safe_envs.spec)"
+            )
+
+
+def shield_info(result: FilterResult) -> dict[str, Any]:
+    """The ``info["shield"]`` entry for one filter decision."""
+    return {
+        "intervened": result.intervened,
+        "feasible": result.feasible,
+        "correction_norm": result.correction_norm,
+        "min_barrier": result.min_barrier,
+        "solve_time_us": 1e6 * result.solve_time,
+        "fallback": result.fallback or "",
+        "fallback_used": result.fallback is not None,
+        "backend": result.backend,
+        "proposed_action": result.proposed,
+        "safe_action": result.action,
+        "max_slack": max(result.slack) if result.slack else 0.0,
+    }
+
+
+def _penalty(result: FilterResult, weight: float, low: np.ndarray, high: np.ndarray) -> float:
+    """``weight ||u_safe - u_proposed||^2``; a non-finite proposal costs the box diameter."""
+    corr = result.correction_norm
+    if not math.isfinite(corr):
+        diameter = high - low
+        return weight * float(diameter @ diameter)
+    return weight * corr * corr
+
+
+class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Shield an environment: every action passes through a safety filter first.
+
+    Args:
+        env: an environment whose ``unwrapped`` exposes ``state`` and ``safety``.
+        shield: a registered shield name (``"cbf"``, the default) or a factory
+            ``spec -> shield``.
+        correction_penalty: ``w >= 0``; the reward becomes
+            ``r - w ||u_safe - u_proposed||^2`` (a non-finite proposal is charged
+            the squared diameter of the action box).
+        **filter_options: passed to the shield (e.g. ``alpha``, ``robust``, ``relax``).
+
+    The filter is rebuilt when the episode's specification changes (ArmReach
+    samples a new layout each reset). ``info["shield"]`` holds ``intervened``,
+    ``feasible``, ``correction_norm``, ``min_barrier``, ``solve_time_us``,
+    ``fallback`` (``""`` or the reason), ``fallback_used``, ``backend``,
+    ``proposed_action``, ``safe_action`` and ``max_slack``.
+
+    Example:
+        >>> import gymnasium as gym, safe_envs
+        >>> from wrappers import CBFSafetyWrapper
+        >>> env = CBFSafetyWrapper(gym.make("safe_envs/AdaptiveCruise-v0"), alpha=2.0)
+        >>> _ = env.reset(seed=0)
+        >>> _, _, _, _, info = env.step(env.action_space.high)
+        >>> sorted(info["shield"])[:3]
+        ['backend', 'correction_norm', 'fallback']
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        shield: str | Any = "cbf",
+        correction_penalty: float = 0.0,
+        **filter_options: Any,
+    ) -> None:
+        gym.utils.RecordConstructorArgs.__init__(
+            self, shield=shield, correction_penalty=correction_penalty, **filter_options
+        )
+        gym.Wrapper.__init__(self, env)
+        _check_plant(env)
+        self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)
+        self.shield_name = (
+            shield if isinstance(shield, str) else getattr(shield, "__name__", "custom")
+        )
+        self._factory = shield
+        self._options = dict(filter_options)
+        self._spec: SafetySpec | None = None
+        self.filter: Shield | None = None
+        self.last_result: FilterResult | None = None
+        box: spaces.Box = env.action_space  # type: ignore[assignment]
+        self._low = np.asarray(box.low, dtype=np.float64)
+        self._high = np.asarray(box.high, dtype=np.float64)
+        self._sync_filter(try_only=True)
+
+    def _sync_filter(self, try_only: bool = False) -> None:
+        try:
+            spec = self.env.unwrapped.safety  # type: ignore[attr-defined]
+        except RuntimeError:  # the spec may only exist after the first reset
+            if try_only:
+                return
+            raise
+        if spec is not self._spec:
+            if isinstance(self._factory, str):
+                self.filter = make_shield(self._factory, spec, **self._options)
+            else:
+                self.filter = self._factory(spec, **self._options)
+            self._spec = spec
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset the env and (if its specification changed) rebuild the filter."""
+        obs, info = self.env.reset(seed=seed, options=options)
+        self._sync_filter()
+        return obs, info
+
+    def step(self, action: Any) -> tuple[Any, Any, bool, bool, dict[str, Any]]:
+        """Filter ``action`` at the true state, step with the safe action, report in info."""
+        if self.filter is None:
+            raise RuntimeError("call reset() before step()")
+        result = self.filter.filter(self.env.unwrapped.state, action)  # type: ignore[attr-defined]
+        obs, reward, terminated, truncated, info = self.env.step(result.action)
+        if self.correction_penalty:
+            reward = float(reward) - _penalty(
+                result, self.correction_penalty, self._low, self._high
+            )
+        info = dict(info)
+        info["shield"] = shield_info(result)
+        self.last_result = result
+        return obs, reward, terminated, truncated, info
+
+
+class VectorCBFSafetyWrapper(VectorWrapper):
+    """Shield every sub-environment of an in-process vector env (``SyncVectorEnv``).
+
+    Filters each sub-environment's action at its own true state and
+    specification, then steps the vector env with the safe actions; the
+    shield's info arrives batched as ``infos["shield"][key]`` arrays. For
+    ``AsyncVectorEnv`` (sub-environments in other processes) shield each
+    sub-environment instead: ``gym.make_vec(id, n, wrappers=[CBFSafetyWrapper])``.
+    """
+
+    def __init__(
+        self,
+        env: VectorEnv,
+        shield: str | Any = "cbf",
+        correction_penalty: float = 0.0,
+        **filter_options: Any,
+    ) -> None:
+        super().__init__(env)
+        sub_envs = getattr(env.unwrapped, "envs", None)
+        if sub_envs is None:
+            raise ConfigurationError(
+                f"{type(env.unwrapped).__name__} keeps its sub-environments out of process; "
+                "shield each one instead: gym.make_vec(id, n, wrappers=[CBFSafetyWrapper])"
+            )
+        self._shields = [
+            CBFSafetyWrapper(e, shield, correction_penalty, **filter_options) for e in sub_envs
+        ]
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset the vector env and rebuild the sub-filters whose specs changed."""
+        obs, infos = self.env.reset(seed=seed, options=options)
+        for s in self._shields:
+            s._sync_filter()
+        return obs, infos
+
+    def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """Filter each sub-environment's action, then step them all."""
+        actions = np.asarray(actions, dtype=np.float64)
+        safe = np.empty_like(actions)
+        results = []
+        for i, s in enumerate(self._shields):
+            s._sync_filter()  # a sub-env may have auto-reset with a new layout
+            res = s.filter.filter(s.env.unwrapped.state, actions[i])  # type: ignore[union-attr,attr-defined]
+            safe[i] = res.action
+            results.append(res)
+        obs, rewards, terminated, truncated, infos = self.env.step(safe)
+        penalty = self._shields[0].correction_penalty
+        if penalty:
+            low, high = self._shields[0]._low, self._shields[0]._high
+            rewards = rewards - np.array([_penalty(r, penalty, low, high) for r in results])
+        per_env = [shield_info(r) for r in results]
+        infos = dict(infos)
+        infos["shield"] = {key: np.array([p[key] for p in per_env]) for key in per_env[0]}
+        return obs, rewards, terminated, truncated, infos

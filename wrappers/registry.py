@@ -1,0 +1,47 @@
+"""Shields by name, so wrappers and scripts can choose one with a string.
+
+Every shield is built from a :class:`~safe_envs.spec.SafetySpec` and options and
+has ``filter(x, u_ref) -> FilterResult``. Register new ones with
+:func:`register_shield`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, Protocol
+
+from safe_envs.errors import check_choice
+from safe_envs.spec import Array, SafetySpec
+from wrappers.filter import FilterResult, SafetyFilter
+
+__all__ = ["Shield", "make_shield", "register_shield", "shield_names"]
+
+
+class Shield(Protocol):
+    """Anything with the safety filter's surface."""
+
+    def filter(self, x: Array, u_ref: Array) -> FilterResult:
+        """The safe action for ``u_ref`` at ``x``."""
+        ...
+
+
+_SHIELDS: dict[str, Callable[..., Shield]] = {}
+
+
+def register_shield(name: str, factory: Callable[..., Shield]) -> None:
+    """Make ``factory(spec, **options)`` available as ``name``."""
+    _SHIELDS[name] = factory
+
+
+def shield_names() -> list[str]:
+    """The registered shield names."""
+    return sorted(_SHIELDS)
+
+
+def make_shield(name: str, spec: SafetySpec, **options: Any) -> Shield:
+    """Build the shield called ``name`` for ``spec`` (unknown names get a did-you-mean)."""
+    check_choice("shield", name, shield_names())
+    return _SHIELDS[name](spec, **options)
+
+
+register_shield("cbf", SafetyFilter)
