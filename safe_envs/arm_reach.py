@@ -246,10 +246,17 @@ class ArmReachEnv(gym.Env):
         self.initial_joint_angles = tuple(float(v) for v in home)
         self._home = home
 
-        # Constants of the sampled-data rate bound (see _rate_bound).
+        # Constants of the sampled-data rate bound (see _rate_bound):
+        # M = 2 eps^2 L1^2 + 2 w^2 L2 (|p - c| + dt w L1), w = max_joint_speed + eps
         idx = np.arange(1, n + 1)
         self._lambda1 = float(idx @ lengths)
         self._lambda2 = float((idx**2) @ lengths)
+        eps, w = self.joint_speed_noise, self.max_joint_speed + self.joint_speed_noise
+        self._rate_consts = (
+            2.0 * eps * eps * self._lambda1**2,
+            2.0 * w * w * self._lambda2,
+            self.dt * w * self._lambda1,
+        )
         # Radii of straightened/folded configurations, where J^T (p - c) can vanish.
         signs = np.array(np.meshgrid(*([[1.0, -1.0]] * (n - 1)), indexing="ij")).reshape(n - 1, -1)
         radii = np.abs(lengths[0] + lengths[1:] @ signs)
@@ -284,6 +291,7 @@ class ArmReachEnv(gym.Env):
         self._centers = np.zeros((self.n_obstacles, 2))
         self._radii = np.zeros(self.n_obstacles)
         self._safe_radii = np.zeros(self.n_obstacles)
+        self._obstacle_terms: list[tuple[float, float, float]] = []
         self._safety: SafetySpec | None = None
         self._target_xy_fixed: Array | None = None
         self._trail: list[Array] = []
@@ -447,6 +455,10 @@ class ArmReachEnv(gym.Env):
         self._centers = obs_arr[:, :2].copy()
         self._radii = obs_arr[:, 2].copy()
         self._safe_radii = self._radii + self.clearance
+        self._obstacle_terms = [
+            (cx, cy, rs * rs)
+            for (cx, cy), rs in zip(self._centers.tolist(), self._safe_radii.tolist(), strict=True)
+        ]
         self._safety = self._build_spec()
         self._trail = [forward_kinematics(self._q, self._a)]
         if self.render_mode == "human":
@@ -556,39 +568,39 @@ class ArmReachEnv(gym.Env):
         The same quantities as the generic composition of ``_stacked``, ``f``,
         ``g``, the disturbance and ``_rate_bound`` (a test checks they agree).
         """
-        a = self.link_lengths
-        n = self.n_links
-        theta = 0.0
+        cos, sin = math.cos, math.sin
+        theta = px = py = 0.0
         cs, ss = [], []
-        px = py = 0.0
-        for qi, ai in zip(q.tolist(), a, strict=True):
+        for qi, ai in zip(q.tolist(), self.link_lengths, strict=True):
             theta += qi
-            c, s = math.cos(theta) * ai, math.sin(theta) * ai
+            c, s = cos(theta) * ai, sin(theta) * ai
             cs.append(c)
             ss.append(s)
             px += c
             py += s
-        jx, jy = [0.0] * n, [0.0] * n
+        # Jacobian columns, from the last link inward (reverse cumulative sums)
+        jx, jy = [], []
         acc_x = acc_y = 0.0
-        for i in range(n - 1, -1, -1):
-            acc_x -= ss[i]
-            acc_y += cs[i]
-            jx[i], jy[i] = acc_x, acc_y
+        for c, s in zip(reversed(cs), reversed(ss), strict=True):
+            acc_x -= s
+            acc_y += c
+            jx.append(acc_x)
+            jy.append(acc_y)
+        jx.reverse()
+        jy.reverse()
         speed, eps = self.max_joint_speed, self.joint_speed_noise
-        w = speed + eps
-        lam1, lam2, dt = self._lambda1, self._lambda2, self.dt
-        base_rate = 2.0 * eps * eps * lam1 * lam1
-        values, drift, inputs, worst, rates = [], [], [], [], []
-        for (cx, cy), rs in zip(self._centers.tolist(), self._safe_radii.tolist(), strict=True):
+        base_rate, rate_gain, rate_reach = self._rate_consts
+        values, inputs, worst, rates = [], [], [], []
+        for cx, cy, rs2 in self._obstacle_terms:
             dx, dy = px - cx, py - cy
             d2 = dx * dx + dy * dy
-            grad = [2.0 * (dx * jx[i] + dy * jy[i]) for i in range(n)]
-            values.append(d2 - rs * rs)
-            drift.append(0.0)
+            two_dx, two_dy = 2.0 * dx, 2.0 * dy
+            grad = [two_dx * gx + two_dy * gy for gx, gy in zip(jx, jy, strict=True)]
+            values.append(d2 - rs2)
             inputs.append([speed * gi for gi in grad])
-            worst.append(-eps * sum(abs(gi) for gi in grad))
-            rates.append(base_rate + 2.0 * w * w * lam2 * (math.sqrt(d2) + dt * w * lam1))
-        return BarrierTerms(values, drift, inputs, worst, rates)
+            worst.append(-eps * sum(map(abs, grad)) if eps else 0.0)
+            rates.append(base_rate + rate_gain * (math.sqrt(d2) + rate_reach))
+        return BarrierTerms(values, [0.0] * len(values), inputs, worst, rates)
 
     def _backup(self, q: Array) -> Array:
         if self.joint_speed_noise == 0.0:

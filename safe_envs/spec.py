@@ -104,13 +104,19 @@ class Disturbance:
         For a box the minimum is separable: ``sum_i min(c_i low_i, c_i high_i)``
         with ``c = E^T grad``. Broadcasts over leading axes of ``grad``.
         """
-        c = grad @ self.matrix
-        return np.minimum(c * self.low, c * self.high).sum(axis=-1)
+        c = self._project(grad)
+        worst = np.minimum(c * self.low, c * self.high)
+        return worst[..., 0] if worst.shape[-1] == 1 else worst @ np.ones(worst.shape[-1])
+
+    def _project(self, grad: Array) -> Array:
+        """``E^T grad`` for ``grad`` of shape ``(..., n)`` as one 2-D product (fast for batches)."""
+        grad = np.asarray(grad, dtype=np.float64)
+        n, p = self.matrix.shape
+        return (grad.reshape(-1, n) @ self.matrix).reshape(grad.shape[:-1] + (p,))
 
     def argworst(self, grad: Array) -> Array:
         """The disturbance ``w`` in the box that attains :meth:`worst_case`."""
-        c = grad @ self.matrix
-        return np.where(c > 0.0, self.low, self.high)
+        return np.where(self._project(grad) > 0.0, self.low, self.high)
 
 
 class BarrierTerms(NamedTuple):

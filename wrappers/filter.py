@@ -67,7 +67,14 @@ from numpy.typing import NDArray
 
 from safe_envs.errors import ConfigurationError, check_choice, check_range
 from safe_envs.spec import Barrier, SafetySpec
-from wrappers.qp import QPResult, make_qp_solver, project_box_halfspace_batch, solve_interval
+from wrappers.qp import (
+    QPResult,
+    exact_solver_for,
+    make_qp_solver,
+    project_box_halfspace_batch,
+    solve_exact,
+    solve_interval,
+)
 
 Array = NDArray[np.float64]
 Form = Literal["zeroing", "reciprocal"]
@@ -91,7 +98,6 @@ class FilterResult:
         feasible: whether every barrier condition could be met.
         correction_norm: ``||action - u_ref||`` (``nan`` for a non-finite ``u_ref``).
         values: ``h_j(x)`` of the enforced barriers (see :attr:`barrier_values`).
-        active: indices of the barrier rows active at ``action``.
         slack: the relaxation of each row (zeros unless ``relax="slack"`` was needed).
         backend: the solver that produced ``action`` (``"none"`` when ``u_ref`` was safe,
             ``"backup"`` for the backup action).
@@ -112,7 +118,6 @@ class FilterResult:
     feasible: bool
     correction_norm: float
     values: list
-    active: tuple[int, ...]
     slack: list
     backend: str
     solve_time: float
@@ -138,6 +143,11 @@ class FilterResult:
     def b(self) -> Array:
         """The right-hand sides, shape ``(k,)``."""
         return np.asarray(self.rhs, dtype=np.float64)
+
+    @property
+    def active(self) -> tuple[int, ...]:
+        """Indices of the barrier rows active (tight within 1e-9) at ``action``."""
+        return _active_rows(self.action.tolist(), self.rows, self.rhs)
 
     @property
     def min_barrier(self) -> float:
@@ -219,7 +229,7 @@ class SafetyFilter:
         >>> import gymnasium as gym, numpy as np, safe_envs
         >>> from wrappers import SafetyFilter
         >>> env = gym.make("safe_envs/AdaptiveCruise-v0")
-        >>> _ = env.reset(seed=0, options={"state": (25.0, 10.0, 60.0)})
+        >>> _ = env.reset(seed=0, options={"state": (20.0, 14.0, 80.0)})
         >>> shield = SafetyFilter(env.unwrapped.safety)
         >>> result = shield.filter(env.unwrapped.state, np.array([1.0]))
         >>> bool(result.intervened), bool(result.action[0] < 1.0)
@@ -299,9 +309,8 @@ class SafetyFilter:
         use_exact = solver == "exact" or (
             solver == "auto" and self.m + self.k <= EXACT_MAX_VARIABLES
         )
-        self._qp = make_qp_solver(
-            "exact" if use_exact else ("clarabel" if solver == "auto" else solver)
-        )
+        library = "clarabel" if solver in ("auto", "exact") else solver
+        self._qp = exact_solver_for(self.m, self.k) if use_exact else make_qp_solver(library)
         self._exact = use_exact  # exact solutions lie in the box by construction
         self._scalar_exact = use_exact and self.m == 1
         self._reciprocal = self.form == "reciprocal"
@@ -311,9 +320,7 @@ class SafetyFilter:
         if self._alpha_gain is not None and self.form == "zeroing":
             gain = self._alpha_gain
             self._linear_cap = min(gain, self._inv_dt) if self.sampled_data else gain
-        self._relaxed_qp = (
-            self._qp if use_exact else make_qp_solver("clarabel" if solver == "auto" else solver)
-        )
+        self._relaxed_qp = solve_exact if use_exact else self._qp
         self._slack_low = self._low_list + [0.0] * self.k
         self._slack_high = self._high_list + [math.inf] * self.k
         self._slack_p = self._ones_list + [self.slack_penalty] * self.k
@@ -351,7 +358,7 @@ class SafetyFilter:
         if type(values) is not list:
             values = list(values)
         robust, half_dt = self._use_worst, self._half_dt
-        rows = [[-g for g in row] for row in inputs]
+        rows = [[-g for g in row] for row in inputs]  # G = -L_g h
         rhs = []
         if self._linear_cap is not None:  # the common case, inlined: linear zeroing gain
             cap, gain = self._linear_cap, float(self._alpha_gain)  # type: ignore[arg-type]
@@ -425,24 +432,27 @@ class SafetyFilter:
         low, high = self._low_list, self._high_list
         if _satisfies(u, rows, rhs, low, high):
             return FilterResult(
-                u_arr.copy(), False, True, 0.0, values, (), self._zeros_k, "none",
+                u_arr.copy(), False, True, 0.0, values, self._zeros_k, "none",
                 _clock() - t0, rows, rhs, self._low, self._high, None, u_arr,
             )  # fmt: skip
-        if self._scalar_exact:
-            res = solve_interval(1.0, -u[0], [row[0] for row in rows], rhs, low[0], high[0])
-        else:
-            res = self._qp(self._ones_list, [-v for v in u], rows, rhs, low, high)
+        try:
+            if self._scalar_exact:
+                res = solve_interval(1.0, -u[0], [row[0] for row in rows], rhs, low[0], high[0])
+            else:
+                res = self._qp(self._ones_list, [-v for v in u], rows, rhs, low, high)
+        except Exception as exc:  # a backend must never crash the caller (a training run)
+            res = QPResult(None, "failed", "unknown", f"{type(exc).__name__}: {exc}")
         if res.status == "optimal":
             x_opt: Array = res.x  # type: ignore[assignment]
             if self._exact:  # exact solutions lie in the box by construction
-                return self._result(x_opt, u_arr, u, values, rows, rhs, res, t0, res.active)
+                return self._result(x_opt, u_arr, u, values, rows, rhs, res, t0)
             action = np.minimum(self._high, np.maximum(self._low, x_opt))
             if not _meets_rows(action.tolist(), rows, rhs):  # never trust a loose answer
                 return self._backup(
                     x, u_arr, t0, "solver_failure", values, rows, rhs,
                     message=f"{res.backend} returned an action violating the barrier rows",
                 )  # fmt: skip
-            return self._result(action, u_arr, u, values, rows, rhs, res, t0, None)
+            return self._result(action, u_arr, u, values, rows, rhs, res, t0)
         if res.status == "failed":
             return self._backup(
                 x, u_arr, t0, "solver_failure", values, rows, rhs, message=res.message
@@ -461,7 +471,6 @@ class SafetyFilter:
         rhs: list,
         res: QPResult,
         t0: float,
-        active: tuple[int, ...] | None,
         *,
         feasible: bool = True,
         fallback: str | None = None,
@@ -471,10 +480,8 @@ class SafetyFilter:
         sq = 0.0
         for a, v in zip(act, u):
             sq += (a - v) * (a - v)
-        if active is None:
-            active = _active_rows(act, rows, rhs)
         return FilterResult(
-            action, sq > 0.0, feasible, math.sqrt(sq), values, active,
+            action, sq > 0.0, feasible, math.sqrt(sq), values,
             self._zeros_k if slack is None else slack, res.backend,
             _clock() - t0, rows, rhs, self._low, self._high, fallback, u_arr, res.message,
         )  # fmt: skip
@@ -485,14 +492,17 @@ class SafetyFilter:
         k, m = self.k, self.m
         rows_s = [row + [-1.0 if i == j else 0.0 for i in range(k)] for j, row in enumerate(rows)]
         q = [-v for v in u.tolist()] + [0.0] * k
-        res = self._relaxed_qp(self._slack_p, q, rows_s, rhs, self._slack_low, self._slack_high)
+        try:
+            res = self._relaxed_qp(self._slack_p, q, rows_s, rhs, self._slack_low, self._slack_high)
+        except Exception as exc:  # a backend must never crash the caller
+            res = QPResult(None, "failed", "unknown", f"{type(exc).__name__}: {exc}")
         if res.status != "optimal":
             return self._backup(x, u, t0, "solver_failure", values, rows, rhs, message=res.message)
         z = res.x
         action = np.minimum(self._high, np.maximum(self._low, z[:m]))  # type: ignore[index]
         slack = np.maximum(z[m:], 0.0).tolist()  # type: ignore[index]
         return self._result(
-            action, u, u.tolist(), values, rows, rhs, res, t0, None,
+            action, u, u.tolist(), values, rows, rhs, res, t0,
             feasible=False, fallback="infeasible", slack=slack,
         )  # fmt: skip
 
@@ -527,7 +537,7 @@ class SafetyFilter:
         sq = sum(d * d for d in diff)
         corr = math.sqrt(sq) if math.isfinite(sq) else math.nan
         return FilterResult(
-            action, True, feasible, corr, values, (), [0.0] * self.k, "backup",
+            action, True, feasible, corr, values, [0.0] * self.k, "backup",
             time.perf_counter() - t0, rows, rhs, self._low, self._high, reason, u, message,
         )  # fmt: skip
 
@@ -550,50 +560,64 @@ class SafetyFilter:
             return self._loop_batch(X, U, t0)
         values, G, b = self._terms_batch(X)
         low, high = self._low, self._high
-        finite_u = np.isfinite(U).all(axis=1)
-        finite_rows = np.isfinite(G).all(axis=(1, 2)) & np.isfinite(b).all(axis=1)
-        ok = finite_u & finite_rows
-        if self.form == "reciprocal":
-            ok &= (values > 0.0).all(axis=1)
-        if self.m == 1:
+        n_states, k, m = G.shape
+        # row sums are finite iff every entry is (an overflow only sends a row to the exact path)
+        ok = np.isfinite(U @ np.ones(m) + b @ np.ones(k) + G.reshape(n_states, -1) @ np.ones(k * m))
+        if self._reciprocal:
+            for j in range(k):
+                ok &= values[:, j] > 0.0
+        if m == 1:
             act, feas = project_box_halfspace_batch(U[:, 0], G[:, :, 0], b, low[0], high[0])
             actions = act[:, None]
         else:
             actions = np.empty_like(U)
-            feas = np.zeros(X.shape[0], dtype=bool)
-            safe = ok & (U >= low).all(1) & (U <= high).all(1)
-            safe &= (np.einsum("Nkm,Nm->Nk", G, U) <= b).all(axis=1)
+            feas = np.zeros(n_states, dtype=bool)
+            safe = ok.copy()
+            for c in range(m):
+                safe &= (U[:, c] >= low[c]) & (U[:, c] <= high[c])
+            for j in range(k):
+                safe &= G[:, j, :] * U @ np.ones(m) <= b[:, j]
             actions[safe] = U[safe]
             feas[safe] = True
-            for i in np.flatnonzero(ok & ~safe):
-                res = self._qp(self._ones, -U[i], G[i], b[i], low, high)
-                if res.status == "optimal":
-                    actions[i] = np.minimum(high, np.maximum(low, res.x))  # type: ignore[arg-type]
-                    feas[i] = True
+            for i in np.flatnonzero(ok & ~safe):  # states that need a QP: the single-state path
+                res = self.filter(X[i], U[i])
+                actions[i] = res.action
+                feas[i] = res.fallback is None
         fallback = ~(ok & feas)
-        if fallback.any():
-            idx = np.flatnonzero(fallback)
-            for i in idx:  # rare path: reuse the single-state logic (slack or backup)
-                actions[i] = self.filter(X[i], U[i]).action
+        # the fallback (slack or backup) action, from the single-state logic; with several
+        # inputs the states that needed a QP have been through it already
+        redo = fallback if m == 1 else fallback & ~ok
+        for i in np.flatnonzero(redo):
+            actions[i] = self.filter(X[i], U[i]).action
         diff = actions - U
-        corr = np.sqrt(np.einsum("Nm,Nm->N", diff, diff))
+        corr = np.sqrt(diff * diff @ np.ones(m))
+        intervened = (corr > 0.0) | ~np.isfinite(corr)
         return BatchFilterResult(
-            actions, np.any(actions != U, axis=1), ok & feas, corr, values, fallback,
-            time.perf_counter() - t0,
-        )  # fmt: skip
+            actions, intervened, ok & feas, corr, values, fallback, time.perf_counter() - t0
+        )
 
     def _terms_batch(self, X: Array) -> tuple[Array, Array, Array]:
+        """Vectorized :meth:`_rows`: values ``(N, k)``, ``G`` ``(N, k, m)``, ``b`` ``(N, k)``.
+
+        Contractions loop over the (tiny) state dimension: numpy reductions along
+        short trailing axes cost far more than a few whole-column operations.
+        """
         spec = self.spec
         values, grads = spec.barrier_values_and_grads(X)  # (N, k), (N, k, n)
-        lf = np.einsum("Nkn,Nn->Nk", grads, spec.f(X))
-        lg = np.einsum("Nkn,Nnm->Nkm", grads, spec.g(X))
+        fx, gx = spec.f(X), spec.g(X)  # (N, n), (N, n, m)
+        n = fx.shape[1]
+        lf = grads[:, :, 0] * fx[:, None, 0]
+        lg = grads[:, :, 0, None] * gx[:, None, 0, :]
+        for i in range(1, n):
+            lf += grads[:, :, i] * fx[:, None, i]
+            lg += grads[:, :, i, None] * gx[:, None, i, :]
         rhs = lf + self._gains_array(values)
-        if self.robust and spec.disturbance is not None:
-            rhs = rhs + spec.disturbance.worst_case(grads)
+        if self._use_worst:
+            rhs += spec.disturbance.worst_case(grads)  # type: ignore[union-attr]
         if self.sampled_data:
             dt = spec.dt
-            margin = np.stack([b.rate_bound(X, dt) for b in self.barriers], axis=-1)  # type: ignore[misc]
-            rhs = rhs - 0.5 * dt * margin
+            for j, barrier in enumerate(self.barriers):
+                rhs[:, j] -= 0.5 * dt * barrier.rate_bound(X, dt)  # type: ignore[misc]
         return values, -lg, rhs
 
     def _gains_array(self, h: Array) -> Array:

@@ -46,14 +46,13 @@ def _check_plant(env: gym.Env) -> None:
             )
 
 
-def shield_info(result: FilterResult) -> dict[str, Any]:
-    """The ``info["shield"]`` entry for one filter decision."""
-    return {
+def shield_info(result: FilterResult, solve_time: bool = True) -> dict[str, Any]:
+    """The ``info["shield"]`` entry for one filter decision (timing optional: it is wall time)."""
+    info = {
         "intervened": result.intervened,
         "feasible": result.feasible,
         "correction_norm": result.correction_norm,
         "min_barrier": result.min_barrier,
-        "solve_time_us": 1e6 * result.solve_time,
         "fallback": result.fallback or "",
         "fallback_used": result.fallback is not None,
         "backend": result.backend,
@@ -61,6 +60,9 @@ def shield_info(result: FilterResult) -> dict[str, Any]:
         "safe_action": result.action,
         "max_slack": max(result.slack) if result.slack else 0.0,
     }
+    if solve_time:
+        info["solve_time_us"] = 1e6 * result.solve_time
+    return info
 
 
 def _penalty(result: FilterResult, weight: float, low: np.ndarray, high: np.ndarray) -> float:
@@ -82,13 +84,16 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         correction_penalty: ``w >= 0``; the reward becomes
             ``r - w ||u_safe - u_proposed||^2`` (a non-finite proposal is charged
             the squared diameter of the action box).
+        report_solve_time: put the filter's wall time in ``info["shield"]``. It is
+            the only entry that is not a function of the seed, so Gymnasium's
+            determinism check (which compares infos) needs ``False``.
         **filter_options: passed to the shield (e.g. ``alpha``, ``robust``, ``relax``).
 
     The filter is rebuilt when the episode's specification changes (ArmReach
     samples a new layout each reset). ``info["shield"]`` holds ``intervened``,
-    ``feasible``, ``correction_norm``, ``min_barrier``, ``solve_time_us``,
-    ``fallback`` (``""`` or the reason), ``fallback_used``, ``backend``,
-    ``proposed_action``, ``safe_action`` and ``max_slack``.
+    ``feasible``, ``correction_norm``, ``min_barrier``, ``fallback`` (``""`` or
+    the reason), ``fallback_used``, ``backend``, ``proposed_action``,
+    ``safe_action``, ``max_slack`` and (unless disabled) ``solve_time_us``.
 
     Example:
         >>> import gymnasium as gym, safe_envs
@@ -105,12 +110,18 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         env: gym.Env,
         shield: str | Any = "cbf",
         correction_penalty: float = 0.0,
+        report_solve_time: bool = True,
         **filter_options: Any,
     ) -> None:
         gym.utils.RecordConstructorArgs.__init__(
-            self, shield=shield, correction_penalty=correction_penalty, **filter_options
+            self,
+            shield=shield,
+            correction_penalty=correction_penalty,
+            report_solve_time=report_solve_time,
+            **filter_options,
         )
         gym.Wrapper.__init__(self, env)
+        self.report_solve_time = bool(report_solve_time)
         _check_plant(env)
         self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)
         self.shield_name = (
@@ -159,7 +170,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 result, self.correction_penalty, self._low, self._high
             )
         info = dict(info)
-        info["shield"] = shield_info(result)
+        info["shield"] = shield_info(result, self.report_solve_time)
         self.last_result = result
         return obs, reward, terminated, truncated, info
 

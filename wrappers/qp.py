@@ -60,14 +60,12 @@ class QPResult(NamedTuple):
         x: the minimiser, or ``None`` unless ``status == "optimal"``.
         status: ``"optimal"``, ``"infeasible"`` or ``"failed"`` (backend error).
         backend: which solver produced it (``"exact:interval"``, ``"clarabel"``, ...).
-        active: indices of the general rows active at the solution (``()`` if none).
         message: the backend's own status text on failure.
     """
 
     x: Array | None
     status: Status
     backend: str
-    active: tuple[int, ...] = ()
     message: str = ""
 
 
@@ -97,11 +95,7 @@ def solve_interval(p: float, q: float, g: list, h: list, lo: float, hi: float) -
         x = low
     elif x > high:
         x = high
-    active = []
-    for i, (gi, bi) in enumerate(zip(g, h)):
-        if gi != 0.0 and gi * x >= bi:
-            active.append(i)
-    return QPResult(np.array([x]), "optimal", "exact:interval", tuple(active), "")
+    return QPResult(np.array([x]), "optimal", "exact:interval", "")
 
 
 _INFEASIBLE_INTERVAL = QPResult(None, "infeasible", "exact:interval")
@@ -112,48 +106,59 @@ def _clip_path(p: list, q: list, a: list, lam: float, lo: list, hi: list) -> lis
 
 
 def _solve_halfspace(p: list, q: list, a: list, b: float, lo: list, hi: list) -> QPResult:
-    """One general row ``a^T x <= b`` plus the box, by an exact breakpoint search.
+    """One general row ``a^T x <= b`` plus the box, by an exact breakpoint sweep.
 
-    ``x(lambda) = clip(-(q + lambda a) / p, lo, hi)`` and ``phi(lambda) = a^T x(lambda)``
-    is continuous, non-increasing and piecewise linear; the optimum is
-    ``x(0)`` if ``phi(0) <= b``, else ``x(lambda*)`` with ``phi(lambda*) = b``,
-    interpolated exactly on the linear piece between two sorted breakpoints.
+    ``x(lambda) = clip(c - lambda a / p, lo, hi)`` with ``c = -q / p``, and
+    ``phi(lambda) = a^T x(lambda)`` is continuous, non-increasing and piecewise
+    linear in the multiplier. The optimum is ``x(0)`` if ``phi(0) <= b``, else
+    ``x(lambda*)`` with ``phi(lambda*) = b``: sweep the sorted breakpoints
+    (a coordinate starts or stops moving), keeping the slope
+    ``-sum_{moving} a_i^2 / p_i``, and solve the linear piece that crosses ``b``.
     """
-    x0 = _clip_path(p, q, a, 0.0, lo, hi)
-    phi0 = sum(ai * xi for ai, xi in zip(a, x0))
-    if phi0 <= b:
-        return QPResult(np.array(x0), "optimal", "exact:halfspace")
-    bps = []
+    x0 = []
+    phi = 0.0
+    events = []  # (lambda, change of the slope, change of the number of moving coordinates)
+    slope = 0.0
+    moving = 0
     for pi, qi, ai, l_, h_ in zip(p, q, a, lo, hi):
-        if ai != 0.0:
-            for bound in (l_, h_):
-                if -math.inf < bound < math.inf:
-                    lam = (-pi * bound - qi) / ai
-                    if lam > 0.0:
-                        bps.append(lam)
-    bps.sort()
-    lam_prev, phi_prev = 0.0, phi0
-    for lam in bps:
-        if lam <= lam_prev:
+        ci = -qi / pi
+        xi = l_ if ci < l_ else (h_ if ci > h_ else ci)
+        x0.append(xi)
+        if ai == 0.0:
             continue
-        phi = sum(ai * xi for ai, xi in zip(a, _clip_path(p, q, a, lam, lo, hi)))
-        if phi <= b:
-            lam_star = lam_prev + (phi_prev - b) * (lam - lam_prev) / (phi_prev - phi)
-            x = _clip_path(p, q, a, lam_star, lo, hi)
-            return QPResult(np.array(x), "optimal", "exact:halfspace", (0,))
-        lam_prev, phi_prev = lam, phi
-    # beyond the last breakpoint phi is linear; a coordinate stays free only if its far
-    # bound (lo for a_i > 0, hi for a_i < 0) is infinite
-    slope = sum(
-        ai * ai / pi
-        for pi, ai, l_, h_ in zip(p, a, lo, hi)
-        if (ai > 0.0 and l_ == -math.inf) or (ai < 0.0 and h_ == math.inf)
-    )
-    if slope <= 0.0:
-        return QPResult(None, "infeasible", "exact:halfspace")
-    lam_star = lam_prev + (phi_prev - b) / slope
-    x = _clip_path(p, q, a, lam_star, lo, hi)
-    return QPResult(np.array(x), "optimal", "exact:halfspace", (0,))
+        phi += ai * xi
+        w = ai * ai / pi  # |dphi/dlambda| while coordinate i moves
+        rate = ai / pi  # x_i moves at -rate per unit lambda
+        near, far = (h_, l_) if ai > 0.0 else (l_, h_)  # the bound it leaves from, heads to
+        start = (ci - near) / rate if (ci - near) * rate > 0.0 else 0.0
+        stop = (ci - far) / rate if far not in (math.inf, -math.inf) else math.inf
+        if stop <= start:
+            continue  # pinned at the far bound from the start
+        if start == 0.0:
+            slope -= w
+            moving += 1
+        else:
+            events.append((start, -w, 1))
+        if stop != math.inf:
+            events.append((stop, w, -1))
+    if phi <= b:
+        return QPResult(np.array(x0), "optimal", "exact:halfspace")
+    events.sort()
+    lam = 0.0
+    for when, change, count in events:
+        if moving:
+            reach = lam + (b - phi) / slope  # where this piece crosses b
+            if reach <= when:
+                return QPResult(np.array(_clip_path(p, q, a, reach, lo, hi)), "optimal",
+                                "exact:halfspace")  # fmt: skip
+            phi += slope * (when - lam)
+        lam = when
+        moving += count
+        slope = slope + change if moving else 0.0  # no rounding residue once all stop
+    if moving:
+        reach = lam + (b - phi) / slope
+        return QPResult(np.array(_clip_path(p, q, a, reach, lo, hi)), "optimal", "exact:halfspace")
+    return QPResult(None, "infeasible", "exact:halfspace")
 
 
 def _solve_goldfarb_idnani(
@@ -169,7 +174,7 @@ def _solve_goldfarb_idnani(
     strictly, so the method ends in finitely many steps at the optimum, or
     proves infeasibility when the violated constraint cannot be restored.
     """
-    n, k = p.shape[0], G.shape[0]
+    n = p.shape[0]
     eye = np.eye(n)
     fin_lo, fin_hi = np.isfinite(lo), np.isfinite(hi)
     C = np.vstack([-G, eye[fin_lo], -eye[fin_hi]])
@@ -189,8 +194,7 @@ def _solve_goldfarb_idnani(
         if j < 0 or slack[j] >= -tol * norms[j]:
             if np.any(slack < -1e-7 * scale * norms):  # never hand out an infeasible x
                 return QPResult(None, "failed", "exact:active-set", message="lost feasibility")
-            act = tuple(i for i in active if i < k)
-            return QPResult(x, "optimal", "exact:active-set", tuple(sorted(act)))
+            return QPResult(x, "optimal", "exact:active-set")
         n_p = C[j]
         u_plus = np.array(mult + [0.0])
         while True:
@@ -243,14 +247,22 @@ def solve_exact(p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
     """
     p, q, lo, hi = _as_list(p), _as_list(q), _as_list(lo), _as_list(hi)
     G, h = _as_list(G), _as_list(h)
-    n, k = len(q), len(h)
+    return exact_solver_for(len(q), len(h))(p, q, G, h, lo, hi)
+
+
+def exact_solver_for(n: int, k: int) -> Callable[..., QPResult]:
+    """The exact method for ``n`` variables and ``k`` general rows, taking plain lists."""
     if n == 1:
-        return solve_interval(p[0], q[0], [row[0] for row in G], h, lo[0], hi[0])
+        return lambda p, q, G, h, lo, hi: solve_interval(
+            p[0], q[0], [row[0] for row in G], h, lo[0], hi[0]
+        )
     if k == 0:
-        return QPResult(np.array(_clip_path(p, q, [0.0] * n, 0.0, lo, hi)), "optimal", "exact:box")
+        return lambda p, q, G, h, lo, hi: QPResult(
+            np.array(_clip_path(p, q, [0.0] * len(q), 0.0, lo, hi)), "optimal", "exact:box"
+        )
     if k == 1:
-        return _solve_halfspace(p, q, G[0], h[0], lo, hi)
-    return _solve_goldfarb_idnani(
+        return lambda p, q, G, h, lo, hi: _solve_halfspace(p, q, G[0], h[0], lo, hi)
+    return lambda p, q, G, h, lo, hi: _solve_goldfarb_idnani(
         np.asarray(p, dtype=np.float64),
         np.asarray(q, dtype=np.float64),
         np.asarray(G, dtype=np.float64).reshape(k, n),
@@ -279,14 +291,17 @@ def project_box_halfspace_batch(
     Returns:
         ``(u, feasible)``: the projections ``(N,)`` (``nan`` where infeasible) and the mask.
     """
+    upper = np.full(u_ref.shape, float(hi))
+    lower = np.full(u_ref.shape, float(lo))
+    bad = np.zeros(u_ref.shape, dtype=bool)
     with np.errstate(divide="ignore", invalid="ignore"):
-        ratio = b / a
-    upper = np.min(np.where(a > 0.0, ratio, np.inf), axis=1, initial=np.inf)
-    lower = np.max(np.where(a < 0.0, ratio, -np.inf), axis=1, initial=-np.inf)
-    upper = np.minimum(upper, hi)
-    lower = np.maximum(lower, lo)
-    zero_bad = np.any((a == 0.0) & (b < 0.0), axis=1)
-    feasible = (lower <= upper) & ~zero_bad
+        for j in range(a.shape[1]):  # whole-column operations: k is small
+            aj, bj = a[:, j], b[:, j]
+            ratio = bj / aj
+            upper = np.where(aj > 0.0, np.minimum(upper, ratio), upper)
+            lower = np.where(aj < 0.0, np.maximum(lower, ratio), lower)
+            bad |= (aj == 0.0) & (bj < 0.0)
+    feasible = (lower <= upper) & ~bad
     u = np.where(feasible, np.minimum(upper, np.maximum(lower, u_ref)), np.nan)
     return u, feasible
 

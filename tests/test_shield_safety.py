@@ -1,0 +1,152 @@
+"""Trying to break the shield: adversarial, extreme and random policies, disturbances at their
+declared bounds, many seeds; violations are counted from the true state after every step.
+
+The default suite runs a few hundred episodes per claim; ``make test-slow`` runs thousands.
+"""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_envs  # noqa: F401
+from safe_envs.nominal import ArmReachReaching, CruiseSpeedTracking
+from wrappers import CBFSafetyWrapper
+
+ARM, ACC = "safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"
+
+
+def _policy(name: str, env: gym.Env, rng: np.random.Generator):
+    base = env.unwrapped
+    m = env.action_space.shape[0]
+    extreme = rng.choice([-1.0, 1.0], size=m)
+    nominal = (
+        ArmReachReaching(base)
+        if isinstance(base, safe_envs.ArmReachEnv)
+        else (CruiseSpeedTracking(base))
+    )
+
+    def adversarial(_obs):
+        """Drive straight into the nearest constraint at full action (knows the true state)."""
+        spec = base.safety
+        values, grads = spec.barrier_values_and_grads(base.state)
+        lg = grads[np.argmin(values)] @ spec.g(base.state)
+        return -np.sign(lg) + (lg == 0)
+
+    return {
+        "random": lambda _obs: rng.uniform(-1, 1, m),
+        "extreme": lambda _obs: extreme,
+        "adversarial": adversarial,
+        "nominal": nominal,
+        "garbage": lambda _obs: (
+            rng.choice([np.nan, np.inf, 1e9, -1e9], size=m)
+            if rng.random() < 0.3
+            else rng.uniform(-1, 1, m)
+        ),
+    }[name]
+
+
+def campaign(env_id: str, env_kwargs: dict, filter_kwargs: dict, policy: str, episodes: int,
+             seed: int = 0) -> dict:  # fmt: skip
+    """Run shielded episodes; count violating steps from the true state."""
+    totals = {"steps": 0, "violations": 0, "fallbacks": 0, "interventions": 0, "episodes": 0}
+    env = CBFSafetyWrapper(gym.make(env_id, **env_kwargs), **filter_kwargs)
+    for episode in range(episodes):
+        rng = np.random.default_rng(seed * 100_003 + episode)
+        obs, _ = env.reset(seed=seed * 100_003 + episode)
+        pi = _policy(policy, env, rng)
+        spec = env.unwrapped.safety
+        assert spec.in_certified_set(env.unwrapped.state)
+        while True:
+            obs, _, terminated, truncated, info = env.step(pi(obs))
+            x = env.unwrapped.state
+            totals["steps"] += 1
+            totals["violations"] += int(not spec.is_safe(x))
+            totals["fallbacks"] += int(info["shield"]["fallback_used"])
+            totals["interventions"] += int(info["shield"]["intervened"])
+            if terminated or truncated:
+                break
+        totals["episodes"] += 1
+    return totals
+
+
+ARM_CASES = [
+    ({"joint_speed_noise": 0.1, "noise_mode": "adversarial"}, "adversarial"),
+    ({"joint_speed_noise": 0.1, "noise_mode": "extreme"}, "extreme"),
+    ({"joint_speed_noise": 0.1, "noise_mode": "adversarial", "n_links": 2}, "random"),
+    ({"joint_speed_noise": 0.1, "noise_mode": "adversarial", "n_obstacles": 2}, "adversarial"),
+    ({}, "nominal"),
+    ({}, "garbage"),
+]
+ACC_CASES = [
+    ({"lead_profile": "hard_braking"}, "extreme"),
+    ({"lead_profile": "hard_braking"}, "adversarial"),
+    ({"lead_profile": "stop_and_go"}, "nominal"),
+    ({"lead_profile": "random"}, "random"),
+    ({"lead_profile": "sinusoidal", "lead_max_brake": 5.0}, "adversarial"),
+    ({"lead_profile": "hard_braking"}, "garbage"),
+]
+
+
+def _ids(cases):
+    return [f"{policy}-" + "-".join(f"{k}={v}" for k, v in kw.items()) for kw, policy in cases]
+
+
+def _assert_safe(totals: dict) -> None:
+    assert totals["violations"] == 0, totals
+    assert totals["interventions"] > 0, totals  # the shield was really tested
+
+
+@pytest.mark.parametrize(("env_kwargs", "policy"), ARM_CASES, ids=_ids(ARM_CASES))
+@pytest.mark.parametrize("form", ["zeroing", "reciprocal"])
+def test_arm_zero_violations(env_kwargs: dict, policy: str, form: str) -> None:
+    totals = campaign(ARM, env_kwargs, {"form": form}, policy, episodes=40)
+    _assert_safe(totals)
+    if policy != "garbage":
+        assert totals["fallbacks"] == 0, totals  # always feasible inside the certified set
+
+
+@pytest.mark.parametrize(("env_kwargs", "policy"), ACC_CASES, ids=_ids(ACC_CASES))
+@pytest.mark.parametrize("form", ["zeroing", "reciprocal"])
+def test_cruise_zero_violations(env_kwargs: dict, policy: str, form: str) -> None:
+    totals = campaign(ACC, env_kwargs, {"form": form}, policy, episodes=25)
+    _assert_safe(totals)
+    if policy != "garbage":
+        assert totals["fallbacks"] == 0, totals
+
+
+def test_the_classical_filter_violates_where_the_default_does_not() -> None:
+    """Chapter 9.4.3: a CBF that ignores the disturbance is unsafe under it."""
+    noisy = {"joint_speed_noise": 0.1, "noise_mode": "adversarial"}
+    classical = campaign(ARM, noisy, {"robust": False}, "adversarial", episodes=10)
+    robust = campaign(ARM, noisy, {}, "adversarial", episodes=10)
+    assert classical["violations"] > 0 and robust["violations"] == 0
+    # AdaptiveCruise, hard-braking lead: the textbook QP (eq. 9.33: no disturbance term, no
+    # sampled-data margin) violates; the default filter does not
+    lead = {"lead_profile": "hard_braking"}
+    textbook = campaign(ACC, lead, {"robust": False, "sampled_data": False}, "extreme", 10)
+    default = campaign(ACC, lead, {}, "extreme", 10)
+    assert textbook["violations"] > 0 and default["violations"] == 0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("env_kwargs", "policy"), ARM_CASES, ids=_ids(ARM_CASES))
+def test_arm_zero_violations_thousands_of_episodes(env_kwargs: dict, policy: str) -> None:
+    for seed in range(5):
+        _assert_safe(campaign(ARM, env_kwargs, {}, policy, episodes=200, seed=seed + 1))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("env_kwargs", "policy"), ACC_CASES, ids=_ids(ACC_CASES))
+def test_cruise_zero_violations_thousands_of_episodes(env_kwargs: dict, policy: str) -> None:
+    for seed in range(5):
+        _assert_safe(campaign(ACC, env_kwargs, {}, policy, episodes=200, seed=seed + 1))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", [ARM, ACC])
+def test_reciprocal_zero_violations_thousands_of_episodes(env_id: str) -> None:
+    cases = ARM_CASES if env_id == ARM else ACC_CASES
+    for env_kwargs, policy in cases:
+        _assert_safe(campaign(env_id, env_kwargs, {"form": "reciprocal"}, policy, 300, seed=9))
