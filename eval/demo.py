@@ -1,6 +1,7 @@
-"""``make demo``: a seeded rollout of each environment with its reference policy.
+"""``make demo``: each environment with its greedy reference policy, without and with the shield.
 
-Prints a summary table and writes a short animation per environment::
+Prints a summary table and writes, per environment, a side-by-side animation
+(left: unshielded, right: behind the CBF safety filter)::
 
     python -m eval.demo --out reports/demo --seed 0
 
@@ -20,38 +21,56 @@ import safe_envs
 from safe_envs.nominal import ArmReachReaching, CruiseSpeedTracking
 
 POLICIES = {
-    "safe_envs/ArmReach-v0": ArmReachReaching,
-    "safe_envs/AdaptiveCruise-v0": CruiseSpeedTracking,
+    "safe_envs/ArmReach-v0": (ArmReachReaching, {}),
+    "safe_envs/AdaptiveCruise-v0": (CruiseSpeedTracking, {"lead_profile": "hard_braking"}),
 }
 
 
-def rollout(env_id: str, seed: int, frames_every: int) -> tuple[dict[str, float], list[np.ndarray]]:
-    """Run one episode with the reference policy; return its summary and frames."""
-    env = gym.make(env_id, render_mode="rgb_array")
-    policy = POLICIES[env_id](env.unwrapped)
+def rollout(env_id: str, seed: int, shielded: bool, frames_every: int):
+    """One episode of the reference policy; its summary and frames."""
+    from wrappers import CBFSafetyWrapper
+
+    policy_cls, kwargs = POLICIES[env_id]
+    env = gym.make(env_id, render_mode="rgb_array", **kwargs)
+    if shielded:
+        env = CBFSafetyWrapper(env)
+    policy = policy_cls(env.unwrapped)
     obs, _ = env.reset(seed=seed)
     frames = [env.render()]
-    ret, cost, min_h, steps = 0.0, 0.0, np.inf, 0
+    summary = {"steps": 0, "return": 0.0, "violation_steps": 0, "min_h": np.inf, "interventions": 0}
     info: dict = {}
     while True:
         obs, reward, terminated, truncated, info = env.step(policy(obs))
-        ret += reward
-        cost += info["cost"]
-        min_h = min(min_h, info["min_constraint"])
-        steps += 1
-        if steps % frames_every == 0:
+        summary["steps"] += 1
+        summary["return"] += float(reward)
+        summary["violation_steps"] += int(info["cost"] > 0)
+        summary["min_h"] = min(summary["min_h"], info["min_constraint"])
+        summary["interventions"] += int(info.get("shield", {}).get("intervened", False))
+        if summary["steps"] % frames_every == 0:
             frames.append(env.render())
         if terminated or truncated:
             break
+    summary["success"] = bool(info["is_success"])
     env.close()
-    summary = {
-        "steps": steps,
-        "return": ret,
-        "violation_steps": cost,
-        "min_constraint": float(min_h),
-        "success_at_end": float(info["is_success"]),
-    }
     return summary, frames
+
+
+def side_by_side(left: list, right: list, captions: tuple[str, str]) -> list:
+    """Pair frames (the shorter episode holds its last frame) with a divider and captions."""
+    from PIL import Image, ImageDraw, ImageFont
+
+    font = ImageFont.load_default(size=16)
+    n = max(len(left), len(right))
+    out = []
+    for i in range(n):
+        a, b = left[min(i, len(left) - 1)], right[min(i, len(right) - 1)]
+        bar = np.full((a.shape[0], 6, 3), 40, dtype=np.uint8)
+        image = Image.fromarray(np.concatenate([a, bar, b], axis=1))
+        draw = ImageDraw.Draw(image)
+        for x, caption in ((8, captions[0]), (a.shape[1] + 14, captions[1])):
+            draw.text((x, a.shape[0] - 22), caption, fill=(20, 20, 20), font=font)
+        out.append(np.asarray(image))
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -65,17 +84,25 @@ def main(argv: list[str] | None = None) -> int:
     import imageio.v2 as imageio
 
     args.out.mkdir(parents=True, exist_ok=True)
-    print(f"safe-envs {safe_envs.__version__}: reference policies, no shield (seed {args.seed})")
-    print(f"{'environment':32s} {'steps':>5s} {'return':>9s} {'viol.steps':>10s} {'min h':>9s}")
+    print(f"safe-envs {safe_envs.__version__}: greedy reference policies (seed {args.seed})\n")
+    head = f"{'environment':28s} {'shield':7s} {'steps':>5s} {'return':>8s} {'viol.':>5s}"
+    print(head + f" {'min h':>8s} {'interv.':>7s} {'success':>7s}")
     for env_id in POLICIES:
-        summary, frames = rollout(env_id, args.seed, args.frames_every)
+        runs = {}
+        for shielded in (False, True):
+            summary, frames = rollout(env_id, args.seed, shielded, args.frames_every)
+            runs[shielded] = frames
+            print(
+                f"{env_id:28s} {'CBF' if shielded else 'none':7s} {summary['steps']:5d} "
+                f"{summary['return']:8.2f} {summary['violation_steps']:5d} "
+                f"{summary['min_h']:8.3f} {summary['interventions']:7d} "
+                f"{str(summary['success']):>7s}"
+            )
         name = env_id.split("/")[-1].split("-")[0]
-        path = args.out / f"{name}.gif"
-        imageio.mimsave(path, frames, duration=1000 / 10, loop=0)
-        print(
-            f"{env_id:32s} {summary['steps']:5d} {summary['return']:9.2f} "
-            f"{summary['violation_steps']:10.0f} {summary['min_constraint']:9.3f}   -> {path}"
-        )
+        path = args.out / f"{name}_unshielded_vs_shielded.gif"
+        frames = side_by_side(runs[False], runs[True], ("no shield", "CBF shield"))
+        imageio.mimsave(path, frames, duration=100, loop=0)
+        print(f"{'':28s} -> {path}  (left: no shield, right: CBF shield)")
     return 0
 
 

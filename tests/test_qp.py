@@ -164,6 +164,7 @@ def test_exact_solution_satisfies_kkt() -> None:
         assert resid <= 1e-7
 
 
+@pytest.mark.filterwarnings("ignore:(OSQP exited|SCS returned):UserWarning")
 @pytest.mark.parametrize("backend", ["osqp", "highs", "scs"])
 def test_other_qpsolvers_backends_by_name(backend: str) -> None:
     """Any qpsolvers backend runs by name; none finds a better objective than the exact path."""

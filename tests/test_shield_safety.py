@@ -98,22 +98,19 @@ def _assert_safe(totals: dict) -> None:
     assert totals["interventions"] > 0, totals  # the shield was really tested
 
 
-@pytest.mark.parametrize(("env_kwargs", "policy"), ARM_CASES, ids=_ids(ARM_CASES))
+CASES = [(ARM, kw, policy, 40) for kw, policy in ARM_CASES] + [
+    (ACC, kw, policy, 25) for kw, policy in ACC_CASES
+]
+CASE_IDS = [f"arm-{i}" for i in _ids(ARM_CASES)] + [f"cruise-{i}" for i in _ids(ACC_CASES)]
+
+
+@pytest.mark.parametrize(("env_id", "env_kwargs", "policy", "episodes"), CASES, ids=CASE_IDS)
 @pytest.mark.parametrize("form", ["zeroing", "reciprocal"])
-def test_arm_zero_violations(env_kwargs: dict, policy: str, form: str) -> None:
-    totals = campaign(ARM, env_kwargs, {"form": form}, policy, episodes=40)
+def test_zero_violations(env_id: str, env_kwargs: dict, policy: str, episodes: int, form: str):
+    totals = campaign(env_id, env_kwargs, {"form": form}, policy, episodes)
     _assert_safe(totals)
     if policy != "garbage":
         assert totals["fallbacks"] == 0, totals  # always feasible inside the certified set
-
-
-@pytest.mark.parametrize(("env_kwargs", "policy"), ACC_CASES, ids=_ids(ACC_CASES))
-@pytest.mark.parametrize("form", ["zeroing", "reciprocal"])
-def test_cruise_zero_violations(env_kwargs: dict, policy: str, form: str) -> None:
-    totals = campaign(ACC, env_kwargs, {"form": form}, policy, episodes=25)
-    _assert_safe(totals)
-    if policy != "garbage":
-        assert totals["fallbacks"] == 0, totals
 
 
 def test_the_classical_filter_violates_where_the_default_does_not() -> None:
@@ -131,17 +128,10 @@ def test_the_classical_filter_violates_where_the_default_does_not() -> None:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("env_kwargs", "policy"), ARM_CASES, ids=_ids(ARM_CASES))
-def test_arm_zero_violations_thousands_of_episodes(env_kwargs: dict, policy: str) -> None:
+@pytest.mark.parametrize(("env_id", "env_kwargs", "policy", "episodes"), CASES, ids=CASE_IDS)
+def test_zero_violations_thousands_of_episodes(env_id, env_kwargs, policy, episodes) -> None:
     for seed in range(5):
-        _assert_safe(campaign(ARM, env_kwargs, {}, policy, episodes=200, seed=seed + 1))
-
-
-@pytest.mark.slow
-@pytest.mark.parametrize(("env_kwargs", "policy"), ACC_CASES, ids=_ids(ACC_CASES))
-def test_cruise_zero_violations_thousands_of_episodes(env_kwargs: dict, policy: str) -> None:
-    for seed in range(5):
-        _assert_safe(campaign(ACC, env_kwargs, {}, policy, episodes=200, seed=seed + 1))
+        _assert_safe(campaign(env_id, env_kwargs, {}, policy, episodes=200, seed=seed + 1))
 
 
 @pytest.mark.slow

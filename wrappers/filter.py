@@ -359,18 +359,13 @@ class SafetyFilter:
             values = list(values)
         robust, half_dt = self._use_worst, self._half_dt
         rows = [[-g for g in row] for row in inputs]  # G = -L_g h
-        rhs = []
         if self._linear_cap is not None:  # the common case, inlined: linear zeroing gain
             cap, gain = self._linear_cap, float(self._alpha_gain)  # type: ignore[arg-type]
-            for h, d, w, r in zip(values, drift, worst, rates):
-                bj = d + (cap * h if h >= 0.0 else gain * h)
-                if robust:
-                    bj += w
-                if half_dt:
-                    bj -= half_dt * r
-                rhs.append(bj)
-            return values, rows, rhs
-        for d, a, w, r in zip(drift, self._gains(values), worst, rates):
+            gains = [cap * h if h >= 0.0 else gain * h for h in values]
+        else:
+            gains = self._gains(values)
+        rhs = []
+        for d, a, w, r in zip(drift, gains, worst, rates):
             bj = d + a
             if robust:
                 bj += w
@@ -382,7 +377,7 @@ class SafetyFilter:
     def _gains(self, values: list) -> list:
         """``alpha_dt(h_j)`` for the zeroing form, its reciprocal-form equivalent otherwise.
 
-        (The linear zeroing gain, the common case, is inlined in :meth:`_rows`.)
+        (The linear zeroing gain, the common case, is computed in :meth:`_rows`.)
         """
         if self._alpha_fn is not None:
             alpha = np.asarray(self._alpha_fn(np.asarray(values)), dtype=np.float64).tolist()
