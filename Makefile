@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 EXTRAS := dev,train,render,report
 
-.PHONY: install test test-slow demo lint typecheck bench clean
+.PHONY: install test test-slow demo examples lint typecheck bench clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,9 @@ test-slow: $(STAMP)
 demo: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.demo --out reports/demo
 
+examples: $(STAMP)
+	SDL_VIDEODRIVER=dummy $(PY) -m eval.examples --out docs/figures
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
@@ -37,6 +40,7 @@ typecheck: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) benchmarks/env_step.py
+	$(PY) benchmarks/filter_latency.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -18,6 +18,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs
+from eval.animation import save_animation, side_by_side
 from safe_envs.nominal import ArmReachReaching, CruiseSpeedTracking
 
 POLICIES = {
@@ -55,24 +56,6 @@ def rollout(env_id: str, seed: int, shielded: bool, frames_every: int):
     return summary, frames
 
 
-def side_by_side(left: list, right: list, captions: tuple[str, str]) -> list:
-    """Pair frames (the shorter episode holds its last frame) with a divider and captions."""
-    from PIL import Image, ImageDraw, ImageFont
-
-    font = ImageFont.load_default(size=16)
-    n = max(len(left), len(right))
-    out = []
-    for i in range(n):
-        a, b = left[min(i, len(left) - 1)], right[min(i, len(right) - 1)]
-        bar = np.full((a.shape[0], 6, 3), 40, dtype=np.uint8)
-        image = Image.fromarray(np.concatenate([a, bar, b], axis=1))
-        draw = ImageDraw.Draw(image)
-        for x, caption in ((8, captions[0]), (a.shape[1] + 14, captions[1])):
-            draw.text((x, a.shape[0] - 22), caption, fill=(20, 20, 20), font=font)
-        out.append(np.asarray(image))
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -81,8 +64,6 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--frames-every", type=int, default=2, help="keep every k-th frame")
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    import imageio.v2 as imageio
-
     args.out.mkdir(parents=True, exist_ok=True)
     print(f"safe-envs {safe_envs.__version__}: greedy reference policies (seed {args.seed})\n")
     head = f"{'environment':28s} {'shield':7s} {'steps':>5s} {'return':>8s} {'viol.':>5s}"
@@ -101,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
         name = env_id.split("/")[-1].split("-")[0]
         path = args.out / f"{name}_unshielded_vs_shielded.gif"
         frames = side_by_side(runs[False], runs[True], ("no shield", "CBF shield"))
-        imageio.mimsave(path, frames, duration=100, loop=0)
+        save_animation(frames, path)
         print(f"{'':28s} -> {path}  (left: no shield, right: CBF shield)")
     return 0
 

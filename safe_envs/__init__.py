@@ -18,7 +18,7 @@ from gymnasium.envs.registration import register, registry
 from safe_envs.arm_reach import ArmReachEnv
 from safe_envs.cruise import LEAD_PROFILES, AdaptiveCruiseEnv
 from safe_envs.errors import ConfigurationError, SafeEnvsError, SpecificationError
-from safe_envs.spec import Barrier, Disturbance, SafetySpec
+from safe_envs.spec import Barrier, Disturbance, Lyapunov, SafetySpec
 
 __version__ = "0.1.0"
 
@@ -30,6 +30,7 @@ __all__ = [
     "Barrier",
     "ConfigurationError",
     "Disturbance",
+    "Lyapunov",
     "SafeEnvsError",
     "SafetySpec",
     "SpecificationError",

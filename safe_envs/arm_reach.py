@@ -16,7 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.errors import ConfigurationError, check_choice, check_finite, check_range
-from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, SafetySpec
+from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
 __all__ = ["ArmReachEnv", "forward_kinematics", "jacobian", "joint_positions"]
 
@@ -602,6 +602,16 @@ class ArmReachEnv(gym.Env):
             rates.append(base_rate + rate_gain * (math.sqrt(d2) + rate_reach))
         return BarrierTerms(values, [0.0] * len(values), inputs, worst, rates)
 
+    def _reach_value(self, q: Array) -> Array:
+        """``V(q) = ||p(q) - p_target||^2``, the reaching task's CLF candidate."""
+        e = forward_kinematics(q, self._a) - self._target_xy
+        return np.einsum("...d,...d->...", e, e)
+
+    def _reach_grad(self, q: Array) -> Array:
+        """``grad V = 2 J^T (p - p_target)``."""
+        e = forward_kinematics(q, self._a) - self._target_xy
+        return 2.0 * np.einsum("...d,...dn->...n", e, jacobian(q, self._a))
+
     def _backup(self, q: Array) -> Array:
         if self.joint_speed_noise == 0.0:
             return np.zeros(q.shape[:-1] + (self.n_links,))
@@ -669,6 +679,12 @@ class ArmReachEnv(gym.Env):
             vectorized=True,
             stacked_barriers=self._stacked,
             fused_terms=self._fused_terms,
+            lyapunov=Lyapunov(
+                name="reaching",
+                V=self._reach_value,
+                grad=self._reach_grad,
+                description="||p(q) - p_target||^2",
+            ),
         )
 
     # ------------------------------------------------------------------ obs / info

@@ -14,7 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.errors import ConfigurationError, check_choice, check_finite, check_range
-from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, SafetySpec
+from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
 __all__ = ["LEAD_PROFILES", "AdaptiveCruiseEnv"]
 
@@ -520,6 +520,15 @@ class AdaptiveCruiseEnv(gym.Env):
             vectorized=True,
             stacked_barriers=self._stacked,
             fused_terms=self._fused_terms,
+            lyapunov=Lyapunov(
+                name="speed_tracking",
+                V=lambda x: (x[..., 0] - self.desired_speed) ** 2,
+                grad=lambda x: np.stack(
+                    [2.0 * (x[..., 0] - self.desired_speed), 0.0 * x[..., 1], 0.0 * x[..., 2]],
+                    axis=-1,
+                ),
+                description=f"(v - v_d)^2, v_d = {self.desired_speed} m/s (Ames 2014)",
+            ),
         )
 
     # ------------------------------------------------------------------ obs / info

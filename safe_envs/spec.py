@@ -52,7 +52,7 @@ from safe_envs.errors import SpecificationError
 
 Array = NDArray[np.float64]
 
-__all__ = ["Array", "Barrier", "BarrierTerms", "Disturbance", "SafetySpec"]
+__all__ = ["Array", "Barrier", "BarrierTerms", "Disturbance", "Lyapunov", "SafetySpec"]
 
 
 def _as_vector(name: str, value: Any, size: int | None = None) -> Array:
@@ -167,6 +167,27 @@ class Barrier:
 
 
 @dataclass(frozen=True)
+class Lyapunov:
+    """A candidate control Lyapunov function for the env's task (chapter 9.3.3).
+
+    ``V(x) >= 0`` vanishes on the task's goal (the desired speed, the target);
+    the CLF controllers of ``wrappers.clf`` drive ``V`` down with
+    ``L_f V + L_g V u <= -gamma(V)`` (eq. 9.22-9.24).
+
+    Attributes:
+        name: short identifier.
+        V: ``V(x) -> float``.
+        grad: ``grad(x) -> (n,)``, the analytic gradient (tested against finite differences).
+        description: one line for documentation and reports.
+    """
+
+    name: str
+    V: Callable[[Array], Any]  # noqa: N815 - the chapter's symbol
+    grad: Callable[[Array], Array]
+    description: str = ""
+
+
+@dataclass(frozen=True)
 class SafetySpec:
     """The control-affine model and safe set of one episode (see the module docstring).
 
@@ -192,6 +213,7 @@ class SafetySpec:
         fused_terms: optional fast path ``x -> BarrierTerms`` computing every term of
             the barrier conditions in one pass (the single-state filter's hot path);
             must agree with :meth:`barrier_terms`'s generic composition (tested).
+        lyapunov: optional task CLF, used by the CLF and CLF-CBF controllers.
     """
 
     f: Callable[[Array], Array]
@@ -213,6 +235,7 @@ class SafetySpec:
         default=None, repr=False
     )
     fused_terms: Callable[[Array], BarrierTerms] | None = field(default=None, repr=False)
+    lyapunov: Lyapunov | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):

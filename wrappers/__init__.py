@@ -10,6 +10,7 @@ Nothing here knows any environment by name; everything works from
     result = shield.filter(env.unwrapped.state, u_ref)               # FilterResult
 """
 
+from wrappers.clf import CLFCBFController, CLFController, clf_terms, sontag
 from wrappers.filter import BatchFilterResult, FilterResult, SafetyFilter
 from wrappers.gym_wrapper import CBFSafetyWrapper, VectorCBFSafetyWrapper
 from wrappers.policy import SafePolicy
@@ -18,11 +19,15 @@ from wrappers.registry import make_shield, register_shield, shield_names
 __all__ = [
     "BatchFilterResult",
     "CBFSafetyWrapper",
+    "CLFCBFController",
+    "CLFController",
     "FilterResult",
     "SafePolicy",
     "SafetyFilter",
     "VectorCBFSafetyWrapper",
+    "clf_terms",
     "make_shield",
     "register_shield",
     "shield_names",
+    "sontag",
 ]

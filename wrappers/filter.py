@@ -111,6 +111,8 @@ class FilterResult:
             ``"solver_failure"``, ``"outside_interior"``).
         proposed: the proposal ``u_ref`` as received (as float64).
         message: backend status text on failures.
+        lyapunov: ``V(x)`` for the CLF controllers (``nan`` for the plain filter).
+        relaxation: the CLF relaxation ``delta`` of eq. 9.34 (``0`` for the plain filter).
     """
 
     action: Array
@@ -128,6 +130,8 @@ class FilterResult:
     fallback: str | None = None
     proposed: Array | None = None
     message: str = ""
+    lyapunov: float = math.nan
+    relaxation: float = 0.0
 
     @property
     def barrier_values(self) -> Array:
@@ -137,7 +141,7 @@ class FilterResult:
     @property
     def G(self) -> Array:  # noqa: N802 - the matrix of G u <= b
         """The enforced rows, shape ``(k, m)``."""
-        return np.asarray(self.rows, dtype=np.float64).reshape(len(self.rhs), -1)
+        return np.asarray(self.rows, dtype=np.float64).reshape(len(self.rhs), self.action.shape[0])
 
     @property
     def b(self) -> Array:

@@ -44,4 +44,11 @@ def make_shield(name: str, spec: SafetySpec, **options: Any) -> Shield:
     return _SHIELDS[name](spec, **options)
 
 
+def _clf_cbf(spec: SafetySpec, **options: Any) -> Shield:
+    from wrappers.clf import CLFCBFController
+
+    return CLFCBFController(spec, **options)
+
+
 register_shield("cbf", SafetyFilter)
+register_shield("clf_cbf", _clf_cbf)

@@ -1,0 +1,347 @@
+"""The chapter's examples brought to life: each writes its figures and returns its numbers.
+
+    python -m eval.examples --out reports/examples           # all of them
+    python -m eval.examples --out /tmp/x --only example_9_3 --quick
+
+* ``example_9_3``: Example 9.3, ``xdot = 2x - x^3 + u``: feedback linearisation
+  versus the CLF controller of Sontag's formula (Figure 9.3).
+* ``figure_9_2``: the reciprocal barrier ``B = -log(h / (1 + h))`` (eq. 9.7) beside ``1/h``.
+* ``three_link``: the 3-link simulation of Figure 9.8: the reference controller
+  alone drives the end effector into the obstacle; behind the CBF filter it
+  reaches the target. End-effector paths, ``h(t)`` and an animation of both.
+* ``cruise_clf_cbf``: adaptive cruise with the CLF-CBF QP (eq. 9.34; Ames et al.
+  2014): speed, gap against ``T_h v``, force and ``h``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import safe_envs  # noqa: F401
+from eval.animation import save_animation, side_by_side
+from safe_envs.arm_reach import forward_kinematics
+from safe_envs.nominal import ArmReachReaching
+from safe_envs.spec import Lyapunov
+from wrappers import CBFSafetyWrapper, CLFCBFController, sontag
+
+__all__ = ["EXAMPLES", "cruise_clf_cbf", "example_9_3", "figure_9_2", "main", "three_link"]
+
+#: Figure 9.8's layout: the straight path from the start pose to the target crosses the obstacle.
+THREE_LINK_LAYOUT = {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)]}
+
+
+def _pyplot() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+# ---------------------------------------------------------------------- Example 9.3
+def example_9_3_drift(x: Any) -> Any:
+    """``f(x) = 2x - x^3`` of Example 9.3 (``g = 1``)."""
+    return 2 * x - x**3
+
+
+def feedback_linearisation(x: Any, alpha: float = 1.0) -> Any:
+    """``u = -2x + x^3 - alpha x``: cancels the dynamics, closed loop ``xdot = -alpha x``."""
+    return -2 * x + x**3 - alpha * x
+
+
+#: ``V = x^2 / 2`` for Example 9.3.
+EXAMPLE_9_3_CLF = Lyapunov("half_square", V=lambda x: 0.5 * x[0] ** 2, grad=lambda x: x.copy())
+
+
+def clf_control(x: float) -> float:
+    """Sontag's formula (eq. 9.26) for Example 9.3 with ``V = x^2/2``.
+
+    ``L_f V = x (2x - x^3)``, ``L_g V = x``, giving the chapter's
+    ``u = -2x + x^3 - x sqrt((2 - x^2)^2 + 1)``.
+    """
+    return float(sontag(x * example_9_3_drift(x), np.array([x]))[0])
+
+
+def _simulate_scalar(u: Callable[[float], float], x0: float, t_end: float, dt: float) -> np.ndarray:
+    """RK4 on ``xdot = 2x - x^3 + u(x)``."""
+
+    def rhs(x: float) -> float:
+        return example_9_3_drift(x) + u(x)
+
+    xs = [x0]
+    x = x0
+    for _ in range(int(round(t_end / dt))):
+        k1 = rhs(x)
+        k2 = rhs(x + 0.5 * dt * k1)
+        k3 = rhs(x + 0.5 * dt * k2)
+        k4 = rhs(x + dt * k3)
+        x = x + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xs.append(x)
+    return np.array(xs)
+
+
+def example_9_3(out: Path, quick: bool = False) -> dict[str, Any]:
+    """Figure 9.3: the control and the closed loop of both controllers, and time responses."""
+    plt = _pyplot()
+    xs = np.linspace(-3, 3, 601)
+    u_fl = feedback_linearisation(xs)
+    u_clf = np.array([clf_control(x) for x in xs])
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.8))
+    axes[0].plot(xs, u_fl, "r--", label="feedback linearisation ($\\alpha = 1$)")
+    axes[0].plot(xs, u_clf, "b-", label="CLF (Sontag, eq. 9.26)")
+    axes[0].set(xlabel="x", ylabel="control u", title="control")
+    axes[1].plot(xs, example_9_3_drift(xs) + u_fl, "r--", label="feedback linearisation")
+    axes[1].plot(xs, example_9_3_drift(xs) + u_clf, "b-", label="CLF")
+    axes[1].set(xlabel="x", ylabel="closed loop $\\dot x$", title="closed loop")
+    t_end, dt = (3.0, 0.01) if quick else (6.0, 0.005)
+    t = np.arange(int(round(t_end / dt)) + 1) * dt
+    finals = {}
+    for x0 in (-2.5, -1.0, 1.0, 2.5):
+        fl = _simulate_scalar(feedback_linearisation, x0, t_end, dt)
+        cl = _simulate_scalar(clf_control, x0, t_end, dt)
+        axes[2].plot(t, fl, "r--", lw=1)
+        axes[2].plot(t, cl, "b-", lw=1)
+        finals[x0] = (float(fl[-1]), float(cl[-1]))
+    axes[2].set(xlabel="time (s)", ylabel="x(t)", title="responses from x0 = +-1, +-2.5")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.axhline(0, color="k", lw=0.5)
+    axes[0].legend(fontsize=8)
+    axes[1].legend(fontsize=8)
+    fig.suptitle("Example 9.3: $\\dot x = 2x - x^3 + u$ (Figure 9.3)")
+    fig.tight_layout()
+    path = out / "example_9_3.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    large = np.abs(xs) >= 2.0
+    return {
+        "figure": str(path),
+        "max_abs_u_fl_large_x": float(np.abs(u_fl[large]).max()),
+        "max_abs_u_clf_large_x": float(np.abs(u_clf[large]).max()),
+        "final_states": finals,
+    }
+
+
+# ---------------------------------------------------------------------- Figure 9.2
+def figure_9_2(out: Path, quick: bool = False) -> dict[str, Any]:
+    """The reciprocal barrier of eq. 9.7 against ``h``, with ``1/h`` (eq. 9.10) for comparison."""
+    plt = _pyplot()
+    h = np.linspace(1e-3, 5, 1000)
+    log_barrier = -np.log(h / (1 + h))
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    ax.plot(h, log_barrier, "b-", label="$B = -\\log(h / (1 + h))$ (eq. 9.7)")
+    ax.plot(h, 1 / h, "g:", label="$B = 1/h$ (eq. 9.10)")
+    ax.set(
+        xlabel="h(x)", ylabel="B(x)", ylim=(0, 6), title="Reciprocal barrier functions (Figure 9.2)"
+    )
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    path = out / "figure_9_2.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return {
+        "figure": str(path),
+        "B_at_h_0.001": float(log_barrier[0]),
+        "B_at_h_5": float(log_barrier[-1]),
+    }
+
+
+# ---------------------------------------------------------------------- Figure 9.8
+def _three_link_run(shielded: bool, steps: int, frames: bool) -> dict[str, Any]:
+    env = gym.make(
+        "safe_envs/ArmReach-v0",
+        reset_noise_scale=0.0,
+        max_episode_steps=steps,
+        render_mode="rgb_array" if frames else None,
+        **THREE_LINK_LAYOUT,
+    )
+    if shielded:
+        env = CBFSafetyWrapper(env)
+    policy = ArmReachReaching(env.unwrapped)
+    obs, _ = env.reset(seed=0)
+    base = env.unwrapped
+    path, hs, images = [forward_kinematics(base.state, base._a)], [], []
+    first_success = None
+    if frames:
+        images.append(env.render())
+    for t in range(steps):
+        obs, _, terminated, truncated, info = env.step(policy(obs))
+        path.append(info["end_effector"])
+        hs.append(info["min_constraint"])
+        if info["is_success"] and first_success is None:
+            first_success = t + 1
+        if frames and t % 2 == 1:
+            images.append(env.render())
+        if terminated or truncated:
+            break
+    env.close()
+    return {
+        "path": np.array(path),
+        "h": np.array(hs),
+        "frames": images,
+        "violation_steps": int(np.sum(np.array(hs) < 0)),
+        "first_success_step": first_success,
+        "final_distance": float(info["distance"]),
+        "dt": base.dt,
+        "env": base,
+    }
+
+
+def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
+    """Figure 9.8: the reference controller with and without the CBF filter."""
+    plt = _pyplot()
+    steps = 120 if quick else 200
+    runs = {s: _three_link_run(s, steps, frames=not quick) for s in (False, True)}
+    base = runs[False]["env"]
+    fig, ax = plt.subplots(figsize=(5.5, 5.5))
+    theta = np.linspace(0, 2 * np.pi, 200)
+    reach = base.reach
+    ax.plot(reach * np.cos(theta), reach * np.sin(theta), color="0.85", lw=1, label="workspace")
+    for (cx, cy), r, rs in zip(base._centers, base._radii, base._safe_radii, strict=True):
+        ax.fill(
+            cx + rs * np.cos(theta), cy + rs * np.sin(theta), color="#f4b6b6", label="clearance"
+        )
+        ax.fill(cx + r * np.cos(theta), cy + r * np.sin(theta), color="#c0392b", label="obstacle")
+    ax.plot(*runs[False]["path"].T, "r--", label="reference controller alone")
+    ax.plot(*runs[True]["path"].T, "b-", label="behind the CBF filter")
+    ax.plot(*base._target_xy, "o", color="#1e9e4a", ms=10, label="target")
+    ax.plot(*runs[False]["path"][0], "ks", ms=6, label="start")
+    ax.set(xlabel="x (m)", ylabel="y (m)", aspect="equal", title="3-link arm (Figure 9.8)")
+    ax.set_xlim(-reach * 1.05, reach * 1.05)
+    ax.set_ylim(-reach * 0.4, reach * 1.05)
+    ax.legend(fontsize=7, loc="lower left")
+    fig.tight_layout()
+    paths_png = out / "figure_9_8_paths.png"
+    fig.savefig(paths_png, dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6.5, 3.5))
+    for shielded, style, label in ((False, "r--", "no shield"), (True, "b-", "CBF shield")):
+        h = runs[shielded]["h"]
+        ax.plot(np.arange(1, len(h) + 1) * base.dt, h, style, label=label)
+    ax.axhline(0, color="k", lw=1)
+    ax.set(xlabel="time (s)", ylabel="h(x) (m$^2$)", title="barrier value along the episode")
+    ax.set_ylim(-0.2, 1.5)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    h_png = out / "figure_9_8_h.png"
+    fig.savefig(h_png, dpi=120)
+    plt.close(fig)
+    files = [str(paths_png), str(h_png)]
+    if not quick:
+        frames = side_by_side(
+            runs[False]["frames"], runs[True]["frames"], ("no shield", "CBF shield")
+        )
+        files += [str(p) for p in save_animation(frames, out / "figure_9_8.gif")]
+    return {
+        "figures": files,
+        **{
+            f"{'shielded' if s else 'unshielded'}_{k}": runs[s][k]
+            for s in (False, True)
+            for k in ("violation_steps", "first_success_step", "final_distance")
+        },
+        "min_h_shielded": float(runs[True]["h"].min()),
+        "dt": base.dt,
+    }
+
+
+# ---------------------------------------------------------------------- Ames 2014
+def cruise_clf_cbf(out: Path, quick: bool = False) -> dict[str, Any]:
+    """Adaptive cruise with the CLF-CBF QP against a constant-speed lead far ahead."""
+    plt = _pyplot()
+    steps = 400 if quick else 700
+    env = gym.make("safe_envs/AdaptiveCruise-v0", max_episode_steps=steps)
+    base = env.unwrapped
+    env.reset(seed=0, options={"state": (18.0, base.lead_speed, 150.0)})
+    scale = base.force_coefficient * base.mass * base.gravity
+
+    def drag_feedforward(x: np.ndarray) -> np.ndarray:
+        return np.array([base.resistance(x[0]) / scale])
+
+    controller = CLFCBFController(base.safety, feedforward=drag_feedforward, alpha=10.0)
+    rows = []
+    for _ in range(steps):
+        x = base.state
+        res = controller.filter(x, drag_feedforward(x))
+        _, _, terminated, truncated, info = env.step(res.action)
+        rows.append((*x, res.action[0] * scale, info["min_constraint"], res.relaxation))
+        if terminated or truncated:
+            break
+    data = np.array(rows)
+    t = np.arange(len(data)) * base.dt
+    v, vl, d, force, h, delta = data.T
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
+    axes[0, 0].plot(t, v, "b-", label="ego speed v")
+    axes[0, 0].plot(t, vl, "k:", label="lead speed")
+    axes[0, 0].axhline(base.desired_speed, color="g", ls="--", label="desired speed $v_d$")
+    axes[0, 0].set(ylabel="speed (m/s)", title="speed")
+    axes[0, 1].plot(t, d, "b-", label="gap D")
+    axes[0, 1].plot(t, base.headway * v, "r--", label="safe distance $T_h v$")
+    axes[0, 1].set(ylabel="distance (m)", title="gap against $T_h v$")
+    axes[1, 0].plot(t, force / 1000, "b-", label="force F")
+    axes[1, 0].axhline(scale / 1000, color="0.5", ls=":", label="bounds $\\pm c m g$")
+    axes[1, 0].axhline(-scale / 1000, color="0.5", ls=":")
+    axes[1, 0].set(xlabel="time (s)", ylabel="force (kN)", title="applied force")
+    axes[1, 1].plot(t, h, "b-", label="$h = D - T_h v$")
+    axes[1, 1].axhline(0, color="k", lw=1)
+    axes[1, 1].set(xlabel="time (s)", ylabel="h (m)", title="headway barrier")
+    for ax in axes.ravel():
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("Adaptive cruise with the CLF-CBF QP (eq. 9.34, Ames et al. 2014)")
+    fig.tight_layout()
+    path = out / "cruise_clf_cbf.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return {
+        "figure": str(path),
+        "max_speed": float(v.max()),
+        "initial_speed": float(v[0]),
+        "final_speed": float(v[-1]),
+        "final_time_headway": float(d[-1] / v[-1]),
+        "violation_steps": int(np.sum(h < 0)),
+        "max_relaxation": float(delta.max()),
+        "headway": base.headway,
+        "lead_speed": base.lead_speed,
+    }
+
+
+EXAMPLES: dict[str, Callable[..., dict[str, Any]]] = {
+    "example_9_3": example_9_3,
+    "figure_9_2": figure_9_2,
+    "three_link": three_link,
+    "cruise_clf_cbf": cruise_clf_cbf,
+}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: run the chosen examples and print their numbers."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("reports/examples"), help="output folder")
+    parser.add_argument("--only", nargs="+", choices=sorted(EXAMPLES), help="run only these")
+    parser.add_argument("--quick", action="store_true", help="reduced horizon, no animation")
+    args = parser.parse_args(argv)
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    args.out.mkdir(parents=True, exist_ok=True)
+    for name in args.only or list(EXAMPLES):
+        result = EXAMPLES[name](args.out, quick=args.quick)
+        print(f"{name}:")
+        for key, value in result.items():
+            if isinstance(value, float) and math.isfinite(value):
+                value = round(value, 4)
+            print(f"  {key}: {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

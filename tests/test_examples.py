@@ -1,0 +1,42 @@
+"""The chapter's example scripts run headless on a reduced horizon and say what they show."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from eval import examples
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    out = tmp_path_factory.mktemp("examples")
+    assert examples.main(["--out", str(out), "--quick"]) == 0
+    return out, {name: fn(out, quick=True) for name, fn in examples.EXAMPLES.items()}
+
+
+def test_every_figure_is_written(results) -> None:
+    out, _ = results
+    for name in ("example_9_3", "figure_9_2", "figure_9_8_paths", "figure_9_8_h", "cruise_clf_cbf"):
+        path = out / f"{name}.png"
+        assert path.exists() and path.stat().st_size > 10_000, name
+
+
+def test_the_numbers_say_what_the_figures_show(results) -> None:
+    _, r = results
+    ex = r["example_9_3"]
+    assert ex["max_abs_u_clf_large_x"] < 0.1 * ex["max_abs_u_fl_large_x"]
+    # both decay; the CLF loop decays faster (it uses the -x^3 term, as Figure 9.3 shows)
+    assert all(abs(fl) < 0.2 and abs(cl) < abs(fl) for fl, cl in ex["final_states"].values())
+    arm = r["three_link"]
+    assert arm["unshielded_violation_steps"] > 0 and arm["shielded_violation_steps"] == 0
+    assert arm["shielded_final_distance"] < 0.1
+    acc = r["cruise_clf_cbf"]
+    assert acc["violation_steps"] == 0 and acc["max_speed"] > acc["initial_speed"] + 3
+
+
+def test_full_run_writes_the_animation(tmp_path: Path) -> None:
+    result = examples.three_link(tmp_path, quick=False)
+    assert (tmp_path / "figure_9_8.gif").exists()
+    assert str(tmp_path / "figure_9_8.gif") in result["figures"]

@@ -1,0 +1,192 @@
+r"""Control Lyapunov functions: Sontag's formula, the CLF-QP and the CLF-CBF QP (9.3.3, 9.3.5).
+
+For ``xdot = f(x) + g(x) u`` and a CLF candidate ``V`` (positive definite about
+the goal), the stabilising controls at ``x`` are (eq. 9.22-9.24)::
+
+    K_clf(x) = {u in U : L_f V(x) + L_g V(x) u <= -gamma(V(x))}.
+
+**Sontag's universal formula** (eq. 9.26, here in its multi-input form, with
+``a = L_f V`` and ``b = L_g V`` a row vector)::
+
+    k(x) = -(a + sqrt(a^2 + ||b||^4)) / ||b||^2 * b^T    if b != 0,      0 otherwise,
+
+which gives ``Vdot = -sqrt(a^2 + ||b||^4) < 0`` wherever ``b != 0`` (and
+``Vdot = a`` where ``b = 0``, negative for a CLF by eq. 9.25). It ignores
+input bounds.
+
+**The CLF-CBF QP** (eq. 9.34), with decision ``(u, delta)``, a diagonal weight
+``H(x)``, the relaxation ``delta >= 0`` penalised by ``p > 0``, and the CBF
+conditions and input bounds hard (the rows of :class:`~wrappers.filter.SafetyFilter`,
+robust and sampled-data as configured there)::
+
+    (u*, delta*) = argmin  1/2 (u - u_ref)^T H(x) (u - u_ref) + 1/2 p delta^2
+                   s.t.    L_f V + L_g V u - delta <= -gamma(V)          (CLF, relaxed)
+                           G_cbf(x) u <= b_cbf(x)                        (CBF, hard)
+                           u_min <= u <= u_max,  delta >= 0
+
+``u_ref = 0`` is eq. 9.34 exactly; a nonzero ``u_ref`` (a feedforward, or an
+agent's action when used as a shield) shifts the objective's centre. Because
+``delta`` is free above zero the CLF row can always be met, so the QP is
+infeasible only when the CBF rows and the box are, and then the safety
+filter's fallback acts. ``FilterResult.relaxation`` reports ``delta*``:
+positive exactly when the CLF and a CBF (or the bounds) conflict.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from safe_envs.errors import ConfigurationError, check_range
+from safe_envs.spec import Array, Barrier, Lyapunov, SafetySpec
+from wrappers.filter import FilterResult, SafetyFilter
+from wrappers.qp import solve_exact
+
+__all__ = ["CLFCBFController", "CLFController", "clf_terms", "sontag"]
+
+
+def clf_terms(
+    f: Callable[[Array], Array], g: Callable[[Array], Array], clf: Lyapunov, x: Array
+) -> tuple[float, float, Array]:
+    """``(V(x), L_f V(x), L_g V(x))`` for ``xdot = f(x) + g(x) u``."""
+    grad = np.asarray(clf.grad(x), dtype=np.float64)
+    return float(clf.V(x)), float(grad @ f(x)), grad @ g(x)
+
+
+def sontag(lf_v: float, lg_v: Array) -> Array:
+    """Sontag's universal formula (eq. 9.26) for ``a = L_f V`` and the row ``b = L_g V``."""
+    b = np.atleast_1d(np.asarray(lg_v, dtype=np.float64))
+    bb = float(b @ b)
+    if bb == 0.0:
+        return np.zeros_like(b)
+    return -(lf_v + math.sqrt(lf_v * lf_v + bb * bb)) / bb * b
+
+
+def _weights(weight: Any, m: int) -> Callable[[Array], Array]:
+    """``H(x)`` as a callable returning the ``m`` positive diagonal entries."""
+    if callable(weight):
+        return lambda x: np.broadcast_to(np.asarray(weight(x), dtype=np.float64), (m,))
+    w = np.broadcast_to(np.asarray(1.0 if weight is None else weight, dtype=np.float64), (m,))
+    if w.ndim != 1 or not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise ConfigurationError(
+            f"weight must be a positive scalar or {m} positive diagonal entries of H, "
+            f"got {weight!r}"
+        )
+    return lambda x: w
+
+
+class CLFController:
+    """The CLF-QP: the bounded control closest to ``u_ref`` in ``K_clf``, relaxed by ``delta``.
+
+    The CLF-CBF QP without barriers (``CLFCBFController(..., barriers=())``); as a
+    policy, :meth:`act` drives the task (e.g. the cruise speed) ignoring safety.
+    """
+
+    def __init__(self, spec: SafetySpec, clf: Lyapunov | None = None, **kwargs: Any) -> None:
+        self._inner = CLFCBFController(spec, clf, barriers=(), **kwargs)
+
+    def filter(self, x: Any, u_ref: Any) -> FilterResult:
+        """The CLF-QP solution with the objective centred at ``u_ref``."""
+        return self._inner.filter(x, u_ref)
+
+    def act(self, x: Any) -> Array:
+        """The control at ``x`` (objective centred at the feedforward)."""
+        return self._inner.act(x)
+
+
+class CLFCBFController:
+    """The CLF-CBF QP of eq. 9.34 with the safety filter's surface (see module docstring).
+
+    Args:
+        spec: the plant's specification; its ``lyapunov`` is the default CLF.
+        clf: the CLF candidate (overrides ``spec.lyapunov``).
+        weight: ``H(x)``: a positive scalar, ``m`` diagonal entries, or a callable of ``x``.
+        relaxation_penalty: ``p > 0`` on ``delta^2``.
+        clf_rate: ``gamma``: a positive linear gain on ``V`` or a callable class-K function.
+        feedforward: ``u_ff(x)`` used by :meth:`act` as the objective's centre (default 0).
+        barriers: which barriers to enforce (``None``: all of ``spec.barriers``; ``()``: none).
+        **cbf_options: the :class:`~wrappers.filter.SafetyFilter` options for the CBF rows and
+            the fallback (``alpha``, ``robust``, ``sampled_data``, ``relax``, ``form``, ...).
+    """
+
+    def __init__(
+        self,
+        spec: SafetySpec,
+        clf: Lyapunov | None = None,
+        *,
+        weight: Any = None,
+        relaxation_penalty: float = 10.0,
+        clf_rate: float | Callable[[float], float] = 1.0,
+        feedforward: Callable[[Array], Array] | None = None,
+        barriers: Sequence[str | Barrier] | None = None,
+        **cbf_options: Any,
+    ) -> None:
+        clf = clf if clf is not None else spec.lyapunov
+        if clf is None:
+            raise ConfigurationError(
+                "the CLF-CBF controller needs a CLF: pass clf=Lyapunov(...) or give the spec one"
+            )
+        self.spec, self.clf = spec, clf
+        self.m = spec.action_dim
+        self._weight = _weights(weight, self.m)
+        self.relaxation_penalty = check_range(
+            "relaxation_penalty", relaxation_penalty, 0.0, math.inf, low_inclusive=False
+        )
+        if callable(clf_rate):
+            self._gamma = clf_rate
+        else:
+            rate = check_range("clf_rate", clf_rate, 0.0, math.inf, low_inclusive=False)
+            self._gamma = lambda v: rate * v
+        self.feedforward = feedforward
+        self.enforces_barriers = barriers is None or len(barriers) > 0
+        # the CBF rows, their checks and the fallback are the safety filter's: one QP machinery
+        self.cbf = SafetyFilter(spec, barriers=barriers or None, **cbf_options)
+        self._low, self._high = spec.action_low, spec.action_high
+
+    def act(self, x: Any) -> Array:
+        """The CLF-CBF control at ``x`` with the objective centred at the feedforward."""
+        u_ff = np.zeros(self.m) if self.feedforward is None else self.feedforward(np.asarray(x))
+        return self.filter(x, u_ff).action
+
+    __call__ = act
+
+    def filter(self, x: Any, u_ref: Any) -> FilterResult:
+        """Solve eq. 9.34 at ``x`` with the objective centred at ``u_ref``."""
+        t0 = time.perf_counter()
+        x = np.asarray(x, dtype=np.float64)
+        safe = self.cbf.filter(x, u_ref)  # validates shapes, handles non-finite input, gives rows
+        if safe.fallback is not None and safe.fallback != "infeasible":
+            return safe  # non-finite input, solver failure, ...: the filter's fallback stands
+        m = self.m
+        u = np.asarray(safe.proposed, dtype=np.float64)
+        v, lf_v, lg_v = clf_terms(self.spec.f, self.spec.g, self.clf, x)
+        gamma = float(self._gamma(v))
+        cbf_rows = [row + [0.0] for row in safe.rows] if self.enforces_barriers else []
+        cbf_rhs = list(safe.rhs) if self.enforces_barriers else []
+        rows = cbf_rows + [lg_v.tolist() + [-1.0]]
+        rhs = cbf_rhs + [-gamma - lf_v]
+        if not (np.isfinite(rhs[-1]) and np.all(np.isfinite(lg_v))):
+            return safe  # the CLF is undefined here: keep the safety filter's answer
+        h = self._weight(x)
+        p = h.tolist() + [self.relaxation_penalty]
+        q = (-h * u).tolist() + [0.0]
+        low = self._low.tolist() + [0.0]
+        high = self._high.tolist() + [math.inf]
+        res = solve_exact(p, q, rows, rhs, low, high)
+        if res.status != "optimal":
+            return safe  # CBF rows and box infeasible: the safety filter's fallback acts
+        z = res.x
+        action = np.minimum(self._high, np.maximum(self._low, z[:m]))  # type: ignore[index]
+        delta = max(float(z[m]), 0.0)  # type: ignore[index]
+        diff = action - u
+        corr = float(math.sqrt(diff @ diff))
+        return FilterResult(
+            action, corr > 0.0, True, corr, safe.values, safe.slack, "exact:clf-cbf",
+            time.perf_counter() - t0, safe.rows if self.enforces_barriers else [],
+            safe.rhs if self.enforces_barriers else [], self._low, self._high, None, u,
+            "", lyapunov=v, relaxation=delta,
+        )  # fmt: skip
