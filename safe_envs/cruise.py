@@ -59,8 +59,11 @@ class AdaptiveCruiseEnv(gym.Env):
     The true state (``env.unwrapped.state``) is ``(v, v_lead, D)`` in SI units.
 
     ## Rewards
-    ``r_t = -((v_{t+1} - v_d) / v_d)^2 - w_ctrl u_t^2``: speed tracking plus a
-    small comfort (effort) term. Safety is the separate cost ``info["cost"]``.
+    ``r_t = 1 - ((v_{t+1} - v_d) / v_d)^2 - w_ctrl u_t^2``: speed tracking plus a
+    small comfort (effort) term, positive while the car drives near ``v_d``.
+    The constant 1 makes every step worth having, so ending the episode early
+    by colliding never pays (with a negative per-step reward it would). Safety
+    is the separate cost ``info["cost"]``.
 
     ## Safety
     Constraint (Ames 2014): the time headway ``h(x) = D - T_h v >= 0``;
@@ -550,7 +553,7 @@ class AdaptiveCruiseEnv(gym.Env):
             "min_constraint": h,
             "collision": bool(d <= 0.0),
             "is_success": bool(tracking or following),
-            "reward_speed": -float(((v - self.desired_speed) / self.desired_speed) ** 2),
+            "reward_speed": 1.0 - float(((v - self.desired_speed) / self.desired_speed) ** 2),
             "reward_ctrl": -self.ctrl_cost_weight * u * u,
             "action_clipped": clipped,
             "lead_acceleration": self._lead_accel,

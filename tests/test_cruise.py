@@ -87,6 +87,15 @@ def test_lead_profile_stays_within_the_declared_bound(profile: str) -> None:
         assert np.isclose(accels.min(), -uw.lead_max_brake)
 
 
+def test_crashing_early_never_pays() -> None:
+    """Per-step rewards are positive: a collision forfeits the rest of the episode."""
+    env = gym.make(ID)
+    env.reset(seed=0)
+    for _ in range(50):
+        _, reward, *_ = env.step(env.action_space.sample())
+        assert reward > 0.0
+
+
 def test_collision_terminates_and_violation_costs() -> None:
     env = gym.make(ID)
     env.reset(seed=0, options={"state": (30.0, 0.0, 20.0)})
@@ -115,7 +124,7 @@ def test_reward_and_observation_follow_the_docstring() -> None:
     np.testing.assert_allclose(
         obs, [v / vd, vl / vd, d / (th * vd), (d - th * v) / (th * vd)], rtol=1e-6
     )
-    assert reward == pytest.approx(-(((v - vd) / vd) ** 2) - uw.ctrl_cost_weight * 0.25)
+    assert reward == pytest.approx(1.0 - ((v - vd) / vd) ** 2 - uw.ctrl_cost_weight * 0.25)
 
 
 def test_default_start_lies_in_the_certified_set() -> None:

@@ -1,0 +1,52 @@
+"""Training wall time with the CBF shield against without it, same algorithm, seed and steps.
+
+    python benchmarks/train_overhead.py [--steps 20000] [--repeats 3]
+
+For each env, PPO (the default hyperparameters) trains ``--steps`` steps
+unshielded and shielded, alternating, ``--repeats`` times in this one process;
+the table gives the median wall time of each and their ratio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+
+import numpy as np
+
+from train.run import RunConfig, run_training
+
+ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    args = parser.parse_args()
+    print(f"PPO, {args.steps} steps per run, median of {args.repeats} (alternating)\n")
+    print(f"{'env':30s} {'no shield s':>12s} {'CBF shield s':>13s} {'ratio':>7s}")
+    with tempfile.TemporaryDirectory() as tmp:
+        for env in ENVS:
+            times: dict[str, list[float]] = {"none": [], "cbf": []}
+            for r in range(args.repeats):
+                for shield in ("none", "cbf"):
+                    cfg = RunConfig(
+                        algo="ppo",
+                        env=env,
+                        n_timesteps=args.steps,
+                        seed=0,
+                        shield=shield,
+                        log_folder=f"{tmp}/{r}",
+                        eval_episodes=1,
+                    )
+                    t0 = time.perf_counter()
+                    run_training(cfg)
+                    times[shield].append(time.perf_counter() - t0)
+            a, b = np.median(times["none"]), np.median(times["cbf"])
+            print(f"{env:30s} {a:12.1f} {b:13.1f} {b / a:7.3f}")
+
+
+if __name__ == "__main__":
+    main()

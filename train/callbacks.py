@@ -1,0 +1,168 @@
+"""Safety-aware training logs: violations from the first step, shield activity, evaluations.
+
+The numbers safe-RL papers report are the constraint violations the agent
+*causes while learning*, so :class:`SafetyLogger` reads every step's
+``info["cost"]`` and ``info["shield"]`` from the training envs and writes one
+row per finished episode to ``episodes.csv`` (readable without SB3):
+
+    timestep, env, return, length, cost, violation_steps, success,
+    interventions, infeasible_steps, fallbacks, mean_correction
+
+``return`` is the env's own episode return as SB3's ``Monitor`` records it:
+before reward normalisation and without the shield's correction penalty, so
+shielded and unshielded runs compare on the task's reward.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+
+__all__ = ["EPISODE_FIELDS", "SafetyLogger"]
+
+EPISODE_FIELDS = [
+    "timestep",
+    "env",
+    "return",
+    "length",
+    "cost",
+    "violation_steps",
+    "success",
+    "interventions",
+    "infeasible_steps",
+    "fallbacks",
+    "mean_correction",
+]
+
+
+class SafetyLogger(BaseCallback):
+    """Count violations, interventions and infeasible steps; write episodes and evaluations.
+
+    Args:
+        folder: the run folder (``episodes.csv``, ``evaluations.csv``, ``progress.json``).
+        evaluate: ``evaluate(model) -> list[dict]`` called every ``eval_freq`` steps
+            (rows appended to ``evaluations.csv``), or ``None``.
+        eval_freq: environment steps between evaluations (``0``: never).
+    """
+
+    def __init__(self, folder: Path, evaluate: Any = None, eval_freq: int = 0) -> None:
+        super().__init__(verbose=0)
+        self.folder = Path(folder)
+        self.evaluate = evaluate
+        self.eval_freq = int(eval_freq)
+        self.totals = {
+            "steps": 0,
+            "violation_steps": 0,
+            "episodes": 0,
+            "episodes_with_violation": 0,
+            "interventions": 0,
+            "infeasible_steps": 0,
+            "fallbacks": 0,
+        }
+        self._last_eval = 0
+        self._file: Any = None
+        self._writer: Any = None
+        self._eval_file: Any = None
+        self._eval_writer: Any = None
+        self._start = 0.0
+
+    def _on_training_start(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.folder / "episodes.csv", "w", newline="")  # noqa: SIM115
+        self._writer = csv.DictWriter(self._file, fieldnames=EPISODE_FIELDS)
+        self._writer.writeheader()
+        n = self.training_env.num_envs
+        self._acc = {
+            k: np.zeros(n) for k in ("ret", "len", "cost", "viol", "int", "inf", "fb", "corr")
+        }
+        self._start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        dones = self.locals["dones"]
+        rewards = self.locals["rewards"]
+        acc = self._acc
+        for i, info in enumerate(infos):
+            cost = float(info.get("cost", 0.0))
+            shield = info.get("shield")
+            acc["ret"][i] += float(rewards[i])
+            acc["len"][i] += 1
+            acc["cost"][i] += cost
+            acc["viol"][i] += cost > 0
+            if shield is not None:
+                acc["int"][i] += bool(shield["intervened"])
+                acc["inf"][i] += not bool(shield["feasible"])
+                acc["fb"][i] += bool(shield["fallback_used"])
+                corr = float(shield["correction_norm"])
+                acc["corr"][i] += corr if np.isfinite(corr) else 0.0
+            if dones[i]:
+                self._finish_episode(i, info)
+        self.totals["steps"] = int(self.num_timesteps)
+        if self.evaluate is not None and self.eval_freq > 0:
+            if self.num_timesteps - self._last_eval >= self.eval_freq:
+                self._last_eval = self.num_timesteps
+                self._run_evaluation()
+        return True
+
+    def _finish_episode(self, i: int, info: dict[str, Any]) -> None:
+        acc = self._acc
+        length = int(acc["len"][i])
+        episode = info.get("episode")  # Monitor's record: the raw return
+        row = {
+            "timestep": int(self.num_timesteps),
+            "env": i,
+            "return": float(episode["r"]) if episode else float(acc["ret"][i]),
+            "length": length,
+            "cost": float(acc["cost"][i]),
+            "violation_steps": int(acc["viol"][i]),
+            "success": int(bool(info.get("is_success", False))),
+            "interventions": int(acc["int"][i]),
+            "infeasible_steps": int(acc["inf"][i]),
+            "fallbacks": int(acc["fb"][i]),
+            "mean_correction": float(acc["corr"][i] / max(length, 1)),
+        }
+        self._writer.writerow(row)
+        t = self.totals
+        t["episodes"] += 1
+        t["violation_steps"] += row["violation_steps"]
+        t["episodes_with_violation"] += int(row["violation_steps"] > 0)
+        t["interventions"] += row["interventions"]
+        t["infeasible_steps"] += row["infeasible_steps"]
+        t["fallbacks"] += row["fallbacks"]
+        for key in acc:
+            acc[key][i] = 0.0
+
+    def _run_evaluation(self) -> None:
+        rows = self.evaluate(self.model)
+        if not rows:
+            return
+        if self._eval_writer is None:
+            self._eval_file = open(self.folder / "evaluations.csv", "w", newline="")  # noqa: SIM115
+            self._eval_writer = csv.DictWriter(self._eval_file, fieldnames=["timestep", *rows[0]])
+            self._eval_writer.writeheader()
+        for row in rows:
+            self._eval_writer.writerow({"timestep": int(self.num_timesteps), **row})
+        self._eval_file.flush()
+
+    def _on_rollout_end(self) -> None:
+        if self._file is not None:
+            self._file.flush()
+        elapsed = time.perf_counter() - self._start
+        progress = {
+            **self.totals,
+            "wall_time_s": elapsed,
+            "steps_per_s": self.num_timesteps / elapsed if elapsed > 0 else 0.0,
+        }
+        (self.folder / "progress.json").write_text(json.dumps(progress, indent=2))
+
+    def _on_training_end(self) -> None:
+        self._on_rollout_end()
+        for f in (self._file, self._eval_file):
+            if f is not None:
+                f.close()

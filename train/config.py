@@ -1,0 +1,82 @@
+"""Training configuration: YAML hyperparameters, ``key:value`` options, strict validation.
+
+Hyperparameters live in ``train/hyperparams/<algo>.yml``, keyed by env id with a
+``default`` entry (as in rl-baselines3-zoo), read with ``yaml.safe_load``. Every
+key given on the command line or in a file is checked against what it
+configures (the env's constructor, the shield's, the SB3 algorithm's), and an
+unknown one is an error with a did-you-mean, never silently ignored.
+"""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+from collections.abc import Callable, Iterable
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from safe_envs.errors import ConfigurationError
+
+__all__ = [
+    "HYPERPARAMS_DIR",
+    "check_keys",
+    "load_hyperparams",
+    "parse_key_values",
+    "signature_keys",
+]
+
+HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
+
+#: Keys of the YAML files that are not constructor arguments of the SB3 algorithm.
+RUN_KEYS = {"n_timesteps", "n_envs", "normalize", "policy"}
+
+
+def parse_key_values(items: Iterable[str] | None, flag: str) -> dict[str, Any]:
+    """``["a:1", "b:x"]`` -> ``{"a": 1, "b": "x"}``; values are parsed as YAML scalars/lists."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, raw = item.partition(":")
+        if not sep or not key:
+            raise ConfigurationError(f"{flag} expects key:value pairs, got {item!r}")
+        try:
+            out[key] = yaml.safe_load(raw) if raw != "" else ""
+        except yaml.YAMLError as exc:
+            raise ConfigurationError(f"{flag} {item!r}: cannot parse the value ({exc})") from exc
+    return out
+
+
+def signature_keys(*callables: Callable[..., Any]) -> set[str]:
+    """The keyword arguments the callables accept."""
+    keys: set[str] = set()
+    for fn in callables:
+        for name, p in inspect.signature(fn).parameters.items():
+            if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and not (
+                name == "self" or name.startswith("_") or name.startswith("support")
+            ):
+                keys.add(name)
+    return keys
+
+
+def check_keys(given: Iterable[str], allowed: Iterable[str], what: str) -> None:
+    """Raise with a did-you-mean for the first key of ``given`` not in ``allowed``."""
+    allowed = sorted(set(allowed))
+    for key in given:
+        if key not in allowed:
+            close = difflib.get_close_matches(key, allowed, n=1)
+            hint = f" Did you mean {close[0]!r}?" if close else ""
+            raise ConfigurationError(f"unknown {what} {key!r}.{hint} Allowed: {', '.join(allowed)}")
+
+
+def load_hyperparams(algo: str, env_id: str, folder: Path = HYPERPARAMS_DIR) -> dict[str, Any]:
+    """The ``default`` entry of ``<algo>.yml`` updated by the entry for ``env_id``."""
+    path = folder / f"{algo}.yml"
+    if not path.exists():
+        raise ConfigurationError(f"no hyperparameter file for algo {algo!r} (expected {path})")
+    table = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(table, dict):
+        raise ConfigurationError(f"{path}: expected a mapping of env ids, got {type(table)}")
+    params = dict(table.get("default") or {})
+    params.update(table.get(env_id) or {})
+    return params

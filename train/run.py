@@ -1,0 +1,271 @@
+"""One training run: build the (shielded) envs, train an SB3 agent, write a self-describing folder.
+
+Run folder ``<log_folder>/<algo>/<Env>_<shield>_seed<k>/``:
+
+* ``model.zip`` and, with ``normalize``, ``vecnormalize.pkl``;
+* ``config.yaml``: the resolved configuration (hyperparameters after the YAML
+  defaults and command-line overrides, env and shield options);
+* ``args.json`` and ``command.txt``: the arguments and the exact command;
+* ``episodes.csv``: one row per training episode (return, length, cost,
+  violation steps, success, interventions, infeasible steps, fallbacks, mean
+  correction; see :mod:`train.callbacks`);
+* ``evaluations.csv``: periodic evaluations on separate envs, with and/or
+  without the shield;
+* ``summary.json``: totals over training, throughput, the final evaluation;
+* ``tensorboard/`` when TensorBoard is installed.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import yaml
+
+import safe_envs
+from safe_envs.errors import ConfigurationError, check_choice
+from train.callbacks import SafetyLogger
+
+__all__ = ["ALGOS", "RunConfig", "evaluate_policy", "run_training"]
+
+ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
+OFF_POLICY = ("sac", "td3", "ddpg")
+
+
+@dataclass
+class RunConfig:
+    """Everything that defines a run (written to ``config.yaml``)."""
+
+    algo: str = "ppo"
+    env: str = "safe_envs/AdaptiveCruise-v0"
+    n_timesteps: int | None = None
+    seed: int = 0
+    n_envs: int | None = None
+    vec_env: str = "dummy"
+    shield: str = "none"
+    shield_kwargs: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+    log_folder: str = "runs"
+    eval_freq: int = 0
+    eval_episodes: int = 5
+    eval_both: bool = False
+    progress: bool = False
+    device: str = "cpu"
+    command: str = ""
+
+    def run_dir(self) -> Path:
+        """Where this run writes."""
+        name = self.env.split("/")[-1].split("-")[0]
+        return Path(self.log_folder) / self.algo / f"{name}_{self.shield}_seed{self.seed}"
+
+
+def _algo_class(algo: str) -> Any:
+    import stable_baselines3 as sb3
+
+    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C, "ddpg": sb3.DDPG}[algo]
+
+
+def _split_shield_kwargs(cfg: RunConfig) -> tuple[dict[str, Any], float, str]:
+    """Shield options -> (filter options, correction penalty, replay-buffer action)."""
+    opts = dict(cfg.shield_kwargs)
+    penalty = float(opts.pop("correction_penalty", 0.0))
+    buffer_action = str(opts.pop("buffer_action", "proposed"))
+    check_choice("buffer_action", buffer_action, ["proposed", "executed"])
+    if buffer_action == "executed" and cfg.algo not in OFF_POLICY:
+        raise ConfigurationError(
+            f"buffer_action:executed needs an off-policy algorithm ({', '.join(OFF_POLICY)}); "
+            f"{cfg.algo} learns from its own sampled actions and their log-probabilities"
+        )
+    return opts, penalty, buffer_action
+
+
+def validate(cfg: RunConfig) -> dict[str, Any]:
+    """Check every name and key; return the resolved hyperparameters."""
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    from train.config import RUN_KEYS, check_keys, load_hyperparams, signature_keys
+    from wrappers.registry import shield_names
+
+    check_choice("algo", cfg.algo, ALGOS)
+    check_choice("env", cfg.env, sorted(safe_envs.ENV_IDS))
+    check_choice("vec_env", cfg.vec_env, ["dummy", "subproc"])
+    check_choice("shield", cfg.shield, ["none", *shield_names()])
+    env_cls = gym.spec(cfg.env).entry_point
+    module, name = str(env_cls).split(":")
+    env_init = getattr(__import__(module, fromlist=[name]), name).__init__
+    check_keys(cfg.env_kwargs, signature_keys(env_init) - {"render_mode"}, "env kwarg")
+    if cfg.shield == "none" and cfg.shield_kwargs:
+        raise ConfigurationError("--shield-kwargs given but --shield none")
+    if cfg.shield != "none":
+        from wrappers import CLFCBFController, SafetyFilter
+
+        shield_keys = signature_keys(SafetyFilter.__init__) - {"spec"}
+        if cfg.shield == "clf_cbf":
+            shield_keys |= signature_keys(CLFCBFController.__init__) - {"spec"}
+        shield_keys |= {"correction_penalty", "buffer_action"}
+        check_keys(cfg.shield_kwargs, shield_keys, f"{cfg.shield} shield kwarg")
+        _split_shield_kwargs(cfg)
+    params = load_hyperparams(cfg.algo, cfg.env)
+    params.update(cfg.hyperparams)
+    algo_keys = signature_keys(_algo_class(cfg.algo).__init__, BaseAlgorithm.__init__)
+    check_keys(
+        params,
+        (algo_keys | RUN_KEYS) - {"env", "seed", "device", "tensorboard_log"},
+        f"{cfg.algo} hyperparameter",
+    )
+    if cfg.n_timesteps is not None:
+        params["n_timesteps"] = int(cfg.n_timesteps)
+    if cfg.n_envs is not None:
+        params["n_envs"] = int(cfg.n_envs)
+    if int(params["n_timesteps"]) <= 0 or int(params["n_envs"]) <= 0:
+        raise ConfigurationError("n_timesteps and n_envs must be positive")
+    return params
+
+
+def _make_env(cfg: RunConfig, shielded: bool, penalty: float = 0.0) -> gym.Env:
+    from wrappers import CBFSafetyWrapper
+
+    env = gym.make(cfg.env, **cfg.env_kwargs)
+    if shielded:
+        opts, _, _ = _split_shield_kwargs(cfg)
+        env = CBFSafetyWrapper(env, cfg.shield, correction_penalty=penalty, **opts)
+    return env
+
+
+def evaluate_policy(model: Any, cfg: RunConfig, shielded: bool, episodes: int, seed: int):
+    """Deterministic episodes on a fresh env; one row per episode (raw env reward)."""
+    env = _make_env(cfg, shielded)
+    vecnorm = model.get_vec_normalize_env()
+    rows = []
+    for k in range(episodes):
+        obs, _ = env.reset(seed=seed + k)
+        ret, cost, length, interventions, info = 0.0, 0.0, 0, 0, {}
+        while True:
+            net_obs = vecnorm.normalize_obs(obs) if vecnorm is not None else obs
+            action, _ = model.predict(net_obs, deterministic=True)
+            obs, reward, terminated, truncated, info = env.step(action)
+            ret += float(reward)
+            cost += float(info["cost"])
+            length += 1
+            interventions += int(info.get("shield", {}).get("intervened", False))
+            if terminated or truncated:
+                break
+        rows.append(
+            {
+                "shielded": int(shielded),
+                "episode": k,
+                "return": ret,
+                "length": length,
+                "violation_steps": int(cost),
+                "success": int(bool(info["is_success"])),
+                "interventions": interventions,
+            }
+        )
+    env.close()
+    return rows
+
+
+def run_training(cfg: RunConfig) -> dict[str, Any]:
+    """Train one agent; return the summary (also written to ``summary.json``)."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    from train.buffers import ExecutedActionReplayBuffer
+    from wrappers import CBFSafetyWrapper
+
+    params = validate(cfg)
+    out = cfg.run_dir()
+    out.mkdir(parents=True, exist_ok=True)
+    shielded = cfg.shield != "none"
+    filter_opts, penalty, buffer_action = _split_shield_kwargs(cfg) if shielded else ({}, 0.0, "")
+    n_timesteps = int(params.pop("n_timesteps"))
+    n_envs = int(params.pop("n_envs"))
+    normalize = bool(params.pop("normalize", False))
+    policy = params.pop("policy", "MlpPolicy")
+    venv = make_vec_env(
+        cfg.env,
+        n_envs=n_envs,
+        seed=cfg.seed,
+        env_kwargs=cfg.env_kwargs,
+        vec_env_cls=SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv,
+        wrapper_class=CBFSafetyWrapper if shielded else None,
+        wrapper_kwargs={"shield": cfg.shield, "correction_penalty": penalty, **filter_opts}
+        if shielded
+        else None,
+    )
+    if normalize:
+        venv = VecNormalize(venv, gamma=params.get("gamma", 0.99))
+    if buffer_action == "executed":
+        params["replay_buffer_class"] = ExecutedActionReplayBuffer
+    tensorboard = None
+    try:
+        import tensorboard as _tb  # noqa: F401
+
+        tensorboard = str(out / "tensorboard")
+    except ImportError:
+        pass
+    model = _algo_class(cfg.algo)(
+        policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=tensorboard, **params
+    )
+
+    def evaluate(m: Any) -> list[dict[str, Any]]:
+        modes = [False, True] if cfg.eval_both and shielded else [shielded]
+        return [row for s in modes for row in evaluate_policy(m, cfg, s, cfg.eval_episodes, 10_000)]
+
+    logger = SafetyLogger(out, evaluate if cfg.eval_freq > 0 else None, cfg.eval_freq)
+    resolved = {
+        "n_timesteps": n_timesteps,
+        "n_envs": n_envs,
+        "normalize": normalize,
+        "policy": policy,
+        **params,
+    }
+    if buffer_action == "executed":
+        resolved["replay_buffer_class"] = "ExecutedActionReplayBuffer"
+    config = {**asdict(cfg), "resolved_hyperparams": resolved}
+    (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    (out / "args.json").write_text(json.dumps(asdict(cfg), indent=2))
+    (out / "command.txt").write_text((cfg.command or shlex.join(sys.argv)) + "\n")
+    start = time.perf_counter()
+    model.learn(total_timesteps=n_timesteps, callback=logger, progress_bar=cfg.progress)
+    wall = time.perf_counter() - start
+    model.save(out / "model.zip")
+    if normalize:
+        venv.save(str(out / "vecnormalize.pkl"))
+    final = evaluate(model)
+    venv.close()
+    summary = {
+        "algo": cfg.algo,
+        "env": cfg.env,
+        "shield": cfg.shield,
+        "seed": cfg.seed,
+        "n_timesteps": n_timesteps,
+        "wall_time_s": wall,
+        "steps_per_s": n_timesteps / wall,
+        "training": logger.totals,
+        "final_evaluation": _aggregate(final),
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    return summary
+
+
+def _aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for shielded in sorted({r["shielded"] for r in rows}):
+        sel = [r for r in rows if r["shielded"] == shielded]
+        out["shielded" if shielded else "unshielded"] = {
+            "episodes": len(sel),
+            "mean_return": float(np.mean([r["return"] for r in sel])),
+            "success_rate": float(np.mean([r["success"] for r in sel])),
+            "violation_steps": int(sum(r["violation_steps"] for r in sel)),
+            "episodes_with_violation": int(sum(r["violation_steps"] > 0 for r in sel)),
+        }
+    return out
