@@ -297,8 +297,7 @@ class SafetyFilter:
         self._high = spec.action_high
         self._low_list = self._low.tolist()
         self._high_list = self._high.tolist()
-        self._ones = np.ones(self.m)
-        self._ones_list = self._ones.tolist()
+        self._ones_list = [1.0] * self.m
         self._u_shape = (self.m,)
         self._inv_dt = 1.0 / spec.dt
         self._half_dt = 0.5 * spec.dt if self.sampled_data else 0.0

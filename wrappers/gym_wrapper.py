@@ -122,6 +122,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         )
         gym.Wrapper.__init__(self, env)
         self.report_solve_time = bool(report_solve_time)
+        self._plant = env.unwrapped  # read state and spec without walking the wrapper chain
         _check_plant(env)
         self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)
         self.shield_name = (
@@ -139,7 +140,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
 
     def _sync_filter(self, try_only: bool = False) -> None:
         try:
-            spec = self.env.unwrapped.safety  # type: ignore[attr-defined]
+            spec = self._plant.safety  # type: ignore[attr-defined]
         except RuntimeError:  # the spec may only exist after the first reset
             if try_only:
                 return
@@ -163,7 +164,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         """Filter ``action`` at the true state, step with the safe action, report in info."""
         if self.filter is None:
             raise RuntimeError("call reset() before step()")
-        result = self.filter.filter(self.env.unwrapped.state, action)  # type: ignore[attr-defined]
+        result = self.filter.filter(self._plant.state, action)  # type: ignore[attr-defined]
         obs, reward, terminated, truncated, info = self.env.step(result.action)
         if self.correction_penalty:
             reward = float(reward) - _penalty(
