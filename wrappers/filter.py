@@ -317,7 +317,6 @@ class SafetyFilter:
         self._exact = use_exact  # exact solutions lie in the box by construction
         self._scalar_exact = use_exact and self.m == 1
         self._reciprocal = self.form == "reciprocal"
-        self._zeros_k = [0.0] * self.k
         # linear zeroing gain: alpha_dt(h) = min(alpha, 1/dt) h for h >= 0 when sampled
         self._linear_cap: float | None = None
         if self._alpha_gain is not None and self.form == "zeroing":
@@ -430,7 +429,7 @@ class SafetyFilter:
         low, high = self._low_list, self._high_list
         if _satisfies(u, rows, rhs, low, high):
             return FilterResult(
-                u_arr.copy(), False, True, 0.0, values, self._zeros_k, "none",
+                u_arr.copy(), False, True, 0.0, values, [0.0] * self.k, "none",
                 _clock() - t0, rows, rhs, self._low, self._high, None, u_arr,
             )  # fmt: skip
         try:
@@ -480,7 +479,7 @@ class SafetyFilter:
             sq += (a - v) * (a - v)
         return FilterResult(
             action, sq > 0.0, feasible, math.sqrt(sq), values,
-            self._zeros_k if slack is None else slack, res.backend,
+            [0.0] * self.k if slack is None else slack, res.backend,
             _clock() - t0, rows, rhs, self._low, self._high, fallback, u_arr, res.message,
         )  # fmt: skip
 
