@@ -47,6 +47,15 @@ def _pyplot() -> Any:
     return plt
 
 
+def _save(fig: Any, path: Path) -> str:
+    """Lay out, write and close a figure; return its path."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    fig.clear()
+    _pyplot().close(fig)
+    return str(path)
+
+
 # ---------------------------------------------------------------------- Example 9.3
 def example_9_3_drift(x: Any) -> Any:
     """``f(x) = 2x - x^3`` of Example 9.3 (``g = 1``)."""
@@ -118,13 +127,10 @@ def example_9_3(out: Path, quick: bool = False) -> dict[str, Any]:
     axes[0].legend(fontsize=8)
     axes[1].legend(fontsize=8)
     fig.suptitle("Example 9.3: $\\dot x = 2x - x^3 + u$ (Figure 9.3)")
-    fig.tight_layout()
-    path = out / "example_9_3.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    path = _save(fig, out / "example_9_3.png")
     large = np.abs(xs) >= 2.0
     return {
-        "figure": str(path),
+        "figure": path,
         "max_abs_u_fl_large_x": float(np.abs(u_fl[large]).max()),
         "max_abs_u_clf_large_x": float(np.abs(u_clf[large]).max()),
         "final_states": finals,
@@ -145,12 +151,9 @@ def figure_9_2(out: Path, quick: bool = False) -> dict[str, Any]:
     )
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    path = out / "figure_9_2.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    path = _save(fig, out / "figure_9_2.png")
     return {
-        "figure": str(path),
+        "figure": path,
         "B_at_h_0.001": float(log_barrier[0]),
         "B_at_h_5": float(log_barrier[-1]),
     }
@@ -220,10 +223,7 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
     ax.set_xlim(-reach * 1.05, reach * 1.05)
     ax.set_ylim(-reach * 0.4, reach * 1.05)
     ax.legend(fontsize=7, loc="lower left")
-    fig.tight_layout()
-    paths_png = out / "figure_9_8_paths.png"
-    fig.savefig(paths_png, dpi=120)
-    plt.close(fig)
+    paths_png = _save(fig, out / "figure_9_8_paths.png")
     fig, ax = plt.subplots(figsize=(6.5, 3.5))
     for shielded, style, label in ((False, "r--", "no shield"), (True, "b-", "CBF shield")):
         h = runs[shielded]["h"]
@@ -233,11 +233,8 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
     ax.set_ylim(-0.2, 1.5)
     ax.grid(alpha=0.3)
     ax.legend()
-    fig.tight_layout()
-    h_png = out / "figure_9_8_h.png"
-    fig.savefig(h_png, dpi=120)
-    plt.close(fig)
-    files = [str(paths_png), str(h_png)]
+    h_png = _save(fig, out / "figure_9_8_h.png")
+    files = [paths_png, h_png]
     if not quick:
         frames = side_by_side(
             runs[False]["frames"], runs[True]["frames"], ("no shield", "CBF shield")
@@ -299,12 +296,9 @@ def cruise_clf_cbf(out: Path, quick: bool = False) -> dict[str, Any]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Adaptive cruise with the CLF-CBF QP (eq. 9.34, Ames et al. 2014)")
-    fig.tight_layout()
-    path = out / "cruise_clf_cbf.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    path = _save(fig, out / "cruise_clf_cbf.png")
     return {
-        "figure": str(path),
+        "figure": path,
         "max_speed": float(v.max()),
         "initial_speed": float(v[0]),
         "final_speed": float(v[-1]),

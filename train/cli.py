@@ -16,7 +16,7 @@ import os
 import shlex
 import sys
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
+from dataclasses import fields, replace
 from typing import Any, NoReturn
 
 from safe_envs.errors import SafeEnvsError
@@ -106,25 +106,12 @@ def config_from_args(args: argparse.Namespace, command: str) -> Any:
     from train.config import parse_key_values
     from train.run import RunConfig
 
-    return RunConfig(
-        algo=args.algo,
-        env=args.env,
-        n_timesteps=args.n_timesteps,
-        seed=args.seed,
-        n_envs=args.n_envs,
-        vec_env=args.vec_env,
-        shield=args.shield,
-        shield_kwargs=parse_key_values(args.shield_kwargs, "--shield-kwargs"),
-        env_kwargs=parse_key_values(args.env_kwargs, "--env-kwargs"),
-        hyperparams=parse_key_values(args.hyperparams, "--hyperparams"),
-        log_folder=args.log_folder,
-        eval_freq=args.eval_freq,
-        eval_episodes=args.eval_episodes,
-        eval_both=args.eval_both,
-        progress=args.progress,
-        device=args.device,
-        command=command,
-    )
+    names = {f.name for f in fields(RunConfig)}
+    options = {k: v for k, v in vars(args).items() if k in names}
+    for key, flag in (("shield_kwargs", "--shield-kwargs"), ("env_kwargs", "--env-kwargs"),
+                      ("hyperparams", "--hyperparams")):  # fmt: skip
+        options[key] = parse_key_values(options[key], flag)
+    return RunConfig(**options, command=command)
 
 
 def _train_one(cfg: Any) -> dict[str, Any]:
