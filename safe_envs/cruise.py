@@ -111,7 +111,8 @@ class AdaptiveCruiseEnv(gym.Env):
     Termination on collision (``D <= 0``), or on any violation with
     ``terminate_on_violation=True``. Truncation by the time limit
     (``max_episode_steps=300``, 30 s at the default ``dt``).
-    ``info["is_success"]``: the ego tracks the desired speed within 1 m/s, or
+    ``info["is_success"]``: the headway holds (``D - T_h v >= 0``, so never on a
+    collision) and the ego either tracks the desired speed within 1 m/s or
     follows the lead in the band ``0 <= D - T_h v <= 0.25 T_h v``.
 
     ## Arguments
@@ -552,7 +553,7 @@ class AdaptiveCruiseEnv(gym.Env):
             "constraint_values": np.array([h]),
             "min_constraint": h,
             "collision": bool(d <= 0.0),
-            "is_success": bool(tracking or following),
+            "is_success": bool((tracking or following) and h >= 0.0),
             "reward_speed": 1.0 - float(((v - self.desired_speed) / self.desired_speed) ** 2),
             "reward_ctrl": -self.ctrl_cost_weight * u * u,
             "action_clipped": clipped,

@@ -105,6 +105,7 @@ def test_collision_terminates_and_violation_costs() -> None:
         costs.append(info["cost"])
         assert not truncated
     assert info["collision"] and env.unwrapped.state[2] <= 0 and all(costs)
+    assert not info["is_success"]  # a crash is never a success, however fast
 
 
 def test_terminate_on_violation() -> None:
