@@ -182,6 +182,10 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
     from wrappers import CBFSafetyWrapper
 
     params = validate(cfg)
+    if cfg.device == "cpu":
+        import torch
+
+        torch.set_num_threads(1)  # small MLPs: one thread is fastest, and seeds run side by side
     out = cfg.run_dir()
     out.mkdir(parents=True, exist_ok=True)
     shielded = cfg.shield != "none"
