@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 from stable_baselines3.common.callbacks import BaseCallback
 
 __all__ = ["EPISODE_FIELDS", "SafetyLogger"]
@@ -78,9 +78,9 @@ class SafetyLogger(BaseCallback):
         self._writer = csv.DictWriter(self._file, fieldnames=EPISODE_FIELDS)
         self._writer.writeheader()
         n = self.training_env.num_envs
-        self._acc = {
-            k: np.zeros(n) for k in ("ret", "len", "cost", "viol", "int", "inf", "fb", "corr")
-        }
+        # plain lists: element updates of numpy arrays cost more than the shield itself
+        keys = ("ret", "len", "cost", "viol", "int", "inf", "fb", "corr")
+        self._acc: dict[str, list[float]] = {k: [0.0] * n for k in keys}
         self._start = time.perf_counter()
 
     def _on_step(self) -> bool:
@@ -97,10 +97,10 @@ class SafetyLogger(BaseCallback):
             acc["viol"][i] += cost > 0
             if shield is not None:
                 acc["int"][i] += bool(shield["intervened"])
-                acc["inf"][i] += not bool(shield["feasible"])
+                acc["inf"][i] += not shield["feasible"]
                 acc["fb"][i] += bool(shield["fallback_used"])
-                corr = float(shield["correction_norm"])
-                acc["corr"][i] += corr if np.isfinite(corr) else 0.0
+                corr = shield["correction_norm"]
+                acc["corr"][i] += corr if math.isfinite(corr) else 0.0
             if dones[i]:
                 self._finish_episode(i, info)
         self.totals["steps"] = int(self.num_timesteps)
