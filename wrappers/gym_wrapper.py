@@ -146,10 +146,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 return
             raise
         if spec is not self._spec:
-            if isinstance(self._factory, str):
-                self.filter = make_shield(self._factory, spec, **self._options)
-            else:
-                self.filter = self._factory(spec, **self._options)
+            self.filter = make_shield(self._factory, spec, **self._options)
             self._spec = spec
 
     def reset(

@@ -79,12 +79,7 @@ class SafePolicy:
     def _current_shield(self) -> Shield:
         spec = self.spec_fn()
         if spec is not self._spec or self.shield is None:
-            factory = self._factory
-            self.shield = (
-                make_shield(factory, spec, **self._options)
-                if isinstance(factory, str)
-                else factory(spec, **self._options)
-            )
+            self.shield = make_shield(self._factory, spec, **self._options)
             self._spec = spec
         return self.shield
 

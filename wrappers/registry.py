@@ -38,10 +38,12 @@ def shield_names() -> list[str]:
     return sorted(_SHIELDS)
 
 
-def make_shield(name: str, spec: SafetySpec, **options: Any) -> Shield:
-    """Build the shield called ``name`` for ``spec`` (unknown names get a did-you-mean)."""
-    check_choice("shield", name, shield_names())
-    return _SHIELDS[name](spec, **options)
+def make_shield(shield: str | Callable[..., Shield], spec: SafetySpec, **options: Any) -> Shield:
+    """Build ``shield`` for ``spec``: a registered name (did-you-mean if unknown) or a factory."""
+    if not isinstance(shield, str):
+        return shield(spec, **options)
+    check_choice("shield", shield, shield_names())
+    return _SHIELDS[shield](spec, **options)
 
 
 def _clf_cbf(spec: SafetySpec, **options: Any) -> Shield:
