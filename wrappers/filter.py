@@ -109,7 +109,8 @@ class FilterResult:
         fallback: ``None``, or why the backup or slack path acted
             (``"infeasible"``, ``"non_finite_reference"``, ``"non_finite_state"``,
             ``"solver_failure"``, ``"outside_interior"``).
-        proposed: the proposal ``u_ref`` as received (as float64).
+        proposed: the proposal ``u_ref`` as received (as float64; when the caller passed a
+            float64 array this is that array itself, not a copy: the hot path saves it).
         message: backend status text on failures.
         lyapunov: ``V(x)`` for the CLF controllers (``nan`` for the plain filter).
         relaxation: the CLF relaxation ``delta`` of eq. 9.34 (``0`` for the plain filter).
