@@ -14,6 +14,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.errors import ConfigurationError, check_choice, check_finite, check_range
+from safe_envs.reachability import table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
 __all__ = ["LEAD_PROFILES", "AdaptiveCruiseEnv"]
@@ -113,7 +114,12 @@ class AdaptiveCruiseEnv(gym.Env):
     (``max_episode_steps=300``, 30 s at the default ``dt``).
     ``info["is_success"]``: the headway holds (``D - T_h v >= 0``, so never on a
     collision) and the ego either tracks the desired speed within 1 m/s or
-    follows the lead in the band ``0 <= D - T_h v <= 0.25 T_h v``.
+    follows the lead: its speed within 1 m/s of the lead's at a time headway
+    between ``T_h`` and ``2 T_h`` (``0 <= D - T_h v <= T_h v``). The band is
+    that wide because a disturbance-robust shield settles behind a
+    constant-speed lead with a buffer of about ``v_lead / alpha`` above the
+    headway line (it must budget for the lead braking at any moment), so a
+    tighter band would score the certified controller as failing.
 
     ## Arguments
     ``gym.make("safe_envs/AdaptiveCruise-v0", lead_profile="hard_braking")``
@@ -522,6 +528,7 @@ class AdaptiveCruiseEnv(gym.Env):
             action_names=("F / (c m g)",),
             units="state: m/s, m/s, m; action: fraction of c m g; h: m",
             vectorized=True,
+            value_tables=table_refs(self),
             stacked_barriers=self._stacked,
             fused_terms=self._fused_terms,
             lyapunov=Lyapunov(
@@ -547,7 +554,7 @@ class AdaptiveCruiseEnv(gym.Env):
         v, vl, d = self._x
         h = float(d - self.headway * v)
         tracking = abs(v - self.desired_speed) <= 1.0
-        following = 0.0 <= h <= 0.25 * self.headway * v
+        following = abs(v - vl) <= 1.0 and 0.0 <= h <= self.headway * v
         return {
             "cost": float(h < 0.0),
             "constraint_values": np.array([h]),
