@@ -71,6 +71,7 @@ class SafetyLogger(BaseCallback):
         self._eval_file: Any = None
         self._eval_writer: Any = None
         self._start = 0.0
+        self._last_write = -math.inf
 
     def _on_training_start(self) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
@@ -151,9 +152,16 @@ class SafetyLogger(BaseCallback):
         self._eval_file.flush()
 
     def _on_rollout_end(self) -> None:
+        # off-policy algorithms end a "rollout" every step or few: write at most every 2 s
+        now = time.perf_counter()
+        if now - self._last_write >= 2.0:
+            self._write_progress(now)
+
+    def _write_progress(self, now: float) -> None:
+        self._last_write = now
         if self._file is not None:
             self._file.flush()
-        elapsed = time.perf_counter() - self._start
+        elapsed = now - self._start
         progress = {
             **self.totals,
             "wall_time_s": elapsed,
@@ -162,7 +170,7 @@ class SafetyLogger(BaseCallback):
         (self.folder / "progress.json").write_text(json.dumps(progress, indent=2))
 
     def _on_training_end(self) -> None:
-        self._on_rollout_end()
+        self._write_progress(time.perf_counter())
         for f in (self._file, self._eval_file):
             if f is not None:
                 f.close()
