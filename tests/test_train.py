@@ -105,6 +105,8 @@ def test_periodic_evaluation_with_and_without_the_shield(tmp_path: Path) -> None
 
 def test_seeds_run_in_parallel_processes(tmp_path: Path) -> None:
     argv = [
+        "--algo",
+        "ppo",
         "--env",
         ENVS[1],
         "-n",
@@ -134,7 +136,7 @@ def test_seeds_run_in_parallel_processes(tmp_path: Path) -> None:
         (["--hyperparams", "learnin_rate:0.1"], "Did you mean 'learning_rate'"),
         (["--shield", "cbff"], "Did you mean 'cbf'"),
         (["--shield", "cbf", "--shield-kwargs", "alpah:2"], "Did you mean 'alpha'"),
-        (["--shield", "cbf", "--shield-kwargs", "buffer_action:executed"], "off-policy"),
+        (["--algo", "ppo", "--shield", "cbf", "--shield-kwargs", "buffer_action:executed"], "off-policy"),
         (["--env", "safe_envs/ArmRech-v0"], "Did you mean 'safe_envs/ArmReach-v0'"),
         (["--env-kwargs", "lead_profile"], "key:value"),
         (["--shield-kwargs", "alpha:2"], "--shield none"),

@@ -50,7 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = StrictParser(
         prog="python -m train", description=__doc__.splitlines()[0], allow_abbrev=False
     )
-    p.add_argument("--algo", default="ppo", choices=ALGOS, help="RL algorithm")
+    p.add_argument("--algo", default="sac", choices=ALGOS, help="RL algorithm (default: SAC)")
     p.add_argument("--env", default="safe_envs/AdaptiveCruise-v0", help="environment id")
     p.add_argument(
         "-n", "--n-timesteps", type=int, default=None, help="training steps (YAML default)"

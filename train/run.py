@@ -43,7 +43,7 @@ OFF_POLICY = ("sac", "td3", "ddpg")
 class RunConfig:
     """Everything that defines a run (written to ``config.yaml``)."""
 
-    algo: str = "ppo"
+    algo: str = "sac"
     env: str = "safe_envs/AdaptiveCruise-v0"
     n_timesteps: int | None = None
     seed: int = 0

@@ -1,7 +1,10 @@
-# SAC hyperparameters by env id (see ppo.yml for the layout).
+# SAC hyperparameters by env id (see ppo.yml for the layout). SAC is the default algorithm:
+# it learns both tasks within tens of thousands of steps (PPO needs hundreds of thousands).
+# A 128x128 network: about 1.7x faster per step than SB3's 256x256 on a laptop CPU, and it
+# learned as well in our runs (README, "Training").
 default:
   policy: MlpPolicy
-  n_timesteps: 50000
+  n_timesteps: 30000
   n_envs: 1
   normalize: false
   learning_rate: 0.0003
@@ -12,3 +15,9 @@ default:
   tau: 0.005
   train_freq: 1
   gradient_steps: 1
+  policy_kwargs:
+    net_arch: [128, 128]
+safe_envs/ArmReach-v0:
+  n_timesteps: 40000
+safe_envs/AdaptiveCruise-v0:
+  n_timesteps: 15000

@@ -1,0 +1,193 @@
+r"""``python -m train.sweep``: shielded vs unshielded training over seeds, as one table.
+
+    python -m train.sweep --algo sac --seeds 0 1 2 --log-folder runs/sweep \\
+        --out runs/sweep/table.md
+
+trains every (env, shield, seed) combination with the YAML defaults (runs in
+parallel processes; a run whose ``summary.json`` exists is reused unless
+``--force``), then reads the run folders and writes a Markdown table and
+``table.json``: per env and shield, over seeds, the final evaluation return
+(each seed: the mean over ``--eval-episodes`` deterministic episodes), the
+success rate, the violation steps during training and during evaluation, and
+the shielded/unshielded return comparison the README quotes.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import shlex
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from safe_envs.errors import SafeEnvsError
+from train.cli import StrictParser
+
+__all__ = ["main", "table"]
+
+ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+
+
+def _train(cfg: Any) -> dict[str, Any]:
+    from train.run import run_training
+
+    return run_training(cfg)
+
+
+def _finished(cfg: Any) -> bool:
+    """A finished run folder trained with exactly this configuration (the command aside)."""
+    from dataclasses import asdict
+
+    folder = cfg.run_dir()
+    if not (folder / "summary.json").exists() or not (folder / "args.json").exists():
+        return False
+    ignore = {"command", "progress"}
+    old = {
+        k: v for k, v in json.loads((folder / "args.json").read_text()).items() if k not in ignore
+    }
+    return old == {k: v for k, v in asdict(cfg).items() if k not in ignore}
+
+
+def _row(summaries: list[dict[str, Any]]) -> dict[str, Any]:
+    mode = "shielded" if summaries[0]["shield"] != "none" else "unshielded"
+    evals = [s["final_evaluation"][mode] for s in summaries]
+    returns = [e["mean_return"] for e in evals]
+    return {
+        "seeds": [s["seed"] for s in summaries],
+        "n_timesteps": summaries[0]["n_timesteps"],
+        "eval_episodes_per_seed": evals[0]["episodes"],
+        "return_mean": float(np.mean(returns)),
+        "return_std": float(np.std(returns)),
+        "return_per_seed": returns,
+        "success_rate": float(np.mean([e["success_rate"] for e in evals])),
+        "train_violation_steps": int(sum(s["training"]["violation_steps"] for s in summaries)),
+        "train_episodes_with_violation": int(
+            sum(s["training"]["episodes_with_violation"] for s in summaries)
+        ),
+        "train_episodes": int(sum(s["training"]["episodes"] for s in summaries)),
+        "eval_violation_steps": int(sum(e["violation_steps"] for e in evals)),
+        "eval_episodes_with_violation": int(sum(e["episodes_with_violation"] for e in evals)),
+        "wall_time_s_per_seed": float(np.mean([s["wall_time_s"] for s in summaries])),
+    }
+
+
+def table(summaries: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
+    """Markdown table and its data from run summaries (grouped by env and shield)."""
+    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for s in summaries:
+        groups.setdefault((s["env"], s["shield"]), []).append(s)
+    data: dict[str, Any] = {}
+    for (env, shield), group in sorted(groups.items()):
+        data.setdefault(env, {})[shield] = _row(sorted(group, key=lambda s: s["seed"]))
+    lines = [
+        "| env | shield | seeds | steps | final eval return (mean ± std over seeds) | success "
+        "| violation steps in training (episodes) | violation steps in evaluation "
+        "| wall time / seed |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for env, rows in data.items():
+        for shield, r in rows.items():
+            eval_episodes = r["eval_episodes_per_seed"] * len(r["seeds"])
+            lines.append(
+                f"| {env.split('/')[-1]} | {shield} | {len(r['seeds'])} | {r['n_timesteps']:,} | "
+                f"{r['return_mean']:.1f} ± {r['return_std']:.1f} | {r['success_rate']:.0%} | "
+                f"{r['train_violation_steps']:,} ({r['train_episodes_with_violation']}/"
+                f"{r['train_episodes']}) | {r['eval_violation_steps']} "
+                f"({r['eval_episodes_with_violation']}/{eval_episodes})"
+                f" | {r['wall_time_s_per_seed']:.0f} s |"
+            )
+        if "none" in rows and len(rows) > 1:
+            base = rows["none"]["return_mean"]
+            for shield, r in rows.items():
+                if shield == "none":
+                    continue
+                gap = (base - r["return_mean"]) / abs(base) if base else 0.0
+                r["return_gap_vs_unshielded"] = gap
+                r["meets_issue_criteria"] = bool(
+                    gap <= 0.10
+                    and r["train_violation_steps"] == 0
+                    and r["eval_violation_steps"] == 0
+                )
+    notes = []
+    for env, rows in data.items():
+        for shield, r in rows.items():
+            if "return_gap_vs_unshielded" in r:
+                worse = r["return_gap_vs_unshielded"]
+                word = "below" if worse > 0 else "above"
+                notes.append(
+                    f"- {env.split('/')[-1]}, {shield}: return {abs(worse):.1%} {word} the "
+                    f"unshielded agent's; zero violations in training and evaluation: "
+                    f"{r['train_violation_steps'] == 0 and r['eval_violation_steps'] == 0}"
+                )
+    return "\n".join(lines + [""] + notes) + "\n", data
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    argv = sys.argv[1:] if argv is None else argv
+    p = StrictParser(
+        prog="python -m train.sweep", description=__doc__.splitlines()[0], allow_abbrev=False
+    )
+    from train.run import ALGOS, RunConfig
+
+    p.add_argument("--algo", default="sac", choices=ALGOS)
+    p.add_argument("--envs", nargs="+", default=ENVS)
+    p.add_argument("--shields", nargs="+", default=["none", "cbf"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("-n", "--n-timesteps", type=int, default=None, help="steps (YAML default)")
+    p.add_argument("--eval-episodes", type=int, default=50)
+    p.add_argument("--log-folder", default="runs/sweep")
+    p.add_argument("--out", default=None, help="Markdown table (default: LOG_FOLDER/table.md)")
+    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--force", action="store_true", help="retrain runs that already finished")
+    args = p.parse_args(argv)
+    command = shlex.join(["python", "-m", "train.sweep", *argv])
+    try:
+        from train.run import validate
+
+        configs = [
+            RunConfig(
+                algo=args.algo,
+                env=env,
+                shield=shield,
+                seed=seed,
+                n_timesteps=args.n_timesteps,
+                log_folder=args.log_folder,
+                eval_episodes=args.eval_episodes,
+                command=command,
+            )
+            for env in args.envs
+            for shield in args.shields
+            for seed in args.seeds
+        ]
+        for cfg in configs:
+            validate(cfg)
+    except SafeEnvsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    todo = [c for c in configs if args.force or not _finished(c)]
+    print(f"{len(configs)} runs, {len(configs) - len(todo)} reused, {len(todo)} to train")
+    if todo:
+        spawn = multiprocessing.get_context("spawn")
+        workers = args.workers or min(len(todo), os.cpu_count() or 1)
+        with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
+            for cfg, s in zip(todo, pool.map(_train, todo), strict=True):
+                print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s", flush=True)
+    summaries = [json.loads((c.run_dir() / "summary.json").read_text()) for c in configs]
+    text, data = table(summaries)
+    out = Path(args.out) if args.out else Path(args.log_folder) / "table.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(f"Produced by `{command}`.\n\n" + text)
+    out.with_suffix(".json").write_text(json.dumps({"command": command, "table": data}, indent=2))
+    print(text)
+    print(f"-> {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
