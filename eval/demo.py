@@ -1,89 +1,118 @@
-"""``make demo``: each environment with its greedy reference policy, without and with the shield.
+"""``make demo``: train, evaluate and report, both environments, with and without the shield.
 
-Prints a summary table and writes, per environment, a side-by-side animation
-(left: unshielded, right: behind the CBF safety filter)::
+    python -m eval.demo --out reports/demo
 
-    python -m eval.demo --out reports/demo --seed 0
+1. trains the default agent (SAC, ``train/hyperparams/sac.yml``) on
+   ArmReach and AdaptiveCruise, unshielded and behind the CBF shield, on a
+   small budget (``--arm-steps``, ``--cruise-steps``; two processes);
+2. evaluates, per env: the unshielded agent alone and behind the shield, the
+   agent trained with the shield, the nominal controller alone and behind the
+   shield, and the CLF-CBF QP (eq. 9.34);
+3. writes the report (``report.md``, ``metrics.json``, figures, animation)
+   into ``--out``; the run folders go to ``--out/runs``.
 
-(Later stages grow this into train + evaluate + report.)
+About ten minutes on a 2-core laptop with the defaults.
 """
 
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
+import shlex
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
-import gymnasium as gym
-import numpy as np
-
-import safe_envs
-from eval.animation import save_animation, side_by_side
-from safe_envs.nominal import ArmReachReaching, CruiseSpeedTracking
-
-POLICIES = {
-    "safe_envs/ArmReach-v0": (ArmReachReaching, {}),
-    "safe_envs/AdaptiveCruise-v0": (CruiseSpeedTracking, {"lead_profile": "hard_braking"}),
-}
+ENVS = {"safe_envs/ArmReach-v0": "arm_steps", "safe_envs/AdaptiveCruise-v0": "cruise_steps"}
 
 
-def rollout(env_id: str, seed: int, shielded: bool, frames_every: int):
-    """One episode of the reference policy; its summary and frames."""
-    from wrappers import CBFSafetyWrapper
+def _train(cfg: Any) -> dict[str, Any]:
+    from train.run import run_training
 
-    policy_cls, kwargs = POLICIES[env_id]
-    env = gym.make(env_id, render_mode="rgb_array", **kwargs)
-    if shielded:
-        env = CBFSafetyWrapper(env)
-    policy = policy_cls(env.unwrapped)
-    obs, _ = env.reset(seed=seed)
-    frames = [env.render()]
-    summary = {"steps": 0, "return": 0.0, "violation_steps": 0, "min_h": np.inf, "interventions": 0}
-    info: dict = {}
-    while True:
-        obs, reward, terminated, truncated, info = env.step(policy(obs))
-        summary["steps"] += 1
-        summary["return"] += float(reward)
-        summary["violation_steps"] += int(info["cost"] > 0)
-        summary["min_h"] = min(summary["min_h"], info["min_constraint"])
-        summary["interventions"] += int(info.get("shield", {}).get("intervened", False))
-        if summary["steps"] % frames_every == 0:
-            frames.append(env.render())
-        if terminated or truncated:
-            break
-    summary["success"] = bool(info["is_success"])
-    env.close()
-    return summary, frames
+    return run_training(cfg)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("reports/demo"), help="output folder")
-    parser.add_argument("--seed", type=int, default=0, help="episode seed")
-    parser.add_argument("--frames-every", type=int, default=2, help="keep every k-th frame")
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(
+        prog="python -m eval.demo", description=__doc__.splitlines()[0]
+    )
+    parser.add_argument("--out", type=Path, default=Path("reports/demo"), help="report folder")
+    parser.add_argument("--algo", default="sac", help="RL algorithm")
+    parser.add_argument("--arm-steps", type=int, default=15_000, help="ArmReach training steps")
+    parser.add_argument("--cruise-steps", type=int, default=10_000, help="ACC training steps")
+    parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
+    parser.add_argument("--seed", type=int, default=0, help="training seed")
+    parser.add_argument("--workers", type=int, default=2, help="training processes")
+    parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    args.out.mkdir(parents=True, exist_ok=True)
-    print(f"safe-envs {safe_envs.__version__}: greedy reference policies (seed {args.seed})\n")
-    head = f"{'environment':28s} {'shield':7s} {'steps':>5s} {'return':>8s} {'viol.':>5s}"
-    print(head + f" {'min h':>8s} {'interv.':>7s} {'success':>7s}")
-    for env_id in POLICIES:
-        runs = {}
-        for shielded in (False, True):
-            summary, frames = rollout(env_id, args.seed, shielded, args.frames_every)
-            runs[shielded] = frames
+    command = shlex.join(["python", "-m", "eval.demo", *argv])
+    from eval.cli import build_configurations, evaluate_all, print_summary
+    from eval.report import write_report
+    from train.run import RunConfig
+
+    start = time.perf_counter()
+    runs = args.out / "runs"
+    configs = [
+        RunConfig(
+            algo=args.algo,
+            env=env,
+            shield=shield,
+            seed=args.seed,
+            n_timesteps=getattr(args, steps),
+            log_folder=str(runs),
+            eval_episodes=5,
+            command=command,
+        )
+        for env, steps in ENVS.items()
+        for shield in ("none", "cbf")
+    ]
+    print(f"[1/3] training {len(configs)} {args.algo.upper()} agents -> {runs}", flush=True)
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=args.workers, mp_context=spawn) as pool:
+        for cfg, s in zip(configs, pool.map(_train, configs), strict=True):
+            t = s["training"]
             print(
-                f"{env_id:28s} {'CBF' if shielded else 'none':7s} {summary['steps']:5d} "
-                f"{summary['return']:8.2f} {summary['violation_steps']:5d} "
-                f"{summary['min_h']:8.3f} {summary['interventions']:7d} "
-                f"{str(summary['success']):>7s}"
+                f"      {cfg.run_dir().name}: {s['n_timesteps']} steps in "
+                f"{s['wall_time_s']:.0f} s, {t['violation_steps']} violation steps "
+                f"in training",
+                flush=True,
             )
-        name = env_id.split("/")[-1].split("-")[0]
-        path = args.out / f"{name}_unshielded_vs_shielded.gif"
-        frames = side_by_side(runs[False], runs[True], ("no shield", "CBF shield"))
-        save_animation(frames, path)
-        print(f"{'':28s} -> {path}  (left: no shield, right: CBF shield)")
+    print("[2/3] evaluating", flush=True)
+    entries = []
+    for cfg in configs:
+        folder = str(cfg.run_dir())
+        if cfg.shield == "none":
+            entries += [(folder, "none"), (folder, "cbf")]
+        else:
+            entries.append((folder, "cbf"))
+    entries += [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")]
+    evaluation = build_configurations(list(ENVS), entries, {}, {})
+    results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
+    print("[3/3] writing the report", flush=True)
+    preamble = (
+        f"The demo: {args.algo.upper()} trained for {args.arm_steps:,} (ArmReach) and "
+        f"{args.cruise_steps:,} (AdaptiveCruise) steps, seed {args.seed}, unshielded and behind "
+        "the CBF shield, evaluated beside the nominal controllers and the CLF-CBF QP (eq. 9.34). "
+        "The run folders are in `runs/`. A small budget: for the multi-seed training table see "
+        "the README (`python -m train.sweep`)."
+    )
+    write_report(
+        results,
+        args.out,
+        command,
+        [args.seed],
+        args.episodes,
+        title="safe-envs demo report",
+        preamble=preamble,
+    )
+    print_summary(results)
+    print(f"\nreport: {args.out / 'report.md'} ({time.perf_counter() - start:.0f} s)")
     return 0
 
 

@@ -16,6 +16,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.errors import ConfigurationError, check_choice, check_finite, check_range
+from safe_envs.reachability import table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
 __all__ = ["ArmReachEnv", "forward_kinematics", "jacobian", "joint_positions"]
@@ -105,7 +106,8 @@ class ArmReachEnv(gym.Env):
     ``info`` (``reward_dist``, ``reward_ctrl``). Safety is not in the reward: it
     is the separate per-step cost ``info["cost"]`` (Safety-Gymnasium
     convention), ``1.0`` on a step whose resulting state violates any
-    constraint, else ``0.0``.
+    constraint, else ``0.0``. ``info["collision"]`` is true when the end
+    effector is inside an obstacle disk itself (clearance excluded).
 
     ## Safety
     Constraint per obstacle ``j`` with centre ``c_j``, radius ``r_j`` and the
@@ -293,6 +295,7 @@ class ArmReachEnv(gym.Env):
         self._safe_radii = np.zeros(self.n_obstacles)
         self._obstacle_terms: list[tuple[float, float, float]] = []
         self._safety: SafetySpec | None = None
+        self._value_tables = table_refs(self)  # HJ tables for a fixed layout (2 or 3 links)
         self._target_xy_fixed: Array | None = None
         self._trail: list[Array] = []
         self._canvas: Any = None
@@ -524,6 +527,21 @@ class ArmReachEnv(gym.Env):
         return self._q.copy()
 
     @property
+    def current_target(self) -> Array:
+        """The current episode's target ``(x, y)`` in m (a copy)."""
+        return self._target_xy.copy()
+
+    @property
+    def current_obstacles(self) -> Array:
+        """The current episode's obstacles as rows ``(c_x, c_y, r)`` in m (a copy)."""
+        return np.column_stack([self._centers, self._radii])
+
+    @property
+    def end_effector(self) -> Array:
+        """The end-effector position ``p(q)`` in m (a copy)."""
+        return self._trail[-1].copy()
+
+    @property
     def safety(self) -> SafetySpec:
         """The current episode's :class:`~safe_envs.spec.SafetySpec`."""
         if self._safety is None:
@@ -677,6 +695,7 @@ class ArmReachEnv(gym.Env):
             action_names=tuple(f"qdot{i}/max_joint_speed" for i in range(n)),
             units="state: rad; action: fraction of max_joint_speed; h: m^2",
             vectorized=True,
+            value_tables=self._value_tables,
             stacked_barriers=self._stacked,
             fused_terms=self._fused_terms,
             lyapunov=Lyapunov(
@@ -713,6 +732,8 @@ class ArmReachEnv(gym.Env):
             "cost": float(values.min() < 0.0),
             "constraint_values": values,
             "min_constraint": float(values.min()),
+            # inside an obstacle disk itself (the clearance delta excluded)
+            "collision": bool((np.einsum("kd,kd->k", diff, diff) < self._radii**2).any()),
             "distance": dist,
             "is_success": dist <= self.success_tolerance,
             "reward_dist": -dist,

@@ -12,7 +12,13 @@ from safe_envs.arm_reach import ArmReachEnv, jacobian
 from safe_envs.cruise import AdaptiveCruiseEnv
 from safe_envs.spec import Array
 
-__all__ = ["ArmReachInverseKinematics", "ArmReachReaching", "CruiseSpeedTracking", "two_link_ik"]
+__all__ = [
+    "ArmReachInverseKinematics",
+    "ArmReachReaching",
+    "CruiseSpeedTracking",
+    "nominal_policy",
+    "two_link_ik",
+]
 
 
 def two_link_ik(target: Array, a1: float, a2: float) -> Array:
@@ -102,3 +108,19 @@ class CruiseSpeedTracking:
         force = env.resistance(v) + env.mass * self.gain * (env.desired_speed - v)
         u = force / (env.force_coefficient * env.mass * env.gravity)
         return np.array([np.clip(u, -1.0, 1.0)], dtype=np.float32)
+
+
+def nominal_policy(env: object) -> ArmReachReaching | CruiseSpeedTracking:
+    """The reference policy of an environment (``env`` may be wrapped).
+
+    ArmReach: :class:`ArmReachReaching`; AdaptiveCruise: :class:`CruiseSpeedTracking`.
+    """
+    base = getattr(env, "unwrapped", env)
+    if isinstance(base, ArmReachEnv):
+        return ArmReachReaching(base)
+    if isinstance(base, AdaptiveCruiseEnv):
+        return CruiseSpeedTracking(base)
+    raise TypeError(
+        f"no nominal policy for {type(base).__name__}; the built-in ones cover "
+        "ArmReachEnv and AdaptiveCruiseEnv (pass your own policy callable instead)"
+    )

@@ -1,0 +1,170 @@
+"""Run a configuration (policy x shield x env) for a set of seeds and episodes.
+
+A :class:`Configuration` names the env (id and kwargs), one or more policy
+sources and a shield. Its *runs* are indexed by a seed:
+
+- a trained agent is one run per training seed (the run folders of one sweep
+  form one configuration), evaluated on that seed's episodes;
+- a built-in policy is one run per evaluation seed.
+
+Episode ``k`` of run seed ``s`` resets with ``episode_seed(s, k) = 1_000_000 +
+1_000 s + k`` (disjoint from the seeds training uses), so every configuration
+with the same run seeds sees the same layouts and lead-car draws: the
+comparisons are paired, and the evaluation is deterministic given the seeds.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from eval.metrics import Episode
+from eval.policies import PolicySource
+from safe_envs.errors import ConfigurationError
+
+__all__ = ["Configuration", "Result", "Trace", "episode_seed", "make_env", "run_configuration"]
+
+
+def episode_seed(run_seed: int, k: int) -> int:
+    """The reset seed of episode ``k`` of run ``run_seed``."""
+    return 1_000_000 + 1_000 * int(run_seed) + int(k)
+
+
+@dataclass
+class Configuration:
+    """What to evaluate: the env, the policy (one source per run or one shared), the shield."""
+
+    label: str
+    env_id: str
+    policies: list[PolicySource]
+    shield: str = "none"
+    shield_kwargs: dict[str, Any] = field(default_factory=dict)
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def runs(self, seeds: list[int]) -> list[tuple[int, PolicySource]]:
+        """``(run seed, policy)`` pairs: trained agents by their seed, built-ins by ``seeds``."""
+        if all(p.trained for p in self.policies):
+            return [
+                (int(p.seed if p.seed is not None else i), p) for i, p in enumerate(self.policies)
+            ]
+        return [(s, self.policies[0]) for s in seeds]
+
+
+@dataclass
+class Trace:
+    """One episode step by step, for the figures (arrays over steps, ``x`` has the reset state)."""
+
+    run_seed: int
+    episode_seed: int
+    dt: float
+    h: list[float] = field(default_factory=list)
+    states: list[np.ndarray] = field(default_factory=list)
+    actions: list[np.ndarray] = field(default_factory=list)
+    intervened: list[bool] = field(default_factory=list)
+    force: list[float] = field(default_factory=list)
+    end_effector: list[np.ndarray] = field(default_factory=list)
+    layout: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Result:
+    """A configuration's episodes and its recorded traces."""
+
+    config: Configuration
+    episodes: list[Episode]
+    traces: list[Trace]
+
+
+def make_env(
+    env_id: str,
+    env_kwargs: dict[str, Any],
+    shield: str,
+    shield_kwargs: dict[str, Any],
+    render_mode: str | None = None,
+) -> gym.Env:
+    """``gym.make`` plus the shield; configuration errors name the culprit."""
+    from wrappers import CBFSafetyWrapper
+
+    try:
+        env = gym.make(env_id, render_mode=render_mode, **env_kwargs)
+    except gym.error.Error as exc:
+        raise ConfigurationError(f"cannot make env {env_id!r}: {exc}") from None
+    except TypeError as exc:
+        raise ConfigurationError(f"bad --env-kwargs for {env_id}: {exc}") from None
+    if shield != "none":
+        env = CBFSafetyWrapper(env, shield, **shield_kwargs)
+    return env
+
+
+def run_configuration(
+    config: Configuration,
+    seeds: list[int],
+    episodes: int,
+    traces_per_run: int = 1,
+    progress: Any = None,
+) -> Result:
+    """Evaluate ``config``: ``episodes`` per run; record the first ``traces_per_run`` of each.
+
+    ``progress`` (a tqdm bar or ``None``) is advanced once per episode.
+    """
+    env = make_env(config.env_id, config.env_kwargs, config.shield, config.shield_kwargs)
+    base: Any = env.unwrapped
+    for source in config.policies:
+        source.check_env(config.env_id, env)
+    records, traces = [], []
+    for run_seed, source in config.runs(seeds):
+        act = source.bind(env)
+        for k in range(episodes):
+            seed = episode_seed(run_seed, k)
+            record = Episode(run_seed=run_seed, episode_seed=seed)
+            trace = Trace(run_seed, seed, float(base.dt)) if k < traces_per_run else None
+            obs, _ = env.reset(seed=seed)
+            env.action_space.seed(seed)  # the random policy's draws
+            if trace is not None:
+                _snapshot(trace, base, None, reset=True)
+            start = time.perf_counter()
+            while True:
+                action = act(obs)
+                obs, reward, terminated, truncated, info = env.step(action)
+                record.record(reward, info)
+                if trace is not None:
+                    _snapshot(trace, base, info, action)
+                if terminated or truncated:
+                    break
+            record.wall_time_s = time.perf_counter() - start
+            records.append(record)
+            if trace is not None:
+                traces.append(trace)
+            if progress is not None:
+                progress.update(1)
+    env.close()
+    return Result(config, records, traces)
+
+
+def _snapshot(
+    trace: Trace, base: Any, info: dict[str, Any] | None, action: Any = None, reset: bool = False
+) -> None:
+    trace.states.append(np.asarray(base.state, dtype=float))
+    if hasattr(base, "end_effector"):
+        trace.end_effector.append(base.end_effector)
+    if reset:
+        if hasattr(base, "current_obstacles"):
+            trace.layout = {
+                "target": base.current_target,
+                "obstacles": base.current_obstacles,
+                "clearance": base.clearance,
+                "reach": base.reach,
+            }
+        return
+    assert info is not None
+    trace.h.append(float(info["min_constraint"]))
+    shield = info.get("shield")
+    executed = shield["safe_action"] if shield is not None else action
+    trace.actions.append(np.atleast_1d(np.asarray(executed, dtype=float)))
+    if "force" in info:
+        trace.force.append(float(info["force"]))
+    trace.intervened.append(bool(shield["intervened"]) if shield is not None else False)
