@@ -3,9 +3,9 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-EXTRAS := dev,train,render,report
+EXTRAS := dev,train,render,report,hj
 
-.PHONY: install test test-slow demo examples lint typecheck bench clean
+.PHONY: install test test-slow demo examples tables sweep lint typecheck bench clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -31,6 +31,14 @@ demo: $(STAMP)
 examples: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.examples --out docs/figures
 
+# the HJ value tables shipped in safe_envs/data/hj (JAX; about half a minute)
+tables: $(STAMP)
+	$(PY) -m wrappers.hj ship
+
+# the README's training table: SAC, 3 seeds, with and without the CBF shield (about 30 min)
+sweep: $(STAMP)
+	$(PY) -m train.sweep --algo sac --seeds 0 1 2 --log-folder runs/sweep --eval-episodes 50
+
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/ruff format --check .
@@ -41,6 +49,7 @@ typecheck: $(STAMP)
 bench: $(STAMP)
 	$(PY) benchmarks/env_step.py
 	$(PY) benchmarks/filter_latency.py
+	$(PY) benchmarks/hj.py
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache

@@ -188,6 +188,23 @@ class Lyapunov:
 
 
 @dataclass(frozen=True)
+class ValueTableRef:
+    """Where an HJ value table for this plant lives and what it must have been computed for.
+
+    Attributes:
+        problem: the problem's name (e.g. ``"cruise_headway_brt"``).
+        path: the table file (a shipped one, or one the user computed).
+        params: the plant parameters the table must match (checked on load).
+        recompute: the command that computes a table for these parameters.
+    """
+
+    problem: str
+    path: str
+    params: dict[str, Any]
+    recompute: str
+
+
+@dataclass(frozen=True)
 class SafetySpec:
     """The control-affine model and safe set of one episode (see the module docstring).
 
@@ -214,6 +231,8 @@ class SafetySpec:
             the barrier conditions in one pass (the single-state filter's hot path);
             must agree with :meth:`barrier_terms`'s generic composition (tested).
         lyapunov: optional task CLF, used by the CLF and CLF-CBF controllers.
+        value_tables: HJ value tables known for this plant, by problem name (the
+            first is the default of the ``hj`` shields); see :class:`ValueTableRef`.
     """
 
     f: Callable[[Array], Array]
@@ -236,6 +255,7 @@ class SafetySpec:
     )
     fused_terms: Callable[[Array], BarrierTerms] | None = field(default=None, repr=False)
     lyapunov: Lyapunov | None = None
+    value_tables: tuple[ValueTableRef, ...] = ()
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):

@@ -52,5 +52,19 @@ def _clf_cbf(spec: SafetySpec, **options: Any) -> Shield:
     return CLFCBFController(spec, **options)
 
 
+def _hj(spec: SafetySpec, **options: Any) -> Shield:
+    from wrappers.hj.filters import hj_filter
+
+    return hj_filter(spec, **options)
+
+
+def _hj_cbf(spec: SafetySpec, **options: Any) -> Shield:
+    from wrappers.hj.filters import hj_cbf_filter
+
+    return hj_cbf_filter(spec, **options)
+
+
 register_shield("cbf", SafetyFilter)
 register_shield("clf_cbf", _clf_cbf)
+register_shield("hj", _hj)
+register_shield("hj_cbf", _hj_cbf)

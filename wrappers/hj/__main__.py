@@ -1,0 +1,155 @@
+r"""``python -m wrappers.hj``: compute HJ value tables, or describe one.
+
+    python -m wrappers.hj compute --env safe_envs/AdaptiveCruise-v0 --out hj_tables/acc.npz
+    python -m wrappers.hj compute --env safe_envs/ArmReach-v0 --problem arm_reach_avoid \\
+        --env-kwargs n_links:2 "target:[-0.6, 1.2]" "obstacles:[[0.6, 1.3, 0.2]]"
+    python -m wrappers.hj show hj_tables/acc.npz
+
+Use a computed table with ``--shield hj --shield-kwargs table:PATH`` (or
+``hj_cbf``). Computing needs the ``hj`` extra (JAX, hj_reachability).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from safe_envs.errors import ConfigurationError, SafeEnvsError
+
+
+def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
+    """``["a:1", "b:[1, 2]", "c:x"]`` -> ``{"a": 1, "b": [1, 2], "c": "x"}`` (JSON, else text)."""
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition(":")
+        if not sep or not key:
+            raise ConfigurationError(f"--env-kwargs expects key:value pairs, got {item!r}")
+        try:
+            out[key] = json.loads(raw)
+        except json.JSONDecodeError:
+            out[key] = raw
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    argv = sys.argv[1:] if argv is None else argv
+    parser = argparse.ArgumentParser(
+        prog="python -m wrappers.hj", description=__doc__.splitlines()[0], allow_abbrev=False
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    c = sub.add_parser("compute", help="solve a reachability problem and save its table")
+    c.add_argument("--env", required=True, help="environment id")
+    c.add_argument(
+        "--problem", default=None, help="cruise_headway_brt, arm_obstacle_brt or arm_reach_avoid"
+    )
+    c.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
+    c.add_argument("--shape", type=int, nargs="+", default=None, help="grid points per axis")
+    c.add_argument("--horizon", type=float, default=None, help="tube horizon, s")
+    c.add_argument("--accuracy", default="medium", help="low, medium, high, very_high")
+    c.add_argument("--out", default=None, help="table file (default: hj_tables/PROBLEM.npz)")
+    c.add_argument("--no-progress", dest="progress", action="store_false")
+    sh = sub.add_parser("ship", help="recompute the tables shipped in safe_envs/data/hj")
+    sh.add_argument("--no-progress", dest="progress", action="store_false")
+    s = sub.add_parser("show", help="print a table's header")
+    s.add_argument("path")
+    args = parser.parse_args(argv)
+    try:
+        if args.command == "show":
+            from wrappers.hj.table import ValueTable
+
+            table = ValueTable.load(args.path)
+            print(
+                json.dumps(
+                    {**table.header(), "shape": list(table.values.shape), "sha256": table.digest},
+                    indent=2,
+                )
+            )
+            return 0
+        if args.command == "ship":
+            return _ship(args.progress)
+        return _compute(args, shlex.join(["python", "-m", "wrappers.hj", *argv]))
+    except SafeEnvsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _ship(progress: bool) -> int:
+    """Every shipped table: the ACC headway BRT, the arm's BRT and reach-avoid tube (2, 3 links)."""
+    jobs = [["--env", "safe_envs/AdaptiveCruise-v0", "--problem", "cruise_headway_brt"]]
+    from safe_envs.reachability import SHIPPED_ARM_LAYOUTS, TABLE_DIR
+
+    for n, layout in SHIPPED_ARM_LAYOUTS.items():
+        kwargs = [f"{k}:{json.dumps(v)}" for k, v in layout.items()]
+        for problem in ("arm_obstacle_brt", "arm_reach_avoid"):
+            name = f"arm{n}_{problem.split('_', 1)[1]}"
+            jobs.append(
+                [
+                    "--env",
+                    "safe_envs/ArmReach-v0",
+                    "--problem",
+                    problem,
+                    "--out",
+                    str(TABLE_DIR / f"{name}.npz"),
+                    "--env-kwargs",
+                    *kwargs,
+                ]
+            )
+    jobs[0] += ["--out", str(TABLE_DIR / "cruise_headway_brt.npz")]
+    for job in jobs:
+        argv = ["compute", *job] + ([] if progress else ["--no-progress"])
+        if main(argv) != 0:
+            return 2
+    return 0
+
+
+def _compute(args: argparse.Namespace, command: str) -> int:
+    import gymnasium as gym
+
+    import safe_envs  # noqa: F401 -- registers the ids
+    from safe_envs.errors import check_choice
+    from safe_envs.reachability import PROBLEMS, problem_for
+    from wrappers.hj.compute import solve_problem
+
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    check_choice("env", args.env, list(safe_envs.ENV_IDS))
+    env = gym.make(args.env, **env_kwargs)
+    options = {}
+    if args.shape:
+        options["shape"] = tuple(args.shape)
+    if args.horizon:
+        options["horizon"] = args.horizon
+    try:
+        if args.problem:
+            name = check_choice("problem", args.problem, list(PROBLEMS))
+            factory: Any = PROBLEMS[name]
+            problem = factory(env.unwrapped, **options)
+        else:
+            problem = problem_for(env, **options)
+    except (ValueError, TypeError) as exc:
+        if isinstance(exc, SafeEnvsError):
+            raise
+        raise ConfigurationError(str(exc)) from None
+    progress = args.progress
+    table = solve_problem(problem, accuracy=args.accuracy, progress=progress)
+    table.meta["command"] = command
+    out = Path(args.out or f"hj_tables/{problem.name}.npz")
+    table.save(out)
+    m = table.meta
+    safe = float((table.values >= 0).mean())
+    print(
+        f"{problem.name}: grid {m['shape']}, horizon {m['horizon_s']} s, accuracy "
+        f"{m['accuracy']}: {m['compute_time_s']:.1f} s; certified fraction of the grid "
+        f"{safe:.1%}; last-snapshot change {m['last_snapshot_max_change']:.3g}"
+    )
+    print(f"-> {out}  (sha256 {table.digest[:16]}...)")
+    print(f"use it with: --shield hj --shield-kwargs table:{out}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
