@@ -9,7 +9,10 @@
    agent trained with the shield, the nominal controller alone and behind the
    shield, and the CLF-CBF QP (eq. 9.34);
 3. writes the report (``report.md``, ``metrics.json``, figures, animation)
-   into ``--out``; the run folders go to ``--out/runs``.
+   into ``--out``; the run folders go to ``--out/runs``;
+4. compares the classical CBF, the robust CBF and the two HJ filters on
+   AdaptiveCruise with a hard-braking lead (chapter 9.4.3,
+   :mod:`eval.hj_comparison`) into ``--out/hj``, and puts its table in the report.
 
 About ten minutes on a 2-core laptop with the defaults.
 """
@@ -17,6 +20,7 @@ About ten minutes on a 2-core laptop with the defaults.
 from __future__ import annotations
 
 import argparse
+import json
 import multiprocessing
 import os
 import shlex
@@ -72,7 +76,7 @@ def main(argv: list[str] | None = None) -> int:
         for env, steps in ENVS.items()
         for shield in ("none", "cbf")
     ]
-    print(f"[1/3] training {len(configs)} {args.algo.upper()} agents -> {runs}", flush=True)
+    print(f"[1/4] training {len(configs)} {args.algo.upper()} agents -> {runs}", flush=True)
     spawn = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=args.workers, mp_context=spawn) as pool:
         for cfg, s in zip(configs, pool.map(_train, configs), strict=True):
@@ -83,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"in training",
                 flush=True,
             )
-    print("[2/3] evaluating", flush=True)
+    print("[2/4] evaluating", flush=True)
     entries = []
     for cfg in configs:
         folder = str(cfg.run_dir())
@@ -94,13 +98,36 @@ def main(argv: list[str] | None = None) -> int:
     entries += [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")]
     evaluation = build_configurations(list(ENVS), entries, {}, {})
     results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
-    print("[3/3] writing the report", flush=True)
+    print("[3/4] CBF vs HJ reachability (hard-braking lead)", flush=True)
+    from eval.hj_comparison import certified_volumes, comparison_section, configurations
+    from eval.report import jsonable
+
+    hj_results = evaluate_all(configurations(), [args.seed], args.episodes, 1, args.progress)
+    volumes = certified_volumes()
+    section = comparison_section(hj_results, volumes)
+    hj_metrics = write_report(
+        hj_results,
+        args.out / "hj",
+        command,
+        [args.seed],
+        args.episodes,
+        title="safe-envs demo: CBF vs HJ reachability",
+        preamble=section,
+    )
+    hj_metrics["certified_volumes"] = volumes
+    (args.out / "hj" / "metrics.json").write_text(json.dumps(jsonable(hj_metrics), indent=2))
+    print("[4/4] writing the report", flush=True)
     preamble = (
         f"The demo: {args.algo.upper()} trained for {args.arm_steps:,} (ArmReach) and "
         f"{args.cruise_steps:,} (AdaptiveCruise) steps, seed {args.seed}, unshielded and behind "
         "the CBF shield, evaluated beside the nominal controllers and the CLF-CBF QP (eq. 9.34). "
         "The run folders are in `runs/`. A small budget: for the multi-seed training table see "
         "the README (`python -m train.sweep`)."
+    )
+    preamble += (
+        "\n\n"
+        + section.replace("\n## ", "\n### ", 1)
+        + ("Full CBF-vs-HJ report (figures, per-shield tables): [hj/report.md](hj/report.md).")
     )
     write_report(
         results,

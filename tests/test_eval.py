@@ -301,3 +301,46 @@ def _error_argparse(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
         main(argv)
     assert exc.value.code == 2
     return capsys.readouterr().err
+
+
+def test_demo_runs_end_to_end_on_a_tiny_budget(tmp_path: Path) -> None:
+    from eval.demo import main as demo_main
+
+    out = tmp_path / "demo"
+    argv = ["--out", str(out), "--arm-steps", "300", "--cruise-steps", "300", "--episodes", "1",
+            "--no-progress"]  # fmt: skip
+    assert demo_main(argv) == 0
+    report = (out / "report.md").read_text()
+    assert "CBF vs HJ reachability" in report and "SAC (trained with cbf) + CBF shield" in report
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert set(metrics["environments"]) == {ARM, ACC}
+    configs = metrics["environments"][ARM]["configurations"]
+    assert configs["SAC (trained with cbf) + CBF shield"]["violation_steps_total"] == 0
+    hj = json.loads((out / "hj" / "metrics.json").read_text())
+    assert hj["certified_volumes"]["cbf_outside_hj_beyond_resolution"] == 0.0
+    for name in ("ArmReach_training.png", "AdaptiveCruise_signals.png", "ArmReach_shield.gif"):
+        assert (out / name).stat().st_size > 0
+
+
+def test_sweep_table_compares_shielded_with_unshielded() -> None:
+    from train.sweep import table
+
+    def summary(shield: str, seed: int, ret: float, train_viol: int, eval_viol: int) -> dict:
+        mode = "shielded" if shield != "none" else "unshielded"
+        return {
+            "env": ACC, "shield": shield, "seed": seed, "n_timesteps": 100, "wall_time_s": 1.0,
+            "training": {"violation_steps": train_viol, "episodes": 3,
+                         "episodes_with_violation": int(train_viol > 0)},
+            "final_evaluation": {mode: {"episodes": 5, "mean_return": ret, "success_rate": 1.0,
+                                        "violation_steps": eval_viol,
+                                        "episodes_with_violation": int(eval_viol > 0)}},
+        }  # fmt: skip
+
+    text, data = table([summary("none", 0, 100.0, 5, 2), summary("none", 1, 120.0, 0, 0),
+                        summary("cbf", 0, 99.0, 0, 0), summary("cbf", 1, 111.0, 0, 0)])  # fmt: skip
+    row = data[ACC]["cbf"]
+    assert row["return_mean"] == 105.0 and row["return_gap_vs_unshielded"] == pytest.approx(
+        (110.0 - 105.0) / 110.0
+    )
+    assert row["meets_issue_criteria"] and data[ACC]["none"]["train_violation_steps"] == 5
+    assert "4.5% below" in text

@@ -136,7 +136,10 @@ def test_seeds_run_in_parallel_processes(tmp_path: Path) -> None:
         (["--hyperparams", "learnin_rate:0.1"], "Did you mean 'learning_rate'"),
         (["--shield", "cbff"], "Did you mean 'cbf'"),
         (["--shield", "cbf", "--shield-kwargs", "alpah:2"], "Did you mean 'alpha'"),
-        (["--algo", "ppo", "--shield", "cbf", "--shield-kwargs", "buffer_action:executed"], "off-policy"),
+        (
+            ["--algo", "ppo", "--shield", "cbf", "--shield-kwargs", "buffer_action:executed"],
+            "off-policy",
+        ),
         (["--env", "safe_envs/ArmRech-v0"], "Did you mean 'safe_envs/ArmReach-v0'"),
         (["--env-kwargs", "lead_profile"], "key:value"),
         (["--shield-kwargs", "alpha:2"], "--shield none"),
