@@ -112,6 +112,11 @@ def build_configurations(
         else:
             targets, key = envs, (source.name, shield)
         shield_opts = shield_kwargs if shield != "none" else {}
+        if shield_opts:
+            from train.config import check_keys
+            from wrappers.registry import shield_options
+
+            check_keys(shield_opts, shield_options(shield), f"{shield} shield kwarg")
         for env_id in targets:
             cfg = configs.get((env_id, *key))
             if cfg is None:

@@ -33,6 +33,19 @@ from eval.runner import Result, episode_seed, make_env
 
 __all__ = ["animate_shield", "jsonable", "training_curves", "write_report"]
 
+CAPTIONS = {
+    "_barrier.png": "the barrier value min_j h_j(x) along the first episode of each "
+    "configuration (the same episode seed for all); below zero, shaded, the state is unsafe.",
+    "_paths.png": "end-effector paths of that episode over the workspace (one layout for all).",
+    "_signals.png": "the gap D against the safe distance T_h v (dotted), the speed against the "
+    "desired speed, and the applied wheel force, first episode of each configuration.",
+    "_training.png": "training curves read from the run folders' episodes.csv: return and "
+    "violation steps per episode, mean over seeds with the min-max band.",
+    "_shield.gif": "one episode of the first configuration's policy, left without and right "
+    "with the CBF shield.",
+    "_shield.mp4": "the same animation as MP4.",
+}
+
 COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f"]
 
 
@@ -386,11 +399,12 @@ def write_report(
         figures += _env_figures(env_id, env_results, out, animate)
     lines += ["## Figures", ""]
     for fig in figures:
-        lines += (
-            [f"![{Path(fig).stem}]({Path(fig).name})", ""]
-            if fig.endswith(".png") or fig.endswith(".gif")
-            else [f"[{Path(fig).name}]({Path(fig).name})", ""]
-        )
+        name = Path(fig).name
+        caption = next((c for suffix, c in CAPTIONS.items() if name.endswith(suffix)), "")
+        if name.endswith((".png", ".gif")):
+            lines += [f"**{Path(fig).stem}**: {caption}", "", f"![{Path(fig).stem}]({name})", ""]
+        else:
+            lines += [f"[{name}]({name}): {caption}", ""]
     lines += ["## Definitions", "", _definitions(), ""]
     (out / "report.md").write_text("\n".join(lines))
     metrics["figures"] = [Path(f).name for f in figures]

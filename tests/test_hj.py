@@ -280,3 +280,17 @@ def test_hj_filters_never_violate_many_episodes(shield: str) -> None:
             for policy in (_toward_obstacle, _random, _garbage):
                 violations, _ = _campaign(ARM, kwargs, shield, policy, episodes=25)
                 assert violations == 0, (n, mode, policy.__name__)
+
+
+def test_the_online_path_needs_no_jax() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, numpy as np, gymnasium as gym, safe_envs\n"
+        "from wrappers import CBFSafetyWrapper\n"
+        "env = CBFSafetyWrapper(gym.make('safe_envs/AdaptiveCruise-v0'), 'hj')\n"
+        "env.reset(seed=0); env.step(np.ones(1))\n"
+        "assert 'jax' not in sys.modules and 'hj_reachability' not in sys.modules\n"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)

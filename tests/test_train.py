@@ -136,6 +136,7 @@ def test_seeds_run_in_parallel_processes(tmp_path: Path) -> None:
         (["--hyperparams", "learnin_rate:0.1"], "Did you mean 'learning_rate'"),
         (["--shield", "cbff"], "Did you mean 'cbf'"),
         (["--shield", "cbf", "--shield-kwargs", "alpah:2"], "Did you mean 'alpha'"),
+        (["--shield", "hj", "--shield-kwargs", "treshold:1"], "Did you mean 'threshold'"),
         (
             ["--algo", "ppo", "--shield", "cbf", "--shield-kwargs", "buffer_action:executed"],
             "off-policy",

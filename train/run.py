@@ -105,12 +105,9 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
     if cfg.shield == "none" and cfg.shield_kwargs:
         raise ConfigurationError("--shield-kwargs given but --shield none")
     if cfg.shield != "none":
-        from wrappers import CLFCBFController, SafetyFilter
+        from wrappers.registry import shield_options
 
-        shield_keys = signature_keys(SafetyFilter.__init__) - {"spec"}
-        if cfg.shield == "clf_cbf":
-            shield_keys |= signature_keys(CLFCBFController.__init__) - {"spec"}
-        shield_keys |= {"correction_penalty", "buffer_action"}
+        shield_keys = shield_options(cfg.shield) | {"correction_penalty", "buffer_action"}
         check_keys(cfg.shield_kwargs, shield_keys, f"{cfg.shield} shield kwarg")
         _split_shield_kwargs(cfg)
     params = load_hyperparams(cfg.algo, cfg.env)
