@@ -82,7 +82,9 @@ def table(summaries: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
     for s in summaries:
         groups.setdefault((s["env"], s["shield"]), []).append(s)
     data: dict[str, Any] = {}
-    for (env, shield), group in sorted(groups.items()):
+    for (env, shield), group in sorted(
+        groups.items(), key=lambda kv: (kv[0][0], kv[0][1] != "none")
+    ):
         data.setdefault(env, {})[shield] = _row(sorted(group, key=lambda s: s["seed"]))
     lines = [
         "| env | shield | seeds | steps | final eval return (mean ± std over seeds) | success "
@@ -97,7 +99,7 @@ def table(summaries: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
                 f"| {env.split('/')[-1]} | {shield} | {len(r['seeds'])} | {r['n_timesteps']:,} | "
                 f"{r['return_mean']:.1f} ± {r['return_std']:.1f} | {r['success_rate']:.0%} | "
                 f"{r['train_violation_steps']:,} ({r['train_episodes_with_violation']}/"
-                f"{r['train_episodes']}) | {r['eval_violation_steps']} "
+                f"{r['train_episodes']}) | {r['eval_violation_steps']:,} "
                 f"({r['eval_episodes_with_violation']}/{eval_episodes})"
                 f" | {r['wall_time_s_per_seed']:.0f} s |"
             )

@@ -46,20 +46,34 @@ def _check_plant(env: gym.Env) -> None:
             )
 
 
+class ShieldInfo(dict):
+    """The ``info["shield"]`` dict: a fresh snapshot per step, treated as read-only.
+
+    ``copy.deepcopy`` returns it as is: vector envs (SB3's ``DummyVecEnv``)
+    deep-copy every step's infos, and copying this entry's arrays cost more
+    than the shield itself. Every step builds a new one, so sharing is safe.
+    """
+
+    def __deepcopy__(self, memo: dict[int, Any]) -> ShieldInfo:
+        return self
+
+
 def shield_info(result: FilterResult, solve_time: bool = True) -> dict[str, Any]:
     """The ``info["shield"]`` entry for one filter decision (timing optional: it is wall time)."""
-    info = {
-        "intervened": result.intervened,
-        "feasible": result.feasible,
-        "correction_norm": result.correction_norm,
-        "min_barrier": result.min_barrier,
-        "fallback": result.fallback or "",
-        "fallback_used": result.fallback is not None,
-        "backend": result.backend,
-        "proposed_action": result.proposed,
-        "safe_action": result.action,
-        "max_slack": max(result.slack) if result.slack else 0.0,
-    }
+    info = ShieldInfo(
+        {
+            "intervened": result.intervened,
+            "feasible": result.feasible,
+            "correction_norm": result.correction_norm,
+            "min_barrier": result.min_barrier,
+            "fallback": result.fallback or "",
+            "fallback_used": result.fallback is not None,
+            "backend": result.backend,
+            "proposed_action": result.proposed,
+            "safe_action": result.action,
+            "max_slack": max(result.slack) if result.slack else 0.0,
+        }
+    )
     if solve_time:
         info["solve_time_us"] = 1e6 * result.solve_time
     return info
@@ -167,8 +181,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             reward = float(reward) - _penalty(
                 result, self.correction_penalty, self._low, self._high
             )
-        info = dict(info)
-        info["shield"] = shield_info(result, self.report_solve_time)
+        info["shield"] = shield_info(result, self.report_solve_time)  # each step's info is fresh
         self.last_result = result
         return obs, reward, terminated, truncated, info
 
