@@ -203,7 +203,8 @@ def print_summary(results: list[Any]) -> None:
         f"\n{'env':16s} {'configuration':{width}s} {'return':>9s} {'success':>7s} "
         f"{'viol.ep':>7s} {'min h':>8s} {'interv.':>7s}"
     )
-    for r in results:
+    order = list(dict.fromkeys(r.config.env_id for r in results))
+    for r in sorted(results, key=lambda r: order.index(r.config.env_id)):
         s = summarize(r.episodes)
         env = r.config.env_id.split("/")[-1]
         print(

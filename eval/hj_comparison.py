@@ -76,8 +76,9 @@ def certified_volumes(shape: tuple[int, int, int] = (60, 60, 120)) -> dict[str, 
     cbf = (barriers >= 0).all(axis=1)
     v_hj = table.values_at(pts)
     hj = v_hj >= 0
-    # half a cell of value change, with the table's steepest slope per axis
-    tol = 0.5 * float(np.abs(table.node_gradients()).reshape(-1, 3).max(axis=0) @ table._step)
+    # half a cell of value change at each point: 0.5 sum_i step_i |dV/dx_i(x)|
+    grads = np.stack([table.values_at(pts, channel=1 + i) for i in range(3)], axis=1)
+    tol = 0.5 * np.abs(grads) @ np.array([c[1] - c[0] for c in table.coords])
     return {
         "box": {"v": [0, 40], "v_lead": [0, 40], "D": [0, 250]},
         "sample_grid": list(shape),
@@ -86,7 +87,7 @@ def certified_volumes(shape: tuple[int, int, int] = (60, 60, 120)) -> dict[str, 
         "hj_safe_set": float(hj.mean()),
         "cbf_outside_hj": float((cbf & ~hj).sum() / max(cbf.sum(), 1)),
         "cbf_outside_hj_beyond_resolution": float((cbf & (v_hj < -tol)).sum() / max(cbf.sum(), 1)),
-        "grid_resolution_in_value": tol,
+        "grid_resolution_in_value_median": float(np.median(tol[cbf])),
         "hj_table": {
             "grid": table.meta.get("shape"),
             "horizon_s": table.meta.get("horizon_s"),
@@ -136,7 +137,8 @@ def comparison_section(results: list[Any], volumes: dict[str, Any]) -> str:
         f"Fraction of the CBF certified set outside the HJ set: "
         f"{100 * volumes['cbf_outside_hj']:.3f} %, and "
         f"{100 * volumes['cbf_outside_hj_beyond_resolution']:.3f} % by more than the grid "
-        f"resolution ({volumes['grid_resolution_in_value']:.2f} m of value): the CBF set lies "
+        f"resolution (half a cell of value change at the point, median "
+        f"{volumes['grid_resolution_in_value_median']:.2f} m): the CBF set lies "
         "inside the HJ set, as it must (the HJ set is the maximal one).",
         "",
     ]

@@ -148,10 +148,20 @@ def plot_arm_paths(results: list[Result], path: Path) -> Path:
         aspect="equal",
         title=f"End-effector paths (episode seed {first.episode_seed})",
     )
-    ax.set_xlim(-reach * 1.05, reach * 1.05)
-    ax.set_ylim(-reach * 1.05, reach * 1.05)
+    # zoom on what happens: the paths, the target and the obstacles, with a margin
+    pts = [np.array(r.traces[0].end_effector) for r in results if r.traces]
+    pts.append(np.atleast_2d(layout["target"]))
+    for cx, cy, r in layout["obstacles"]:
+        rs = r + layout["clearance"]
+        pts.append(np.array([[cx - rs, cy - rs], [cx + rs, cy + rs]]))
+    allp = np.concatenate(pts)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    half = max(float((hi - lo).max()) / 2 + 0.3, 0.5)
+    mid = (lo + hi) / 2
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="lower left")
+    ax.legend(fontsize=7, loc="best")
     return _save(fig, path)
 
 
@@ -252,7 +262,7 @@ def plot_training(groups: dict[str, list[Path]], path: Path) -> Path | None:
                 c[f"{key}_mean"],
                 color=color,
                 lw=1.6,
-                label=f"{label} ({int(c['runs'])} seeds)",
+                label=f"{label} ({int(c['runs'])} seed{'s' if int(c['runs']) > 1 else ''})",
             )
             ax.fill_between(c["steps"], c[f"{key}_min"], c[f"{key}_max"], color=color, alpha=0.2)
     axes[0].set(xlabel="training steps", ylabel="episode return", title="Training return")
@@ -317,7 +327,10 @@ def _tables(summaries: dict[str, dict[str, Any]]) -> list[str]:
     ]
     for label, s in summaries.items():
         lo, hi = s["return_iqm_ci95"]
-        ci = f"{_fmt(s['return_iqm'])} [{_fmt(lo)}, {_fmt(hi)}]"
+        if len(s["seeds"]) < 2:
+            ci = f"{_fmt(s['return_iqm'])} (one seed: no interval)"
+        else:
+            ci = f"{_fmt(s['return_iqm'])} [{_fmt(lo)}, {_fmt(hi)}]"
         task.append(
             f"| {label} | {s['episodes']} ({len(s['seeds'])}) | {_fmt(s['return_mean'])} ± "
             f"{_fmt(s['return_std'])} | {ci} | {s['success_rate']:.0%} | {s['violation_rate']:.0%}"

@@ -217,8 +217,11 @@ class ValueTable:
         v, _, inside = self.value_and_grad(x)
         return v if inside else -math.inf
 
-    def values_at(self, points: np.ndarray) -> np.ndarray:
-        """``V`` at many points ``(N, d)`` (vectorised; unknown points are ``-inf``)."""
+    def values_at(self, points: np.ndarray, channel: int = 0) -> np.ndarray:
+        """``V`` (``channel=0``) or ``dV/dx_i`` (``channel=1+i``) at many points ``(N, d)``.
+
+        Vectorised; where the table cannot vouch for a point the result is ``-inf``.
+        """
         pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
         s = (pts - self._lo) / self._step
         ok = np.ones(len(pts), dtype=bool)
@@ -240,7 +243,7 @@ class ValueTable:
             f = (s[:, i] - k)[:, None]
             base += k * self._strides[i]
             weights = np.concatenate([weights * (1.0 - f), weights * f], axis=1)
-        out = np.einsum("nc,nc->n", weights, self._flat[base[:, None] + self._offsets, 0])
+        out = np.einsum("nc,nc->n", weights, self._flat[base[:, None] + self._offsets, channel])
         out[~ok] = -np.inf
         return out
 
