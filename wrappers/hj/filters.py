@@ -107,10 +107,22 @@ class HJSwitchFilter:
         level = self.threshold + 0.5 * np.abs(grads) @ self.table._step
         if self.sampled_data:
             level = level + spec.dt * np.einsum("...i,...i->...", np.abs(grads), self._speeds())
+        # and L_g V = grad V . g(x) (m channels) for eq. 9.49, so no model call on the hot path
+        lg = np.einsum("...i,...ij->...j", grads, self._input_matrices())
         channels = np.concatenate(
-            [self.table.values[..., None].astype(np.float64), grads, level[..., None]], axis=-1
+            [self.table.values[..., None].astype(np.float64), grads, lg, level[..., None]], axis=-1
         )
         self._at = self.table.interpolator(channels)
+        self._n = grads.shape[-1]
+
+    def _input_matrices(self) -> np.ndarray:
+        """``g(x)`` at every grid node, shape ``(*grid, n, m)``."""
+        pts = self.table.grid_points()
+        if self.spec.vectorized:
+            g = np.asarray(self.spec.g(pts))
+        else:
+            g = np.array([self.spec.g(p) for p in pts])
+        return g.reshape(self.table.values.shape + g.shape[-2:])
 
     def _speeds(self) -> np.ndarray:
         """``max_{u, w} |xdot_i|`` at every grid node, shape ``(*grid, n)``."""
@@ -128,7 +140,10 @@ class HJSwitchFilter:
         return float(self._at(np.asarray(x, dtype=np.float64))[0][-1])
 
     def optimal_control(self, x: np.ndarray, grad: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
-        """Eq. 9.49 for a box: bang-bang on the sign of ``grad V . g(x)``."""
+        """Eq. 9.49 for a box: bang-bang on the sign of ``grad V . g(x)`` (the model's ``g``).
+
+        :meth:`filter` uses the same law with ``grad V . g`` interpolated from the grid.
+        """
         c = grad @ self.spec.g(x)
         fallback = np.clip(u_ref, self._low, self._high) if np.isfinite(u_ref).all() else 0.0
         return np.where(c > 0.0, self._high, np.where(c < 0.0, self._low, fallback))
@@ -160,7 +175,14 @@ class HJSwitchFilter:
                     time.perf_counter() - t0, [], [], self._low, self._high, None, u,
                 )  # fmt: skip
             return self._result(u, np.array(clipped), [value], t0, None)
-        action = self.optimal_control(x, out[1:-1], u)
+        lg = out[1 + self._n : 1 + self._n + self.m].tolist()  # interpolated grad V . g(x)
+        fallback = [min(max(a, lo), hi) for a, lo, hi in zip(ul, self._low_l, self._high_l)]
+        if not finite:
+            fallback = [0.0] * self.m
+        action = np.array(
+            [hi if c > 0.0 else lo if c < 0.0 else f
+             for c, lo, hi, f in zip(lg, self._low_l, self._high_l, fallback)]
+        )  # fmt: skip
         return self._result(u, action, [value], t0, None if finite else "non_finite_reference")
 
     def _backup(self, x: np.ndarray) -> np.ndarray:
@@ -180,8 +202,9 @@ class HJSwitchFilter:
         t0: float,
         fallback: str | None,
     ) -> FilterResult:
-        finite = bool(np.isfinite(u).all())
-        corr = float(np.linalg.norm(action - u)) if finite else math.nan
+        diff = (action - u).tolist()
+        finite = all(map(math.isfinite, diff))
+        corr = math.sqrt(sum(d * d for d in diff)) if finite else math.nan
         return FilterResult(
             action,
             (not finite) or corr > 0.0,
