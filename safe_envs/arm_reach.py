@@ -295,7 +295,6 @@ class ArmReachEnv(gym.Env):
         self._safe_radii = np.zeros(self.n_obstacles)
         self._obstacle_terms: list[tuple[float, float, float]] = []
         self._safety: SafetySpec | None = None
-        self._value_tables = table_refs(self)  # HJ tables for a fixed layout (2 or 3 links)
         self._target_xy_fixed: Array | None = None
         self._trail: list[Array] = []
         self._canvas: Any = None
@@ -695,7 +694,7 @@ class ArmReachEnv(gym.Env):
             action_names=tuple(f"qdot{i}/max_joint_speed" for i in range(n)),
             units="state: rad; action: fraction of max_joint_speed; h: m^2",
             vectorized=True,
-            value_tables=self._value_tables,
+            value_tables=table_refs(self),  # HJ tables of this episode's layout, if fixed
             stacked_barriers=self._stacked,
             fused_terms=self._fused_terms,
             lyapunov=Lyapunov(

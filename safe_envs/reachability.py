@@ -169,22 +169,28 @@ def cruise_problem(
 
 
 # ---------------------------------------------------------------------- ArmReach
-def arm_parameters(env: Any) -> dict[str, Any]:
-    """The parameters an arm table depends on (a fixed layout: ``target=``, ``obstacles=``)."""
+def arm_parameters(env: Any, episode: bool = False) -> dict[str, Any]:
+    """The parameters an arm table depends on (a fixed layout: ``target=``, ``obstacles=``).
+
+    ``episode=True`` reads the current episode's layout (which
+    ``reset(options=...)`` may have changed) instead of the constructor's.
+    """
     base = getattr(env, "unwrapped", env)
     if base.target is None or base.obstacles is None:
         raise ValueError(
             "an ArmReach value table needs a fixed layout: make the env with target=(x, y) and "
             "obstacles=[(x, y, r), ...] (the default samples a new layout every episode)"
         )
+    target = base.current_target if episode else base.target
+    obstacles = base.current_obstacles if episode else base.obstacles
     return {
         "n_links": base.n_links,
         "link_lengths": list(base.link_lengths),
         "max_joint_speed": base.max_joint_speed,
         "joint_speed_noise": base.joint_speed_noise,
         "clearance": base.clearance,
-        "target": [float(t) for t in base.target],
-        "obstacles": [[float(v) for v in o] for o in base.obstacles],
+        "target": [float(t) for t in target],
+        "obstacles": [[float(v) for v in o] for o in obstacles],
         "success_tolerance": base.success_tolerance,
     }
 
@@ -353,7 +359,7 @@ def table_refs(env: Any) -> tuple[Any, ...]:
     elif isinstance(base, ArmReachEnv):
         if base.target is None or base.obstacles is None or base.n_links not in (2, 3):
             return ()
-        params = arm_parameters(base)
+        params = arm_parameters(base, episode=True)
         n = base.n_links
         entries = [
             (f"arm{n}_obstacle_brt", "safe_envs/ArmReach-v0", params),

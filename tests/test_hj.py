@@ -294,3 +294,12 @@ def test_the_online_path_needs_no_jax() -> None:
         "assert 'jax' not in sys.modules and 'hj_reachability' not in sys.modules\n"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_layout_changed_at_reset_is_checked_against_the_table() -> None:
+    env = gym.make(ARM, **SHIPPED_ARM_LAYOUTS[3])
+    env.reset(seed=0, options={"target": (-1.0, 1.6)})
+    with pytest.raises(ConfigurationError, match="target"):
+        make_shield("hj", env.unwrapped.safety)
+    env.reset(seed=0, options={"target": SHIPPED_ARM_LAYOUTS[3]["target"]})
+    assert make_shield("hj", env.unwrapped.safety).table.problem == "arm3_obstacle_brt"
