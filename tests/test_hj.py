@@ -13,7 +13,7 @@ from scipy.interpolate import RegularGridInterpolator
 
 import safe_envs  # noqa: F401
 from safe_envs.errors import ConfigurationError
-from safe_envs.reachability import SHIPPED_ARM_LAYOUTS, TABLE_DIR, cruise_problem
+from safe_envs.reachability import SHIPPED_ARM_LAYOUTS, TABLE_DIR
 from wrappers import CBFSafetyWrapper, make_shield
 from wrappers.hj.filters import HJBarrierFilter, HJSwitchFilter
 from wrappers.hj.table import ValueTable
@@ -27,11 +27,20 @@ def acc_table() -> ValueTable:
     return ValueTable.load(TABLE_DIR / "cruise_headway_brt.npz")
 
 
-def _solve(problem, accuracy: str = "medium") -> ValueTable:
-    pytest.importorskip("hj_reachability")
-    from wrappers.hj.compute import solve_problem
+def _solve(tmp_path: Path, shape: tuple[int, ...], *env_kwargs: str) -> ValueTable:
+    """Compute an ACC table with the CLI in a subprocess (JAX never enters this process:
+    it is multithreaded, and other tests fork)."""
+    import subprocess
+    import sys
 
-    return solve_problem(problem, accuracy=accuracy, progress=False)
+    pytest.importorskip("hj_reachability")
+    out = tmp_path / "table.npz"
+    cmd = [sys.executable, "-m", "wrappers.hj", "compute", "--env", ACC, "--horizon", "15",
+           "--shape", *map(str, shape), "--out", str(out), "--no-progress"]  # fmt: skip
+    if env_kwargs:
+        cmd += ["--env-kwargs", *env_kwargs]
+    subprocess.run(cmd, check=True, capture_output=True)
+    return ValueTable.load(out)
 
 
 # ---------------------------------------------------------------------- tables
@@ -117,13 +126,12 @@ def _closed_form_value(states: np.ndarray, p: dict, horizon: float) -> np.ndarra
     return np.min(d + lead - ego - th * v_t, axis=1)
 
 
-def test_cruise_brt_matches_the_closed_form_without_drag() -> None:
-    env = gym.make(ACC, f0=0.0, f1=0.0, f2=0.0)
-    problem = cruise_problem(env.unwrapped, shape=(33, 33, 65), horizon=15.0)
-    table = _solve(problem)
+def test_cruise_brt_matches_the_closed_form_without_drag(tmp_path: Path) -> None:
+    table = _solve(tmp_path, (33, 33, 65), "f0:0", "f1:0", "f2:0")
+    assert table.params["f1"] == 0.0 and table.meta["horizon_s"] == 15.0
     pts = table.grid_points()
     keep = (pts[:, 0] <= 32) & (pts[:, 1] <= 32) & (pts[:, 2] <= 200)  # away from the far edges
-    ref = _closed_form_value(pts[keep], problem.params, problem.horizon)
+    ref = _closed_form_value(pts[keep], table.params, table.meta["horizon_s"])
     got = table.values.ravel()[keep]
     steps = np.array([c[1] - c[0] for c in table.coords])
     cell = float(
@@ -134,9 +142,8 @@ def test_cruise_brt_matches_the_closed_form_without_drag() -> None:
     assert np.mean(np.sign(got[decided]) == np.sign(ref[decided])) == 1.0
 
 
-def test_two_grid_resolutions_agree(acc_table: ValueTable) -> None:
-    env = gym.make(ACC)
-    coarse = _solve(cruise_problem(env.unwrapped, shape=(21, 21, 41)))
+def test_two_grid_resolutions_agree(tmp_path: Path, acc_table: ValueTable) -> None:
+    coarse = _solve(tmp_path, (21, 21, 41))
     pts = coarse.grid_points()
     fine = acc_table.values_at(pts)
     keep = (pts[:, 0] <= 35) & (pts[:, 2] <= 220)
