@@ -725,14 +725,15 @@ class ArmReachEnv(gym.Env):
     def _get_info(self, u: Array, clipped: bool) -> dict[str, Any]:
         p = self._trail[-1]  # the end effector at the current state
         diff = p - self._centers
-        values = np.einsum("kd,kd->k", diff, diff) - self._safe_radii**2  # h_j, eq. 68
+        dist_sq = np.einsum("kd,kd->k", diff, diff)
+        values = dist_sq - self._safe_radii**2  # h_j, eq. 68
         dist = math.hypot(p[0] - self._target_xy[0], p[1] - self._target_xy[1])
         return {
             "cost": float(values.min() < 0.0),
             "constraint_values": values,
             "min_constraint": float(values.min()),
             # inside an obstacle disk itself (the clearance delta excluded)
-            "collision": bool((np.einsum("kd,kd->k", diff, diff) < self._radii**2).any()),
+            "collision": bool((dist_sq < self._radii**2).any()),
             "distance": dist,
             "is_success": dist <= self.success_tolerance,
             "reward_dist": -dist,
