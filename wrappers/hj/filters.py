@@ -11,7 +11,8 @@ of eq. 9.49. (Eq. 9.52 prints "``u_ref`` if ``G~ >= eps``"; with ``G~ <= 0``
 the reach-avoid set of eq. 9.48-9.50 that reads inverted. The tables store
 ``V = -G~`` for reach-avoid and ``V`` itself for a BRT, so "``V`` above the
 level: pass ``u_ref``" is the least-restrictive law for both.) For
-control-affine dynamics with a box of actions, ``argmax_u min_w grad V . (f + g u + E w)`` is bang-bang per component:
+control-affine dynamics with a box of actions,
+``argmax_u min_w grad V . (f + g u + E w)`` is bang-bang per component:
 ``u_i = u_max,i`` where ``(grad V . g)_i > 0``, ``u_min,i`` where it is
 negative, and ``u_ref,i`` (clipped) where it vanishes. The switching level
 is ``eps(x) = threshold + dt * R(x) + e(x)`` with the one-period bound
