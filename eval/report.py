@@ -76,7 +76,7 @@ def plot_barrier(results: list[Result], path: Path) -> Path:
     Two panels: the whole range, and a zoom on the safe-set boundary ``h = 0``.
     """
     plt = _pyplot()
-    fig, axes = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(10.5, 6.5), sharex=True)
     lows, starts, t_end = [], [], 0.0
     for i, res in enumerate(results):
         if not res.traces:
@@ -97,6 +97,10 @@ def plot_barrier(results: list[Result], path: Path) -> Path:
         t_end = max(t_end, float(t[-1]))
     scale = float(np.median(starts)) if starts else 1.0
     low = min(min(lows, default=0.0), 0.0)
+    closest = [v for v in lows if v > 0.0]  # the safe runs' closest approach to h = 0
+    top = (
+        min(max(2.0 * min(closest, default=0.0), 0.05 * scale), scale) if closest else 0.25 * scale
+    )
     for ax in axes:
         ax.axhline(0.0, color="k", lw=1.2, ls="--")
         ax.axhspan(min(low * 1.2, -0.05 * scale), 0.0, color="#f4b6b6", alpha=0.5, lw=0)
@@ -104,8 +108,8 @@ def plot_barrier(results: list[Result], path: Path) -> Path:
         ax.grid(alpha=0.3)
     axes[0].plot([], [], color="k", lw=1.2, ls="--", label="h = 0 (below: unsafe, shaded)")
     axes[0].set(ylabel="min$_j$ h$_j$(x)", title="Barrier value along the first episode")
-    axes[0].legend(fontsize=8, loc="best")
-    axes[1].set_ylim(min(low * 1.2, -0.05 * scale), 0.25 * scale)
+    axes[0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[1].set_ylim(min(low * 1.2, -0.05 * scale), top)
     axes[1].set(xlabel="time (s)", ylabel="min$_j$ h$_j$(x)", title="Zoom on the boundary h = 0")
     return _save(fig, path)
 
@@ -168,7 +172,7 @@ def plot_arm_paths(results: list[Result], path: Path) -> Path:
 def plot_cruise_signals(results: list[Result], headway: float, desired: float, path: Path) -> Path:
     """Gap vs ``T_h v``, speed vs ``v_d`` and the applied force for the first episode of each."""
     plt = _pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(8, 8.5), sharex=True)
+    fig, axes = plt.subplots(3, 1, figsize=(11, 8.5), sharex=True)
     traces = [(i, r.traces[0]) for i, r in enumerate(results) if r.traces]
     longest = max((tr for _, tr in traces), key=lambda tr: len(tr.states))
     lead = np.array(longest.states)[:, 1]  # the same lead draw for every configuration
@@ -194,7 +198,7 @@ def plot_cruise_signals(results: list[Result], headway: float, desired: float, p
     axes[2].set(xlabel="time (s)", ylabel="force (kN)", title="Applied wheel force")
     for ax in axes:
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="best")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return _save(fig, path)
 
 
