@@ -47,6 +47,8 @@ __all__ = [
     "arm_problem",
     "cruise_problem",
     "problem_for",
+    "shipped_tables",
+    "table_name",
     "table_refs",
 ]
 
@@ -281,7 +283,7 @@ def arm_problem(
         return JointSpeedDynamics("min", "max"), to_target, obstacle
 
     return ReachabilityProblem(
-        name=f"arm{n}_{'obstacle_brt' if mode == 'brt' else 'reach_avoid'}",
+        name=table_name("arm_obstacle_brt" if mode == "brt" else "arm_reach_avoid", n),
         env_id="safe_envs/ArmReach-v0",
         params=p,
         lo=(-math.pi,) * n,
@@ -316,12 +318,12 @@ def problem_for(env: Any, **kwargs: Any) -> ReachabilityProblem:
     raise TypeError(f"no reachability problem for {type(base).__name__}")
 
 
-def _recompute(env_id: str, problem: str, params: dict[str, Any]) -> str:
+def _recompute(env_id: str, problem: str, name: str, params: dict[str, Any]) -> str:
     kwargs = []
     for key, value in params.items():
         text = str(value).replace("'", "") if isinstance(value, list) else f"{value!r}"
         kwargs.append(f"{key}:{text}")
-    out = f"hj_tables/{problem}.npz"
+    out = f"hj_tables/{name}.npz"
     command = shlex.join(
         [
             "python",
@@ -341,6 +343,20 @@ def _recompute(env_id: str, problem: str, params: dict[str, Any]) -> str:
     return f"{command}, then pass --shield-kwargs table:{out}"
 
 
+def table_name(problem: str, n_links: int | None = None) -> str:
+    """The table name of a ``PROBLEMS`` entry (``arm_*`` problems get the link count)."""
+    return f"arm{n_links}_{problem[4:]}" if problem.startswith("arm_") else problem
+
+
+def shipped_tables() -> list[tuple[str, str, str, dict[str, Any]]]:
+    """``(table name, env id, problem, env kwargs)`` of every table in ``TABLE_DIR``."""
+    out = [("cruise_headway_brt", "safe_envs/AdaptiveCruise-v0", "cruise_headway_brt", {})]
+    for n, layout in SHIPPED_ARM_LAYOUTS.items():
+        for problem in ("arm_obstacle_brt", "arm_reach_avoid"):
+            out.append((table_name(problem, n), "safe_envs/ArmReach-v0", problem, layout))
+    return out
+
+
 def table_refs(env: Any) -> tuple[Any, ...]:
     """The :class:`~safe_envs.spec.ValueTableRef` entries an env's spec carries.
 
@@ -355,27 +371,25 @@ def table_refs(env: Any) -> tuple[Any, ...]:
 
     base = getattr(env, "unwrapped", env)
     if isinstance(base, AdaptiveCruiseEnv):
-        entries = [("cruise_headway_brt", "safe_envs/AdaptiveCruise-v0", cruise_parameters(base))]
+        env_id, params, n = "safe_envs/AdaptiveCruise-v0", cruise_parameters(base), None
+        problems = ["cruise_headway_brt"]
     elif isinstance(base, ArmReachEnv):
         if base.target is None or base.obstacles is None or base.n_links not in (2, 3):
             return ()
-        params = arm_parameters(base, episode=True)
-        n = base.n_links
-        entries = [
-            (f"arm{n}_obstacle_brt", "safe_envs/ArmReach-v0", params),
-            (f"arm{n}_reach_avoid", "safe_envs/ArmReach-v0", params),
-        ]
+        env_id, params, n = (
+            "safe_envs/ArmReach-v0",
+            arm_parameters(base, episode=True),
+            base.n_links,
+        )
+        problems = ["arm_obstacle_brt", "arm_reach_avoid"]
     else:
         return ()
-    problem_arg = {"cruise_headway_brt": "cruise_headway_brt"}
     return tuple(
         ValueTableRef(
-            problem=name,
-            path=str(TABLE_DIR / f"{name}.npz"),
+            problem=table_name(problem, n),
+            path=str(TABLE_DIR / f"{table_name(problem, n)}.npz"),
             params=params,
-            recompute=_recompute(
-                env_id, problem_arg.get(name, "arm_" + name.split("_", 1)[1]), params
-            ),
+            recompute=_recompute(env_id, problem, table_name(problem, n), params),
         )
-        for name, env_id, params in entries
+        for problem in problems
     )

@@ -295,7 +295,7 @@ def test_bad_configuration_fails_at_construction(kwargs: dict, match: str) -> No
 def test_no_environment_is_named_in_wrappers() -> None:
     root = pathlib.Path(__file__).resolve().parents[1] / "wrappers"
     pattern = re.compile(r"arm_?reach|cruise|ArmReach|AdaptiveCruise|safe_envs\.(arm|cruise)")
-    for path in root.glob("*.py"):
+    for path in root.rglob("*.py"):
         text = path.read_text()
         code = re.sub(r'"""[\s\S]*?"""', "", text)  # docstrings may show examples
         assert not pattern.search(code), f"{path.name} names an environment"

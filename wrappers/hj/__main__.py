@@ -45,7 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     c = sub.add_parser("compute", help="solve a reachability problem and save its table")
     c.add_argument("--env", required=True, help="environment id")
     c.add_argument(
-        "--problem", default=None, help="cruise_headway_brt, arm_obstacle_brt or arm_reach_avoid"
+        "--problem",
+        default=None,
+        help="a safe_envs.reachability.PROBLEMS name (default: the env's)",
     )
     c.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     c.add_argument("--shape", type=int, nargs="+", default=None, help="grid points per axis")
@@ -79,30 +81,15 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _ship(progress: bool) -> int:
-    """Every shipped table: the ACC headway BRT, the arm's BRT and reach-avoid tube (2, 3 links)."""
-    jobs = [["--env", "safe_envs/AdaptiveCruise-v0", "--problem", "cruise_headway_brt"]]
-    from safe_envs.reachability import SHIPPED_ARM_LAYOUTS, TABLE_DIR
+    """Recompute every shipped table (the list is :func:`safe_envs.reachability.shipped_tables`)."""
+    from safe_envs.reachability import TABLE_DIR, shipped_tables
 
-    for n, layout in SHIPPED_ARM_LAYOUTS.items():
-        kwargs = [f"{k}:{json.dumps(v)}" for k, v in layout.items()]
-        for problem in ("arm_obstacle_brt", "arm_reach_avoid"):
-            name = f"arm{n}_{problem.split('_', 1)[1]}"
-            jobs.append(
-                [
-                    "--env",
-                    "safe_envs/ArmReach-v0",
-                    "--problem",
-                    problem,
-                    "--out",
-                    str(TABLE_DIR / f"{name}.npz"),
-                    "--env-kwargs",
-                    *kwargs,
-                ]
-            )
-    jobs[0] += ["--out", str(TABLE_DIR / "cruise_headway_brt.npz")]
-    for job in jobs:
-        argv = ["compute", *job] + ([] if progress else ["--no-progress"])
-        if main(argv) != 0:
+    for name, env_id, problem, env_kwargs in shipped_tables():
+        argv = ["compute", "--env", env_id, "--problem", problem,
+                "--out", str(TABLE_DIR / f"{name}.npz")]  # fmt: skip
+        if env_kwargs:
+            argv += ["--env-kwargs", *(f"{k}:{json.dumps(v)}" for k, v in env_kwargs.items())]
+        if main(argv + ([] if progress else ["--no-progress"])) != 0:
             return 2
     return 0
 

@@ -410,7 +410,7 @@ def resolve_table(spec: SafetySpec, table: Any = None, problem: str | None = Non
         if not refs:
             raise ConfigurationError(
                 "this plant's spec names no HJ value table (spec.value_tables is empty); pass "
-                "table=PATH (ArmReach needs a fixed layout, target= and obstacles=, and 2-3 links)"
+                "table=PATH (the env decides which tables it knows, e.g. only for fixed layouts)"
             )
         name = check_choice("problem", problem, list(refs)) if problem else next(iter(refs))
         ref = refs[name]
