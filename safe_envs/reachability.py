@@ -350,7 +350,9 @@ def table_name(problem: str, n_links: int | None = None) -> str:
 
 def shipped_tables() -> list[tuple[str, str, str, dict[str, Any]]]:
     """``(table name, env id, problem, env kwargs)`` of every table in ``TABLE_DIR``."""
-    out = [("cruise_headway_brt", "safe_envs/AdaptiveCruise-v0", "cruise_headway_brt", {})]
+    out: list[tuple[str, str, str, dict[str, Any]]] = [
+        ("cruise_headway_brt", "safe_envs/AdaptiveCruise-v0", "cruise_headway_brt", {})
+    ]
     for n, layout in SHIPPED_ARM_LAYOUTS.items():
         for problem in ("arm_obstacle_brt", "arm_reach_avoid"):
             out.append((table_name(problem, n), "safe_envs/ArmReach-v0", problem, layout))
