@@ -20,23 +20,13 @@ About ten minutes on a 2-core laptop with the defaults.
 from __future__ import annotations
 
 import argparse
-import json
-import multiprocessing
 import os
 import shlex
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
 
 ENVS = {"safe_envs/ArmReach-v0": "arm_steps", "safe_envs/AdaptiveCruise-v0": "cruise_steps"}
-
-
-def _train(cfg: Any) -> dict[str, Any]:
-    from train.run import run_training
-
-    return run_training(cfg)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -77,16 +67,15 @@ def main(argv: list[str] | None = None) -> int:
         for shield in ("none", "cbf")
     ]
     print(f"[1/4] training {len(configs)} {args.algo.upper()} agents -> {runs}", flush=True)
-    spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=args.workers, mp_context=spawn) as pool:
-        for cfg, s in zip(configs, pool.map(_train, configs), strict=True):
-            t = s["training"]
-            print(
-                f"      {cfg.run_dir().name}: {s['n_timesteps']} steps in "
-                f"{s['wall_time_s']:.0f} s, {t['violation_steps']} violation steps "
-                f"in training",
-                flush=True,
-            )
+    from train.run import train_many
+
+    for cfg, s in zip(configs, train_many(configs, args.workers), strict=True):
+        t = s["training"]
+        print(
+            f"      {cfg.run_dir().name}: {s['n_timesteps']} steps in "
+            f"{s['wall_time_s']:.0f} s, {t['violation_steps']} violation steps in training",
+            flush=True,
+        )
     print("[2/4] evaluating", flush=True)
     entries = []
     for cfg in configs:
@@ -99,23 +88,16 @@ def main(argv: list[str] | None = None) -> int:
     evaluation = build_configurations(list(ENVS), entries, {}, {})
     results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
     print("[3/4] CBF vs HJ reachability (hard-braking lead)", flush=True)
-    from eval.hj_comparison import certified_volumes, comparison_section, configurations
-    from eval.report import jsonable
+    from eval.hj_comparison import run_comparison
 
-    hj_results = evaluate_all(configurations(), [args.seed], args.episodes, 1, args.progress)
-    volumes = certified_volumes()
-    section = comparison_section(hj_results, volumes)
-    hj_metrics = write_report(
-        hj_results,
+    _, section = run_comparison(
         args.out / "hj",
         command,
         [args.seed],
         args.episodes,
+        progress=args.progress,
         title="safe-envs demo: CBF vs HJ reachability",
-        preamble=section,
     )
-    hj_metrics["certified_volumes"] = volumes
-    (args.out / "hj" / "metrics.json").write_text(json.dumps(jsonable(hj_metrics), indent=2))
     print("[4/4] writing the report", flush=True)
     preamble = (
         f"The demo: {args.algo.upper()} trained for {args.arm_steps:,} (ArmReach) and "
@@ -126,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     preamble += (
         "\n\n"
-        + section.replace("\n## ", "\n### ", 1)
+        + section
         + ("Full CBF-vs-HJ report (figures, per-shield tables): [hj/report.md](hj/report.md).")
     )
     write_report(

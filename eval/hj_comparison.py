@@ -23,7 +23,6 @@ the offline compute time (the table's own record; CBFs need none).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import sys
@@ -42,7 +41,7 @@ SHIELDS = [
     ("HJ value as CBF", "hj_cbf", {}),
 ]
 
-__all__ = ["certified_volumes", "comparison_section", "configurations", "main"]
+__all__ = ["certified_volumes", "comparison_section", "configurations", "main", "run_comparison"]
 
 
 def configurations(policy: str = "nominal") -> list[Any]:
@@ -145,6 +144,35 @@ def comparison_section(results: list[Any], volumes: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def run_comparison(
+    out: Path,
+    command: str,
+    seeds: list[int],
+    episodes: int,
+    policy: str = "nominal",
+    progress: bool = True,
+    title: str = "safe-envs: CBF vs HJ reachability",
+) -> tuple[list[Any], str]:
+    """Evaluate the four shields, write their report into ``out``; return results and section."""
+    from eval.cli import evaluate_all
+    from eval.report import write_report
+
+    results = evaluate_all(configurations(policy), seeds, episodes, 1, progress)
+    volumes = certified_volumes()
+    section = comparison_section(results, volumes)
+    write_report(
+        results,
+        out,
+        command,
+        seeds,
+        episodes,
+        title=title,
+        preamble=section,
+        extra_metrics={"certified_volumes": volumes},
+    )
+    return results, section
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     argv = sys.argv[1:] if argv is None else argv
@@ -158,31 +186,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    from eval.cli import evaluate_all, print_summary
-    from eval.report import jsonable, write_report
+    from eval.cli import print_summary
     from safe_envs.errors import SafeEnvsError
 
     command = shlex.join(["python", "-m", "eval.hj_comparison", *argv])
     try:
-        results = evaluate_all(
-            configurations(args.policy), args.seeds, args.episodes, 1, args.progress
+        results, section = run_comparison(
+            args.out, command, args.seeds, args.episodes, args.policy, args.progress
         )
-        volumes = certified_volumes()
     except SafeEnvsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    section = comparison_section(results, volumes)
-    metrics = write_report(
-        results,
-        args.out,
-        command,
-        args.seeds,
-        args.episodes,
-        title="safe-envs: CBF vs HJ reachability",
-        preamble=section,
-    )
-    metrics["certified_volumes"] = volumes
-    (args.out / "metrics.json").write_text(json.dumps(jsonable(metrics), indent=2))
     print_summary(results)
     print("\n" + section)
     print(f"report: {args.out / 'report.md'}")

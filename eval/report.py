@@ -363,8 +363,12 @@ def write_report(
     animate: bool = True,
     title: str = "safe-envs evaluation report",
     preamble: str = "",
+    extra_metrics: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write the report files into ``out``; return the ``metrics.json`` content."""
+    """Write the report files into ``out``; return the ``metrics.json`` content.
+
+    ``extra_metrics`` are added to ``metrics.json`` at the top level.
+    """
     out.mkdir(parents=True, exist_ok=True)
     by_env: dict[str, list[Result]] = {}
     for res in results:
@@ -425,6 +429,7 @@ def write_report(
     lines += ["## Definitions", "", _definitions(), ""]
     (out / "report.md").write_text("\n".join(lines))
     metrics["figures"] = [Path(f).name for f in figures]
+    metrics.update(extra_metrics or {})
     (out / "metrics.json").write_text(json.dumps(jsonable(metrics), indent=2))
     return metrics
 

@@ -11,11 +11,8 @@ from __future__ import annotations
 
 import argparse
 import difflib
-import multiprocessing
-import os
 import shlex
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import fields, replace
 from typing import Any, NoReturn
 
@@ -114,12 +111,6 @@ def config_from_args(args: argparse.Namespace, command: str) -> Any:
     return RunConfig(**options, command=command)
 
 
-def _train_one(cfg: Any) -> dict[str, Any]:
-    from train.run import run_training
-
-    return run_training(cfg)
-
-
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     argv = sys.argv[1:] if argv is None else argv
@@ -131,16 +122,9 @@ def main(argv: list[str] | None = None) -> int:
         base = config_from_args(args, command)
         validate(base)
         configs = [replace(base, seed=s) for s in (args.seeds or [args.seed])]
-        if len(configs) == 1:
-            summaries = [_train_one(configs[0])]
-        else:
-            workers = args.workers or min(len(configs), os.cpu_count() or 1)
-            for cfg in configs:
-                cfg.progress = False
-            # spawn, not fork: forking a process whose torch thread pools are running deadlocks
-            spawn = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
-                summaries = list(pool.map(_train_one, configs))
+        from train.run import train_many
+
+        summaries = train_many(configs, args.workers)
     except SafeEnvsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

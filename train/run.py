@@ -33,7 +33,7 @@ import safe_envs
 from safe_envs.errors import ConfigurationError, check_choice
 from train.callbacks import SafetyLogger
 
-__all__ = ["ALGOS", "RunConfig", "evaluate_policy", "run_training"]
+__all__ = ["ALGOS", "RunConfig", "evaluate_policy", "run_training", "train_many"]
 
 ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
 OFF_POLICY = ("sac", "td3", "ddpg")
@@ -270,3 +270,24 @@ def _aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
             "episodes_with_violation": int(sum(r["violation_steps"] > 0 for r in sel)),
         }
     return out
+
+
+def train_many(configs: list[RunConfig], workers: int | None = None) -> list[dict[str, Any]]:
+    """Run :func:`run_training` for every config: in this process for one, else in parallel.
+
+    Several configs run in ``spawn``-ed processes (forking a process whose torch
+    thread pools are running deadlocks), ``workers`` at a time (default: the
+    CPU count), without progress bars; the summaries come back in order.
+    """
+    if len(configs) == 1:
+        return [run_training(configs[0])]
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+    from dataclasses import replace
+
+    quiet = [replace(cfg, progress=False) for cfg in configs]
+    workers = workers or min(len(quiet), os.cpu_count() or 1)
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
+        return list(pool.map(run_training, quiet))

@@ -15,11 +15,8 @@ the shielded/unshielded return comparison the README quotes.
 from __future__ import annotations
 
 import json
-import multiprocessing
-import os
 import shlex
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -31,12 +28,6 @@ from train.cli import StrictParser
 __all__ = ["main", "table"]
 
 ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
-
-
-def _train(cfg: Any) -> dict[str, Any]:
-    from train.run import run_training
-
-    return run_training(cfg)
 
 
 def _finished(cfg: Any) -> bool:
@@ -175,11 +166,10 @@ def main(argv: list[str] | None = None) -> int:
     todo = [c for c in configs if args.force or not _finished(c)]
     print(f"{len(configs)} runs, {len(configs) - len(todo)} reused, {len(todo)} to train")
     if todo:
-        spawn = multiprocessing.get_context("spawn")
-        workers = args.workers or min(len(todo), os.cpu_count() or 1)
-        with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
-            for cfg, s in zip(todo, pool.map(_train, todo), strict=True):
-                print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s", flush=True)
+        from train.run import train_many
+
+        for cfg, s in zip(todo, train_many(todo, args.workers), strict=True):
+            print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s", flush=True)
     summaries = [json.loads((c.run_dir() / "summary.json").read_text()) for c in configs]
     text, data = table(summaries)
     out = Path(args.out) if args.out else Path(args.log_folder) / "table.md"
