@@ -27,6 +27,7 @@ import numpy as np
 
 import safe_envs  # noqa: F401
 from eval.animation import save_animation, side_by_side
+from eval.plotting import pyplot, save_figure
 from safe_envs.arm_reach import forward_kinematics
 from safe_envs.nominal import ArmReachReaching
 from safe_envs.spec import Lyapunov
@@ -36,24 +37,6 @@ __all__ = ["EXAMPLES", "cruise_clf_cbf", "example_9_3", "figure_9_2", "main", "t
 
 #: Figure 9.8's layout: the straight path from the start pose to the target crosses the obstacle.
 THREE_LINK_LAYOUT = {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)]}
-
-
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig: Any, path: Path) -> str:
-    """Lay out, write and close a figure; return its path."""
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    fig.clear()
-    _pyplot().close(fig)
-    return str(path)
 
 
 # ---------------------------------------------------------------------- Example 9.3
@@ -100,7 +83,7 @@ def _simulate_scalar(u: Callable[[float], float], x0: float, t_end: float, dt: f
 
 def example_9_3(out: Path, quick: bool = False) -> dict[str, Any]:
     """Figure 9.3: the control and the closed loop of both controllers, and time responses."""
-    plt = _pyplot()
+    plt = pyplot()
     xs = np.linspace(-3, 3, 601)
     u_fl = feedback_linearisation(xs)
     u_clf = np.array([clf_control(x) for x in xs])
@@ -127,7 +110,7 @@ def example_9_3(out: Path, quick: bool = False) -> dict[str, Any]:
     axes[0].legend(fontsize=8)
     axes[1].legend(fontsize=8)
     fig.suptitle("Example 9.3: $\\dot x = 2x - x^3 + u$ (Figure 9.3)")
-    path = _save(fig, out / "example_9_3.png")
+    path = str(save_figure(fig, out / "example_9_3.png"))
     large = np.abs(xs) >= 2.0
     return {
         "figure": path,
@@ -140,7 +123,7 @@ def example_9_3(out: Path, quick: bool = False) -> dict[str, Any]:
 # ---------------------------------------------------------------------- Figure 9.2
 def figure_9_2(out: Path, quick: bool = False) -> dict[str, Any]:
     """The reciprocal barrier of eq. 9.7 against ``h``, with ``1/h`` (eq. 9.10) for comparison."""
-    plt = _pyplot()
+    plt = pyplot()
     h = np.linspace(1e-3, 5, 1000)
     log_barrier = -np.log(h / (1 + h))
     fig, ax = plt.subplots(figsize=(5.5, 3.8))
@@ -151,7 +134,7 @@ def figure_9_2(out: Path, quick: bool = False) -> dict[str, Any]:
     )
     ax.grid(alpha=0.3)
     ax.legend()
-    path = _save(fig, out / "figure_9_2.png")
+    path = str(save_figure(fig, out / "figure_9_2.png"))
     return {
         "figure": path,
         "B_at_h_0.001": float(log_barrier[0]),
@@ -202,7 +185,7 @@ def _three_link_run(shielded: bool, steps: int, frames: bool) -> dict[str, Any]:
 
 def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
     """Figure 9.8: the reference controller with and without the CBF filter."""
-    plt = _pyplot()
+    plt = pyplot()
     steps = 120 if quick else 200
     runs = {s: _three_link_run(s, steps, frames=not quick) for s in (False, True)}
     base = runs[False]["env"]
@@ -223,7 +206,7 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
     ax.set_xlim(-reach * 1.05, reach * 1.05)
     ax.set_ylim(-reach * 0.4, reach * 1.05)
     ax.legend(fontsize=7, loc="lower left")
-    paths_png = _save(fig, out / "figure_9_8_paths.png")
+    paths_png = str(save_figure(fig, out / "figure_9_8_paths.png"))
     fig, ax = plt.subplots(figsize=(6.5, 3.5))
     for shielded, style, label in ((False, "r--", "no shield"), (True, "b-", "CBF shield")):
         h = runs[shielded]["h"]
@@ -233,7 +216,7 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
     ax.set_ylim(-0.2, 1.5)
     ax.grid(alpha=0.3)
     ax.legend()
-    h_png = _save(fig, out / "figure_9_8_h.png")
+    h_png = str(save_figure(fig, out / "figure_9_8_h.png"))
     files = [paths_png, h_png]
     if not quick:
         frames = side_by_side(
@@ -255,7 +238,7 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
 # ---------------------------------------------------------------------- Ames 2014
 def cruise_clf_cbf(out: Path, quick: bool = False) -> dict[str, Any]:
     """Adaptive cruise with the CLF-CBF QP against a constant-speed lead far ahead."""
-    plt = _pyplot()
+    plt = pyplot()
     steps = 400 if quick else 700
     env = gym.make("safe_envs/AdaptiveCruise-v0", max_episode_steps=steps)
     base = env.unwrapped
@@ -296,7 +279,7 @@ def cruise_clf_cbf(out: Path, quick: bool = False) -> dict[str, Any]:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.suptitle("Adaptive cruise with the CLF-CBF QP (eq. 9.34, Ames et al. 2014)")
-    path = _save(fig, out / "cruise_clf_cbf.png")
+    path = str(save_figure(fig, out / "cruise_clf_cbf.png"))
     return {
         "figure": path,
         "max_speed": float(v.max()),

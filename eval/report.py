@@ -29,6 +29,7 @@ import numpy as np
 import safe_envs
 from eval.metrics import __doc__ as METRIC_DEFINITIONS
 from eval.metrics import summarize
+from eval.plotting import pyplot, save_figure
 from eval.runner import Result, episode_seed, make_env
 
 __all__ = ["animate_shield", "jsonable", "training_curves", "write_report"]
@@ -49,22 +50,6 @@ CAPTIONS = {
 COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f"]
 
 
-def _pyplot() -> Any:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig: Any, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    _pyplot().close(fig)
-    return path
-
-
 def _short(env_id: str) -> str:
     return env_id.split("/")[-1].split("-")[0]
 
@@ -75,7 +60,7 @@ def plot_barrier(results: list[Result], path: Path) -> Path:
 
     Two panels: the whole range, and a zoom on the safe-set boundary ``h = 0``.
     """
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 1, figsize=(10.5, 6.5), sharex=True)
     lows, starts, t_end = [], [], 0.0
     for i, res in enumerate(results):
@@ -111,12 +96,12 @@ def plot_barrier(results: list[Result], path: Path) -> Path:
     axes[0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     axes[1].set_ylim(min(low * 1.2, -0.05 * scale), top)
     axes[1].set(xlabel="time (s)", ylabel="min$_j$ h$_j$(x)", title="Zoom on the boundary h = 0")
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_arm_paths(results: list[Result], path: Path) -> Path:
     """End-effector paths over the workspace for the first recorded episode of each config."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
     first = next(r.traces[0] for r in results if r.traces)
     layout = first.layout
@@ -166,12 +151,12 @@ def plot_arm_paths(results: list[Result], path: Path) -> Path:
     ax.set_ylim(mid[1] - half, mid[1] + half)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110)
 
 
 def plot_cruise_signals(results: list[Result], headway: float, desired: float, path: Path) -> Path:
     """Gap vs ``T_h v``, speed vs ``v_d`` and the applied force for the first episode of each."""
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(11, 8.5), sharex=True)
     traces = [(i, r.traces[0]) for i, r in enumerate(results) if r.traces]
     longest = max((tr for _, tr in traces), key=lambda tr: len(tr.states))
@@ -199,7 +184,7 @@ def plot_cruise_signals(results: list[Result], headway: float, desired: float, p
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110)
 
 
 def _read_episodes_csv(path: Path) -> np.ndarray:
@@ -256,7 +241,7 @@ def plot_training(groups: dict[str, list[Path]], path: Path) -> Path | None:
     curves = {k: v for k, v in curves.items() if v}
     if not curves:
         return None
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for i, (label, c) in enumerate(curves.items()):
         color = COLORS[i % len(COLORS)]
@@ -278,7 +263,7 @@ def plot_training(groups: dict[str, list[Path]], path: Path) -> Path | None:
     for ax in axes:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110)
 
 
 def animate_shield(result: Result, path: Path, frames_every: int = 2) -> list[Path]:
