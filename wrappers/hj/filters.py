@@ -45,14 +45,13 @@ from typing import Any
 import numpy as np
 
 from safe_envs.errors import ConfigurationError, check_range
-from safe_envs.spec import Barrier, SafetySpec
+from safe_envs.spec import SafetySpec
 from wrappers.filter import FilterResult
 from wrappers.hj.table import ValueTable
 
 __all__ = [
     "HJBarrierFilter",
     "HJSwitchFilter",
-    "hj_barrier",
     "hj_cbf_filter",
     "hj_filter",
     "resolve_table",
@@ -74,129 +73,33 @@ def _as_table(table: ValueTable | str | Path, spec: SafetySpec) -> ValueTable:
     return table
 
 
-class HJSwitchFilter:
-    """The least-restrictive HJ safety filter of eq. 9.52 (see the module docstring).
+class _TableFilter:
+    """What both HJ filters share: the table, the action box, input checks, the backup."""
 
-    Args:
-        spec: the plant's specification (dynamics, action box, disturbance, backup).
-        table: the value table (or its path); ``V >= 0`` certified.
-        threshold: ``epsilon_BRAT`` of eq. 9.52, in the value's units (``>= 0``).
-        sampled_data: add the one-period term ``dt * R(x)`` to the switching level.
-    """
+    backend = "hj"
 
-    def __init__(
-        self,
-        spec: SafetySpec,
-        table: ValueTable | str | Path,
-        threshold: float = 0.0,
-        sampled_data: bool = True,
-    ) -> None:
+    def __init__(self, spec: SafetySpec, table: ValueTable | str | Path) -> None:
         self.spec = spec
         self.table = _as_table(table, spec)
-        self.threshold = check_range("threshold", threshold, 0.0)
-        self.sampled_data = bool(sampled_data)
         self._low = np.asarray(spec.action_low, dtype=np.float64)
         self._high = np.asarray(spec.action_high, dtype=np.float64)
-        self._u_span = np.maximum(np.abs(self._low), np.abs(self._high))
-        dist = spec.disturbance
-        self._w_abs = (
-            np.abs(dist.matrix) @ np.maximum(np.abs(dist.low), np.abs(dist.high))
-            if dist is not None
-            else 0.0
-        )
-        self.m = self._low.size
         self._low_l, self._high_l = self._low.tolist(), self._high.tolist()
-        # one interpolation gives V, grad V and the switching level eps(x) (node data)
-        grads = self.table.node_gradients()
-        level = self.threshold + 0.5 * np.abs(grads) @ self.table._step
-        if self.sampled_data:
-            level = level + spec.dt * np.einsum("...i,...i->...", np.abs(grads), self._speeds())
-        # and L_g V = grad V . g(x) (m channels) for eq. 9.49, so no model call on the hot path
-        lg = np.einsum("...i,...ij->...j", grads, self._input_matrices())
-        channels = np.concatenate(
-            [self.table.values[..., None].astype(np.float64), grads, lg, level[..., None]], axis=-1
-        )
-        self._at = self.table.interpolator(channels)
-        self._n = grads.shape[-1]
+        self.m = self._low.size
 
-    def _input_matrices(self) -> np.ndarray:
-        """``g(x)`` at every grid node, shape ``(*grid, n, m)``."""
+    def _model_on_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """``f`` and ``g`` at every grid node, shapes ``(N, n)`` and ``(N, n, m)`` (C order)."""
         pts = self.table.grid_points()
         if self.spec.vectorized:
-            g = np.asarray(self.spec.g(pts))
-        else:
-            g = np.array([self.spec.g(p) for p in pts])
-        return g.reshape(self.table.values.shape + g.shape[-2:])
+            return np.asarray(self.spec.f(pts)), np.asarray(self.spec.g(pts))
+        return (np.array([self.spec.f(p) for p in pts]), np.array([self.spec.g(p) for p in pts]))
 
-    def _speeds(self) -> np.ndarray:
-        """``max_{u, w} |xdot_i|`` at every grid node, shape ``(*grid, n)``."""
-        pts = self.table.grid_points()
-        if self.spec.vectorized:
-            f, g = np.asarray(self.spec.f(pts)), np.asarray(self.spec.g(pts))
-        else:
-            f = np.array([self.spec.f(p) for p in pts])
-            g = np.array([self.spec.g(p) for p in pts])
-        speed = np.abs(f) + np.abs(g) @ self._u_span + self._w_abs
-        return speed.reshape(self.table.values.shape + (-1,))
-
-    def switching_level(self, x: Any) -> float:
-        """``eps(x) = threshold + dt * sum_i |dV/dx_i| max |xdot_i| + e(x)`` (interpolated)."""
-        return float(self._at(np.asarray(x, dtype=np.float64))[0][-1])
-
-    def optimal_control(self, x: np.ndarray, grad: np.ndarray, u_ref: np.ndarray) -> np.ndarray:
-        """Eq. 9.49 for a box: bang-bang on the sign of ``grad V . g(x)`` (the model's ``g``).
-
-        :meth:`filter` uses the same law with ``grad V . g`` interpolated from the grid.
-        """
-        c = grad @ self.spec.g(x)
-        fallback = np.clip(u_ref, self._low, self._high) if np.isfinite(u_ref).all() else 0.0
-        return np.where(c > 0.0, self._high, np.where(c < 0.0, self._low, fallback))
-
-    def filter(self, x: Any, u_ref: Any) -> FilterResult:
-        """``u_ref`` inside the certified set's interior, the optimal safe control near its edge.
-
-        ``u_ref`` outside the action box is clipped to it (as the plant would).
-        """
-        t0 = time.perf_counter()
+    def _inputs(self, x: Any, u_ref: Any) -> tuple[np.ndarray, np.ndarray, list, list]:
+        """``x`` and ``u_ref`` as float64 arrays and lists; a wrong shape raises."""
         x = np.asarray(x, dtype=np.float64)
         u = np.asarray(u_ref, dtype=np.float64).reshape(-1)
         if u.shape != (self.m,):
             raise ValueError(f"u_ref must have shape ({self.m},), got {u.shape}")
-        xl = x.tolist()
-        if not all(map(math.isfinite, xl)):
-            return self._result(u, self._backup(x), [math.nan], t0, "non_finite_state")
-        out, inside = self._at(xl)
-        value = float(out[0])
-        if not inside:
-            return self._result(u, self._backup(x), [value], t0, "outside_table")
-        ul = u.tolist()
-        finite = all(map(math.isfinite, ul))
-        if finite and value >= out[-1]:
-            clipped = [min(max(a, lo), hi) for a, lo, hi in zip(ul, self._low_l, self._high_l)]
-            if clipped == ul:  # the common case: pass u_ref through untouched
-                return FilterResult(
-                    u.copy(), False, True, 0.0, [value], [0.0], "hj_switch",
-                    time.perf_counter() - t0, [], [], self._low, self._high, None, u,
-                )  # fmt: skip
-            return self._result(u, np.array(clipped), [value], t0, None)
-        lg = out[1 + self._n : 1 + self._n + self.m].tolist()  # interpolated grad V . g(x)
-        fallback = [min(max(a, lo), hi) for a, lo, hi in zip(ul, self._low_l, self._high_l)]
-        if not finite:
-            fallback = [0.0] * self.m
-        action = np.array(
-            [hi if c > 0.0 else lo if c < 0.0 else f
-             for c, lo, hi, f in zip(lg, self._low_l, self._high_l, fallback)]
-        )  # fmt: skip
-        return self._result(u, action, [value], t0, None if finite else "non_finite_reference")
-
-    def _backup(self, x: np.ndarray) -> np.ndarray:
-        try:
-            action = np.asarray(self.spec.backup(x), dtype=np.float64).reshape(self.m)
-        except Exception:  # noqa: BLE001 -- a broken backup must not crash the caller
-            action = np.zeros(self.m)
-        if not np.isfinite(action).all():
-            action = np.zeros(self.m)
-        return np.clip(action, self._low, self._high)
+        return x, u, x.tolist(), u.tolist()
 
     def _result(
         self,
@@ -205,6 +108,10 @@ class HJSwitchFilter:
         values: list,
         t0: float,
         fallback: str | None,
+        rows: list | None = None,
+        rhs: list | None = None,
+        feasible: bool = True,
+        backend: str | None = None,
     ) -> FilterResult:
         diff = (action - u).tolist()
         finite = all(map(math.isfinite, diff))
@@ -212,46 +119,135 @@ class HJSwitchFilter:
         return FilterResult(
             action,
             (not finite) or corr > 0.0,
-            fallback != "outside_table",
+            feasible,
             corr,
             values,
             [0.0],
-            "hj_switch",
+            backend or self.backend,
             time.perf_counter() - t0,
-            [],
-            [],
+            rows or [],
+            rhs or [],
             self._low,
             self._high,
             fallback,
             u,
         )
 
+    def _backup(
+        self,
+        x: np.ndarray,
+        u: np.ndarray,
+        values: list,
+        t0: float,
+        reason: str,
+        rows: list | None = None,
+        rhs: list | None = None,
+    ) -> FilterResult:
+        """The spec's backup action (zero if it fails or is not finite), clipped, reported."""
+        try:
+            action = np.asarray(self.spec.backup(x), dtype=np.float64).reshape(self.m)
+        except Exception:  # noqa: BLE001 -- a broken backup must not crash the caller
+            action = np.zeros(self.m)
+        if not np.isfinite(action).all():
+            action = np.zeros(self.m)
+        action = np.clip(action, self._low, self._high)
+        feasible = reason not in ("outside_table", "non_finite_state", "infeasible")
+        return self._result(u, action, values, t0, reason, rows, rhs, feasible, "backup")
 
-def hj_barrier(table: ValueTable, margin: float = 0.0) -> Barrier:
-    """The value table as a :class:`Barrier`: ``h = V - margin - e(x)``, ``grad h = grad V``.
 
-    ``e(x)`` is :meth:`ValueTable.resolution` (half a cell of value change).
+class HJSwitchFilter(_TableFilter):
+    """The least-restrictive HJ safety filter of eq. 9.52 (see the module docstring).
 
-    Outside the table ``h = -inf`` (the filter then falls back to the backup).
+    Args:
+        spec: the plant's specification (dynamics, action box, disturbance, backup).
+        table: the value table (or its path); ``V >= 0`` certified.
+        threshold: ``epsilon_BRAT`` of eq. 9.52, in the value's units (``>= 0``).
+        sampled_data: add the one-period term ``dt * R(x)`` to the switching level.
+
+    One interpolation per call gives ``V``, ``grad V . g`` (for eq. 9.49) and the
+    switching level ``eps(x)``, all prepared as node data at construction.
     """
-    cache: dict[str, Any] = {"x": None}
 
-    def lookup(x: np.ndarray) -> tuple[float, np.ndarray]:
-        if cache["x"] is None or not np.array_equal(cache["x"], x):
-            v, g, inside = table.value_and_grad(x)
-            v = v - table.resolution(g) if inside else -math.inf
-            cache.update(x=np.array(x, dtype=np.float64), v=v, g=g)
-        return cache["v"], cache["g"]
+    backend = "hj_switch"
 
-    return Barrier(
-        name=f"hj_{table.problem}",
-        h=lambda x: lookup(x)[0] - margin,
-        grad=lambda x: lookup(x)[1],
-        description=f"HJ value function of {table.problem} (V - {margin:g})",
-    )
+    def __init__(
+        self,
+        spec: SafetySpec,
+        table: ValueTable | str | Path,
+        threshold: float = 0.0,
+        sampled_data: bool = True,
+    ) -> None:
+        super().__init__(spec, table)
+        self.threshold = check_range("threshold", threshold, 0.0)
+        self.sampled_data = bool(sampled_data)
+        shape = self.table.values.shape
+        grads = self.table.node_gradients().reshape(-1, len(shape))
+        f, g = self._model_on_grid()
+        level = self.threshold + 0.5 * np.abs(grads) @ self.table.steps
+        if self.sampled_data:  # dt * sum_i |dV/dx_i| max_{u,w} |xdot_i|
+            u_span = np.maximum(np.abs(self._low), np.abs(self._high))
+            dist = spec.disturbance
+            w_abs = (
+                np.abs(dist.matrix) @ np.maximum(np.abs(dist.low), np.abs(dist.high))
+                if dist is not None
+                else 0.0
+            )
+            speed = np.abs(f) + np.abs(g) @ u_span + w_abs
+            level = level + spec.dt * np.einsum("ni,ni->n", np.abs(grads), speed)
+        lg = np.einsum("ni,nij->nj", grads, g)
+        values = self.table.values.reshape(-1, 1).astype(np.float64)
+        channels = np.concatenate([values, lg, level[:, None]], axis=1)
+        self._at = self.table.interpolator(channels.reshape(shape + (-1,)))
+
+    def filter(self, x: Any, u_ref: Any) -> FilterResult:
+        """``u_ref`` inside the certified set's interior, the optimal safe control near its edge.
+
+        ``u_ref`` outside the action box is clipped to it (as the plant would).
+        """
+        t0 = time.perf_counter()
+        x, u, xl, ul = self._inputs(x, u_ref)
+        if not all(map(math.isfinite, xl)):
+            return self._backup(x, u, [math.nan], t0, "non_finite_state")
+        out, inside = self._at(xl)
+        value = float(out[0])
+        if not inside:
+            return self._backup(x, u, [value], t0, "outside_table")
+        finite = all(map(math.isfinite, ul))
+        clipped = (
+            [min(max(a, lo), hi) for a, lo, hi in zip(ul, self._low_l, self._high_l)]
+            if finite
+            else [0.0] * self.m
+        )
+        if finite and value >= out[-1]:
+            if clipped == ul:  # the common case: pass u_ref through untouched
+                return FilterResult(
+                    u.copy(),
+                    False,
+                    True,
+                    0.0,
+                    [value],
+                    [0.0],
+                    self.backend,
+                    time.perf_counter() - t0,
+                    [],
+                    [],
+                    self._low,
+                    self._high,
+                    None,
+                    u,
+                )
+            return self._result(u, np.array(clipped), [value], t0, None)
+        # eq. 9.49 for a box: bang-bang on the sign of (interpolated) grad V . g(x)
+        action = np.array(
+            [
+                hi if c > 0.0 else lo if c < 0.0 else a
+                for c, lo, hi, a in zip(out[1:-1].tolist(), self._low_l, self._high_l, clipped)
+            ]
+        )
+        return self._result(u, action, [value], t0, None if finite else "non_finite_reference")
 
 
-class HJBarrierFilter:
+class HJBarrierFilter(_TableFilter):
     """The CBF-QP with the HJ value function as the barrier (see the module docstring).
 
     Args:
@@ -268,6 +264,8 @@ class HJBarrierFilter:
     ``-L_g V u <= L_f V + min_w(...) + alpha h`` and the box is solved exactly.
     """
 
+    backend = "hj_cbf"
+
     def __init__(
         self,
         spec: SafetySpec,
@@ -278,108 +276,65 @@ class HJBarrierFilter:
     ) -> None:
         from wrappers.qp import exact_solver_for
 
-        self.spec = spec
-        self.table = _as_table(table, spec)
+        super().__init__(spec, table)
         self.margin = check_range("margin", margin, 0.0)
         self.alpha = check_range(
             "alpha", spec.alpha if alpha is None else alpha, 0.0, low_inclusive=False
         )
         self.robust = bool(robust)
-        self._low = np.asarray(spec.action_low, dtype=np.float64)
-        self._high = np.asarray(spec.action_high, dtype=np.float64)
-        self._low_l, self._high_l = self._low.tolist(), self._high.tolist()
-        self.m = self._low.size
         self._solve = exact_solver_for(self.m, 1)
-        self._at = self.table.interpolator(self._node_terms())
-        self._barrier = hj_barrier(self.table, self.margin)
-
-    def _node_terms(self) -> np.ndarray:
-        """``(h, L_g V (m), L_f V + worst disturbance)`` at every node."""
-        table, spec = self.table, self.spec
-        grads = table.node_gradients()
-        shape = table.values.shape
-        pts = table.grid_points()
-        gr = grads.reshape(-1, grads.shape[-1])
-        if spec.vectorized:
-            f, g = np.asarray(spec.f(pts)), np.asarray(spec.g(pts))
-        else:
-            f = np.array([spec.f(p) for p in pts])
-            g = np.array([spec.g(p) for p in pts])
-        lf = np.einsum("ni,ni->n", gr, f)
+        shape = self.table.values.shape
+        grads = self.table.node_gradients().reshape(-1, len(shape))
+        f, g = self._model_on_grid()
+        lf = np.einsum("ni,ni->n", grads, f)
         if self.robust and spec.disturbance is not None:
-            lf = lf + spec.disturbance.worst_case(gr)
-        lg = np.einsum("ni,nij->nj", gr, g)
-        h = table.values.reshape(-1).astype(np.float64) - self.margin
-        h = h - 0.5 * np.abs(gr) @ table._step
-        return np.concatenate([h[:, None], lg, lf[:, None]], axis=1).reshape(shape + (-1,))
-
-    def barrier(self) -> Barrier:
-        """The table as a :class:`Barrier` (``h = V - margin - e(x)``), e.g. for a SafetyFilter."""
-        return self._barrier
+            lf = lf + spec.disturbance.worst_case(grads)
+        lg = np.einsum("ni,nij->nj", grads, g)
+        h = self.table.values.reshape(-1).astype(np.float64) - self.margin
+        h = h - 0.5 * np.abs(grads) @ self.table.steps
+        terms = np.concatenate([h[:, None], lg, lf[:, None]], axis=1)
+        self._at = self.table.interpolator(terms.reshape(shape + (-1,)))
 
     def filter(self, x: Any, u_ref: Any) -> FilterResult:
         """The CBF-QP on ``h = V - margin - e(x)``; the backup outside the table."""
         t0 = time.perf_counter()
-        x = np.asarray(x, dtype=np.float64)
-        u = np.asarray(u_ref, dtype=np.float64).reshape(-1)
-        if u.shape != (self.m,):
-            raise ValueError(f"u_ref must have shape ({self.m},), got {u.shape}")
-        xl = x.tolist()
+        x, u, xl, ul = self._inputs(x, u_ref)
         if not all(map(math.isfinite, xl)):
-            return self._fallback(x, u, [math.nan], [], [], t0, "non_finite_state")
+            return self._backup(x, u, [math.nan], t0, "non_finite_state")
         out, inside = self._at(xl)
         terms = out.tolist()
         h = terms[0]
         if not inside:
-            return self._fallback(x, u, [h], [], [], t0, "outside_table")
+            return self._backup(x, u, [h], t0, "outside_table")
         row = [-v for v in terms[1 : 1 + self.m]]
         rhs = terms[-1] + self.alpha * h
         rows, rhss = [row], [rhs]
-        ul = u.tolist()
         if not all(map(math.isfinite, ul)):
-            return self._fallback(x, u, [h], rows, rhss, t0, "non_finite_reference")
+            return self._backup(x, u, [h], t0, "non_finite_reference", rows, rhss)
         low, high = self._low_l, self._high_l
         inside_box = all(lo <= a <= hi for a, lo, hi in zip(ul, low, high))
         if inside_box and sum(g * a for g, a in zip(row, ul)) <= rhs:
             return FilterResult(
-                u.copy(), False, True, 0.0, [h], [0.0], "none", time.perf_counter() - t0,
-                rows, rhss, self._low, self._high, None, u,
-            )  # fmt: skip
+                u.copy(),
+                False,
+                True,
+                0.0,
+                [h],
+                [0.0],
+                "none",
+                time.perf_counter() - t0,
+                rows,
+                rhss,
+                self._low,
+                self._high,
+                None,
+                u,
+            )
         res = self._solve([1.0] * self.m, [-a for a in ul], rows, rhss, low, high)
         if res.status != "optimal":
-            return self._fallback(x, u, [h], rows, rhss, t0, "infeasible", feasible=False)
+            return self._backup(x, u, [h], t0, "infeasible", rows, rhss)
         action = np.minimum(self._high, np.maximum(self._low, np.asarray(res.x, dtype=np.float64)))
-        return FilterResult(
-            action, True, True, float(np.linalg.norm(action - u)), [h], [0.0], res.backend,
-            time.perf_counter() - t0, rows, rhss, self._low, self._high, None, u,
-        )  # fmt: skip
-
-    def _fallback(
-        self,
-        x: np.ndarray,
-        u: np.ndarray,
-        values: list,
-        rows: list,
-        rhs: list,
-        t0: float,
-        reason: str,
-        feasible: bool | None = None,
-    ) -> FilterResult:
-        try:
-            action = np.asarray(self.spec.backup(x), dtype=np.float64).reshape(self.m)
-        except Exception:  # noqa: BLE001 -- a broken backup must not crash the caller
-            action = np.zeros(self.m)
-        if not np.isfinite(action).all():
-            action = np.zeros(self.m)
-        action = np.clip(action, self._low, self._high)
-        if feasible is None:
-            feasible = reason not in ("outside_table", "non_finite_state")
-        finite = bool(np.isfinite(u).all())
-        corr = float(np.linalg.norm(action - u)) if finite else math.nan
-        return FilterResult(
-            action, True, feasible, corr, values, [0.0], "backup", time.perf_counter() - t0,
-            rows, rhs, self._low, self._high, reason, u,
-        )  # fmt: skip
+        return self._result(u, action, [h], t0, None, rows, rhss, backend=res.backend)
 
 
 # ---------------------------------------------------------------------- registry factories

@@ -247,14 +247,10 @@ class ValueTable:
         out[~ok] = -np.inf
         return out
 
-    def resolution(self, grad: np.ndarray) -> float:
-        """Half a cell's worth of value change, ``0.5 sum_i step_i |dV/dx_i|``.
-
-        The interpolation error of a Lipschitz value inside one cell is at most
-        this much; the filters keep ``V`` above it so that a grid-level
-        over-estimate of ``V`` cannot hide an unsafe state.
-        """
-        return 0.5 * float(np.abs(grad) @ self._step)
+    @property
+    def steps(self) -> np.ndarray:
+        """The grid spacing per axis."""
+        return self._step
 
     # ------------------------------------------------------------------ grid facts
     @property
