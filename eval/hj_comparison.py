@@ -77,7 +77,7 @@ def certified_volumes(shape: tuple[int, int, int] = (60, 60, 120)) -> dict[str, 
     hj = v_hj >= 0
     # half a cell of value change at each point: 0.5 sum_i step_i |dV/dx_i(x)|
     grads = np.stack([table.values_at(pts, channel=1 + i) for i in range(3)], axis=1)
-    tol = 0.5 * np.abs(grads) @ np.array([c[1] - c[0] for c in table.coords])
+    tol = 0.5 * np.abs(grads) @ table.steps
     return {
         "box": {"v": [0, 40], "v_lead": [0, 40], "D": [0, 250]},
         "sample_grid": list(shape),

@@ -36,7 +36,6 @@ from safe_envs.errors import ConfigurationError
 __all__ = ["BUILTIN_POLICIES", "PolicySource", "resolve_policy"]
 
 BUILTIN_POLICIES = ("random", "zero", "nominal", "clf_cbf")
-ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
 
 Act = Callable[[np.ndarray], np.ndarray]
 
@@ -124,16 +123,15 @@ def _read_json(path: Path) -> dict[str, Any]:
 
 
 def _load_model(model_path: Path, algo: str | None) -> tuple[Any, str]:
-    from stable_baselines3 import A2C, DDPG, PPO, SAC, TD3
+    from train.run import ALGOS, algo_class
 
-    classes = {"ppo": PPO, "sac": SAC, "td3": TD3, "a2c": A2C, "ddpg": DDPG}
     if not zipfile.is_zipfile(model_path):
         raise ConfigurationError(f"{model_path} is not an SB3 model (not a zip archive)")
-    order = [algo] if algo else list(classes)
+    order = [algo] if algo else list(ALGOS)
     errors = []
     for name in order:
         try:
-            return classes[name].load(model_path, device="cpu"), name
+            return algo_class(name).load(model_path, device="cpu"), name
         except Exception as exc:  # noqa: BLE001 -- SB3 raises many types for a bad archive
             errors.append(f"{name}: {type(exc).__name__}: {exc}")
     raise ConfigurationError(
@@ -176,6 +174,8 @@ def resolve_policy(spec: str) -> PolicySource:
         )
     args = _read_json(folder / "args.json") if (folder / "args.json").exists() else {}
     algo = args.get("algo")
+    from train.run import ALGOS
+
     if algo is not None and algo not in ALGOS:
         raise ConfigurationError(f"{folder / 'args.json'} names an unknown algo {algo!r}")
     model, algo = _load_model(model_path, algo)

@@ -33,7 +33,7 @@ import safe_envs
 from safe_envs.errors import ConfigurationError, check_choice
 from train.callbacks import SafetyLogger
 
-__all__ = ["ALGOS", "RunConfig", "evaluate_policy", "run_training", "train_many"]
+__all__ = ["ALGOS", "RunConfig", "algo_class", "evaluate_policy", "run_training", "train_many"]
 
 ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
 OFF_POLICY = ("sac", "td3", "ddpg")
@@ -67,7 +67,8 @@ class RunConfig:
         return Path(self.log_folder) / self.algo / f"{name}_{self.shield}_seed{self.seed}"
 
 
-def _algo_class(algo: str) -> Any:
+def algo_class(algo: str) -> Any:
+    """The Stable-Baselines3 class of ``algo`` (one of ``ALGOS``)."""
     import stable_baselines3 as sb3
 
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C, "ddpg": sb3.DDPG}[algo]
@@ -112,7 +113,7 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
         _split_shield_kwargs(cfg)
     params = load_hyperparams(cfg.algo, cfg.env)
     params.update(cfg.hyperparams)
-    algo_keys = signature_keys(_algo_class(cfg.algo).__init__, BaseAlgorithm.__init__)
+    algo_keys = signature_keys(algo_class(cfg.algo).__init__, BaseAlgorithm.__init__)
     check_keys(
         params,
         (algo_keys | RUN_KEYS) - {"env", "seed", "device", "tensorboard_log"},
@@ -213,7 +214,7 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
         tensorboard = str(out / "tensorboard")
     except ImportError:
         pass
-    model = _algo_class(cfg.algo)(
+    model = algo_class(cfg.algo)(
         policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=tensorboard, **params
     )
 
