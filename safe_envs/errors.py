@@ -15,6 +15,8 @@ __all__ = [
     "ConfigurationError",
     "SafeEnvsError",
     "SpecificationError",
+    "UncertifiedConfigurationError",
+    "check_certified",
     "check_choice",
     "check_finite",
     "check_range",
@@ -31,6 +33,44 @@ class ConfigurationError(SafeEnvsError):
 
 class SpecificationError(SafeEnvsError):
     """A :class:`~safe_envs.spec.SafetySpec` is malformed (shapes, bounds, ...)."""
+
+
+class UncertifiedConfigurationError(ConfigurationError):
+    """A configuration outside the env's certified region, refused without ``allow_uncertified``."""
+
+
+def check_certified(
+    env_name: str, reasons: Iterable[str], allow_uncertified: bool
+) -> tuple[str, ...]:
+    """Refuse a configuration the env's certificate does not cover, unless explicitly allowed.
+
+    Args:
+        env_name: the env's class name, for the message.
+        reasons: one line per violated condition of the certified region, each naming the
+            parameters, their values and the certified limit (empty: certified).
+        allow_uncertified: the user's explicit opt-in.
+
+    Returns:
+        ``tuple(reasons)``: what the spec's ``uncertified`` field records (empty if certified).
+
+    Raises:
+        UncertifiedConfigurationError: some reason applies and ``allow_uncertified`` is false.
+    """
+    found = tuple(reasons)
+    if found and not allow_uncertified:
+        raise UncertifiedConfigurationError(
+            f"{env_name}: this configuration is outside the certified region: "
+            + "; ".join(found)
+            + ". Change the parameters, or pass allow_uncertified=True to run it anyway "
+            "(every shield then reports the configuration as uncertified)"
+        )
+    if found:
+        import warnings
+
+        warnings.warn(
+            f"{env_name} runs an uncertified configuration: " + "; ".join(found), stacklevel=3
+        )
+    return found
 
 
 def check_finite(name: str, value: Any) -> None:

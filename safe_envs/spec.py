@@ -233,6 +233,10 @@ class SafetySpec:
         lyapunov: optional task CLF, used by the CLF and CLF-CBF controllers.
         value_tables: HJ value tables known for this plant, by problem name (the
             first is the default of the ``hj`` shields); see :class:`ValueTableRef`.
+        uncertified: why this configuration lies outside the env's certified
+            parameter region (one line per reason); empty when certified. An env
+            builds such a spec only when the user passed ``allow_uncertified=True``,
+            and every shield reports it (``info["shield"]["uncertified"]``).
     """
 
     f: Callable[[Array], Array]
@@ -256,6 +260,7 @@ class SafetySpec:
     fused_terms: Callable[[Array], BarrierTerms] | None = field(default=None, repr=False)
     lyapunov: Lyapunov | None = None
     value_tables: tuple[ValueTableRef, ...] = ()
+    uncertified: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):
@@ -276,10 +281,16 @@ class SafetySpec:
         object.__setattr__(self, "action_high", high)
         object.__setattr__(self, "constraints", tuple(self.constraints))
         object.__setattr__(self, "barriers", tuple(self.barriers))
+        object.__setattr__(self, "uncertified", tuple(str(r) for r in self.uncertified))
         if not self.barriers:
             raise SpecificationError("SafetySpec.barriers must name at least one barrier")
         if self.probe_state is not None:
             self._validate_at(np.asarray(self.probe_state, dtype=np.float64))
+
+    @property
+    def certified(self) -> bool:
+        """Whether the configuration lies in the env's certified region (no ``uncertified``)."""
+        return not self.uncertified
 
     @property
     def state_dim(self) -> int:
