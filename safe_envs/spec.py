@@ -237,6 +237,10 @@ class SafetySpec:
             parameter region (one line per reason); empty when certified. An env
             builds such a spec only when the user passed ``allow_uncertified=True``,
             and every shield reports it (``info["shield"]["uncertified"]``).
+        state_box: ``(low, high)``, a box of states that holds the part of the
+            certified set the certificate covers (angles over one period, speeds up
+            to the largest reachable one, gaps up to where every barrier condition is
+            slack); ``python -m wrappers.certify`` samples it. ``None``: unknown.
     """
 
     f: Callable[[Array], Array]
@@ -261,6 +265,7 @@ class SafetySpec:
     lyapunov: Lyapunov | None = None
     value_tables: tuple[ValueTableRef, ...] = ()
     uncertified: tuple[str, ...] = ()
+    state_box: tuple[Array, Array] | None = None
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):
@@ -282,6 +287,16 @@ class SafetySpec:
         object.__setattr__(self, "constraints", tuple(self.constraints))
         object.__setattr__(self, "barriers", tuple(self.barriers))
         object.__setattr__(self, "uncertified", tuple(str(r) for r in self.uncertified))
+        if self.state_box is not None:
+            box_low = _as_vector("SafetySpec.state_box[0]", self.state_box[0])
+            box_high = _as_vector("SafetySpec.state_box[1]", self.state_box[1], box_low.shape[0])
+            if np.any(box_high < box_low):
+                raise SpecificationError(
+                    f"SafetySpec.state_box must have high >= low, got {box_low} and {box_high}"
+                )
+            box_low.setflags(write=False)
+            box_high.setflags(write=False)
+            object.__setattr__(self, "state_box", (box_low, box_high))
         if not self.barriers:
             raise SpecificationError("SafetySpec.barriers must name at least one barrier")
         if self.probe_state is not None:
