@@ -167,18 +167,20 @@ def test_a_broken_backend_gives_the_flagged_fallback(mode: str) -> None:
     spec = gym.make(ACC).unwrapped.safety
     x, u = np.array([20.0, 14.0, 80.0]), np.array([1.0])
 
-    def broken(*args):
-        if mode == "raises":
-            raise RuntimeError("backend exploded")
-        if mode == "no_solution":
-            return QPResult(None, "failed", "broken", "no solution")
-        return QPResult(np.array([1.0]), "optimal", "broken", "")  # violates the rows
+    class Broken:
+        name = "broken"
+
+        def __call__(self, *args):
+            if mode == "raises":
+                raise RuntimeError("backend exploded")
+            if mode == "no_solution":
+                return QPResult(None, "failed", "broken", "no solution")
+            return QPResult(np.array([1.0]), "optimal", "broken", "")  # violates the rows
 
     for solver in ("exact", "clarabel"):
         f = SafetyFilter(spec, solver=solver)
-        f._qp = broken
+        f._backends = (Broken(),)  # every backend of the boundary broken the same way
         f._scalar_exact = False
-        f._exact = False
         res = f.filter(x, u)
         assert res.fallback == "solver_failure" and res.backend == "backup"
         np.testing.assert_array_equal(res.action, [-1.0])

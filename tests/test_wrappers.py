@@ -116,12 +116,15 @@ def test_training_keeps_running_when_the_backend_breaks() -> None:
     obs, _ = env.reset(seed=0)
     greedy = ArmReachReaching(env.unwrapped)  # drives into the obstacle: the QP is needed
 
-    def broken(*args):
-        raise RuntimeError("backend exploded")
+    class Broken:
+        name = "broken"
+
+        def __call__(self, *args):
+            raise RuntimeError("backend exploded")
 
     fallbacks = 0
     for t in range(600):
-        env.filter._qp = broken  # type: ignore[union-attr]  # re-inject after rebuilds
+        env.filter._backends = (Broken(),)  # type: ignore[union-attr]  # re-inject after rebuilds
         obs, _, terminated, truncated, info = env.step(greedy(obs))
         fallbacks += info["shield"]["fallback"] == "solver_failure"
         assert env.unwrapped.safety.is_safe(env.unwrapped.state)  # the backup holds

@@ -44,7 +44,7 @@ import numpy as np
 from safe_envs.errors import ConfigurationError, check_range
 from safe_envs.spec import Array, Barrier, Lyapunov, SafetySpec
 from wrappers.filter import FilterResult, SafetyFilter
-from wrappers.qp import solve_exact
+from wrappers.qp import QPProblem, bounded_reference, select_backends, solve
 
 __all__ = ["CLFCBFController", "CLFController", "clf_terms", "sontag"]
 
@@ -146,6 +146,8 @@ class CLFCBFController:
         # the CBF rows, their checks and the fallback are the safety filter's: one QP machinery
         self.cbf = SafetyFilter(spec, barriers=barriers or None, **cbf_options)
         self._low, self._high = spec.action_low, spec.action_high
+        k = self.cbf.k if self.enforces_barriers else 0
+        self._backends = select_backends(self.cbf.solver_name, self.m + 1, k + 1)
 
     def act(self, x: Any) -> Array:
         """The CLF-CBF control at ``x`` with the objective centred at the feedforward."""
@@ -159,10 +161,12 @@ class CLFCBFController:
         t0 = time.perf_counter()
         x = np.asarray(x, dtype=np.float64)
         safe = self.cbf.filter(x, u_ref)  # validates shapes, handles non-finite input, gives rows
-        if safe.fallback is not None and safe.fallback != "infeasible":
+        if safe.fallback not in (None, "infeasible", "rescaled_reference"):
             return safe  # non-finite input, solver failure, ...: the filter's fallback stands
         m = self.m
         u = np.asarray(safe.proposed, dtype=np.float64)
+        # a huge proposal is pulled back toward the box first, as in the safety filter
+        ref, rescaled = bounded_reference(u.tolist(), self._low.tolist(), self._high.tolist())
         v, lf_v, lg_v = clf_terms(self.spec.f, self.spec.g, self.clf, x)
         gamma = float(self._gamma(v))
         cbf_rows = [row + [0.0] for row in safe.rows] if self.enforces_barriers else []
@@ -172,21 +176,35 @@ class CLFCBFController:
         if not (np.isfinite(rhs[-1]) and np.all(np.isfinite(lg_v))):
             return safe  # the CLF is undefined here: keep the safety filter's answer
         h = self._weight(x)
+        if not (np.all(np.isfinite(h)) and np.all(h > 0)):
+            return safe  # an invalid weight here: keep the safety filter's answer
         p = h.tolist() + [self.relaxation_penalty]
-        q = (-h * u).tolist() + [0.0]
+        q = [-hi * ri for hi, ri in zip(h.tolist(), ref, strict=True)] + [0.0]
         low = self._low.tolist() + [0.0]
         high = self._high.tolist() + [math.inf]
-        res = solve_exact(p, q, rows, rhs, low, high)
+        res = solve(QPProblem(p, q, rows, rhs, low, high), self._backends)  # checked answers
         if res.status != "optimal":
-            return safe  # CBF rows and box infeasible: the safety filter's fallback acts
-        z = res.x
-        action = np.minimum(self._high, np.maximum(self._low, z[:m]))  # type: ignore[index]
-        delta = max(float(z[m]), 0.0)  # type: ignore[index]
-        diff = action - u
-        corr = float(math.sqrt(diff @ diff))
+            return safe  # CBF rows and box infeasible, or no backend delivered: the filter's answer
+        z: np.ndarray = res.x  # type: ignore[assignment]
+        action = z[:m].copy()
+        diff = (action - u).tolist()
+        corr = math.hypot(*diff)
         return FilterResult(
-            action, corr > 0.0, True, corr, safe.values, safe.slack, "exact:clf-cbf",
-            time.perf_counter() - t0, safe.rows if self.enforces_barriers else [],
-            safe.rhs if self.enforces_barriers else [], self._low, self._high, None, u,
-            "", lyapunov=v, relaxation=delta,
-        )  # fmt: skip
+            action=action,
+            intervened=corr > 0.0,
+            feasible=True,
+            correction_norm=corr,
+            values=safe.values,
+            slack=safe.slack,
+            backend=f"{res.backend}:clf-cbf",
+            solve_time=time.perf_counter() - t0,
+            rows=safe.rows if self.enforces_barriers else [],
+            rhs=safe.rhs if self.enforces_barriers else [],
+            action_low=self._low,
+            action_high=self._high,
+            fallback="rescaled_reference" if rescaled else None,
+            proposed=u,
+            message=res.message,
+            lyapunov=v,
+            relaxation=float(z[m]),
+        )

@@ -51,10 +51,26 @@ action; ``relax="slack"`` solves the relaxed QP
 way ``feasible=False`` and the action is finite and within the bounds. A
 non-finite ``u_ref`` or a solver failure also ends at the backup action,
 flagged in ``fallback``.
+
+**Every answer is checked** (:func:`wrappers.qp.solve`): finite, inside the
+box, every row met to ``wrappers.qp.ROW_TOL``; a rejected answer hands over to
+the next backend and then to the fallback, never out as feasible. A proposal
+whose clipped point already meets the rows gets that point (the exact
+projection, however large the proposal); one further than
+``REFERENCE_LIMIT (1 + box width)`` outside the box is pulled back along its
+ray first (``fallback="rescaled_reference"``, still a checked answer of the
+QP; see :mod:`wrappers.qp`).
+
+**Relative degree.** A barrier with ``L_g h = 0`` everywhere (a position
+barrier of a force-controlled plant) leaves the QP nothing to act on; the
+filter refuses a spec whose barrier has ``L_g h = 0`` at the probe state and
+at every one of ``RELATIVE_DEGREE_PROBES`` states around it (use a
+braking-aware barrier, like AdaptiveCruise's, or a high-order CBF).
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 import warnings
@@ -68,12 +84,13 @@ from numpy.typing import NDArray
 from safe_envs.errors import ConfigurationError, check_choice, check_range
 from safe_envs.spec import Barrier, SafetySpec
 from wrappers.qp import (
-    QPResult,
-    exact_solver_for,
-    make_qp_solver,
+    EXACT_MAX_SIZE,
+    QPProblem,
+    bounded_reference,
     project_box_halfspace_batch,
-    solve_exact,
-    solve_interval,
+    rows_met_batch,
+    select_backends,
+    solve,
 )
 
 Array = NDArray[np.float64]
@@ -85,7 +102,9 @@ __all__ = ["BatchFilterResult", "FilterResult", "SafetyFilter"]
 FORMS = ("zeroing", "reciprocal")
 RECIPROCALS = ("inverse", "log")
 RELAXATIONS = ("backup", "slack")
-EXACT_MAX_VARIABLES = 16
+EXACT_MAX_VARIABLES = EXACT_MAX_SIZE
+#: perturbed copies of the probe state on which a barrier's L_g h must not vanish everywhere
+RELATIVE_DEGREE_PROBES = 16
 
 
 @dataclass(slots=True)
@@ -106,9 +125,11 @@ class FilterResult:
         rhs: their right-hand sides (see :attr:`b`): ``G action <= b``.
         action_low: the box's lower bounds.
         action_high: the box's upper bounds.
-        fallback: ``None``, or why the backup or slack path acted
-            (``"infeasible"``, ``"non_finite_reference"``, ``"non_finite_state"``,
-            ``"solver_failure"``, ``"outside_interior"``).
+        fallback: ``None``, or why the action is not the plain QP answer:
+            ``"infeasible"``, ``"non_finite_reference"``, ``"non_finite_state"``,
+            ``"solver_failure"``, ``"outside_interior"``, ``"outside_table"`` (HJ) (the
+            backup or slack path acted), or ``"rescaled_reference"`` (a checked QP answer
+            for the proposal pulled back toward the box, see :mod:`wrappers.qp`).
         proposed: the proposal ``u_ref`` as received (as float64; when the caller passed a
             float64 array this is that array itself, not a copy: the hot path saves it).
         message: backend status text on failures.
@@ -294,6 +315,7 @@ class SafetyFilter:
                 )
         self.m = spec.action_dim
         self.k = len(self.barriers)
+        self._x_shape = (spec.state_dim,) if spec.probe_state is not None else None
         self._low = spec.action_low
         self._high = spec.action_high
         self._low_list = self._low.tolist()
@@ -306,27 +328,22 @@ class SafetyFilter:
         if barriers is None:
             self._terms: Callable[[Array], Any] = spec.fused_terms or spec.barrier_terms
         else:
-            chosen = self.barriers
-            self._terms = lambda x: _generic_terms(spec, chosen, x)
+            self._terms = functools.partial(_generic_terms, spec, self.barriers)
         check_choice("solver", solver, ["auto", *_backend_names()])
         self.solver_name = solver
-        use_exact = solver == "exact" or (
-            solver == "auto" and self.m + self.k <= EXACT_MAX_VARIABLES
-        )
-        library = "clarabel" if solver in ("auto", "exact") else solver
-        self._qp = exact_solver_for(self.m, self.k) if use_exact else make_qp_solver(library)
-        self._exact = use_exact  # exact solutions lie in the box by construction
-        self._scalar_exact = use_exact and self.m == 1
+        self._backends = select_backends(solver, self.m, self.k)
+        self._relaxed_backends = select_backends(solver, self.m + self.k, self.k)
+        self._scalar_exact = self.m == 1 and self._backends[0].name == "exact"
         self._reciprocal = self.form == "reciprocal"
         # linear zeroing gain: alpha_dt(h) = min(alpha, 1/dt) h for h >= 0 when sampled
         self._linear_cap: float | None = None
         if self._alpha_gain is not None and self.form == "zeroing":
             gain = self._alpha_gain
             self._linear_cap = min(gain, self._inv_dt) if self.sampled_data else gain
-        self._relaxed_qp = solve_exact if use_exact else self._qp
         self._slack_low = self._low_list + [0.0] * self.k
         self._slack_high = self._high_list + [math.inf] * self.k
         self._slack_p = self._ones_list + [self.slack_penalty] * self.k
+        self._check_relative_degree()
 
     # ------------------------------------------------------------------ configuration
     def _resolve_barriers(self, barriers: Sequence[str | Barrier] | None) -> tuple[Barrier, ...]:
@@ -343,6 +360,37 @@ class SafetyFilter:
         if not out:
             raise ConfigurationError("barriers must name at least one barrier")
         return tuple(out)
+
+    def _check_relative_degree(self) -> None:
+        """Refuse barriers whose ``L_g h`` vanishes at the probe state and all around it."""
+        spec = self.spec
+        if spec.probe_state is None:
+            return
+        x0 = np.asarray(spec.probe_state, dtype=np.float64)
+        rng = np.random.default_rng(0)
+        scale = np.maximum(1.0, np.abs(x0))
+        probes = [x0] + [
+            x0 + 0.1 * scale * rng.standard_normal(x0.shape) for _ in range(RELATIVE_DEGREE_PROBES)
+        ]
+        for b in self.barriers:
+            moved = False
+            for x in probes:
+                try:
+                    lg = np.asarray(b.grad(x), dtype=np.float64) @ np.asarray(spec.g(x))
+                except Exception:  # noqa: BLE001 - a probe outside the model's domain says nothing
+                    continue
+                gmax = float(np.max(np.abs(np.asarray(b.grad(x), dtype=np.float64)), initial=0.0))
+                if np.any(np.abs(lg) > 1e-12 * max(1.0, gmax)):
+                    moved = True
+                    break
+            if not moved:
+                raise ConfigurationError(
+                    f"barrier {b.name!r} has L_g h = 0 at the probe state and at "
+                    f"{RELATIVE_DEGREE_PROBES} states around it: the action does not enter hdot "
+                    "(relative degree two or higher), so the CBF-QP cannot keep h >= 0. Use a "
+                    "barrier with a stopping-distance term (the braking-aware construction) or a "
+                    "high-order CBF h_1 = hdot + k h; `python -m wrappers.certify` checks a spec"
+                )
 
     def alpha(self, h: Array) -> Array:
         """The class-K function applied to barrier values ``h``."""
@@ -411,8 +459,9 @@ class SafetyFilter:
         if u_in.shape != self._u_shape:
             raise ValueError(f"u_ref must have shape ({self.m},), got {u_in.shape}")
         x = np.asarray(x, dtype=np.float64)
-        if x.ndim != 1:
-            raise ValueError(f"x must be a state vector of shape (n,), got shape {x.shape}")
+        if x.shape != self._x_shape and (self._x_shape is not None or x.ndim != 1):
+            want = f"({self._x_shape[0]},)" if self._x_shape is not None else "(n,)"
+            raise ValueError(f"x must be a state vector of shape {want}, got shape {x.shape}")
         u_arr = u_in if u_in.dtype == np.float64 else u_in.astype(np.float64)
         u = u_arr.tolist()
         if not _all_finite(x.tolist()):
@@ -430,34 +479,37 @@ class SafetyFilter:
         low, high = self._low_list, self._high_list
         if _satisfies(u, rows, rhs, low, high):
             return FilterResult(
-                u_arr.copy(), False, True, 0.0, values, [0.0] * self.k, "none",
-                _clock() - t0, rows, rhs, self._low, self._high, None, u_arr,
+                action=u_arr.copy(), intervened=False, feasible=True, correction_norm=0.0,
+                values=values, slack=[0.0] * self.k, backend="none", solve_time=_clock() - t0,
+                rows=rows, rhs=rhs, action_low=self._low, action_high=self._high,
+                proposed=u_arr,
             )  # fmt: skip
-        try:
-            if self._scalar_exact:
-                res = solve_interval(1.0, -u[0], [row[0] for row in rows], rhs, low[0], high[0])
-            else:
-                res = self._qp(self._ones_list, [-v for v in u], rows, rhs, low, high)
-        except Exception as exc:  # a backend must never crash the caller (a training run)
-            res = QPResult(None, "failed", "unknown", f"{type(exc).__name__}: {exc}")
+        clipped = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(u, low, high)]
+        if clipped != u and _satisfies(clipped, rows, rhs, low, high):
+            # the box's projection already meets the rows: it is the projection onto the
+            # polytope inside the box, exact for a proposal of any magnitude
+            return self._result(np.array(clipped), u_arr, u, values, rows, rhs, "clip", "", t0)
+        if self._scalar_exact:  # one input: the interval solution is a clip, exact at any size
+            ref, rescaled = u, False
+            problem = QPProblem(self._ones_list, [-u[0]], rows, rhs, low, high)
+        else:
+            ref, rescaled = bounded_reference(u, low, high)
+            problem = QPProblem(self._ones_list, [-v for v in ref], rows, rhs, low, high)
+        res = solve(problem, self._backends)
         if res.status == "optimal":
-            x_opt: Array = res.x  # type: ignore[assignment]
-            if self._exact:  # exact solutions lie in the box by construction
-                return self._result(x_opt, u_arr, u, values, rows, rhs, res, t0)
-            action = np.minimum(self._high, np.maximum(self._low, x_opt))
-            if not _meets_rows(action.tolist(), rows, rhs):  # never trust a loose answer
-                return self._backup(
-                    x, u_arr, t0, "solver_failure", values, rows, rhs,
-                    message=f"{res.backend} returned an action violating the barrier rows",
-                )  # fmt: skip
-            return self._result(action, u_arr, u, values, rows, rhs, res, t0)
+            return self._result(
+                res.x, u_arr, u, values, rows, rhs, res.backend, res.message, t0,  # type: ignore[arg-type]
+                fallback="rescaled_reference" if rescaled else None,
+            )  # fmt: skip
         if res.status == "failed":
             return self._backup(
                 x, u_arr, t0, "solver_failure", values, rows, rhs, message=res.message
             )
         if self.relax == "slack":
-            return self._slack(x, u_arr, values, rows, rhs, t0)
-        return self._backup(x, u_arr, t0, "infeasible", values, rows, rhs, feasible=False)
+            return self._slack(x, u_arr, ref, values, rows, rhs, t0)
+        return self._backup(
+            x, u_arr, t0, "infeasible", values, rows, rhs, feasible=False, message=res.message
+        )
 
     def _result(
         self,
@@ -467,41 +519,38 @@ class SafetyFilter:
         values: list,
         rows: list,
         rhs: list,
-        res: QPResult,
+        backend: str,
+        message: str,
         t0: float,
         *,
         feasible: bool = True,
         fallback: str | None = None,
         slack: list | None = None,
     ) -> FilterResult:
-        act = action.tolist()
-        sq = 0.0
-        for a, v in zip(act, u):
-            sq += (a - v) * (a - v)
+        diff = [a - v for a, v in zip(action.tolist(), u)]
+        corr = math.hypot(*diff)  # no overflow for huge proposals
         return FilterResult(
-            action, sq > 0.0, feasible, math.sqrt(sq), values,
-            [0.0] * self.k if slack is None else slack, res.backend,
-            _clock() - t0, rows, rhs, self._low, self._high, fallback, u_arr, res.message,
+            action=action, intervened=corr > 0.0, feasible=feasible, correction_norm=corr,
+            values=values, slack=[0.0] * self.k if slack is None else slack, backend=backend,
+            solve_time=_clock() - t0, rows=rows, rhs=rhs, action_low=self._low,
+            action_high=self._high, fallback=fallback, proposed=u_arr, message=message,
         )  # fmt: skip
 
     def _slack(
-        self, x: Array, u: Array, values: list, rows: list, rhs: list, t0: float
+        self, x: Array, u: Array, ref: list, values: list, rows: list, rhs: list, t0: float
     ) -> FilterResult:
+        """The slack-relaxed QP (module docstring), through the same checked boundary."""
         k, m = self.k, self.m
         rows_s = [row + [-1.0 if i == j else 0.0 for i in range(k)] for j, row in enumerate(rows)]
-        q = [-v for v in u.tolist()] + [0.0] * k
-        try:
-            res = self._relaxed_qp(self._slack_p, q, rows_s, rhs, self._slack_low, self._slack_high)
-        except Exception as exc:  # a backend must never crash the caller
-            res = QPResult(None, "failed", "unknown", f"{type(exc).__name__}: {exc}")
+        q = [-v for v in ref] + [0.0] * k
+        problem = QPProblem(self._slack_p, q, rows_s, rhs, self._slack_low, self._slack_high)
+        res = solve(problem, self._relaxed_backends)
         if res.status != "optimal":
             return self._backup(x, u, t0, "solver_failure", values, rows, rhs, message=res.message)
-        z = res.x
-        action = np.minimum(self._high, np.maximum(self._low, z[:m]))  # type: ignore[index]
-        slack = np.maximum(z[m:], 0.0).tolist()  # type: ignore[index]
+        z: Array = res.x  # type: ignore[assignment]
         return self._result(
-            action, u, u.tolist(), values, rows, rhs, res, t0,
-            feasible=False, fallback="infeasible", slack=slack,
+            z[:m].copy(), u, u.tolist(), values, rows, rhs, res.backend, res.message, t0,
+            feasible=False, fallback="infeasible", slack=z[m:].tolist(),
         )  # fmt: skip
 
     def _backup(
@@ -517,6 +566,7 @@ class SafetyFilter:
         feasible: bool | None = None,
         message: str = "",
     ) -> FilterResult:
+        """The spec's backup action (zero if it fails or is not finite), clipped, reported."""
         action = np.zeros(self.m)
         if all(map(math.isfinite, x.tolist())):
             try:
@@ -532,11 +582,12 @@ class SafetyFilter:
                 sum(g * a for g, a in zip(row, act)) <= bj for row, bj in zip(rows, rhs)
             )
         diff = [a - v for a, v in zip(act, u.tolist())]
-        sq = sum(d * d for d in diff)
-        corr = math.sqrt(sq) if math.isfinite(sq) else math.nan
+        corr = math.hypot(*diff) if _all_finite(diff) else math.nan
         return FilterResult(
-            action, True, feasible, corr, values, [0.0] * self.k, "backup",
-            time.perf_counter() - t0, rows, rhs, self._low, self._high, reason, u, message,
+            action=action, intervened=True, feasible=feasible, correction_norm=corr,
+            values=values, slack=[0.0] * self.k, backend="backup",
+            solve_time=time.perf_counter() - t0, rows=rows, rhs=rhs, action_low=self._low,
+            action_high=self._high, fallback=reason, proposed=u, message=message,
         )  # fmt: skip
 
     # ------------------------------------------------------------------ batches
@@ -554,45 +605,54 @@ class SafetyFilter:
                 f"expected X of shape (N, n) and U_ref of shape (N, {self.m}), "
                 f"got {X.shape} and {U.shape}"
             )
+        if X.shape[0] == 0:
+            empty = np.zeros(0, dtype=bool)
+            return BatchFilterResult(
+                actions=np.zeros((0, self.m)), intervened=empty, feasible=empty.copy(),
+                correction_norm=np.zeros(0), barrier_values=np.zeros((0, self.k)),
+                fallback=empty.copy(), solve_time=time.perf_counter() - t0,
+            )  # fmt: skip
+        if self._x_shape is not None and X.shape[1:] != self._x_shape:
+            raise ValueError(f"expected X of shape (N, {self._x_shape[0]}), got {X.shape}")
         if not self.spec.vectorized or not self._all_spec_barriers:
             return self._loop_batch(X, U, t0)
         values, G, b = self._terms_batch(X)
         low, high = self._low, self._high
         n_states, k, m = G.shape
         # row sums are finite iff every entry is (an overflow only sends a row to the exact path)
-        ok = np.isfinite(U @ np.ones(m) + b @ np.ones(k) + G.reshape(n_states, -1) @ np.ones(k * m))
+        good = np.isfinite(
+            U @ np.ones(m) + b @ np.ones(k) + G.reshape(n_states, -1) @ np.ones(k * m)
+        )
         if self._reciprocal:
             for j in range(k):
-                ok &= values[:, j] > 0.0
-        if m == 1:
+                good &= values[:, j] > 0.0
+        if m == 1:  # the closed-form projection (exact for any magnitude), checked like any answer
             act, feas = project_box_halfspace_batch(U[:, 0], G[:, :, 0], b, low[0], high[0])
             actions = act[:, None]
-        else:
+            good &= feas
+            good[good] &= rows_met_batch(G[good], b[good], actions[good])
+        else:  # proposals that already meet every row and the box pass; the rest need a QP
             actions = np.empty_like(U)
-            feas = np.zeros(n_states, dtype=bool)
-            safe = ok.copy()
             for c in range(m):
-                safe &= (U[:, c] >= low[c]) & (U[:, c] <= high[c])
+                good &= (U[:, c] >= low[c]) & (U[:, c] <= high[c])
             for j in range(k):
-                safe &= G[:, j, :] * U @ np.ones(m) <= b[:, j]
-            actions[safe] = U[safe]
-            feas[safe] = True
-            for i in np.flatnonzero(ok & ~safe):  # states that need a QP: the single-state path
-                res = self.filter(X[i], U[i])
-                actions[i] = res.action
-                feas[i] = res.fallback is None
-        fallback = ~(ok & feas)
-        # the fallback (slack or backup) action, from the single-state logic; with several
-        # inputs the states that needed a QP have been through it already
-        redo = fallback if m == 1 else fallback & ~ok
-        for i in np.flatnonzero(redo):
-            actions[i] = self.filter(X[i], U[i]).action
+                good &= G[:, j, :] * U @ np.ones(m) <= b[:, j]
+            actions[good] = U[good]
+        feasible = good.copy()
+        fallback = np.zeros(n_states, dtype=bool)
+        for i in np.flatnonzero(~good):  # QPs, fallbacks, rejected answers: the single-state path
+            res = self.filter(X[i], U[i])
+            actions[i] = res.action
+            fallback[i] = res.fallback is not None
+            feasible[i] = res.feasible and res.fallback is None
         diff = actions - U
-        corr = np.sqrt(diff * diff @ np.ones(m))
+        with np.errstate(over="ignore", invalid="ignore"):
+            corr = np.sqrt(diff * diff @ np.ones(m))
         intervened = (corr > 0.0) | ~np.isfinite(corr)
         return BatchFilterResult(
-            actions, intervened, ok & feas, corr, values, fallback, time.perf_counter() - t0
-        )
+            actions=actions, intervened=intervened, feasible=feasible, correction_norm=corr,
+            barrier_values=values, fallback=fallback, solve_time=time.perf_counter() - t0,
+        )  # fmt: skip
 
     def _terms_batch(self, X: Array) -> tuple[Array, Array, Array]:
         """Vectorized :meth:`_rows`: values ``(N, k)``, ``G`` ``(N, k, m)``, ``b`` ``(N, k)``.
@@ -634,13 +694,13 @@ class SafetyFilter:
     def _loop_batch(self, X: Array, U: Array, t0: float) -> BatchFilterResult:
         results = [self.filter(x, u) for x, u in zip(X, U, strict=True)]
         return BatchFilterResult(
-            np.stack([r.action for r in results]),
-            np.array([r.intervened for r in results]),
-            np.array([r.feasible for r in results]),
-            np.array([r.correction_norm for r in results]),
-            np.stack([r.barrier_values for r in results]),
-            np.array([r.fallback is not None for r in results]),
-            time.perf_counter() - t0,
+            actions=np.stack([r.action for r in results]),
+            intervened=np.array([r.intervened for r in results]),
+            feasible=np.array([r.feasible and r.fallback is None for r in results]),
+            correction_norm=np.array([r.correction_norm for r in results]),
+            barrier_values=np.stack([r.barrier_values for r in results]),
+            fallback=np.array([r.fallback is not None for r in results]),
+            solve_time=time.perf_counter() - t0,
         )
 
 
@@ -663,17 +723,6 @@ def _satisfies(u: list, rows: list, rhs: list, low: list, high: list) -> bool:
         for g, v in zip(row, u):
             s += g * v
         if s > bj:
-            return False
-    return True
-
-
-def _meets_rows(act: list, rows: list, rhs: list, tol: float = 1e-7) -> bool:
-    """Whether ``act`` meets every row within ``tol (1 + |b_j|)`` (library backends' accuracy)."""
-    for row, bj in zip(rows, rhs):
-        s = 0.0
-        for g, a in zip(row, act):
-            s += g * a
-        if s - bj > tol * (1.0 + abs(bj)):
             return False
     return True
 

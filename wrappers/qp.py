@@ -1,14 +1,38 @@
 """Small convex QPs with box bounds, the kind every safety filter of this package builds.
 
-The problem, with a diagonal positive weight ``p``::
+The problem (:class:`QPProblem`), with a diagonal positive weight ``p``::
 
     minimize_x   1/2 x^T diag(p) x + q^T x
-    subject to   G x <= h                       (k general rows)
+    subject to   G x <= h                       (k general rows; G is k x n)
                  lo <= x <= hi                  (box; +-inf allowed)
 
 For the CBF-QP (chapter eq. 9.33) ``x = u``, ``p = 1`` and ``q = -u_ref``: the
-Euclidean projection of ``u_ref`` onto the polyhedron. Two families of backends
-solve it:
+Euclidean projection of ``u_ref`` onto the polyhedron; for the CLF-CBF QP
+(eq. 9.34) ``x = (u, delta)``. Every shield of the package solves through one
+boundary, :func:`solve`:
+
+* a **backend** (:class:`QPBackend`: ``backend(p, q, G, h, lo, hi) -> QPResult``)
+  chosen by :func:`select_backends` from a name and the problem's shape;
+* **every answer is checked** before it leaves (:meth:`QPProblem.accept`):
+  finite, inside the box (an answer outside it by at most ``BOX_TOL (1 + |bound|)``
+  is clipped onto it, anything further is rejected) and every row met,
+  ``G_j x - h_j <= ROW_TOL (1 + |h_j| + sum_i |G_ji x_i|)`` (the rounding
+  error of evaluating the row itself, with room to spare); an answer that
+  fails is never returned as optimal: the next backend is tried, and the
+  caller's fallback acts when none passes;
+* a backend that raises is reported as ``"failed"``, never propagated.
+
+Proposals of any finite magnitude: the projection of a huge ``u_ref`` cannot be
+computed in floating point from ``u_ref`` itself (the multiplier is as large
+as ``u_ref`` and the answer is a difference of huge numbers), so
+:func:`bounded_reference` first pulls a reference that lies more than
+``REFERENCE_LIMIT (1 + box width)`` outside the box back along the ray from
+its clipped point. For a polytope the projection of points along a ray is
+eventually constant (the ray enters the normal cone of one face and stays),
+so the answer is the exact projection for all but degenerate geometry; the
+filters flag it (``fallback="rescaled_reference"``) all the same.
+
+Backends:
 
 * ``"exact"``: solvers of our own that return the exact optimum (up to
   floating point) in a finite number of steps, without iterations to
@@ -26,14 +50,16 @@ solve it:
   ``q``, ``A`` and ``b`` and re-solves (about 20 us instead of the ~800 us of a
   fresh ``qpsolvers.solve_qp`` call); any other ``qpsolvers`` backend by name.
 
-Every backend reports a status and never hands out an ``x`` from a failed solve.
+``"auto"`` takes the exact solvers for small problems with Clarabel behind
+them (consulted only when the exact answer is rejected or reports
+infeasibility), Clarabel alone for large ones.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-from typing import Any, Literal, NamedTuple
+from collections.abc import Sequence
+from typing import Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
@@ -42,15 +68,34 @@ Array = NDArray[np.float64]
 Status = Literal["optimal", "infeasible", "failed"]
 
 __all__ = [
+    "BOX_TOL",
+    "EXACT_MAX_SIZE",
+    "REFERENCE_LIMIT",
+    "ROW_TOL",
+    "ExactQP",
+    "QPBackend",
+    "QPProblem",
     "QPResult",
     "QPSolver",
+    "bounded_reference",
     "make_qp_solver",
     "project_box_halfspace_batch",
+    "rows_met_batch",
+    "select_backends",
+    "solve",
     "solve_exact",
     "solve_interval",
 ]
 
 _TOL = 1e-12
+#: an answer's row ``j`` counts as met when ``G_j x - h_j <= ROW_TOL (1 + |h_j| + sum |G_ji x_i|)``
+ROW_TOL = 1e-9
+#: an answer outside the box by at most ``BOX_TOL (1 + |bound|)`` is clipped onto it
+BOX_TOL = 1e-9
+#: references further than ``REFERENCE_LIMIT (1 + box width)`` outside the box are pulled back
+REFERENCE_LIMIT = 1e6
+#: "auto" solves problems with ``n + k`` up to this size exactly
+EXACT_MAX_SIZE = 16
 
 
 class QPResult(NamedTuple):
@@ -67,6 +112,142 @@ class QPResult(NamedTuple):
     status: Status
     backend: str
     message: str = ""
+
+
+class QPProblem(NamedTuple):
+    """One instance of the module's QP, as plain lists (the filters' hot path avoids numpy).
+
+    Attributes:
+        p: the diagonal weight, ``n`` positive numbers.
+        q: the linear term, ``n`` numbers.
+        G: the general rows, ``k`` lists of ``n`` numbers.
+        h: their right-hand sides, ``k`` numbers.
+        lo: lower bounds, ``n`` numbers (``-inf`` allowed).
+        hi: upper bounds, ``n`` numbers (``+inf`` allowed).
+    """
+
+    p: list
+    q: list
+    G: list
+    h: list
+    lo: list
+    hi: list
+
+    def accept(self, x: Any) -> tuple[list | None, str]:
+        """``(x, "")`` with ``x`` clipped onto the box when it passes the module's check.
+
+        Returns ``(None, why)`` when ``x`` is not finite, lies outside the box by
+        more than ``BOX_TOL (1 + |bound|)`` or breaks a row by more than
+        ``ROW_TOL (1 + |h_j| + sum_i |G_ji x_i|)``.
+        """
+        xs = x.tolist() if isinstance(x, np.ndarray) else list(x)
+        if len(xs) != len(self.q):
+            return None, f"the answer has {len(xs)} entries, the problem {len(self.q)} variables"
+        out = []
+        for i, (v, lo, hi) in enumerate(zip(xs, self.lo, self.hi)):
+            if not math.isfinite(v):
+                return None, f"x[{i}] = {v} is not finite"
+            if v < lo:
+                if lo - v > BOX_TOL * (1.0 + abs(lo)):
+                    return None, f"x[{i}] = {v!r} lies below its bound {lo!r}"
+                v = lo
+            elif v > hi:
+                if v - hi > BOX_TOL * (1.0 + abs(hi)):
+                    return None, f"x[{i}] = {v!r} lies above its bound {hi!r}"
+                v = hi
+            out.append(v)
+        for j, (row, bj) in enumerate(zip(self.G, self.h)):
+            s = mag = 0.0
+            for g, v in zip(row, out):
+                t = g * v
+                s += t
+                mag += abs(t)
+            if s - bj > ROW_TOL * (1.0 + abs(bj) + mag):
+                return None, f"row {j} is violated by {s - bj:.3g}"
+        return out, ""
+
+
+class QPBackend(Protocol):
+    """A QP solver: ``backend(p, q, G, h, lo, hi) -> QPResult`` (any array-likes)."""
+
+    name: str
+
+    def __call__(self, p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
+        """Solve one instance."""
+        ...
+
+
+def solve(problem: QPProblem, backends: Sequence[QPBackend]) -> QPResult:
+    """Solve ``problem`` with the first backend whose answer passes :meth:`QPProblem.accept`.
+
+    The boundary every shield solves through: a backend that raises, fails or
+    returns an answer that fails the check hands over to the next one. The
+    result is ``"optimal"`` only with a checked ``x`` (a float64 array inside
+    the box), ``"infeasible"`` when a backend proved infeasibility and none
+    found an acceptable answer, ``"failed"`` otherwise; ``message`` says what
+    each backend that did not deliver reported.
+    """
+    notes = []
+    infeasible = False
+    for backend in backends:
+        try:
+            res = backend(*problem)
+        except Exception as exc:  # a backend must never crash the caller (a training run)
+            notes.append(f"{backend.name} raised {type(exc).__name__}: {exc}")
+            continue
+        if res.status == "optimal":
+            x, why = problem.accept(res.x)
+            if x is not None:
+                return QPResult(np.array(x), "optimal", res.backend, "; ".join(notes))
+            notes.append(f"{res.backend} answer rejected: {why}")
+        elif res.status == "infeasible":
+            infeasible = True
+            notes.append(f"{res.backend}: infeasible")
+        else:
+            notes.append(f"{res.backend} failed: {res.message or 'no message'}")
+    name = "+".join(b.name for b in backends) or "none"
+    return QPResult(None, "infeasible" if infeasible else "failed", name, "; ".join(notes))
+
+
+def bounded_reference(u: list, lo: list, hi: list) -> tuple[list, bool]:
+    """``(u, False)``, or ``u`` pulled back along the ray from ``clip(u)`` and ``True``.
+
+    A reference further than ``REFERENCE_LIMIT (1 + w)`` outside the box (``w``
+    its largest finite width) cannot be projected accurately in floating
+    point; the pulled-back reference ``y + t (u - y)``, ``y = clip(u)``, lies
+    exactly that far out (see the module docstring). Needs finite ``u``.
+    """
+    width = 0.0
+    far = 0.0
+    for v, a, b in zip(u, lo, hi):
+        if b - a > width and math.isfinite(b - a):
+            width = b - a
+        y = a if v < a else (b if v > b else v)
+        if abs(v - y) > far:
+            far = abs(v - y)
+    limit = REFERENCE_LIMIT * (1.0 + width)
+    if far <= limit:
+        return u, False
+    t = limit / far
+    out = []
+    for v, a, b in zip(u, lo, hi):
+        y = a if v < a else (b if v > b else v)
+        out.append(y + t * (v - y))
+    return out, True
+
+
+def rows_met_batch(G: Array, b: Array, U: Array) -> NDArray[np.bool_]:
+    """Per state, whether ``U_i`` meets every row ``G_i u <= b_i`` within ``ROW_TOL``.
+
+    ``G`` of shape ``(N, k, m)``, ``b`` ``(N, k)``, ``U`` ``(N, m)``: the batched
+    form of the row test of :meth:`QPProblem.accept` (box not included).
+    """
+    terms = G * U[:, None, :]
+    lhs = terms.sum(axis=-1)
+    mag = np.abs(terms).sum(axis=-1)
+    with np.errstate(invalid="ignore"):
+        ok = lhs - b <= ROW_TOL * (1.0 + np.abs(b) + mag)
+    return np.all(ok, axis=-1)
 
 
 # ---------------------------------------------------------------------- exact solvers
@@ -238,6 +419,16 @@ def _solve_goldfarb_idnani(
     return QPResult(None, "failed", "exact:active-set", message="iteration limit")
 
 
+class ExactQP:
+    """The exact solvers as a backend: the cheapest exact method for each instance's shape."""
+
+    name = "exact"
+
+    def __call__(self, p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
+        """Solve one instance exactly (:func:`solve_exact`)."""
+        return solve_exact(p, q, G, h, lo, hi)
+
+
 def solve_exact(p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
     """Solve the module's QP exactly, choosing the cheapest exact method for its shape.
 
@@ -246,23 +437,15 @@ def solve_exact(p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
     the filters' hot path fast.
     """
     p, q, lo, hi = _as_list(p), _as_list(q), _as_list(lo), _as_list(hi)
-    G, h = _as_list(G), _as_list(h)
-    return exact_solver_for(len(q), len(h))(p, q, G, h, lo, hi)
-
-
-def exact_solver_for(n: int, k: int) -> Callable[..., QPResult]:
-    """The exact method for ``n`` variables and ``k`` general rows, taking plain lists."""
+    G, h = [_as_list(row) for row in _as_list(G)], _as_list(h)
+    n, k = len(q), len(h)
     if n == 1:
-        return lambda p, q, G, h, lo, hi: solve_interval(
-            p[0], q[0], [row[0] for row in G], h, lo[0], hi[0]
-        )
+        return solve_interval(p[0], q[0], [row[0] for row in G], h, lo[0], hi[0])
     if k == 0:
-        return lambda p, q, G, h, lo, hi: QPResult(
-            np.array(_clip_path(p, q, [0.0] * len(q), 0.0, lo, hi)), "optimal", "exact:box"
-        )
+        return QPResult(np.array(_clip_path(p, q, [0.0] * n, 0.0, lo, hi)), "optimal", "exact:box")
     if k == 1:
-        return lambda p, q, G, h, lo, hi: _solve_halfspace(p, q, G[0], h[0], lo, hi)
-    return lambda p, q, G, h, lo, hi: _solve_goldfarb_idnani(
+        return _solve_halfspace(p, q, G[0], h[0], lo, hi)
+    return _solve_goldfarb_idnani(
         np.asarray(p, dtype=np.float64),
         np.asarray(q, dtype=np.float64),
         np.asarray(G, dtype=np.float64).reshape(k, n),
@@ -273,7 +456,9 @@ def exact_solver_for(n: int, k: int) -> Callable[..., QPResult]:
 
 
 def _as_list(v: Any) -> list:
-    return v.tolist() if isinstance(v, np.ndarray) else list(v)
+    if isinstance(v, np.ndarray):
+        return v.tolist()
+    return v if isinstance(v, list) else list(v)
 
 
 def project_box_halfspace_batch(
@@ -337,6 +522,12 @@ class ClarabelQP(QPSolver):
         self._clarabel = clarabel
         self._key: tuple | None = None
         self._solver: Any = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"rebuild": True}  # neither the module nor a workspace pickles: rebuild on load
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__()  # type: ignore[misc]
 
     def _build(self, p: Array, q: Array, A: Array, b: Array) -> None:
         import scipy.sparse as sp
@@ -457,17 +648,49 @@ def available_backends() -> list[str]:
     return ["auto", "exact", *sorted(set(qpsolvers.available_solvers) | {"clarabel"})]
 
 
-def make_qp_solver(name: str) -> Callable[..., QPResult]:
+def make_qp_solver(name: str) -> QPBackend:
     """The backend for ``name``: ``"exact"``, ``"clarabel"`` or another qpsolvers name.
 
-    ``"auto"`` is resolved by the caller (the filter knows its problem shape).
+    ``"auto"`` depends on the problem's shape: see :func:`select_backends`.
     """
     from safe_envs.errors import check_choice
 
     choices = [b for b in available_backends() if b != "auto"]
     check_choice("solver", name, choices)
     if name == "exact":
-        return solve_exact
+        return ExactQP()
     if name == "clarabel":
         return ClarabelQP()
     return QpsolversQP(name)
+
+
+def select_backends(name: str, n: int, k: int) -> tuple[QPBackend, ...]:
+    """The backends :func:`solve` tries, in order, for ``name`` and a problem of that shape.
+
+    ``"auto"``: the exact solvers with Clarabel behind them when ``n + k <=
+    EXACT_MAX_SIZE``, else Clarabel alone; a named backend alone (its answers
+    are still checked, and the caller's fallback acts on a rejection).
+    """
+    if name == "auto":
+        if n + k <= EXACT_MAX_SIZE:
+            return (ExactQP(), _LazyClarabel())
+        return (ClarabelQP(),)
+    return (make_qp_solver(name),)
+
+
+class _LazyClarabel:
+    """Clarabel built on first use (the second opinion behind the exact solvers is rarely asked)."""
+
+    name = "clarabel"
+
+    def __init__(self) -> None:
+        self._solver: ClarabelQP | None = None
+
+    def __call__(self, p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
+        """Solve with a (then persistent) Clarabel workspace."""
+        if self._solver is None:
+            self._solver = ClarabelQP()
+        return self._solver(p, q, G, h, lo, hi)
+
+    def __getstate__(self) -> dict[str, Any]:
+        return {"_solver": None}  # a Clarabel workspace does not pickle; rebuild on demand

@@ -48,6 +48,7 @@ from safe_envs.errors import ConfigurationError, check_range
 from safe_envs.spec import SafetySpec
 from wrappers.filter import FilterResult
 from wrappers.hj.table import ValueTable
+from wrappers.qp import QPProblem, bounded_reference, select_backends, solve
 
 __all__ = [
     "HJBarrierFilter",
@@ -112,25 +113,27 @@ class _TableFilter:
         rhs: list | None = None,
         feasible: bool = True,
         backend: str | None = None,
+        message: str = "",
     ) -> FilterResult:
         diff = (action - u).tolist()
         finite = all(map(math.isfinite, diff))
-        corr = math.sqrt(sum(d * d for d in diff)) if finite else math.nan
+        corr = math.hypot(*diff) if finite else math.nan
         return FilterResult(
-            action,
-            (not finite) or corr > 0.0,
-            feasible,
-            corr,
-            values,
-            [0.0],
-            backend or self.backend,
-            time.perf_counter() - t0,
-            rows or [],
-            rhs or [],
-            self._low,
-            self._high,
-            fallback,
-            u,
+            action=action,
+            intervened=(not finite) or corr > 0.0,
+            feasible=feasible,
+            correction_norm=corr,
+            values=values,
+            slack=[0.0],
+            backend=backend or self.backend,
+            solve_time=time.perf_counter() - t0,
+            rows=rows or [],
+            rhs=rhs or [],
+            action_low=self._low,
+            action_high=self._high,
+            fallback=fallback,
+            proposed=u,
+            message=message,
         )
 
     def _backup(
@@ -142,6 +145,7 @@ class _TableFilter:
         reason: str,
         rows: list | None = None,
         rhs: list | None = None,
+        message: str = "",
     ) -> FilterResult:
         """The spec's backup action (zero if it fails or is not finite), clipped, reported."""
         try:
@@ -152,7 +156,7 @@ class _TableFilter:
             action = np.zeros(self.m)
         action = np.clip(action, self._low, self._high)
         feasible = reason not in ("outside_table", "non_finite_state", "infeasible")
-        return self._result(u, action, values, t0, reason, rows, rhs, feasible, "backup")
+        return self._result(u, action, values, t0, reason, rows, rhs, feasible, "backup", message)
 
 
 class HJSwitchFilter(_TableFilter):
@@ -221,20 +225,19 @@ class HJSwitchFilter(_TableFilter):
         if finite and value >= out[-1]:
             if clipped == ul:  # the common case: pass u_ref through untouched
                 return FilterResult(
-                    u.copy(),
-                    False,
-                    True,
-                    0.0,
-                    [value],
-                    [0.0],
-                    self.backend,
-                    time.perf_counter() - t0,
-                    [],
-                    [],
-                    self._low,
-                    self._high,
-                    None,
-                    u,
+                    action=u.copy(),
+                    intervened=False,
+                    feasible=True,
+                    correction_norm=0.0,
+                    values=[value],
+                    slack=[0.0],
+                    backend=self.backend,
+                    solve_time=time.perf_counter() - t0,
+                    rows=[],
+                    rhs=[],
+                    action_low=self._low,
+                    action_high=self._high,
+                    proposed=u,
                 )
             return self._result(u, np.array(clipped), [value], t0, None)
         # eq. 9.49 for a box: bang-bang on the sign of (interpolated) grad V . g(x)
@@ -274,15 +277,13 @@ class HJBarrierFilter(_TableFilter):
         margin: float = 0.0,
         robust: bool = True,
     ) -> None:
-        from wrappers.qp import exact_solver_for
-
         super().__init__(spec, table)
         self.margin = check_range("margin", margin, 0.0)
         self.alpha = check_range(
             "alpha", spec.alpha if alpha is None else alpha, 0.0, low_inclusive=False
         )
         self.robust = bool(robust)
-        self._solve = exact_solver_for(self.m, 1)
+        self._backends = select_backends("auto", self.m, 1)
         shape = self.table.values.shape
         grads = self.table.node_gradients().reshape(-1, len(shape))
         f, g = self._model_on_grid()
@@ -315,26 +316,38 @@ class HJBarrierFilter(_TableFilter):
         inside_box = all(lo <= a <= hi for a, lo, hi in zip(ul, low, high))
         if inside_box and sum(g * a for g, a in zip(row, ul)) <= rhs:
             return FilterResult(
-                u.copy(),
-                False,
-                True,
-                0.0,
-                [h],
-                [0.0],
-                "none",
-                time.perf_counter() - t0,
-                rows,
-                rhss,
-                self._low,
-                self._high,
-                None,
-                u,
+                action=u.copy(),
+                intervened=False,
+                feasible=True,
+                correction_norm=0.0,
+                values=[h],
+                slack=[0.0],
+                backend="none",
+                solve_time=time.perf_counter() - t0,
+                rows=rows,
+                rhs=rhss,
+                action_low=self._low,
+                action_high=self._high,
+                proposed=u,
             )
-        res = self._solve([1.0] * self.m, [-a for a in ul], rows, rhss, low, high)
+        ref, rescaled = (ul, False) if self.m == 1 else bounded_reference(ul, low, high)
+        problem = QPProblem([1.0] * self.m, [-a for a in ref], rows, rhss, low, high)
+        res = solve(problem, self._backends)  # the package's one checked QP boundary
+        if res.status == "failed":
+            return self._backup(x, u, [h], t0, "solver_failure", rows, rhss, res.message)
         if res.status != "optimal":
-            return self._backup(x, u, [h], t0, "infeasible", rows, rhss)
-        action = np.minimum(self._high, np.maximum(self._low, np.asarray(res.x, dtype=np.float64)))
-        return self._result(u, action, [h], t0, None, rows, rhss, backend=res.backend)
+            return self._backup(x, u, [h], t0, "infeasible", rows, rhss, res.message)
+        fallback = "rescaled_reference" if rescaled else None
+        return self._result(
+            u,
+            res.x,
+            [h],
+            t0,
+            fallback,
+            rows,
+            rhss,
+            backend=res.backend,  # type: ignore[arg-type]
+        )
 
 
 # ---------------------------------------------------------------------- registry factories
