@@ -95,6 +95,7 @@ def cruise_parameters(env: Any) -> dict[str, Any]:
         "headway": base.headway,
         "lead_max_brake": base.lead_max_brake,
         "lead_max_accel": base.lead_max_accel,
+        "dt": base.dt,  # the control period the table's filters are certified for (at most)
     }
 
 
@@ -194,6 +195,7 @@ def arm_parameters(env: Any, episode: bool = False) -> dict[str, Any]:
         "target": [float(t) for t in target],
         "obstacles": [[float(v) for v in o] for o in obstacles],
         "success_tolerance": base.success_tolerance,
+        "dt": base.dt,  # the control period the table's filters are certified for (at most)
     }
 
 

@@ -109,6 +109,30 @@ def test_a_table_for_other_parameters_is_refused_with_the_fix() -> None:
         make_shield("hj", sampled.unwrapped.safety)
 
 
+@pytest.mark.parametrize("shield", ["hj", "hj_cbf"])
+def test_a_longer_control_period_than_the_tables_is_refused(shield: str, acc_table) -> None:
+    """Tables record the period they are certified for; a longer one is refused, a shorter kept."""
+    with pytest.raises(ConfigurationError, match=r"dt <= 0\.1 s.*dt=0\.2"):
+        CBFSafetyWrapper(gym.make(ACC, dt=0.2), shield)
+    arm = gym.make(ARM, **{**SHIPPED_ARM_LAYOUTS[3], "dt": 0.1})
+    arm.reset(seed=0)
+    with pytest.raises(ConfigurationError, match=r"dt <= 0\.05 s"):
+        make_shield(shield, arm.unwrapped.safety)
+    # the table object itself carries the period: passing it directly is checked too
+    spec = gym.make(ACC, dt=0.2).unwrapped.safety
+    with pytest.raises(ConfigurationError, match="control periods"):
+        make_shield(shield, spec, table=acc_table)
+    shorter = CBFSafetyWrapper(gym.make(ACC, dt=0.05), shield)
+    shorter.reset(seed=0)
+    assert shorter.step(np.array([1.0], dtype=np.float32))[4]["shield"]["fallback"] in ("", None)
+    import dataclasses
+
+    params = {k: v for k, v in acc_table.params.items() if k != "dt"}
+    old = dataclasses.replace(acc_table, params=params)  # a table from before format 2
+    with pytest.raises(ConfigurationError, match="records no control period"):
+        make_shield(shield, gym.make(ACC).unwrapped.safety, table=old)
+
+
 # ---------------------------------------------------------------------- correctness
 def _closed_form_value(states: np.ndarray, p: dict, horizon: float) -> np.ndarray:
     """min_t (D - T_h v) with the ego braking at c g and the lead at b, both to a stop (no drag)."""

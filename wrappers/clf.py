@@ -34,6 +34,7 @@ positive exactly when the CLF and a CBF (or the bounds) conflict.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable, Sequence
@@ -67,16 +68,28 @@ def sontag(lf_v: float, lg_v: Array) -> Array:
 
 
 def _weights(weight: Any, m: int) -> Callable[[Array], Array]:
-    """``H(x)`` as a callable returning the ``m`` positive diagonal entries."""
+    """``H(x)`` as a (picklable) callable returning the ``m`` positive diagonal entries."""
     if callable(weight):
-        return lambda x: np.broadcast_to(np.asarray(weight(x), dtype=np.float64), (m,))
+        return functools.partial(_called_weight, weight, m)
     w = np.broadcast_to(np.asarray(1.0 if weight is None else weight, dtype=np.float64), (m,))
     if w.ndim != 1 or not np.all(np.isfinite(w)) or np.any(w <= 0):
         raise ConfigurationError(
             f"weight must be a positive scalar or {m} positive diagonal entries of H, "
             f"got {weight!r}"
         )
-    return lambda x: w
+    return functools.partial(_constant_weight, w.copy())
+
+
+def _called_weight(weight: Callable[[Array], Any], m: int, x: Array) -> Array:
+    return np.broadcast_to(np.asarray(weight(x), dtype=np.float64), (m,))
+
+
+def _constant_weight(w: Array, x: Array) -> Array:
+    return w
+
+
+def _linear_rate(rate: float, v: float) -> float:
+    return rate * v
 
 
 class CLFController:
@@ -140,7 +153,7 @@ class CLFCBFController:
             self._gamma = clf_rate
         else:
             rate = check_range("clf_rate", clf_rate, 0.0, math.inf, low_inclusive=False)
-            self._gamma = lambda v: rate * v
+            self._gamma = functools.partial(_linear_rate, rate)
         self.feedforward = feedforward
         self.enforces_barriers = barriers is None or len(barriers) > 0
         # the CBF rows, their checks and the fallback are the safety filter's: one QP machinery

@@ -58,8 +58,14 @@ class ShieldInfo(dict):
         return self
 
 
-def shield_info(result: FilterResult, solve_time: bool = True) -> dict[str, Any]:
-    """The ``info["shield"]`` entry for one filter decision (timing optional: it is wall time)."""
+def shield_info(
+    result: FilterResult, solve_time: bool = True, uncertified: tuple[str, ...] = ()
+) -> dict[str, Any]:
+    """The ``info["shield"]`` entry for one filter decision (timing optional: it is wall time).
+
+    ``uncertified``: the spec's reasons (``SafetySpec.uncertified``), reported as one
+    ``"; "``-joined string (``""`` for a certified configuration).
+    """
     info = ShieldInfo(
         {
             "intervened": result.intervened,
@@ -72,6 +78,7 @@ def shield_info(result: FilterResult, solve_time: bool = True) -> dict[str, Any]
             "proposed_action": result.proposed,
             "safe_action": result.action,
             "max_slack": max(result.slack) if result.slack else 0.0,
+            "uncertified": "; ".join(uncertified),
         }
     )
     if solve_time:
@@ -107,7 +114,12 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     samples a new layout each reset). ``info["shield"]`` holds ``intervened``,
     ``feasible``, ``correction_norm``, ``min_barrier``, ``fallback`` (``""`` or
     the reason), ``fallback_used``, ``backend``, ``proposed_action``,
-    ``safe_action``, ``max_slack`` and (unless disabled) ``solve_time_us``.
+    ``safe_action``, ``max_slack``, ``uncertified`` (``""``, or why the env's
+    configuration lies outside its certified region: it was built with
+    ``allow_uncertified=True``) and (unless disabled) ``solve_time_us``.
+
+    Pickling (``pickle``, ``copy.deepcopy``, subprocess vector envs) drops the
+    filter and rebuilds it from the episode's spec.
 
     Example:
         >>> import gymnasium as gym, safe_envs
@@ -181,9 +193,22 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             reward = float(reward) - _penalty(
                 result, self.correction_penalty, self._low, self._high
             )
-        info["shield"] = shield_info(result, self.report_solve_time)  # each step's info is fresh
+        info["shield"] = shield_info(  # each step's info is fresh
+            result,
+            self.report_solve_time,
+            self._spec.uncertified if self._spec is not None else (),
+        )
         self.last_result = result
         return obs, reward, terminated, truncated, info
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state.update(filter=None, _spec=None, last_result=None)  # rebuilt from the spec on load
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._sync_filter(try_only=True)
 
 
 class VectorCBFSafetyWrapper(VectorWrapper):
@@ -238,7 +263,10 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         if penalty:
             low, high = self._shields[0]._low, self._shields[0]._high
             rewards = rewards - np.array([_penalty(r, penalty, low, high) for r in results])
-        per_env = [shield_info(r) for r in results]
+        per_env = [
+            shield_info(r, True, s._spec.uncertified if s._spec is not None else ())
+            for r, s in zip(results, self._shields, strict=True)
+        ]
         infos = dict(infos)
         infos["shield"] = {key: np.array([p[key] for p in per_env]) for key in per_env[0]}
         return obs, rewards, terminated, truncated, infos

@@ -47,7 +47,7 @@ import numpy as np
 from safe_envs.errors import ConfigurationError, check_range
 from safe_envs.spec import SafetySpec
 from wrappers.filter import FilterResult
-from wrappers.hj.table import ValueTable
+from wrappers.hj.table import ValueTable, check_control_period
 from wrappers.qp import QPProblem, bounded_reference, select_backends, solve
 
 __all__ = [
@@ -82,6 +82,7 @@ class _TableFilter:
     def __init__(self, spec: SafetySpec, table: ValueTable | str | Path) -> None:
         self.spec = spec
         self.table = _as_table(table, spec)
+        check_control_period(self.table.params, spec.dt, self.table.problem)
         self._low = np.asarray(spec.action_low, dtype=np.float64)
         self._high = np.asarray(spec.action_high, dtype=np.float64)
         self._low_l, self._high_l = self._low.tolist(), self._high.tolist()

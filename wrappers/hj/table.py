@@ -39,9 +39,9 @@ import numpy as np
 
 from safe_envs.errors import ConfigurationError
 
-__all__ = ["FORMAT_VERSION", "ValueTable", "check_parameters"]
+__all__ = ["FORMAT_VERSION", "ValueTable", "check_control_period", "check_parameters"]
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: params record the control period dt
 
 
 def _digest(values: np.ndarray, coords: Sequence[np.ndarray], header: dict[str, Any]) -> str:
@@ -56,9 +56,16 @@ def _digest(values: np.ndarray, coords: Sequence[np.ndarray], header: dict[str, 
 def check_parameters(
     table_params: dict[str, Any], env_params: dict[str, Any], problem: str, recompute: str
 ) -> None:
-    """Raise naming the first parameter whose value differs (numbers compared to 1e-9)."""
+    """Raise naming the first parameter whose value differs (numbers compared to 1e-9).
+
+    ``dt`` is the exception: the table's filters are certified for control periods
+    up to the one it records (see :func:`check_control_period`).
+    """
     for key in sorted(set(table_params) | set(env_params)):
         a, b = table_params.get(key), env_params.get(key)
+        if key == "dt":
+            check_control_period(table_params, float(b) if b is not None else math.nan, problem)
+            continue
         same = a == b
         if isinstance(a, int | float) and isinstance(b, int | float):
             same = math.isclose(float(a), float(b), rel_tol=1e-9, abs_tol=1e-12)
@@ -69,6 +76,29 @@ def check_parameters(
                 f"the {problem} value table was computed for {key}={a!r}, but the env has "
                 f"{key}={b!r}; recompute it with: {recompute}"
             )
+
+
+def check_control_period(table_params: dict[str, Any], dt: float, problem: str) -> None:
+    """Refuse a control period longer than the one the table records (or a table without one).
+
+    The HJ filters' sampled-data terms (the switch's one-period level, the grid
+    term) are argued to first order in ``dt`` and tested by the break-the-filter
+    campaigns at the table's period; a longer period is not covered.
+    """
+    recorded = table_params.get("dt")
+    if recorded is None:
+        raise ConfigurationError(
+            f"the {problem} value table records no control period (dt), so no period is "
+            "certified for it; recompute it with `python -m wrappers.hj compute` (tables record "
+            "the env's dt since format 2)"
+        )
+    if not (dt <= float(recorded) * (1.0 + 1e-9)):
+        raise ConfigurationError(
+            f"the {problem} value table is certified for control periods dt <= {recorded} s, "
+            f"but the env has dt={dt} s; use dt <= {recorded} or compute a table for this dt "
+            "(python -m wrappers.hj compute ... --env-kwargs dt:VALUE) and check it with the "
+            "break-the-filter campaigns"
+        )
 
 
 @dataclass
