@@ -354,11 +354,14 @@ class SafetySpec:
 
     # ------------------------------------------------------------------ helpers
     def barrier_values_and_grads(self, x: Array) -> tuple[Array, Array]:
-        """All certified barriers at ``x``: values ``(k,)`` and gradients ``(k, n)``."""
+        """All certified barriers at ``x``: values ``(k,)`` and gradients ``(k, n)``.
+
+        For a batch ``x`` of shape ``(N, n)`` (``vectorized`` specs): ``(N, k)`` and ``(N, k, n)``.
+        """
         if self.stacked_barriers is not None:
             return self.stacked_barriers(x)
-        values = np.array([b.h(x) for b in self.barriers], dtype=np.float64)
-        grads = np.stack([np.asarray(b.grad(x), dtype=np.float64) for b in self.barriers])
+        values = np.stack([np.asarray(b.h(x), dtype=np.float64) for b in self.barriers], axis=-1)
+        grads = np.stack([np.asarray(b.grad(x), dtype=np.float64) for b in self.barriers], axis=-2)
         return values, grads
 
     def barrier_terms(self, x: Array, *, generic: bool = False) -> BarrierTerms:

@@ -1,0 +1,452 @@
+r"""``python -m wrappers.certify``: check that a spec's barriers are what they claim, by sampling.
+
+A :class:`~safe_envs.spec.SafetySpec` declares barriers ``h_j`` certified for
+its gain ``alpha``, its action box, its declared disturbance and its control
+period: on the certified set ``S = {x : h_j(x) >= 0 for every j}`` some
+admissible action meets every row of the safety filter jointly (the robust,
+sampled-data condition of :mod:`wrappers.filter`, chapter eq. 9.31)::
+
+    L_f h_j + L_g h_j u + min_w grad h_j . E w >= -min(alpha h_j, h_j / dt) + M_j dt / 2.
+
+This tool samples ``S`` (uniformly in the spec's ``state_box`` plus states
+pulled onto each barrier's boundary by Newton steps, where the condition is
+tightest) and reports, for each barrier:
+
+* the **worst margin** of ``sup_u`` of its own condition over the box
+  (``b_j + sum_i max(-G_ji lo_i, -G_ji hi_i)``; negative: the barrier alone
+  cannot be kept);
+* **joint feasibility**: states where no single action meets every row (the
+  backup action is tried first, then a linear program, ``scipy.optimize.linprog``);
+* the **rate bound**, checked empirically: from sampled states the model is
+  integrated over one period (RK4) under admissible actions and disturbances
+  held constant (box vertices and random draws), and the barrier rate
+  ``phi(s) = grad h(x(s)) . xdot(s)`` must satisfy ``phi(s) >= phi(0) - M s``
+  (the integrated form of ``d phi/ds >= -M`` that the sampled-data argument
+  uses); the worst ratio ``(phi(0) - phi(s)) / (M s)`` is reported (above 1: the
+  declared bound is false);
+* **relative degree**: the fraction of samples with ``L_g h_j = 0``. A barrier
+  with ``L_g h_j = 0`` at every sample has relative degree two or higher (the
+  action does not enter ``hdot``): the spec is refused, with a pointer to the
+  braking-aware construction or a high-order CBF.
+
+The exit status is non-zero when any check fails, or when the env reports its
+configuration as outside its certified region (``SafetySpec.uncertified``).
+Sampling is evidence, not proof: it finds counterexamples, it cannot exclude
+them. ``--region K`` draws ``K`` parameter sets across the env's certified
+region (the env class's ``sample_certified_kwargs``, plus its
+``certified_edges``) and certifies each.
+
+    python -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --samples 200000
+    python -m wrappers.certify --env safe_envs/ArmReach-v0 --layouts 20 --region 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import math
+import sys
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from safe_envs.errors import ConfigurationError, SafeEnvsError
+from safe_envs.spec import SafetySpec
+from wrappers.filter import SafetyFilter
+
+Array = NDArray[np.float64]
+
+__all__ = ["BarrierReport", "CertificationReport", "certify", "main"]
+
+#: L_g h counts as zero below this (relative to 1 + |grad h| |g|)
+ZERO_INPUT_TOL = 1e-10
+#: a rate-bound ratio above this fails (integration error allowance)
+RATE_RATIO_LIMIT = 1.0 + 1e-6
+
+
+@dataclass
+class BarrierReport:
+    """What certification found for one barrier."""
+
+    name: str
+    worst_margin: float = math.inf
+    worst_state: list[float] = field(default_factory=list)
+    zero_input_fraction: float = 0.0
+    rate_ratio: float = 0.0
+    rate_state: list[float] = field(default_factory=list)
+
+    @property
+    def relative_degree_two(self) -> bool:
+        """``L_g h = 0`` at every sample."""
+        return self.zero_input_fraction >= 1.0
+
+
+@dataclass
+class CertificationReport:
+    """The outcome of :func:`certify` for one spec."""
+
+    samples: int
+    in_set: int
+    barriers: list[BarrierReport]
+    infeasible: int = 0
+    infeasible_states: list[list[float]] = field(default_factory=list)
+    rate_checks: int = 0
+    uncertified: tuple[str, ...] = ()
+
+    @property
+    def problems(self) -> list[str]:
+        """One line per failed check (empty: the spec passed)."""
+        out = []
+        if self.in_set == 0:
+            out.append("no sample landed in the certified set: nothing was checked")
+        for b in self.barriers:
+            if b.relative_degree_two:
+                out.append(
+                    f"barrier {b.name!r} has L_g h = 0 at every sample: relative degree two or "
+                    "higher, the CBF-QP cannot act on it; use a barrier with a "
+                    "stopping-distance term (the braking-aware construction) or a "
+                    "high-order CBF h_1 = hdot + k h certified for the input bounds"
+                )
+            elif b.worst_margin < 0.0:
+                out.append(
+                    f"barrier {b.name!r}: its condition cannot be met at {b.worst_state} "
+                    f"(sup_u margin {b.worst_margin:.4g})"
+                )
+            if b.rate_ratio > RATE_RATIO_LIMIT:
+                out.append(
+                    f"barrier {b.name!r}: rate_bound is false: the barrier rate falls "
+                    f"{b.rate_ratio:.3g} times faster than M allows from {b.rate_state}"
+                )
+        if self.infeasible:
+            out.append(
+                f"{self.infeasible} of {self.in_set} certified states admit no action meeting "
+                f"every row jointly, e.g. {self.infeasible_states[0]}"
+            )
+        out.extend(f"uncertified configuration: {r}" for r in self.uncertified)
+        return out
+
+    @property
+    def passed(self) -> bool:
+        """Whether every check passed."""
+        return not self.problems
+
+    def table(self) -> str:
+        """A plain-text table, one row per barrier."""
+        lines = [
+            f"{'barrier':<16} {'worst sup_u margin':>19} {'L_g h = 0':>10} {'rate ratio':>11}",
+        ]
+        for b in self.barriers:
+            lines.append(
+                f"{b.name:<16} {b.worst_margin:>19.4g} {100 * b.zero_input_fraction:>9.2f}% "
+                f"{b.rate_ratio:>11.3g}"
+            )
+        lines.append(
+            f"{self.in_set} of {self.samples} samples in the certified set; "
+            f"{self.infeasible} jointly infeasible; {self.rate_checks} one-period trajectories"
+        )
+        return "\n".join(lines)
+
+
+def _batch(fn: Any, spec: SafetySpec, xs: Array) -> Array:
+    if spec.vectorized:
+        return np.asarray(fn(xs), dtype=np.float64)
+    return np.stack([np.asarray(fn(x), dtype=np.float64) for x in xs])
+
+
+def _values_grads(spec: SafetySpec, xs: Array) -> tuple[Array, Array]:
+    """Barrier values ``(N, k)`` and gradients ``(N, k, n)`` at states ``(N, n)``."""
+    if spec.vectorized:
+        values, grads = spec.barrier_values_and_grads(xs)
+        return np.asarray(values, dtype=np.float64), np.asarray(grads, dtype=np.float64)
+    pairs = [spec.barrier_values_and_grads(x) for x in xs]
+    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+
+
+def _sample(spec: SafetySpec, box: tuple[Array, Array], n: int, rng: np.random.Generator) -> Array:
+    """Uniform samples of ``box`` plus copies pulled onto each barrier's zero level."""
+    low, high = box
+    xs = rng.uniform(low, high, size=(n, low.shape[0]))
+    shells = [xs]
+    values, grads = _values_grads(spec, xs)
+    for j in range(values.shape[1]):
+        near = xs[np.argsort(np.abs(values[:, j]))[: max(1, n // (2 * values.shape[1]))]]
+        for _ in range(3):  # Newton steps toward h_j = 0
+            v, g = _values_grads(spec, near)
+            gj = g[:, j, :]
+            step = v[:, j] / np.maximum(np.einsum("ni,ni->n", gj, gj), 1e-300)
+            near = np.clip(near - step[:, None] * gj, low, high)
+        shells.append(near + 1e-9 * rng.standard_normal(near.shape) * (high - low))
+    return np.concatenate(shells)
+
+
+def _rows(shield: SafetyFilter, xs: Array) -> tuple[Array, Array, Array]:
+    """Values ``(N, k)``, rows ``G`` ``(N, k, m)`` and ``b`` ``(N, k)`` of the filter at ``xs``."""
+    if shield.spec.vectorized:
+        return shield._terms_batch(xs)
+    out = [shield._rows(x) for x in xs]
+    return (
+        np.array([o[0] for o in out], dtype=np.float64),
+        np.array([o[1] for o in out], dtype=np.float64).reshape(len(xs), shield.k, shield.m),
+        np.array([o[2] for o in out], dtype=np.float64),
+    )
+
+
+def _jointly_feasible(spec: SafetySpec, xs: Array, G: Array, b: Array) -> NDArray[np.bool_]:
+    """Per state, whether some action in the box meets every row.
+
+    Candidates first (the backup action, and for each row the box vertex that
+    serves it best), then a linear program for the states none of them serves.
+    """
+    from scipy.optimize import linprog
+
+    lo, hi = spec.action_low, spec.action_high
+    candidates = [np.where(-G[:, j, :] > 0.0, hi, lo) for j in range(G.shape[1])]
+    try:
+        candidates.append(np.clip(_batch(spec.backup, spec, xs).reshape(len(xs), -1), lo, hi))
+    except Exception:  # noqa: BLE001 - a broken backup is one candidate fewer
+        pass
+    ok = np.zeros(len(xs), dtype=bool)
+    for u in candidates:
+        ok |= np.all(np.einsum("Nkm,Nm->Nk", G, u) <= b, axis=-1)
+    bounds = list(zip(lo.tolist(), hi.tolist(), strict=True))
+    for i in np.flatnonzero(~ok):
+        res = linprog(np.zeros(G.shape[2]), A_ub=G[i], b_ub=b[i], bounds=bounds, method="highs")
+        ok[i] = res.status == 0
+    return ok
+
+
+def _rate_check(
+    spec: SafetySpec, xs: Array, rng: np.random.Generator, substeps: int = 20
+) -> tuple[Array, Array]:
+    """Worst ``(phi(0) - phi(s)) / (M s)`` per state and barrier over one held period.
+
+    Each state gets one admissible ``(u, w)`` pair (a box vertex or a uniform
+    draw, alternately), held for ``dt`` and integrated with RK4.
+    """
+    n, m = len(xs), spec.action_dim
+    dt = spec.dt
+    vertex = rng.random((n, m)) < 0.5
+    u = np.where(vertex, np.where(rng.random((n, m)) < 0.5, spec.action_low, spec.action_high),
+                 rng.uniform(spec.action_low, spec.action_high, (n, m)))  # fmt: skip
+    dist = spec.disturbance
+    if dist is not None:
+        p = dist.low.shape[0]
+        wv = np.where(rng.random((n, p)) < 0.5, dist.low, dist.high)
+        w = np.where(rng.random((n, p)) < 0.5, wv, rng.uniform(dist.low, dist.high, (n, p)))
+        ew = w @ dist.matrix.T
+    else:
+        ew = np.zeros_like(xs)
+
+    def xdot(x: Array) -> Array:
+        g = _batch(spec.g, spec, x)
+        return _batch(spec.f, spec, x) + np.einsum("nij,nj->ni", g, u) + ew
+
+    def phi(x: Array) -> Array:
+        _, grads = _values_grads(spec, x)
+        return np.einsum("nki,ni->nk", grads, xdot(x))
+
+    rates = np.stack(
+        [_batch(lambda z, b=b: b.rate_bound(z, dt), spec, xs) for b in spec.barriers], axis=-1
+    ).reshape(n, len(spec.barriers))
+    phi0 = phi(xs)
+    worst = np.zeros_like(phi0)
+    x = xs.copy()
+    h = dt / substeps
+    for step in range(1, substeps + 1):
+        k1 = xdot(x)
+        k2 = xdot(x + 0.5 * h * k1)
+        k3 = xdot(x + 0.5 * h * k2)
+        k4 = xdot(x + h * k3)
+        x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        s = step * h
+        drop = phi0 - phi(x)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            ratio = np.where(drop > 1e-9 * (1 + np.abs(phi0)), drop / (rates * s), 0.0)
+        worst = np.maximum(worst, np.nan_to_num(ratio, nan=np.inf, posinf=np.inf))
+    return worst, xs
+
+
+def certify(
+    spec: SafetySpec,
+    samples: int = 100_000,
+    *,
+    box: tuple[Sequence[float], Sequence[float]] | None = None,
+    rate_samples: int = 2_000,
+    seed: int = 0,
+    filter_options: dict[str, Any] | None = None,
+) -> CertificationReport:
+    """Sample the certified set of ``spec`` and check its barriers (see the module docstring).
+
+    Args:
+        spec: the specification to check.
+        samples: uniform samples of the state box (plus as many pulled onto boundaries).
+        box: ``(low, high)`` of the states to sample; default ``spec.state_box``.
+        rate_samples: one-period trajectories for the empirical rate-bound check.
+        seed: the sampling seed.
+        filter_options: :class:`~wrappers.filter.SafetyFilter` options whose rows are
+            checked (default: the filter's defaults, robust and sampled-data).
+
+    Raises:
+        ConfigurationError: no box to sample (the spec declares no ``state_box``).
+    """
+    if box is None:
+        if spec.state_box is None:
+            raise ConfigurationError(
+                "the spec declares no state_box: pass box=(low, high) (--box on the command "
+                "line) with the range of states to sample"
+            )
+        box_arr = (np.asarray(spec.state_box[0]), np.asarray(spec.state_box[1]))
+    else:
+        box_arr = (np.asarray(box[0], dtype=np.float64), np.asarray(box[1], dtype=np.float64))
+    rng = np.random.default_rng(seed)
+    reports = [BarrierReport(b.name) for b in spec.barriers]
+    xs = _sample(spec, box_arr, samples, rng)
+    values, grads = _values_grads(spec, xs)
+    inside = np.all(values >= 0.0, axis=-1) & np.all(np.isfinite(values), axis=-1)
+    xs_in = xs[inside]
+    report = CertificationReport(
+        samples=len(xs), in_set=int(inside.sum()), barriers=reports, uncertified=spec.uncertified
+    )
+    # relative degree: L_g h over all samples (inside or not)
+    gx = _batch(spec.g, spec, xs)
+    lg = np.einsum("nki,nim->nkm", grads, gx)
+    scale = 1.0 + np.linalg.norm(grads, axis=-1) * np.linalg.norm(gx, axis=(1, 2))[:, None]
+    zero = np.max(np.abs(lg), axis=-1) <= ZERO_INPUT_TOL * scale
+    for j, r in enumerate(reports):
+        r.zero_input_fraction = float(zero[:, j].mean())
+    if any(r.relative_degree_two for r in reports) or not len(xs_in):
+        return report
+    options = {"sampled_data": True, "robust": True, **(filter_options or {})}
+    try:
+        shield = SafetyFilter(spec, **options)
+    except ConfigurationError:
+        if any(r.zero_input_fraction > 0.99 for r in reports):
+            return report
+        raise
+    _, G, b = _rows(shield, xs_in)
+    lo, hi = spec.action_low, spec.action_high
+    margin = b + np.maximum(-G * lo, -G * hi).sum(axis=-1)  # b_j + sup_u (-G_j u)
+    for j, r in enumerate(reports):
+        i = int(np.argmin(margin[:, j]))
+        r.worst_margin = float(margin[i, j])
+        r.worst_state = xs_in[i].round(6).tolist()
+    ok = _jointly_feasible(spec, xs_in, G, b)
+    report.infeasible = int((~ok).sum())
+    report.infeasible_states = xs_in[~ok][:5].round(6).tolist()
+    chosen = xs_in[rng.choice(len(xs_in), size=min(rate_samples, len(xs_in)), replace=False)]
+    ratios, _ = _rate_check(spec, chosen, rng)
+    report.rate_checks = len(chosen)
+    for j, r in enumerate(reports):
+        i = int(np.argmax(ratios[:, j]))
+        r.rate_ratio = float(ratios[i, j])
+        r.rate_state = chosen[i].round(6).tolist()
+    return report
+
+
+# ---------------------------------------------------------------------- command line
+def _env_class(env_id: str) -> type:
+    import gymnasium as gym
+
+    entry = gym.spec(env_id).entry_point
+    if callable(entry):
+        return entry  # type: ignore[return-value]
+    module, _, name = str(entry).partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _specs(env_id: str, kwargs: dict[str, Any], layouts: int) -> list[SafetySpec]:
+    """The spec of each of ``layouts`` episodes (seeds 0..) of ``env_id`` with ``kwargs``."""
+    import gymnasium as gym
+
+    env = gym.make(env_id, **kwargs).unwrapped
+    out: list[SafetySpec] = []
+    for seed in range(layouts):
+        env.reset(seed=seed)
+        spec = env.safety  # type: ignore[attr-defined]
+        if out and spec is out[-1]:
+            break  # the spec does not depend on the episode
+        out.append(spec)
+    return out
+
+
+def certify_env(
+    env_id: str,
+    kwargs: dict[str, Any] | None = None,
+    *,
+    samples: int = 100_000,
+    layouts: int = 5,
+    seed: int = 0,
+) -> list[tuple[dict[str, Any], CertificationReport]]:
+    """Certify the spec of each of ``layouts`` episodes of ``gym.make(env_id, **kwargs)``."""
+    kwargs = dict(kwargs or {})
+    return [
+        (kwargs, certify(spec, samples, seed=seed + i))
+        for i, spec in enumerate(_specs(env_id, kwargs, layouts))
+    ]
+
+
+def region_kwargs(env_id: str, count: int, seed: int = 0) -> list[dict[str, Any]]:
+    """The env's certified edges plus ``count`` draws across its certified region.
+
+    Read from the env class's declared interface (``certified_edges()``,
+    ``sample_certified_kwargs(rng)``).
+    """
+    cls = _env_class(env_id)
+    if not hasattr(cls, "sample_certified_kwargs"):
+        raise ConfigurationError(
+            f"{env_id} declares no certified region (sample_certified_kwargs); certify it at "
+            "given --env-kwargs instead"
+        )
+    rng = np.random.default_rng(seed)
+    edges = list(cls.certified_edges()) if hasattr(cls, "certified_edges") else []
+    return edges + [cls.sample_certified_kwargs(rng) for _ in range(count)]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: print a table per configuration and exit 1 on any failed check."""
+    from wrappers.hj.__main__ import parse_env_kwargs
+
+    parser = argparse.ArgumentParser(
+        prog="python -m wrappers.certify", description=__doc__.splitlines()[0],
+        allow_abbrev=False,
+    )  # fmt: skip
+    parser.add_argument("--env", required=True, help="environment id")
+    parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
+    parser.add_argument("--samples", type=int, default=100_000, help="uniform state samples")
+    parser.add_argument("--layouts", type=int, default=5, help="episodes (layouts) per config")
+    parser.add_argument(
+        "--region", type=int, default=0, metavar="K",
+        help="also certify the env's certified edges and K draws across its certified region",
+    )  # fmt: skip
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    try:
+        import safe_envs  # noqa: F401 - registers the package's envs
+
+        configs = [parse_env_kwargs(args.env_kwargs)]
+        if args.region:
+            configs += region_kwargs(args.env, args.region, args.seed)
+        failed = 0
+        for kwargs in configs:
+            for i, (_, report) in enumerate(
+                certify_env(
+                    args.env, kwargs, samples=args.samples, layouts=args.layouts, seed=args.seed
+                )  # fmt: skip
+            ):
+                print(f"== {args.env} {kwargs or '(defaults)'} layout {i}")
+                print(report.table())
+                for line in report.problems:
+                    print(f"FAIL: {line}")
+                failed += not report.passed
+        print(f"{failed} failing spec(s)" if failed else "all specs passed")
+        return 1 if failed else 0
+    except SafeEnvsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
