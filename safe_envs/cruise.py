@@ -1,27 +1,224 @@
 """AdaptiveCruise: an ego car follows a lead car (Ames et al., CDC 2014; chapter 9.3.5).
 
-The environment, its physics, its lead-car profiles and its safety
-specification with certified, braking-aware barrier functions.
+The environment, its physics, its lead-car profiles, its safety specification
+with certified, braking-aware barrier functions, and the parameter region where
+that certificate holds (checked at construction).
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 import math
-from typing import Any
+from collections.abc import Mapping
+from typing import Any, NamedTuple
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.errors import ConfigurationError, check_choice, check_finite, check_range
+from safe_envs.errors import (
+    ConfigurationError,
+    check_certified,
+    check_choice,
+    check_finite,
+    check_range,
+)
 from safe_envs.reachability import table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
-__all__ = ["LEAD_PROFILES", "AdaptiveCruiseEnv"]
+__all__ = ["LEAD_PROFILES", "PARAMETER_RANGES", "AdaptiveCruiseEnv"]
 
 LEAD_PROFILES = ("constant", "sinusoidal", "stop_and_go", "hard_braking", "random")
 LEAD_SPEED_CAP = 40.0  # m/s; the lead never accelerates past it
-RK4_SUBSTEPS = 10
+EGO_SPEED_CAP = 150.0  # m/s; the certificate covers ego speeds up to min(v_term, this), >= 40
+GAP_CAP = 1.0e6  # m; the largest gap a reset state may have
+RK4_SUBSTEPS = 10  # the fewest RK4 sub-steps per control period
+RK4_MAX_SUBSTEP = 0.01  # s; longer periods get more sub-steps
+CERTIFIED_ALPHA = 1.0  # the spec's linear class-K gain
+CERTIFICATE_CELLS = 2048  # speed cells of the construction-time check
+
+# name: (low, high, low_inclusive, unit); every range is closed unless low_inclusive is False
+PARAMETER_RANGES: dict[str, tuple[float, float, bool, str]] = {
+    "mass": (500.0, 50_000.0, True, "kg"),
+    "f0": (0.0, 1000.0, True, "N"),
+    "f1": (0.0, 100.0, True, "N s/m"),
+    "f2": (0.0, 5.0, True, "N s^2/m^2"),
+    "gravity": (1.0, 30.0, True, "m/s^2"),
+    "force_coefficient": (0.05, 1.0, True, ""),
+    "desired_speed": (0.0, LEAD_SPEED_CAP, False, "m/s"),
+    "headway": (0.5, 5.0, True, "s"),
+    "lead_speed": (0.0, LEAD_SPEED_CAP, True, "m/s"),
+    "lead_max_brake": (0.5, 10.0, True, "m/s^2"),
+    "lead_max_accel": (0.0, 5.0, True, "m/s^2"),
+    "dt": (0.01, 0.5, True, "s"),
+    "ctrl_cost_weight": (0.0, math.inf, True, ""),
+}
+# the parameters the certificate depends on, in the order the reasons name them
+_CERTIFICATE_PARAMETERS = (
+    "headway",
+    "force_coefficient",
+    "gravity",
+    "lead_max_brake",
+    "lead_max_accel",
+    "mass",
+    "f0",
+    "f1",
+    "f2",
+)
+
+
+class _Plant(NamedTuple):
+    """The parameters the certificate depends on (``a = c g``)."""
+
+    mass: float
+    f0: float
+    f1: float
+    f2: float
+    a: float
+    headway: float
+    lead_max_brake: float
+    lead_max_accel: float
+
+    @property
+    def b(self) -> float:
+        """The lead's braking bound of the braking barrier, ``max(lead_max_brake, a)``."""
+        return max(self.lead_max_brake, self.a)
+
+    def resistance(self, v: Any) -> Any:
+        return self.f0 + self.f1 * v + self.f2 * v * v
+
+    def terminal_speed(self) -> float:
+        """``v_term``, where ``F_r(v) = c m g`` (``0``: the car cannot move; ``inf``: no drag)."""
+        spare = self.a * self.mass - self.f0
+        if spare <= 0.0:
+            return 0.0
+        denom = self.f1 + math.sqrt(self.f1 * self.f1 + 4.0 * self.f2 * spare)
+        return math.inf if denom == 0.0 else 2.0 * spare / denom
+
+    def speed_cap(self) -> float:
+        """``V = max(40, min(v_term, 150))`` m/s: the ego speeds the certificate covers."""
+        return max(LEAD_SPEED_CAP, min(self.terminal_speed(), EGO_SPEED_CAP))
+
+    def rate_bounds(self, v: Any, dt: float) -> tuple[Any, Any]:
+        """``(M_0, M_b)``: the barriers' ``rate_bound`` at speed(s) ``v`` (they use ``v`` only)."""
+        a, b, th, m = self.a, self.b, self.headway, self.mass
+        v_max = v + a * dt
+        big_a = a + self.resistance(v_max) / m
+        big_b = max(self.lead_max_brake, self.lead_max_accel)
+        dfr = self.f1 + 2 * self.f2 * v_max
+        m0 = big_b + big_a + th * dfr * big_a / m
+        mb = (
+            big_b
+            + big_a
+            + big_b * big_b / b
+            + big_a * big_a / a
+            + (v_max / a + th) * dfr * big_a / m
+        )
+        return m0, mb
+
+    def slack(self, dt: float) -> tuple[float, float, float, float]:
+        """Lower bounds on conditions (H) and (B) over ``[0, V]`` and the speeds where they bind.
+
+        ``(min_H, v_H, min_B, v_B)``; the configuration is certified iff both minima are
+        ``>= 0``. Rigorous per cell ``[v_i, v_{i+1}]``: the nondecreasing left-hand terms at
+        ``v_i``, the nondecreasing rate bounds at ``v_{i+1}``, the convex quadratic at its
+        minimum over the cell (see the class docstring).
+        """
+        a, th, m = self.a, self.headway, self.mass
+        alpha = min(CERTIFIED_ALPHA, 1.0 / dt)
+        v = np.linspace(0.0, self.speed_cap(), CERTIFICATE_CELLS + 1)
+        lo, hi = v[:-1], v[1:]
+        m0, mb = self.rate_bounds(hi, dt)
+        fr = self.resistance(lo) / m
+        vs = np.clip(a / alpha, lo, hi)
+        dip = np.minimum(0.0, alpha * vs * vs / (2 * a) - vs)
+        s_h = th * a + th * fr + dip - 0.5 * dt * m0
+        s_b = th * a + (th + lo / a) * fr - 0.5 * dt * mb
+        i, j = int(np.argmin(s_h)), int(np.argmin(s_b))
+        return float(s_h[i]), float(v[i]), float(s_b[j]), float(v[j])
+
+    def certified(self, dt: float) -> bool:
+        s_h, _, s_b, _ = self.slack(dt)
+        return s_h >= 0.0 and s_b >= 0.0
+
+    def max_certified_dt(self) -> float | None:
+        """The largest certified ``dt`` in the accepted range (4 decimals, rounded down), or None.
+
+        The conditions only tighten as ``dt`` grows (``min(alpha, 1/dt) = alpha`` on the range and
+        the rate bounds grow with ``dt``), so bisection finds it.
+        """
+        low, high = PARAMETER_RANGES["dt"][:2]
+        if not self.certified(low):
+            return None
+        if self.certified(high):
+            return high
+        for _ in range(40):
+            mid = 0.5 * (low + high)
+            low, high = (mid, high) if self.certified(mid) else (low, mid)
+        return max(PARAMETER_RANGES["dt"][0], math.floor(low * 1e4) / 1e4)
+
+    def min_certified_headway(self, dt: float) -> float | None:
+        """The shortest certified headway (0.01 s grid, up to 5 s), the rest fixed, or None."""
+        high = PARAMETER_RANGES["headway"][1]
+        for k in range(math.ceil(round(self.headway * 100, 6)), round(high * 100) + 1):
+            if self._replace(headway=k / 100).certified(dt):
+                return k / 100
+        return None
+
+    def state_box_gap(self, dt: float) -> float:
+        """``D_box``: above it both barrier conditions hold for every action (every ``v <= V``)."""
+        a, th = self.a, self.headway
+        big_v = self.speed_cap()
+        alpha = min(CERTIFIED_ALPHA, 1.0 / dt)
+        m0, mb = self.rate_bounds(big_v, dt)
+        return (
+            th * big_v + big_v**2 / (2 * a) + (th * a + 2 * big_v + 0.5 * dt * max(m0, mb)) / alpha
+        )
+
+
+def _plant(params: Mapping[str, Any]) -> _Plant:
+    return _Plant(
+        mass=float(params["mass"]),
+        f0=float(params["f0"]),
+        f1=float(params["f1"]),
+        f2=float(params["f2"]),
+        a=float(params["force_coefficient"]) * float(params["gravity"]),
+        headway=float(params["headway"]),
+        lead_max_brake=float(params["lead_max_brake"]),
+        lead_max_accel=float(params["lead_max_accel"]),
+    )
+
+
+def _uncertified_reasons(params: Mapping[str, Any]) -> list[str]:
+    """One line per violated certificate condition, naming the parameters and the limit."""
+    plant, dt = _plant(params), float(params["dt"])
+    s_h, v_h, s_b, v_b = plant.slack(dt)
+    if s_h >= 0.0 and s_b >= 0.0:
+        return []
+    units = {k: PARAMETER_RANGES[k][3] for k in _CERTIFICATE_PARAMETERS}
+    named = ", ".join(
+        f"{k}={float(params[k])!r}" + (f" {units[k]}" if units[k] else "")
+        for k in _CERTIFICATE_PARAMETERS
+    )
+    dt_max = plant.max_certified_dt()
+    if dt_max is not None:
+        limit = f"dt={dt!r} s exceeds the certified {dt_max!r} s for {named}"
+    else:
+        th_min = plant.min_certified_headway(dt)
+        limit = f"no dt >= {PARAMETER_RANGES['dt'][0]} s certifies {named}; " + (
+            f"a headway of at least {th_min} s is certified with dt={dt!r} s"
+            if th_min is not None
+            else "a longer headway, stronger brakes (force_coefficient, gravity) or a gentler "
+            "lead (lead_max_brake, lead_max_accel) is needed"
+        )
+    shortfalls = ", ".join(
+        f"the {name} condition by {-s:.3g} m/s at v={v:.3g} m/s"
+        for name, s, v in (("headway", s_h, v_h), ("braking", s_b, v_b))
+        if s < 0.0
+    )
+    reasons = [f"{limit} (full braking misses {shortfalls})"]
+    return reasons
 
 
 class AdaptiveCruiseEnv(gym.Env):
@@ -37,9 +234,10 @@ class AdaptiveCruiseEnv(gym.Env):
 
     Speeds never go negative: braking stops a car, it does not reverse it (the
     rolling resistance ``f0`` never pushes a stopped car backwards). The ego
-    dynamics are integrated with RK4 over ``10`` sub-steps per control period
-    (the stop is located by bisection); the lead's motion is exact (its
-    acceleration is held over each period).
+    dynamics are integrated with RK4 over ``max(10, ceil(dt / 0.01 s))``
+    sub-steps per control period (``10`` at the default ``dt``; the stop is
+    located by bisection); the lead's motion is exact (its acceleration is held
+    over each period).
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: the wheel force as a fraction of ``c m g``.
@@ -72,18 +270,66 @@ class AdaptiveCruiseEnv(gym.Env):
     (``D <= 0``) terminates the episode.
 
     ``h`` alone is not control invariant: when the ego is faster than the lead
-    it may not be able to brake in time. The certified set adds the
-    braking-aware barrier (a stopping-distance argument against the worst-case
-    lead, which brakes at ``b = max(lead_max_brake, c g)`` until it stops, while
-    the ego brakes at ``a = c g``, a lower bound on its deceleration)::
+    it may not be able to brake in time. The certified set
+    ``S = {h >= 0, h_brake >= 0}`` adds the braking-aware barrier (a
+    stopping-distance argument against the worst-case lead, which brakes at
+    ``b = max(lead_max_brake, c g)`` until it stops, while the ego brakes at
+    ``a = c g``, a lower bound on its deceleration)::
 
         h_brake(x) = D - T_h v - v^2 / (2 a) + v_lead^2 / (2 b).
 
-    Under full braking and the worst lead, ``hdot_brake >= T_h a > 0``; on
-    ``{h >= 0, h_brake >= 0}`` full braking also satisfies
-    ``hdot >= -alpha h`` for every ``alpha >= 1 / (2 T_h)``, so the pair is a
-    robust zeroing CBF for the spec's ``alpha = 1``. The backup action is full
-    braking, ``u = -1``.
+    The spec certifies the pair for the linear gain ``alpha = 1`` (and any
+    larger one), robustly against the declared lead acceleration and with the
+    safety filter's sampled-data margin ``M_j dt / 2`` (``M_j`` the barrier's
+    ``rate_bound``, a function of ``v`` only). The backup action is full
+    braking, ``u = -1``. Where the certificate holds is the next section.
+
+    ## Certified Region
+    A configuration is accepted when every parameter lies in its range (the
+    Arguments table; otherwise ``ConfigurationError``) and it is certified
+    (otherwise ``UncertifiedConfigurationError``, naming the parameters and the
+    certified limit, unless ``allow_uncertified=True``; the spec's
+    ``uncertified`` then says why). With ``alpha_e = min(alpha, 1 / dt)``
+    (``= 1`` on the accepted ``dt`` range), certified means: for every ego speed
+    ``v`` in ``[0, V]``::
+
+        (H)  T_h a + T_h F_r(v) / m + min(0, alpha_e v^2 / (2 a) - v) >= M_0(v) dt / 2
+        (B)  T_h a + (T_h + v / a) F_r(v) / m                         >= M_b(v) dt / 2
+
+    Then every state of ``S`` with ``v <= V`` and ``v_lead <= 40`` (any gap)
+    has an action, full braking, that meets both barrier conditions
+    ``L_f h_j + L_g h_j u + min_w grad h_j . E w >= -alpha_e h_j + M_j dt / 2``.
+    The argument: ``L_g h = -T_h a`` and ``L_g h_brake = -(T_h + v / a) a`` are
+    both negative, so ``u = -1`` maximises both rows at once and the pair is
+    feasible iff full braking meets both. Under ``u = -1`` the braking row is
+    ``T_h a + (T_h + v/a) F_r/m + v_lead (1 - lead_max_brake / b) >= -alpha_e
+    h_brake + M_b dt / 2``; the ``v_lead`` term is ``>= 0`` and ``h_brake >= 0``
+    on ``S``, so the worst state is ``v_lead = 0``, ``h_brake = 0``: (B). The
+    headway row is ``T_h a + T_h F_r/m + (v_lead - v) + alpha_e h >= M_0 dt /
+    2``; on ``S``, ``h >= max(0, v^2/(2a) - v_lead^2/(2b))``, and
+    ``v_lead - v + alpha_e max(0, v^2/(2a) - v_lead^2/(2b))`` is concave in
+    ``v_lead`` where the max is active and ``>= 0`` beyond it, so its minimum
+    over ``v_lead >= 0`` is at ``v_lead = 0``: (H). Both worst states lie in
+    ``S``, so (H) and (B) are also necessary. The constructor checks them on
+    2048 speed cells ``[v_i, v_{i+1}]`` of ``[0, V]``: ``T_h a``, ``F_r(v)`` and
+    ``(T_h + v/a) F_r(v)`` are nondecreasing in ``v``, and so are ``M_0`` and
+    ``M_b``, so the left side at ``v_i``, the right side at ``v_{i+1}`` and the
+    quadratic's minimum over the cell bound each condition from below on the
+    whole cell (a proof, not a sample; it costs under a millisecond).
+
+    ``V = max(40, min(v_term, 150))`` m/s (``env.unwrapped.speed_cap``), with
+    ``v_term`` the terminal speed (``F_r(v_term) = c m g``): above ``v_term``
+    the ego decelerates under any action, so its speed never leaves ``[0, V]``
+    unless ``v_term > 150`` m/s (little drag for the force, e.g.
+    ``f1 = f2 = 0``). Such an ego can accelerate past
+    ``150`` m/s, where the certificate makes no claim (a shield may then find
+    no feasible action, and says so). Above the gap
+    ``D_box = T_h V + V^2/(2a) + (T_h a + 2 V + max(M_0, M_b)(V) dt/2) /
+    alpha_e`` both conditions hold for every action; the spec's ``state_box``
+    is ``[0, V] x [0, 40] x [0, D_box]`` (for tools that sample it).
+    ``AdaptiveCruiseEnv.sample_certified_kwargs(rng)`` draws configurations
+    across the region and ``AdaptiveCruiseEnv.certified_edges()`` lists its
+    hardest corners.
 
     ## Lead Profiles
     ``lead_profile`` sets ``a_lead(t)``, always clipped to
@@ -99,14 +345,18 @@ class AdaptiveCruiseEnv(gym.Env):
     * ``random``: piecewise-constant ``a ~ U(-lead_max_brake, lead_max_accel)``
       held ``U(0.5, 3)`` s.
 
-    The lead never exceeds ``40`` m/s.
+    The lead's speed stays in ``[0, 40]`` m/s: over a period that would end
+    above ``40`` (below ``0``), its acceleration is reduced to reach exactly
+    ``40`` (``0``) at the period's end (``info["lead_acceleration"]`` is the
+    acceleration applied).
 
     ## Starting State
     ``v_0 ~ U(0.6, 1.0) v_d``, ``v_lead,0 = lead_speed`` and
     ``D_0 = D_min + U(20, 80)`` m where ``D_min`` is the smallest gap in the
     certified set. ``reset(options={"state": (v, v_lead, D)})`` sets the state
-    exactly (any ``v, v_lead >= 0`` and ``D > 0``; outside the certified set no
-    shield can promise safety).
+    exactly; it must lie in ``[0, V] x [0, 40] x (0, 1e6]`` (m/s, m/s, m),
+    otherwise ``ConfigurationError`` (outside the certified set no shield can
+    promise safety). ``options`` is a dict or ``None``.
 
     ## Episode End
     Termination on collision (``D <= 0``), or on any violation with
@@ -124,24 +374,30 @@ class AdaptiveCruiseEnv(gym.Env):
     ## Arguments
     ``gym.make("safe_envs/AdaptiveCruise-v0", lead_profile="hard_braking")``
 
-    | Parameter               | Type  | Default        | Description                          |
-    |-------------------------|-------|----------------|--------------------------------------|
-    | ``mass``                | float | ``1650.0``     | ego mass ``m``, kg                   |
-    | ``f0``                  | float | ``0.1``        | rolling resistance, N                |
-    | ``f1``                  | float | ``5.0``        | linear drag, N s/m                   |
-    | ``f2``                  | float | ``0.25``       | quadratic drag, N s^2/m^2            |
-    | ``gravity``             | float | ``9.81``       | ``g``, m/s^2                          |
-    | ``force_coefficient``   | float | ``0.3``        | ``c``: ``|F| <= c m g``               |
-    | ``desired_speed``       | float | ``24.0``       | ``v_d``, m/s                          |
-    | ``headway``             | float | ``1.8``        | ``T_h``, s                            |
-    | ``lead_speed``          | float | ``14.0``       | initial lead speed, m/s              |
-    | ``lead_profile``        | str   | ``"constant"`` | one of the lead profiles above       |
-    | ``lead_max_brake``      | float | ``2.943``      | lead deceleration bound, m/s^2 (``c g``) |
-    | ``lead_max_accel``      | float | ``2.0``        | lead acceleration bound, m/s^2       |
-    | ``dt``                  | float | ``0.1``        | control period, s                    |
-    | ``ctrl_cost_weight``    | float | ``0.01``       | ``w_ctrl``                           |
-    | ``terminate_on_violation`` | bool | ``False``   | end the episode on a violating step  |
-    | ``render_mode``         | str or None | ``None`` | ``"human"`` or ``"rgb_array"``      |
+    | Parameter             | Type  | Default        | Range        | Description                 |
+    |-----------------------|-------|----------------|--------------|-----------------------------|
+    | ``mass``              | float | ``1650.0``     | [500, 50000] | ego mass ``m``, kg          |
+    | ``f0``                | float | ``0.1``        | [0, 1000]    | rolling resistance, N       |
+    | ``f1``                | float | ``5.0``        | [0, 100]     | linear drag, N s/m          |
+    | ``f2``                | float | ``0.25``       | [0, 5]       | quadratic drag, N s^2/m^2   |
+    | ``gravity``           | float | ``9.81``       | [1, 30]      | ``g``, m/s^2                |
+    | ``force_coefficient`` | float | ``0.3``        | [0.05, 1]    | ``c``: force bound ``c m g`` |
+    | ``desired_speed``     | float | ``24.0``       | (0, 40]      | ``v_d``, m/s                |
+    | ``headway``           | float | ``1.8``        | [0.5, 5]     | ``T_h``, s                  |
+    | ``lead_speed``        | float | ``14.0``       | [0, 40]      | initial lead speed, m/s     |
+    | ``lead_profile``      | str   | ``"constant"`` | see above    | a lead profile (above)      |
+    | ``lead_max_brake``    | float | ``2.943``      | [0.5, 10]    | lead braking bound, m/s^2   |
+    | ``lead_max_accel``    | float | ``2.0``        | [0, 5]       | lead accel. bound, m/s^2    |
+    | ``dt``                | float | ``0.1``        | [0.01, 0.5]  | control period, s           |
+    | ``ctrl_cost_weight``  | float | ``0.01``       | [0, inf)     | ``w_ctrl``                  |
+    | ``terminate_on_violation`` | bool | ``False``   | -            | end on a violation          |
+    | ``allow_uncertified`` | bool  | ``False``      | -            | run uncertified (warns)     |
+    | ``render_mode``  | str or None | ``None``       | -            | human or rgb_array          |
+
+    The physical ranges span a small car to a heavy truck, the Moon to three
+    times Earth's gravity, and periods of 10 ms to 0.5 s; the certificate
+    (above) cuts the region further, mainly in ``dt`` for short headways,
+    harsh leads and weak brakes (the default is certified up to ``dt = 0.5``).
 
     ## Version History
     * v0: initial version.
@@ -166,29 +422,41 @@ class AdaptiveCruiseEnv(gym.Env):
         dt: float = 0.1,
         ctrl_cost_weight: float = 0.01,
         terminate_on_violation: bool = False,
+        allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        self.mass = check_range("mass", mass, 0.0, math.inf, low_inclusive=False)
-        self.f0 = check_range("f0", f0, 0.0)
-        self.f1 = check_range("f1", f1, 0.0)
-        self.f2 = check_range("f2", f2, 0.0)
-        self.gravity = check_range("gravity", gravity, 0.0, math.inf, low_inclusive=False)
-        self.force_coefficient = check_range(
-            "force_coefficient", force_coefficient, 0.0, 1.0, low_inclusive=False
-        )
-        self.desired_speed = check_range(
-            "desired_speed", desired_speed, 0.0, LEAD_SPEED_CAP, low_inclusive=False
-        )
-        self.headway = check_range("headway", headway, 0.0, 10.0, low_inclusive=False)
-        self.lead_speed = check_range("lead_speed", lead_speed, 0.0, LEAD_SPEED_CAP)
+        given = {
+            "mass": mass,
+            "f0": f0,
+            "f1": f1,
+            "f2": f2,
+            "gravity": gravity,
+            "force_coefficient": force_coefficient,
+            "desired_speed": desired_speed,
+            "headway": headway,
+            "lead_speed": lead_speed,
+            "lead_max_brake": lead_max_brake,
+            "lead_max_accel": lead_max_accel,
+            "dt": dt,
+            "ctrl_cost_weight": ctrl_cost_weight,
+        }
+        checked = {name: _check_parameter(name, value) for name, value in given.items()}
+        self.mass = checked["mass"]
+        self.f0 = checked["f0"]
+        self.f1 = checked["f1"]
+        self.f2 = checked["f2"]
+        self.gravity = checked["gravity"]
+        self.force_coefficient = checked["force_coefficient"]
+        self.desired_speed = checked["desired_speed"]
+        self.headway = checked["headway"]
+        self.lead_speed = checked["lead_speed"]
         self.lead_profile = check_choice("lead_profile", lead_profile, LEAD_PROFILES)
-        self.lead_max_brake = check_range(
-            "lead_max_brake", lead_max_brake, 0.0, math.inf, low_inclusive=False
-        )
-        self.lead_max_accel = check_range("lead_max_accel", lead_max_accel, 0.0)
-        self.dt = check_range("dt", dt, 0.0, 1.0, low_inclusive=False)
-        self.ctrl_cost_weight = check_range("ctrl_cost_weight", ctrl_cost_weight, 0.0)
+        self.lead_max_brake = checked["lead_max_brake"]
+        self.lead_max_accel = checked["lead_max_accel"]
+        self.dt = checked["dt"]
+        self.ctrl_cost_weight = checked["ctrl_cost_weight"]
         self.terminate_on_violation = bool(terminate_on_violation)
+        self.allow_uncertified = bool(allow_uncertified)
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
@@ -196,6 +464,16 @@ class AdaptiveCruiseEnv(gym.Env):
         self._force_scale = self.force_coefficient * self.mass * self.gravity  # N per action unit
         self._ego_brake = self.force_coefficient * self.gravity  # a: guaranteed deceleration
         self._lead_brake_bound = max(self.lead_max_brake, self._ego_brake)  # b
+        self._substeps = max(RK4_SUBSTEPS, math.ceil(round(self.dt / RK4_MAX_SUBSTEP, 9)))
+        plant = _plant(checked)
+        self.speed_cap = plant.speed_cap()  # V, m/s
+        self._uncertified = check_certified(
+            type(self).__name__, _uncertified_reasons(checked), self.allow_uncertified
+        )
+        self._state_box = (
+            np.array([0.0, 0.0, 0.0]),
+            np.array([self.speed_cap, LEAD_SPEED_CAP, plant.state_box_gap(self.dt)]),
+        )
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float32)
@@ -211,6 +489,81 @@ class AdaptiveCruiseEnv(gym.Env):
         self._safety = self._build_spec()
         self._started = False
         self._canvas: Any = None
+
+    # ------------------------------------------------------------------ the certified region
+    @classmethod
+    def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
+        """``gym.make`` kwargs drawn across the whole accepted and certified region.
+
+        Every physical parameter varies (``mass`` log-uniformly, the rest uniformly), each at
+        one end of its range with probability 0.1 apiece; ``dt`` is then drawn from the
+        certified periods of that plant, at the certified maximum a quarter of the time.
+        Plants that no ``dt`` certifies are drawn again. The result constructs without
+        ``allow_uncertified``; ``lead_profile`` is drawn too.
+        """
+        while True:
+            kwargs: dict[str, Any] = {}
+            for name, (low, high, _, _) in PARAMETER_RANGES.items():
+                if name in ("dt", "ctrl_cost_weight"):
+                    continue
+                if name == "desired_speed":
+                    low = 0.5  # the open end: 0 is not accepted
+                r = rng.random()
+                if r < 0.1:
+                    value = low
+                elif r < 0.2:
+                    value = high
+                elif name == "mass":
+                    value = math.exp(rng.uniform(math.log(low), math.log(high)))
+                else:
+                    value = rng.uniform(low, high)
+                kwargs[name] = float(value)
+            dt_max = _plant(kwargs).max_certified_dt()
+            if dt_max is None:
+                continue
+            low = PARAMETER_RANGES["dt"][0]
+            r = rng.random()
+            dt = dt_max if r < 0.25 else low if r < 0.35 else rng.uniform(low, dt_max)
+            kwargs["dt"] = float(dt)
+            kwargs["lead_profile"] = str(rng.choice(LEAD_PROFILES))
+            return kwargs
+
+    @classmethod
+    def certified_edges(cls) -> list[dict[str, Any]]:
+        """``gym.make`` kwargs at the edges and corners of the certified region (the hard cases).
+
+        Each sits at the largest certified ``dt`` for its plant (``0.5`` where the whole range
+        is certified), or at the shortest certified headway for a given ``dt``: the default
+        plant; the shortest headway at the default ``dt`` and at ``dt = 0.01``; the weakest
+        brakes (``c g = 0.05`` and ``0.49`` m/s^2); the harshest lead; the lightest car with
+        the most drag; a heavy drag-free truck with the strongest brakes; a fast drag-free
+        car; and a corner of a short headway, a harsh lead and weak brakes on a light car.
+        """
+        harsh = {"lead_max_brake": 10.0, "lead_max_accel": 5.0}
+        longest_dt: list[dict[str, Any]] = [
+            {},
+            {"force_coefficient": 0.05, "gravity": 1.0, "lead_max_brake": 0.5},
+            {"force_coefficient": 0.05, "gravity": 9.81, **harsh},
+            dict(harsh),
+            {"mass": 500.0, "f0": 1000.0, "f1": 100.0, "f2": 5.0, **harsh},
+            {"mass": 50_000.0, "f0": 0.0, "f1": 0.0, "f2": 0.0, "force_coefficient": 1.0}
+            | {"gravity": 30.0, **harsh},
+            {"desired_speed": 40.0, "lead_speed": 40.0, "f0": 0.0, "f1": 0.0, "f2": 0.0},
+            {"headway": 1.0, "force_coefficient": 0.1, "mass": 500.0, **harsh},
+        ]
+        defaults = _defaults()
+        edges = []
+        for base in longest_dt:
+            kwargs = {**defaults, **base}
+            dt_max = _plant(kwargs).max_certified_dt()
+            if dt_max is None:  # no dt certifies this plant: lengthen the headway until one does
+                base = {**base, "headway": _plant(kwargs).min_certified_headway(0.01)}
+                dt_max = _plant({**kwargs, **base}).max_certified_dt()
+            edges.append({**base, "dt": dt_max})
+        shortest = _plant(defaults)._replace(headway=PARAMETER_RANGES["headway"][0])
+        for dt in (0.1, PARAMETER_RANGES["dt"][0]):  # the shortest certified headway
+            edges.insert(1, {"headway": shortest.min_certified_headway(dt), "dt": dt})
+        return edges
 
     # ------------------------------------------------------------------ physics
     def resistance(self, v: Any) -> Any:
@@ -232,9 +585,12 @@ class AdaptiveCruiseEnv(gym.Env):
 
     def integrate_ego(self, v: float, force: float, duration: float) -> tuple[float, float]:
         """Ego speed and distance travelled after holding ``force`` for ``duration``."""
-        h = duration / RK4_SUBSTEPS
+        n = self._substeps
+        if duration != self.dt:
+            n = max(RK4_SUBSTEPS, math.ceil(round(duration / RK4_MAX_SUBSTEP, 9)))
+        h = duration / n
         travelled = 0.0
-        for _ in range(RK4_SUBSTEPS):
+        for _ in range(n):
             if v <= 0.0 and force <= self.f0:
                 return 0.0, travelled  # stopped, and the force cannot move the car
             v_new, ds = self._rk4(v, h, force)
@@ -333,17 +689,16 @@ class AdaptiveCruiseEnv(gym.Env):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Sample the start state (or take ``options["state"]``) and the lead profile."""
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ConfigurationError(
+                f"options must be a dict or None, got {type(options).__name__} {options!r}"
+            )
         options = dict(options or {})
         unknown = set(options) - {"state"}
         if unknown:
             raise ConfigurationError(f"unknown reset option(s) {sorted(unknown)}; allowed: state")
         if "state" in options:
-            check_finite("state", options["state"])
-            x0 = np.asarray(options["state"], dtype=np.float64)
-            if x0.shape != (3,) or x0[0] < 0 or x0[1] < 0 or x0[2] <= 0:
-                raise ConfigurationError(
-                    f"state must be (v >= 0, v_lead >= 0, D > 0), got {options['state']!r}"
-                )
+            x0 = self._check_state(options["state"])
         else:
             v0 = self.np_random.uniform(0.6, 1.0) * self.desired_speed
             vl0 = self.lead_speed
@@ -358,6 +713,31 @@ class AdaptiveCruiseEnv(gym.Env):
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), self._get_info(0.0, False)
+
+    def _check_state(self, state: Any) -> Array:
+        """A reset state as an array, refused unless it lies in the documented box."""
+        check_finite("state", state)
+        x0 = np.asarray(state, dtype=np.float64)
+        box = f"[0, {self.speed_cap:g}] x [0, {LEAD_SPEED_CAP:g}] x (0, {GAP_CAP:g}] (m/s, m/s, m)"
+        if x0.shape != (3,):
+            raise ConfigurationError(
+                f"state must be (v, v_lead, D) in {box}, got shape {x0.shape}: {state!r}"
+            )
+        v, v_l, d = x0.tolist()
+        bad = [
+            f"{name}={value!r} not in {allowed}"
+            for name, value, ok, allowed in (
+                ("v", v, 0.0 <= v <= self.speed_cap, f"[0, {self.speed_cap:g}]"),
+                ("v_lead", v_l, 0.0 <= v_l <= LEAD_SPEED_CAP, f"[0, {LEAD_SPEED_CAP:g}]"),
+                ("D", d, 0.0 < d <= GAP_CAP, f"(0, {GAP_CAP:g}]"),
+            )
+            if not ok
+        ]
+        if bad:
+            raise ConfigurationError(
+                f"state must be (v, v_lead, D) in {box}, got {state!r}: " + "; ".join(bad)
+            )
+        return x0
 
     def minimum_safe_gap(self, v: float, v_lead: float) -> float:
         """The smallest gap ``D`` with ``(v, v_lead, D)`` in the certified set (m)."""
@@ -378,11 +758,17 @@ class AdaptiveCruiseEnv(gym.Env):
         u = min(1.0, max(-1.0, u))
         v, v_l, d = self._x
         a_l = min(self.lead_max_accel, max(-self.lead_max_brake, self._lead_command()))
-        if v_l >= LEAD_SPEED_CAP:
-            a_l = min(a_l, 0.0)
+        dt = self.dt
+        if v_l + a_l * dt > LEAD_SPEED_CAP:  # reach the cap exactly at the period's end
+            a_l = (LEAD_SPEED_CAP - v_l) / dt
+            vl_new, lead_dist = LEAD_SPEED_CAP, 0.5 * (v_l + LEAD_SPEED_CAP) * dt
+        elif v_l + a_l * dt < 0.0:  # stop exactly at the period's end
+            a_l = -v_l / dt
+            vl_new, lead_dist = 0.0, 0.5 * v_l * dt
+        else:
+            vl_new, lead_dist = self.integrate_lead(v_l, a_l, dt)
         self._lead_accel = a_l
-        v_new, ego_dist = self.integrate_ego(v, u * self._force_scale, self.dt)
-        vl_new, lead_dist = self.integrate_lead(v_l, a_l, self.dt)
+        v_new, ego_dist = self.integrate_ego(v, u * self._force_scale, dt)
         self._x = np.array([v_new, vl_new, d + lead_dist - ego_dist])
         self._ego_pos += ego_dist
         self._t += self.dt
@@ -478,43 +864,59 @@ class AdaptiveCruiseEnv(gym.Env):
             [m0, mb],
         )
 
+    # the spec's callables: bound methods and partials of them, so the spec pickles
+    def _drift(self, x: Array) -> Array:
+        v, vl = x[..., 0], x[..., 1]
+        return np.stack([-self.resistance(v) / self.mass, np.zeros_like(v), vl - v], axis=-1)
+
+    def _input_matrix(self, x: Array) -> Array:
+        out = np.zeros(np.shape(x)[:-1] + (3, 1))
+        out[..., 0, 0] = self._force_scale / self.mass
+        return out
+
+    def _barrier_value(self, j: int, x: Array) -> Array:
+        return self._stacked(x)[0][..., j]
+
+    def _barrier_grad(self, j: int, x: Array) -> Array:
+        return self._stacked(x)[1][..., j, :]
+
+    def _full_braking(self, x: Array) -> Array:
+        return -np.ones(np.shape(x)[:-1] + (1,))
+
+    def _tracking_value(self, x: Array) -> Array:
+        return (x[..., 0] - self.desired_speed) ** 2
+
+    def _tracking_grad(self, x: Array) -> Array:
+        return np.stack(
+            [2.0 * (x[..., 0] - self.desired_speed), 0.0 * x[..., 1], 0.0 * x[..., 2]], axis=-1
+        )
+
     def _build_spec(self) -> SafetySpec:
-        th, m = self.headway, self.mass
-        scale = self._force_scale / m
+        th = self.headway
         a, b = self._ego_brake, self._lead_brake_bound
-
-        def f(x: Array) -> Array:
-            v, vl = x[..., 0], x[..., 1]
-            return np.stack([-self.resistance(v) / m, np.zeros_like(v), vl - v], axis=-1)
-
-        def g(x: Array) -> Array:
-            out = np.zeros(np.shape(x)[:-1] + (3, 1))
-            out[..., 0, 0] = scale
-            return out
-
         headway = Barrier(
             name="headway",
-            h=lambda x: self._stacked(x)[0][..., 0],
-            grad=lambda x: self._stacked(x)[1][..., 0, :],
+            h=functools.partial(self._barrier_value, 0),
+            grad=functools.partial(self._barrier_grad, 0),
             rate_bound=self._rate_bound_headway,
             description=f"D - T_h v, T_h = {th} s (Ames 2014)",
         )
         braking = Barrier(
             name="braking",
-            h=lambda x: self._stacked(x)[0][..., 1],
-            grad=lambda x: self._stacked(x)[1][..., 1, :],
+            h=functools.partial(self._barrier_value, 1),
+            grad=functools.partial(self._barrier_grad, 1),
             rate_bound=self._rate_bound_braking,
             description=(f"D - T_h v - v^2/(2a) + v_lead^2/(2b), a = {a:.3f}, b = {b:.3f} m/s^2"),
         )
         return SafetySpec(
-            f=f,
-            g=g,
+            f=self._drift,
+            g=self._input_matrix,
             dt=self.dt,
             action_low=np.array([-1.0]),
             action_high=np.array([1.0]),
             constraints=(headway,),
             barriers=(headway, braking),
-            backup=lambda x: -np.ones(np.shape(x)[:-1] + (1,)),
+            backup=self._full_braking,
             disturbance=Disturbance(
                 matrix=np.array([[0.0], [1.0], [0.0]]),
                 low=np.array([-self.lead_max_brake]),
@@ -522,7 +924,7 @@ class AdaptiveCruiseEnv(gym.Env):
                 names=("lead_acceleration",),
                 units="m/s^2",
             ),
-            alpha=1.0,
+            alpha=CERTIFIED_ALPHA,
             probe_state=np.array([self.desired_speed, self.lead_speed, 150.0]),
             state_names=("v", "v_lead", "D"),
             action_names=("F / (c m g)",),
@@ -533,13 +935,12 @@ class AdaptiveCruiseEnv(gym.Env):
             fused_terms=self._fused_terms,
             lyapunov=Lyapunov(
                 name="speed_tracking",
-                V=lambda x: (x[..., 0] - self.desired_speed) ** 2,
-                grad=lambda x: np.stack(
-                    [2.0 * (x[..., 0] - self.desired_speed), 0.0 * x[..., 1], 0.0 * x[..., 2]],
-                    axis=-1,
-                ),
+                V=self._tracking_value,
+                grad=self._tracking_grad,
                 description=f"(v - v_d)^2, v_d = {self.desired_speed} m/s (Ames 2014)",
             ),
+            uncertified=self._uncertified,
+            state_box=self._state_box,
         )
 
     # ------------------------------------------------------------------ obs / info
@@ -647,3 +1048,20 @@ class AdaptiveCruiseEnv(gym.Env):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._safety = self._build_spec()
+
+
+def _check_parameter(name: str, value: Any) -> float:
+    """``check_range`` against :data:`PARAMETER_RANGES` (the error names the value and range)."""
+    low, high, low_inclusive, _ = PARAMETER_RANGES[name]
+    return check_range(name, value, low, high, low_inclusive=low_inclusive)
+
+
+@functools.cache
+def _defaults_cached() -> tuple[tuple[str, Any], ...]:
+    params = inspect.signature(AdaptiveCruiseEnv.__init__).parameters
+    return tuple((k, p.default) for k, p in params.items() if k != "self")
+
+
+def _defaults() -> dict[str, Any]:
+    """The constructor's defaults, by name."""
+    return dict(_defaults_cached())

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import pickle
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from safe_envs.cruise import LEAD_PROFILES, AdaptiveCruiseEnv
+from safe_envs.cruise import LEAD_PROFILES, LEAD_SPEED_CAP, AdaptiveCruiseEnv
+from safe_envs.errors import ConfigurationError
 
 ID = "safe_envs/AdaptiveCruise-v0"
 
@@ -22,7 +26,9 @@ def _reference(env: AdaptiveCruiseEnv, v0: float, force: float, duration: float)
         return y[0]
 
     stop.terminal, stop.direction = True, -1
-    sol = solve_ivp(rhs, (0, duration), [v0, 0.0], events=stop, rtol=1e-12, atol=1e-12)
+    sol = solve_ivp(
+        rhs, (0, duration), [v0, 0.0], events=stop, method="DOP853", rtol=1e-13, atol=1e-13
+    )
     v, s = sol.y[0, -1], sol.y[1, -1]
     if sol.status == 1:  # stopped: the car stays at rest (F <= f0 when braking)
         v = 0.0
@@ -139,7 +145,18 @@ def test_default_start_lies_in_the_certified_set() -> None:
     ("kwargs", "match"),
     [
         ({"lead_profile": "hard_brakng"}, r"Did you mean 'hard_braking'"),
-        ({"mass": -1.0}, r"mass=-1.0 is out of range; allowed: \(0.0, inf\]"),
+        ({"mass": -1.0}, r"mass=-1.0 is out of range; allowed: \[500.0, 50000.0\]"),
+        ({"mass": 2.0}, r"mass=2.0 is out of range; allowed: \[500.0, 50000.0\]"),
+        ({"f0": 5000.0}, r"f0=5000.0 is out of range; allowed: \[0.0, 1000.0\]"),
+        ({"f2": 6.0}, r"f2=6.0 is out of range; allowed: \[0.0, 5.0\]"),
+        ({"gravity": 0.5}, r"gravity=0.5 is out of range; allowed: \[1.0, 30.0\]"),
+        ({"force_coefficient": 0.01}, r"force_coefficient=0.01 .*\[0.05, 1.0\]"),
+        ({"headway": 10.0}, r"headway=10.0 is out of range; allowed: \[0.5, 5.0\]"),
+        ({"lead_max_brake": 20.0}, r"lead_max_brake=20.0 .*\[0.5, 10.0\]"),
+        ({"lead_max_accel": 6.0}, r"lead_max_accel=6.0 .*\[0.0, 5.0\]"),
+        ({"dt": 1.0}, r"dt=1.0 is out of range; allowed: \[0.01, 0.5\]"),
+        ({"dt": 0.001}, r"dt=0.001 is out of range; allowed: \[0.01, 0.5\]"),
+        ({"desired_speed": 0.0}, r"desired_speed=0.0 .*\(0.0, 40.0\]"),
         ({"f1": -5.0}, r"f1"),
         ({"headway": 0.0}, r"headway"),
         ({"lead_max_brake": 0.0}, r"lead_max_brake"),
@@ -158,3 +175,177 @@ def test_bad_reset_state_is_rejected() -> None:
     env = gym.make(ID)
     with pytest.raises(ValueError, match="state must be"):
         env.reset(options={"state": (10.0, 10.0, -1.0)})
+
+
+# ------------------------------------------------------------ the integrator over the region
+EXTREMES = {
+    "light-draggy-slow": {"mass": 500.0, "f0": 1000.0, "f1": 100.0, "f2": 5.0, "dt": 0.5},
+    "light-draggy-strong": {
+        "mass": 500.0,
+        "f0": 0.0,
+        "f1": 100.0,
+        "f2": 5.0,
+        "force_coefficient": 1.0,
+        "gravity": 30.0,
+        "dt": 0.5,
+    },
+    "light-aero-strong": {"mass": 500.0, "f2": 5.0, "force_coefficient": 1.0, "gravity": 30.0},
+    "heavy-frictionless": {
+        "mass": 50_000.0,
+        "f0": 0.0,
+        "f1": 0.0,
+        "f2": 0.0,
+        "force_coefficient": 1.0,
+        "gravity": 30.0,
+        "dt": 0.5,
+    },
+    "weak-fine": {"mass": 50_000.0, "force_coefficient": 0.05, "gravity": 1.0, "dt": 0.01},
+    "cannot-move": {"mass": 500.0, "f0": 1000.0, "force_coefficient": 0.05, "gravity": 1.0},
+}
+
+
+def _extreme_env(name: str) -> AdaptiveCruiseEnv:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the physics is tested, certified or not
+        return AdaptiveCruiseEnv(**EXTREMES[name], allow_uncertified=True)
+
+
+def _terminal_speed(env: AdaptiveCruiseEnv) -> float:
+    spare = env.force_coefficient * env.mass * env.gravity - env.f0
+    if spare <= 0:
+        return 0.0
+    if env.f2 == 0 and env.f1 == 0:
+        return np.inf
+    return 2 * spare / (env.f1 + np.sqrt(env.f1**2 + 4 * env.f2 * spare))
+
+
+@pytest.mark.parametrize("name", list(EXTREMES))
+def test_integrator_matches_the_reference_at_the_region_extremes(name: str) -> None:
+    env = _extreme_env(name)
+    for v0 in (0.0, 0.2, 5.0, 20.0, 40.0, env.speed_cap):
+        for u in (-1.0, -0.3, 0.0, 0.05, 0.6, 1.0):
+            force = u * env.force_coefficient * env.mass * env.gravity
+            v, s = env.integrate_ego(v0, force, env.dt)
+            v_ref, s_ref = _reference(env, v0, force, env.dt)
+            assert v == pytest.approx(v_ref, rel=1e-9, abs=1e-9), (v0, u)
+            assert s == pytest.approx(s_ref, rel=1e-9, abs=1e-9), (v0, u)
+
+
+@pytest.mark.parametrize("name", list(EXTREMES))
+def test_integrator_is_monotone_and_stable_at_the_region_extremes(name: str) -> None:
+    """Full braking never speeds the car up; full throttle moves it toward v_term, no further."""
+    env = _extreme_env(name)
+    full = env.force_coefficient * env.mass * env.gravity
+    v_term = _terminal_speed(env)
+    for v0 in np.linspace(0.0, env.speed_cap, 61):
+        v, _ = env.integrate_ego(v0, -full, env.dt)
+        assert 0.0 <= v <= v0
+        v, _ = env.integrate_ego(v0, full, env.dt)
+        assert min(v0, v_term) - 1e-9 <= v <= max(v0, v_term) + 1e-9
+    # long horizons: bounded, finite, and a stopped car stays stopped under braking
+    v = v_top = env.speed_cap
+    for _ in range(2000):
+        v, s = env.integrate_ego(v, full, env.dt)
+        assert np.isfinite(v) and np.isfinite(s) and 0.0 <= v
+        v_top = max(v_top, v)
+    assert v_top <= max(env.speed_cap, v_term + 1e-9) or v_term == np.inf
+    brake = env.force_coefficient * env.gravity * env.dt  # speed lost per period, at least
+    v = min(env.speed_cap, 3000 * brake)
+    for _ in range(int(np.ceil(v / brake)) + 1):
+        v, _ = env.integrate_ego(v, -full, env.dt)
+    assert v == 0.0
+
+
+# ---------------------------------------------------------------------- smaller bugs of issue 11
+def test_lead_speed_never_exceeds_the_cap_and_stops_exactly_at_zero() -> None:
+    env = gym.make(ID, lead_profile="random", max_episode_steps=2000)
+    uw = env.unwrapped
+    top = []
+    for seed in range(6):
+        env.reset(seed=seed, options={"state": (20.0, 39.9, 200.0)})
+        for _ in range(400):
+            vl = uw.state[1]
+            *_, info = env.step(np.array([0.0], dtype=np.float32))
+            vl_new = uw.state[1]
+            assert 0.0 <= vl_new <= LEAD_SPEED_CAP
+            a = info["lead_acceleration"]
+            assert -uw.lead_max_brake <= a <= uw.lead_max_accel
+            assert vl_new == pytest.approx(vl + a * uw.dt, abs=1e-12)  # the applied accel
+            top.append(vl_new)
+    assert max(top) == LEAD_SPEED_CAP  # reached exactly, never passed
+    env = gym.make(ID, lead_profile="stop_and_go", lead_speed=2.0, lead_max_brake=10.0)
+    uw = env.unwrapped
+    stops = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        for _ in range(200):
+            vl = uw.state[1]
+            *_, info = env.step(np.array([-1.0], dtype=np.float32))
+            assert uw.state[1] >= 0.0
+            assert uw.state[1] == pytest.approx(vl + info["lead_acceleration"] * uw.dt, abs=1e-12)
+            stops += vl > 0.0 and uw.state[1] == 0.0
+    assert stops >= 3  # each stop lands exactly on zero speed
+
+
+def test_reset_options_must_be_a_dict_or_none() -> None:
+    env = gym.make(ID)
+    for bad in (5, "state", [(1.0, 1.0, 1.0)]):
+        with pytest.raises(ConfigurationError, match="options must be a dict or None"):
+            env.reset(options=bad)
+    env.reset(options=None)
+    env.reset(options={})
+
+
+@pytest.mark.parametrize(
+    ("state", "match"),
+    [
+        ((1e300, 1e300, 1e300), r"v=1e\+300 not in \[0, 129.7"),
+        ((10.0, 45.0, 100.0), r"v_lead=45.0 not in \[0, 40\]"),
+        ((10.0, 10.0, 2e6), r"D=2000000.0 not in \(0, 1e\+06\]"),
+        ((-1.0, 10.0, 100.0), r"v=-1.0 not in"),
+        ((10.0, 10.0, 0.0), r"D=0.0 not in"),
+        ((10.0, 10.0), r"shape"),
+    ],
+)
+def test_reset_state_must_lie_in_the_physical_box(state: tuple, match: str) -> None:
+    env = gym.make(ID)
+    with pytest.raises(ConfigurationError, match=match):
+        env.reset(options={"state": state})
+
+
+@pytest.mark.parametrize("name", ["light-draggy-slow", "heavy-frictionless", "weak-fine"])
+def test_step_never_produces_a_nan_state(name: str) -> None:
+    env = _extreme_env(name)
+    rng = np.random.default_rng(0)
+    big_v = env.speed_cap
+    corners = [(big_v, 40.0, 1e6), (big_v, 0.0, 1e-3), (0.0, 40.0, 1e-3), (0.0, 0.0, 1e6)]
+    for i, state in enumerate(corners):
+        env.reset(seed=i, options={"state": state})
+        for _ in range(300):
+            obs, reward, *_ = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+            assert np.all(np.isfinite(env.state)) and np.all(np.isfinite(obs))
+            assert np.isfinite(reward)
+            assert 0.0 <= env.state[0] and 0.0 <= env.state[1] <= LEAD_SPEED_CAP
+
+
+def test_the_spec_pickles_and_gives_the_same_values() -> None:
+    env = gym.make(ID, headway=1.2, lead_profile="hard_braking").unwrapped
+    spec = env.safety
+    clone = pickle.loads(pickle.dumps(spec))
+    rng = np.random.default_rng(0)
+    xs = rng.uniform([0, 0, 0], [40, 40, 300], size=(64, 3))
+    np.testing.assert_array_equal(
+        clone.barrier_values_and_grads(xs)[0], spec.barrier_values_and_grads(xs)[0]
+    )
+    for b, c in zip(spec.barriers, clone.barriers, strict=True):
+        np.testing.assert_array_equal(c.h(xs), b.h(xs))
+        np.testing.assert_array_equal(c.grad(xs), b.grad(xs))
+        np.testing.assert_array_equal(c.rate_bound(xs, spec.dt), b.rate_bound(xs, spec.dt))
+    np.testing.assert_array_equal(clone.f(xs), spec.f(xs))
+    np.testing.assert_array_equal(clone.g(xs), spec.g(xs))
+    np.testing.assert_array_equal(clone.backup(xs), spec.backup(xs))
+    np.testing.assert_array_equal(clone.lyapunov.V(xs), spec.lyapunov.V(xs))
+    np.testing.assert_array_equal(clone.lyapunov.grad(xs), spec.lyapunov.grad(xs))
+    assert clone.barrier_terms(xs[0]) == spec.barrier_terms(xs[0])
+    np.testing.assert_array_equal(clone.state_box[1], spec.state_box[1])
+    assert clone.uncertified == spec.uncertified == ()
