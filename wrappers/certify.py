@@ -295,8 +295,8 @@ def certify(
     if box is None:
         if spec.state_box is None:
             raise ConfigurationError(
-                "the spec declares no state_box: pass box=(low, high) (--box on the command "
-                "line) with the range of states to sample"
+                "the spec declares no state_box: pass box=(low, high), the range of states "
+                "to sample"
             )
         box_arr = (np.asarray(spec.state_box[0]), np.asarray(spec.state_box[1]))
     else:

@@ -157,6 +157,12 @@ class _TableFilter:
             action = np.zeros(self.m)
         action = np.clip(action, self._low, self._high)
         feasible = reason not in ("outside_table", "non_finite_state", "infeasible")
+        if feasible and rows:  # the rows are fine, the input was not: does the backup meet them?
+            act = action.tolist()
+            feasible = all(
+                sum(g * a for g, a in zip(row, act, strict=True)) <= bj
+                for row, bj in zip(rows, rhs or [], strict=True)
+            )
         return self._result(u, action, values, t0, reason, rows, rhs, feasible, "backup", message)
 
 
