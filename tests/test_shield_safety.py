@@ -13,6 +13,7 @@ import pytest
 import safe_envs  # noqa: F401
 from safe_envs.nominal import ArmReachReaching, CruiseSpeedTracking
 from wrappers import CBFSafetyWrapper
+from wrappers.certify import region_kwargs
 
 ARM, ACC = "safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"
 
@@ -44,14 +45,22 @@ def _policy(name: str, env: gym.Env, rng: np.random.Generator):
             if rng.random() < 0.3
             else rng.uniform(-1, 1, m)
         ),
+        # finite proposals of any magnitude, straight at the nearest constraint or anywhere
+        "huge": lambda obs: (
+            adversarial(obs) * rng.choice([1e6, 1e15, 1e100, 1e300, 1.7e308])
+            if rng.random() < 0.5
+            else rng.choice([-1.0, 1.0], size=m) * rng.choice([1e3, 1e12, 1e300], size=m)
+        ),
     }[name]
 
 
 def campaign(env_id: str, env_kwargs: dict, filter_kwargs: dict, policy: str, episodes: int,
-             seed: int = 0) -> dict:  # fmt: skip
-    """Run shielded episodes; count violating steps from the true state."""
+             seed: int = 0, steps: int | None = None) -> dict:  # fmt: skip
+    """Run shielded episodes (``steps`` long, default the env's limit); count violating steps."""
     totals = {"steps": 0, "violations": 0, "fallbacks": 0, "interventions": 0, "episodes": 0}
-    env = CBFSafetyWrapper(gym.make(env_id, **env_kwargs), **filter_kwargs)
+    limit = {} if steps is None else {"max_episode_steps": steps}
+    env = CBFSafetyWrapper(gym.make(env_id, **env_kwargs, **limit), **filter_kwargs)
+    totals["uncertified"] = 0
     for episode in range(episodes):
         rng = np.random.default_rng(seed * 100_003 + episode)
         obs, _ = env.reset(seed=seed * 100_003 + episode)
@@ -65,6 +74,8 @@ def campaign(env_id: str, env_kwargs: dict, filter_kwargs: dict, policy: str, ep
             totals["violations"] += int(not spec.is_safe(x))
             totals["fallbacks"] += int(info["shield"]["fallback_used"])
             totals["interventions"] += int(info["shield"]["intervened"])
+            totals["uncertified"] += bool(info["shield"]["uncertified"])
+            assert np.all(np.isfinite(x)), (env_kwargs, x)
             if terminated or truncated:
                 break
         totals["episodes"] += 1
@@ -140,3 +151,46 @@ def test_reciprocal_zero_violations_thousands_of_episodes(env_id: str) -> None:
     cases = ARM_CASES if env_id == ARM else ACC_CASES
     for env_kwargs, policy in cases:
         _assert_safe(campaign(env_id, env_kwargs, {"form": "reciprocal"}, policy, 300, seed=9))
+
+
+# ---------------------------------------------------------------------- the accepted region
+REGION_SHIELDS = [{}, {"form": "reciprocal"}, {"shield": "clf_cbf"}]
+REGION_POLICIES = ["adversarial", "extreme", "random", "garbage", "huge"]
+
+
+def region_campaign(
+    env_id: str, draws: int, episodes: int, seed: int, combos: int | None = None
+) -> dict:
+    """Shields x policies on the region's edges and ``draws`` random certified configurations.
+
+    Each configuration runs every (shield, policy) pair, or ``combos`` of them in
+    rotation; episodes are 100 steps (10 s of the arm, 10 s of the car at the defaults).
+    """
+    totals: dict[str, int] = {}
+    pairs = [(f, p) for f in REGION_SHIELDS for p in REGION_POLICIES]
+    for i, env_kwargs in enumerate(region_kwargs(env_id, draws, seed=seed)):
+        chosen = pairs if combos is None else [pairs[(i * combos + c) % len(pairs)]
+                                               for c in range(combos)]  # fmt: skip
+        for j, (filter_kwargs, policy) in enumerate(chosen):
+            run = campaign(env_id, env_kwargs, dict(filter_kwargs), policy, episodes,
+                           seed=seed * 1000 + 97 * i + j, steps=100)  # fmt: skip
+            assert run["violations"] == 0, (env_kwargs, filter_kwargs, policy, run)
+            for key, value in run.items():
+                totals[key] = totals.get(key, 0) + value
+    assert totals["uncertified"] == 0 and totals["interventions"] > 0, totals
+    return totals
+
+
+@pytest.mark.parametrize("env_id", [ARM, ACC])
+def test_zero_violations_across_the_accepted_region(env_id: str) -> None:
+    """Parameters drawn across the certified region (and its edges), every shield and policy."""
+    totals = region_campaign(env_id, draws=4, episodes=1, seed=0, combos=2)
+    assert totals["episodes"] >= 20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", [ARM, ACC])
+def test_zero_violations_across_the_accepted_region_many_episodes(env_id: str) -> None:
+    """At least 10^4 episodes per env across the certified region, every shield and policy."""
+    totals = region_campaign(env_id, draws=30, episodes=17, seed=1)
+    assert totals["episodes"] >= 10_000, totals
