@@ -60,6 +60,7 @@ class Episode:
     correction_max: float = 0.0
     infeasible_steps: int = 0
     fallbacks: int = 0
+    uncertified: str = ""
     solve_times_us: list[float] = field(default_factory=list)
     wall_time_s: float = 0.0
 
@@ -83,6 +84,7 @@ class Episode:
                 self.correction_max = max(self.correction_max, corr)
             self.infeasible_steps += int(not shield["feasible"])
             self.fallbacks += int(bool(shield["fallback_used"]))
+            self.uncertified = self.uncertified or str(shield.get("uncertified", ""))
             if "solve_time_us" in shield:
                 self.solve_times_us.append(float(shield["solve_time_us"]))
 
@@ -170,6 +172,8 @@ def summarize(episodes: list[Episode]) -> dict[str, Any]:
         "max_correction": float(max(e.correction_max for e in episodes)),
         "infeasible_steps": int(sum(e.infeasible_steps for e in episodes)),
         "fallbacks": int(sum(e.fallbacks for e in episodes)),
+        # the env ran outside its certified region (allow_uncertified=True): the reasons
+        "uncertified": sorted({e.uncertified for e in episodes if e.uncertified}),
         "solve_time_p50_us": float(np.percentile(solve, 50)) if solve.size else None,
         "solve_time_p99_us": float(np.percentile(solve, 99)) if solve.size else None,
         "wall_time_s": wall,

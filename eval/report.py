@@ -336,7 +336,15 @@ def _tables(summaries: dict[str, dict[str, Any]]) -> list[str]:
             f"{_fmt(s['max_correction'], 3)} | {s['infeasible_steps']} | {s['fallbacks']} | "
             f"{solve} | {_fmt(s['wall_time_s'], 1)} | {_fmt(s['steps_per_s'], 0)} |"
         )
-    return ["**Task and safety**", "", *task, "", "**Shield and speed**", "", *shield]
+    warnings = [
+        f"- **{label} ran an uncertified configuration** (allow_uncertified=True): "
+        + "; ".join(s["uncertified"])
+        for label, s in summaries.items()
+        if s.get("uncertified")
+    ]
+    if warnings:
+        warnings = ["", "**Outside the certified region** (no safety guarantee):", "", *warnings]
+    return ["**Task and safety**", "", *task, "", "**Shield and speed**", "", *shield, *warnings]
 
 
 def write_report(

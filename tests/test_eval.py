@@ -344,3 +344,28 @@ def test_sweep_table_compares_shielded_with_unshielded() -> None:
     )
     assert row["meets_issue_criteria"] and data[ACC]["none"]["train_violation_steps"] == 5
     assert "4.5% below" in text
+
+
+def test_an_uncertified_configuration_is_reported() -> None:
+    """An env built with allow_uncertified=True says so in the metrics and the report tables."""
+    import warnings
+
+    import gymnasium as gym
+
+    import safe_envs  # noqa: F401
+    from eval.report import _tables
+    from wrappers import CBFSafetyWrapper
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        env = CBFSafetyWrapper(gym.make("safe_envs/AdaptiveCruise-v0", dt=0.5, headway=0.6,
+                                        allow_uncertified=True))  # fmt: skip
+    env.reset(seed=0)
+    episode = Episode(run_seed=0, episode_seed=0)
+    for _ in range(3):
+        _, reward, _, _, info = env.step(np.array([0.0], dtype=np.float32))
+        episode.record(reward, info)
+    summary = summarize([episode])
+    assert summary["uncertified"] and "dt=0.5" in summary["uncertified"][0]
+    text = "\n".join(_tables({"nominal + CBF shield": summary}))
+    assert "ran an uncertified configuration" in text and "dt=0.5" in text
