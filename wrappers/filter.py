@@ -119,7 +119,8 @@ class FilterResult:
         values: ``h_j(x)`` of the enforced barriers (see :attr:`barrier_values`).
         slack: the relaxation of each row (zeros unless ``relax="slack"`` was needed).
         backend: the solver that produced ``action`` (``"none"`` when ``u_ref`` was safe,
-            ``"backup"`` for the backup action).
+            ``"clip"`` when its projection onto the box met every row, ``"backup"`` for the
+            backup action).
         solve_time: wall time of the whole filter call, in seconds.
         rows: the enforced rows ``G`` (``k`` lists of ``m``; see :attr:`G`).
         rhs: their right-hand sides (see :attr:`b`): ``G action <= b``.

@@ -668,10 +668,12 @@ def select_backends(name: str, n: int, k: int) -> tuple[QPBackend, ...]:
     """The backends :func:`solve` tries, in order, for ``name`` and a problem of that shape.
 
     ``"auto"``: the exact solvers with Clarabel behind them when ``n + k <=
-    EXACT_MAX_SIZE``, else Clarabel alone; a named backend alone (its answers
+    EXACT_MAX_SIZE`` (the interval solver alone for one variable), else Clarabel alone; a named backend alone (its answers
     are still checked, and the caller's fallback acts on a rejection).
     """
     if name == "auto":
+        if n == 1:  # the interval solution is exact, its infeasibility too: no second opinion
+            return (ExactQP(),)
         if n + k <= EXACT_MAX_SIZE:
             return (ExactQP(), _LazyClarabel())
         return (ClarabelQP(),)
