@@ -178,6 +178,7 @@ def region_campaign(
             for key, value in run.items():
                 totals[key] = totals.get(key, 0) + value
     assert totals["uncertified"] == 0 and totals["interventions"] > 0, totals
+    print(f"\n{env_id}: {totals}")  # the README's campaign figures (pytest -s)
     return totals
 
 
