@@ -485,15 +485,15 @@ class SafetyFilter:
                 rows=rows, rhs=rhs, action_low=self._low, action_high=self._high,
                 proposed=u_arr,
             )  # fmt: skip
-        clipped = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(u, low, high)]
-        if clipped != u and _satisfies(clipped, rows, rhs, low, high):
-            # the box's projection already meets the rows: it is the projection onto the
-            # polytope inside the box, exact for a proposal of any magnitude
-            return self._result(np.array(clipped), u_arr, u, values, rows, rhs, "clip", "", t0)
         if self._scalar_exact:  # one input: the interval solution is a clip, exact at any size
             ref, rescaled = u, False
             problem = QPProblem(self._ones_list, [-u[0]], rows, rhs, low, high)
         else:
+            clipped = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(u, low, high)]
+            if clipped != u and _satisfies(clipped, rows, rhs, low, high):
+                # the box's projection already meets the rows: it is the projection onto the
+                # polytope inside the box, exact for a proposal of any magnitude
+                return self._result(np.array(clipped), u_arr, u, values, rows, rhs, "clip", "", t0)
             ref, rescaled = bounded_reference(u, low, high)
             problem = QPProblem(self._ones_list, [-v for v in ref], rows, rhs, low, high)
         res = solve(problem, self._backends)
@@ -528,8 +528,10 @@ class SafetyFilter:
         fallback: str | None = None,
         slack: list | None = None,
     ) -> FilterResult:
-        diff = [a - v for a, v in zip(action.tolist(), u)]
-        corr = math.hypot(*diff)  # no overflow for huge proposals
+        if self.m == 1:
+            corr = abs(float(action[0]) - u[0])
+        else:
+            corr = math.hypot(*[a - v for a, v in zip(action.tolist(), u)])  # no overflow
         return FilterResult(
             action=action, intervened=corr > 0.0, feasible=feasible, correction_norm=corr,
             values=values, slack=[0.0] * self.k if slack is None else slack, backend=backend,
@@ -630,8 +632,7 @@ class SafetyFilter:
         if m == 1:  # the closed-form projection (exact for any magnitude), checked like any answer
             act, feas = project_box_halfspace_batch(U[:, 0], G[:, :, 0], b, low[0], high[0])
             actions = act[:, None]
-            good &= feas
-            good[good] &= rows_met_batch(G[good], b[good], actions[good])
+            good &= feas & rows_met_batch(G, b, actions)
         else:  # proposals that already meet every row and the box pass; the rest need a QP
             actions = np.empty_like(U)
             for c in range(m):

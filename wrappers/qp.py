@@ -73,6 +73,7 @@ __all__ = [
     "REFERENCE_LIMIT",
     "ROW_TOL",
     "ExactQP",
+    "IntervalQP",
     "QPBackend",
     "QPProblem",
     "QPResult",
@@ -133,38 +134,72 @@ class QPProblem(NamedTuple):
     lo: list
     hi: list
 
-    def accept(self, x: Any) -> tuple[list | None, str]:
-        """``(x, "")`` with ``x`` clipped onto the box when it passes the module's check.
+    def accept(self, x: Any) -> tuple[Array | None, str]:
+        """``(x, "")`` when ``x`` passes the module's check, clipped onto the box if needed.
 
-        Returns ``(None, why)`` when ``x`` is not finite, lies outside the box by
-        more than ``BOX_TOL (1 + |bound|)`` or breaks a row by more than
-        ``ROW_TOL (1 + |h_j| + sum_i |G_ji x_i|)``.
+        The array returned is ``x`` itself when it needed no clipping (and was a
+        float64 array), else a new one. Returns ``(None, why)`` when ``x`` is not
+        finite, lies outside the box by more than ``BOX_TOL (1 + |bound|)`` or
+        breaks a row by more than ``ROW_TOL (1 + |h_j| + sum_i |G_ji x_i|)``.
         """
-        xs = x.tolist() if isinstance(x, np.ndarray) else list(x)
+        if not (isinstance(x, np.ndarray) and x.dtype == np.float64):
+            x = np.asarray(x, dtype=np.float64).reshape(-1)
+        xs = x.tolist()
         if len(xs) != len(self.q):
             return None, f"the answer has {len(xs)} entries, the problem {len(self.q)} variables"
+        if len(xs) == 1:  # the one-input hot path, unrolled
+            v0 = v = xs[0]
+            lo, hi = self.lo[0], self.hi[0]
+            if not lo <= v <= hi:
+                if v < lo and lo - v <= BOX_TOL * (1.0 + abs(lo)):
+                    v = lo
+                elif v > hi and v - hi <= BOX_TOL * (1.0 + abs(hi)):
+                    v = hi
+                else:  # outside by more than the tolerance, or nan
+                    return None, _why_box(xs, self.lo, self.hi)
+            elif v - v != 0.0:  # +-inf inside an infinite box
+                return None, _why_box(xs, self.lo, self.hi)
+            for row, bj in zip(self.G, self.h):
+                t = row[0] * v
+                if t - bj > ROW_TOL * (1.0 + abs(bj) + abs(t)):
+                    return None, f"a row is violated by {t - bj:.3g} (row . x {t!r} > {bj!r})"
+            return (x if v == v0 else np.array([v])), ""
         out = []
-        for i, (v, lo, hi) in enumerate(zip(xs, self.lo, self.hi)):
-            if not math.isfinite(v):
-                return None, f"x[{i}] = {v} is not finite"
+        clipped = False
+        isfinite = math.isfinite
+        for v, lo, hi in zip(xs, self.lo, self.hi):
             if v < lo:
                 if lo - v > BOX_TOL * (1.0 + abs(lo)):
-                    return None, f"x[{i}] = {v!r} lies below its bound {lo!r}"
-                v = lo
+                    return None, _why_box(xs, self.lo, self.hi)
+                v, clipped = lo, True
             elif v > hi:
                 if v - hi > BOX_TOL * (1.0 + abs(hi)):
-                    return None, f"x[{i}] = {v!r} lies above its bound {hi!r}"
-                v = hi
+                    return None, _why_box(xs, self.lo, self.hi)
+                v, clipped = hi, True
+            elif not isfinite(v):  # nan fails both comparisons
+                return None, _why_box(xs, self.lo, self.hi)
             out.append(v)
-        for j, (row, bj) in enumerate(zip(self.G, self.h)):
+        for row, bj in zip(self.G, self.h):
             s = mag = 0.0
             for g, v in zip(row, out):
                 t = g * v
                 s += t
-                mag += abs(t)
-            if s - bj > ROW_TOL * (1.0 + abs(bj) + mag):
-                return None, f"row {j} is violated by {s - bj:.3g}"
-        return out, ""
+                mag += t if t >= 0.0 else -t
+            if s - bj > ROW_TOL * (1.0 + (bj if bj >= 0.0 else -bj) + mag):
+                return None, f"a row is violated by {s - bj:.3g} (row . x = {s!r}, {bj!r})"
+        return (np.array(out) if clipped else x), ""
+
+
+def _why_box(xs: list, lo: list, hi: list) -> str:
+    """The first entry of ``xs`` that is not finite or lies outside its bounds, in words."""
+    for i, (v, a, b) in enumerate(zip(xs, lo, hi)):
+        if not math.isfinite(v):
+            return f"x[{i}] = {v} is not finite"
+        if v < a:
+            return f"x[{i}] = {v!r} lies below its bound {a!r}"
+        if v > b:
+            return f"x[{i}] = {v!r} lies above its bound {b!r}"
+    return "outside the box"
 
 
 class QPBackend(Protocol):
@@ -187,6 +222,35 @@ def solve(problem: QPProblem, backends: Sequence[QPBackend]) -> QPResult:
     found an acceptable answer, ``"failed"`` otherwise; ``message`` says what
     each backend that did not deliver reported.
     """
+    if type(backends[0]) is IntervalQP and len(backends) == 1:
+        # the one-input hot path: the interval solution and the same check, inlined (the
+        # layers of the general loop below cost as much as the solve itself here)
+        p, q, G, h, lo, hi = problem
+        low, high = lo[0], hi[0]
+        for row, bi in zip(G, h):
+            gi = row[0]
+            if gi > 0.0:
+                r = bi / gi
+                if r < high:
+                    high = r
+            elif gi < 0.0:
+                r = bi / gi
+                if r > low:
+                    low = r
+            elif bi < 0.0:
+                return _INFEASIBLE_INTERVAL
+        if not low <= high:
+            return _INFEASIBLE_INTERVAL if low > high else _NAN_INTERVAL
+        v = -q[0] / p[0]
+        v = low if v < low else (high if v > high else v)
+        if v - v != 0.0:  # not finite
+            return _NAN_INTERVAL
+        for row, bj in zip(G, h):
+            t = row[0] * v
+            if t - bj > ROW_TOL * (1.0 + abs(bj) + abs(t)):
+                why = f"exact:interval answer rejected: a row is violated by {t - bj:.3g}"
+                return QPResult(None, "failed", "exact:interval", why)
+        return QPResult(np.array([v]), "optimal", "exact:interval", "")
     notes = []
     infeasible = False
     for backend in backends:
@@ -198,7 +262,9 @@ def solve(problem: QPProblem, backends: Sequence[QPBackend]) -> QPResult:
         if res.status == "optimal":
             x, why = problem.accept(res.x)
             if x is not None:
-                return QPResult(np.array(x), "optimal", res.backend, "; ".join(notes))
+                if x is res.x and not notes:
+                    return res  # the common case: the backend's own array, checked
+                return QPResult(x, "optimal", res.backend, "; ".join(notes))
             notes.append(f"{res.backend} answer rejected: {why}")
         elif res.status == "infeasible":
             infeasible = True
@@ -240,14 +306,21 @@ def rows_met_batch(G: Array, b: Array, U: Array) -> NDArray[np.bool_]:
     """Per state, whether ``U_i`` meets every row ``G_i u <= b_i`` within ``ROW_TOL``.
 
     ``G`` of shape ``(N, k, m)``, ``b`` ``(N, k)``, ``U`` ``(N, m)``: the batched
-    form of the row test of :meth:`QPProblem.accept` (box not included).
+    form of the row test of :meth:`QPProblem.accept` (box not included; a ``nan``
+    entry fails). Whole-column operations: ``k`` and ``m`` are small.
     """
-    terms = G * U[:, None, :]
-    lhs = terms.sum(axis=-1)
-    mag = np.abs(terms).sum(axis=-1)
+    ok = np.ones(U.shape[0], dtype=bool)
     with np.errstate(invalid="ignore"):
-        ok = lhs - b <= ROW_TOL * (1.0 + np.abs(b) + mag)
-    return np.all(ok, axis=-1)
+        for j in range(G.shape[1]):
+            lhs = G[:, j, 0] * U[:, 0]
+            mag = np.abs(lhs)
+            for c in range(1, U.shape[1]):
+                t = G[:, j, c] * U[:, c]
+                lhs = lhs + t
+                mag = mag + np.abs(t)
+            bj = b[:, j]
+            ok &= lhs - bj <= ROW_TOL * (1.0 + np.abs(bj) + mag)
+    return ok
 
 
 # ---------------------------------------------------------------------- exact solvers
@@ -280,6 +353,7 @@ def solve_interval(p: float, q: float, g: list, h: list, lo: float, hi: float) -
 
 
 _INFEASIBLE_INTERVAL = QPResult(None, "infeasible", "exact:interval")
+_NAN_INTERVAL = QPResult(None, "failed", "exact:interval", "the interval bounds are not numbers")
 
 
 def _clip_path(p: list, q: list, a: list, lam: float, lo: list, hi: list) -> list:
@@ -417,6 +491,38 @@ def _solve_goldfarb_idnani(
             del active[drop]
             u_plus = np.delete(u_plus, drop)
     return QPResult(None, "failed", "exact:active-set", message="iteration limit")
+
+
+class IntervalQP:
+    """The one-variable exact solver as a backend (plain lists in: 1-input specs' hot path)."""
+
+    name = "exact"
+
+    __slots__ = ()
+
+    def __call__(self, p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
+        """Solve one one-variable instance exactly (:func:`solve_interval`, inlined)."""
+        low, high = lo[0], hi[0]
+        for row, bi in zip(G, h):
+            gi = row[0]
+            if gi > 0.0:
+                r = bi / gi
+                if r < high:
+                    high = r
+            elif gi < 0.0:
+                r = bi / gi
+                if r > low:
+                    low = r
+            elif bi < 0.0:
+                return _INFEASIBLE_INTERVAL
+        if low > high:
+            return _INFEASIBLE_INTERVAL
+        x = -q[0] / p[0]
+        if x < low:
+            x = low
+        elif x > high:
+            x = high
+        return QPResult(np.array([x]), "optimal", "exact:interval", "")
 
 
 class ExactQP:
@@ -668,12 +774,13 @@ def select_backends(name: str, n: int, k: int) -> tuple[QPBackend, ...]:
     """The backends :func:`solve` tries, in order, for ``name`` and a problem of that shape.
 
     ``"auto"``: the exact solvers with Clarabel behind them when ``n + k <=
-    EXACT_MAX_SIZE`` (the interval solver alone for one variable), else Clarabel alone; a named backend alone (its answers
-    are still checked, and the caller's fallback acts on a rejection).
+    EXACT_MAX_SIZE`` (the interval solver alone for one variable), else Clarabel alone;
+    a named backend alone (its answers are still checked, and the caller's fallback acts
+    on a rejection).
     """
+    if n == 1 and name in ("auto", "exact"):
+        return (IntervalQP(),)  # the interval solution is exact, its infeasibility too
     if name == "auto":
-        if n == 1:  # the interval solution is exact, its infeasibility too: no second opinion
-            return (ExactQP(),)
         if n + k <= EXACT_MAX_SIZE:
             return (ExactQP(), _LazyClarabel())
         return (ClarabelQP(),)
