@@ -834,33 +834,29 @@ class AdaptiveCruiseEnv(gym.Env):
         ``g``, the disturbance and the rate bounds (a test checks they agree).
         """
         v, vl, d = x.tolist()
+        # constants of the episode, bound once per call (attribute lookups dominate here)
         a, b, th, m = self._ego_brake, self._lead_brake_bound, self.headway, self.mass
+        f0, f1, f2 = self.f0, self.f1, self.f2
+        lo, hi = -self.lead_max_brake, self.lead_max_accel
         scale = self._force_scale / m
-        vdot0 = -(self.f0 + self.f1 * v + self.f2 * v * v) / m
+        vdot0 = -(f0 + f1 * v + f2 * v * v) / m
         h0 = d - th * v
         hb = h0 - v * v / (2 * a) + vl * vl / (2 * b)
         gbv = -th - v / a  # d h_brake / d v
         gbl = vl / b  # d h_brake / d v_lead
-        lo, hi = -self.lead_max_brake, self.lead_max_accel
-        dt = self.dt
         # rate bounds, as _rate_bound_headway / _rate_bound_braking
-        v_max = v + a * dt
-        big_a = a + (self.f0 + self.f1 * v_max + self.f2 * v_max * v_max) / m
-        big_b = max(self.lead_max_brake, self.lead_max_accel)
-        dfr = self.f1 + 2 * self.f2 * v_max
-        m0 = big_b + big_a + th * dfr * big_a / m
-        mb = (
-            big_b
-            + big_a
-            + big_b * big_b / b
-            + big_a * big_a / a
-            + (v_max / a + th) * dfr * big_a / m
-        )
+        v_max = v + a * self.dt
+        big_a = a + (f0 + f1 * v_max + f2 * v_max * v_max) / m
+        big_b = hi if hi > -lo else -lo
+        dfr_a_m = (f1 + 2 * f2 * v_max) * big_a / m
+        m0 = big_b + big_a + th * dfr_a_m
+        mb = big_b + big_a + big_b * big_b / b + big_a * big_a / a + (v_max / a + th) * dfr_a_m
+        closing = vl - v
         return BarrierTerms(
             [h0, hb],
-            [-th * vdot0 + (vl - v), gbv * vdot0 + (vl - v)],
+            [closing - th * vdot0, gbv * vdot0 + closing],
             [[-th * scale], [gbv * scale]],
-            [0.0, min(gbl * lo, gbl * hi)],
+            [0.0, gbl * lo if gbl * lo < gbl * hi else gbl * hi],
             [m0, mb],
         )
 

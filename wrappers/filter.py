@@ -478,7 +478,11 @@ class SafetyFilter:
         ):
             return self._backup(x, u_arr, t0, "non_finite_state", values, rows, rhs, feasible=False)
         low, high = self._low_list, self._high_list
-        if _satisfies(u, rows, rhs, low, high):
+        if (
+            _satisfies_scalar(u[0], rows, rhs, low[0], high[0])
+            if self.m == 1
+            else _satisfies(u, rows, rhs, low, high)
+        ):
             return FilterResult(
                 action=u_arr.copy(), intervened=False, feasible=True, correction_norm=0.0,
                 values=values, slack=[0.0] * self.k, backend="none", solve_time=_clock() - t0,
@@ -713,6 +717,16 @@ _isfinite = math.isfinite
 def _all_finite(values: list) -> bool:
     """Whether every number is finite (a finite sum proves it; otherwise look closer)."""
     return _isfinite(sum(values)) or all(map(_isfinite, values))
+
+
+def _satisfies_scalar(v: float, rows: list, rhs: list, low: float, high: float) -> bool:
+    """:func:`_satisfies` for one input (the 1-input hot path)."""
+    if not low <= v <= high:
+        return False
+    for row, bj in zip(rows, rhs):
+        if row[0] * v > bj:
+            return False
+    return True
 
 
 def _satisfies(u: list, rows: list, rhs: list, low: list, high: list) -> bool:
