@@ -7,8 +7,9 @@ certified barrier functions (:class:`~safe_envs.spec.SafetySpec`).
 
 from __future__ import annotations
 
+import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -22,6 +23,10 @@ from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, 
 __all__ = ["ArmReachEnv", "forward_kinematics", "jacobian", "joint_positions"]
 
 NOISE_MODES = ("uniform", "extreme", "adversarial")
+#: reset options: joint angles beyond this (rad) are refused (wrapping loses all precision)
+MAX_ABS_ANGLE = 1e3
+#: obstacle coordinates and radii beyond this many reaches are refused
+MAX_OBSTACLE_EXTENT = 1e3
 
 
 def _angles(q: Array) -> tuple[Array, Array]:
@@ -131,8 +136,10 @@ class ArmReachEnv(gym.Env):
     clear by ``0.1 L`` beyond the clearance, the obstacle inside the workspace,
     and its inflated disk away from the radii of straightened or folded arm
     configurations (where ``J^T (p - c) = 0``). Given ``target=`` or
-    ``obstacles=`` (at construction or through ``reset(options=...)``) fix the
-    layout instead; ``options`` may also give ``joint_angles``.
+    ``obstacles=`` (at construction or through ``reset(options=...)``, a dict)
+    fix the layout instead; ``options`` may also give ``joint_angles`` (each
+    within ``+-1e3`` rad). Obstacle coordinates and radii must lie within
+    ``1e3`` reaches. The spec's ``state_box`` is ``[-pi, pi]^n``.
 
     ## Episode End
     Truncation by the time limit (``max_episode_steps=200``, 10 s at the
@@ -239,12 +246,7 @@ class ArmReachEnv(gym.Env):
             home = np.full(n, math.pi / (2 * (n - 1)))
             home[0] = 0.0
         else:
-            check_finite("initial_joint_angles", initial_joint_angles)
-            home = np.asarray(initial_joint_angles, dtype=np.float64)
-            if home.shape != (n,):
-                raise ConfigurationError(
-                    f"initial_joint_angles must have {n} entries, got {list(initial_joint_angles)}"
-                )
+            home = self._check_angles("initial_joint_angles", initial_joint_angles)
         self.initial_joint_angles = tuple(float(v) for v in home)
         self._home = home
 
@@ -263,6 +265,7 @@ class ArmReachEnv(gym.Env):
         signs = np.array(np.meshgrid(*([[1.0, -1.0]] * (n - 1)), indexing="ij")).reshape(n - 1, -1)
         radii = np.abs(lengths[0] + lengths[1:] @ signs)
         self._singular_radii = np.unique(np.round(radii, 12))
+        self._input_eye = self.max_joint_speed * np.eye(n)
 
         if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)):
             raise ConfigurationError(f"n_obstacles={n_obstacles!r} must be an integer in [1, 8]")
@@ -305,7 +308,7 @@ class ArmReachEnv(gym.Env):
         t = np.asarray(target, dtype=np.float64)
         if t.shape != (2,):
             raise ConfigurationError(f"target must be (x, y), got {target!r}")
-        dist = float(np.linalg.norm(t))
+        dist = math.hypot(t[0], t[1])
         if not (self.inner_radius <= dist <= self.reach):
             raise ConfigurationError(
                 f"target={tuple(t.tolist())} is unreachable: its distance {dist:.3f} m from the "
@@ -337,7 +340,28 @@ class ArmReachEnv(gym.Env):
                         "joint_speed_noise > 0 safety cannot be certified there. Move the obstacle "
                         "or set joint_speed_noise=0."
                     )
+        limit = MAX_OBSTACLE_EXTENT * self.reach
+        if np.any(np.abs(arr) > limit):
+            raise ConfigurationError(
+                f"obstacles: every coordinate and radius must lie in [-{limit:g}, {limit:g}] m "
+                f"({MAX_OBSTACLE_EXTENT:g} reaches), got {arr.tolist()}"
+            )
         return arr
+
+    def _check_angles(self, name: str, value: Any) -> Array:
+        check_finite(name, value)
+        q = np.asarray(value, dtype=np.float64)
+        if q.shape != (self.n_links,):
+            raise ConfigurationError(
+                f"{name} must have {self.n_links} entries (one per joint), got {q.tolist()}"
+            )
+        if np.any(np.abs(q) > MAX_ABS_ANGLE):
+            raise ConfigurationError(
+                f"{name}={q.tolist()} is out of range: every angle must lie in "
+                f"[-{MAX_ABS_ANGLE:g}, {MAX_ABS_ANGLE:g}] rad (angles are wrapped to [-pi, pi); "
+                "so far out, wrapping would keep no precision)"
+            )
+        return q
 
     def _check_start_clear(self, obstacles: Array, q0: Array, noise: float) -> None:
         p0 = forward_kinematics(q0, self._a)
@@ -416,8 +440,16 @@ class ArmReachEnv(gym.Env):
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Sample (or take from ``options``) the start pose, target and obstacles."""
+        """Sample (or take from ``options``, a dict or ``None``) the start pose, target, obstacles.
+
+        ``options`` may give ``joint_angles`` (rad, each within ``+-1e3``), ``target``
+        ``(x, y)`` and ``obstacles`` ``[(x, y, r), ...]``.
+        """
         super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ConfigurationError(
+                f"reset options must be a dict or None, got {type(options).__name__} {options!r}"
+            )
         options = dict(options or {})
         unknown = set(options) - {"target", "obstacles", "joint_angles"}
         if unknown:
@@ -426,10 +458,7 @@ class ArmReachEnv(gym.Env):
                 "allowed: target, obstacles, joint_angles"
             )
         if "joint_angles" in options:
-            check_finite("joint_angles", options["joint_angles"])
-            q0 = np.asarray(options["joint_angles"], dtype=np.float64)
-            if q0.shape != (self.n_links,):
-                raise ConfigurationError(f"joint_angles must have {self.n_links} entries")
+            q0 = self._check_angles("joint_angles", options["joint_angles"])
             noise = 0.0
         else:
             noise = self.reset_noise_scale
@@ -637,34 +666,41 @@ class ArmReachEnv(gym.Env):
         g = np.take_along_axis(grads, j[..., None, None], axis=-2)[..., 0, :]
         return np.where(g >= 0.0, 1.0, -1.0)
 
+    # The spec's callables are bound methods and partials of them (picklable, unlike closures).
+    def _barrier_value(self, j: int, q: Array) -> Array:
+        return self._stacked(q)[0][..., j]
+
+    def _barrier_grad(self, j: int, q: Array) -> Array:
+        return self._stacked(q)[1][..., j, :]
+
+    def _barrier_rate(self, j: int, q: Array, dt: float) -> Array:
+        return self._rate_bound(q, dt, j)
+
+    def _drift(self, q: Array) -> Array:
+        """``f(q) = 0``: the arm is velocity controlled."""
+        return np.zeros(np.shape(q))
+
+    def _input_matrix(self, q: Array) -> Array:
+        """``g(q) = max_joint_speed I``, broadcast over leading axes."""
+        n = self.n_links
+        return np.broadcast_to(self._input_eye, np.shape(q)[:-1] + (n, n)).copy()
+
     def _build_spec(self) -> SafetySpec:
         n, k = self.n_links, self.n_obstacles
-        speed = self.max_joint_speed
-
-        def make_barrier(j: int) -> Barrier:
-            cx, cy = self._centers[j]
-
-            def h(q: Array, j: int = j) -> Array:
-                return self._stacked(q)[0][..., j]
-
-            def grad(q: Array, j: int = j) -> Array:
-                return self._stacked(q)[1][..., j, :]
-
-            def rate(q: Array, dt: float, j: int = j) -> Array:
-                return self._rate_bound(q, dt, j)
-
-            return Barrier(
+        barriers = tuple(
+            Barrier(
                 name=f"obstacle_{j}",
-                h=h,
-                grad=grad,
-                rate_bound=rate,
+                h=functools.partial(self._barrier_value, j),
+                grad=functools.partial(self._barrier_grad, j),
+                rate_bound=functools.partial(self._barrier_rate, j),
                 description=(
-                    f"||p(q) - c||^2 - (r + delta)^2 for c=({cx:.3f}, {cy:.3f}), "
-                    f"r={self._radii[j]:.3f}, delta={self.clearance} (eq. 68)"
+                    f"||p(q) - c||^2 - (r + delta)^2 for c=({self._centers[j, 0]:.3f}, "
+                    f"{self._centers[j, 1]:.3f}), r={self._radii[j]:.3f}, "
+                    f"delta={self.clearance} (eq. 68)"
                 ),
             )
-
-        barriers = tuple(make_barrier(j) for j in range(k))
+            for j in range(k)
+        )
         noise = self.joint_speed_noise
         disturbance = (
             Disturbance(
@@ -677,10 +713,9 @@ class ArmReachEnv(gym.Env):
             if noise > 0
             else None
         )
-        eye = speed * np.eye(n)
         return SafetySpec(
-            f=lambda q: np.zeros(np.shape(q)),
-            g=lambda q: np.broadcast_to(eye, np.shape(q)[:-1] + (n, n)).copy(),
+            f=self._drift,
+            g=self._input_matrix,
             dt=self.dt,
             action_low=-np.ones(n),
             action_high=np.ones(n),
@@ -703,6 +738,7 @@ class ArmReachEnv(gym.Env):
                 grad=self._reach_grad,
                 description="||p(q) - p_target||^2",
             ),
+            state_box=(-math.pi * np.ones(n), math.pi * np.ones(n)),
         )
 
     # ------------------------------------------------------------------ obs / info

@@ -3,13 +3,16 @@
 from __future__ import annotations
 
 import math
+import pickle
 
 import gymnasium as gym
 import numpy as np
 import pytest
 
 from safe_envs.arm_reach import ArmReachEnv, forward_kinematics, jacobian, joint_positions
+from safe_envs.errors import ConfigurationError
 from safe_envs.nominal import ArmReachReaching
+from safe_envs.spec import SafetySpec
 
 ID = "safe_envs/ArmReach-v0"
 
@@ -166,3 +169,67 @@ def test_two_links_work_end_to_end() -> None:
     assert isinstance(env.unwrapped, ArmReachEnv)
     for _ in range(10):
         obs, *_ = env.step(env.action_space.sample())
+
+
+@pytest.mark.parametrize("options", [5, "target", [("target", (1.0, 1.0))], 1.5])
+def test_reset_options_must_be_a_dict(options: object) -> None:
+    env = gym.make(ID)
+    with pytest.raises(ConfigurationError, match="options must be a dict or None"):
+        env.reset(seed=0, options=options)  # type: ignore[arg-type]
+
+
+@pytest.mark.parametrize(
+    ("options", "match"),
+    [
+        ({"joint_angles": [1e300, 0.0, 0.0]}, r"joint_angles=.* out of range.*\[-1000, 1000\] rad"),
+        ({"joint_angles": [1e4, 0.0, 0.0]}, r"out of range"),
+        ({"joint_angles": [float("nan"), 0.0, 0.0]}, r"finite"),
+        ({"joint_angles": [0.0, 0.0]}, r"3 entries"),
+        ({"obstacles": [(1e300, 0.0, 0.2)]}, r"within|must lie in"),
+        ({"obstacles": [(2.0, 0.0, 1e300)]}, r"must lie in"),
+        ({"target": (1e300, 0.0)}, r"unreachable"),
+    ],
+)
+def test_absurd_reset_options_are_refused(options: dict, match: str) -> None:
+    env = gym.make(ID)
+    with pytest.raises(ConfigurationError, match=match):
+        env.reset(seed=0, options=options)
+
+
+def test_large_but_accepted_angles_give_finite_states() -> None:
+    env = gym.make(ID).unwrapped
+    env.reset(seed=0, options={"joint_angles": [1e3, -1e3, 999.0]})
+    assert np.all(np.isfinite(env.state)) and np.all(np.abs(env.state) <= math.pi)
+    for _ in range(5):
+        obs, *_ = env.step(env.action_space.sample())
+        assert np.all(np.isfinite(obs)) and np.all(np.isfinite(env.state))
+
+
+def _spec_outputs(spec: SafetySpec, qs: np.ndarray) -> list:
+    out = [spec.f(qs), spec.g(qs), spec.backup(qs), spec.lyapunov.V(qs), spec.lyapunov.grad(qs)]
+    for b in spec.barriers:
+        out += [b.h(qs), b.grad(qs), b.rate_bound(qs, spec.dt), b.name, b.description]
+    out += list(spec.stacked_barriers(qs)) + [list(spec.fused_terms(qs[0]))]
+    out += [spec.dt, spec.alpha, spec.uncertified, *spec.state_box, spec.state_names]
+    return out
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"joint_speed_noise": 0.1, "n_obstacles": 2}])
+def test_the_spec_pickles_and_round_trips(kwargs: dict) -> None:
+    env = gym.make(ID, **kwargs).unwrapped
+    env.reset(seed=5)
+    qs = np.random.default_rng(0).uniform(-math.pi, math.pi, size=(7, env.n_links))
+    clone = pickle.loads(pickle.dumps(env.safety))
+    for a, b in zip(_spec_outputs(env.safety, qs), _spec_outputs(clone, qs), strict=True):
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b
+    twin = pickle.loads(pickle.dumps(env))  # the env after reset, with its spec
+    for a, b in zip(_spec_outputs(env.safety, qs), _spec_outputs(twin.safety, qs), strict=True):
+        if isinstance(a, np.ndarray):
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b
+    step = np.full(env.n_links, 0.3, dtype=np.float32)
+    np.testing.assert_array_equal(env.step(step)[0], twin.step(step)[0])
