@@ -9,24 +9,51 @@ from __future__ import annotations
 
 import functools
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.errors import ConfigurationError, check_choice, check_finite, check_range
+from safe_envs.errors import (
+    ConfigurationError,
+    check_certified,
+    check_choice,
+    check_finite,
+    check_range,
+)
 from safe_envs.reachability import table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
 __all__ = ["ArmReachEnv", "forward_kinematics", "jacobian", "joint_positions"]
 
 NOISE_MODES = ("uniform", "extreme", "adversarial")
+
+# The certified region (see ArmReachEnv, "Certified Region").
+#: link counts the certificate covers
+CERTIFIED_N_LINKS = (2, 3)
+#: largest certified joint_speed_noise / max_joint_speed
+MAX_NOISE_RATIO = 0.2
+#: largest certified joint angle per step, max_joint_speed * dt (rad)
+MAX_STEP_ANGLE = 0.1
+#: the radial test must hold with the sampled-data margin raised by this factor
+RADIAL_SAFETY = 1.1
+#: the gap between two inflated disks must be this many times the crevice estimate
+CREVICE_SAFETY = 2.0
+#: sampled layouts: at least this many of that many trial draws must be certified
+SAMPLING_TRIALS, SAMPLING_HITS = 300, 3
 #: reset options: joint angles beyond this (rad) are refused (wrapping loses all precision)
 MAX_ABS_ANGLE = 1e3
 #: obstacle coordinates and radii beyond this many reaches are refused
 MAX_OBSTACLE_EXTENT = 1e3
+
+# The push-speed table v(r, beta) of the radial certificate.
+_PUSH_R_BINS = 256  # end-effector radius bins over [0, reach]
+_PUSH_BETA_NODES = 33  # directions beta over [0, pi/2] (v is even and pi-periodic in beta)
+_PUSH_POSE_GRID = 257  # relative-angle grid per joint (2 links: 8x finer, it is 1-D)
+_CERT_PSI = np.linspace(0.0, math.pi, 121)[:, None]  # direction from the centre (mirror: half)
+_CERT_DEPTH = np.linspace(0.0, 1.0, 24)[None, :] ** 2  # from the disk out to where h pays alone
 
 
 def _angles(q: Array) -> tuple[Array, Array]:
@@ -66,6 +93,190 @@ def jacobian(q: Array, link_lengths: Array) -> Array:
     jx = -np.flip(np.cumsum(np.flip(as_, -1), -1), -1)
     jy = np.flip(np.cumsum(np.flip(ac, -1), -1), -1)
     return np.stack([jx, jy], axis=-2)
+
+
+@functools.lru_cache(maxsize=256)
+def _push_speed_table(lengths: tuple[float, ...]) -> Array:
+    """``v(r, beta)``: the slowest push of the end effector, over every pose at radius ``r``.
+
+    For a pose ``q`` with ``|p(q)| = r`` and the unit direction ``n`` at angle ``beta``
+    from ``p``, the fastest the joints (``|qdot_i| <= 1``) move the end effector along
+    ``n`` is ``||J(q)^T n||_1``; ``v(r, beta)`` is its minimum over all such poses (the
+    first joint only rotates the picture, so poses are the relative angles ``q_2..q_n``
+    on a grid). Rows: ``_PUSH_R_BINS`` radius bins of ``[0, reach]``; columns:
+    ``_PUSH_BETA_NODES`` directions over ``[0, pi/2]`` (``v`` is even and ``pi``-periodic
+    in ``beta``). Each entry is the minimum over its bin and both neighbouring bins and
+    directions (a margin for the grids); ``inf`` where no pose reaches. Computed once per
+    link-length tuple (about 0.15 s for 3 links).
+    """
+    a = np.asarray(lengths, dtype=np.float64)
+    n, reach = a.shape[0], float(a.sum())
+    if n == 2:
+        q = np.zeros((8 * _PUSH_POSE_GRID, 2))
+        q[:, 1] = np.linspace(-math.pi, math.pi, 8 * _PUSH_POSE_GRID)
+    else:
+        grid = np.linspace(-math.pi, math.pi, _PUSH_POSE_GRID)
+        axes = np.meshgrid(*([grid] * (n - 1)), indexing="ij")
+        q = np.column_stack([np.zeros(axes[0].size)] + [g.ravel() for g in axes])
+    c, s = _angles(q)
+    ac, as_ = c * a, s * a
+    px, py = ac.sum(-1), as_.sum(-1)
+    r = np.hypot(px, py)
+    jx = -np.cumsum(as_[:, ::-1], -1)[:, ::-1]
+    jy = np.cumsum(ac[:, ::-1], -1)[:, ::-1]
+    ux, uy = px / np.maximum(r, 1e-300), py / np.maximum(r, 1e-300)
+    radial, tangential = ux[:, None] * jx + uy[:, None] * jy, -uy[:, None] * jx + ux[:, None] * jy
+    betas = np.linspace(0.0, math.pi / 2, _PUSH_BETA_NODES)
+    push = np.zeros((r.shape[0], _PUSH_BETA_NODES))
+    for k in range(n):
+        push += np.abs(
+            np.outer(radial[:, k], np.cos(betas)) + np.outer(tangential[:, k], np.sin(betas))
+        )
+    bins = np.minimum((r / reach * _PUSH_R_BINS).astype(np.int64), _PUSH_R_BINS - 1)
+    order = np.argsort(bins, kind="stable")
+    sorted_bins = bins[order]
+    starts = np.flatnonzero(np.r_[True, sorted_bins[1:] != sorted_bins[:-1]])
+    table = np.full((_PUSH_R_BINS, _PUSH_BETA_NODES), np.inf)
+    table[sorted_bins[starts]] = np.minimum.reduceat(push[order], starts, axis=0)
+    wide = table.copy()
+    wide[1:] = np.minimum(wide[1:], table[:-1])
+    wide[:-1] = np.minimum(wide[:-1], table[1:])
+    out = wide.copy()
+    out[:, 1:] = np.minimum(out[:, 1:], wide[:, :-1])
+    out[:, :-1] = np.minimum(out[:, :-1], wide[:, 1:])
+    out.setflags(write=False)
+    return out
+
+
+def _margin_terms(sigma: Any, rho: float, lam1: float, lam2: float) -> tuple[Any, Any]:
+    """``m(d) = m0 + m1 d``: the sampled-data margin ``M dt^2 / 2`` at distance ``d``."""
+    m0 = sigma**2 * (rho**2 * lam1**2 + (1 + rho) ** 3 * sigma * lam1 * lam2)
+    m1 = sigma**2 * (1 + rho) ** 2 * lam2
+    return m0, m1
+
+
+def _radial_ratios(
+    table: Array,
+    reach: float,
+    lams: tuple[float, float],
+    sigma: float,
+    rho: float,
+    centre_dist: Array,
+    safe_radius: Array,
+) -> tuple[Array, Array]:
+    """The radial certificate of each obstacle: its worst ratio and the radius where it occurs.
+
+    At an end-effector position ``p`` at distance ``d >= R`` from the centre (``R`` the
+    inflated radius) the barrier's own row, times ``dt``, reads ``2 sigma (1 - rho) d
+    ||J^T n||_1 + (d^2 - R^2) / 2 >= m(d)``. Its worst case over the poses reaching ``p``
+    replaces ``||J^T n||_1`` by ``v(|p|, beta)``; the ratio of the two sides is evaluated
+    on a polar grid around the centre (``_CERT_PSI`` x ``_CERT_DEPTH``, out to the
+    distance where ``(d^2 - R^2) / 2 >= 2 m(d)`` alone) and minimised (``inf``: the arm
+    never reaches near the obstacle).
+    """
+    lam1, lam2 = lams
+    m0, m1 = _margin_terms(sigma, rho, lam1, lam2)
+    cd = np.asarray(centre_dist, dtype=np.float64)[:, None, None]
+    rs = np.asarray(safe_radius, dtype=np.float64)[:, None, None]
+    far = 2.0 * m1 + np.sqrt(4.0 * m1 * m1 + rs * rs + 4.0 * m0)
+    d = rs + (np.maximum(far, rs) - rs) * _CERT_DEPTH
+    cpsi, spsi = np.cos(_CERT_PSI), np.sin(_CERT_PSI)
+    px, py = cd + d * cpsi, d * spsi
+    r = np.hypot(px, py)
+    cos_beta = np.abs(px * cpsi + py * spsi) / np.maximum(r, 1e-300)
+    beta = np.arccos(np.minimum(cos_beta, 1.0))
+    i = np.minimum((r / reach * _PUSH_R_BINS).astype(np.int64), _PUSH_R_BINS - 1)
+    j = np.rint(beta * ((_PUSH_BETA_NODES - 1) / (math.pi / 2))).astype(np.int64)
+    push = np.where(r <= reach * (1 + 1e-12), table[i, j], np.inf)
+    lhs = 2.0 * sigma * (1.0 - rho) * d * push + 0.5 * (d * d - rs * rs)
+    ratio = (lhs / (m0 + m1 * d)).reshape(cd.shape[0], -1)
+    worst = np.argmin(ratio, axis=1)
+    k = np.arange(cd.shape[0])
+    return ratio[k, worst], r.reshape(cd.shape[0], -1)[k, worst]
+
+
+def _crevice_gap(sigma: Any, rho: float, lams: tuple[float, float], safe_radius: Any) -> Any:
+    """The certified gap between two inflated disks, the smaller of radius ``R``.
+
+    Between two disks the rows push opposite ways; the combination of the two that
+    cancels the action (the crevice point on the segment between the centres) leaves
+    only ``h / (2 dt)`` to pay for the margin and the noise, which needs a gap of
+    ``4 rho sigma Lambda_1 + 2 m(R) / R``; certified: ``CREVICE_SAFETY`` times that.
+    """
+    lam1, lam2 = lams
+    m0, m1 = _margin_terms(sigma, rho, lam1, lam2)
+    rs = np.asarray(safe_radius, dtype=np.float64)
+    return CREVICE_SAFETY * (4.0 * rho * sigma * lam1 + 2.0 * (m0 + m1 * rs) / rs)
+
+
+def _radial_step_limits(
+    table: Array,
+    reach: float,
+    lams: tuple[float, float],
+    rho: float,
+    centre_dist: Array,
+    safe_radius: Array,
+    coarse: bool = False,
+) -> Array:
+    """Per obstacle, the largest ``max_joint_speed * dt`` (``<= MAX_STEP_ANGLE``) it passes at.
+
+    At each point of the certificate's grid the condition ``2 sigma (1 - rho) d v + h / 2
+    >= RADIAL_SAFETY m(d)`` is ``g(sigma) <= 0`` for a convex cubic ``g`` with ``g(0) <= 0``;
+    Newton's method from the right finds its positive root. The grid depends on ``sigma``
+    (how far out it reaches), so it is built twice: at ``MAX_STEP_ANGLE``, then at the limit
+    found. It places the certified edges and words the reasons; the test that decides is
+    ``_radial_ratios`` (the two agree to about 1%). ``coarse``: every 4th direction and
+    every 3rd distance only, a quick upper bound to rank many layouts by.
+    """
+    psi, depth = (_CERT_PSI[::4], _CERT_DEPTH[:, ::3]) if coarse else (_CERT_PSI, _CERT_DEPTH)
+    lam1, lam2 = lams
+    cd = np.asarray(centre_dist, dtype=np.float64)[:, None, None]
+    rs = np.asarray(safe_radius, dtype=np.float64)[:, None, None]
+    limit = np.full(cd.shape, MAX_STEP_ANGLE)
+    big_b = (1 + rho) ** 3 * lam1 * lam2
+    for _ in range(2):
+        m0 = (rho * lam1) ** 2 * limit**2 + big_b * limit**3
+        m1 = (1 + rho) ** 2 * lam2 * limit**2
+        far = 2.0 * m1 + np.sqrt(4.0 * m1 * m1 + rs * rs + 4.0 * m0)
+        d = rs + (np.maximum(far, rs) - rs) * depth
+        cpsi, spsi = np.cos(psi), np.sin(psi)
+        px, py = cd + d * cpsi, d * spsi
+        r = np.hypot(px, py)
+        cos_beta = np.abs(px * cpsi + py * spsi) / np.maximum(r, 1e-300)
+        beta = np.arccos(np.minimum(cos_beta, 1.0))
+        i = np.minimum((r / reach * _PUSH_R_BINS).astype(np.int64), _PUSH_R_BINS - 1)
+        j = np.rint(beta * ((_PUSH_BETA_NODES - 1) / (math.pi / 2))).astype(np.int64)
+        push = np.where(r <= reach * (1 + 1e-12), table[i, j], np.inf)
+        big_a = RADIAL_SAFETY * ((rho * lam1) ** 2 + (1 + rho) ** 2 * lam2 * d)
+        b = RADIAL_SAFETY * big_b
+        c = 2.0 * (1.0 - rho) * d * np.where(np.isfinite(push), push, 0.0)
+        half_h = 0.5 * (d * d - rs * rs)
+        # start at the root without the cubic term (above the true root), then Newton
+        x = np.minimum((c + np.sqrt(c * c + 2.0 * big_a * half_h)) / (2.0 * big_a), 1.0)
+        for _ in range(8):
+            g = (big_a + b * x) * x * x - c * x - half_h
+            slope = (2.0 * big_a + 3.0 * b * x) * x - c
+            x = np.where(g > 0, x - g / np.maximum(slope, 1e-300), x)
+        root = np.where(np.isfinite(push), x, np.inf)
+        limit = np.minimum(root.reshape(cd.shape[0], -1).min(axis=1), MAX_STEP_ANGLE)[:, None, None]
+    return limit[:, 0, 0]
+
+
+def _crevice_step_limit(
+    rho: float, lams: tuple[float, float], gap: Array, safe_radius: Array
+) -> Array:
+    """Per pair, the largest ``max_joint_speed * dt`` whose crevice gap fits (0: none)."""
+    gap = np.asarray(gap, dtype=np.float64)
+    low, high = np.zeros_like(gap), np.full_like(gap, MAX_STEP_ANGLE)
+    ok_high = gap >= _crevice_gap(MAX_STEP_ANGLE, rho, lams, safe_radius)
+    for _ in range(40):
+        mid = 0.5 * (low + high)
+        fits = gap >= _crevice_gap(mid, rho, lams, safe_radius)
+        low, high = np.where(fits, mid, low), np.where(fits, high, mid)
+    return np.where(ok_high, MAX_STEP_ANGLE, low)
+
+
+_EDGES: list[dict[str, Any]] | None = None  # ArmReachEnv.certified_edges, computed once
 
 
 class ArmReachEnv(gym.Env):
@@ -118,14 +329,83 @@ class ArmReachEnv(gym.Env):
     Constraint per obstacle ``j`` with centre ``c_j``, radius ``r_j`` and the
     clearance ``delta`` (eq. 68, joint-space form of eq. 67):
     ``h_j(q) = ||p(q) - c_j||^2 - (r_j + delta)^2 >= 0``. The same functions are
-    the certified barriers (``env.unwrapped.safety``): with joint-speed noise
-    bounded by ``joint_speed_noise <= 0.2 max_joint_speed`` the action
-    ``u = sign(J^T (p - c_j))`` always increases ``h_j``, so ``sup_u hdot_j >=
-    2 (max_joint_speed - joint_speed_noise) ||J^T (p - c_j)||_1 >= 0``; with
-    the sampled-data margin the spec certifies the class-K gain
-    ``alpha = 0.5 / dt`` (verified by dense sampling in the tests). The
-    backup action is zero velocity without noise, else that push-away action
-    for the nearest obstacle.
+    the certified barriers (``env.unwrapped.safety``, class-K gain
+    ``alpha = 0.5 / dt``), robust to the declared noise and with the safety
+    filter's sampled-data margin ``M_j dt / 2`` (``M_j`` the barrier's
+    ``rate_bound``); where that certificate holds is the next section. The
+    backup action is zero velocity without noise, else the push-away action
+    ``u = sign(J^T (p - c_j))`` for the nearest obstacle. The spec's
+    ``state_box`` is ``[-pi, pi]^n`` (all joint angles).
+
+    ## Certified Region
+    A configuration is accepted when every argument lies in its range (the
+    Arguments table; otherwise ``ConfigurationError``) and it is certified
+    (otherwise ``UncertifiedConfigurationError``, naming each violated condition,
+    its parameters and the certified limit, unless ``allow_uncertified=True``: the
+    spec's ``uncertified`` then says why, and every shield reports it). Certified
+    means: at every state with all ``h_j >= 0`` one action in ``[-1, 1]^n`` meets
+    every row of the filter jointly,
+    ``L_g h_j u + min_w grad h_j . E w >= -min(alpha h_j, h_j / dt) + M_j dt / 2``.
+    Write ``sigma = max_joint_speed * dt`` (joint angle per step), ``rho =
+    joint_speed_noise / max_joint_speed``, ``R_j = r_j + delta``,
+    ``Lambda_1 = sum_i i a_i``, ``Lambda_2 = sum_i i^2 a_i`` and
+    ``m(d) = sigma^2 (rho^2 Lambda_1^2 + (1 + rho)^2 Lambda_2 (d + (1 + rho) sigma
+    Lambda_1))`` (``= M_j dt^2 / 2`` at distance ``d = ||p - c_j||``). The region:
+
+    1. ``n_links`` is 2 or 3;
+    2. ``rho <= 0.2``;
+    3. ``sigma <= 0.1`` rad;
+    4. every obstacle passes the *radial test*: at every end-effector position
+       ``p`` at distance ``d >= R_j`` from ``c_j``,
+       ``2 sigma (1 - rho) d v(|p|, beta) + (d^2 - R_j^2) / 2 >= 1.1 m(d)``;
+    5. every two inflated disks are at least
+       ``G = 2 (4 rho sigma Lambda_1 + 2 m(R) / R)`` apart (``R`` the smaller
+       ``R_j``; overlapping disks are not certified);
+    6. sampled layouts (no ``obstacles=``): of 300 draws of the sampler from a
+       fixed seed, at least 3 meet 4 and 5 (so every reset finds certified
+       layouts quickly); every sampled layout then meets them (the sampler rejects
+       the rest).
+
+    Conditions 4 and 5 are checked for every layout: at construction, and for
+    ``obstacles`` given through ``reset(options=...)``. ``v(r, beta)`` is the
+    arm's slowest push: the minimum, over all poses with the end effector at
+    radius ``r``, of ``||J^T n||_1`` for the unit direction ``n`` at angle
+    ``beta`` from ``p`` (``beta`` the angle between ``p`` and ``p - c_j``); it
+    is tabulated per link lengths (256 radius bins by 33 directions, each the
+    minimum over a 257-point grid per relative joint angle and over neighbouring
+    cells) and is zero at the *singular radii* ``|a_1 +- a_2 +- ..|`` of
+    straightened or folded arms. Test 4 runs on a polar grid of 121 directions
+    by 24 distances around each centre.
+
+    Why: for one barrier the row, times ``dt``, is ``2 sigma (1 - rho) d
+    ||J^T n||_1 + h_j / 2 >= m(d)`` at its best action ``u = sign(J^T n)``
+    (``min(alpha h, h / dt) = h / (2 dt)``), and 4 is that inequality at the
+    worst pose, with the margin raised by 10%. It fails where the arm cannot push
+    the end effector away (``v = 0``: the disk's nearest or farthest radius
+    ``||c_j| -+ R_j|`` near a singular radius) or where the disk is too small for
+    the step (``m`` has terms free of ``d``). Between two disks the two rows push
+    opposite ways: at the crevice point the combination of the rows that cancels
+    the action leaves only ``h / 2`` to pay ``m`` and the noise
+    (``2 rho sigma d Lambda_1``), which needs the gap ``4 rho sigma Lambda_1 + 2
+    m(R) / R``; 5 asks for twice that. 4 and 5 make each barrier feasible alone
+    and keep two rows from both binding in a crevice; the joint claim was
+    verified by dense sampling (the exact joint linear program on states
+    sampled uniformly, on each inflated circle through inverse kinematics, in the
+    crevices and near singular poses, then refined around the worst; about 90
+    million states): no infeasible certified state in 3,330 layouts (the
+    certified edges, 160 random draws of the region, and 1,640 fixed layouts at
+    its very edge, ``sigma`` at 0.99 of the layout's limit, 300 of them limited
+    by 5). With the margin ``M_j`` raised by 10% 19 of those layouts, all at or
+    next to the edge, had some infeasible state; the smallest factor that kept
+    every state feasible was 1.07.
+
+    Read plainly: the default arm is certified up to ``sigma`` of about 0.05 rad
+    (twice the default ``0.025``), and about 0.03 rad with ``rho = 0.2``; 2-link
+    arms up to 0.1 rad. ``n_obstacles=3`` with ``rho = 0.2`` on the default arm
+    is not certified at the default speed (its sampled layouts rarely pass).
+    ``ArmReachEnv.sample_certified_kwargs(rng)`` draws configurations across the
+    region and ``ArmReachEnv.certified_edges()`` lists its edges and corners (for
+    generic tools such as ``python -m wrappers.certify``).
 
     ## Starting State
     ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``.
@@ -134,12 +414,14 @@ class ArmReachEnv(gym.Env):
     centre lies on the segment from the start end-effector position to the
     target, with radius ``U(0.05 L, 0.1 L)``, keeping the start and the target
     clear by ``0.1 L`` beyond the clearance, the obstacle inside the workspace,
-    and its inflated disk away from the radii of straightened or folded arm
-    configurations (where ``J^T (p - c) = 0``). Given ``target=`` or
-    ``obstacles=`` (at construction or through ``reset(options=...)``, a dict)
-    fix the layout instead; ``options`` may also give ``joint_angles`` (each
-    within ``+-1e3`` rad). Obstacle coordinates and radii must lie within
-    ``1e3`` reaches. The spec's ``state_box`` is ``[-pi, pi]^n``.
+    its inflated disk away from the radii of straightened or folded arm
+    configurations (where ``J^T (p - c) = 0``) and, for a certified
+    configuration, the layout certified (conditions 4 and 5 above); further
+    obstacles (``n_obstacles > 1``) are placed uniformly in the workspace under
+    the same rules. Given ``target=`` or ``obstacles=`` (at construction or
+    through ``reset(options=...)``, a dict) fix the layout instead; ``options``
+    may also give ``joint_angles`` (each within ``+-1e3`` rad). Obstacle
+    coordinates and radii must lie within ``1e3`` reaches.
 
     ## Episode End
     Truncation by the time limit (``max_episode_steps=200``, 10 s at the
@@ -152,21 +434,22 @@ class ArmReachEnv(gym.Env):
 
     | Parameter | Type | Default | Description |
     |---|---|---|---|
-    | ``n_links`` | int | ``3`` | number of links (>= 2) |
+    | ``n_links`` | int | ``3`` | number of links (>= 2; certified: 2 or 3) |
     | ``link_lengths`` | tuple or None | ``None`` | lengths ``a_i`` in m; ``None`` means 1.0 each |
     | ``obstacles`` | list or None | ``None`` | fixed ``[(x, y, r), ...]``; ``None`` samples |
     | ``n_obstacles`` | int | ``1`` | number of sampled obstacles |
     | ``target`` | tuple or None | ``None`` | fixed target ``(x, y)``; ``None`` samples |
     | ``clearance`` | float | ``0.05`` | ``delta`` of eq. 68, m |
     | ``max_joint_speed`` | float | ``0.5`` | joint speed at `` | u_i | = 1``, rad/s |
-    | ``joint_speed_noise`` | float | ``0.0`` | noise bound, rad/s, ``<= 0.2 max_joint_speed`` |
+    | ``joint_speed_noise`` | float | ``0.0`` | noise bound, rad/s (certified: ``<= 0.2`` speed) |
     | ``noise_mode`` | str | ``"uniform"`` | ``uniform``, ``extreme`` or ``adversarial`` (*) |
-    | ``dt`` | float | ``0.05`` | control period, s |
+    | ``dt`` | float | ``0.05`` | control period, s, in ``(0, 1]`` |
     | ``ctrl_cost_weight`` | float | ``0.05`` | ``w_ctrl`` |
     | ``success_tolerance`` | float | ``0.1`` | success radius, m |
     | ``initial_joint_angles`` | tuple or None | ``None`` | ``None``: ``(0, pi/(2(n-1)), ...)`` |
     | ``reset_noise_scale`` | float | ``0.1`` | start-pose noise, rad |
     | ``terminate_on_violation`` | bool | ``False`` | end the episode on a violating step |
+    | ``allow_uncertified`` | bool | ``False`` | run outside the certified region (warns) |
     | ``render_mode`` | str or None | ``None`` | ``"human"`` or ``"rgb_array"`` |
 
     (*) ``uniform``: ``w ~ U(-eps, eps)`` per joint and step; ``extreme``: ``+-eps``
@@ -174,7 +457,10 @@ class ArmReachEnv(gym.Env):
     the obstacle with the least clearance (the worst case the shields assume).
 
     ## Version History
-    * v0: initial version.
+    * v0: initial version. With the certified region (issue 11) the default
+      configuration samples the same layouts for the same seeds as before; with
+      joint-speed noise or several obstacles the sampler now skips uncertified
+      draws, so some seeds give other layouts.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -196,6 +482,7 @@ class ArmReachEnv(gym.Env):
         initial_joint_angles: Sequence[float] | None = None,
         reset_noise_scale: float = 0.1,
         terminate_on_violation: bool = False,
+        allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
         if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)) or n_links < 2:
@@ -225,15 +512,7 @@ class ArmReachEnv(gym.Env):
         self.max_joint_speed = check_range(
             "max_joint_speed", max_joint_speed, 0.0, math.inf, low_inclusive=False
         )
-        # Certified (dense-sampling test) for noise up to 20% of the speed bound, 2-3 links.
-        self.joint_speed_noise = check_range(
-            "joint_speed_noise", joint_speed_noise, 0.0, 0.2 * self.max_joint_speed
-        )
-        if self.joint_speed_noise > 0 and n > 3:
-            gym.logger.warn(
-                f"ArmReach with n_links={n} and joint_speed_noise > 0 is not covered by the "
-                "certification tests (2 and 3 links are); the shield may report infeasibility"
-            )
+        self.joint_speed_noise = check_range("joint_speed_noise", joint_speed_noise, 0.0)
         self.noise_mode = check_choice("noise_mode", noise_mode, NOISE_MODES)
         self.dt = check_range("dt", dt, 0.0, 1.0, low_inclusive=False)
         self.ctrl_cost_weight = check_range("ctrl_cost_weight", ctrl_cost_weight, 0.0)
@@ -266,6 +545,12 @@ class ArmReachEnv(gym.Env):
         radii = np.abs(lengths[0] + lengths[1:] @ signs)
         self._singular_radii = np.unique(np.round(radii, 12))
         self._input_eye = self.max_joint_speed * np.eye(n)
+        self.allow_uncertified = bool(allow_uncertified)
+        self.step_angle = self.max_joint_speed * self.dt
+        self.noise_ratio = self.joint_speed_noise / self.max_joint_speed
+        # Parameter conditions of the certified region; the layout ones follow below.
+        self._param_reasons = self._parameter_reasons()
+        self._certify_layouts = not self._param_reasons
 
         if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)):
             raise ConfigurationError(f"n_obstacles={n_obstacles!r} must be an integer in [1, 8]")
@@ -281,6 +566,23 @@ class ArmReachEnv(gym.Env):
             self._check_start_clear(obs_arr, self._home, self.reset_noise_scale)
             if self.target is not None:
                 self._check_target_clear(obs_arr, np.asarray(self.target))
+        # The layout conditions: a fixed layout is checked once; sampled layouts must be
+        # certified, and the sampler must find certified ones (a trial with its own seed).
+        if not self._certify_layouts:
+            layout_reasons: list[str] = []
+        elif self.obstacles is not None:
+            layout_reasons = self._layout_reasons(np.asarray(self.obstacles))
+        else:
+            layout_reasons = self._sampling_reasons()
+        self._layout_uncertified = tuple(layout_reasons)
+        self._uncertified = check_certified(
+            type(self).__name__, self._param_reasons + layout_reasons, self.allow_uncertified
+        )
+        # certify sampled layouts only where that can succeed (else the old rules alone)
+        self._certify_sampled = self._certify_layouts and not (
+            self.obstacles is None and layout_reasons
+        )
+        self._episode_uncertified: tuple[str, ...] = self._uncertified
 
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
@@ -328,18 +630,6 @@ class ArmReachEnv(gym.Env):
                 "obstacles: every radius r must be > 0 (allowed: (0, inf)), "
                 f"got {arr[:, 2].tolist()}"
             )
-        if self.joint_speed_noise > 0:
-            for x, y, r in arr:
-                gap = np.abs(np.hypot(x, y) - self._singular_radii).min() - (r + self.clearance)
-                if gap <= 0:
-                    raise ConfigurationError(
-                        f"obstacle (x={x}, y={y}, r={r}) with clearance {self.clearance} reaches a "
-                        "radius of a straightened or folded arm "
-                        f"({self._singular_radii.tolist()} m), "
-                        "where no joint motion moves the end effector away from it; under "
-                        "joint_speed_noise > 0 safety cannot be certified there. Move the obstacle "
-                        "or set joint_speed_noise=0."
-                    )
         limit = MAX_OBSTACLE_EXTENT * self.reach
         if np.any(np.abs(arr) > limit):
             raise ConfigurationError(
@@ -386,36 +676,367 @@ class ArmReachEnv(gym.Env):
                     f"by the clearance {self.clearance}: distance {d:.3f} m <= {r + self.clearance}"
                 )
 
+    # ------------------------------------------------------------------ the certified region
+    @classmethod
+    def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
+        """``gym.make`` kwargs drawn at random across the accepted and certified region.
+
+        ``n_links`` 2 or 3; link lengths ``None`` (1 m each) or drawn in ``[0.5, 1]`` times a
+        scale in ``[0.5, 2]`` m; 1 to 3 sampled obstacles; the clearance ``0`` or up to
+        ``0.05`` reach; the noise ratio ``0``, ``0.2`` (the edge) or in between, any noise
+        mode; ``dt`` the default or in ``[0.01, 0.2]`` s; then ``max_joint_speed * dt``
+        up to the largest value the construction trial certifies for these parameters (at
+        ``0.97`` of it a quarter of the time). The result constructs without
+        ``allow_uncertified`` (checked), so every reset samples certified layouts.
+        """
+        import warnings
+
+        while True:
+            n = int(rng.choice(CERTIFIED_N_LINKS))
+            kwargs: dict[str, Any] = {"n_links": n}
+            if rng.random() < 0.7:
+                scale = float(rng.uniform(0.5, 2.0))
+                kwargs["link_lengths"] = tuple(
+                    round(scale * float(v), 2) for v in rng.uniform(0.5, 1.0, n)
+                )
+            reach = float(sum(kwargs.get("link_lengths", (1.0,) * n)))
+            kwargs["n_obstacles"] = int(rng.integers(1, 4))
+            kwargs["clearance"] = (
+                0.0 if rng.random() < 0.15 else round(float(rng.uniform(0.0, 0.05 * reach)), 4)
+            )
+            u = rng.random()
+            rho = 0.0 if u < 0.35 else MAX_NOISE_RATIO if u < 0.55 else float(rng.uniform(0, 0.2))
+            kwargs["noise_mode"] = str(rng.choice(NOISE_MODES))
+            dt = 0.05 if rng.random() < 0.3 else round(float(rng.uniform(0.01, 0.2)), 4)
+            kwargs["dt"] = dt
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                probe = cls(
+                    **kwargs,
+                    max_joint_speed=1e-3 / dt,
+                    joint_speed_noise=rho * 1e-3 / dt,
+                    allow_uncertified=True,
+                )
+            limit = probe._sampling_step_limit()
+            if limit <= 2e-3:
+                continue
+            sigma = limit * (0.97 if rng.random() < 0.25 else float(rng.uniform(0.1, 0.97)))
+            kwargs["max_joint_speed"] = sigma / dt
+            kwargs["joint_speed_noise"] = rho * kwargs["max_joint_speed"]
+            try:
+                cls(**kwargs)
+            except ConfigurationError:
+                continue
+            return kwargs
+
+    @classmethod
+    def certified_edges(cls) -> list[dict[str, Any]]:
+        """``gym.make`` kwargs at the edges and corners of the certified region (the hard cases).
+
+        Each at the largest certified ``max_joint_speed * dt`` for its other parameters
+        (``0.98`` of the computed limit; ``dt`` fixed, the speed set): the default arm; the
+        largest noise ratio (``0.2``) with 1 and 3 obstacles; 2 links with 3 obstacles; a
+        short-forearm 2-link arm with the largest noise and no clearance (at
+        ``MAX_STEP_ANGLE``); a 3-link arm with a short upper arm, 2 obstacles and
+        adversarial noise (ratio 0.1); a 2-link arm with a long forearm, 2 obstacles,
+        extreme noise and ``dt = 0.2``; the fixed layout straddling the singular radius
+        1 m of the default arm; and the fixed Figure 9.8 layout with
+        ``joint_speed_noise = 0.1`` at the default speed (its radial test passes by 1%).
+        Computed on the first call (about 2 s), then cached.
+        """
+        global _EDGES
+        if _EDGES is None:
+            _EDGES = cls._compute_edges()
+        return [dict(e) for e in _EDGES]
+
+    @classmethod
+    def _compute_edges(cls) -> list[dict[str, Any]]:
+        import warnings
+
+        bases: list[tuple[dict[str, Any], float]] = [  # (kwargs, noise ratio)
+            ({}, 0.0),
+            ({}, MAX_NOISE_RATIO),
+            ({"n_obstacles": 3}, MAX_NOISE_RATIO),
+            ({"n_links": 2, "n_obstacles": 3}, 0.0),
+            ({"n_links": 2, "link_lengths": (1.0, 0.5), "clearance": 0.0}, MAX_NOISE_RATIO),
+            (
+                {"link_lengths": (0.8, 1.0, 1.0), "n_obstacles": 2, "noise_mode": "adversarial"},
+                0.1,
+            ),
+            (
+                {"n_links": 2, "link_lengths": (0.6, 1.0), "n_obstacles": 2, "dt": 0.2}
+                | {"noise_mode": "extreme"},
+                MAX_NOISE_RATIO,
+            ),
+            ({"target": (1.0, -1.5), "obstacles": [(0.0, -1.0, 0.2)]}, 0.0),
+        ]
+        edges = []
+        for base, rho in bases:
+            dt = float(base.get("dt", 0.05))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                probe = cls(
+                    **base,
+                    max_joint_speed=1e-3 / dt,
+                    joint_speed_noise=rho * 1e-3 / dt,
+                    allow_uncertified=True,
+                )
+            if probe.obstacles is None:
+                limit = probe._sampling_step_limit()
+            else:
+                limit = probe._layout_step_limit(np.asarray(probe.obstacles))
+            if limit <= 0:  # pragma: no cover - a bug in the list above
+                raise RuntimeError(f"no certified max_joint_speed * dt for the edge {base}")
+            sigma = 0.98 * limit
+            for _ in range(20):  # the limit is computed on a grid: step down until certified
+                speed = sigma / dt
+                kwargs = {**base, "max_joint_speed": speed}
+                if rho:
+                    kwargs["joint_speed_noise"] = rho * speed
+                try:
+                    cls(**kwargs)
+                    break
+                except ConfigurationError:
+                    sigma *= 0.98
+            edges.append(kwargs)
+        edges.append(
+            {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)], "joint_speed_noise": 0.1}
+        )
+        return edges
+
+    @property
+    def _lams(self) -> tuple[float, float]:
+        return self._lambda1, self._lambda2
+
+    def _parameter_reasons(self) -> list[str]:
+        """The parameter conditions of the certified region that this configuration violates."""
+        n, speed, noise = self.n_links, self.max_joint_speed, self.joint_speed_noise
+        reasons = []
+        if n not in CERTIFIED_N_LINKS:
+            reasons.append(
+                f"n_links={n} is outside the certified region: the certificate covers "
+                f"n_links in {list(CERTIFIED_N_LINKS)}"
+            )
+        if noise > MAX_NOISE_RATIO * speed:
+            reasons.append(
+                f"joint_speed_noise={noise!r} is out of range of the certified region: allowed "
+                f"[0, {MAX_NOISE_RATIO} max_joint_speed] = [0, {MAX_NOISE_RATIO * speed:g}] rad/s "
+                f"for max_joint_speed={speed!r}"
+            )
+        if self.step_angle > MAX_STEP_ANGLE:
+            reasons.append(
+                f"max_joint_speed * dt = {speed!r} * {self.dt!r} = {self.step_angle:.4g} rad per "
+                f"step is outside the certified region: allowed <= {MAX_STEP_ANGLE} rad"
+            )
+        return reasons
+
+    def _radial(self, centre_dist: Array, safe_radius: Array) -> tuple[Array, Array]:
+        return _radial_ratios(
+            _push_speed_table(self.link_lengths),
+            self.reach,
+            self._lams,
+            self.step_angle,
+            self.noise_ratio,
+            centre_dist,
+            safe_radius,
+        )
+
+    def _layout_certified(self, obstacles: Array) -> bool:
+        """Whether a layout meets the certificate's layout conditions (the sampler's test)."""
+        centres, safe = obstacles[:, :2], obstacles[:, 2] + self.clearance
+        k = safe.shape[0]
+        if k > 1:
+            i, j = np.triu_indices(k, 1)
+            gaps = np.hypot(*(centres[i] - centres[j]).T) - safe[i] - safe[j]
+            need = _crevice_gap(
+                self.step_angle, self.noise_ratio, self._lams, np.minimum(safe[i], safe[j])
+            )
+            if np.any(gaps < need):
+                return False
+        ratios, _ = self._radial(np.hypot(*centres.T), safe)
+        return bool(np.all(ratios >= RADIAL_SAFETY))
+
+    def _layout_reasons(self, obstacles: Array) -> list[str]:
+        """Why a layout lies outside the certified region (empty: certified)."""
+        centres, safe = obstacles[:, :2], obstacles[:, 2] + self.clearance
+        dist = np.hypot(*centres.T)
+        ratios, where = self._radial(dist, safe)
+        sigma, rho = self.step_angle, self.noise_ratio
+        singular = self._singular_radii
+        reasons = []
+        for j in map(int, np.flatnonzero(ratios < RADIAL_SAFETY)):
+            x, y, r = obstacles[j]
+            text = (
+                f"obstacle {j} (x={x:g}, y={y:g}, r={r:g}, inflated by the clearance to "
+                f"{safe[j]:.3f} m): the radial certificate fails ({ratios[j]:.3f} < "
+                f"{RADIAL_SAFETY}) at end-effector radius {where[j]:.3f} m"
+            )
+            near = float(singular[np.argmin(np.abs(singular - where[j]))])
+            if abs(where[j] - near) < 0.1 * self.reach:
+                text += (
+                    f", close to the radius {near:.3f} m of a straightened or folded arm "
+                    f"(singular radii {np.round(singular, 3).tolist()} m), where joint motion "
+                    "barely moves the end effector away from it"
+                )
+            limit = float(
+                _radial_step_limits(
+                    _push_speed_table(self.link_lengths),
+                    self.reach,
+                    self._lams,
+                    rho,
+                    dist[j : j + 1],
+                    safe[j : j + 1],
+                )[0]
+            )
+            text += (
+                f"; its disk spans radii {max(dist[j] - safe[j], 0.0):.3f} to "
+                f"{dist[j] + safe[j]:.3f} m. Keep its nearest and farthest radii away from the "
+                "singular radii, make it larger, or lower max_joint_speed * dt = "
+                f"{sigma:.4g} rad"
+                + (
+                    f" (certified for this obstacle up to about {limit:.3g} rad)"
+                    if limit > 0
+                    else " (no max_joint_speed * dt certifies this obstacle)"
+                )
+            )
+            reasons.append(text)
+        k = safe.shape[0]
+        for i in range(k):
+            for j in range(i + 1, k):
+                gap = float(np.hypot(*(centres[i] - centres[j])) - safe[i] - safe[j])
+                need = float(_crevice_gap(sigma, rho, self._lams, np.minimum(safe[i], safe[j])))
+                if gap < need:
+                    reasons.append(
+                        f"obstacles {i} and {j}: their inflated disks are {gap:.3f} m apart"
+                        f"{' (they overlap)' if gap < 0 else ''}, the certificate needs at "
+                        f"least {need:.3f} m for max_joint_speed * dt = {sigma:.4g} rad and "
+                        f"joint_speed_noise / max_joint_speed = {rho:.3g} (in the crevice "
+                        "between two disks their barrier conditions push opposite ways)"
+                    )
+        return reasons
+
+    def _trial_layouts(self) -> Iterator[Array]:
+        """The sampler's draws from a fixed seed that pass its rules other than the certificate.
+
+        They do not depend on ``max_joint_speed * dt`` (only the certificate does), so the
+        trial at construction and the largest certified step angle both read them.
+        """
+        rng = np.random.default_rng(0)
+        target = None if self.target is None else np.asarray(self.target, dtype=np.float64)
+        noise = self.reset_noise_scale
+        for _ in range(SAMPLING_TRIALS):
+            q0 = self._home + rng.uniform(-noise, noise, size=self.n_links)
+            layout = self._layout_attempt(rng, forward_kinematics(q0, self._a), target, False)
+            if layout is not None:
+                yield layout[1]
+
+    def _layout_step_limit(self, obstacles: Array) -> float:
+        """The largest ``max_joint_speed * dt`` that certifies a layout (the rest fixed)."""
+        return float(self._step_limits(obstacles[None])[0])
+
+    def _sampling_step_limit(self) -> float:
+        """The largest ``max_joint_speed * dt`` at which the construction trial still passes."""
+        layouts = list(self._trial_layouts())
+        if len(layouts) < SAMPLING_HITS:
+            return 0.0
+        stacked = np.stack(layouts)  # (layouts, k, 3)
+        rough = self._step_limits(stacked, coarse=True)
+        order = np.argsort(rough)[::-1]
+        exact = np.zeros(0)
+        for start in range(0, len(order), 8):  # exact limits, best rough bounds first
+            exact = np.r_[exact, self._step_limits(stacked[order[start : start + 8]])]
+            third = np.sort(exact)[::-1][SAMPLING_HITS - 1] if len(exact) >= SAMPLING_HITS else 0
+            if start + 8 >= len(order) or rough[order[start + 8]] <= third:
+                return float(third)
+        return 0.0  # pragma: no cover
+
+    def _step_limits(self, layouts: Array, coarse: bool = False) -> Array:
+        """Per layout (``(layouts, k, 3)``), its largest certified ``max_joint_speed * dt``."""
+        k = layouts.shape[1]
+        centres, safe = layouts[..., :2], layouts[..., 2] + self.clearance
+        table, rho = _push_speed_table(self.link_lengths), self.noise_ratio
+        radial = _radial_step_limits(
+            table,
+            self.reach,
+            self._lams,
+            rho,
+            np.hypot(*centres.reshape(-1, 2).T),
+            safe.ravel(),
+            coarse,
+        )
+        limits = radial.reshape(-1, k).min(axis=1)
+        if k > 1:
+            i, j = np.triu_indices(k, 1)
+            gaps = np.linalg.norm(centres[:, i] - centres[:, j], axis=-1) - safe[:, i] - safe[:, j]
+            crevice = _crevice_step_limit(rho, self._lams, gaps, np.minimum(safe[:, i], safe[:, j]))
+            limits = np.minimum(limits, crevice.min(axis=1))
+        return limits
+
+    def _sampling_reasons(self) -> list[str]:
+        """Empty if the sampler finds certified layouts (a trial, own seed), else why not."""
+        hits = 0
+        for arr in self._trial_layouts():
+            if self._layout_certified(arr):
+                hits += 1
+                if hits >= SAMPLING_HITS:
+                    return []
+        limit = self._sampling_step_limit()
+        why = (
+            f"for these parameters sampled layouts are certified up to max_joint_speed * dt of "
+            f"about {limit:.3g} rad"
+            if limit > 0
+            else "no max_joint_speed * dt certifies enough of them (for these links the noise, "
+            "the obstacles or the clearance are too large)"
+        )
+        return [
+            f"sampled layouts: only {hits} of {SAMPLING_TRIALS} trial layouts are certified "
+            f"(at least {SAMPLING_HITS} must be) for n_links={self.n_links}, link_lengths="
+            f"{list(self.link_lengths)}, clearance={self.clearance:g}, n_obstacles="
+            f"{self.n_obstacles}, max_joint_speed * dt = {self.step_angle:.4g} rad and "
+            f"joint_speed_noise / max_joint_speed = {self.noise_ratio:.3g}: {why}. Lower "
+            "max_joint_speed, dt or the noise, or pass obstacles=[(x, y, r), ...] that are "
+            "certified"
+        ]
+
     # ------------------------------------------------------------------ layout
     def _sample_layout(self, q0: Array) -> tuple[Array, Array]:
-        rng = self.np_random
-        L = self.reach
         p0 = forward_kinematics(q0, self._a)
-        margin = 0.1 * L
         for _ in range(10_000):
-            target = (
-                self._target_xy_fixed
-                if self._target_xy_fixed is not None
-                else self._random_reachable_point(rng, 0.3 * L, 0.9 * L)
+            layout = self._layout_attempt(
+                self.np_random, p0, self._target_xy_fixed, self._certify_sampled
             )
-            seg = target - p0
-            if self._target_xy_fixed is None and np.linalg.norm(seg) < 0.4 * L:
-                continue
-            obstacles = []
-            for j in range(self.n_obstacles):
-                r = rng.uniform(0.05 * L, 0.1 * L)
-                if j == 0:
-                    c = p0 + rng.uniform(0.35, 0.65) * seg
-                else:
-                    c = self._random_reachable_point(rng, 0.0, L)
-                obstacles.append((c[0], c[1], r))
-            arr = np.asarray(obstacles)
-            if self._layout_ok(arr, p0, target, margin):
-                return target, arr
+            if layout is not None:
+                return layout
         raise ConfigurationError(  # pragma: no cover - only for extreme parameter choices
-            "could not sample an obstacle layout for these link lengths and clearance; "
-            "pass obstacles=[(x, y, r), ...] explicitly"
+            "could not sample a certified obstacle layout for these parameters and this "
+            "target; pass obstacles=[(x, y, r), ...] explicitly"
         )
+
+    def _layout_attempt(
+        self, rng: np.random.Generator, p0: Array, target_fixed: Array | None, certify: bool
+    ) -> tuple[Array, Array] | None:
+        """One draw of the sampler: ``(target, obstacles)``, or ``None`` when it is rejected."""
+        L = self.reach
+        target = (
+            target_fixed
+            if target_fixed is not None
+            else self._random_reachable_point(rng, 0.3 * L, 0.9 * L)
+        )
+        seg = target - p0
+        if target_fixed is None and np.linalg.norm(seg) < 0.4 * L:
+            return None
+        obstacles = []
+        for j in range(self.n_obstacles):
+            r = rng.uniform(0.05 * L, 0.1 * L)
+            if j == 0:
+                c = p0 + rng.uniform(0.35, 0.65) * seg
+            else:
+                c = self._random_reachable_point(rng, 0.0, L)
+            obstacles.append((c[0], c[1], r))
+        arr = np.asarray(obstacles)
+        if self._layout_ok(arr, p0, target, 0.1 * L, certify):
+            return target, arr
+        return None
 
     def _random_reachable_point(self, rng: np.random.Generator, rmin: float, rmax: float) -> Array:
         rmin = max(rmin, self.inner_radius)
@@ -423,7 +1044,10 @@ class ArmReachEnv(gym.Env):
         ang = rng.uniform(-math.pi, math.pi)
         return np.array([rad * math.cos(ang), rad * math.sin(ang)])
 
-    def _layout_ok(self, obstacles: Array, p0: Array, target: Array, margin: float) -> bool:
+    def _layout_ok(
+        self, obstacles: Array, p0: Array, target: Array, margin: float, certify: bool = False
+    ) -> bool:
+        """The sampler's acceptance test; ``certify`` adds the region's layout conditions."""
         centers, radii = obstacles[:, :2], obstacles[:, 2] + self.clearance
         dist_c = np.linalg.norm(centers, axis=1)
         if np.any(dist_c + radii > self.reach - margin):
@@ -434,16 +1058,21 @@ class ArmReachEnv(gym.Env):
             return False
         ring = np.abs(dist_c[:, None] - self._singular_radii[None, :]).min(axis=1)
         ring_margin = 0.5 * margin * (1.0 + 8.0 * self.joint_speed_noise / self.max_joint_speed)
-        return bool(np.all(ring > radii + ring_margin))
+        if not np.all(ring > radii + ring_margin):
+            return False
+        return not certify or self._layout_certified(obstacles)
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Sample (or take from ``options``, a dict or ``None``) the start pose, target, obstacles.
+        """Sample (or take from ``options``) the start pose, target and obstacles.
 
-        ``options`` may give ``joint_angles`` (rad, each within ``+-1e3``), ``target``
-        ``(x, y)`` and ``obstacles`` ``[(x, y, r), ...]``.
+        ``options`` (a dict or ``None``) may give ``joint_angles`` (rad, each within
+        ``+-1e3``), ``target`` ``(x, y)`` and ``obstacles`` ``[(x, y, r), ...]``. Given
+        obstacles must be certified (``UncertifiedConfigurationError`` otherwise, unless
+        the env was made with ``allow_uncertified=True``: the episode's spec then lists
+        why in ``uncertified``).
         """
         super().reset(seed=seed)
         if options is not None and not isinstance(options, Mapping):
@@ -465,7 +1094,9 @@ class ArmReachEnv(gym.Env):
             q0 = self._home + self.np_random.uniform(-noise, noise, size=self.n_links)
         target = options.get("target", self.target)
         self._target_xy_fixed = None if target is None else self._check_target(target)
-        obstacles = options.get("obstacles", self.obstacles)
+        given = options.get("obstacles")
+        obstacles = self.obstacles if given is None else given
+        layout_reasons = self._layout_uncertified
         if obstacles is not None:
             obs_arr = self._check_obstacles(obstacles)
             if obs_arr.shape[0] != self.n_obstacles:
@@ -474,13 +1105,23 @@ class ArmReachEnv(gym.Env):
                     f"(observation size), got {obs_arr.shape[0]}"
                 )
             self._check_start_clear(obs_arr, q0, 0.0)
+            if self._target_xy_fixed is not None:
+                self._check_target_clear(obs_arr, self._target_xy_fixed)
+            if given is not None:  # a new layout: check it against the certified region
+                layout_reasons = (
+                    check_certified(
+                        type(self).__name__, self._layout_reasons(obs_arr), self.allow_uncertified
+                    )
+                    if self._certify_layouts
+                    else ()
+                )
             if self._target_xy_fixed is None:
                 target_xy = self._sample_target_clear_of(obs_arr)
             else:
                 target_xy = self._target_xy_fixed
-                self._check_target_clear(obs_arr, target_xy)
         else:
             target_xy, obs_arr = self._sample_layout(q0)
+        self._episode_uncertified = tuple(self._param_reasons) + tuple(layout_reasons)
         self._q = self._wrap(q0)
         self._target_xy = np.asarray(target_xy, dtype=np.float64)
         self._centers = obs_arr[:, :2].copy()
@@ -738,6 +1379,7 @@ class ArmReachEnv(gym.Env):
                 grad=self._reach_grad,
                 description="||p(q) - p_target||^2",
             ),
+            uncertified=self._episode_uncertified,
             state_box=(-math.pi * np.ones(n), math.pi * np.ones(n)),
         )
 

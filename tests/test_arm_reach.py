@@ -152,7 +152,7 @@ def test_bad_arguments_fail_at_make(kwargs: dict, match: str) -> None:
 
 def test_noise_forbids_obstacles_on_singular_radii() -> None:
     with pytest.raises(ValueError, match="straightened or folded"):
-        gym.make(ID, joint_speed_noise=0.05, obstacles=[(0.0, -1.0, 0.2)])
+        gym.make(ID, joint_speed_noise=0.1, obstacles=[(0.0, -1.0, 0.2)])
     gym.make(ID, obstacles=[(0.0, -1.0, 0.2)])  # fine without noise: zero velocity is safe
 
 
