@@ -114,7 +114,8 @@ def test_a_longer_control_period_than_the_tables_is_refused(shield: str, acc_tab
     """Tables record the period they are certified for; a longer one is refused, a shorter kept."""
     with pytest.raises(ConfigurationError, match=r"dt <= 0\.1 s.*dt=0\.2"):
         CBFSafetyWrapper(gym.make(ACC, dt=0.2), shield)
-    arm = gym.make(ARM, **{**SHIPPED_ARM_LAYOUTS[3], "dt": 0.1})
+    with pytest.warns(UserWarning, match="uncertified"):  # the arm's own region refuses it too
+        arm = gym.make(ARM, **{**SHIPPED_ARM_LAYOUTS[3], "dt": 0.1, "allow_uncertified": True})
     arm.reset(seed=0)
     with pytest.raises(ConfigurationError, match=r"dt <= 0\.05 s"):
         make_shield(shield, arm.unwrapped.safety)
@@ -287,6 +288,8 @@ ACC_WORST = {"lead_profile": "hard_braking"}
 def test_hj_filters_never_violate_on_acc(shield: str, policy) -> None:
     violations, _ = _campaign(ACC, ACC_WORST, shield, policy, episodes=8)
     assert violations == 0
+    shorter = {**ACC_WORST, "dt": 0.05}  # a shorter period than the table's is accepted
+    assert _campaign(ACC, shorter, shield, policy, episodes=2)[0] == 0
 
 
 @pytest.mark.parametrize("n", [2, 3])
@@ -311,6 +314,13 @@ def test_hj_filters_never_violate_many_episodes(shield: str) -> None:
             for policy in (_toward_obstacle, _random, _garbage):
                 violations, _ = _campaign(ARM, kwargs, shield, policy, episodes=25)
                 assert violations == 0, (n, mode, policy.__name__)
+    # shorter control periods than the tables record are accepted: they hold too
+    for dt in (0.02, 0.05):
+        for policy in (_full_throttle, _garbage):
+            lead = {"lead_profile": "hard_braking", "dt": dt, "max_episode_steps": 300}
+            assert _campaign(ACC, lead, shield, policy, episodes=30)[0] == 0, (dt, policy)
+    arm = {**SHIPPED_ARM_LAYOUTS[3], "noise_mode": "adversarial", "dt": 0.02}
+    assert _campaign(ARM, arm, shield, _toward_obstacle, episodes=25)[0] == 0
 
 
 def test_the_online_path_needs_no_jax() -> None:

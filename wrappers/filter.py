@@ -623,6 +623,10 @@ class SafetyFilter:
             raise ValueError(f"expected X of shape (N, {self._x_shape[0]}), got {X.shape}")
         if not self.spec.vectorized or not self._all_spec_barriers:
             return self._loop_batch(X, U, t0)
+        with np.errstate(over="ignore", invalid="ignore"):  # overflows only fail the checks
+            return self._filter_batch(X, U, t0)
+
+    def _filter_batch(self, X: Array, U: Array, t0: float) -> BatchFilterResult:
         values, G, b = self._terms_batch(X)
         low, high = self._low, self._high
         n_states, k, m = G.shape
