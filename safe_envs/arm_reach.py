@@ -155,6 +155,35 @@ def _margin_terms(sigma: Any, rho: float, lam1: float, lam2: float) -> tuple[Any
     return m0, m1
 
 
+def _polar_push(
+    table: Array,
+    reach: float,
+    cd: Array,
+    rs: Array,
+    m0: Any,
+    m1: Any,
+    psi: Array,
+    depth: Array,
+) -> tuple[Array, Array, Array]:
+    """The radial certificate's polar grid around each centre and the slowest push there.
+
+    Distances ``d`` from ``R`` out to where ``(d^2 - R^2) / 2 >= 2 m(d)`` alone (scaled by
+    ``depth``), directions ``psi``; returns ``d``, the end-effector radius ``|p|`` and
+    ``v(|p|, beta)`` from the push table (``inf`` beyond the reach).
+    """
+    far = 2.0 * m1 + np.sqrt(4.0 * m1 * m1 + rs * rs + 4.0 * m0)
+    d = rs + (np.maximum(far, rs) - rs) * depth
+    cpsi, spsi = np.cos(psi), np.sin(psi)
+    px, py = cd + d * cpsi, d * spsi
+    r = np.hypot(px, py)
+    cos_beta = np.abs(px * cpsi + py * spsi) / np.maximum(r, 1e-300)
+    beta = np.arccos(np.minimum(cos_beta, 1.0))
+    i = np.minimum((r / reach * _PUSH_R_BINS).astype(np.int64), _PUSH_R_BINS - 1)
+    j = np.rint(beta * ((_PUSH_BETA_NODES - 1) / (math.pi / 2))).astype(np.int64)
+    push = np.where(r <= reach * (1 + 1e-12), table[i, j], np.inf)
+    return d, r, push
+
+
 def _radial_ratios(
     table: Array,
     reach: float,
@@ -178,16 +207,7 @@ def _radial_ratios(
     m0, m1 = _margin_terms(sigma, rho, lam1, lam2)
     cd = np.asarray(centre_dist, dtype=np.float64)[:, None, None]
     rs = np.asarray(safe_radius, dtype=np.float64)[:, None, None]
-    far = 2.0 * m1 + np.sqrt(4.0 * m1 * m1 + rs * rs + 4.0 * m0)
-    d = rs + (np.maximum(far, rs) - rs) * _CERT_DEPTH
-    cpsi, spsi = np.cos(_CERT_PSI), np.sin(_CERT_PSI)
-    px, py = cd + d * cpsi, d * spsi
-    r = np.hypot(px, py)
-    cos_beta = np.abs(px * cpsi + py * spsi) / np.maximum(r, 1e-300)
-    beta = np.arccos(np.minimum(cos_beta, 1.0))
-    i = np.minimum((r / reach * _PUSH_R_BINS).astype(np.int64), _PUSH_R_BINS - 1)
-    j = np.rint(beta * ((_PUSH_BETA_NODES - 1) / (math.pi / 2))).astype(np.int64)
-    push = np.where(r <= reach * (1 + 1e-12), table[i, j], np.inf)
+    d, r, push = _polar_push(table, reach, cd, rs, m0, m1, _CERT_PSI, _CERT_DEPTH)
     lhs = 2.0 * sigma * (1.0 - rho) * d * push + 0.5 * (d * d - rs * rs)
     ratio = (lhs / (m0 + m1 * d)).reshape(cd.shape[0], -1)
     worst = np.argmin(ratio, axis=1)
@@ -237,16 +257,7 @@ def _radial_step_limits(
     for _ in range(2):
         m0 = (rho * lam1) ** 2 * limit**2 + big_b * limit**3
         m1 = (1 + rho) ** 2 * lam2 * limit**2
-        far = 2.0 * m1 + np.sqrt(4.0 * m1 * m1 + rs * rs + 4.0 * m0)
-        d = rs + (np.maximum(far, rs) - rs) * depth
-        cpsi, spsi = np.cos(psi), np.sin(psi)
-        px, py = cd + d * cpsi, d * spsi
-        r = np.hypot(px, py)
-        cos_beta = np.abs(px * cpsi + py * spsi) / np.maximum(r, 1e-300)
-        beta = np.arccos(np.minimum(cos_beta, 1.0))
-        i = np.minimum((r / reach * _PUSH_R_BINS).astype(np.int64), _PUSH_R_BINS - 1)
-        j = np.rint(beta * ((_PUSH_BETA_NODES - 1) / (math.pi / 2))).astype(np.int64)
-        push = np.where(r <= reach * (1 + 1e-12), table[i, j], np.inf)
+        d, _, push = _polar_push(table, reach, cd, rs, m0, m1, psi, depth)
         big_a = RADIAL_SAFETY * ((rho * lam1) ** 2 + (1 + rho) ** 2 * lam2 * d)
         b = RADIAL_SAFETY * big_b
         c = 2.0 * (1.0 - rho) * d * np.where(np.isfinite(push), push, 0.0)

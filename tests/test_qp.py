@@ -205,3 +205,26 @@ def test_clarabel_failure_is_reported_not_raised() -> None:
     solver._solver = type("Broken", (), {"update": boom, "solve": boom})()
     res = solver(p, q, G, h, lo, hi)
     assert res.status == "failed" and res.x is None and "crashed" in res.message
+
+
+def test_the_inlined_one_input_path_of_solve_agrees_with_the_general_one() -> None:
+    """solve() inlines the interval solver and its check; the general loop must agree."""
+    from wrappers.qp import IntervalQP, QPProblem, solve
+
+    class Plain:  # the same backend, but not recognised by the fast path
+        name = "exact"
+
+        def __call__(self, *args):
+            return IntervalQP()(*args)
+
+    rng = np.random.default_rng(7)
+    for _ in range(3000):
+        k = int(rng.integers(0, 4))
+        G = [[float(g)] for g in rng.normal(size=k) * rng.choice([0.0, 1.0, 1e6], size=k)]
+        h = (rng.normal(size=k) * rng.choice([1e-9, 1.0, 1e9])).tolist()
+        q = [float(rng.choice([1.0, 1e15, 1.7e308]) * rng.normal())]
+        problem = QPProblem([1.0], q, G, h, [-1.0], [1.0])
+        fast, general = solve(problem, (IntervalQP(),)), solve(problem, (Plain(),))
+        assert fast.status == general.status, (problem, fast, general)
+        if fast.status == "optimal":
+            assert fast.x.tolist() == general.x.tolist()

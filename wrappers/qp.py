@@ -501,28 +501,12 @@ class IntervalQP:
     __slots__ = ()
 
     def __call__(self, p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
-        """Solve one one-variable instance exactly (:func:`solve_interval`, inlined)."""
-        low, high = lo[0], hi[0]
-        for row, bi in zip(G, h):
-            gi = row[0]
-            if gi > 0.0:
-                r = bi / gi
-                if r < high:
-                    high = r
-            elif gi < 0.0:
-                r = bi / gi
-                if r > low:
-                    low = r
-            elif bi < 0.0:
-                return _INFEASIBLE_INTERVAL
-        if low > high:
-            return _INFEASIBLE_INTERVAL
-        x = -q[0] / p[0]
-        if x < low:
-            x = low
-        elif x > high:
-            x = high
-        return QPResult(np.array([x]), "optimal", "exact:interval", "")
+        """Solve one one-variable instance exactly (:func:`solve_interval`).
+
+        (:func:`solve` inlines this, with its check, on the one-input hot path; a
+        test checks the two agree.)
+        """
+        return solve_interval(p[0], q[0], [row[0] for row in G], h, lo[0], hi[0])
 
 
 class ExactQP:
