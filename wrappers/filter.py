@@ -377,10 +377,11 @@ class SafetyFilter:
             moved = False
             for x in probes:
                 try:
-                    lg = np.asarray(b.grad(x), dtype=np.float64) @ np.asarray(spec.g(x))
+                    grad = np.asarray(b.grad(x), dtype=np.float64)
+                    lg = grad @ np.asarray(spec.g(x))
                 except Exception:  # noqa: BLE001 - a probe outside the model's domain says nothing
                     continue
-                gmax = float(np.max(np.abs(np.asarray(b.grad(x), dtype=np.float64)), initial=0.0))
+                gmax = float(np.max(np.abs(grad), initial=0.0))
                 if np.any(np.abs(lg) > 1e-12 * max(1.0, gmax)):
                     moved = True
                     break
@@ -656,8 +657,7 @@ class SafetyFilter:
             fallback[i] = res.fallback is not None
             feasible[i] = res.feasible and res.fallback is None
         diff = actions - U
-        with np.errstate(over="ignore", invalid="ignore"):
-            corr = np.sqrt(diff * diff @ np.ones(m))
+        corr = np.sqrt(diff * diff @ np.ones(m))
         intervened = (corr > 0.0) | ~np.isfinite(corr)
         return BatchFilterResult(
             actions=actions, intervened=intervened, feasible=feasible, correction_norm=corr,
