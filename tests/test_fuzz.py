@@ -2,7 +2,7 @@
 
 Each answer is checked by this module's own code, not the filter's: finite, inside
 the action box, and (when reported feasible) every enforced row ``G u <= b`` met
-to ``wrappers.qp.ROW_TOL``; no call may raise.
+to ``ROW_TOL (|b_j| + sum_i |G_ji| max(|lo_i|, |hi_i|))``; no call may raise.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import safe_envs  # noqa: F401
+from safe_envs.errors import ConfigurationError
 from safe_envs.reachability import SHIPPED_ARM_LAYOUTS
 from wrappers import make_shield
 from wrappers.certify import region_kwargs
@@ -37,17 +38,19 @@ def assert_sound(res: FilterResult, low: np.ndarray, high: np.ndarray) -> None:
     assert np.all(a >= low) and np.all(a <= high), res
     assert res.fallback in REASONS, res.fallback
     if res.feasible and res.rows:
-        terms = res.G * a
-        lhs, mag = terms.sum(axis=1), np.abs(terms).sum(axis=1)
-        assert np.all(lhs - res.b <= ROW_TOL * (1 + np.abs(res.b) + mag)), (res, lhs - res.b)
+        lhs = (res.G * a).sum(axis=1)
+        scale = np.abs(res.G) @ np.maximum(np.abs(low), np.abs(high))  # the rows' own scale
+        assert np.all(lhs - res.b <= ROW_TOL * (np.abs(res.b) + scale)), (res, lhs - res.b)
 
 
 def _shields(env) -> list:
     spec = env.safety
     out = [make_shield("cbf", spec), make_shield("cbf", spec, form="reciprocal"),
            make_shield("cbf", spec, relax="slack"), make_shield("clf_cbf", spec)]  # fmt: skip
-    if spec.value_tables:
+    try:  # the HJ shields where a table for these parameters ships (refused elsewhere)
         out += [make_shield("hj", spec), make_shield("hj_cbf", spec)]
+    except ConfigurationError:
+        pass
     return out
 
 

@@ -194,6 +194,10 @@ class FilterResult:
 class BatchFilterResult:
     """:meth:`SafetyFilter.filter_batch` output: one row per state.
 
+    ``feasible`` is true where the plain QP answer was used: ``feasible and fallback
+    is None`` of the single-state :class:`FilterResult` (a non-finite proposal is never
+    counted feasible here, whether or not the backup happens to meet the rows).
+
     Attributes:
         actions: ``(N, m)`` safe actions.
         intervened: ``(N,)``.
@@ -319,6 +323,7 @@ class SafetyFilter:
         self._x_shape = (spec.state_dim,) if spec.probe_state is not None else None
         self._low = spec.action_low
         self._high = spec.action_high
+        self._reach = np.maximum(np.abs(self._low), np.abs(self._high))  # the rows' scale
         self._low_list = self._low.tolist()
         self._high_list = self._high.tolist()
         self._ones_list = [1.0] * self.m
@@ -641,7 +646,7 @@ class SafetyFilter:
         if m == 1:  # the closed-form projection (exact for any magnitude), checked like any answer
             act, feas = project_box_halfspace_batch(U[:, 0], G[:, :, 0], b, low[0], high[0])
             actions = act[:, None]
-            good &= feas & rows_met_batch(G, b, actions)
+            good &= feas & rows_met_batch(G, b, actions, self._reach)
         else:  # proposals that already meet every row and the box pass; the rest need a QP
             actions = np.empty_like(U)
             for c in range(m):

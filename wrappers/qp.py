@@ -16,8 +16,11 @@ boundary, :func:`solve`:
 * **every answer is checked** before it leaves (:meth:`QPProblem.accept`):
   finite, inside the box (an answer outside it by at most ``BOX_TOL (1 + |bound|)``
   is clipped onto it, anything further is rejected) and every row met,
-  ``G_j x - h_j <= ROW_TOL (1 + |h_j| + sum_i |G_ji x_i|)`` (the rounding
-  error of evaluating the row itself, with room to spare); an answer that
+  ``G_j x - h_j <= ROW_TOL (|h_j| + sum_i |G_ji| s_i)`` with ``s_i = max(|lo_i|,
+  |hi_i|)`` (``|x_i|`` for an unbounded variable): relative to the row's own
+  scale, the largest effect the box allows it, so a problem scaled by any factor
+  is judged alike (an absolute floor would pass answers of tiny-scale problems
+  that break their rows by many times the action's whole effect); an answer that
   fails is never returned as optimal: the next backend is tried, and the
   caller's fallback acts when none passes;
 * a backend that raises is reported as ``"failed"``, never propagated.
@@ -89,7 +92,7 @@ __all__ = [
 ]
 
 _TOL = 1e-12
-#: an answer's row ``j`` counts as met when ``G_j x - h_j <= ROW_TOL (1 + |h_j| + sum |G_ji x_i|)``
+#: row j is met when G_j x - h_j <= ROW_TOL (|h_j| + sum_i |G_ji| max(|lo_i|, |hi_i|))
 ROW_TOL = 1e-9
 #: an answer outside the box by at most ``BOX_TOL (1 + |bound|)`` is clipped onto it
 BOX_TOL = 1e-9
@@ -140,7 +143,8 @@ class QPProblem(NamedTuple):
         The array returned is ``x`` itself when it needed no clipping (and was a
         float64 array), else a new one. Returns ``(None, why)`` when ``x`` is not
         finite, lies outside the box by more than ``BOX_TOL (1 + |bound|)`` or
-        breaks a row by more than ``ROW_TOL (1 + |h_j| + sum_i |G_ji x_i|)``.
+        breaks a row by more than ``ROW_TOL (|h_j| + sum_i |G_ji| s_i)`` (module
+        docstring).
         """
         if not (isinstance(x, np.ndarray) and x.dtype == np.float64):
             x = np.asarray(x, dtype=np.float64).reshape(-1)
@@ -159,9 +163,12 @@ class QPProblem(NamedTuple):
                     return None, _why_box(xs, self.lo, self.hi)
             elif v - v != 0.0:  # +-inf inside an infinite box
                 return None, _why_box(xs, self.lo, self.hi)
+            reach = max(abs(lo), abs(hi))
+            if reach == math.inf:
+                reach = abs(v)
             for row, bj in zip(self.G, self.h):
                 t = row[0] * v
-                if t - bj > ROW_TOL * (1.0 + abs(bj) + abs(t)):
+                if t - bj > ROW_TOL * (abs(bj) + abs(row[0]) * reach):
                     return None, f"a row is violated by {t - bj:.3g} (row . x {t!r} > {bj!r})"
             return (x if v == v0 else np.array([v])), ""
         out = []
@@ -179,13 +186,16 @@ class QPProblem(NamedTuple):
             elif not isfinite(v):  # nan fails both comparisons
                 return None, _why_box(xs, self.lo, self.hi)
             out.append(v)
+        reach = [
+            b if (b := max(abs(lo), abs(hi))) < math.inf else abs(v)
+            for v, lo, hi in zip(out, self.lo, self.hi)
+        ]
         for row, bj in zip(self.G, self.h):
             s = mag = 0.0
-            for g, v in zip(row, out):
-                t = g * v
-                s += t
-                mag += t if t >= 0.0 else -t
-            if s - bj > ROW_TOL * (1.0 + (bj if bj >= 0.0 else -bj) + mag):
+            for g, v, r in zip(row, out, reach):
+                s += g * v
+                mag += (g if g >= 0.0 else -g) * r
+            if s - bj > ROW_TOL * ((bj if bj >= 0.0 else -bj) + mag):
                 return None, f"a row is violated by {s - bj:.3g} (row . x = {s!r}, {bj!r})"
         return (np.array(out) if clipped else x), ""
 
@@ -245,9 +255,12 @@ def solve(problem: QPProblem, backends: Sequence[QPBackend]) -> QPResult:
         v = low if v < low else (high if v > high else v)
         if v - v != 0.0:  # not finite
             return _NAN_INTERVAL
+        reach = max(abs(lo[0]), abs(hi[0]))
+        if reach == math.inf:
+            reach = abs(v)
         for row, bj in zip(G, h):
             t = row[0] * v
-            if t - bj > ROW_TOL * (1.0 + abs(bj) + abs(t)):
+            if t - bj > ROW_TOL * (abs(bj) + abs(row[0]) * reach):
                 why = f"exact:interval answer rejected: a row is violated by {t - bj:.3g}"
                 return QPResult(None, "failed", "exact:interval", why)
         return QPResult(np.array([v]), "optimal", "exact:interval", "")
@@ -302,24 +315,24 @@ def bounded_reference(u: list, lo: list, hi: list) -> tuple[list, bool]:
     return out, True
 
 
-def rows_met_batch(G: Array, b: Array, U: Array) -> NDArray[np.bool_]:
+def rows_met_batch(G: Array, b: Array, U: Array, reach: Array) -> NDArray[np.bool_]:
     """Per state, whether ``U_i`` meets every row ``G_i u <= b_i`` within ``ROW_TOL``.
 
-    ``G`` of shape ``(N, k, m)``, ``b`` ``(N, k)``, ``U`` ``(N, m)``: the batched
-    form of the row test of :meth:`QPProblem.accept` (box not included; a ``nan``
-    entry fails). Whole-column operations: ``k`` and ``m`` are small.
+    ``G`` of shape ``(N, k, m)``, ``b`` ``(N, k)``, ``U`` ``(N, m)``, ``reach`` the
+    ``m`` numbers ``max(|lo_c|, |hi_c|)`` of a finite box: the batched form of the row
+    test of :meth:`QPProblem.accept` (box not included; a ``nan`` entry fails).
+    Whole-column operations: ``k`` and ``m`` are small.
     """
     ok = np.ones(U.shape[0], dtype=bool)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):
         for j in range(G.shape[1]):
             lhs = G[:, j, 0] * U[:, 0]
-            mag = np.abs(lhs)
+            mag = np.abs(G[:, j, 0]) * reach[0]
             for c in range(1, U.shape[1]):
-                t = G[:, j, c] * U[:, c]
-                lhs = lhs + t
-                mag = mag + np.abs(t)
+                lhs = lhs + G[:, j, c] * U[:, c]
+                mag = mag + np.abs(G[:, j, c]) * reach[c]
             bj = b[:, j]
-            ok &= lhs - bj <= ROW_TOL * (1.0 + np.abs(bj) + mag)
+            ok &= lhs - bj <= ROW_TOL * (np.abs(bj) + mag)
     return ok
 
 
