@@ -18,6 +18,7 @@ from gymnasium import spaces
 
 from safe_envs.errors import (
     ConfigurationError,
+    check_bool,
     check_certified,
     check_choice,
     check_finite,
@@ -531,7 +532,7 @@ class ArmReachEnv(gym.Env):
             "success_tolerance", success_tolerance, 0.0, self.reach, low_inclusive=False
         )
         self.reset_noise_scale = check_range("reset_noise_scale", reset_noise_scale, 0.0, math.pi)
-        self.terminate_on_violation = bool(terminate_on_violation)
+        self.terminate_on_violation = check_bool("terminate_on_violation", terminate_on_violation)
         if initial_joint_angles is None:
             home = np.full(n, math.pi / (2 * (n - 1)))
             home[0] = 0.0
@@ -556,7 +557,7 @@ class ArmReachEnv(gym.Env):
         radii = np.abs(lengths[0] + lengths[1:] @ signs)
         self._singular_radii = np.unique(np.round(radii, 12))
         self._input_eye = self.max_joint_speed * np.eye(n)
-        self.allow_uncertified = bool(allow_uncertified)
+        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
         self.step_angle = self.max_joint_speed * self.dt
         self.noise_ratio = self.joint_speed_noise / self.max_joint_speed
         # Parameter conditions of the certified region; the layout ones follow below.

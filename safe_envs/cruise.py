@@ -19,6 +19,7 @@ from gymnasium import spaces
 
 from safe_envs.errors import (
     ConfigurationError,
+    check_bool,
     check_certified,
     check_choice,
     check_finite,
@@ -455,8 +456,8 @@ class AdaptiveCruiseEnv(gym.Env):
         self.lead_max_accel = checked["lead_max_accel"]
         self.dt = checked["dt"]
         self.ctrl_cost_weight = checked["ctrl_cost_weight"]
-        self.terminate_on_violation = bool(terminate_on_violation)
-        self.allow_uncertified = bool(allow_uncertified)
+        self.terminate_on_violation = check_bool("terminate_on_violation", terminate_on_violation)
+        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
@@ -740,9 +741,19 @@ class AdaptiveCruiseEnv(gym.Env):
         return x0
 
     def minimum_safe_gap(self, v: float, v_lead: float) -> float:
-        """The smallest gap ``D`` with ``(v, v_lead, D)`` in the certified set (m)."""
+        """The smallest gap ``D`` with ``(v, v_lead, D)`` in the certified set (m).
+
+        Rounded up where floating point needs it: the barriers evaluated at the
+        returned gap are ``>= 0`` exactly as the spec computes them.
+        """
         a, b, th = self._ego_brake, self._lead_brake_bound, self.headway
-        return max(th * v, th * v + v * v / (2 * a) - v_lead * v_lead / (2 * b))
+        d = max(th * v, th * v + v * v / (2 * a) - v_lead * v_lead / (2 * b))
+        x = np.array([v, v_lead, d])
+        for _ in range(64):  # a few ulps at most
+            if np.all(self._stacked(x)[0] >= 0.0):
+                break
+            x[2] = np.nextafter(x[2], math.inf)
+        return float(x[2])
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Hold the force for ``dt`` while the lead follows its profile."""

@@ -16,6 +16,7 @@ __all__ = [
     "SafeEnvsError",
     "SpecificationError",
     "UncertifiedConfigurationError",
+    "check_bool",
     "check_certified",
     "check_choice",
     "check_finite",
@@ -83,6 +84,16 @@ def check_finite(name: str, value: Any) -> None:
         raise ConfigurationError(f"{name} must be finite, got {value!r}")
 
 
+def check_bool(name: str, value: Any) -> bool:
+    """Return ``value`` as a bool if it is one (Python or numpy), else raise naming it.
+
+    ``bool("False")`` is true: a flag that accepts anything silently flips.
+    """
+    if isinstance(value, bool) or type(value).__name__ == "bool_":
+        return bool(value)
+    raise ConfigurationError(f"{name}={value!r} must be True or False")
+
+
 def check_range(
     name: str,
     value: float,
@@ -93,6 +104,12 @@ def check_range(
     high_inclusive: bool = True,
 ) -> float:
     """Return ``float(value)`` if it lies in the interval, else raise naming the range."""
+    if (
+        isinstance(value, str | bytes | bool)
+        or not hasattr(value, "__float__")
+        or getattr(value, "ndim", 0) != 0
+    ):
+        raise ConfigurationError(f"{name}={value!r} must be a single number")
     check_finite(name, value)
     v = float(value)
     ok_low = v >= low if low_inclusive else v > low

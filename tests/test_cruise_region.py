@@ -25,7 +25,7 @@ from safe_envs.cruise import (
     _defaults,
     _plant,
 )
-from safe_envs.errors import UncertifiedConfigurationError
+from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from tests.test_certification import _condition_rows
 
 ID = "safe_envs/AdaptiveCruise-v0"
@@ -197,3 +197,27 @@ def test_ego_speed_stays_in_the_box_when_the_terminal_speed_is_below_the_cap() -
     for _ in range(300):
         env.step(np.array([1.0], dtype=np.float32))
         assert env.state[0] <= env.speed_cap
+
+
+def test_the_minimum_safe_gap_lies_in_the_certified_set() -> None:
+    """On the boundary as the spec computes it, not a rounding error outside."""
+    rng = np.random.default_rng(0)
+    for _ in range(40):
+        env = AdaptiveCruiseEnv(**AdaptiveCruiseEnv.sample_certified_kwargs(rng))
+        for v in (0.0, 7.3, env.speed_cap):
+            for vl in (0.0, 13.1, 40.0):
+                x = np.array([v, vl, env.minimum_safe_gap(v, vl)])
+                assert env.safety.in_certified_set(x), (v, vl, x)
+
+
+@pytest.mark.parametrize("flag", ["allow_uncertified", "terminate_on_violation"])
+@pytest.mark.parametrize("value", ["False", 1, None, np.nan])
+def test_flags_must_be_booleans(flag: str, value) -> None:
+    with pytest.raises(ConfigurationError, match=f"{flag}=.*must be True or False"):
+        AdaptiveCruiseEnv(**{flag: value})
+
+
+@pytest.mark.parametrize("value", [[1650.0], np.array([1650.0]), "1650", True])
+def test_numbers_must_be_single_numbers(value) -> None:
+    with pytest.raises(ConfigurationError, match="mass=.*must be a single number"):
+        AdaptiveCruiseEnv(mass=value)

@@ -81,7 +81,7 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from safe_envs.errors import ConfigurationError, check_choice, check_range
+from safe_envs.errors import ConfigurationError, check_bool, check_choice, check_range
 from safe_envs.spec import Barrier, SafetySpec
 from wrappers.qp import (
     EXACT_MAX_SIZE,
@@ -288,8 +288,8 @@ class SafetyFilter:
         self.reciprocal_barrier = check_choice(
             "reciprocal_barrier", reciprocal_barrier, RECIPROCALS
         )
-        self.robust = bool(robust)
-        self.sampled_data = bool(sampled_data)
+        self.robust = check_bool("robust", robust)
+        self.sampled_data = check_bool("sampled_data", sampled_data)
         self.relax = check_choice("relax", relax, RELAXATIONS)
         self.slack_penalty = check_range(
             "slack_penalty", slack_penalty, 0.0, math.inf, low_inclusive=False

@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import VectorEnv, VectorWrapper
 
-from safe_envs.errors import ConfigurationError, check_range
+from safe_envs.errors import ConfigurationError, check_bool, check_range
 from safe_envs.spec import SafetySpec
 from wrappers.filter import FilterResult
 from wrappers.registry import Shield, make_shield
@@ -147,7 +147,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             **filter_options,
         )
         gym.Wrapper.__init__(self, env)
-        self.report_solve_time = bool(report_solve_time)
+        self.report_solve_time = check_bool("report_solve_time", report_solve_time)
         self._plant = env.unwrapped  # read state and spec without walking the wrapper chain
         _check_plant(env)
         self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)

@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from safe_envs.errors import ConfigurationError, check_range
+from safe_envs.errors import ConfigurationError, check_bool, check_range
 from safe_envs.spec import SafetySpec
 from wrappers.filter import FilterResult
 from wrappers.hj.table import ValueTable, check_control_period
@@ -190,7 +190,7 @@ class HJSwitchFilter(_TableFilter):
     ) -> None:
         super().__init__(spec, table)
         self.threshold = check_range("threshold", threshold, 0.0)
-        self.sampled_data = bool(sampled_data)
+        self.sampled_data = check_bool("sampled_data", sampled_data)
         shape = self.table.values.shape
         grads = self.table.node_gradients().reshape(-1, len(shape))
         f, g = self._model_on_grid()
@@ -289,7 +289,7 @@ class HJBarrierFilter(_TableFilter):
         self.alpha = check_range(
             "alpha", spec.alpha if alpha is None else alpha, 0.0, low_inclusive=False
         )
-        self.robust = bool(robust)
+        self.robust = check_bool("robust", robust)
         self._backends = select_backends("auto", self.m, 1)
         shape = self.table.values.shape
         grads = self.table.node_gradients().reshape(-1, len(shape))
