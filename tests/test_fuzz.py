@@ -174,4 +174,5 @@ def test_random_fuzz_across_the_accepted_region() -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         counts = _fuzz(configs, 1_200, seed=1)
+    print(f"\nfuzz across the region: {len(configs)} configurations, {counts}")  # README (-s)
     assert counts["calls"] >= 100_000, counts
