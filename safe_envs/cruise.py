@@ -803,14 +803,19 @@ class AdaptiveCruiseEnv(gym.Env):
 
     def _stacked(self, x: Array) -> tuple[Array, Array]:
         """Values and gradients of ``(headway, braking)``: shapes ``(..., 2)``, ``(..., 2, 3)``."""
+        x = np.asarray(x, dtype=np.float64)
         v, vl, d = x[..., 0], x[..., 1], x[..., 2]
         a, b, th = self._ego_brake, self._lead_brake_bound, self.headway
-        h0 = d - th * v
-        hb = h0 - v * v / (2 * a) + vl * vl / (2 * b)
-        ones = np.ones_like(v)
-        g0 = np.stack([-th * ones, 0.0 * ones, ones], axis=-1)
-        gb = np.stack([-th - v / a, vl / b, ones], axis=-1)
-        return np.stack([h0, hb], axis=-1), np.stack([g0, gb], axis=-2)
+        values = np.empty(x.shape[:-1] + (2,))
+        grads = np.empty(x.shape[:-1] + (2, 3))
+        h0 = values[..., 0]
+        np.subtract(d, th * v, out=h0)
+        values[..., 1] = h0 - v * v / (2 * a) + vl * vl / (2 * b)
+        grads[..., 0, :] = (-th, 0.0, 1.0)  # d(D - T_h v)/dx
+        grads[..., 1, 0] = -th - v / a
+        grads[..., 1, 1] = vl / b
+        grads[..., 1, 2] = 1.0
+        return values, grads
 
     def _motion_bounds(self, x: Array, dt: float) -> tuple[Array, Array, float, Array]:
         """Bounds over a period: ``A >= |vdot|``, ``v_max``, ``B >= |a_lead|``, ``F_r'(v_max)``."""

@@ -323,16 +323,36 @@ def rows_met_batch(G: Array, b: Array, U: Array, reach: Array) -> NDArray[np.boo
     test of :meth:`QPProblem.accept` (box not included; a ``nan`` entry fails).
     Whole-column operations: ``k`` and ``m`` are small.
     """
+    with np.errstate(invalid="ignore", over="ignore"):
+        if U.shape[1] == 1:  # one input: all rows at once, in place (runs on every batch)
+            g = G[:, :, 0]
+            lhs = g * U
+            lhs -= b
+            tol = np.abs(g)
+            tol *= reach[0]
+            tol += np.abs(b)
+            tol *= ROW_TOL
+            met = lhs <= tol
+            ok = met[:, 0].copy()
+            for j in range(1, met.shape[1]):
+                ok &= met[:, j]
+            return ok
     ok = np.ones(U.shape[0], dtype=bool)
     with np.errstate(invalid="ignore", over="ignore"):
-        for j in range(G.shape[1]):
-            lhs = G[:, j, 0] * U[:, 0]
-            mag = np.abs(G[:, j, 0]) * reach[0]
+        for j in range(G.shape[1]):  # in place: these run on every batch
+            gj = G[:, j, 0]
+            lhs = gj * U[:, 0]
+            tol = np.abs(gj)
+            tol *= reach[0]
             for c in range(1, U.shape[1]):
-                lhs = lhs + G[:, j, c] * U[:, c]
-                mag = mag + np.abs(G[:, j, c]) * reach[c]
+                gc = G[:, j, c]
+                lhs += gc * U[:, c]
+                tol += np.abs(gc) * reach[c]
             bj = b[:, j]
-            ok &= lhs - bj <= ROW_TOL * (np.abs(bj) + mag)
+            lhs -= bj
+            tol += np.abs(bj)
+            tol *= ROW_TOL
+            ok &= lhs <= tol
     return ok
 
 
@@ -579,18 +599,24 @@ def project_box_halfspace_batch(
     Returns:
         ``(u, feasible)``: the projections ``(N,)`` (``nan`` where infeasible) and the mask.
     """
-    upper = np.full(u_ref.shape, float(hi))
-    lower = np.full(u_ref.shape, float(lo))
-    bad = np.zeros(u_ref.shape, dtype=bool)
+    n = u_ref.shape[0]
+    upper = np.full(n, float(hi))
+    lower = np.full(n, float(lo))
+    bad = np.zeros(n, dtype=bool)
+    ratio = np.empty(n)
     with np.errstate(divide="ignore", invalid="ignore"):
-        for j in range(a.shape[1]):  # whole-column operations: k is small
+        for j in range(a.shape[1]):  # whole-column operations, in place: k is small
             aj, bj = a[:, j], b[:, j]
-            ratio = bj / aj
-            upper = np.where(aj > 0.0, np.minimum(upper, ratio), upper)
-            lower = np.where(aj < 0.0, np.maximum(lower, ratio), lower)
-            bad |= (aj == 0.0) & (bj < 0.0)
-    feasible = (lower <= upper) & ~bad
-    u = np.where(feasible, np.minimum(upper, np.maximum(lower, u_ref)), np.nan)
+            np.divide(bj, aj, out=ratio)
+            pos, neg = aj > 0.0, aj < 0.0
+            np.minimum(upper, ratio, out=upper, where=pos)
+            np.maximum(lower, ratio, out=lower, where=neg)
+            bad |= ~(pos | neg) & (bj < 0.0)
+        feasible = lower <= upper
+    feasible &= ~bad
+    u = np.maximum(lower, u_ref)
+    np.minimum(upper, u, out=u)
+    np.copyto(u, np.nan, where=~feasible)
     return u, feasible
 
 
