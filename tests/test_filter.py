@@ -302,3 +302,16 @@ def test_no_environment_is_named_in_wrappers() -> None:
         code = re.sub(r'"""[\s\S]*?"""', "", text)  # docstrings may show examples
         assert not pattern.search(code), f"{path.name} names an environment"
         assert "stable_baselines3" not in code and "import torch" not in code, path.name
+
+
+def test_empty_batches_and_wrong_length_states() -> None:
+    """N = 0 is a batch like any other; a state of the wrong length says which length it wants."""
+    spec = gym.make(ACC).unwrapped.safety
+    f = SafetyFilter(spec)
+    out = f.filter_batch(np.zeros((0, 3)), np.zeros((0, 1)))
+    assert out.actions.shape == (0, 1) and out.barrier_values.shape == (0, 2)
+    assert out.fallback.shape == out.feasible.shape == out.intervened.shape == (0,)
+    with pytest.raises(ValueError, match=r"shape \(3,\), got shape \(2,\)"):
+        f.filter(np.zeros(2), np.zeros(1))
+    with pytest.raises(ValueError, match=r"\(N, 3\)"):
+        f.filter_batch(np.zeros((4, 2)), np.zeros((4, 1)))

@@ -208,3 +208,33 @@ def test_docstring_examples_run(module) -> None:
 def test_qp_result_is_a_plain_record() -> None:
     r = QPResult(None, "failed", "x")
     assert r.x is None and r.message == ""
+
+
+@pytest.mark.parametrize(
+    ("env_id", "shield"),
+    [("safe_envs/AdaptiveCruise-v0", s) for s in ("cbf", "clf_cbf", "hj", "hj_cbf")]
+    + [("safe_envs/ArmReach-v0", s) for s in ("cbf", "clf_cbf")],
+)
+def test_every_shielded_env_pickles_and_continues_identically(env_id: str, shield: str) -> None:
+    """Stdlib pickle of a shielded env (subprocess vector envs, checkpoints) round-trips."""
+    import pickle
+
+    env = CBFSafetyWrapper(gym.make(env_id), shield, report_solve_time=False)
+    env.reset(seed=3)
+    for _ in range(5):
+        env.step(env.action_space.high)
+    clone = pickle.loads(pickle.dumps(env))
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a = rng.uniform(-1.5, 1.5, env.action_space.shape)
+        o1, r1, *_, i1 = env.step(a)
+        o2, r2, *_, i2 = clone.step(a)
+        np.testing.assert_array_equal(o1, o2)
+        assert (
+            r1 == r2
+            and i1["shield"]["safe_action"].tolist() == i2["shield"]["safe_action"].tolist()
+        )
+    spec = pickle.loads(pickle.dumps(env.unwrapped.safety))  # the spec alone pickles too
+    x = env.unwrapped.state
+    np.testing.assert_array_equal(spec.barrier_values_and_grads(x)[0],
+                                  env.unwrapped.safety.barrier_values_and_grads(x)[0])  # fmt: skip
