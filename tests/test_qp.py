@@ -222,7 +222,7 @@ def test_the_inlined_one_input_path_of_solve_agrees_with_the_general_one() -> No
         k = int(rng.integers(0, 4))
         G = [[float(g)] for g in rng.normal(size=k) * rng.choice([0.0, 1.0, 1e6], size=k)]
         h = (rng.normal(size=k) * rng.choice([1e-9, 1.0, 1e9])).tolist()
-        q = [float(rng.choice([1.0, 1e15, 1.7e308]) * rng.normal())]
+        q = [float(rng.choice([1.0, 1e15, 1.7e308])) * float(rng.uniform(-1.0, 1.0))]
         problem = QPProblem([1.0], q, G, h, [-1.0], [1.0])
         fast, general = solve(problem, (IntervalQP(),)), solve(problem, (Plain(),))
         assert fast.status == general.status, (problem, fast, general)
