@@ -193,5 +193,5 @@ def test_zero_violations_across_the_accepted_region(env_id: str) -> None:
 @pytest.mark.parametrize("env_id", [ARM, ACC])
 def test_zero_violations_across_the_accepted_region_many_episodes(env_id: str) -> None:
     """At least 10^4 episodes per env across the certified region, every shield and policy."""
-    totals = region_campaign(env_id, draws=30, episodes=17, seed=1)
+    totals = region_campaign(env_id, draws=32, episodes=17, seed=1)  # >= 41 configs x 15 x 17
     assert totals["episodes"] >= 10_000, totals
