@@ -75,6 +75,9 @@ def campaign(env_id: str, env_kwargs: dict, filter_kwargs: dict, policy: str, ep
             totals["fallbacks"] += int(info["shield"]["fallback_used"])
             totals["interventions"] += int(info["shield"]["intervened"])
             totals["uncertified"] += bool(info["shield"]["uncertified"])
+            reason = info["shield"]["fallback"]
+            if reason:  # which fallbacks acted: garbage and huge proposals explain most
+                totals[f"fallback:{reason}"] = totals.get(f"fallback:{reason}", 0) + 1
             assert np.all(np.isfinite(x)), (env_kwargs, x)
             if terminated or truncated:
                 break
