@@ -345,16 +345,8 @@ class HJBarrierFilter(_TableFilter):
         if res.status != "optimal":
             return self._backup(x, u, [h], t0, "infeasible", rows, rhss, res.message)
         fallback = "rescaled_reference" if rescaled else None
-        return self._result(
-            u,
-            res.x,
-            [h],
-            t0,
-            fallback,
-            rows,
-            rhss,
-            backend=res.backend,  # type: ignore[arg-type]
-        )
+        action: np.ndarray = res.x  # type: ignore[assignment]  # checked: optimal carries x
+        return self._result(u, action, [h], t0, fallback, rows, rhss, backend=res.backend)
 
 
 # ---------------------------------------------------------------------- registry factories
