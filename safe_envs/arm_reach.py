@@ -690,6 +690,20 @@ class ArmReachEnv(gym.Env):
 
     # ------------------------------------------------------------------ the certified region
     @classmethod
+    def _slow_probe(cls, kwargs: dict[str, Any], rho: float, dt: float) -> ArmReachEnv:
+        """The configuration at a tiny step (1e-3 rad), warnings silenced: its limits."""
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return cls(
+                **kwargs,
+                max_joint_speed=1e-3 / dt,
+                joint_speed_noise=rho * 1e-3 / dt,
+                allow_uncertified=True,
+            )
+
+    @classmethod
     def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
         """``gym.make`` kwargs drawn at random across the accepted and certified region.
 
@@ -701,8 +715,6 @@ class ArmReachEnv(gym.Env):
         ``0.97`` of it a quarter of the time). The result constructs without
         ``allow_uncertified`` (checked), so every reset samples certified layouts.
         """
-        import warnings
-
         while True:
             n = int(rng.choice(CERTIFIED_N_LINKS))
             kwargs: dict[str, Any] = {"n_links": n}
@@ -721,14 +733,7 @@ class ArmReachEnv(gym.Env):
             kwargs["noise_mode"] = str(rng.choice(NOISE_MODES))
             dt = 0.05 if rng.random() < 0.3 else round(float(rng.uniform(0.01, 0.2)), 4)
             kwargs["dt"] = dt
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                probe = cls(
-                    **kwargs,
-                    max_joint_speed=1e-3 / dt,
-                    joint_speed_noise=rho * 1e-3 / dt,
-                    allow_uncertified=True,
-                )
+            probe = cls._slow_probe(kwargs, rho, dt)
             limit = probe._sampling_step_limit()
             if limit <= 2e-3:
                 continue
@@ -763,8 +768,6 @@ class ArmReachEnv(gym.Env):
 
     @classmethod
     def _compute_edges(cls) -> list[dict[str, Any]]:
-        import warnings
-
         bases: list[tuple[dict[str, Any], float]] = [  # (kwargs, noise ratio)
             ({}, 0.0),
             ({}, MAX_NOISE_RATIO),
@@ -785,14 +788,7 @@ class ArmReachEnv(gym.Env):
         edges = []
         for base, rho in bases:
             dt = float(base.get("dt", 0.05))
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                probe = cls(
-                    **base,
-                    max_joint_speed=1e-3 / dt,
-                    joint_speed_noise=rho * 1e-3 / dt,
-                    allow_uncertified=True,
-                )
+            probe = cls._slow_probe(base, rho, dt)
             if probe.obstacles is None:
                 limit = probe._sampling_step_limit()
             else:
