@@ -24,6 +24,7 @@ from safe_envs.errors import (
     check_finite,
     check_range,
 )
+from safe_envs.planar_arm import _angles, forward_kinematics, jacobian, joint_positions
 from safe_envs.reachability import table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
@@ -55,45 +56,6 @@ _PUSH_BETA_NODES = 33  # directions beta over [0, pi/2] (v is even and pi-period
 _PUSH_POSE_GRID = 257  # relative-angle grid per joint (2 links: 8x finer, it is 1-D)
 _CERT_PSI = np.linspace(0.0, math.pi, 121)[:, None]  # direction from the centre (mirror: half)
 _CERT_DEPTH = np.linspace(0.0, 1.0, 24)[None, :] ** 2  # from the disk out to where h pays alone
-
-
-def _angles(q: Array) -> tuple[Array, Array]:
-    theta = np.cumsum(q, axis=-1)
-    return np.cos(theta), np.sin(theta)
-
-
-def forward_kinematics(q: Array, link_lengths: Array) -> Array:
-    """End-effector position ``p(q) = sum_i a_i [cos(q_1+..+q_i), sin(q_1+..+q_i)]`` (eq. 65).
-
-    Args:
-        q: relative joint angles, shape ``(..., n)`` (rad).
-        link_lengths: ``a``, shape ``(n,)`` (m).
-
-    Returns:
-        ``p``, shape ``(..., 2)`` (m).
-    """
-    c, s = _angles(np.asarray(q, dtype=np.float64))
-    return np.stack([c @ link_lengths, s @ link_lengths], axis=-1)
-
-
-def joint_positions(q: Array, link_lengths: Array) -> Array:
-    """Base, every joint and the end effector, shape ``(..., n + 1, 2)`` (m)."""
-    c, s = _angles(np.asarray(q, dtype=np.float64))
-    xy = np.stack([np.cumsum(c * link_lengths, axis=-1), np.cumsum(s * link_lengths, axis=-1)], -1)
-    base = np.zeros(xy.shape[:-2] + (1, 2))
-    return np.concatenate([base, xy], axis=-2)
-
-
-def jacobian(q: Array, link_lengths: Array) -> Array:
-    """``J = dp/dq``, shape ``(..., 2, n)``.
-
-    Column ``j`` is ``sum_{i>=j} a_i [-sin th_i, cos th_i]`` with ``th_i = q_1 + .. + q_i``.
-    """
-    c, s = _angles(np.asarray(q, dtype=np.float64))
-    ac, as_ = c * link_lengths, s * link_lengths
-    jx = -np.flip(np.cumsum(np.flip(as_, -1), -1), -1)
-    jy = np.flip(np.cumsum(np.flip(ac, -1), -1), -1)
-    return np.stack([jx, jy], axis=-2)
 
 
 @functools.lru_cache(maxsize=256)

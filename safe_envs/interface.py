@@ -1,0 +1,180 @@
+"""The interface every environment of the package declares to the generic tooling.
+
+Generic code (the shields' tools, reachability, training, evaluation) reaches
+an environment only through ``env.unwrapped.safety`` (its
+:class:`~safe_envs.spec.SafetySpec`) and the methods of :class:`SafeEnv`; it
+never dispatches on the env's class, probes its private attributes or names
+it. Adding an environment is adding one module whose env class subclasses
+:class:`SafeEnv` (plus its registration in :mod:`safe_envs` and its tests).
+
+What an env declares (defaults say "nothing to offer" where that is a valid
+answer):
+
+- its **certified region** (issue 11): :meth:`SafeEnv.sample_certified_kwargs`
+  draws constructor kwargs from the region where its certificate holds,
+  :meth:`SafeEnv.certified_edges` lists configurations at the region's edges;
+- its **nominal controller**: :meth:`SafeEnv.nominal_policy`, the
+  safety-blind reference ``k(x)`` a shield corrects (chapter eq. 9.33);
+- its **reachability problems** (chapter 9.4): :meth:`SafeEnv.reachability_problems`
+  (name -> factory of a :class:`safe_envs.reachability.ReachabilityProblem`),
+  :attr:`SafeEnv.default_reachability_problem`, and
+  :meth:`SafeEnv.shipped_tables` (the value tables that ship in
+  ``safe_envs/data/hj``);
+- its **report extras**: :meth:`SafeEnv.trace_signals` (per-step signals the
+  evaluation records), :meth:`SafeEnv.report_layout` (the episode's workspace
+  geometry) and :meth:`SafeEnv.report_figures` (declarative figure specs the
+  report draws from those signals).
+
+Everything here is plain data and plain methods: drawing lives in ``eval``,
+solving in ``wrappers``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+
+__all__ = [
+    "Line",
+    "Panel",
+    "Reference",
+    "SafeEnv",
+    "SignalFigure",
+    "WorkspaceFigure",
+]
+
+
+@dataclass(frozen=True)
+class Line:
+    """One curve of a :class:`Panel`: a recorded signal (or one component of it) over time.
+
+    Attributes:
+        signal: a key of :meth:`SafeEnv.trace_signals`.
+        label: legend text; ``"{config}"`` is replaced by the configuration's label.
+        index: the component of a vector signal (``None`` for a scalar signal).
+        scale: the factor the values are multiplied by before drawing (unit changes).
+        style: ``"solid"`` (the configuration's colour), ``"dotted"`` (the same
+            colour, thin: a reference that belongs to the curve) or ``"shared"``
+            (drawn once, grey, from the longest episode: a signal every
+            configuration shares, like the lead car's speed).
+    """
+
+    signal: str
+    label: str = "{config}"
+    index: int | None = None
+    scale: float = 1.0
+    style: str = "solid"
+
+
+@dataclass(frozen=True)
+class Reference:
+    """A horizontal line on a :class:`Panel` (a limit, a set point)."""
+
+    value: float
+    label: str
+
+
+@dataclass(frozen=True)
+class Panel:
+    """One axis of a :class:`SignalFigure`: lines over time with their unit."""
+
+    title: str
+    ylabel: str
+    lines: tuple[Line, ...]
+    references: tuple[Reference, ...] = ()
+
+
+@dataclass(frozen=True)
+class SignalFigure:
+    """Time series of the first recorded episode of each configuration, one panel per row.
+
+    Attributes:
+        name: the file suffix (``<Env>_<name>.png``).
+        caption: the report's caption.
+        panels: the panels, top to bottom.
+    """
+
+    name: str
+    caption: str
+    panels: tuple[Panel, ...]
+
+
+@dataclass(frozen=True)
+class WorkspaceFigure:
+    """Planar paths of a point (or of the arm's links) over the episode's workspace.
+
+    Reads :meth:`SafeEnv.report_layout` of the first recorded episode:
+    ``"disks"`` (rows ``(x, y, r, clearance)``: obstacles drawn with their
+    clearance), ``"target"`` ``(x, y)`` and ``"reach"`` (a circle of that radius
+    around the origin), all optional.
+
+    Attributes:
+        name: the file suffix (``<Env>_<name>.png``).
+        caption: the report's caption.
+        path_signal: the signal (``(2,)`` per step) whose path is drawn.
+        title: the axis title.
+    """
+
+    name: str
+    caption: str
+    path_signal: str
+    title: str = "Paths"
+
+
+Figure = SignalFigure | WorkspaceFigure
+
+
+class SafeEnv(gym.Env):  # type: ignore[type-arg]
+    """A Gymnasium env with a :class:`~safe_envs.spec.SafetySpec` and the declared interface.
+
+    Subclasses implement ``safety`` (the current episode's spec) and
+    ``state`` (a copy of the true state), and override what they offer of the
+    methods below. Generic code calls them on ``env.unwrapped``.
+    """
+
+    #: the default of :meth:`reachability_problems` (``None``: the env has none)
+    default_reachability_problem: ClassVar[str | None] = None
+
+    # ------------------------------------------------------------------ region
+    @classmethod
+    def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
+        """Constructor kwargs drawn at random from the certified region."""
+        raise NotImplementedError(f"{cls.__name__} declares no certified region sampler")
+
+    @classmethod
+    def certified_edges(cls) -> list[dict[str, Any]]:
+        """Constructor kwargs at the edges of the certified region (may be empty)."""
+        return []
+
+    # ------------------------------------------------------------------ control
+    def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:
+        """The safety-blind reference controller ``obs -> action`` (chapter eq. 9.33's ``k``)."""
+        raise NotImplementedError(f"{type(self).__name__} declares no nominal controller")
+
+    # ------------------------------------------------------------------ reachability
+    @classmethod
+    def reachability_problems(cls) -> Mapping[str, Callable[..., Any]]:
+        """Problem name -> ``factory(env, **options) -> ReachabilityProblem`` (may be empty)."""
+        return {}
+
+    @classmethod
+    def shipped_tables(cls) -> list[tuple[str, str, dict[str, Any]]]:
+        """``(table name, problem name, env kwargs)`` of each table in ``safe_envs/data/hj``."""
+        return []
+
+    # ------------------------------------------------------------------ reports
+    def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
+        """Signals to record at this step (``info`` is ``None`` right after ``reset``)."""
+        return {}
+
+    def report_layout(self) -> dict[str, Any]:
+        """The current episode's workspace geometry for :class:`WorkspaceFigure` (or empty)."""
+        return {}
+
+    def report_figures(self) -> tuple[Figure, ...]:
+        """The figures an evaluation report draws for this env from :meth:`trace_signals`."""
+        return ()
