@@ -99,7 +99,7 @@ BOX_TOL = 1e-9
 #: references further than ``REFERENCE_LIMIT (1 + box width)`` outside the box are pulled back
 REFERENCE_LIMIT = 1e6
 #: "auto" solves problems with ``n + k`` up to this size exactly
-EXACT_MAX_SIZE = 16
+EXACT_MAX_SIZE = 64
 
 
 class QPResult(NamedTuple):
