@@ -26,11 +26,14 @@ answer):
   report draws from those signals).
 
 Everything here is plain data and plain methods: drawing lives in ``eval``,
-solving in ``wrappers``.
+solving in ``wrappers``. :func:`env_class` resolves a registered id to its
+class (without making an env) and :func:`safe_env` unwraps an env and checks
+that it declares this interface.
 """
 
 from __future__ import annotations
 
+import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any, ClassVar
@@ -39,12 +42,15 @@ import gymnasium as gym
 import numpy as np
 
 __all__ = [
+    "Figure",
     "Line",
     "Panel",
     "Reference",
     "SafeEnv",
     "SignalFigure",
     "WorkspaceFigure",
+    "env_class",
+    "safe_env",
 ]
 
 
@@ -52,9 +58,15 @@ __all__ = [
 class Line:
     """One curve of a :class:`Panel`: a recorded signal (or one component of it) over time.
 
+    A signal recorded at the reset and at every step is drawn from ``t = 0``; one
+    that :meth:`SafeEnv.trace_signals` only returns on steps (it needs ``info``)
+    from ``t = dt``.
+
     Attributes:
         signal: a key of :meth:`SafeEnv.trace_signals`.
-        label: legend text; ``"{config}"`` is replaced by the configuration's label.
+        label: legend text; ``"{config}"`` is replaced by the configuration's label
+            (``"solid"`` lines). A ``"dotted"`` line's label is one legend entry in
+            black for every configuration; empty: no legend entry.
         index: the component of a vector signal (``None`` for a scalar signal).
         scale: the factor the values are multiplied by before drawing (unit changes).
         style: ``"solid"`` (the configuration's colour), ``"dotted"`` (the same
@@ -128,7 +140,7 @@ class WorkspaceFigure:
 Figure = SignalFigure | WorkspaceFigure
 
 
-class SafeEnv(gym.Env):  # type: ignore[type-arg]
+class SafeEnv(gym.Env):
     """A Gymnasium env with a :class:`~safe_envs.spec.SafetySpec` and the declared interface.
 
     Subclasses implement ``safety`` (the current episode's spec) and
@@ -136,6 +148,9 @@ class SafeEnv(gym.Env):  # type: ignore[type-arg]
     methods below. Generic code calls them on ``env.unwrapped``.
     """
 
+    #: the id :data:`safe_envs.ENV_IDS` registers the class under (``"safe_envs/Name-v0"``);
+    #: what the env writes into its value-table references and reachability problems
+    env_id: ClassVar[str | None] = None
     #: the default of :meth:`reachability_problems` (``None``: the env has none)
     default_reachability_problem: ClassVar[str | None] = None
 
@@ -158,17 +173,33 @@ class SafeEnv(gym.Env):  # type: ignore[type-arg]
     # ------------------------------------------------------------------ reachability
     @classmethod
     def reachability_problems(cls) -> Mapping[str, Callable[..., Any]]:
-        """Problem name -> ``factory(env, **options) -> ReachabilityProblem`` (may be empty)."""
+        """Problem name -> ``factory(env, **options) -> ReachabilityProblem`` (may be empty).
+
+        ``env`` is an instance of this class (unwrapped); ``options`` are the
+        grid ``shape`` and the ``horizon`` (s) of ``python -m wrappers.hj compute``
+        and whatever else the factory documents. The names are the choices of
+        ``--problem``.
+        """
         return {}
 
     @classmethod
     def shipped_tables(cls) -> list[tuple[str, str, dict[str, Any]]]:
-        """``(table name, problem name, env kwargs)`` of each table in ``safe_envs/data/hj``."""
+        """``(table name, problem name, env kwargs)`` of each table in ``safe_envs/data/hj``.
+
+        ``python -m wrappers.hj ship`` recomputes each with
+        ``compute --env <env_id> --problem <problem name> --env-kwargs <env kwargs>``
+        into ``<table name>.npz``.
+        """
         return []
 
     # ------------------------------------------------------------------ reports
     def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
-        """Signals to record at this step (``info`` is ``None`` right after ``reset``)."""
+        """Signals to record at this step (``info`` is ``None`` right after ``reset``).
+
+        Name -> a number or a small array, recorded once per call; every name a
+        figure of :meth:`report_figures` reads must be here on steps (and, to be
+        drawn from ``t = 0``, right after the reset too).
+        """
         return {}
 
     def report_layout(self) -> dict[str, Any]:
@@ -178,3 +209,24 @@ class SafeEnv(gym.Env):  # type: ignore[type-arg]
     def report_figures(self) -> tuple[Figure, ...]:
         """The figures an evaluation report draws for this env from :meth:`trace_signals`."""
         return ()
+
+
+def env_class(env_id: str) -> type:
+    """The class a registered id makes (its entry point, imported), without making an env."""
+    entry = gym.spec(env_id).entry_point
+    if callable(entry):
+        return entry  # type: ignore[return-value]
+    module, _, name = str(entry).partition(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def safe_env(env: Any) -> SafeEnv:
+    """``env.unwrapped`` (``env`` may be wrapped), checked to be a :class:`SafeEnv`."""
+    base = getattr(env, "unwrapped", env)
+    if not isinstance(base, SafeEnv):
+        raise TypeError(
+            f"{type(base).__name__} is not a safe_envs.interface.SafeEnv: it declares no nominal "
+            "controller, reachability problems or report extras (subclass SafeEnv and implement "
+            "them, or pass what you need explicitly)"
+        )
+    return base
