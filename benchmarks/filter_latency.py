@@ -11,7 +11,7 @@ of the median to the median raw ``env.step`` (unwrapped, no shield). Rows:
 the exact path (the default), the persistent-workspace Clarabel path, and a
 fresh ``qpsolvers.solve_qp(..., solver="clarabel")`` call on the same QPs
 (what a naive filter pays). Last, ``filter_batch`` throughput on
-AdaptiveCruise states.
+AdaptiveCruise states from shielded rollouts, with random proposals.
 """
 
 from __future__ import annotations
@@ -25,17 +25,20 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401
-from safe_envs.nominal import ArmReachReaching, CruiseSpeedTracking
 from wrappers import SafetyFilter
 
-CASES = {
-    "ArmReach-v0 (3 joints, 1 obstacle)": ("safe_envs/ArmReach-v0", ArmReachReaching),
-    "AdaptiveCruise-v0": ("safe_envs/AdaptiveCruise-v0", CruiseSpeedTracking),
-}
+#: (row label, env id) of each benchmarked env, at its defaults
+CASES = [
+    ("ArmReach-v0 (3 joints, 1 obstacle)", "safe_envs/ArmReach-v0"),
+    ("AdaptiveCruise-v0", "safe_envs/AdaptiveCruise-v0"),
+]
 
 
-def record(env_id: str, nominal: type, calls: int, seed: int = 0):
-    """(spec, x, u_ref) triples from shielded rollouts; one spec per episode."""
+def record(env_id: str, calls: int, seed: int = 0):
+    """(spec, x, u_ref) triples from shielded rollouts; one spec per episode.
+
+    Alternate episodes follow the env's nominal policy and a random one.
+    """
     env = gym.make(env_id)
     rng = np.random.default_rng(seed)
     out = []
@@ -44,7 +47,7 @@ def record(env_id: str, nominal: type, calls: int, seed: int = 0):
         obs, _ = env.reset(seed=seed + episode)
         spec = env.unwrapped.safety
         shield = SafetyFilter(spec)
-        greedy = nominal(env.unwrapped)
+        greedy = env.unwrapped.nominal_policy()
         use_random = episode % 2 == 1
         episode += 1
         while True:
@@ -96,8 +99,8 @@ def main() -> None:
     header += f" {'median if int.':>13s} {'x env step':>10s}"
     print(header)
     print("-" * len(header))
-    for label, (env_id, nominal) in CASES.items():
-        items = record(env_id, nominal, args.calls)
+    for label, env_id in CASES:
+        items = record(env_id, args.calls)
         step = np.median(raw_step_time(env_id, args.calls))
         filters = {
             solver: FilterCache(solver) for solver in ("exact", "clarabel")
@@ -158,15 +161,13 @@ def naive_qpsolvers(items, exact: FilterCache) -> np.ndarray:
     return time_calls(solve, qps)
 
 
-def batch_throughput(n: int) -> None:
-    env = gym.make("safe_envs/AdaptiveCruise-v0").unwrapped
-    spec = env.safety
+def batch_throughput(n: int, env_id: str = "safe_envs/AdaptiveCruise-v0") -> None:
+    """``filter_batch`` on ``n`` states of shielded rollouts (certified) with random proposals."""
+    items = record(env_id, n, seed=1)
+    spec = items[0][0]
+    X = np.array([x for s, x, _ in items if s is spec])  # one spec per batch
     rng = np.random.default_rng(0)
-    v = rng.uniform(0, 35, n)
-    vl = rng.uniform(0, 35, n)
-    d = np.array([env.minimum_safe_gap(a, b) for a, b in zip(v, vl, strict=True)])
-    X = np.column_stack([v, vl, d + rng.uniform(0, 60, n)])
-    U = rng.uniform(-1, 1, (n, 1))
+    U = rng.uniform(-1, 1, (len(X),) + spec.action_low.shape)
     f = SafetyFilter(spec)
     f.filter_batch(X, U)
     times = []
@@ -176,8 +177,8 @@ def batch_throughput(n: int) -> None:
         times.append(time.perf_counter() - t0)
     med = float(np.median(times))
     print(
-        f"filter_batch, AdaptiveCruise-v0, {n} states: median {med * 1e3:.2f} ms per batch = "
-        f"{n / med / 1e6:.2f} M states/s ({out.intervened.mean():.0%} intervened)"
+        f"filter_batch, {env_id.split('/')[-1]}, {len(X)} states: median {med * 1e3:.2f} ms per "
+        f"batch = {len(X) / med / 1e6:.2f} M states/s ({out.intervened.mean():.0%} intervened)"
     )
 
 

@@ -21,7 +21,6 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401
-from safe_envs.nominal import CruiseSpeedTracking
 from wrappers import SafetyFilter
 from wrappers.hj.filters import HJBarrierFilter, HJSwitchFilter, resolve_table
 
@@ -32,7 +31,7 @@ def record(calls: int, seed: int = 0) -> list[tuple[np.ndarray, np.ndarray]]:
     env = gym.make(ENV, lead_profile="hard_braking")
     spec = env.unwrapped.safety
     shield = HJSwitchFilter(spec, resolve_table(spec))
-    nominal = CruiseSpeedTracking(env.unwrapped)
+    nominal = env.unwrapped.nominal_policy()
     rng = np.random.default_rng(seed)
     out: list[tuple[np.ndarray, np.ndarray]] = []
     episode = 0
@@ -74,7 +73,7 @@ def raw_step(steps: int) -> np.ndarray:
 
 
 def offline() -> None:
-    from safe_envs.reachability import cruise_problem
+    from safe_envs.reachability import problem_for
     from wrappers.hj.compute import solve_problem
 
     env = gym.make(ENV)
@@ -84,8 +83,8 @@ def offline() -> None:
     print(f"offline: AdaptiveCruise headway BRT, grid {shape}, horizon {horizon} s, {accuracy}")
     for label in ("first solve (with JIT)", "second solve"):
         t0 = time.perf_counter()
-        solve_problem(cruise_problem(env.unwrapped, shape=shape, horizon=horizon), accuracy,
-                      progress=False)  # fmt: skip
+        problem = problem_for(env, shape=shape, horizon=horizon)  # the env's default
+        solve_problem(problem, accuracy, progress=False)
         print(f"  {label:24s} {time.perf_counter() - t0:7.1f} s")
     print()
 

@@ -1,126 +1,31 @@
-"""Simple reference (nominal) policies that act on observations, one per environment.
+"""The reference (nominal) policy of an environment: what a safety filter corrects.
 
-They ignore safety on purpose: they are the ``k(x)`` a safety filter corrects
-(chapter eq. 9.33). Each is a callable ``policy(obs) -> action``.
+Each env declares its own safety-blind controller ``k(x)`` (chapter eq. 9.33)
+through :meth:`safe_envs.interface.SafeEnv.nominal_policy`; the controller
+classes live in the env's module. :func:`nominal_policy` is the generic way to
+get it from a (possibly wrapped) env.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 
-from safe_envs.arm_reach import ArmReachEnv, jacobian
-from safe_envs.cruise import AdaptiveCruiseEnv
-from safe_envs.spec import Array
+from safe_envs.interface import safe_env
 
-__all__ = [
-    "ArmReachInverseKinematics",
-    "ArmReachReaching",
-    "CruiseSpeedTracking",
-    "nominal_policy",
-    "two_link_ik",
-]
+__all__ = ["nominal_policy"]
 
 
-def two_link_ik(target: Array, a1: float, a2: float) -> Array:
-    """Joint angles that put a 2-link end effector on ``target`` (chapter eq. 61).
+def nominal_policy(env: Any) -> Callable[[np.ndarray], np.ndarray]:
+    """The env's reference policy ``obs -> action`` (``env`` may be wrapped).
 
-    ``theta_2 = -arccos((r^2 - a1^2 - a2^2) / (2 a1 a2))`` and
-    ``theta_1 = arccos((a1^2 + r^2 - a2^2) / (2 a1 r)) + atan2(y, x)`` with
-    ``r = ||target||``: the chapter's branch (the elbow on the side of
-    increasing ``theta_1``). Eq. 61 prints ``theta_2`` with the opposite sign,
-    which does not satisfy eq. 65 together with its ``theta_1``; this pair does
-    (tested). Targets outside the workspace are projected onto its boundary.
+    ``env.unwrapped.nominal_policy()``; a ``TypeError`` if the env does not
+    declare the :class:`~safe_envs.interface.SafeEnv` interface.
     """
-    x, y = float(target[0]), float(target[1])
-    r = float(np.clip(np.hypot(x, y), abs(a1 - a2) + 1e-9, a1 + a2 - 1e-9))
-    c2 = np.clip((r * r - a1 * a1 - a2 * a2) / (2 * a1 * a2), -1.0, 1.0)
-    c1 = np.clip((a1 * a1 + r * r - a2 * a2) / (2 * a1 * r), -1.0, 1.0)
-    return np.array([np.arccos(c1) + np.arctan2(y, x), -np.arccos(c2)])
-
-
-class ArmReachInverseKinematics:
-    """Practice Problem 3: inverse kinematics plus a proportional joint controller (2 links).
-
-    ``e = theta_des - theta`` (eq. 62, wrapped to ``[-pi, pi)``) and
-    ``qdot = K e`` with ``K = diag(k_1, k_2) > 0``: ``edot = -K e``, so the error
-    decays exponentially. (Eq. 63 writes ``edot = +u``; with the chapter's
-    ``u = -K e`` that would diverge, so the sign is the stabilising one here.)
-    Scaled to action units and clipped to the box.
-    """
-
-    def __init__(self, env: ArmReachEnv, gains: tuple[float, float] = (2.0, 2.0)) -> None:
-        if env.n_links != 2:
-            raise ValueError(
-                f"ArmReachInverseKinematics is the 2-link controller of Problem 3; this arm has "
-                f"{env.n_links} links (use ArmReachReaching for n links)"
-            )
-        self.a1, self.a2 = env.link_lengths
-        self.speed = env.max_joint_speed
-        self.gains = np.asarray(gains, dtype=np.float64)
-
-    def __call__(self, obs: Array) -> Array:
-        """Action for one observation (the layout of :class:`ArmReachEnv`)."""
-        q = np.arctan2(obs[2:4], obs[:2])
-        target = np.asarray(obs[4:6], dtype=np.float64)
-        error = two_link_ik(target, self.a1, self.a2) - q
-        error = (error + np.pi) % (2 * np.pi) - np.pi
-        return np.clip(self.gains * error / self.speed, -1.0, 1.0).astype(np.float32)
-
-
-class ArmReachReaching:
-    """Damped least-squares task-space controller: drive ``p`` straight to the target.
-
-    ``qdot = J^T (J J^T + lambda^2 I)^{-1} k_p (p_target - p)``, scaled to the
-    action units and clipped to the box. A greedy controller: with the default
-    layout its straight path runs through the obstacle (Figure 9.8).
-    """
-
-    def __init__(self, env: ArmReachEnv, gain: float = 2.0, damping: float = 0.1) -> None:
-        self.n = env.n_links
-        self.lengths = np.asarray(env.link_lengths)
-        self.speed = env.max_joint_speed
-        self.gain, self.damping = gain, damping
-
-    def __call__(self, obs: Array) -> Array:
-        """Action for one observation (the layout of :class:`ArmReachEnv`)."""
-        n = self.n
-        q = np.arctan2(obs[n : 2 * n], obs[:n])
-        error = -np.asarray(obs[2 * n + 2 : 2 * n + 4], dtype=np.float64)  # p_target - p
-        jac = jacobian(q, self.lengths)
-        jjt = jac @ jac.T + self.damping**2 * np.eye(2)
-        qdot = jac.T @ np.linalg.solve(jjt, self.gain * error)
-        return np.clip(qdot / self.speed, -1.0, 1.0).astype(np.float32)
-
-
-class CruiseSpeedTracking:
-    """Proportional speed tracking with drag compensation, blind to the lead car.
-
-    ``F = F_r(v) + m k (v_d - v)``, expressed as a fraction of ``c m g`` and clipped.
-    """
-
-    def __init__(self, env: AdaptiveCruiseEnv, gain: float = 1.0) -> None:
-        self.env, self.gain = env, gain
-
-    def __call__(self, obs: Array) -> Array:
-        """Action for one observation (the layout of :class:`AdaptiveCruiseEnv`)."""
-        env = self.env
-        v = float(obs[0]) * env.desired_speed
-        force = env.resistance(v) + env.mass * self.gain * (env.desired_speed - v)
-        u = force / (env.force_coefficient * env.mass * env.gravity)
-        return np.array([np.clip(u, -1.0, 1.0)], dtype=np.float32)
-
-
-def nominal_policy(env: object) -> ArmReachReaching | CruiseSpeedTracking:
-    """The reference policy of an environment (``env`` may be wrapped).
-
-    ArmReach: :class:`ArmReachReaching`; AdaptiveCruise: :class:`CruiseSpeedTracking`.
-    """
-    base = getattr(env, "unwrapped", env)
-    if isinstance(base, ArmReachEnv):
-        return ArmReachReaching(base)
-    if isinstance(base, AdaptiveCruiseEnv):
-        return CruiseSpeedTracking(base)
-    raise TypeError(
-        f"no nominal policy for {type(base).__name__}; the built-in ones cover "
-        "ArmReachEnv and AdaptiveCruiseEnv (pass your own policy callable instead)"
-    )
+    try:
+        base = safe_env(env)
+    except TypeError as exc:
+        raise TypeError(f"no nominal policy: {exc}; pass your own policy callable") from None
+    return base.nominal_policy()

@@ -9,9 +9,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from safe_envs.arm_reach import ArmReachEnv, forward_kinematics, jacobian, joint_positions
+from safe_envs.arm_reach import (
+    ArmReachEnv,
+    ArmReachReaching,
+    forward_kinematics,
+    jacobian,
+    joint_positions,
+)
 from safe_envs.errors import ConfigurationError
-from safe_envs.nominal import ArmReachReaching
 from safe_envs.spec import SafetySpec
 
 ID = "safe_envs/ArmReach-v0"

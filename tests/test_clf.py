@@ -14,8 +14,12 @@ from eval.examples import (
     example_9_3_drift,
     feedback_linearisation,
 )
-from safe_envs.arm_reach import forward_kinematics
-from safe_envs.nominal import ArmReachInverseKinematics, ArmReachReaching, two_link_ik
+from safe_envs.arm_reach import (
+    ArmReachInverseKinematics,
+    ArmReachReaching,
+    forward_kinematics,
+    two_link_ik,
+)
 from wrappers import (
     CBFSafetyWrapper,
     CLFCBFController,

@@ -17,8 +17,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import safe_envs  # noqa: F401
+from safe_envs.arm_reach import SHIPPED_ARM_LAYOUTS
 from safe_envs.errors import ConfigurationError
-from safe_envs.reachability import SHIPPED_ARM_LAYOUTS
 from wrappers import make_shield
 from wrappers.certify import region_kwargs
 from wrappers.filter import FilterResult

@@ -12,8 +12,9 @@ import pytest
 from scipy.interpolate import RegularGridInterpolator
 
 import safe_envs  # noqa: F401
+from safe_envs.arm_reach import SHIPPED_ARM_LAYOUTS
 from safe_envs.errors import ConfigurationError
-from safe_envs.reachability import SHIPPED_ARM_LAYOUTS, TABLE_DIR
+from safe_envs.reachability import TABLE_DIR
 from wrappers import CBFSafetyWrapper, make_shield
 from wrappers.hj.filters import HJBarrierFilter, HJSwitchFilter
 from wrappers.hj.table import ValueTable

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 import safe_envs  # noqa: F401
-from safe_envs.nominal import ArmReachReaching, CruiseSpeedTracking
 from wrappers import CBFSafetyWrapper
 from wrappers.certify import region_kwargs
 
@@ -22,11 +21,7 @@ def _policy(name: str, env: gym.Env, rng: np.random.Generator):
     base = env.unwrapped
     m = env.action_space.shape[0]
     extreme = rng.choice([-1.0, 1.0], size=m)
-    nominal = (
-        ArmReachReaching(base)
-        if isinstance(base, safe_envs.ArmReachEnv)
-        else (CruiseSpeedTracking(base))
-    )
+    nominal = base.nominal_policy()
 
     def adversarial(_obs):
         """Drive straight into the nearest constraint at full action (knows the true state)."""

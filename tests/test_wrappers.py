@@ -110,7 +110,7 @@ def test_correction_penalty_is_subtracted() -> None:
 
 
 def test_training_keeps_running_when_the_backend_breaks() -> None:
-    from safe_envs.nominal import ArmReachReaching
+    from safe_envs.arm_reach import ArmReachReaching
 
     env = CBFSafetyWrapper(gym.make("safe_envs/ArmReach-v0"))
     obs, _ = env.reset(seed=0)

@@ -35,6 +35,19 @@ def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
     return out
 
 
+def _problem_choices() -> str:
+    """``"Env-v0: a, b; ..."``: each registered env's reachability problems, for ``--help``."""
+    import safe_envs
+    from safe_envs.interface import env_class
+
+    parts = []
+    for env_id in safe_envs.ENV_IDS:
+        names = list(getattr(env_class(env_id), "reachability_problems", dict)())
+        if names:
+            parts.append(f"{env_id.split('/')[-1]}: {', '.join(names)}")
+    return "; ".join(parts)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     argv = sys.argv[1:] if argv is None else argv
@@ -47,7 +60,8 @@ def main(argv: list[str] | None = None) -> int:
     c.add_argument(
         "--problem",
         default=None,
-        help="a safe_envs.reachability.PROBLEMS name (default: the env's)",
+        help="one of the env's reachability_problems() (default: its default problem): "
+        + _problem_choices(),
     )
     c.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     c.add_argument("--shape", type=int, nargs="+", default=None, help="grid points per axis")
@@ -99,7 +113,7 @@ def _compute(args: argparse.Namespace, command: str) -> int:
 
     import safe_envs  # noqa: F401 -- registers the ids
     from safe_envs.errors import check_choice
-    from safe_envs.reachability import PROBLEMS, problem_for
+    from safe_envs.reachability import problem_for
     from wrappers.hj.compute import solve_problem
 
     env_kwargs = parse_env_kwargs(args.env_kwargs)
@@ -111,12 +125,7 @@ def _compute(args: argparse.Namespace, command: str) -> int:
     if args.horizon:
         options["horizon"] = args.horizon
     try:
-        if args.problem:
-            name = check_choice("problem", args.problem, list(PROBLEMS))
-            factory: Any = PROBLEMS[name]
-            problem = factory(env.unwrapped, **options)
-        else:
-            problem = problem_for(env, **options)
+        problem = problem_for(env, args.problem, **options)
     except (ValueError, TypeError) as exc:
         if isinstance(exc, SafeEnvsError):
             raise
