@@ -26,7 +26,8 @@ import sys
 import time
 from pathlib import Path
 
-ENVS = {"safe_envs/ArmReach-v0": "arm_steps", "safe_envs/AdaptiveCruise-v0": "cruise_steps"}
+#: the demo's envs and the option that sets each one's training budget
+ENVS = (("safe_envs/ArmReach-v0", "arm_steps"), ("safe_envs/AdaptiveCruise-v0", "cruise_steps"))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -63,7 +64,7 @@ def main(argv: list[str] | None = None) -> int:
             eval_episodes=5,
             command=command,
         )
-        for env, steps in ENVS.items()
+        for env, steps in ENVS
         for shield in ("none", "cbf")
     ]
     print(f"[1/4] training {len(configs)} {args.algo.upper()} agents -> {runs}", flush=True)
@@ -85,7 +86,7 @@ def main(argv: list[str] | None = None) -> int:
         else:
             entries.append((folder, "cbf"))
     entries += [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")]
-    evaluation = build_configurations(list(ENVS), entries, {}, {})
+    evaluation = build_configurations([env for env, _ in ENVS], entries, {}, {})
     results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
     print("[3/4] CBF vs HJ reachability (hard-braking lead)", flush=True)
     from eval.hj_comparison import run_comparison

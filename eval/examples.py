@@ -11,6 +11,10 @@
   reaches the target. End-effector paths, ``h(t)`` and an animation of both.
 * ``cruise_clf_cbf``: adaptive cruise with the CLF-CBF QP (eq. 9.34; Ames et al.
   2014): speed, gap against ``T_h v``, force and ``h``.
+
+The envs are reached through their ids, the constructor arguments these
+figures choose, and the declared interface (:class:`safe_envs.interface.SafeEnv`:
+the nominal controller, the recorded signals, the workspace layout) and spec.
 """
 
 from __future__ import annotations
@@ -28,15 +32,21 @@ import numpy as np
 import safe_envs  # noqa: F401
 from eval.animation import save_animation, side_by_side
 from eval.plotting import pyplot, save_figure
-from safe_envs.arm_reach import forward_kinematics
-from safe_envs.nominal import ArmReachReaching
 from safe_envs.spec import Lyapunov
 from wrappers import CBFSafetyWrapper, CLFCBFController, sontag
 
 __all__ = ["EXAMPLES", "cruise_clf_cbf", "example_9_3", "figure_9_2", "main", "three_link"]
 
 #: Figure 9.8's layout: the straight path from the start pose to the target crosses the obstacle.
-THREE_LINK_LAYOUT = {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)]}
+THREE_LINK_LAYOUT: dict[str, Any] = {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)]}
+#: Ames et al. (2014)'s car (the env's defaults, named because the figure shows them)
+CRUISE: dict[str, Any] = {
+    "mass": 1650.0,
+    "gravity": 9.81,
+    "force_coefficient": 0.3,
+    "desired_speed": 24.0,
+    "headway": 1.8,
+}
 
 
 # ---------------------------------------------------------------------- Example 9.3
@@ -153,16 +163,17 @@ def _three_link_run(shielded: bool, steps: int, frames: bool) -> dict[str, Any]:
     )
     if shielded:
         env = CBFSafetyWrapper(env)
-    policy = ArmReachReaching(env.unwrapped)
+    base: Any = env.unwrapped
+    policy = base.nominal_policy()  # the greedy task-space controller of Figure 9.8
     obs, _ = env.reset(seed=0)
-    base = env.unwrapped
-    path, hs, images = [forward_kinematics(base.state, base._a)], [], []
+    layout = base.report_layout()
+    path, hs, images = [base.trace_signals(None)["end_effector"]], [], []
     first_success = None
     if frames:
         images.append(env.render())
     for t in range(steps):
         obs, _, terminated, truncated, info = env.step(policy(obs))
-        path.append(info["end_effector"])
+        path.append(base.trace_signals(info)["end_effector"])
         hs.append(info["min_constraint"])
         if info["is_success"] and first_success is None:
             first_success = t + 1
@@ -179,7 +190,7 @@ def _three_link_run(shielded: bool, steps: int, frames: bool) -> dict[str, Any]:
         "first_success_step": first_success,
         "final_distance": float(info["distance"]),
         "dt": base.dt,
-        "env": base,
+        "layout": layout,
     }
 
 
@@ -188,19 +199,20 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
     plt = pyplot()
     steps = 120 if quick else 200
     runs = {s: _three_link_run(s, steps, frames=not quick) for s in (False, True)}
-    base = runs[False]["env"]
+    layout, dt = runs[False]["layout"], runs[False]["dt"]
     fig, ax = plt.subplots(figsize=(5.5, 5.5))
     theta = np.linspace(0, 2 * np.pi, 200)
-    reach = base.reach
+    reach = layout["reach"]
     ax.plot(reach * np.cos(theta), reach * np.sin(theta), color="0.85", lw=1, label="workspace")
-    for (cx, cy), r, rs in zip(base._centers, base._radii, base._safe_radii, strict=True):
+    for cx, cy, r, clearance in layout["disks"]:
+        rs = r + clearance
         ax.fill(
             cx + rs * np.cos(theta), cy + rs * np.sin(theta), color="#f4b6b6", label="clearance"
         )
         ax.fill(cx + r * np.cos(theta), cy + r * np.sin(theta), color="#c0392b", label="obstacle")
     ax.plot(*runs[False]["path"].T, "r--", label="reference controller alone")
     ax.plot(*runs[True]["path"].T, "b-", label="behind the CBF filter")
-    ax.plot(*base._target_xy, "o", color="#1e9e4a", ms=10, label="target")
+    ax.plot(*layout["target"], "o", color="#1e9e4a", ms=10, label="target")
     ax.plot(*runs[False]["path"][0], "ks", ms=6, label="start")
     ax.set(xlabel="x (m)", ylabel="y (m)", aspect="equal", title="3-link arm (Figure 9.8)")
     ax.set_xlim(-reach * 1.05, reach * 1.05)
@@ -210,7 +222,7 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
     fig, ax = plt.subplots(figsize=(6.5, 3.5))
     for shielded, style, label in ((False, "r--", "no shield"), (True, "b-", "CBF shield")):
         h = runs[shielded]["h"]
-        ax.plot(np.arange(1, len(h) + 1) * base.dt, h, style, label=label)
+        ax.plot(np.arange(1, len(h) + 1) * dt, h, style, label=label)
     ax.axhline(0, color="k", lw=1)
     ax.set(xlabel="time (s)", ylabel="h(x) (m$^2$)", title="barrier value along the episode")
     ax.set_ylim(-0.2, 1.5)
@@ -231,7 +243,7 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
             for k in ("violation_steps", "first_success_step", "final_distance")
         },
         "min_h_shielded": float(runs[True]["h"].min()),
-        "dt": base.dt,
+        "dt": dt,
     }
 
 
@@ -240,33 +252,39 @@ def cruise_clf_cbf(out: Path, quick: bool = False) -> dict[str, Any]:
     """Adaptive cruise with the CLF-CBF QP against a constant-speed lead far ahead."""
     plt = pyplot()
     steps = 400 if quick else 700
-    env = gym.make("safe_envs/AdaptiveCruise-v0", max_episode_steps=steps)
-    base = env.unwrapped
-    env.reset(seed=0, options={"state": (18.0, base.lead_speed, 150.0)})
-    scale = base.force_coefficient * base.mass * base.gravity
+    env = gym.make("safe_envs/AdaptiveCruise-v0", max_episode_steps=steps, **CRUISE)
+    base: Any = env.unwrapped
+    env.reset(seed=0)
+    lead_speed = float(base.state[1])  # the lead starts at its cruise speed
+    env.reset(seed=0, options={"state": (18.0, lead_speed, 150.0)})
+    scale = CRUISE["force_coefficient"] * CRUISE["mass"] * CRUISE["gravity"]  # c m g, N
+    spec = base.safety
 
     def drag_feedforward(x: np.ndarray) -> np.ndarray:
-        return np.array([base.resistance(x[0]) / scale])
+        # the action that holds the speed: f_v(x) + g_v(x) u = 0 (it cancels the drag)
+        return np.array([-spec.f(x)[0] / spec.g(x)[0, 0]])
 
-    controller = CLFCBFController(base.safety, feedforward=drag_feedforward, alpha=10.0)
+    controller = CLFCBFController(spec, feedforward=drag_feedforward, alpha=10.0)
     rows = []
     for _ in range(steps):
         x = base.state
+        safe_distance = base.trace_signals(None)["safe_distance"]  # T_h v at x
         res = controller.filter(x, drag_feedforward(x))
         _, _, terminated, truncated, info = env.step(res.action)
-        rows.append((*x, res.action[0] * scale, info["min_constraint"], res.relaxation))
+        force = base.trace_signals(info)["force"]  # the force applied over the step, N
+        rows.append((*x, safe_distance, force, info["min_constraint"], res.relaxation))
         if terminated or truncated:
             break
     data = np.array(rows)
     t = np.arange(len(data)) * base.dt
-    v, vl, d, force, h, delta = data.T
+    v, vl, d, safe_distance, force, h, delta = data.T
     fig, axes = plt.subplots(2, 2, figsize=(11, 6), sharex=True)
     axes[0, 0].plot(t, v, "b-", label="ego speed v")
     axes[0, 0].plot(t, vl, "k:", label="lead speed")
-    axes[0, 0].axhline(base.desired_speed, color="g", ls="--", label="desired speed $v_d$")
+    axes[0, 0].axhline(CRUISE["desired_speed"], color="g", ls="--", label="desired speed $v_d$")
     axes[0, 0].set(ylabel="speed (m/s)", title="speed")
     axes[0, 1].plot(t, d, "b-", label="gap D")
-    axes[0, 1].plot(t, base.headway * v, "r--", label="safe distance $T_h v$")
+    axes[0, 1].plot(t, safe_distance, "r--", label="safe distance $T_h v$")
     axes[0, 1].set(ylabel="distance (m)", title="gap against $T_h v$")
     axes[1, 0].plot(t, force / 1000, "b-", label="force F")
     axes[1, 0].axhline(scale / 1000, color="0.5", ls=":", label="bounds $\\pm c m g$")
@@ -288,8 +306,8 @@ def cruise_clf_cbf(out: Path, quick: bool = False) -> dict[str, Any]:
         "final_time_headway": float(d[-1] / v[-1]),
         "violation_steps": int(np.sum(h < 0)),
         "max_relaxation": float(delta.max()),
-        "headway": base.headway,
-        "lead_speed": base.lead_speed,
+        "headway": CRUISE["headway"],
+        "lead_speed": lead_speed,
     }
 
 

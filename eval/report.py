@@ -4,10 +4,13 @@ Figures per environment (matplotlib, Agg backend):
 
 - ``<Env>_barrier.png``: ``min_j h_j(x_t)`` along the first episode of each
   configuration, with the zero line (below it the state is unsafe);
-- ArmReach: ``<Env>_paths.png``, end-effector paths over the workspace with the
-  obstacle, its clearance and the target; AdaptiveCruise: ``<Env>_signals.png``,
-  gap against the safe distance ``T_h v``, speed against the desired speed, and
-  the applied force;
+- ``<Env>_<name>.png`` for each figure the env declares
+  (:meth:`safe_envs.interface.SafeEnv.report_figures`), drawn from the
+  recorded :meth:`~safe_envs.interface.SafeEnv.trace_signals`: a
+  :class:`~safe_envs.interface.SignalFigure` is a time series, one panel per
+  row (e.g. AdaptiveCruise's gap, speed and force); a
+  :class:`~safe_envs.interface.WorkspaceFigure` is planar paths over the
+  episode's workspace (e.g. ArmReach's end-effector paths, obstacles and target);
 - ``<Env>_training.png`` when trained agents are evaluated: return and
   violation steps per episode against training steps, mean over seeds with
   the min-max band, read from the run folders' ``episodes.csv``;
@@ -30,16 +33,14 @@ import safe_envs
 from eval.metrics import __doc__ as METRIC_DEFINITIONS
 from eval.metrics import summarize
 from eval.plotting import pyplot, save_figure
-from eval.runner import Result, episode_seed, make_env
+from eval.runner import Result, Trace, episode_seed, make_env
+from safe_envs.interface import Line, Panel, SignalFigure, WorkspaceFigure
 
 __all__ = ["animate_shield", "jsonable", "training_curves", "write_report"]
 
 CAPTIONS = {
     "_barrier.png": "the barrier value min_j h_j(x) along the first episode of each "
     "configuration (the same episode seed for all); below zero, shaded, the state is unsafe.",
-    "_paths.png": "end-effector paths of that episode over the workspace (one layout for all).",
-    "_signals.png": "the gap D against the safe distance T_h v (dotted), the speed against the "
-    "desired speed, and the applied wheel force, first episode of each configuration.",
     "_training.png": "training curves read from the run folders' episodes.csv: return and "
     "violation steps per episode, mean over seeds with the min-max band.",
     "_shield.gif": "one episode of the first configuration's policy, left without and right "
@@ -99,17 +100,38 @@ def plot_barrier(results: list[Result], path: Path) -> Path:
     return save_figure(fig, path, dpi=110)
 
 
-def plot_arm_paths(results: list[Result], path: Path) -> Path:
-    """End-effector paths over the workspace for the first recorded episode of each config."""
+def _first_traces(results: list[Result]) -> list[tuple[int, Result, Trace]]:
+    """``(colour index, result, first trace)`` of every configuration that recorded one."""
+    return [(i, r, r.traces[0]) for i, r in enumerate(results) if r.traces]
+
+
+def _values(trace: Trace, line: Line) -> np.ndarray:
+    values = np.asarray(trace.signals.get(line.signal, []), dtype=float)
+    if line.index is not None and values.size:
+        values = values[:, line.index]
+    return values * line.scale
+
+
+def plot_workspace(results: list[Result], spec: WorkspaceFigure, path: Path) -> Path:
+    """Planar paths of ``spec.path_signal`` over the first recorded episode's workspace.
+
+    The layout (:meth:`~safe_envs.interface.SafeEnv.report_layout` of that
+    episode): ``disks`` drawn with their clearance, the ``target``, the
+    ``reach`` circle; the start marker is the first configuration's first point.
+    The view zooms on the paths, the target and the disks.
+    """
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
-    first = next(r.traces[0] for r in results if r.traces)
+    traces = _first_traces(results)
+    first = traces[0][2]
     layout = first.layout
     theta = np.linspace(0, 2 * np.pi, 200)
-    reach = layout["reach"]
-    ax.plot(reach * np.cos(theta), reach * np.sin(theta), color="0.8", lw=1, label="reach")
-    for j, (cx, cy, r) in enumerate(layout["obstacles"]):
-        rs = r + layout["clearance"]
+    pts: list[np.ndarray] = []
+    if layout.get("reach") is not None:
+        reach = float(layout["reach"])
+        ax.plot(reach * np.cos(theta), reach * np.sin(theta), color="0.8", lw=1, label="reach")
+    for j, (cx, cy, r, clearance) in enumerate(layout.get("disks", ())):
+        rs = r + clearance
         ax.fill(
             cx + rs * np.cos(theta),
             cy + rs * np.sin(theta),
@@ -122,27 +144,24 @@ def plot_arm_paths(results: list[Result], path: Path) -> Path:
             color="#c0392b",
             label="obstacle" if j == 0 else None,
         )
-    for i, res in enumerate(results):
-        if not res.traces:
-            continue
-        p = np.array(res.traces[0].end_effector)
+        pts.append(np.array([[cx - rs, cy - rs], [cx + rs, cy + rs]]))
+    for i, res, tr in traces:
+        p = np.asarray(tr.signals[spec.path_signal], dtype=float)
         lw = max(3.0 - 0.4 * i, 1.0)  # earlier lines wider, so coinciding runs stay visible
         ax.plot(p[:, 0], p[:, 1], color=COLORS[i % len(COLORS)], lw=lw, label=res.config.label)
-    start = np.array(first.end_effector[0])
+        pts.append(p)
+    start = np.asarray(first.signals[spec.path_signal][0], dtype=float)
     ax.plot(*start, "ks", ms=7, label="start")
-    ax.plot(*layout["target"], "o", color="#1e9e4a", ms=11, label="target")
+    if layout.get("target") is not None:
+        ax.plot(*layout["target"], "o", color="#1e9e4a", ms=11, label="target")
+        pts.append(np.atleast_2d(np.asarray(layout["target"], dtype=float)))
     ax.set(
         xlabel="x (m)",
         ylabel="y (m)",
         aspect="equal",
-        title=f"End-effector paths (episode seed {first.episode_seed})",
+        title=f"{spec.title} (episode seed {first.episode_seed})",
     )
     # zoom on what happens: the paths, the target and the obstacles, with a margin
-    pts = [np.array(r.traces[0].end_effector) for r in results if r.traces]
-    pts.append(np.atleast_2d(layout["target"]))
-    for cx, cy, r in layout["obstacles"]:
-        rs = r + layout["clearance"]
-        pts.append(np.array([[cx - rs, cy - rs], [cx + rs, cy + rs]]))
     allp = np.concatenate(pts)
     lo, hi = allp.min(axis=0), allp.max(axis=0)
     half = max(float((hi - lo).max()) / 2 + 0.3, 0.5)
@@ -154,37 +173,55 @@ def plot_arm_paths(results: list[Result], path: Path) -> Path:
     return save_figure(fig, path, dpi=110)
 
 
-def plot_cruise_signals(results: list[Result], headway: float, desired: float, path: Path) -> Path:
-    """Gap vs ``T_h v``, speed vs ``v_d`` and the applied force for the first episode of each."""
-    plt = pyplot()
-    fig, axes = plt.subplots(3, 1, figsize=(11, 8.5), sharex=True)
-    traces = [(i, r.traces[0]) for i, r in enumerate(results) if r.traces]
-    longest = max((tr for _, tr in traces), key=lambda tr: len(tr.states))
-    lead = np.array(longest.states)[:, 1]  # the same lead draw for every configuration
-    axes[1].plot(
-        np.arange(len(lead)) * longest.dt, lead, color="0.3", lw=1.2, ls="-.", label="lead speed"
-    )
-    for i, tr in traces:
-        color, label = COLORS[i % len(COLORS)], results[i].config.label
+def _draw_panel(ax: Any, panel: Panel, results: list[Result]) -> None:
+    traces = _first_traces(results)
+    for line in panel.lines:  # signals every configuration shares: once, from the longest episode
+        if line.style == "shared":
+            longest = max((tr for _, _, tr in traces), key=lambda tr: len(tr.states))
+            values = _values(longest, line)
+            ax.plot(
+                longest.times(line.signal), values, color="0.3", lw=1.2, ls="-.", label=line.label
+            )
+    for i, res, tr in traces:
+        color = COLORS[i % len(COLORS)]
         lw = max(3.0 - 0.4 * i, 1.0)  # earlier lines wider, so coinciding runs stay visible
-        x = np.array(tr.states)  # (v, v_lead, D), reset state first
-        t = np.arange(len(x)) * tr.dt
-        axes[0].plot(t, x[:, 2], color=color, lw=lw, label=f"gap D: {label}")
-        axes[0].plot(t, headway * x[:, 0], color=color, lw=1, ls=":")
-        axes[1].plot(t, x[:, 0], color=color, lw=lw, label=label)
-        if tr.force:
-            axes[2].plot(t[1:], np.array(tr.force) / 1000.0, color=color, lw=lw, label=label)
-    axes[0].plot(
-        [], [], color="k", lw=1, ls=":", label="safe distance $T_h v$ (dotted, same colour)"
-    )
-    axes[0].set(ylabel="distance (m)", title="Gap against the safe distance")
-    axes[1].axhline(desired, color="k", lw=1, ls="--", label=f"desired speed {desired:g} m/s")
-    axes[1].set(ylabel="speed (m/s)", title="Speed")
-    axes[2].set(xlabel="time (s)", ylabel="force (kN)", title="Applied wheel force")
-    for ax in axes:
+        for line in panel.lines:
+            if line.style == "shared" or line.signal not in tr.signals:
+                continue
+            t, values = tr.times(line.signal), _values(tr, line)
+            if line.style == "dotted":
+                ax.plot(t, values, color=color, lw=1, ls=":")
+            else:
+                label = line.label.replace("{config}", res.config.label)
+                ax.plot(t, values, color=color, lw=lw, label=label or None)
+    for line in panel.lines:  # one legend entry for each dotted line, in black
+        if line.style == "dotted" and line.label:
+            ax.plot([], [], color="k", lw=1, ls=":", label=line.label)
+    for ref in panel.references:
+        ax.axhline(ref.value, color="k", lw=1, ls="--", label=ref.label)
+    ax.set(ylabel=panel.ylabel, title=panel.title)
+
+
+def plot_signals(results: list[Result], spec: SignalFigure, path: Path) -> Path:
+    """The panels of ``spec`` over time, for the first recorded episode of each configuration."""
+    plt = pyplot()
+    n = len(spec.panels)
+    fig, axes = plt.subplots(n, 1, figsize=(11, 2.2 + 2.1 * n), sharex=True, squeeze=False)
+    for ax, panel in zip(axes[:, 0], spec.panels, strict=True):
+        _draw_panel(ax, panel, results)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+    axes[-1, 0].set(xlabel="time (s)")
     return save_figure(fig, path, dpi=110)
+
+
+def plot_declared(results: list[Result], spec: Any, path: Path) -> Path:
+    """Draw one of the env's declared figures (a ``SignalFigure`` or a ``WorkspaceFigure``)."""
+    if isinstance(spec, WorkspaceFigure):
+        return plot_workspace(results, spec, path)
+    if isinstance(spec, SignalFigure):
+        return plot_signals(results, spec, path)
+    raise TypeError(f"unknown report figure spec {type(spec).__name__}")
 
 
 def _read_episodes_csv(path: Path) -> np.ndarray:
@@ -392,7 +429,7 @@ def write_report(
     ]
     if preamble:
         lines += [preamble, ""]
-    figures: list[str] = []
+    figures: list[tuple[str, str]] = []  # (file, caption: "" for the CAPTIONS entry)
     for env_id, env_results in by_env.items():
         summaries = {r.config.label: summarize(r.episodes) for r in env_results}
         first = env_results[0].config
@@ -412,39 +449,34 @@ def write_report(
         lines += [f"## {env_id} ({kwargs})", "", *_tables(summaries), ""]
         figures += _env_figures(env_id, env_results, out, animate)
     lines += ["## Figures", ""]
-    for fig in figures:
+    for fig, declared in figures:
         name = Path(fig).name
-        caption = next((c for suffix, c in CAPTIONS.items() if name.endswith(suffix)), "")
+        caption = declared or next(
+            (c for suffix, c in CAPTIONS.items() if name.endswith(suffix)), ""
+        )
         if name.endswith((".png", ".gif")):
             lines += [f"**{Path(fig).stem}**: {caption}", "", f"![{Path(fig).stem}]({name})", ""]
         else:
             lines += [f"[{name}]({name}): {caption}", ""]
     lines += ["## Definitions", "", _definitions(), ""]
     (out / "report.md").write_text("\n".join(lines))
-    metrics["figures"] = [Path(f).name for f in figures]
+    metrics["figures"] = [Path(f).name for f, _ in figures]
     metrics.update(extra_metrics or {})
     (out / "metrics.json").write_text(json.dumps(jsonable(metrics), indent=2))
     return metrics
 
 
-def _env_figures(env_id: str, results: list[Result], out: Path, animate: bool) -> list[str]:
+def _env_figures(
+    env_id: str, results: list[Result], out: Path, animate: bool
+) -> list[tuple[str, str]]:
+    """``(file, caption)`` of the env's figures (caption ``""``: the :data:`CAPTIONS` entry)."""
     name = _short(env_id)
-    files = [str(plot_barrier(results, out / f"{name}_barrier.png"))]
+    files = [(str(plot_barrier(results, out / f"{name}_barrier.png")), "")]
     first = next((r for r in results if r.traces), None)
-    if first is not None and first.traces[0].layout:
-        files.append(str(plot_arm_paths(results, out / f"{name}_paths.png")))
-    elif first is not None:
-        env = make_env(env_id, first.config.env_kwargs, "none", {})
-        base: Any = env.unwrapped
-        if hasattr(base, "headway"):
-            files.append(
-                str(
-                    plot_cruise_signals(
-                        results, base.headway, base.desired_speed, out / f"{name}_signals.png"
-                    )
-                )
-            )
-        env.close()
+    if first is not None:
+        for spec in first.figures:
+            path = plot_declared(results, spec, out / f"{name}_{spec.name}.png")
+            files.append((str(path), spec.caption))
     groups: dict[str, list[Path]] = {}
     for r in results:
         dirs = [p.path for p in r.config.policies if p.trained and p.path is not None]
@@ -452,9 +484,9 @@ def _env_figures(env_id: str, results: list[Result], out: Path, animate: bool) -
             groups.setdefault(r.config.policies[0].label, dirs)
     training = plot_training(groups, out / f"{name}_training.png")
     if training is not None:
-        files.append(str(training))
+        files.append((str(training), ""))
     if animate and results:
-        files += [str(p) for p in animate_shield(results[0], out / f"{name}_shield.gif")]
+        files += [(str(p), "") for p in animate_shield(results[0], out / f"{name}_shield.gif")]
     return files
 
 

@@ -25,6 +25,7 @@ import numpy as np
 from eval.metrics import Episode
 from eval.policies import PolicySource
 from safe_envs.errors import ConfigurationError
+from safe_envs.interface import safe_env
 
 __all__ = ["Configuration", "Result", "Trace", "episode_seed", "make_env", "run_configuration"]
 
@@ -56,7 +57,15 @@ class Configuration:
 
 @dataclass
 class Trace:
-    """One episode step by step, for the figures (arrays over steps, ``x`` has the reset state)."""
+    """One episode step by step, for the figures.
+
+    ``states`` has the reset state first; ``h``, ``actions`` and ``intervened``
+    one entry per step. ``signals`` are the env's
+    :meth:`~safe_envs.interface.SafeEnv.trace_signals`, recorded at the reset
+    and after every step (a signal the env only gives on steps has one entry
+    fewer: it starts at ``t = dt``); ``layout`` is its
+    :meth:`~safe_envs.interface.SafeEnv.report_layout` at the reset.
+    """
 
     run_seed: int
     episode_seed: int
@@ -65,18 +74,23 @@ class Trace:
     states: list[np.ndarray] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
     intervened: list[bool] = field(default_factory=list)
-    force: list[float] = field(default_factory=list)
-    end_effector: list[np.ndarray] = field(default_factory=list)
+    signals: dict[str, list[Any]] = field(default_factory=dict)
     layout: dict[str, Any] = field(default_factory=dict)
+
+    def times(self, signal: str) -> np.ndarray:
+        """The times (s) of ``signal``'s entries (aligned with the last step)."""
+        n = len(self.signals.get(signal, ()))
+        return (len(self.states) - n + np.arange(n)) * self.dt
 
 
 @dataclass
 class Result:
-    """A configuration's episodes and its recorded traces."""
+    """A configuration's episodes, its recorded traces and the env's report figures."""
 
     config: Configuration
     episodes: list[Episode]
     traces: list[Trace]
+    figures: tuple[Any, ...] = ()  # the env's report_figures() (safe_envs.interface specs)
 
 
 def make_env(
@@ -112,7 +126,7 @@ def run_configuration(
     ``progress`` (a tqdm bar or ``None``) is advanced once per episode.
     """
     env = make_env(config.env_id, config.env_kwargs, config.shield, config.shield_kwargs)
-    base: Any = env.unwrapped
+    base: Any = safe_env(env)
     for source in config.policies:
         source.check_env(config.env_id, env)
     records, traces = [], []
@@ -141,30 +155,23 @@ def run_configuration(
                 traces.append(trace)
             if progress is not None:
                 progress.update(1)
+    figures = base.report_figures()
     env.close()
-    return Result(config, records, traces)
+    return Result(config, records, traces, tuple(figures))
 
 
 def _snapshot(
     trace: Trace, base: Any, info: dict[str, Any] | None, action: Any = None, reset: bool = False
 ) -> None:
     trace.states.append(np.asarray(base.state, dtype=float))
-    if hasattr(base, "end_effector"):
-        trace.end_effector.append(base.end_effector)
+    for name, value in base.trace_signals(info).items():
+        trace.signals.setdefault(name, []).append(np.copy(value) if np.ndim(value) else value)
     if reset:
-        if hasattr(base, "current_obstacles"):
-            trace.layout = {
-                "target": base.current_target,
-                "obstacles": base.current_obstacles,
-                "clearance": base.clearance,
-                "reach": base.reach,
-            }
+        trace.layout = dict(base.report_layout())
         return
     assert info is not None
     trace.h.append(float(info["min_constraint"]))
     shield = info.get("shield")
     executed = shield["safe_action"] if shield is not None else action
     trace.actions.append(np.atleast_1d(np.asarray(executed, dtype=float)))
-    if "force" in info:
-        trace.force.append(float(info["force"]))
     trace.intervened.append(bool(shield["intervened"]) if shield is not None else False)
