@@ -31,6 +31,7 @@ import yaml
 
 import safe_envs
 from safe_envs.errors import ConfigurationError, check_choice
+from safe_envs.interface import env_class
 from train.callbacks import SafetyLogger
 
 __all__ = ["ALGOS", "RunConfig", "algo_class", "evaluate_policy", "run_training", "train_many"]
@@ -99,9 +100,8 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
     check_choice("env", cfg.env, sorted(safe_envs.ENV_IDS))
     check_choice("vec_env", cfg.vec_env, ["dummy", "subproc"])
     check_choice("shield", cfg.shield, ["none", *shield_names()])
-    env_cls = gym.spec(cfg.env).entry_point
-    module, name = str(env_cls).split(":")
-    env_init = getattr(__import__(module, fromlist=[name]), name).__init__
+    env_cls: Any = env_class(cfg.env)
+    env_init = env_cls.__init__
     check_keys(cfg.env_kwargs, signature_keys(env_init) - {"render_mode"}, "env kwarg")
     if cfg.shield == "none" and cfg.shield_kwargs:
         raise ConfigurationError("--shield-kwargs given but --shield none")

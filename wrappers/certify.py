@@ -43,7 +43,6 @@ region (the env class's ``sample_certified_kwargs``, plus its
 from __future__ import annotations
 
 import argparse
-import importlib
 import math
 import sys
 from collections.abc import Sequence
@@ -347,16 +346,6 @@ def certify(
 
 
 # ---------------------------------------------------------------------- command line
-def _env_class(env_id: str) -> type:
-    import gymnasium as gym
-
-    entry = gym.spec(env_id).entry_point
-    if callable(entry):
-        return entry  # type: ignore[return-value]
-    module, _, name = str(entry).partition(":")
-    return getattr(importlib.import_module(module), name)
-
-
 def _specs(env_id: str, kwargs: dict[str, Any], layouts: int) -> list[SafetySpec]:
     """The spec of each of ``layouts`` episodes (seeds 0..) of ``env_id`` with ``kwargs``."""
     import gymnasium as gym
@@ -394,15 +383,20 @@ def region_kwargs(env_id: str, count: int, seed: int = 0) -> list[dict[str, Any]
     Read from the env class's declared interface (``certified_edges()``,
     ``sample_certified_kwargs(rng)``).
     """
-    cls = _env_class(env_id)
-    if not hasattr(cls, "sample_certified_kwargs"):
+    from safe_envs.interface import SafeEnv, env_class
+
+    cls = env_class(env_id)
+    rng = np.random.default_rng(seed)
+    try:
+        if not issubclass(cls, SafeEnv):
+            raise NotImplementedError
+        edges = list(cls.certified_edges())
+        return edges + [cls.sample_certified_kwargs(rng) for _ in range(count)]
+    except NotImplementedError:
         raise ConfigurationError(
             f"{env_id} declares no certified region (sample_certified_kwargs); certify it at "
             "given --env-kwargs instead"
-        )
-    rng = np.random.default_rng(seed)
-    edges = list(cls.certified_edges()) if hasattr(cls, "certified_edges") else []
-    return edges + [cls.sample_certified_kwargs(rng) for _ in range(count)]
+        ) from None
 
 
 def main(argv: list[str] | None = None) -> int:
