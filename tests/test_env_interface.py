@@ -46,7 +46,9 @@ REGISTRATION = ROOT / "safe_envs" / "__init__.py"
 #: - ``_backup``: ArmReach's private backup-action method; the shields (wrappers/filter.py,
 #:   wrappers/hj/filters.py) keep their own ``self._backup`` (the spec's backup, read
 #:   through ``spec.backup``), which is not the env's attribute.
-ALLOWED_ATTRIBUTES: frozenset[str] = frozenset({"_backup"})
+#: - ``collision``: the arms' collision model option (``"end_effector"``/``"links"``);
+#:   ``eval.metrics.Episode.collision`` is the episode's own count of ``info["collision"]``.
+ALLOWED_ATTRIBUTES: frozenset[str] = frozenset({"_backup", "collision"})
 
 
 # ---------------------------------------------------------------------- facts about each env
