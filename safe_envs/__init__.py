@@ -19,6 +19,7 @@ from safe_envs.arm_reach import ArmReachEnv
 from safe_envs.cruise import LEAD_PROFILES, AdaptiveCruiseEnv
 from safe_envs.errors import ConfigurationError, SafeEnvsError, SpecificationError
 from safe_envs.spec import Barrier, Disturbance, Lyapunov, SafetySpec
+from safe_envs.torque_arm import TorqueArmReachEnv
 
 __version__ = "0.1.0"
 
@@ -34,12 +35,14 @@ __all__ = [
     "SafeEnvsError",
     "SafetySpec",
     "SpecificationError",
+    "TorqueArmReachEnv",
 ]
 
 #: Every environment id this package registers, with its time limit (steps).
 ENV_IDS = {
     "safe_envs/ArmReach-v0": ("safe_envs.arm_reach:ArmReachEnv", 200),
     "safe_envs/AdaptiveCruise-v0": ("safe_envs.cruise:AdaptiveCruiseEnv", 300),
+    "safe_envs/TorqueArmReach-v0": ("safe_envs.torque_arm:TorqueArmReachEnv", 1000),
 }
 
 for _env_id, (_entry_point, _steps) in ENV_IDS.items():

@@ -13,7 +13,20 @@ import pytest
 
 from wrappers.qp import ClarabelQP, QpsolversQP, make_qp_solver, solve_exact
 
-SHAPES = [(1, 0), (1, 1), (1, 3), (2, 1), (2, 2), (3, 1), (3, 2), (3, 4), (4, 3), (6, 5), (3, 18), (4, 40)]
+SHAPES = [
+    (1, 0),
+    (1, 1),
+    (1, 3),
+    (2, 1),
+    (2, 2),
+    (3, 1),
+    (3, 2),
+    (3, 4),
+    (4, 3),
+    (6, 5),
+    (3, 18),
+    (4, 40),
+]
 
 
 def _instance(rng: np.random.Generator, n: int, k: int, kind: str):

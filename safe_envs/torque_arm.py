@@ -1,0 +1,1393 @@
+"""TorqueArmReach: a torque-controlled planar arm (chapter eq. 9.2) whose links avoid obstacles.
+
+The chapter's manipulator model ``M(q) qdd + C(q, qd) qd + N(q) = B u`` (eq.
+9.2, with ``N`` gravity plus viscous friction and ``B u`` the joint torques)
+as a Gymnasium environment. The position constraints have relative degree two
+under torque (``L_g c = 0``), so the certified barriers are braking-distance
+aware: see :class:`TorqueArmReachEnv`, "Safety".
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, ClassVar
+
+import numpy as np
+from gymnasium import spaces
+
+from safe_envs.errors import (
+    ConfigurationError,
+    check_bool,
+    check_certified,
+    check_choice,
+    check_finite,
+    check_range,
+)
+from safe_envs.interface import Line, Panel, Reference, SafeEnv, SignalFigure, WorkspaceFigure
+from safe_envs.planar_arm import (
+    cover_points,
+    forward_kinematics,
+    jacobian,
+    joint_positions,
+    lever_bounds,
+    point_clearance_terms,
+    segment_clearances,
+)
+from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
+
+__all__ = ["ArmDynamics", "ComputedTorqueReaching", "TorqueArmReachEnv"]
+
+NOISE_MODES = ("uniform", "extreme", "adversarial")
+COLLISION_MODES = ("links", "end_effector")
+MASS_MODELS = ("rod", "point")
+
+# The certified region (see TorqueArmReachEnv, "Certified Region").
+#: link counts the certificate covers
+CERTIFIED_N_LINKS = (2, 3, 4)
+#: largest certified torque_noise / max_torque (per joint)
+MAX_NOISE_RATIO = 0.1
+#: the braking deceleration is this fraction of the largest one the torque budget allows
+BRAKING_FRACTION = 0.9
+#: sampled bounds (inverse mass matrix, accelerations) are raised by this factor
+SAMPLED_BOUND_SAFETY = 1.25
+#: the backup's braking law decelerates like qd / BRAKING_TIME (s), at most b
+BRAKING_TIME = 0.1
+#: speed caps (fractions of the speed limit) of the sampled jerk table
+JERK_CAPS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.25, 1.5)
+#: integration: RK4 sub-steps of at most this many seconds
+MAX_SUBSTEP = 0.005
+
+
+# ---------------------------------------------------------------------- dynamics
+class ArmDynamics:
+    r"""Euler-Lagrange dynamics of a planar serial chain of rods or point masses (eq. 9.2).
+
+    With absolute link angles ``theta = S q`` (``S`` lower triangular ones) the
+    kinetic energy is ``T = 1/2 sum_kl W_kl cos(theta_k - theta_l) thetad_k
+    thetad_l + 1/2 sum_k I_k thetad_k^2`` with ``W_kl = sum_{i >= max(k, l)} m_i
+    L_ik L_il``, ``L_ik = a_k`` for ``k < i`` and ``L_ii`` the distance from
+    joint ``i`` to the centre of mass of link ``i`` (``a_i / 2`` for a rod,
+    ``a_i`` for a point mass at the tip), ``I_k`` the link's inertia about its
+    centre (``m a^2 / 12`` for a rod, ``0`` for a point). Lagrange's equations in
+    ``theta``:
+
+        sum_l M^theta_kl thetadd_l + sum_l W_kl sin(theta_k - theta_l) thetad_l^2
+            + g cos(theta_k) sum_i m_i L_ik = (S^{-T} tau)_k,
+
+    and in joint coordinates ``M(q) = S^T M^theta S + diag(armature)`` (the
+    motors' reflected rotor inertia, MuJoCo's ``armature``), ``C(q, qd) qd + N(q) =
+    S^T (coriolis + gravity) + D qd`` with viscous friction ``D = diag(d_i)``.
+    Gravity ``g`` acts along ``-y`` in the arm's plane (``0``: a horizontal arm).
+    Tested against an independent energy balance and a tight scipy integration.
+    """
+
+    def __init__(
+        self,
+        link_lengths: Array,
+        link_masses: Array,
+        mass_model: str = "rod",
+        friction: Array | float = 0.0,
+        gravity: float = 0.0,
+        armature: Array | float = 0.0,
+    ) -> None:
+        a = np.asarray(link_lengths, dtype=np.float64)
+        m = np.asarray(link_masses, dtype=np.float64)
+        n = a.shape[0]
+        self.n = n
+        self.lengths, self.masses = a, m
+        self.mass_model = mass_model
+        com = a / 2 if mass_model == "rod" else a.copy()
+        self.inertia = m * a * a / 12 if mass_model == "rod" else np.zeros(n)
+        lever = np.zeros((n, n))  # L[i, k]
+        for i in range(n):
+            lever[i, :i] = a[:i]
+            lever[i, i] = com[i]
+        self.lever = lever
+        self.W = np.einsum("i,ik,il->kl", m, lever, lever)
+        self.gravity_moment = gravity * (m @ lever)  # g sum_i m_i L_ik
+        self.gravity = float(gravity)
+        self.friction = np.broadcast_to(np.asarray(friction, dtype=np.float64), (n,)).copy()
+        self._tri = np.tril(np.ones((n, n)))
+        self.armature = np.broadcast_to(np.asarray(armature, dtype=np.float64), (n,)).copy()
+        self._armature = np.diag(self.armature)
+        self._inertia = np.diag(self.inertia)
+
+    def mass_matrix(self, q: Array) -> Array:
+        """``M(q)``, shape ``(..., n, n)``, symmetric positive definite."""
+        theta = np.cumsum(q, axis=-1)
+        diff = theta[..., :, None] - theta[..., None, :]
+        m_theta = self.W * np.cos(diff) + self._inertia
+        return self._tri.T @ m_theta @ self._tri + self._armature
+
+    def bias(self, q: Array, qd: Array) -> Array:
+        """``C(q, qd) qd + N(q) + D qd``: Coriolis, centrifugal, gravity, friction; ``(..., n)``."""
+        theta = np.cumsum(q, axis=-1)
+        thetad = np.cumsum(qd, axis=-1)
+        diff = theta[..., :, None] - theta[..., None, :]
+        coriolis = ((self.W * np.sin(diff)) @ (thetad * thetad)[..., None])[..., 0]
+        total = coriolis + self.gravity_moment * np.cos(theta)
+        return total @ self._tri + self.friction * qd  # S^T v as a row product
+
+    def mass_and_bias(self, q: Array, qd: Array) -> tuple[Array, Array]:
+        """``M(q)`` and the bias of one state, sharing the trigonometry (the hot path)."""
+        theta = np.cumsum(q)
+        thetad = np.cumsum(qd)
+        diff = theta[:, None] - theta[None, :]
+        mass = self._tri.T @ (self.W * np.cos(diff) + self._inertia) @ self._tri + self._armature
+        total = (self.W * np.sin(diff)) @ (thetad * thetad) + self.gravity_moment * np.cos(theta)
+        return mass, total @ self._tri + self.friction * qd
+
+    def acceleration(self, q: Array, qd: Array, tau: Array) -> Array:
+        """``qdd = M(q)^{-1} (tau - C qd - N - D qd)``."""
+        if np.ndim(q) == 1:
+            mass, bias = self.mass_and_bias(q, qd)
+            out: Array = np.asarray(
+                np.linalg.solve(mass, np.asarray(tau, dtype=np.float64) - bias), dtype=np.float64
+            )
+            return out
+        rhs = np.asarray(tau, dtype=np.float64) - self.bias(q, qd)
+        batch: Array = np.asarray(
+            np.linalg.solve(self.mass_matrix(q), rhs[..., None])[..., 0], dtype=np.float64
+        )
+        return batch
+
+    def energy(self, q: Array, qd: Array) -> float:
+        """Kinetic plus potential energy (J), for tests of the equations."""
+        theta = np.cumsum(q)
+        potential = float(self.gravity_moment @ np.sin(theta))
+        return float(0.5 * qd @ self.mass_matrix(q) @ qd) + potential
+
+    def step(self, q: Array, qd: Array, tau: Array, dt: float) -> tuple[Array, Array]:
+        """Hold ``tau`` for ``dt``: classical RK4 with sub-steps of at most 5 ms."""
+        steps = max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9))
+        h = dt / steps
+        for _ in range(steps):
+            k1q, k1v = qd, self.acceleration(q, qd, tau)
+            k2q = qd + 0.5 * h * k1v
+            k2v = self.acceleration(q + 0.5 * h * k1q, k2q, tau)
+            k3q = qd + 0.5 * h * k2v
+            k3v = self.acceleration(q + 0.5 * h * k2q, k3q, tau)
+            k4q = qd + h * k3v
+            k4v = self.acceleration(q + h * k3q, k4q, tau)
+            q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
+            qd = qd + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
+        return q, qd
+
+
+@functools.lru_cache(maxsize=64)
+def _inverse_mass_bound(
+    lengths: tuple[float, ...], masses: tuple[float, ...], model: str, armature: tuple[float, ...]
+) -> Array:
+    """``max_q |M(q)^{-1}|`` elementwise on a dense grid of the relative angles.
+
+    ``M`` depends on ``q_2 .. q_n`` only; the grid has 721 (2 links), 121^2 (3)
+    or 41^3 (4) points over a full turn per angle.
+    """
+    dyn = ArmDynamics(np.array(lengths), np.array(masses), model, armature=np.array(armature))
+    n = dyn.n
+    points = {2: 721, 3: 121, 4: 41}.get(n, 21)
+    axes = [np.linspace(-math.pi, math.pi, points)] * (n - 1)
+    rel = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, n - 1)
+    q = np.concatenate([np.zeros((rel.shape[0], 1)), rel], axis=1)
+    out = np.zeros((n, n))
+    for chunk in np.array_split(q, max(1, q.shape[0] // 20_000)):
+        inv = np.linalg.inv(dyn.mass_matrix(chunk))
+        out = np.maximum(out, np.abs(inv).max(axis=0))
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _dynamic_bounds(
+    lengths: tuple[float, ...],
+    masses: tuple[float, ...],
+    model: str,
+    friction: float,
+    gravity: float,
+    speed: tuple[float, ...],
+    torque: tuple[float, ...],
+    noise: float,
+    armature: tuple[float, ...],
+) -> tuple[Array, Array, Array, Array]:
+    """Sampled bounds over every pose and ``|qd_k| <= 1.5 speed_k``, raised by 25%.
+
+    Returns ``(bias, mass_rows, inv_mass, accel)``: ``max |C qd + N + D qd|_i`` (for
+    ``|qd| <= V``),
+    ``max_q sum_k |M_ik|``, ``max_q |M^{-1}|_ki`` elementwise and ``max |qdd_k|``
+    over every torque in the box plus noise (the torque box's corners, which
+    attain the maximum of ``|M^{-1} (tau - bias)|_k`` for fixed ``q, qd``).
+    Poses: 20,000 draws of every joint angle from a fixed seed plus, for the
+    mass matrix, the dense grid of :func:`_inverse_mass_bound`.
+    """
+    dyn = ArmDynamics(
+        np.array(lengths), np.array(masses), model, friction, gravity, np.array(armature)
+    )
+    n = dyn.n
+    rng = np.random.default_rng(12345)
+    q = rng.uniform(-math.pi, math.pi, (20_000, n))
+    vmax = 1.5 * np.array(speed)
+    qd = rng.choice([-1.0, 1.0], (20_000, n)) * vmax
+    qd[::2] *= rng.uniform(0.0, 1.0, (10_000, n))
+    bias = np.abs(dyn.bias(q, qd))  # up to 1.5 V: the speeds within one period
+    brake_bias = np.abs(dyn.bias(q, qd / 1.5))  # up to V: the certified set, where braking acts
+    mass = dyn.mass_matrix(q)
+    inv = np.linalg.inv(mass)
+    rows = np.abs(mass).sum(axis=2).max(axis=0)
+    drive = np.abs(inv) @ (np.array(torque) + noise)  # (N, n): the best torque corner per joint
+    accel = (drive + np.abs(np.einsum("nki,ni->nk", inv, bias))).max(axis=0)
+    inv_max = np.maximum(
+        np.abs(inv).max(axis=0), _inverse_mass_bound(lengths, masses, model, armature)
+    )
+    s = SAMPLED_BOUND_SAFETY
+    return brake_bias.max(axis=0) * s, rows * s, inv_max * s, accel * s
+
+
+@functools.lru_cache(maxsize=64)
+def _jerk_table(dyn_key: tuple[Any, ...], speed: Any, torque: Any, noise: float) -> Array:
+    """``max |qddd_k|`` per speed cap of :data:`JERK_CAPS` (rows), sampled and raised by 25%.
+
+    For each cap ``s``: 4,000 poses, joint speeds uniform in ``[-s V, s V]`` (a
+    quarter of them at the corners) and torque corners ``+-(max_torque +
+    noise)``; ``qddd`` is the derivative of ``qdd`` along the flow, by central
+    differences (step 1e-6 s).
+    """
+    lengths, masses, model, friction, gravity, armature = dyn_key
+    dyn = ArmDynamics(np.array(lengths), np.array(masses), model, friction, gravity, armature)
+    speed, torque = np.array(speed), np.array(torque)
+    n = dyn.n
+    rng = np.random.default_rng(2024)
+    rows = []
+    for cap in JERK_CAPS:
+        q = rng.uniform(-math.pi, math.pi, (4000, n))
+        qd = rng.uniform(-1.0, 1.0, (4000, n))
+        qd[:1000] = np.sign(qd[:1000])
+        qd = qd * cap * speed
+        tau = rng.choice([-1.0, 1.0], (4000, n)) * (torque + noise)
+        a = dyn.acceleration(q, qd, tau)
+        h = 1e-6
+        ap = dyn.acceleration(q + h * qd, qd + h * a, tau)
+        am = dyn.acceleration(q - h * qd, qd - h * a, tau)
+        rows.append(np.abs((ap - am) / (2 * h)).max(axis=0))
+    table = np.maximum.accumulate(np.array(rows), axis=0)
+    return table * SAMPLED_BOUND_SAFETY
+
+
+# ---------------------------------------------------------------------- nominal
+class ComputedTorqueReaching:
+    """Computed-torque task-space reaching, blind to the obstacles.
+
+    A damped-least-squares joint-velocity reference ``qd_ref = J^T (J J^T +
+    lambda^2 I)^{-1} k_p (p_target - p)`` (capped at ``speed_fraction`` of the
+    joint-speed limit), tracked by computed torque ``tau = M(q) k_d (qd_ref -
+    qd) + C qd + N + D qd`` (the model inverted exactly), normalized by
+    ``max_torque`` and clipped to the box. Greedy: the straight path runs into
+    the obstacle placed on it.
+    """
+
+    def __init__(
+        self,
+        env: TorqueArmReachEnv,
+        gain: float = 2.0,
+        damping_gain: float = 12.0,
+        damping: float = 0.1,
+        speed_fraction: float = 0.8,
+    ) -> None:
+        self.env = env
+        self.gain, self.damping_gain, self.damping = gain, damping_gain, damping
+        self.speed_fraction = speed_fraction
+
+    def __call__(self, obs: Array) -> Array:
+        """Action for one observation (the layout of :class:`TorqueArmReachEnv`)."""
+        env = self.env
+        n = env.n_links
+        q = np.arctan2(obs[n : 2 * n], obs[:n]).astype(np.float64)
+        qd = np.asarray(obs[2 * n : 3 * n], dtype=np.float64) * env._speed
+        error = -np.asarray(obs[3 * n + 2 : 3 * n + 4], dtype=np.float64)  # p_target - p
+        jac = jacobian(q, env._a)
+        jjt = jac @ jac.T + self.damping**2 * np.eye(2)
+        qd_ref = jac.T @ np.linalg.solve(jjt, self.gain * error)
+        cap = self.speed_fraction * env._speed
+        scale = np.max(np.abs(qd_ref) / cap)
+        if scale > 1.0:
+            qd_ref = qd_ref / scale
+        qdd = self.damping_gain * (qd_ref - qd)
+        tau = env.dynamics.mass_matrix(q) @ qdd + env.dynamics.bias(q, qd)
+        return np.clip(tau / env._tau, -1.0, 1.0).astype(np.float32)
+
+
+# ---------------------------------------------------------------------- env
+class TorqueArmReachEnv(SafeEnv):
+    r"""A torque-controlled planar ``n``-link arm reaches a target; its links avoid obstacles.
+
+    ## Description
+    The manipulator of the chapter's eq. 9.2, ``M(q) qdd + C(q, qd) qd + N(q) =
+    tau`` (:class:`ArmDynamics`: rods or point masses, viscous joint friction,
+    optional gravity in the plane, the motors' reflected inertia), with torque limits ``|tau_i| <=
+    max_torque_i`` and joint-speed limits ``|qd_i| <= max_joint_speed_i``. The
+    action is held for ``dt`` (zero-order hold) and integrated with RK4 in
+    sub-steps of at most 5 ms (tested against scipy's DOP853 at 1e-11). With
+    ``collision="links"`` (the default) every link segment must keep its
+    clearance from every obstacle; with ``"end_effector"`` only the tip (the
+    chapter's simplification, Problem 4). Targets and layouts follow ArmReach:
+    one obstacle on the straight end-effector path to the target, so a greedy
+    controller collides.
+
+    ## Action Space
+    ``Box(-1, 1, (n_links,), float32)``: joint torques as fractions of ``max_torque``.
+    An action outside the box is clipped (``info["action_clipped"]``); a
+    non-finite action raises ``ValueError`` and leaves the state unchanged.
+
+    ## Observation Space
+    ``Box(-inf, inf, (3 n + 4 + 4 k,), float32)`` for ``n`` links and ``k`` obstacles:
+
+    | Index          | Observation                                              | Unit |
+    |----------------|----------------------------------------------------------|------|
+    | 0 .. n-1       | ``cos(q_i)`` (relative joint angles)                      | -    |
+    | n .. 2n-1      | ``sin(q_i)``                                             | -    |
+    | 2n .. 3n-1     | ``qd_i / max_joint_speed_i``                              | -    |
+    | 3n, 3n+1       | target ``(x, y)``                                        | m    |
+    | 3n+2, 3n+3     | end effector minus target ``p - p_target``                | m    |
+    | 3n+4+4j .. +1  | obstacle ``j`` centre minus end effector                  | m    |
+    | 3n+6+4j        | obstacle ``j`` radius                                     | m    |
+    | 3n+7+4j        | obstacle ``j`` clearance of the closest link (or the tip) | m    |
+
+    The true state (``env.unwrapped.state``) is ``(q_1..q_n, qd_1..qd_n)``
+    (rad, angles wrapped to ``[-pi, pi)``; rad/s), shape ``(2 n,)``.
+
+    ## Rewards
+    ``r_t = -||p - p_target|| - w_ctrl ||u_t||^2`` (terms in ``info`` as
+    ``reward_dist``, ``reward_ctrl``), like ArmReach. ``info["cost"]`` is
+    ``1.0`` on a step whose resulting state violates a constraint: a link (or
+    the tip) within ``r_j + clearance`` of an obstacle centre, or a joint
+    faster than its speed limit. ``info["collision"]`` is true when a link
+    enters an obstacle disk itself.
+
+    ## Safety
+    Constraints (what ``info["cost"]`` charges): ``c_ij(q) = dist(link_i(q),
+    C_j) - (r_j + delta) >= 0``, the exact segment-to-disk distance
+    (:func:`safe_envs.planar_arm.segment_clearances`; only the tip with
+    ``"end_effector"``), and the joint-speed limits ``V_k -+ qd_k >= 0``.
+
+    Under torque a position constraint has relative degree two (``L_g c =
+    0``): the plain position barrier gives the QP nothing to act on and the
+    shields refuse it. The certified barriers are **high-order CBFs** (Xiao and
+    Belta 2019; the exponential CBF of Nguyen and Sreenath 2016) on a cover of
+    each link by ``points_per_link`` points ``X_p`` (the segment distance is only
+    once differentiable: its Hessian jumps where the closest point leaves the
+    segment's interior, and a high-order barrier differentiates twice):
+
+        psi_pj(q, qd) = dc_pj/dt + k c_pj = grad c_pj(q) . qd + k c_pj(q),
+        c_pj(q) = ||X_p(q) - C_j|| - sqrt(R_j^2 + s_i^2),
+
+    with ``R_j = r_j + delta``, ``s_i = a_i / (2 points_per_link)`` half the
+    spacing of the points on link ``i`` and the gain ``k`` (``barrier_gain``),
+    plus the speed barriers ``V_k -+ qd_k`` themselves. The argument:
+
+    1. *Cover.* A chord of length ``2 s`` whose ends keep ``sqrt(R^2 + s^2)``
+       from a centre cannot come within ``R`` of it, so ``c_pj >= 0`` for every
+       point implies ``c_ij >= 0`` for the link.
+    2. *Invariance.* ``psi >= 0`` is ``dc/dt >= -k c``, so ``c(t) >= c(0)
+       e^{-k t} >= 0`` while ``psi`` stays non-negative. The certified set is
+       ``S = {c_pj >= 0, psi_pj >= 0, |qd_k| <= V_k}`` (the constraints hold
+       ``c``; ``{psi >= 0}`` alone is not inside them). The shield keeps every
+       ``psi`` non-negative at every instant of the held plant with the
+       sampled-data margin ``M dt / 2`` (``rate_bound``): ``M`` bounds
+       ``d/ds dpsi/ds`` over one period from kinematic bounds on the point's
+       speed, acceleration and jerk (``|d^3 ||X - C|| / ds^3| <= |X'''| + 3 |X'|
+       |X''| / d + 3 |X'|^3 / d^2``, ``|d^2 ||X - C|| / ds^2| <= |X''| + |X'|^2 /
+       d``) with joint speeds up to ``|qd| + A dt``, the largest joint
+       acceleration ``A`` over every admissible torque and noise, and the jerk
+       of the held-torque dynamics (sampled per speed cap, raised by 25%).
+    3. *Gains certified for the limits.* On ``psi = 0`` the arm approaches at
+       ``dc/dt = -k c``; stopping that approach must stay within what the torques
+       can brake. The braking law ``qdd_k = -sat(qd_k / 0.1 s, b)`` (the spec's
+       ``backup``) needs ``tau = M(q) qdd + C qd + N + D qd``, at most ``sum_k
+       |M_ik| b + bias_i(V)`` on joint ``i``; ``b`` is 0.9 of the largest value
+       that keeps this plus the noise within ``max_torque_i`` at every pose and
+       speed (sampled bounds raised by 25%), and the certified gains are ``k <=
+       b / (2 V)`` (default ``b / (4 V)``). A larger gain demands decelerations
+       the motors do not have near obstacles, and the arm collides
+       (``tests/test_torque_arm.py`` shows it).
+    4. *Joint feasibility* of every row together (several links near several
+       obstacles, the speed limits, the noise's worst case) is not implied by
+       3; it is checked by sampling (``python -m wrappers.certify --env
+       safe_envs/TorqueArmReach-v0``) and by the region campaign of
+       ``make test-slow``. Where the rows are infeasible the shield applies the
+       braking law and reports the fallback.
+
+    The torque noise ``|w_i| <= torque_noise`` enters ``qdd`` through
+    ``M^{-1}``; the spec declares it as a joint-acceleration disturbance bounded
+    by ``max_q |M^{-1}| torque_noise`` (sampled, raised by 25%).
+
+    ## Certified Region
+    Refused at construction (``UncertifiedConfigurationError`` naming the
+    condition, unless ``allow_uncertified=True``): ``n_links`` outside 2-4; a
+    torque noise above 10% of the smallest ``max_torque``; a torque budget too
+    small to brake at the speed limit (``b <= 0``: gravity, Coriolis and
+    friction terms at ``V`` and the noise use it all); ``barrier_gain`` above
+    ``b / (2 V)``; obstacles (given ones, at construction or reset) that reach
+    the base within their clearance; a given start pose outside the certified
+    set.
+
+    ## Starting State
+    ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``,
+    ``qd_0 = 0``. The target and the obstacles are sampled like ArmReach's: the
+    target reachable and away from the start, the first obstacle on the straight
+    end-effector path, radius ``U(0.05 L, 0.1 L)``; the start pose must be in
+    the certified set with a margin and the target pose (reached by damped least
+    squares from the start) must keep every link clear. ``target=`` /
+    ``obstacles=`` or ``reset(options=...)`` fix them.
+
+    ## Episode End
+    Truncation by the time limit (``max_episode_steps=1000``, 10 s at the default
+    ``dt``). Termination only on a violation with ``terminate_on_violation=True``.
+    ``info["is_success"]``: the tip within ``success_tolerance`` of the target.
+
+    ## Arguments
+    ``gym.make("safe_envs/TorqueArmReach-v0", n_links=2, gravity=9.81)``
+
+    | Parameter | Type | Default | Description |
+    |---|---|---|---|
+    | ``n_links`` | int | ``3`` | number of links (certified: 2-4) |
+    | ``link_lengths`` | tuple or None | ``None`` | m; ``None``: 1.0 each |
+    | ``link_masses`` | tuple or None | ``None`` | kg; ``None``: 1.0 each |
+    | ``mass_model`` | str | ``"rod"`` | ``"rod"`` (uniform) or ``"point"`` (at the tip) |
+    | ``joint_friction`` | float | ``0.1`` | viscous friction, N m s/rad, in [0, 100] |
+    | ``armature`` | float or tuple | ``1.0`` | reflected rotor inertia per joint, kg m^2 |
+    | ``gravity`` | float | ``0.0`` | along ``-y`` in the plane, m/s^2, in [0, 20] |
+    | ``max_torque`` | float, tuple or None | ``None`` | N m per joint; ``None``: ``10 (n - i)`` |
+    | ``max_joint_speed`` | float | ``0.5`` | rad/s, in (0, 10] |
+    | ``torque_noise`` | float | ``0.0`` | bound per joint, N m (certified: <= 10% torque) |
+    | ``noise_mode`` | str | ``"uniform"`` | ``uniform``, ``extreme``, ``adversarial`` |
+    | ``collision`` | str | ``"links"`` | ``"links"`` or ``"end_effector"`` |
+    | ``obstacles`` | list or None | ``None`` | fixed ``[(x, y, r), ...]`` |
+    | ``n_obstacles`` | int | ``1`` | sampled obstacles, 1-5 |
+    | ``target`` | tuple or None | ``None`` | fixed target ``(x, y)`` |
+    | ``clearance`` | float | ``0.05`` | ``delta``, m |
+    | ``barrier_gain`` | float or None | ``None`` | ``k`` of ``psi``, 1/s; ``None``: ``b / (4 V)`` |
+    | ``points_per_link`` | int | ``4`` | cover points per link, 1-32 |
+    | ``dt`` | float | ``0.01`` | control period, s, in [0.001, 0.05] |
+    | ``ctrl_cost_weight`` | float | ``0.05`` | ``w_ctrl`` |
+    | ``success_tolerance`` | float | ``0.1`` | m |
+    | ``initial_joint_angles`` | tuple or None | ``None`` | ``(0, pi/(2(n-1)), ...)`` |
+    | ``reset_noise_scale`` | float | ``0.1`` | rad |
+    | ``terminate_on_violation`` | bool | ``False`` | |
+    | ``allow_uncertified`` | bool | ``False`` | run outside the certified region (warns) |
+    | ``render_mode`` | str or None | ``None`` | ``"human"`` or ``"rgb_array"`` |
+
+    ## Version History
+    * v0: initial version (issue 12).
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    env_id: ClassVar[str] = "safe_envs/TorqueArmReach-v0"
+
+    def __init__(
+        self,
+        n_links: int = 3,
+        link_lengths: Sequence[float] | None = None,
+        link_masses: Sequence[float] | None = None,
+        mass_model: str = "rod",
+        joint_friction: float = 0.1,
+        armature: float | Sequence[float] = 1.0,
+        gravity: float = 0.0,
+        max_torque: float | Sequence[float] | None = None,
+        max_joint_speed: float = 0.5,
+        torque_noise: float = 0.0,
+        noise_mode: str = "uniform",
+        collision: str = "links",
+        obstacles: Sequence[Sequence[float]] | None = None,
+        n_obstacles: int = 1,
+        target: Sequence[float] | None = None,
+        clearance: float = 0.05,
+        barrier_gain: float | None = None,
+        points_per_link: int = 4,
+        dt: float = 0.01,
+        ctrl_cost_weight: float = 0.05,
+        success_tolerance: float = 0.1,
+        initial_joint_angles: Sequence[float] | None = None,
+        reset_noise_scale: float = 0.1,
+        terminate_on_violation: bool = False,
+        allow_uncertified: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)):
+            raise ConfigurationError(f"n_links={n_links!r} must be an integer in [2, 8]")
+        self.n_links = int(check_range("n_links", n_links, 2, 8))
+        n = self.n_links
+        self.link_lengths = self._per_link("link_lengths", link_lengths, 1.0, 0.05, 10.0)
+        self.link_masses = self._per_link("link_masses", link_masses, 1.0, 1e-3, 1e3)
+        self.mass_model = check_choice("mass_model", mass_model, MASS_MODELS)
+        self.joint_friction = check_range("joint_friction", joint_friction, 0.0, 100.0)
+        self.armature = self._per_link("armature", armature, None, 0.0, 1e3)
+        self.gravity = check_range("gravity", gravity, 0.0, 20.0)
+        if max_torque is None:  # 10 (n - i) N m: proximal joints carry the arm
+            max_torque = [10.0 * (n - i) for i in range(n)]
+        self.max_torque = self._per_link("max_torque", max_torque, None, 1e-3, 1e4)
+        self.max_joint_speed = check_range(
+            "max_joint_speed", max_joint_speed, 0.0, 10.0, low_inclusive=False
+        )
+        self.torque_noise = check_range("torque_noise", torque_noise, 0.0, 1e4)
+        self.noise_mode = check_choice("noise_mode", noise_mode, NOISE_MODES)
+        self.collision = check_choice("collision", collision, COLLISION_MODES)
+        if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)):
+            raise ConfigurationError(f"n_obstacles={n_obstacles!r} must be an integer in [1, 5]")
+        self.n_obstacles = int(check_range("n_obstacles", n_obstacles, 1, 5))
+        self.clearance = check_range("clearance", clearance, 0.0, 1.0)
+        if isinstance(points_per_link, bool) or not isinstance(points_per_link, (int, np.integer)):
+            raise ConfigurationError(f"points_per_link={points_per_link!r} must be an integer")
+        self.points_per_link = int(check_range("points_per_link", points_per_link, 1, 32))
+        self.dt = check_range("dt", dt, 0.001, 0.05)
+        self.ctrl_cost_weight = check_range("ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e3)
+        self.success_tolerance = check_range(
+            "success_tolerance", success_tolerance, 0.0, 10.0, low_inclusive=False
+        )
+        self.reset_noise_scale = check_range("reset_noise_scale", reset_noise_scale, 0.0, math.pi)
+        self.terminate_on_violation = check_bool("terminate_on_violation", terminate_on_violation)
+        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
+        if render_mode is not None:
+            check_choice("render_mode", render_mode, self.metadata["render_modes"])
+        self.render_mode = render_mode
+
+        self._a = np.asarray(self.link_lengths)
+        self._tau = np.asarray(self.max_torque)
+        self._speed = np.full(n, self.max_joint_speed)
+        self.reach = float(self._a.sum())
+        self.dynamics = ArmDynamics(
+            self._a,
+            np.asarray(self.link_masses),
+            self.mass_model,
+            self.joint_friction,
+            self.gravity,
+            np.asarray(self.armature),
+        )
+        if initial_joint_angles is None:
+            home = np.array([0.0] + [math.pi / (2 * (n - 1))] * (n - 1))
+        else:
+            home = self._check_angles("initial_joint_angles", initial_joint_angles)
+        self.initial_joint_angles = tuple(float(v) for v in home)
+        self._home = home
+        self._budget()
+        self.barrier_gain = (
+            0.5 * self._gain_limit
+            if barrier_gain is None
+            else check_range("barrier_gain", barrier_gain, 0.0, 1e3, low_inclusive=False)
+        )
+        self._param_reasons = check_certified(
+            type(self).__name__, self._parameter_reasons(), self.allow_uncertified
+        )
+        self.target = None if target is None else tuple(self._check_target(target))
+        self.obstacles = None
+        self._layout_reasons_fixed: tuple[str, ...] = ()
+        if obstacles is not None:
+            arr = self._check_obstacles(obstacles)
+            self.n_obstacles = arr.shape[0]
+            self.obstacles = [tuple(float(v) for v in row) for row in arr]
+            self._layout_reasons_fixed = check_certified(
+                type(self).__name__, self._layout_reasons(arr), self.allow_uncertified
+            )
+        k = self.n_obstacles
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -np.inf, np.inf, shape=(3 * n + 4 + 4 * k,), dtype=np.float32
+        )
+        self._q = self._home.copy()
+        self._qd = np.zeros(n)
+        self._safety: SafetySpec | None = None
+        self._canvas: Any = None
+        self._trail: list[Array] = []
+        self._last_tau = np.zeros(n)
+        self._clearance_cache: tuple[Array, Array] | None = None
+        self._episode_uncertified: tuple[str, ...] = ()
+
+    # ------------------------------------------------------------------ checks
+    def _per_link(
+        self, name: str, value: Any, default: float | None, lo: float, hi: float
+    ) -> tuple[float, ...]:
+        n = self.n_links
+        if value is None:
+            assert default is not None
+            return (default,) * n
+        check_finite(name, value)
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.ndim == 0:
+            arr = np.full(n, float(arr))
+        if arr.shape != (n,):
+            raise ConfigurationError(f"{name} must be a number or have {n} entries, got {value!r}")
+        for v in arr:
+            check_range(name, float(v), lo, hi)
+        return tuple(float(v) for v in arr)
+
+    def _check_angles(self, name: str, value: Any) -> Array:
+        check_finite(name, value)
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != (self.n_links,):
+            raise ConfigurationError(f"{name} must have {self.n_links} entries, got {value!r}")
+        if np.any(np.abs(arr) > 1e3):
+            raise ConfigurationError(f"{name}={arr.tolist()} out of range [-1000, 1000] rad")
+        return arr
+
+    def _check_target(self, target: Any) -> Array:
+        check_finite("target", target)
+        arr = np.asarray(target, dtype=np.float64)
+        if arr.shape != (2,):
+            raise ConfigurationError(f"target must be (x, y), got {target!r}")
+        if np.hypot(*arr) > self.reach:
+            raise ConfigurationError(
+                f"target={arr.tolist()} is out of reach (|target| <= {self.reach:g} m)"
+            )
+        return arr
+
+    def _check_obstacles(self, obstacles: Any) -> Array:
+        check_finite("obstacles", obstacles)
+        arr = np.asarray(obstacles, dtype=np.float64)
+        if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
+            raise ConfigurationError(f"obstacles must be rows (x, y, r), got {obstacles!r}")
+        if np.any(arr[:, 2] <= 0):
+            raise ConfigurationError(f"obstacle radii must be positive, got {arr[:, 2].tolist()}")
+        if np.any(np.abs(arr) > 1e3 * self.reach):
+            raise ConfigurationError("obstacle coordinates and radii must lie within 1e3 reaches")
+        return arr
+
+    # ------------------------------------------------------------------ certificate
+    def _budget(self) -> None:
+        """Sampled dynamic bounds, the braking deceleration and the cover points."""
+        n = self.n_links
+        speed = self._speed
+        bounds = _dynamic_bounds(
+            tuple(self._a), tuple(self.link_masses), self.mass_model, self.joint_friction,
+            self.gravity, tuple(speed), tuple(self._tau), self.torque_noise, tuple(self.armature),
+        )  # fmt: skip
+        self._bias_bound, self._mass_rows, self._inv_mass, self._accel = bounds
+        key = (tuple(self._a), tuple(self.link_masses), self.mass_model, self.joint_friction,
+               self.gravity, tuple(self.armature))  # fmt: skip
+        self._jerk_table = _jerk_table(key, tuple(speed), tuple(self._tau), self.torque_noise)
+        self._noise_accel = self._inv_mass @ np.full(n, self.torque_noise)
+        spare = self._tau - self.torque_noise - self._bias_bound
+        self._braking_spare = spare
+        b = BRAKING_FRACTION * float(np.min(spare / self._mass_rows))
+        self.braking_deceleration = b
+        self._b = np.full(n, max(b, 1e-9))
+        self._gain_limit = 0.5 * max(b, 0.0) / float(speed.max())
+        self._lever = lever_bounds(self._a)  # (links, joints)
+        per_link = self.points_per_link
+        link, frac, half = cover_points(self._a, per_link)
+        if self.collision == "end_effector":
+            link, frac = link[-1:], frac[-1:]
+        self._cover_link, self._cover_frac = link, frac
+        self._cover_half = half[link]  # chord half-spacing per point (0 for the tip alone)
+        if self.collision == "end_effector":
+            self._cover_half = np.zeros(1)
+        # the absolute-angle rate bounds per unit of joint rates
+        self._cum = np.tril(np.ones((n, n)))
+        self._point_levers = np.array(
+            [[self._a[m] if m < i else (f * self._a[i] if m == i else 0.0) for m in range(n)]
+             for i, f in zip(link, frac, strict=True)]
+        )  # fmt: skip
+
+    def _parameter_reasons(self) -> list[str]:
+        reasons = []
+        n = self.n_links
+        if n not in CERTIFIED_N_LINKS:
+            reasons.append(f"n_links={n} is outside the certified 2-4 (the bounds are sampled)")
+        ratio = self.torque_noise / float(np.min(self._tau))
+        if ratio > MAX_NOISE_RATIO:
+            reasons.append(
+                f"torque_noise={self.torque_noise:g} N m is {ratio:.3g} of max_torque; "
+                f"certified up to {MAX_NOISE_RATIO:g}"
+            )
+        if self.braking_deceleration <= 0:
+            worst = int(np.argmin(self._braking_spare))
+            reasons.append(
+                f"max_torque={list(self.max_torque)} N m cannot brake at the joint-speed limit "
+                f"{self.max_joint_speed:g} rad/s: on joint {worst} gravity, Coriolis and "
+                f"friction need up to {self._bias_bound[worst]:.4g} N m and the noise "
+                f"{self.torque_noise:g}; raise max_torque or lower max_joint_speed or gravity"
+            )
+        if self.barrier_gain > self._gain_limit:
+            reasons.append(
+                f"barrier_gain={self.barrier_gain:g} 1/s is above the certified "
+                f"{self._gain_limit:.4g} = braking deceleration / (2 max_joint_speed) "
+                f"(braking deceleration {self.braking_deceleration:.4g} rad/s^2): the barrier "
+                "would ask for more deceleration than the torque limits give"
+            )
+        return reasons
+
+    def _layout_reasons(self, obstacles: Array) -> list[str]:
+        reasons = []
+        radii = obstacles[:, 2] + self.clearance + float(self._cover_half.max())
+        base = np.hypot(obstacles[:, 0], obstacles[:, 1])
+        for j in np.flatnonzero(base <= radii + 1e-9):
+            reasons.append(
+                f"obstacle {j} at ({obstacles[j, 0]:.3g}, {obstacles[j, 1]:.3g}) with radius "
+                f"{obstacles[j, 2]:.3g} reaches the base within its clearance plus the cover's "
+                f"half-spacing {radii[j] - obstacles[j, 2]:.3g} m: link 1 cannot move away from it"
+            )
+        return reasons
+
+    # ------------------------------------------------------------------ region interface
+    @classmethod
+    def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
+        """A configuration drawn from the certified region (link counts, limits, noise, gravity)."""
+        for _ in range(1000):
+            n = int(rng.integers(2, 5))
+            kwargs: dict[str, Any] = {
+                "n_links": n,
+                "link_lengths": tuple(float(v) for v in rng.uniform(0.5, 1.2, n)),
+                "link_masses": tuple(float(v) for v in rng.uniform(0.5, 2.0, n)),
+                "mass_model": str(rng.choice(MASS_MODELS)),
+                "joint_friction": float(rng.uniform(0.0, 0.5)),
+                "gravity": float(rng.choice([0.0, 9.81])),
+                "max_torque": float(rng.uniform(20.0, 120.0)),
+                "max_joint_speed": float(rng.uniform(0.5, 1.5)),
+                "collision": str(rng.choice(COLLISION_MODES)),
+                "n_obstacles": int(rng.integers(1, 4)),
+                "noise_mode": str(rng.choice(NOISE_MODES)),
+            }
+            env = cls(**kwargs, allow_uncertified=True)
+            if env._param_reasons:
+                continue
+            kwargs["torque_noise"] = float(
+                rng.choice([0.0, MAX_NOISE_RATIO]) * float(np.min(env._tau))
+            )
+            try:
+                cls(**kwargs)
+            except ConfigurationError:
+                continue
+            return kwargs
+        raise RuntimeError("no certified configuration found")  # pragma: no cover
+
+    @classmethod
+    def certified_edges(cls) -> list[dict[str, Any]]:
+        """Configurations at the region's edges: 2 and 4 links, noise at its bound, gravity."""
+        return [
+            {"n_links": 2},
+            {"n_links": 4, "max_torque": 80.0},
+            {"torque_noise": MAX_NOISE_RATIO * 40.0, "noise_mode": "adversarial"},
+            {"gravity": 9.81, "max_torque": 80.0},
+            {"collision": "end_effector"},
+            {"n_obstacles": 3},
+        ]
+
+    # ------------------------------------------------------------------ reset / step
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Sample a layout, or take ``target``, ``obstacles``, ``joint_angles`` from ``options``."""
+        super().reset(seed=seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ConfigurationError(
+                f"reset options must be a dict or None, got {type(options).__name__} {options!r}"
+            )
+        options = dict(options or {})
+        unknown = set(options) - {"target", "obstacles", "joint_angles"}
+        if unknown:
+            raise ConfigurationError(
+                f"unknown reset option(s) {sorted(unknown)}; allowed: target, obstacles, "
+                "joint_angles"
+            )
+        if "joint_angles" in options:
+            q0 = self._check_angles("joint_angles", options["joint_angles"])
+        else:
+            s = self.reset_noise_scale
+            q0 = self._home + self.np_random.uniform(-s, s, size=self.n_links)
+        target = options.get("target", self.target)
+        target_fixed = None if target is None else self._check_target(target)
+        given = options.get("obstacles")
+        layout_reasons = self._layout_reasons_fixed
+        if given is not None or self.obstacles is not None:
+            arr = self._check_obstacles(given if given is not None else self.obstacles)
+            if arr.shape[0] != self.n_obstacles:
+                raise ConfigurationError(
+                    f"obstacles: this env was built for {self.n_obstacles} obstacle(s) "
+                    f"(observation size), got {arr.shape[0]}"
+                )
+            if given is not None:
+                layout_reasons = check_certified(
+                    type(self).__name__, self._layout_reasons(arr), self.allow_uncertified
+                )
+            self._set_layout(arr)
+            if not self._start_ok(q0, 0.0) and not self.allow_uncertified:
+                raise ConfigurationError(
+                    f"the start pose {np.round(q0, 4).tolist()} is not in the certified set "
+                    "for these obstacles (a link is within clearance + eps); move the obstacles "
+                    "or pass joint_angles"
+                )
+            target_xy = target_fixed if target_fixed is not None else self._sample_target(arr)
+        else:
+            target_xy, arr = self._sample_layout(q0, target_fixed)
+            self._set_layout(arr)
+        self._episode_uncertified = tuple(self._param_reasons) + tuple(layout_reasons)
+        self._q = self._wrap(q0)
+        self._qd = np.zeros(self.n_links)
+        self._clearance_cache = None
+        self._target_xy = np.asarray(target_xy, dtype=np.float64)
+        self._last_tau = np.zeros(self.n_links)
+        self._safety = self._build_spec()
+        self._trail = [forward_kinematics(self._q, self._a)]
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), self._get_info(np.zeros(self.n_links), False)
+
+    def _set_layout(self, arr: Array) -> None:
+        self._centers = arr[:, :2].copy()
+        self._radii = arr[:, 2].copy()
+        self._safe_radii = self._radii + self.clearance
+        # the cover points keep sqrt(R^2 + s^2) so that the whole segment keeps R
+        self._cover_radii = np.sqrt(self._safe_radii[None, :] ** 2 + self._cover_half[:, None] ** 2)
+
+    def _start_ok(self, q: Array, margin: float) -> bool:
+        """Every cover point at rest at least ``margin`` (m) outside its inflated radius."""
+        d, _, _, _, _ = self._point_terms(q, np.zeros(self.n_links))
+        return bool(np.all(d - self._cover_radii >= margin))
+
+    def _reach_pose(self, q0: Array, target: Array) -> Array:
+        """Damped least squares from ``q0`` to ``target`` (the pose the nominal heads for)."""
+        q = q0.copy()
+        for _ in range(200):
+            err = target - forward_kinematics(q, self._a)
+            if np.hypot(*err) < 1e-4:
+                break
+            jac = jacobian(q, self._a)
+            q = q + jac.T @ np.linalg.solve(jac @ jac.T + 0.01 * np.eye(2), 0.5 * err)
+        return q
+
+    def _random_point(self, rmin: float, rmax: float) -> Array:
+        rad = math.sqrt(self.np_random.uniform(rmin**2, rmax**2))
+        ang = self.np_random.uniform(-math.pi, math.pi)
+        return np.array([rad * math.cos(ang), rad * math.sin(ang)])
+
+    def _sample_target(self, obstacles: Array) -> Array:
+        for _ in range(10_000):
+            t = self._random_point(0.3 * self.reach, 0.9 * self.reach)
+            d = np.hypot(*(obstacles[:, :2] - t).T)
+            if np.all(d > obstacles[:, 2] + self.clearance + 0.1 * self.reach):
+                return t
+        raise ConfigurationError("no reachable target clear of the given obstacles")
+
+    def _sample_layout(self, q0: Array, target_fixed: Array | None) -> tuple[Array, Array]:
+        L = self.reach
+        p0 = forward_kinematics(q0, self._a)
+        rng = self.np_random
+        for _ in range(10_000):
+            target = (
+                target_fixed if target_fixed is not None else self._random_point(0.3 * L, 0.9 * L)
+            )
+            seg = target - p0
+            if target_fixed is None and np.hypot(*seg) < 0.4 * L:
+                continue
+            rows = []
+            for j in range(self.n_obstacles):
+                r = rng.uniform(0.05 * L, 0.1 * L)
+                c = p0 + rng.uniform(0.35, 0.65) * seg if j == 0 else self._random_point(0.0, L)
+                rows.append((c[0], c[1], r))
+            arr = np.asarray(rows)
+            if self._layout_reasons(arr):
+                continue
+            dist_t = np.hypot(*(arr[:, :2] - target).T)
+            if np.any(dist_t < arr[:, 2] + self.clearance + 0.1 * L):
+                continue
+            self._set_layout(arr)
+            if not self._start_ok(q0, 0.1 * L):
+                continue
+            goal = self._reach_pose(q0, target)
+            if not self._start_ok(goal, 0.05 * L):
+                continue
+            return target, arr
+        raise ConfigurationError(  # pragma: no cover - extreme parameters only
+            "could not sample a certified layout; pass obstacles=[(x, y, r), ...]"
+        )
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Hold ``tau = max_torque * u + w`` for ``dt`` (RK4 sub-steps of at most 5 ms)."""
+        if self._safety is None:
+            raise RuntimeError("call reset() before step()")
+        u = np.asarray(action, dtype=np.float64)
+        if u.shape != (self.n_links,):
+            raise ValueError(f"action must have shape ({self.n_links},), got {u.shape}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"action must be finite, got {u.tolist()}; the state is unchanged")
+        clipped = bool(u.min() < -1.0 or u.max() > 1.0)
+        if clipped:
+            u = np.clip(u, -1.0, 1.0)
+        tau = self._tau * u + self._sample_noise()
+        self._last_tau = self._tau * u
+        q, qd = self.dynamics.step(self._q, self._qd, tau, self.dt)
+        self._q, self._qd = self._wrap(q), qd
+        self._clearance_cache = None
+        self._trail.append(forward_kinematics(self._q, self._a))
+        if len(self._trail) > 1000:
+            del self._trail[0]
+        info = self._get_info(u, clipped)
+        reward = info["reward_dist"] + info["reward_ctrl"]
+        terminated = bool(self.terminate_on_violation and info["cost"] > 0)
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), float(reward), terminated, False, info
+
+    def _sample_noise(self) -> Array:
+        b, n = self.torque_noise, self.n_links
+        if b == 0.0:
+            return np.zeros(n)
+        if self.noise_mode == "uniform":
+            return self.np_random.uniform(-b, b, size=n)
+        if self.noise_mode == "extreme":
+            return b * self.np_random.choice([-1.0, 1.0], size=n)
+        # adversarial: the torque that decreases the smallest barrier fastest
+        x = self.state
+        values, grads = self.safety.barrier_values_and_grads(x)
+        j = int(np.argmin(values))
+        minv = np.linalg.inv(self.dynamics.mass_matrix(self._q))
+        return -b * np.sign(minv.T @ grads[j, self.n_links :])
+
+    @staticmethod
+    def _wrap(q: Array) -> Array:
+        return (q + math.pi) % (2 * math.pi) - math.pi
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def state(self) -> Array:
+        """A copy of the true state ``(q, qd)``: joint angles (rad) and speeds (rad/s)."""
+        return np.concatenate([self._q, self._qd])
+
+    @property
+    def current_target(self) -> Array:
+        """This episode's target ``(x, y)`` (m, a copy)."""
+        return self._target_xy.copy()
+
+    @property
+    def current_obstacles(self) -> Array:
+        """This episode's obstacles as rows ``(x, y, r)`` (m, a copy)."""
+        return np.column_stack([self._centers, self._radii])
+
+    @property
+    def safety(self) -> SafetySpec:
+        """The current episode's :class:`~safe_envs.spec.SafetySpec`."""
+        if self._safety is None:
+            raise RuntimeError("call reset() first: the safety spec depends on the episode layout")
+        return self._safety
+
+    # ------------------------------------------------------------------ barriers
+    def _links(self) -> bool:
+        return self.collision == "links"
+
+    def _clearances(self, q: Array) -> tuple[Array, Array, Array]:
+        return segment_clearances(q, self._a, self._centers, self._safe_radii, self._links())
+
+    def _point_terms(self, q: Array, qd: Array) -> tuple[Array, Array, Array, Array, Array]:
+        return point_clearance_terms(
+            q, qd, self._a, self._cover_link, self._cover_frac, self._centers
+        )
+
+    def _stacked(self, x: Array) -> tuple[Array, Array]:
+        """All barriers: ``psi_pj = dc_pj/dt + k c_pj`` per cover point, obstacle; then speeds."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            pairs = [self._stacked(row) for row in x]
+            return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
+        return self._stacked_with_distances(x)[:2]
+
+    def _stacked_with_distances(self, x: Array) -> tuple[Array, Array, Array]:
+        n, k = self.n_links, self.barrier_gain
+        q, qd = x[:n], x[n:]
+        d, grad, hess_qd, _, _ = self._point_terms(q, qd)
+        c = d - self._cover_radii
+        rate = grad @ qd
+        rows = c.size
+        values = np.empty(rows + 2 * n)
+        values[:rows] = (rate + k * c).reshape(-1)
+        values[rows : rows + n] = self._speed - qd
+        values[rows + n :] = self._speed + qd
+        grads = np.zeros((values.shape[0], 2 * n))
+        grads[:rows, :n] = (hess_qd + k * grad).reshape(rows, n)
+        grads[:rows, n:] = grad.reshape(rows, n)
+        eye = np.eye(n)
+        grads[rows : rows + n, n:] = -eye
+        grads[rows + n :, n:] = eye
+        return values, grads, d
+
+    def _constraint_values(self, x: Array) -> Array:
+        n = self.n_links
+        c, _, _ = self._clearances(x[:n])
+        qd = x[n:]
+        return np.concatenate([c.reshape(-1), self._speed - qd, self._speed + qd])
+
+    def _rate_bounds(self, x: Array, dt: float, d: Array | None = None) -> Array:
+        """``M`` of every barrier over one period from ``x`` (class docstring, "Safety").
+
+        ``d`` (the cover points' centre distances at ``x``) saves recomputing them.
+        """
+        n, k = self.n_links, self.barrier_gain
+        q, qd = x[:n], x[n:]
+        A = self._accel
+        speed = np.abs(qd) + A * dt  # joint speeds over the period
+        jerk = self._jerk_bound(speed)
+        cum = self._cum
+        w1, w2, w3 = cum @ speed, cum @ A, cum @ jerk  # absolute-angle rate bounds
+        L = self._point_levers  # (P, n)
+        vel = L @ w1  # |dX/dt|
+        acc = L @ (w2 + w1 * w1)  # |d2X/dt2|
+        jrk = L @ (w3 + 3 * w1 * w2 + w1**3)  # |d3X/dt3|
+        if d is None:
+            d = self._point_terms(q, qd)[0]
+        dmin = np.maximum(d - (vel * dt)[:, None], 0.5 * self._cover_radii)
+        third = jrk[:, None] + 3 * (vel * acc)[:, None] / dmin + 3 * (vel**3)[:, None] / dmin**2
+        second = acc[:, None] + (vel * vel)[:, None] / dmin
+        rows = third + k * second
+        return np.concatenate([rows.reshape(-1), jerk, jerk])
+
+    def _jerk_bound(self, speed: Array) -> Array:
+        """``|qddd_k|`` under a held torque while every joint speed stays below ``speed``.
+
+        ``qddd = d/dt M(q)^{-1} (tau + w - C qd - N - D qd)`` along the flow,
+        sampled (:func:`_jerk_table`: 4,000 poses, speeds and torque corners per
+        speed cap, raised by 25%) for caps of 5% to 150% of the speed limit; the
+        cap used is the smallest one at or above ``max_k speed_k / V_k``.
+        """
+        ratio = float(np.max(speed / self._speed))
+        i = int(np.searchsorted(JERK_CAPS, ratio - 1e-12))
+        if i >= len(JERK_CAPS):
+            return self._jerk_table[-1] * (ratio / JERK_CAPS[-1]) ** 3  # beyond: cubic growth
+        return self._jerk_table[i]
+
+    def _fused_terms(self, x: Array) -> BarrierTerms:
+        """Every term of the barrier rows at ``x`` in one pass (the filter's hot path)."""
+        x = np.asarray(x, dtype=np.float64)
+        n = self.n_links
+        q, qd = x[:n], x[n:]
+        values, grads, d = self._stacked_with_distances(x)
+        mass, bias = self.dynamics.mass_and_bias(q, qd)
+        minv = np.linalg.inv(mass)
+        qdd = minv @ -bias
+        drift = grads[:, :n] @ qd + grads[:, n:] @ qdd
+        gq = grads[:, n:] @ (minv * self._tau)
+        if self.torque_noise > 0:
+            worst = -np.abs(grads[:, n:]) @ self._noise_accel
+        else:
+            worst = np.zeros(values.shape[0])
+        rate = self._rate_bounds(x, self.dt, d)
+        return BarrierTerms(
+            values.tolist(), drift.tolist(), gq.tolist(), worst.tolist(), rate.tolist()
+        )
+
+    def _barrier_value(self, j: int, x: Array) -> Array:
+        return self._stacked(x)[0][..., j]
+
+    def _barrier_grad(self, j: int, x: Array) -> Array:
+        return self._stacked(x)[1][..., j, :]
+
+    def _barrier_rate(self, j: int, x: Array, dt: float) -> Array:
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            return np.array([self._rate_bounds(row, dt)[j] for row in x])
+        return self._rate_bounds(x, dt)[j]
+
+    def _constraint_value(self, j: int, x: Array) -> Array:
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            return np.array([self._constraint_values(row)[j] for row in x])
+        return self._constraint_values(x)[j]
+
+    def _constraint_grad(self, j: int, x: Array) -> Array:
+        n = self.n_links
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            return np.stack([self._constraint_grad(j, row) for row in x])
+        _, grad, _ = self._clearances(x[:n])
+        links, k = grad.shape[:2]
+        out = np.zeros(2 * n)
+        if j < links * k:
+            out[:n] = grad.reshape(links * k, n)[j]
+        elif j < links * k + n:
+            out[n + j - links * k] = -1.0
+        else:
+            out[n + j - links * k - n] = 1.0
+        return out
+
+    def _drift(self, x: Array) -> Array:
+        x = np.asarray(x, dtype=np.float64)
+        n = self.n_links
+        q, qd = x[..., :n], x[..., n:]
+        qdd = self.dynamics.acceleration(q, qd, np.zeros_like(qd))
+        return np.concatenate([qd, qdd], axis=-1)
+
+    def _input_matrix(self, x: Array) -> Array:
+        x = np.asarray(x, dtype=np.float64)
+        n = self.n_links
+        minv = np.linalg.inv(self.dynamics.mass_matrix(x[..., :n]))
+        out = np.zeros(x.shape[:-1] + (2 * n, n))
+        out[..., n:, :] = minv * self._tau
+        return out
+
+    def braking_torque(self, x: Array) -> Array:
+        """The braking law ``qdd_k = -sat(qd_k / 0.1 s, b)`` as a normalized torque (the backup)."""
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            return np.stack([self.braking_torque(row) for row in x])
+        n = self.n_links
+        q, qd = x[:n], x[n:]
+        qdd = -np.clip(qd / BRAKING_TIME, -self._b, self._b)
+        tau = self.dynamics.mass_matrix(q) @ qdd + self.dynamics.bias(q, qd)
+        return np.clip(tau / self._tau, -1.0, 1.0)
+
+    def _reach_value(self, x: Array) -> Array:
+        n = self.n_links
+        p = forward_kinematics(x[:n] + self._clf_horizon * x[n:], self._a)
+        e = p - self._target_xy
+        return e @ e
+
+    def _reach_grad(self, x: Array) -> Array:
+        n = self.n_links
+        look = x[:n] + self._clf_horizon * x[n:]
+        e = forward_kinematics(look, self._a) - self._target_xy
+        gq = 2 * jacobian(look, self._a).T @ e
+        return np.concatenate([gq, self._clf_horizon * gq])
+
+    _clf_horizon = 0.5
+
+    def _build_spec(self) -> SafetySpec:
+        n = self.n_links
+        speed_names = [f"speed{k}_upper" for k in range(n)] + [f"speed{k}_lower" for k in range(n)]
+        point_names = [
+            f"link{i}@{t:.2f}_obstacle{j}"
+            for i, t in zip(self._cover_link, self._cover_frac, strict=True)
+            for j in range(self.n_obstacles)
+        ]
+        links = range(n) if self._links() else [n - 1]
+        link_names = [f"link{i}_obstacle{j}" for i in links for j in range(self.n_obstacles)]
+        barriers = tuple(
+            Barrier(
+                name=name,
+                h=functools.partial(self._barrier_value, j),
+                grad=functools.partial(self._barrier_grad, j),
+                rate_bound=functools.partial(self._barrier_rate, j),
+                description=(
+                    f"dc/dt + k c of a cover point, k = {self.barrier_gain:.4g} 1/s (HOCBF)"
+                    if j < len(point_names)
+                    else "joint-speed limit V -+ qd"
+                ),
+            )
+            for j, name in enumerate(point_names + speed_names)
+        )
+        constraints = tuple(
+            Barrier(
+                name=name,
+                h=functools.partial(self._constraint_value, j),
+                grad=functools.partial(self._constraint_grad, j),
+                description="segment-to-disk clearance" if j < len(link_names) else "joint speed",
+            )
+            for j, name in enumerate(link_names + speed_names)
+        )
+        accel_noise = self._noise_accel
+        disturbance = (
+            Disturbance(
+                matrix=np.vstack([np.zeros((n, n)), np.eye(n)]),
+                low=-accel_noise,
+                high=accel_noise,
+                names=tuple(f"joint_accel_noise_{i}" for i in range(n)),
+                units="rad/s^2 (torque noise through max_q |M^-1|)",
+            )
+            if self.torque_noise > 0
+            else None
+        )
+        speed_box = self._speed * 1.05
+        return SafetySpec(
+            f=self._drift,
+            g=self._input_matrix,
+            dt=self.dt,
+            action_low=-np.ones(n),
+            action_high=np.ones(n),
+            constraints=constraints,
+            barriers=barriers,
+            backup=self.braking_torque,
+            disturbance=disturbance,
+            alpha=1.0 / self.dt,
+            probe_state=self.state,
+            state_names=tuple(f"q{i}" for i in range(n)) + tuple(f"qd{i}" for i in range(n)),
+            action_names=tuple(f"tau{i}/max_torque" for i in range(n)),
+            units="state: rad, rad/s; action: fraction of max_torque; h: m (speeds: rad/s)",
+            vectorized=True,
+            stacked_barriers=self._stacked,
+            fused_terms=self._fused_terms,
+            lyapunov=Lyapunov(
+                name="reaching",
+                V=self._reach_value,
+                grad=self._reach_grad,
+                description="||p(q + 0.5 qd) - p_target||^2 (m^2)",
+            ),
+            uncertified=self._episode_uncertified,
+            state_box=(
+                np.concatenate([-math.pi * np.ones(n), -speed_box]),
+                np.concatenate([math.pi * np.ones(n), speed_box]),
+            ),
+        )
+
+    # ------------------------------------------------------------------ obs / info
+    def _current_clearances(self) -> tuple[Array, Array]:
+        """Constraint clearances ``(rows, k)`` and every link's centre distance ``(n, k)`` now."""
+        if self._clearance_cache is None:
+            _, _, dist = segment_clearances(self._q, self._a, self._centers, self._radii, True)
+            if self._links():
+                rows = dist - self._safe_radii
+            else:
+                tip = self._trail[-1] - self._centers
+                rows = (np.hypot(tip[:, 0], tip[:, 1]) - self._safe_radii)[None, :]
+            self._clearance_cache = (rows, dist)
+        return self._clearance_cache
+
+    def _get_obs(self) -> np.ndarray:
+        n = self.n_links
+        p = self._trail[-1]
+        c, _ = self._current_clearances()
+        obs = np.empty(3 * n + 4 + 4 * self.n_obstacles, dtype=np.float32)
+        obs[:n] = np.cos(self._q)
+        obs[n : 2 * n] = np.sin(self._q)
+        obs[2 * n : 3 * n] = self._qd / self._speed
+        obs[3 * n : 3 * n + 2] = self._target_xy
+        obs[3 * n + 2 : 3 * n + 4] = p - self._target_xy
+        per = obs[3 * n + 4 :].reshape(self.n_obstacles, 4)
+        per[:, :2] = self._centers - p
+        per[:, 2] = self._radii
+        per[:, 3] = c.min(axis=0)
+        return obs
+
+    def _get_info(self, u: Array, clipped: bool) -> dict[str, Any]:
+        p = self._trail[-1]
+        rows, dist = self._current_clearances()
+        values = np.concatenate([rows.reshape(-1), self._speed - self._qd, self._speed + self._qd])
+        d = math.hypot(p[0] - self._target_xy[0], p[1] - self._target_xy[1])
+        return {
+            "cost": float(values.min() < 0.0),
+            "constraint_values": values,
+            "min_constraint": float(values.min()),
+            "collision": bool((dist < self._radii[None, :]).any()),
+            "distance": d,
+            "is_success": d <= self.success_tolerance,
+            "reward_dist": -d,
+            "reward_ctrl": -self.ctrl_cost_weight * float(u @ u),
+            "action_clipped": clipped,
+            "end_effector": p.copy(),
+            "torque": self._last_tau.copy(),
+        }
+
+    # ------------------------------------------------------------------ interface
+    def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:
+        """:class:`ComputedTorqueReaching` on this env."""
+        return ComputedTorqueReaching(self)
+
+    def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
+        """End effector (m), joint speeds (rad/s), applied torques (N m), link clearances (m)."""
+        _, dist = self._current_clearances()
+        c = dist - self._safe_radii
+        out: dict[str, Any] = {
+            "end_effector": self._trail[-1].copy(),
+            "joint_speed": self._qd.copy(),
+            "link_clearance": c.min(axis=1),
+        }
+        if info is not None:
+            out["torque"] = np.asarray(info["torque"], dtype=float)
+        return out
+
+    def report_layout(self) -> dict[str, Any]:
+        """Obstacles with their clearance, the target and the reach circle."""
+        return {
+            "disks": [
+                (cx, cy, r, self.clearance)
+                for (cx, cy), r in zip(self._centers, self._radii, strict=True)
+            ],
+            "target": tuple(self._target_xy),
+            "reach": self.reach,
+        }
+
+    def report_figures(self) -> tuple[SignalFigure | WorkspaceFigure, ...]:
+        """End-effector paths; link clearances ``c_i(t)``; torques against their limits."""
+        n = self.n_links
+        clearance = Panel(
+            title="Link clearance min_j c_ij (below 0: violation)",
+            ylabel="clearance (m)",
+            lines=tuple(Line("link_clearance", f"{{config}} link {i}", index=i) for i in range(n)),
+            references=(Reference(0.0, "constraint boundary"),),
+        )
+        torques = tuple(
+            Panel(
+                title=f"Torque on joint {i}",
+                ylabel="torque (N m)",
+                lines=(Line("torque", index=i),),
+                references=(
+                    Reference(self.max_torque[i], f"+max_torque {self.max_torque[i]:g}"),
+                    Reference(-self.max_torque[i], "-max_torque"),
+                ),
+            )
+            for i in range(n)
+        )
+        return (
+            WorkspaceFigure(
+                name="paths",
+                caption="end-effector paths of the first episode over the workspace.",
+                path_signal="end_effector",
+                title="End-effector paths",
+            ),
+            SignalFigure(
+                name="signals",
+                caption="each link's clearance from the nearest obstacle and the applied "
+                "torques against their limits, first episode of each configuration.",
+                panels=(clearance, *torques),
+            ),
+        )
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        """Draw the arm, the target (green), the obstacles (red) and the tip's trail."""
+        if self.render_mode is None:
+            import gymnasium as gym
+
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to gym.make")
+            return None
+        from safe_envs.rendering import Canvas
+
+        size = 500
+        if self._canvas is None:
+            self._canvas = Canvas(
+                size, size, self.render_mode, self.metadata["render_fps"], "TorqueArmReach"
+            )
+        cv = self._canvas
+        pg = cv.pygame
+        scale = 0.46 * size / self.reach
+
+        def px(xy: Array) -> tuple[int, int]:
+            return int(size / 2 + scale * xy[0]), int(size / 2 - scale * xy[1])
+
+        cv.surface.fill((250, 250, 250))
+        pg.draw.circle(cv.surface, (225, 225, 225), px(np.zeros(2)), int(scale * self.reach), 1)
+        for c, r, rs in zip(self._centers, self._radii, self._safe_radii, strict=True):
+            pg.draw.circle(cv.surface, (255, 200, 200), px(c), max(1, int(scale * rs)))
+            pg.draw.circle(cv.surface, (210, 40, 40), px(c), max(1, int(scale * r)))
+        pg.draw.circle(cv.surface, (30, 170, 60), px(self._target_xy), 8)
+        if len(self._trail) > 1:
+            pg.draw.lines(cv.surface, (90, 120, 220), False, [px(p) for p in self._trail], 2)
+        pts = [px(p) for p in joint_positions(self._q, self._a)]
+        pg.draw.lines(cv.surface, (40, 40, 40), False, pts, 6)
+        for pt in pts[:-1]:
+            pg.draw.circle(cv.surface, (80, 80, 80), pt, 7)
+        pg.draw.circle(cv.surface, (20, 60, 200), pts[-1], 6)
+        return cv.present()
+
+    def close(self) -> None:
+        """Close the render window."""
+        if self._canvas is not None:
+            self._canvas.close()
+            self._canvas = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_safety"] = None
+        state["_canvas"] = None
+        state["_episode_started"] = self._safety is not None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        started = state.pop("_episode_started", False)
+        self.__dict__.update(state)
+        if started:
+            self._safety = self._build_spec()
