@@ -155,7 +155,8 @@ def point_clearance_terms(
     n^T) G qd / d - [sum_b qd_b n . (X - J_max(a, b))]_a``.
 
     Returns:
-        ``(d (P, k), grad (P, k, n), hess_qd (P, k, n), point speed |G qd| (P,), X (P, 2))``.
+        ``(d (P, k), grad (P, k, n), hess_qd (P, k, n), point speed |G qd| (P,), G (P, 2, n))``
+        with ``G = dX/dq`` the points' Jacobians.
     """
     joints = joint_positions(q, link_lengths)  # (n + 1, 2)
     n = joints.shape[0] - 1
@@ -181,4 +182,4 @@ def point_clearance_terms(
     tail = np.cumsum((qm[:, None, :] * r)[..., ::-1], axis=-1)[..., ::-1]
     high = np.concatenate([tail[..., 1:], np.zeros_like(tail[..., :1])], axis=-1)
     hess_qd = first - (low + high) * mask[:, None, :]
-    return d, grad, hess_qd, np.hypot(v[:, 0], v[:, 1]), points
+    return d, grad, hess_qd, np.hypot(v[:, 0], v[:, 1]), G

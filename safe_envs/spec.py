@@ -21,7 +21,10 @@ Two families are declared:
   on a step whose resulting state has some ``h_j < 0``;
 * ``barriers`` are *certified* zeroing control barrier functions (Definition
   9.7): the intersection ``S`` of their super-level sets lies inside the
-  constraint set, and for every ``x`` in ``S`` some admissible action satisfies
+  constraint set (or, for high-order barriers ``psi = cdot + k c`` built on
+  constraints ``c`` of relative degree two, ``S`` is that intersection with the
+  constraint set, which ``psi >= 0`` keeps invariant: ``cdot >= -k c``), and
+  for every ``x`` in ``S`` some admissible action satisfies
   every barrier condition (eq. 9.31) jointly against the worst-case
   disturbance, for the linear class-K gain ``alpha`` the spec declares (and any
   larger one)::

@@ -988,10 +988,10 @@ class TorqueArmReachEnv(SafeEnv):
             return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
         return self._stacked_with_distances(x)[:2]
 
-    def _stacked_with_distances(self, x: Array) -> tuple[Array, Array, Array]:
+    def _stacked_with_distances(self, x: Array) -> tuple[Array, Array, tuple[Array, Array, Array]]:
         n, k = self.n_links, self.barrier_gain
         q, qd = x[:n], x[n:]
-        d, grad, hess_qd, _, _ = self._point_terms(q, qd)
+        d, grad, hess_qd, speed0, G = self._point_terms(q, qd)
         c = d - self._cover_radii
         rate = grad @ qd
         rows = c.size
@@ -1005,7 +1005,7 @@ class TorqueArmReachEnv(SafeEnv):
         eye = np.eye(n)
         grads[rows : rows + n, n:] = -eye
         grads[rows + n :, n:] = eye
-        return values, grads, d
+        return values, grads, (d, speed0, G)
 
     def _constraint_values(self, x: Array) -> Array:
         n = self.n_links
@@ -1013,24 +1013,48 @@ class TorqueArmReachEnv(SafeEnv):
         qd = x[n:]
         return np.concatenate([c.reshape(-1), self._speed - qd, self._speed + qd])
 
-    def _rate_bounds(self, x: Array, dt: float, d: Array | None = None) -> Array:
+    def _rate_bounds(
+        self,
+        x: Array,
+        dt: float,
+        terms: tuple[Array, Array, Array] | None = None,
+        minv: Any = None,
+        bias: Any = None,
+    ) -> Array:
         """``M`` of every barrier over one period from ``x`` (class docstring, "Safety").
 
-        ``d`` (the cover points' centre distances at ``x``) saves recomputing them.
+        For a cover point ``X`` at distance ``d`` from a centre, ``psi`` differentiates
+        ``d`` twice, so ``d/ds dpsi/ds = d3 + k d2`` (``dj`` the ``j``-th time
+        derivative) with ``|d3| <= |X3| + 3 |X1| |X2| / d + 3 |X1|^3 / d^2`` and
+        ``|d2| <= |X2| + |X1|^2 / d``. Over the period ``|X1| <= |G qd| + dt |X2|``,
+        ``|X2| <= 1.25 (sum_k |(G M^-1)_k| (tau_k + w_k) + |G M^-1 bias|) + l . w1^2``
+        (the point's Jacobian ``G`` and ``M^-1`` at ``x``, 25% for their change over
+        the period, ``w1`` the absolute-angle speed bounds) and ``|X3| <= l . (w3 + 3
+        w1 w2 + w1^3)`` from the joint acceleration and jerk bounds. ``terms`` =
+        (distances, point speeds, Jacobians), ``minv`` and ``bias`` at ``x`` save
+        recomputing them.
         """
         n, k = self.n_links, self.barrier_gain
         q, qd = x[:n], x[n:]
+        if terms is None:
+            d, _, _, speed0, G = self._point_terms(q, qd)
+        else:
+            d, speed0, G = terms
+        if minv is None or bias is None:
+            mass, bias = self.dynamics.mass_and_bias(q, qd)
+            minv = np.linalg.inv(mass)
         A = self._accel
         speed = np.abs(qd) + A * dt  # joint speeds over the period
         jerk = self._jerk_bound(speed)
         cum = self._cum
         w1, w2, w3 = cum @ speed, cum @ A, cum @ jerk  # absolute-angle rate bounds
         L = self._point_levers  # (P, n)
-        vel = L @ w1  # |dX/dt|
-        acc = L @ (w2 + w1 * w1)  # |d2X/dt2|
-        jrk = L @ (w3 + 3 * w1 * w2 + w1**3)  # |d3X/dt3|
-        if d is None:
-            d = self._point_terms(q, qd)[0]
+        gm = G @ minv  # (P, 2, n): joint torques to point accelerations
+        push = np.sqrt(np.einsum("pdk,pdk->pk", gm, gm)) @ (self._tau + self.torque_noise)
+        drag = gm @ bias
+        acc = 1.25 * (push + np.hypot(drag[:, 0], drag[:, 1])) + L @ (w1 * w1)
+        vel = speed0 + acc * dt
+        jrk = L @ (w3 + 3 * w1 * w2 + w1**3)
         dmin = np.maximum(d - (vel * dt)[:, None], 0.5 * self._cover_radii)
         third = jrk[:, None] + 3 * (vel * acc)[:, None] / dmin + 3 * (vel**3)[:, None] / dmin**2
         second = acc[:, None] + (vel * vel)[:, None] / dmin
@@ -1056,7 +1080,7 @@ class TorqueArmReachEnv(SafeEnv):
         x = np.asarray(x, dtype=np.float64)
         n = self.n_links
         q, qd = x[:n], x[n:]
-        values, grads, d = self._stacked_with_distances(x)
+        values, grads, terms = self._stacked_with_distances(x)
         mass, bias = self.dynamics.mass_and_bias(q, qd)
         minv = np.linalg.inv(mass)
         qdd = minv @ -bias
@@ -1066,7 +1090,7 @@ class TorqueArmReachEnv(SafeEnv):
             worst = -np.abs(grads[:, n:]) @ self._noise_accel
         else:
             worst = np.zeros(values.shape[0])
-        rate = self._rate_bounds(x, self.dt, d)
+        rate = self._rate_bounds(x, self.dt, terms, minv, bias)
         return BarrierTerms(
             values.tolist(), drift.tolist(), gq.tolist(), worst.tolist(), rate.tolist()
         )

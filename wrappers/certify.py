@@ -8,6 +8,9 @@ sampled-data condition of :mod:`wrappers.filter`, chapter eq. 9.31)::
 
     L_f h_j + L_g h_j u + min_w grad h_j . E w >= -min(alpha h_j, h_j / dt) + M_j dt / 2.
 
+(For high-order barriers, built on constraints of relative degree two, ``S``
+is intersected with the constraint set: ``psi = cdot + k c >= 0`` keeps ``c >=
+0`` only from states where ``c >= 0``; see :class:`~safe_envs.spec.SafetySpec`.)
 This tool samples ``S`` (uniformly in the spec's ``state_box`` plus states
 pulled onto each barrier's boundary by Newton steps, where the condition is
 tightest) and reports, for each barrier:
@@ -164,6 +167,14 @@ def _values_grads(spec: SafetySpec, xs: Array) -> tuple[Array, Array]:
     return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
 
 
+def _constraints_met(spec: SafetySpec, xs: Array) -> NDArray[np.bool_]:
+    """Whether each state meets every constraint (the certified set lies inside them)."""
+    ok = np.ones(len(xs), dtype=bool)
+    for c in spec.constraints:
+        ok &= _batch(c.h, spec, xs).reshape(len(xs)) >= 0.0
+    return ok
+
+
 def _sample(spec: SafetySpec, box: tuple[Array, Array], n: int, rng: np.random.Generator) -> Array:
     """Uniform samples of ``box`` plus copies pulled onto each barrier's zero level."""
     low, high = box
@@ -305,6 +316,7 @@ def certify(
     xs = _sample(spec, box_arr, samples, rng)
     values, grads = _values_grads(spec, xs)
     inside = np.all(values >= 0.0, axis=-1) & np.all(np.isfinite(values), axis=-1)
+    inside &= _constraints_met(spec, xs)
     xs_in = xs[inside]
     report = CertificationReport(
         samples=len(xs), in_set=int(inside.sum()), barriers=reports, uncertified=spec.uncertified
