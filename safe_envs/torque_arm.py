@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import functools
 import math
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -50,6 +51,8 @@ CERTIFIED_N_LINKS = (2, 3, 4)
 MAX_NOISE_RATIO = 0.1
 #: the braking deceleration is this fraction of the largest one the torque budget allows
 BRAKING_FRACTION = 0.9
+#: one period of full torque may change a joint speed by at most this many speed limits
+MAX_SPEED_STEP = 1.0
 #: sampled bounds (inverse mass matrix, accelerations) are raised by this factor
 SAMPLED_BOUND_SAFETY = 1.25
 #: the backup's braking law decelerates like qd / BRAKING_TIME (s), at most b
@@ -425,8 +428,9 @@ class TorqueArmReachEnv(SafeEnv):
     condition, unless ``allow_uncertified=True``): ``n_links`` outside 2-4; a
     torque noise above 10% of the smallest ``max_torque``; a torque budget too
     small to brake at the speed limit (``b <= 0``: gravity, Coriolis and
-    friction terms at ``V`` and the noise use it all); ``barrier_gain`` above
-    ``b / (2 V)``; obstacles (given ones, at construction or reset) that reach
+    friction terms at ``V`` and the noise use it all); a control period in which
+    full torque changes a joint speed by more than its limit (``A_k dt > V_k``,
+    ``A_k`` the largest joint acceleration); ``barrier_gain`` above ``b / (2 V)``; obstacles (given ones, at construction or reset) that reach
     the base within their clearance; a given start pose outside the certified
     set.
 
@@ -705,6 +709,16 @@ class TorqueArmReachEnv(SafeEnv):
                 f"friction need up to {self._bias_bound[worst]:.4g} N m and the noise "
                 f"{self.torque_noise:g}; raise max_torque or lower max_joint_speed or gravity"
             )
+        step = self._accel * self.dt
+        if np.any(step > MAX_SPEED_STEP * self._speed):
+            k = int(np.argmax(step / self._speed))
+            reasons.append(
+                f"one period of full torque changes joint {k}'s speed by up to "
+                f"A dt = {step[k]:.3g} rad/s (max_torque={list(self.max_torque)} N m, "
+                f"dt={self.dt:g} s), more than {MAX_SPEED_STEP:g} x max_joint_speed = "
+                f"{MAX_SPEED_STEP * self._speed[k]:.3g} rad/s: the sampled-data margins "
+                "cannot be met; lower max_torque or dt"
+            )
         if self.barrier_gain > self._gain_limit:
             reasons.append(
                 f"barrier_gain={self.barrier_gain:g} 1/s is above the certified "
@@ -738,6 +752,7 @@ class TorqueArmReachEnv(SafeEnv):
                 "link_masses": tuple(float(v) for v in rng.uniform(0.5, 2.0, n)),
                 "mass_model": str(rng.choice(MASS_MODELS)),
                 "joint_friction": float(rng.uniform(0.0, 0.5)),
+                "armature": float(rng.uniform(0.3, 2.0)),
                 "gravity": float(rng.choice([0.0, 9.81])),
                 "max_torque": float(rng.uniform(20.0, 120.0)),
                 "max_joint_speed": float(rng.uniform(0.5, 1.5)),
@@ -745,7 +760,9 @@ class TorqueArmReachEnv(SafeEnv):
                 "n_obstacles": int(rng.integers(1, 4)),
                 "noise_mode": str(rng.choice(NOISE_MODES)),
             }
-            env = cls(**kwargs, allow_uncertified=True)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # a draw outside the region is just redrawn
+                env = cls(**kwargs, allow_uncertified=True)
             if env._param_reasons:
                 continue
             kwargs["torque_noise"] = float(
@@ -763,9 +780,9 @@ class TorqueArmReachEnv(SafeEnv):
         """Configurations at the region's edges: 2 and 4 links, noise at its bound, gravity."""
         return [
             {"n_links": 2},
-            {"n_links": 4, "max_torque": 80.0},
-            {"torque_noise": MAX_NOISE_RATIO * 40.0, "noise_mode": "adversarial"},
-            {"gravity": 9.81, "max_torque": 80.0},
+            {"n_links": 4},
+            {"torque_noise": MAX_NOISE_RATIO * 10.0, "noise_mode": "adversarial"},
+            {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0},
             {"collision": "end_effector"},
             {"n_obstacles": 3},
         ]

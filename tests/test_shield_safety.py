@@ -15,6 +15,7 @@ from wrappers import CBFSafetyWrapper
 from wrappers.certify import region_kwargs
 
 ARM, ACC = "safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"
+TORQUE = "safe_envs/TorqueArmReach-v0"
 
 
 def _policy(name: str, env: gym.Env, rng: np.random.Generator):
@@ -180,7 +181,7 @@ def region_campaign(
     return totals
 
 
-@pytest.mark.parametrize("env_id", [ARM, ACC])
+@pytest.mark.parametrize("env_id", [ARM, ACC, TORQUE])
 def test_zero_violations_across_the_accepted_region(env_id: str) -> None:
     """Parameters drawn across the certified region (and its edges), every shield and policy."""
     totals = region_campaign(env_id, draws=4, episodes=1, seed=0, combos=2)
@@ -193,3 +194,12 @@ def test_zero_violations_across_the_accepted_region_many_episodes(env_id: str) -
     """At least 10^4 episodes per env across the certified region, every shield and policy."""
     totals = region_campaign(env_id, draws=32, episodes=17, seed=1)  # >= 41 configs x 15 x 17
     assert totals["episodes"] >= 10_000, totals
+
+
+@pytest.mark.slow
+def test_torque_arm_zero_violations_across_the_accepted_region_many_episodes() -> None:
+    """At least 5,000 TorqueArmReach episodes (1 s each): 2-4 links, torque limits, noise at its
+    bound, gravity, both collision modes, every shield and policy, violations from the true
+    state (links and end effector)."""
+    totals = region_campaign(TORQUE, draws=28, episodes=10, seed=1)  # 34 configs x 15 x 10
+    assert totals["episodes"] >= 5_000, totals
