@@ -430,9 +430,14 @@ class TorqueArmReachEnv(SafeEnv):
     small to brake at the speed limit (``b <= 0``: gravity, Coriolis and
     friction terms at ``V`` and the noise use it all); a control period in which
     full torque changes a joint speed by more than its limit (``A_k dt > V_k``,
-    ``A_k`` the largest joint acceleration); ``barrier_gain`` above ``b / (2 V)``; obstacles (given ones, at construction or reset) that reach
-    the base within their clearance; a given start pose outside the certified
-    set.
+    ``A_k`` the largest joint acceleration); ``barrier_gain`` above ``b / (2
+    V)``; obstacles (given ones, at construction or reset) that reach the base
+    within their clearance; a given start pose outside the certified set.
+    ``TorqueArmReachEnv.sample_certified_kwargs(rng)`` draws configurations
+    across the region (2-4 links, lengths, masses, rods or point masses,
+    friction, armature, gravity, torque limits, speed limits, noise at 0 or its
+    bound, both collision modes, 1-3 obstacles) and ``certified_edges()`` lists
+    its edges, for ``python -m wrappers.certify --region K`` and the campaigns.
 
     ## Starting State
     ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``,
