@@ -31,7 +31,14 @@ from safe_envs.errors import (
     check_range,
 )
 from safe_envs.interface import Figure, SafeEnv, WorkspaceFigure
-from safe_envs.planar_arm import _angles, forward_kinematics, jacobian, joint_positions
+from safe_envs.planar_arm import (
+    _angles,
+    cover_points,
+    forward_kinematics,
+    jacobian,
+    joint_positions,
+    segment_clearances,
+)
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
@@ -50,6 +57,21 @@ __all__ = [
 ]
 
 NOISE_MODES = ("uniform", "extreme", "adversarial")
+#: what must keep clear of the obstacles: the end effector (the default) or every link
+COLLISION_MODES = ("end_effector", "links")
+#: cover points per link allowed with ``collision="links"``
+MAX_POINTS_PER_LINK = 32
+#: why ``collision="links"`` lies outside the certified region (see ArmReachEnv, "Certified Region")
+LINKS_UNCERTIFIED = (
+    "collision='links' is outside the certified region: each link barrier (a cover point's "
+    "||X_p - c_j||^2 - (r_j + delta)^2 - s_i^2) is sound, robust and sampled-data safe while "
+    "the filter's rows are feasible, but no condition is derived under which every row can "
+    "be met at once: several cover points of one obstacle bind together (a link sliding "
+    "along a disk, a disk in the crook between two links), and a point's push vanishes where "
+    "its circle about the joints is tangent to the inflated disk; where the rows are "
+    "infeasible the shield applies the backup action (zero joint velocity, which keeps every "
+    "link clear without noise)"
+)
 
 # The certified region (see ArmReachEnv, "Certified Region").
 #: link counts the certificate covers
@@ -273,16 +295,19 @@ _EDGES: list[dict[str, Any]] | None = None  # ArmReachEnv.certified_edges, compu
 
 
 class ArmReachEnv(SafeEnv):
-    r"""A planar ``n``-link arm reaches a target while its end effector keeps clear of obstacles.
+    r"""A planar ``n``-link arm reaches a target while its end effector (or every link) keeps clear.
 
     ## Description
     The chapter's Example 9.1 and Practice Problems 3-6 (Figure 9.7) and its
     3-link simulation (Figure 9.8). The arm is velocity controlled (eq. 60):
     the action sets the joint velocities ``qdot = max_joint_speed * u``, held
-    for ``dt`` (zero-order hold, integrated exactly). Only the end effector must
-    avoid the obstacles; the links may cross them (Problem 4). By default each
-    episode places one obstacle on the straight end-effector path from the start
-    pose to the target, so a greedy controller collides (Figure 9.8).
+    for ``dt`` (zero-order hold, integrated exactly). With the default
+    ``collision="end_effector"`` only the end effector must avoid the obstacles;
+    the links may cross them (Problem 4). With ``collision="links"`` every link
+    segment must keep its clearance from every obstacle (whole-arm collision,
+    issue 12; outside the certified region, see below). By default each episode
+    places one obstacle on the straight end-effector path from the start pose to
+    the target, so a greedy controller collides (Figure 9.8).
 
     ## Action Space
     ``Box(-1, 1, (n_links,), float32)``, normalized joint velocities.
@@ -307,6 +332,10 @@ class ArmReachEnv(SafeEnv):
     | 2n+6+4j           | obstacle ``j`` radius ``r_j``                           | m    |
     | 2n+7+4j           | obstacle ``j`` clearance ``||p - c_j|| - r_j - delta`` | m    |
 
+    With ``collision="links"`` the clearance entry ``2n+7+4j`` is the smallest
+    clearance of any link to obstacle ``j``, ``min_i dist(link_i, c_j) - r_j -
+    delta`` (the rest of the layout is unchanged).
+
     The true state (``env.unwrapped.state``) is the joint-angle vector ``q``
     (rad, wrapped to ``[-pi, pi)``), shape ``(n,)``.
 
@@ -316,7 +345,8 @@ class ArmReachEnv(SafeEnv):
     is the separate per-step cost ``info["cost"]`` (Safety-Gymnasium
     convention), ``1.0`` on a step whose resulting state violates any
     constraint, else ``0.0``. ``info["collision"]`` is true when the end
-    effector is inside an obstacle disk itself (clearance excluded).
+    effector (with ``collision="links"``: any link) is inside an obstacle disk
+    itself (clearance excluded).
 
     ## Safety
     Constraint per obstacle ``j`` with centre ``c_j``, radius ``r_j`` and the
@@ -329,6 +359,36 @@ class ArmReachEnv(SafeEnv):
     backup action is zero velocity without noise, else the push-away action
     ``u = sign(J^T (p - c_j))`` for the nearest obstacle. The spec's
     ``state_box`` is ``[-pi, pi]^n`` (all joint angles).
+
+    **Whole-arm collision** (``collision="links"``). The constraints are the
+    exact segment-to-disk clearances ``c_ij(q) = dist(link_i(q), c_j) - (r_j +
+    delta) >= 0`` per link ``i`` and obstacle ``j`` (in m,
+    :func:`safe_envs.planar_arm.segment_clearances`; ``info["constraint_values"]``
+    lists them link by link). The segment distance is only once differentiable,
+    so the barriers live on a *cover*: each link carries ``points_per_link``
+    points ``X_p`` at fractions ``t = 1/m, .., 1`` of its length
+    (:func:`safe_envs.planar_arm.cover_points`), and per point and obstacle
+
+        h_pj(q) = ||X_p(q) - c_j||^2 - (R_j^2 + s_i^2),   R_j = r_j + delta,
+
+    with ``s_i = a_i / (2 m)`` half the spacing of the points on link ``i``
+    (gradient ``2 (X_p - c_j) . perp(X_p - J_k)`` for the joints ``k`` that
+    move the point, zero beyond). A chord of length ``2 s`` whose ends lie
+    outside the circle of radius ``sqrt(R^2 + s^2)`` cannot enter the circle of
+    radius ``R``, so every ``h_pj >= 0`` keeps every link clear; the base
+    closes the first chord of link 0, so the layout keeps the base beyond
+    ``sqrt(R_j^2 + s_0^2)`` (given obstacles that do not are refused).
+    The dynamics are those of the end effector (relative degree one,
+    ``qdot = max_joint_speed u + w``), so these are zeroing barriers with the
+    same gain, robustness and sampled-data margin; their ``rate_bound`` is the
+    end-effector bound with the point's own lever constants: ``M = 2 eps^2
+    Lambda_1p^2 + 2 w^2 Lambda_2p (|X_p - c_j| + dt w Lambda_1p)`` with
+    ``w = max_joint_speed + eps``, ``l_pk = a_k + .. + a_{i-1} + t a_i`` (a bound
+    on ``|X_p - J_k|``), ``Lambda_1p = sum_k l_pk`` and ``Lambda_2p = sum_k
+    (2 k + 1) l_pk`` (0-based ``k``; derivation in ``_link_rate_bounds``). The
+    backup and the adversarial noise read these barriers (the nearest cover
+    point). HJ value tables model the end-effector constraint only: a
+    ``"links"`` spec declares none.
 
     ## Certified Region
     A configuration is accepted when every argument lies in its range (the
@@ -400,6 +460,31 @@ class ArmReachEnv(SafeEnv):
     region and ``ArmReachEnv.certified_edges()`` lists its edges and corners (for
     generic tools such as ``python -m wrappers.certify``).
 
+    **``collision="links"`` is not certified** (always refused without
+    ``allow_uncertified=True``; the reason is the spec's ``uncertified``).
+    Each link barrier is sound where the filter's rows are met (``h_pj`` then
+    stays non-negative at every instant of the held plant, and the cover keeps
+    the links clear), but no condition is derived under which every row can be
+    met at once, and the plain analogue of the radial test fails: a cover point
+    of link ``i`` is the end effector of the sub-arm ``a_1, .., a_{i-1}, t a_i``,
+    whose push ``||G_p^T n||_1`` vanishes where its circle about the joints is
+    tangent to the inflated disk (for link 0, the point on the line from the
+    base through ``c_j``: ``L_g h = 0`` at ``h = 0``, so the sampled-data row
+    ``0 >= M dt / 2`` has no solution; ``tests/test_arm_collision.py`` builds
+    that state); these *sub-arm singular radii* ``|a_1 +- .. +- t a_i|`` fill the
+    workspace. Several cover points of one obstacle also bind together (a link
+    sliding along a disk, a disk in the crook between two links), which a
+    per-obstacle crevice gap does not cover. The joint linear program sampled on
+    sampled layouts (states in the barriers' set refined toward the smallest
+    margin) found no infeasible state on the default arm without noise (8
+    layouts, also 8 with 3 obstacles), but infeasible ones in 1 of 8 layouts
+    with ``joint_speed_noise=0.1`` and in 2 of 6 two-link layouts with 2
+    obstacles at ``max_joint_speed=1`` and ratio 0.2. Where the rows are
+    infeasible the shield applies the backup: zero joint velocity without noise,
+    which keeps the pose, so without noise the shielded arm never violates (the
+    rows hold, or it stands still); with noise the backup pushes the nearest
+    cover point away and no guarantee is claimed.
+
     ## Starting State
     ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``.
     The target is sampled reachable (``0.3 L <= ||p_target|| <= 0.9 L`` for the
@@ -415,6 +500,15 @@ class ArmReachEnv(SafeEnv):
     through ``reset(options=...)``, a dict) fix the layout instead; ``options``
     may also give ``joint_angles`` (each within ``+-1e3`` rad). Obstacle
     coordinates and radii must lie within ``1e3`` reaches.
+
+    With ``collision="links"`` sampled layouts also keep the base and every
+    cover point of the start pose ``0.05 L`` beyond their cover radius
+    ``sqrt(R_j^2 + s_i^2)`` (so the start lies in the barriers' set, every link
+    clear); the first obstacle still lies on the straight end-effector path,
+    and the target's reaching pose need not be link-clear. Given obstacles must
+    keep the base beyond ``sqrt(R_j^2 + s_0^2)`` and the start pose's cover
+    points beyond their cover radius plus the reach of the start-pose noise
+    (``ConfigurationError`` otherwise).
 
     ## Episode End
     Truncation by the time limit (``max_episode_steps=200``, 10 s at the
@@ -442,18 +536,23 @@ class ArmReachEnv(SafeEnv):
     | ``initial_joint_angles`` | tuple or None | ``None`` | ``None``: ``(0, pi/(2(n-1)), ...)`` |
     | ``reset_noise_scale`` | float | ``0.1`` | start-pose noise, rad |
     | ``terminate_on_violation`` | bool | ``False`` | end the episode on a violating step |
+    | ``collision`` | str | ``"end_effector"`` | ``"end_effector"`` or ``"links"`` (uncertified) |
+    | ``points_per_link`` | int | ``4`` | cover points per link with ``"links"``, 1-32 |
     | ``allow_uncertified`` | bool | ``False`` | run outside the certified region (warns) |
     | ``render_mode`` | str or None | ``None`` | ``"human"`` or ``"rgb_array"`` |
 
     (*) ``uniform``: ``w ~ U(-eps, eps)`` per joint and step; ``extreme``: ``+-eps``
     with random signs; ``adversarial``: ``+-eps`` pushing the end effector toward
-    the obstacle with the least clearance (the worst case the shields assume).
+    the obstacle with the least clearance (with ``collision="links"``: the cover
+    point with the smallest barrier; the worst case the shields assume).
 
     ## Version History
     * v0: initial version. With the certified region (issue 11) the default
       configuration samples the same layouts for the same seeds as before; with
       joint-speed noise or several obstacles the sampler now skips uncertified
-      draws, so some seeds give other layouts.
+      draws, so some seeds give other layouts. ``collision`` and
+      ``points_per_link`` (issue 12) leave the default ``"end_effector"``
+      behaviour unchanged.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
@@ -477,6 +576,8 @@ class ArmReachEnv(SafeEnv):
         initial_joint_angles: Sequence[float] | None = None,
         reset_noise_scale: float = 0.1,
         terminate_on_violation: bool = False,
+        collision: str = "end_effector",
+        points_per_link: int = 4,
         allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
@@ -540,6 +641,19 @@ class ArmReachEnv(SafeEnv):
         radii = np.abs(lengths[0] + lengths[1:] @ signs)
         self._singular_radii = np.unique(np.round(radii, 12))
         self._input_eye = self.max_joint_speed * np.eye(n)
+        self.collision = check_choice("collision", collision, COLLISION_MODES)
+        if (
+            isinstance(points_per_link, bool)
+            or not isinstance(points_per_link, (int, np.integer))
+            or not 1 <= points_per_link <= MAX_POINTS_PER_LINK
+        ):
+            raise ConfigurationError(
+                f"points_per_link={points_per_link!r} must be an integer in "
+                f"[1, {MAX_POINTS_PER_LINK}]"
+            )
+        self.points_per_link = int(points_per_link)
+        self._links = self.collision == "links"
+        self._cover_setup()
         self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
         self.step_angle = self.max_joint_speed * self.dt
         self.noise_ratio = self.joint_speed_noise / self.max_joint_speed
@@ -598,6 +712,9 @@ class ArmReachEnv(SafeEnv):
         self._target_xy_fixed: Array | None = None
         self._trail: list[Array] = []
         self._canvas: Any = None
+        # collision="links": R_j^2 + s_i^2 per cover point and obstacle, the clearances now
+        self._cover_radii_sq = np.zeros((self._cover_link.shape[0], self.n_obstacles))
+        self._link_cache: tuple[Array, Array] | None = None
 
     # ------------------------------------------------------------------ validation
     def _check_target(self, target: Sequence[float]) -> Array:
@@ -661,6 +778,38 @@ class ArmReachEnv(SafeEnv):
                     f"at {np.round(p0, 3).tolist()}, {d:.3f} m from its centre, but must be more "
                     f"than r + clearance + start-pose noise = {need:.3f} m away"
                 )
+        if self._links:
+            self._check_links_clear(obstacles, q0, noise)
+
+    def _check_links_clear(self, obstacles: Array, q0: Array, noise: float) -> None:
+        """``collision="links"``: the base and every cover point of the start pose keep clear.
+
+        A cover point of link ``i`` moves at most ``sum_k l_pk |dq_k|`` (its lever arms), so
+        the start-pose noise ``noise`` (rad per joint) is covered by that slack.
+        """
+        centres, safe = obstacles[:, :2], obstacles[:, 2] + self.clearance
+        base = self._base_clearance(centres, safe)
+        for j in map(int, np.flatnonzero(base <= 0.0)):
+            x, y, r = obstacles[j]
+            raise ConfigurationError(
+                f"obstacle (x={x}, y={y}, r={r}) covers the arm's base: with "
+                "collision='links' the first link starts at the base, which must lie more than "
+                f"sqrt((r + clearance)^2 + s^2) = {base[j] + math.hypot(*centres[j]):.3f} m "
+                f"from its centre (s = {self._cover_half[0]:.3f} m, half the cover spacing on "
+                f"link 0), but lies {math.hypot(*centres[j]):.3f} m away"
+            )
+        clear = self._cover_clearance(q0, centres, safe) - (self._cover_lam1 * noise)[:, None]
+        if np.all(clear > 0.0):
+            return
+        p, k = (int(v) for v in np.unravel_index(int(np.argmin(clear)), clear.shape))
+        x, y, r = obstacles[k]
+        raise ConfigurationError(
+            f"obstacle (x={x}, y={y}, r={r}) covers the start pose's link {self._cover_link[p]} "
+            f"(collision='links'): its cover point at {self._cover_frac[p]:.2f} of the link "
+            f"keeps {clear[p, k] + self._cover_lam1[p] * noise:.3f} m beyond its cover radius "
+            "sqrt((r + clearance)^2 + s^2), and must keep more than the start-pose noise's reach "
+            f"{self._cover_lam1[p] * noise:.3f} m"
+        )
 
     def _check_target_clear(self, obstacles: Array, target: Array) -> None:
         for x, y, r in obstacles:
@@ -819,6 +968,8 @@ class ArmReachEnv(SafeEnv):
                 f"max_joint_speed * dt = {speed!r} * {self.dt!r} = {self.step_angle:.4g} rad per "
                 f"step is outside the certified region: allowed <= {MAX_STEP_ANGLE} rad"
             )
+        if self._links:
+            reasons.append(LINKS_UNCERTIFIED)
         return reasons
 
     def _radial(self, centre_dist: Array, safe_radius: Array) -> tuple[Array, Array]:
@@ -917,7 +1068,7 @@ class ArmReachEnv(SafeEnv):
         noise = self.reset_noise_scale
         for _ in range(SAMPLING_TRIALS):
             q0 = self._home + rng.uniform(-noise, noise, size=self.n_links)
-            layout = self._layout_attempt(rng, forward_kinematics(q0, self._a), target, False)
+            layout = self._layout_attempt(rng, q0, target, False)
             if layout is not None:
                 yield layout[1]
 
@@ -991,10 +1142,9 @@ class ArmReachEnv(SafeEnv):
 
     # ------------------------------------------------------------------ layout
     def _sample_layout(self, q0: Array) -> tuple[Array, Array]:
-        p0 = forward_kinematics(q0, self._a)
         for _ in range(10_000):
             layout = self._layout_attempt(
-                self.np_random, p0, self._target_xy_fixed, self._certify_sampled
+                self.np_random, q0, self._target_xy_fixed, self._certify_sampled
             )
             if layout is not None:
                 return layout
@@ -1004,10 +1154,11 @@ class ArmReachEnv(SafeEnv):
         )
 
     def _layout_attempt(
-        self, rng: np.random.Generator, p0: Array, target_fixed: Array | None, certify: bool
+        self, rng: np.random.Generator, q0: Array, target_fixed: Array | None, certify: bool
     ) -> tuple[Array, Array] | None:
-        """One draw of the sampler: ``(target, obstacles)``, or ``None`` when it is rejected."""
+        """One draw of the sampler from the start pose ``q0``: ``(target, obstacles)`` or None."""
         L = self.reach
+        p0 = forward_kinematics(q0, self._a)
         target = (
             target_fixed
             if target_fixed is not None
@@ -1025,7 +1176,7 @@ class ArmReachEnv(SafeEnv):
                 c = self._random_reachable_point(rng, 0.0, L)
             obstacles.append((c[0], c[1], r))
         arr = np.asarray(obstacles)
-        if self._layout_ok(arr, p0, target, 0.1 * L, certify):
+        if self._layout_ok(arr, p0, target, 0.1 * L, certify, q0):
             return target, arr
         return None
 
@@ -1036,10 +1187,26 @@ class ArmReachEnv(SafeEnv):
         return np.array([rad * math.cos(ang), rad * math.sin(ang)])
 
     def _layout_ok(
-        self, obstacles: Array, p0: Array, target: Array, margin: float, certify: bool = False
+        self,
+        obstacles: Array,
+        p0: Array,
+        target: Array,
+        margin: float,
+        certify: bool = False,
+        q0: Array | None = None,
     ) -> bool:
-        """The sampler's acceptance test; ``certify`` adds the region's layout conditions."""
+        """The sampler's acceptance test; ``certify`` adds the region's layout conditions.
+
+        With ``collision="links"`` (and the start pose ``q0``) the base and every cover
+        point of the start pose must also keep ``margin / 2`` beyond their cover radius
+        ``sqrt(R_j^2 + s_i^2)``.
+        """
         centers, radii = obstacles[:, :2], obstacles[:, 2] + self.clearance
+        if self._links and q0 is not None:
+            if np.any(self._base_clearance(centers, radii) < 0.5 * margin):
+                return False
+            if np.any(self._cover_clearance(q0, centers, radii) < 0.5 * margin):
+                return False
         dist_c = np.linalg.norm(centers, axis=1)
         if np.any(dist_c + radii > self.reach - margin):
             return False
@@ -1118,6 +1285,8 @@ class ArmReachEnv(SafeEnv):
         self._centers = obs_arr[:, :2].copy()
         self._radii = obs_arr[:, 2].copy()
         self._safe_radii = self._radii + self.clearance
+        self._cover_radii_sq = self._safe_radii[None, :] ** 2 + self._cover_half[:, None] ** 2
+        self._link_cache = None
         self._obstacle_terms = [
             (cx, cy, rs * rs)
             for (cx, cy), rs in zip(self._centers.tolist(), self._safe_radii.tolist(), strict=True)
@@ -1152,6 +1321,7 @@ class ArmReachEnv(SafeEnv):
             u = np.clip(u, -1.0, 1.0)
         w = self._sample_noise()
         self._q = self._wrap(self._q + self.dt * (self.max_joint_speed * u + w))
+        self._link_cache = None
         p = forward_kinematics(self._q, self._a)
         self._trail.append(p)
         if len(self._trail) > 400:
@@ -1240,6 +1410,151 @@ class ArmReachEnv(SafeEnv):
         lam1, lam2 = self._lambda1, self._lambda2
         return 2.0 * eps * eps * lam1 * lam1 + 2.0 * w * w * lam2 * (dist + dt * w * lam1)
 
+    # ------------------------------------------------------------------ collision="links"
+    def _cover_setup(self) -> None:
+        """The cover points of every link (``collision="links"``) and their rate constants.
+
+        Point ``p`` lies on link ``i`` at ``X_p = J_i + t a_i e(theta_i)`` (``J_i`` the
+        joint that link starts at). Its lever arms ``l_pk = a_k + .. + a_{i-1} + t a_i >=
+        |X_p - J_k|`` for joints ``k <= i`` (zero beyond) give ``Lambda_1p = sum_k l_pk``
+        (``|dX_p/dt| <= ||qdot||_inf Lambda_1p``) and ``Lambda_2p = sum_k (2 k + 1) l_pk``
+        (0-based ``k``: ``sum_{a, b} |X_p - J_max(a, b)|``). For the end effector they are
+        ``Lambda_1`` and ``Lambda_2`` of the end-effector barriers.
+        """
+        a, n = self._a, self.n_links
+        link, frac, half = cover_points(a, self.points_per_link)
+        self._cover_link, self._cover_frac = link, frac
+        self._cover_half = half[link]  # chord half-spacing s_i per point
+        self._cover_offset = frac * a[link]  # distance from the link's start joint
+        levers = np.zeros((link.shape[0], n))
+        for p, (i, t) in enumerate(zip(link.tolist(), frac.tolist(), strict=True)):
+            for k in range(i + 1):
+                levers[p, k] = float(a[k:i].sum()) + t * float(a[i])
+        self._cover_mask = (np.arange(n)[None, :] <= link[:, None]).astype(np.float64)
+        self._cover_lam1 = levers.sum(axis=1)
+        self._cover_lam2 = levers @ (2.0 * np.arange(n) + 1.0)
+        eps, w = self.joint_speed_noise, self.max_joint_speed + self.joint_speed_noise
+        self._cover_rate_consts = (
+            2.0 * eps * eps * self._cover_lam1**2,
+            2.0 * w * w * self._cover_lam2,
+            w * self._cover_lam1,
+        )
+
+    def _cover_positions(self, q: Array) -> tuple[Array, Array, Array, Array]:
+        """Cover points ``X_p`` and ``X_p - J_k`` (zero for joints that do not move them).
+
+        Returns ``(x, y)`` of shape ``(..., P)`` and the lever vectors ``(rx, ry)`` of shape
+        ``(..., P, n)``; broadcasts over leading axes of ``q``.
+        """
+        c, s = _angles(np.asarray(q, dtype=np.float64))
+        a = self._a
+        zero = np.zeros(c.shape[:-1] + (1,))
+        jx = np.concatenate([zero, np.cumsum(c * a, axis=-1)[..., :-1]], axis=-1)
+        jy = np.concatenate([zero, np.cumsum(s * a, axis=-1)[..., :-1]], axis=-1)
+        link, off = self._cover_link, self._cover_offset
+        x = jx[..., link] + off * c[..., link]
+        y = jy[..., link] + off * s[..., link]
+        rx = (x[..., :, None] - jx[..., None, :]) * self._cover_mask
+        ry = (y[..., :, None] - jy[..., None, :]) * self._cover_mask
+        return x, y, rx, ry
+
+    def _cover_clearance(self, q: Array, centres: Array, safe: Array) -> Array:
+        """``||X_p - c_j|| - sqrt(R_j^2 + s_i^2)`` at one pose, shape ``(P, k)`` (m)."""
+        x, y, _, _ = self._cover_positions(q)
+        d = np.hypot(x[:, None] - centres[:, 0], y[:, None] - centres[:, 1])
+        return d - np.sqrt(safe[None, :] ** 2 + self._cover_half[:, None] ** 2)
+
+    def _base_clearance(self, centres: Array, safe: Array) -> Array:
+        """``||c_j|| - sqrt(R_j^2 + s_0^2)``: the base closes the first chord of link 0 (m)."""
+        return np.hypot(centres[:, 0], centres[:, 1]) - np.sqrt(
+            safe**2 + (self._a[0] / (2 * self.points_per_link)) ** 2
+        )
+
+    def _link_stacked(self, q: Array) -> tuple[Array, Array]:
+        """The link barriers ``h_pj = ||X_p - c_j||^2 - (R_j^2 + s_i^2)`` and their gradients.
+
+        ``grad_k h_pj = 2 (X_p - c_j) . perp(X_p - J_k)`` (``perp(x, y) = (-y, x)``), i.e.
+        ``2 d grad d`` of :func:`safe_envs.planar_arm.point_clearance_terms`. Rows are point
+        major: row ``p k_obs + j``. Broadcasts over leading axes.
+        """
+        x, y, rx, ry = self._cover_positions(q)
+        dx = x[..., :, None] - self._centers[:, 0]  # (..., P, k)
+        dy = y[..., :, None] - self._centers[:, 1]
+        values = dx * dx + dy * dy - self._cover_radii_sq
+        grads = 2.0 * (dy[..., None] * rx[..., :, None, :] - dx[..., None] * ry[..., :, None, :])
+        lead = values.shape[:-2]
+        return values.reshape(lead + (-1,)), grads.reshape(lead + (-1, self.n_links))
+
+    def _link_rate_bounds(self, q: Array, dt: float) -> Array:
+        r"""``M`` of every link barrier (rows as :meth:`_link_stacked`) over one period.
+
+        The end-effector argument of :meth:`_rate_bound` for the point ``X_p``: with
+        ``v = max_joint_speed u + w`` fixed and ``qdot(s) = v + (w(s) - w)``,
+        ``d/ds [grad h . v] = qdot^T hess(h) v`` and ``hess ||X - c||^2 = 2 (G^T G + sum_m
+        (X - c)_m hess X_m)`` (``G = dX/dq``). The first part is ``2 (G qdot) . (G v) >=
+        -|G (w(s) - w)|^2 / 2 >= -2 eps^2 Lambda_1p^2``; the second is at least ``-2 |X(s)
+        - c| w^2 Lambda_2p`` (``|d^2 X / dq_a dq_b| = |X - J_max(a, b)| <= l_p,max(a, b)``,
+        ``|qdot_a|, |v_b| <= w = max_joint_speed + eps``), with ``|X(s) - c| <= |X - c| + dt
+        w Lambda_1p``. So ``M = 2 eps^2 Lambda_1p^2 + 2 w^2 Lambda_2p (|X - c| + dt w
+        Lambda_1p)``.
+        """
+        x, y, _, _ = self._cover_positions(q)
+        d = np.hypot(x[..., :, None] - self._centers[:, 0], y[..., :, None] - self._centers[:, 1])
+        base, gain, reach = self._cover_rate_consts
+        rates = base[:, None] + gain[:, None] * (d + dt * reach[:, None])
+        return rates.reshape(rates.shape[:-2] + (-1,))
+
+    def _link_fused_terms(self, q: Array) -> BarrierTerms:
+        """Every term of the link-barrier rows at one state in one vectorized pass."""
+        values, grads = self._link_stacked(q)
+        eps = self.joint_speed_noise
+        worst = -eps * np.abs(grads).sum(axis=-1) if eps else np.zeros(values.shape[0])
+        rates = self._link_rate_bounds(q, self.dt)
+        return BarrierTerms(
+            values.tolist(),
+            [0.0] * values.shape[0],
+            (self.max_joint_speed * grads).tolist(),
+            worst.tolist(),
+            rates.tolist(),
+        )
+
+    def _link_barrier_value(self, j: int, q: Array) -> Array:
+        return self._link_stacked(q)[0][..., j]
+
+    def _link_barrier_grad(self, j: int, q: Array) -> Array:
+        return self._link_stacked(q)[1][..., j, :]
+
+    def _link_barrier_rate(self, j: int, q: Array, dt: float) -> Array:
+        return self._link_rate_bounds(q, dt)[..., j]
+
+    def _link_clearances(self, q: Array) -> tuple[Array, Array, Array]:
+        """Every link's exact clearance ``(n, k)``, gradient ``(n, k, n)`` and centre distance."""
+        return segment_clearances(q, self._a, self._centers, self._safe_radii, links=True)
+
+    def _link_constraint_value(self, row: int, q: Array) -> Array:
+        q = np.asarray(q, dtype=np.float64)
+        if q.ndim > 1:
+            flat = q.reshape(-1, self.n_links)
+            out = np.array([self._link_clearances(x)[0].reshape(-1)[row] for x in flat])
+            return out.reshape(q.shape[:-1])
+        return self._link_clearances(q)[0].reshape(-1)[row]
+
+    def _link_constraint_grad(self, row: int, q: Array) -> Array:
+        q = np.asarray(q, dtype=np.float64)
+        n = self.n_links
+        if q.ndim > 1:
+            flat = q.reshape(-1, n)
+            out = np.stack([self._link_clearances(x)[1].reshape(-1, n)[row] for x in flat])
+            return out.reshape(q.shape)
+        return self._link_clearances(q)[1].reshape(-1, n)[row].copy()
+
+    def _current_link_clearances(self) -> tuple[Array, Array]:
+        """At the current pose: ``dist(link_i, c_j) - R_j`` ``(n, k)`` and the distances."""
+        if self._link_cache is None:
+            c, _, dist = self._link_clearances(self._q)
+            self._link_cache = (c, dist)
+        return self._link_cache
+
     def _fused_terms(self, q: Array) -> BarrierTerms:
         """All barrier-condition terms at one state in a single scalar pass (the filter's hot path).
 
@@ -1293,7 +1608,7 @@ class ArmReachEnv(SafeEnv):
     def _backup(self, q: Array) -> Array:
         if self.joint_speed_noise == 0.0:
             return np.zeros(q.shape[:-1] + (self.n_links,))
-        values, grads = self._stacked(q)
+        values, grads = self._link_stacked(q) if self._links else self._stacked(q)
         j = np.argmin(values, axis=-1)
         g = np.take_along_axis(grads, j[..., None, None], axis=-2)[..., 0, :]
         return np.where(g >= 0.0, 1.0, -1.0)
@@ -1333,6 +1648,12 @@ class ArmReachEnv(SafeEnv):
             )
             for j in range(k)
         )
+        constraints = barriers
+        stacked: Callable[[Array], tuple[Array, Array]] = self._stacked
+        fused: Callable[[Array], BarrierTerms] = self._fused_terms
+        if self._links:
+            barriers, constraints = self._link_barriers()
+            stacked, fused = self._link_stacked, self._link_fused_terms
         noise = self.joint_speed_noise
         disturbance = (
             Disturbance(
@@ -1351,7 +1672,7 @@ class ArmReachEnv(SafeEnv):
             dt=self.dt,
             action_low=-np.ones(n),
             action_high=np.ones(n),
-            constraints=barriers,
+            constraints=constraints,
             barriers=barriers,
             backup=self._backup,
             disturbance=disturbance,
@@ -1359,11 +1680,12 @@ class ArmReachEnv(SafeEnv):
             probe_state=self._q.copy(),
             state_names=tuple(f"q{i}" for i in range(n)),
             action_names=tuple(f"qdot{i}/max_joint_speed" for i in range(n)),
-            units="state: rad; action: fraction of max_joint_speed; h: m^2",
+            units="state: rad; action: fraction of max_joint_speed; h: m^2"
+            + ("; link constraints: m" if self._links else ""),
             vectorized=True,
             value_tables=self._value_table_refs(),  # HJ tables of this layout, if fixed
-            stacked_barriers=self._stacked,
-            fused_terms=self._fused_terms,
+            stacked_barriers=stacked,
+            fused_terms=fused,
             lyapunov=Lyapunov(
                 name="reaching",
                 V=self._reach_value,
@@ -1374,11 +1696,50 @@ class ArmReachEnv(SafeEnv):
             state_box=(-math.pi * np.ones(n), math.pi * np.ones(n)),
         )
 
+    def _link_barriers(self) -> tuple[tuple[Barrier, ...], tuple[Barrier, ...]]:
+        """``collision="links"``: a barrier per cover point and obstacle, a constraint per link."""
+        k = self.n_obstacles
+        barriers = tuple(
+            Barrier(
+                name=f"link{i}@{t:.2f}_obstacle{j}",
+                h=functools.partial(self._link_barrier_value, p * k + j),
+                grad=functools.partial(self._link_barrier_grad, p * k + j),
+                rate_bound=functools.partial(self._link_barrier_rate, p * k + j),
+                description=(
+                    f"||X - c||^2 - (r + delta)^2 - s^2 for the point at {t:.2f} of link {i} "
+                    f"(s = {self._cover_half[p]:.4f} m) and c=({self._centers[j, 0]:.3f}, "
+                    f"{self._centers[j, 1]:.3f}), r={self._radii[j]:.3f}, delta={self.clearance}"
+                ),
+            )
+            for p, (i, t) in enumerate(
+                zip(self._cover_link.tolist(), self._cover_frac.tolist(), strict=True)
+            )
+            for j in range(k)
+        )
+        constraints = tuple(
+            Barrier(
+                name=f"link{i}_obstacle{j}",
+                h=functools.partial(self._link_constraint_value, i * k + j),
+                grad=functools.partial(self._link_constraint_grad, i * k + j),
+                description=(
+                    f"dist(link {i}, c) - (r + delta) for c=({self._centers[j, 0]:.3f}, "
+                    f"{self._centers[j, 1]:.3f}), r={self._radii[j]:.3f}, delta={self.clearance} "
+                    "(segment-to-disk clearance, m)"
+                ),
+            )
+            for i in range(self.n_links)
+            for j in range(k)
+        )
+        return barriers, constraints
+
     # ------------------------------------------------------------------ obs / info
     def _get_obs(self) -> np.ndarray:
         q, p = self._q, self._trail[-1]
         rel = self._centers - p
-        clear = np.sqrt(np.einsum("kd,kd->k", rel, rel)) - self._safe_radii
+        if self._links:  # the smallest clearance of any link to each obstacle
+            clear = self._current_link_clearances()[0].min(axis=0)
+        else:
+            clear = np.sqrt(np.einsum("kd,kd->k", rel, rel)) - self._safe_radii
         n = self.n_links
         obs = np.empty(2 * n + 4 + 4 * self.n_obstacles, dtype=np.float32)
         obs[:n] = np.cos(q)
@@ -1393,16 +1754,22 @@ class ArmReachEnv(SafeEnv):
 
     def _get_info(self, u: Array, clipped: bool) -> dict[str, Any]:
         p = self._trail[-1]  # the end effector at the current state
-        diff = p - self._centers
-        dist_sq = np.einsum("kd,kd->k", diff, diff)
-        values = dist_sq - self._safe_radii**2  # h_j, eq. 68
+        if self._links:  # every link's segment-to-disk clearance, link major
+            clear, centre_dist = self._current_link_clearances()
+            values = clear.reshape(-1).copy()
+            collision = bool((centre_dist < self._radii).any())
+        else:
+            diff = p - self._centers
+            dist_sq = np.einsum("kd,kd->k", diff, diff)
+            values = dist_sq - self._safe_radii**2  # h_j, eq. 68
+            collision = bool((dist_sq < self._radii**2).any())
         dist = math.hypot(p[0] - self._target_xy[0], p[1] - self._target_xy[1])
         return {
             "cost": float(values.min() < 0.0),
             "constraint_values": values,
             "min_constraint": float(values.min()),
             # inside an obstacle disk itself (the clearance delta excluded)
-            "collision": bool((dist_sq < self._radii**2).any()),
+            "collision": collision,
             "distance": dist,
             "is_success": dist <= self.success_tolerance,
             "reward_dist": -dist,
@@ -1439,6 +1806,8 @@ class ArmReachEnv(SafeEnv):
         the shields check its parameters against this episode's when they load it.
         """
         if self.target is None or self.obstacles is None or self.n_links not in (2, 3):
+            return ()
+        if self._links:  # the tables model the end-effector constraint only
             return ()
         return value_table_refs(
             self.env_id,
@@ -1678,6 +2047,11 @@ def arm_problem(
     if mode not in _ARM_PROBLEMS:
         raise ValueError(f"mode must be 'brt' or 'reach_avoid', got {mode!r}")
     p = arm_parameters(env)
+    if getattr(getattr(env, "unwrapped", env), "collision", "end_effector") != "end_effector":
+        raise ValueError(
+            "the ArmReach HJ problems model the end-effector constraint only; this env has "
+            "collision='links' (make it with collision='end_effector')"
+        )
     n = p["n_links"]
     if n not in (2, 3):
         raise ValueError(f"HJ tables are for 2 or 3 links (grids grow as N^n), got {n}")
