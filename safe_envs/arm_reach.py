@@ -466,24 +466,25 @@ class ArmReachEnv(SafeEnv):
     stays non-negative at every instant of the held plant, and the cover keeps
     the links clear), but no condition is derived under which every row can be
     met at once, and the plain analogue of the radial test fails: a cover point
-    of link ``i`` is the end effector of the sub-arm ``a_1, .., a_{i-1}, t a_i``,
-    whose push ``||G_p^T n||_1`` vanishes where its circle about the joints is
-    tangent to the inflated disk (for link 0, the point on the line from the
-    base through ``c_j``: ``L_g h = 0`` at ``h = 0``, so the sampled-data row
-    ``0 >= M dt / 2`` has no solution; ``tests/test_arm_collision.py`` builds
-    that state); these *sub-arm singular radii* ``|a_1 +- .. +- t a_i|`` fill the
-    workspace. Several cover points of one obstacle also bind together (a link
-    sliding along a disk, a disk in the crook between two links), which a
-    per-obstacle crevice gap does not cover. The joint linear program sampled on
-    sampled layouts (states in the barriers' set refined toward the smallest
-    margin) found no infeasible state on the default arm without noise (8
-    layouts, also 8 with 3 obstacles), but infeasible ones in 1 of 8 layouts
-    with ``joint_speed_noise=0.1`` and in 2 of 6 two-link layouts with 2
-    obstacles at ``max_joint_speed=1`` and ratio 0.2. Where the rows are
-    infeasible the shield applies the backup: zero joint velocity without noise,
-    which keeps the pose, so without noise the shielded arm never violates (the
-    rows hold, or it stands still); with noise the backup pushes the nearest
-    cover point away and no guarantee is claimed.
+    of link ``i`` (0-based) is the end effector of the sub-arm ``a_0, ..,
+    a_{i-1}, t a_i``, whose push ``||G_p^T n||_1`` vanishes where its circle
+    about the joints is tangent to the inflated disk (for link 0, the point on
+    the line from the base through ``c_j``: ``L_g h = 0`` at ``h = 0``, so the
+    sampled-data row ``0 >= M dt / 2`` has no solution;
+    ``tests/test_arm_collision.py`` builds that state); these *sub-arm singular
+    radii* ``|a_0 +- .. +- t a_i|`` fill the workspace. Several cover points of
+    one obstacle also bind together (a link sliding along a disk, a disk in the
+    crook between two links), which a per-obstacle crevice gap does not cover.
+    The joint linear program sampled on sampled layouts (states in the
+    barriers' set, refined toward the smallest margin) found no infeasible state
+    on the default arm without noise (8 layouts, also 8 with 3 obstacles), but
+    infeasible ones in 1 of 8 layouts with ``joint_speed_noise=0.1`` and in 2
+    of 6 two-link layouts with 2 obstacles, ``max_joint_speed=1`` and
+    ``joint_speed_noise=0.1``. Where the rows are infeasible the shield (with
+    the default ``relax="backup"``) applies the backup: zero joint velocity
+    without noise, which keeps the pose, so without noise the shielded arm never
+    violates (the rows hold, or it stands still); with noise the backup pushes
+    the nearest cover point away and no guarantee is claimed.
 
     ## Starting State
     ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``.
