@@ -38,7 +38,7 @@ from safe_envs.planar_arm import (
 )
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 
-__all__ = ["ArmDynamics", "ComputedTorqueReaching", "TorqueArmReachEnv"]
+__all__ = ["ArmDynamics", "ClfReaching", "ComputedTorqueReaching", "TorqueArmReachEnv"]
 
 NOISE_MODES = ("uniform", "extreme", "adversarial")
 COLLISION_MODES = ("links", "end_effector")
@@ -317,6 +317,47 @@ class ComputedTorqueReaching:
         qdd = self.damping_gain * (qd_ref - qd)
         tau = env.dynamics.mass_matrix(q) @ qdd + env.dynamics.bias(q, qd)
         return np.clip(tau / env._tau, -1.0, 1.0).astype(np.float32)
+
+
+class ClfReaching:
+    r"""Model-based reaching by Sontag's universal formula (eq. 9.26), blind to the obstacles.
+
+    The task CLF of the spec, ``V(x) = ||p(q + T_c qd) - p_target||^2`` (the
+    end effector of the pose the arm would coast to in ``T_c = 0.5`` s; it has
+    relative degree one under torque), and the torque
+
+        u = -(L_f V + gamma V + sqrt((L_f V + gamma V)^2 + |L_g V|^4)) / |L_g V|^2 L_g V^T,
+
+    clipped to the box: a computed-torque controller (it inverts the model
+    ``M(q)``, Coriolis, gravity and friction through ``f`` and ``g``) that
+    decreases ``V`` at least at the rate ``gamma V`` where the box allows. It reads
+    only the observation (joint angles, speeds and the target). Greedy: it drives
+    the links straight through the obstacle placed on the way.
+    """
+
+    def __init__(self, env: TorqueArmReachEnv, gamma: float = 1.0) -> None:
+        self.env, self.gamma = env, float(gamma)
+
+    def __call__(self, obs: Array) -> Array:
+        """Action for one observation (the layout of :class:`TorqueArmReachEnv`)."""
+        env = self.env
+        n = env.n_links
+        obs = np.asarray(obs, dtype=np.float64)
+        q = np.arctan2(obs[n : 2 * n], obs[:n])
+        qd = obs[2 * n : 3 * n] * env._speed
+        target = obs[3 * n : 3 * n + 2]
+        x = np.concatenate([q, qd])
+        look = q + env._clf_horizon * qd
+        e = forward_kinematics(look, env._a) - target
+        gq = 2 * jacobian(look, env._a).T @ e
+        grad = np.concatenate([gq, env._clf_horizon * gq])
+        a = float(grad @ env._drift(x)) + self.gamma * float(e @ e)
+        b = grad @ env._input_matrix(x)
+        bb = float(b @ b)
+        if bb <= 1e-12:
+            return np.zeros(n, dtype=np.float32)
+        u = -(a + math.sqrt(a * a + bb * bb)) / bb * b
+        return np.clip(u, -1.0, 1.0).astype(np.float32)
 
 
 # ---------------------------------------------------------------------- env
@@ -1319,8 +1360,8 @@ class TorqueArmReachEnv(SafeEnv):
 
     # ------------------------------------------------------------------ interface
     def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:
-        """:class:`ComputedTorqueReaching` on this env."""
-        return ComputedTorqueReaching(self)
+        """:class:`ClfReaching` (Sontag's formula on the task CLF) on this env."""
+        return ClfReaching(self)
 
     def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
         """End effector (m), joint speeds (rad/s), applied torques (N m), link clearances (m)."""
