@@ -27,19 +27,20 @@ import numpy as np
 import safe_envs  # noqa: F401
 from wrappers import SafetyFilter
 
-#: (row label, env id) of each benchmarked env, at its defaults
+#: (row label, env id, env kwargs) of each benchmarked env
 CASES = [
-    ("ArmReach-v0 (3 joints, 1 obstacle)", "safe_envs/ArmReach-v0"),
-    ("AdaptiveCruise-v0", "safe_envs/AdaptiveCruise-v0"),
+    ("ArmReach-v0 (3 joints, 1 obstacle)", "safe_envs/ArmReach-v0", {}),
+    ("AdaptiveCruise-v0", "safe_envs/AdaptiveCruise-v0", {}),
+    ("TorqueArmReach-v0 (3 links, 3 obst.)", "safe_envs/TorqueArmReach-v0", {"n_obstacles": 3}),
 ]
 
 
-def record(env_id: str, calls: int, seed: int = 0):
+def record(env_id: str, calls: int, seed: int = 0, env_kwargs: dict | None = None):
     """(spec, x, u_ref) triples from shielded rollouts; one spec per episode.
 
     Alternate episodes follow the env's nominal policy and a random one.
     """
-    env = gym.make(env_id)
+    env = gym.make(env_id, **(env_kwargs or {}))
     rng = np.random.default_rng(seed)
     out = []
     episode = 0
@@ -71,8 +72,8 @@ def time_calls(fn, items) -> np.ndarray:
     return times
 
 
-def raw_step_time(env_id: str, steps: int) -> np.ndarray:
-    env = gym.make(env_id).unwrapped
+def raw_step_time(env_id: str, steps: int, env_kwargs: dict | None = None) -> np.ndarray:
+    env = gym.make(env_id, **(env_kwargs or {})).unwrapped
     env.reset(seed=0)
     rng = np.random.default_rng(1)
     actions = rng.uniform(-1, 1, (steps,) + env.action_space.shape)
@@ -99,9 +100,10 @@ def main() -> None:
     header += f" {'median if int.':>13s} {'x env step':>10s}"
     print(header)
     print("-" * len(header))
-    for label, env_id in CASES:
-        items = record(env_id, args.calls)
-        step = np.median(raw_step_time(env_id, args.calls))
+    exact_median = {}
+    for label, env_id, env_kwargs in CASES:
+        items = record(env_id, args.calls, env_kwargs=env_kwargs)
+        step = np.median(raw_step_time(env_id, args.calls, env_kwargs))
         filters = {
             solver: FilterCache(solver) for solver in ("exact", "clarabel")
         }  # built before timing, so construction is not timed
@@ -119,6 +121,7 @@ def main() -> None:
         naive_items = items[: args.naive_calls]
         rows.append(("qpsolvers.solve_qp (fresh)", naive_qpsolvers(naive_items, filters["exact"]),
                      hit[: args.naive_calls]))  # fmt: skip
+        exact_median[env_id] = np.median(rows[0][1])
         for name, t, mask in rows:
             med, p99 = np.median(t), np.percentile(t, 99)
             med_hit = np.median(t[mask]) if mask.any() else float("nan")
@@ -128,6 +131,10 @@ def main() -> None:
             )
         print(f"{label:36s} {'raw env step (no shield)':28s} {step * 1e6:10.1f}")
         print()
+    torque, arm = "safe_envs/TorqueArmReach-v0", "safe_envs/ArmReach-v0"
+    if torque in exact_median and arm in exact_median:
+        ratio = exact_median[torque] / exact_median[arm]
+        print(f"TorqueArmReach / ArmReach exact-filter median, same run: {ratio:.2f}x\n")
     batch_throughput(args.batch)
 
 

@@ -7,7 +7,9 @@
    small budget (``--arm-steps``, ``--cruise-steps``; two processes);
 2. evaluates, per env: the unshielded agent alone and behind the shield, the
    agent trained with the shield, the nominal controller alone and behind the
-   shield, and the CLF-CBF QP (eq. 9.34);
+   shield, and the CLF-CBF QP (eq. 9.34); on TorqueArmReach (eq. 9.2, torque
+   control, whole-arm collision) the nominal controller alone and behind the
+   shield and the CLF-CBF QP (no training: its episodes are 1,000 steps);
 3. writes the report (``report.md``, ``metrics.json``, figures, animation)
    into ``--out``; the run folders go to ``--out/runs``;
 4. compares the classical CBF, the robust CBF and the two HJ filters on
@@ -28,6 +30,8 @@ from pathlib import Path
 
 #: the demo's envs and the option that sets each one's training budget
 ENVS = (("safe_envs/ArmReach-v0", "arm_steps"), ("safe_envs/AdaptiveCruise-v0", "cruise_steps"))
+#: envs the demo evaluates with built-in controllers only (one row per shield)
+CONTROLLER_ENVS = ("safe_envs/TorqueArmReach-v0",)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -41,6 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--arm-steps", type=int, default=15_000, help="ArmReach training steps")
     parser.add_argument("--cruise-steps", type=int, default=10_000, help="ACC training steps")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
+    parser.add_argument(
+        "--torque-episodes", type=int, default=10, help="TorqueArmReach evaluation episodes"
+    )
     parser.add_argument("--seed", type=int, default=0, help="training seed")
     parser.add_argument("--workers", type=int, default=2, help="training processes")
     parser.add_argument("--no-progress", dest="progress", action="store_false")
@@ -88,6 +95,13 @@ def main(argv: list[str] | None = None) -> int:
     entries += [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")]
     evaluation = build_configurations([env for env, _ in ENVS], entries, {}, {})
     results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
+    controllers = build_configurations(
+        list(CONTROLLER_ENVS),
+        [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")],
+        {},
+        {},
+    )
+    results += evaluate_all(controllers, [args.seed], args.torque_episodes, 1, args.progress)
     print("[3/4] CBF vs HJ reachability (hard-braking lead)", flush=True)
     from eval.hj_comparison import run_comparison
 
@@ -103,7 +117,9 @@ def main(argv: list[str] | None = None) -> int:
     preamble = (
         f"The demo: {args.algo.upper()} trained for {args.arm_steps:,} (ArmReach) and "
         f"{args.cruise_steps:,} (AdaptiveCruise) steps, seed {args.seed}, unshielded and behind "
-        "the CBF shield, evaluated beside the nominal controllers and the CLF-CBF QP (eq. 9.34). "
+        "the CBF shield, evaluated beside the nominal controllers and the CLF-CBF QP (eq. 9.34); "
+        f"TorqueArmReach ({args.torque_episodes} episodes): its nominal controller alone and "
+        "behind the shield, and the CLF-CBF QP. "
         "The run folders are in `runs/`. A small budget: for the multi-seed training table see "
         "the README (`python -m train.sweep`)."
     )

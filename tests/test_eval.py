@@ -308,12 +308,15 @@ def test_demo_runs_end_to_end_on_a_tiny_budget(tmp_path: Path) -> None:
 
     out = tmp_path / "demo"
     argv = ["--out", str(out), "--arm-steps", "300", "--cruise-steps", "300", "--episodes", "1",
-            "--no-progress"]  # fmt: skip
+            "--torque-episodes", "1", "--no-progress"]  # fmt: skip
     assert demo_main(argv) == 0
     report = (out / "report.md").read_text()
     assert "CBF vs HJ reachability" in report and "SAC (trained with cbf) + CBF shield" in report
     metrics = json.loads((out / "metrics.json").read_text())
-    assert set(metrics["environments"]) == {ARM, ACC}
+    torque = "safe_envs/TorqueArmReach-v0"
+    assert set(metrics["environments"]) == {ARM, ACC, torque}
+    rows = metrics["environments"][torque]["configurations"]
+    assert rows["nominal + CBF shield"]["violation_steps_total"] == 0
     configs = metrics["environments"][ARM]["configurations"]
     assert configs["SAC (trained with cbf) + CBF shield"]["violation_steps_total"] == 0
     hj = json.loads((out / "hj" / "metrics.json").read_text())
