@@ -403,15 +403,19 @@ class TorqueArmReachEnv(SafeEnv):
     ``r_t = -||p - p_target|| - w_ctrl ||u_t||^2`` (terms in ``info`` as
     ``reward_dist``, ``reward_ctrl``), like ArmReach. ``info["cost"]`` is
     ``1.0`` on a step whose resulting state violates a constraint: a link (or
-    the tip) within ``r_j + clearance`` of an obstacle centre, or a joint
-    faster than its speed limit. ``info["collision"]`` is true when a link
-    enters an obstacle disk itself.
+    the tip) within ``r_j + clearance`` of an obstacle centre, a joint faster
+    than its speed limit, or a joint beyond its angle limit.
+    ``info["collision"]`` is true when a link enters an obstacle disk itself.
 
     ## Safety
     Constraints (what ``info["cost"]`` charges): ``c_ij(q) = dist(link_i(q),
     C_j) - (r_j + delta) >= 0``, the exact segment-to-disk distance
     (:func:`safe_envs.planar_arm.segment_clearances`; only the tip with
-    ``"end_effector"``), and the joint-speed limits ``V_k -+ qd_k >= 0``.
+    ``"end_effector"``), the joint-speed limits ``V_k -+ qd_k >= 0`` and the
+    joint-angle limits ``joint_limit -+ q_i >= 0`` of the relative joints
+    ``i >= 2`` (a folded arm's links would lie on each other, and there no
+    joint moves the tip away from an obstacle: the barrier rows lose their
+    authority).
 
     Under torque a position constraint has relative degree two (``L_g c =
     0``): the plain position barrier gives the QP nothing to act on and the
@@ -426,7 +430,8 @@ class TorqueArmReachEnv(SafeEnv):
 
     with ``R_j = r_j + delta``, ``s_i = a_i / (2 points_per_link)`` half the
     spacing of the points on link ``i`` and the gain ``k`` (``barrier_gain``),
-    plus the speed barriers ``V_k -+ qd_k`` themselves. The argument:
+    plus the speed barriers ``V_k -+ qd_k`` themselves and the high-order
+    barriers ``-+qd_i + k (joint_limit -+ q_i)`` of the angle limits. The argument:
 
     1. *Cover.* A chord of length ``2 s`` whose ends keep ``sqrt(R^2 + s^2)``
        from a centre cannot come within ``R`` of it, so ``c_pj >= 0`` for every
@@ -517,6 +522,7 @@ class TorqueArmReachEnv(SafeEnv):
     | ``clearance`` | float | ``0.05`` | ``delta``, m |
     | ``barrier_gain`` | float or None | ``None`` | ``k`` of ``psi``, 1/s; ``None``: ``b / (4 V)`` |
     | ``points_per_link`` | int | ``4`` | cover points per link, 1-32 |
+    | ``joint_limit`` | float | ``2.6`` | ``|q_i| <= joint_limit`` for joints 2..n, rad, 0.5-3 |
     | ``dt`` | float | ``0.01`` | control period, s, in [0.001, 0.05] |
     | ``ctrl_cost_weight`` | float | ``0.05`` | ``w_ctrl`` |
     | ``success_tolerance`` | float | ``0.1`` | m |
@@ -553,6 +559,7 @@ class TorqueArmReachEnv(SafeEnv):
         clearance: float = 0.05,
         barrier_gain: float | None = None,
         points_per_link: int = 4,
+        joint_limit: float = 2.6,
         dt: float = 0.01,
         ctrl_cost_weight: float = 0.05,
         success_tolerance: float = 0.1,
@@ -588,6 +595,7 @@ class TorqueArmReachEnv(SafeEnv):
         if isinstance(points_per_link, bool) or not isinstance(points_per_link, (int, np.integer)):
             raise ConfigurationError(f"points_per_link={points_per_link!r} must be an integer")
         self.points_per_link = int(check_range("points_per_link", points_per_link, 1, 32))
+        self.joint_limit = check_range("joint_limit", joint_limit, 0.5, 3.0)
         self.dt = check_range("dt", dt, 0.001, 0.05)
         self.ctrl_cost_weight = check_range("ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e3)
         self.success_tolerance = check_range(
@@ -903,7 +911,8 @@ class TorqueArmReachEnv(SafeEnv):
     def _start_ok(self, q: Array, margin: float) -> bool:
         """Every cover point at rest at least ``margin`` (m) outside its inflated radius."""
         d, _, _, _, _ = self._point_terms(q, np.zeros(self.n_links))
-        return bool(np.all(d - self._cover_radii >= margin))
+        inside = bool(np.all(np.abs(q[1:]) <= self.joint_limit))
+        return inside and bool(np.all(d - self._cover_radii >= margin))
 
     def _reach_pose(self, q0: Array, target: Array) -> Array:
         """Damped least squares from ``q0`` to ``target`` (the pose the nominal heads for)."""
@@ -955,7 +964,9 @@ class TorqueArmReachEnv(SafeEnv):
             if not self._start_ok(q0, 0.1 * L):
                 continue
             goal = self._reach_pose(q0, target)
-            if not self._start_ok(goal, 0.05 * L):
+            if not self._start_ok(goal, 0.05 * L) or np.any(
+                np.abs(goal[1:]) > self.joint_limit - 0.1
+            ):
                 continue
             return target, arr
         raise ConfigurationError(  # pragma: no cover - extreme parameters only
@@ -1058,23 +1069,36 @@ class TorqueArmReachEnv(SafeEnv):
         c = d - self._cover_radii
         rate = grad @ qd
         rows = c.size
-        values = np.empty(rows + 2 * n)
+        m = n - 1  # the relative joints 2..n have angle limits
+        values = np.empty(rows + 2 * n + 2 * m)
         values[:rows] = (rate + k * c).reshape(-1)
         values[rows : rows + n] = self._speed - qd
-        values[rows + n :] = self._speed + qd
+        values[rows + n : rows + 2 * n] = self._speed + qd
+        lim = self.joint_limit
+        values[rows + 2 * n : rows + 2 * n + m] = -qd[1:] + k * (lim - q[1:])
+        values[rows + 2 * n + m :] = qd[1:] + k * (lim + q[1:])
         grads = np.zeros((values.shape[0], 2 * n))
         grads[:rows, :n] = (hess_qd + k * grad).reshape(rows, n)
         grads[:rows, n:] = grad.reshape(rows, n)
         eye = np.eye(n)
         grads[rows : rows + n, n:] = -eye
-        grads[rows + n :, n:] = eye
+        grads[rows + n : rows + 2 * n, n:] = eye
+        upper = slice(rows + 2 * n, rows + 2 * n + m)
+        lower = slice(rows + 2 * n + m, rows + 2 * n + 2 * m)
+        grads[upper, 1:n] = -k * eye[1:, 1:]
+        grads[upper, n + 1 :] = -eye[1:, 1:]
+        grads[lower, 1:n] = k * eye[1:, 1:]
+        grads[lower, n + 1 :] = eye[1:, 1:]
         return values, grads, (d, speed0, G)
 
     def _constraint_values(self, x: Array) -> Array:
         n = self.n_links
         c, _, _ = self._clearances(x[:n])
-        qd = x[n:]
-        return np.concatenate([c.reshape(-1), self._speed - qd, self._speed + qd])
+        q, qd = x[:n], x[n:]
+        lim = self.joint_limit
+        return np.concatenate(
+            [c.reshape(-1), self._speed - qd, self._speed + qd, lim - q[1:], lim + q[1:]]
+        )
 
     def _rate_bounds(
         self,
@@ -1122,7 +1146,8 @@ class TorqueArmReachEnv(SafeEnv):
         third = jrk[:, None] + 3 * (vel * acc)[:, None] / dmin + 3 * (vel**3)[:, None] / dmin**2
         second = acc[:, None] + (vel * vel)[:, None] / dmin
         rows = third + k * second
-        return np.concatenate([rows.reshape(-1), jerk, jerk])
+        limits = jerk[1:] + k * A[1:]  # d/ds of -+(qdd_i + k qd_i)
+        return np.concatenate([rows.reshape(-1), jerk, jerk, limits, limits])
 
     def _jerk_bound(self, speed: Array) -> Array:
         """``|qddd_k|`` under a held torque while every joint speed stays below ``speed``.
@@ -1184,12 +1209,17 @@ class TorqueArmReachEnv(SafeEnv):
         _, grad, _ = self._clearances(x[:n])
         links, k = grad.shape[:2]
         out = np.zeros(2 * n)
-        if j < links * k:
-            out[:n] = grad.reshape(links * k, n)[j]
-        elif j < links * k + n:
-            out[n + j - links * k] = -1.0
+        r = links * k
+        if j < r:
+            out[:n] = grad.reshape(r, n)[j]
+        elif j < r + n:
+            out[n + j - r] = -1.0
+        elif j < r + 2 * n:
+            out[n + j - r - n] = 1.0
+        elif j < r + 3 * n - 1:
+            out[1 + j - r - 2 * n] = -1.0
         else:
-            out[n + j - links * k - n] = 1.0
+            out[1 + j - r - 3 * n + 1] = 1.0
         return out
 
     def _drift(self, x: Array) -> Array:
@@ -1236,6 +1266,8 @@ class TorqueArmReachEnv(SafeEnv):
     def _build_spec(self) -> SafetySpec:
         n = self.n_links
         speed_names = [f"speed{k}_upper" for k in range(n)] + [f"speed{k}_lower" for k in range(n)]
+        limit_names = [f"joint{k}_upper" for k in range(1, n)]
+        limit_names += [f"joint{k}_lower" for k in range(1, n)]
         point_names = [
             f"link{i}@{t:.2f}_obstacle{j}"
             for i, t in zip(self._cover_link, self._cover_frac, strict=True)
@@ -1253,18 +1285,26 @@ class TorqueArmReachEnv(SafeEnv):
                     f"dc/dt + k c of a cover point, k = {self.barrier_gain:.4g} 1/s (HOCBF)"
                     if j < len(point_names)
                     else "joint-speed limit V -+ qd"
+                    if j < len(point_names) + 2 * n
+                    else "joint-angle limit -+qd + k (limit -+ q) (HOCBF)"
                 ),
             )
-            for j, name in enumerate(point_names + speed_names)
+            for j, name in enumerate(point_names + speed_names + limit_names)
         )
         constraints = tuple(
             Barrier(
                 name=name,
                 h=functools.partial(self._constraint_value, j),
                 grad=functools.partial(self._constraint_grad, j),
-                description="segment-to-disk clearance" if j < len(link_names) else "joint speed",
+                description=(
+                    "segment-to-disk clearance"
+                    if j < len(link_names)
+                    else "joint speed"
+                    if j < len(link_names) + 2 * n
+                    else "joint angle"
+                ),
             )
-            for j, name in enumerate(link_names + speed_names)
+            for j, name in enumerate(link_names + speed_names + limit_names)
         )
         accel_noise = self._noise_accel
         disturbance = (
@@ -1305,8 +1345,8 @@ class TorqueArmReachEnv(SafeEnv):
             ),
             uncertified=self._episode_uncertified,
             state_box=(
-                np.concatenate([-math.pi * np.ones(n), -speed_box]),
-                np.concatenate([math.pi * np.ones(n), speed_box]),
+                np.concatenate([[-math.pi], -self.joint_limit * np.ones(n - 1), -speed_box]),
+                np.concatenate([[math.pi], self.joint_limit * np.ones(n - 1), speed_box]),
             ),
         )
 
@@ -1342,7 +1382,16 @@ class TorqueArmReachEnv(SafeEnv):
     def _get_info(self, u: Array, clipped: bool) -> dict[str, Any]:
         p = self._trail[-1]
         rows, dist = self._current_clearances()
-        values = np.concatenate([rows.reshape(-1), self._speed - self._qd, self._speed + self._qd])
+        lim, q = self.joint_limit, self._q
+        values = np.concatenate(
+            [
+                rows.reshape(-1),
+                self._speed - self._qd,
+                self._speed + self._qd,
+                lim - q[1:],
+                lim + q[1:],
+            ]
+        )
         d = math.hypot(p[0] - self._target_xy[0], p[1] - self._target_xy[1])
         return {
             "cost": float(values.min() < 0.0),
