@@ -336,3 +336,21 @@ def test_unshielded_nominal_collides_and_shielded_nominal_does_not() -> None:
             else:
                 assert v == 0
     assert collided >= 2
+
+
+def test_angle_limits_are_constraints_and_barriers() -> None:
+    """A folded start is refused; a shielded arm pushed to fold stops at the limit."""
+    env = gym.make(ENV).unwrapped
+    env.reset(seed=0)
+    names = [b.name for b in env.safety.barriers]
+    assert {"joint1_upper", "joint2_lower"} <= set(names)
+    with pytest.raises(ConfigurationError, match="certified set"):
+        env.reset(seed=0, options={"obstacles": [(2.0, -1.5, 0.2)], "joint_angles": [0, 2.9, 0]})
+    shielded = CBFSafetyWrapper(gym.make(ENV))
+    shielded.reset(seed=0)
+    worst = 0.0
+    for _ in range(400):  # full torque folding joints 2 and 3
+        _, _, _, _, info = shielded.step(np.array([0.0, 1.0, 1.0]))
+        assert info["cost"] == 0.0
+        worst = max(worst, float(np.abs(shielded.unwrapped.state[1:3]).max()))
+    assert worst <= shielded.unwrapped.joint_limit
