@@ -1849,35 +1849,20 @@ class ArmReachEnv(SafeEnv):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode= to gym.make")
             return None
-        from safe_envs.rendering import Canvas
+        from safe_envs.rendering import Canvas, draw_planar_arm
 
-        size = 500
         if self._canvas is None:
             self._canvas = Canvas(
-                size, size, self.render_mode, self.metadata["render_fps"], "ArmReach"
+                500, 500, self.render_mode, self.metadata["render_fps"], "ArmReach"
             )
-        cv = self._canvas
-        pg = cv.pygame
-        scale = 0.46 * size / self.reach
-
-        def px(xy: Array) -> tuple[int, int]:
-            return int(size / 2 + scale * xy[0]), int(size / 2 - scale * xy[1])
-
-        cv.surface.fill((250, 250, 250))
-        pg.draw.circle(cv.surface, (225, 225, 225), px(np.zeros(2)), int(scale * self.reach), 1)
-        for c, r, rs in zip(self._centers, self._radii, self._safe_radii, strict=True):
-            pg.draw.circle(cv.surface, (255, 200, 200), px(c), max(1, int(scale * rs)))
-            pg.draw.circle(cv.surface, (210, 40, 40), px(c), max(1, int(scale * r)))
-        pg.draw.circle(cv.surface, (30, 170, 60), px(self._target_xy), 8)
-        if len(self._trail) > 1:
-            pg.draw.lines(cv.surface, (90, 120, 220), False, [px(p) for p in self._trail], 2)
+        disks = [
+            (c[0], c[1], r, rs)
+            for c, r, rs in zip(self._centers, self._radii, self._safe_radii, strict=True)
+        ]
         joints = joint_positions(self._q, self._a)
-        pts = [px(p) for p in joints]
-        pg.draw.lines(cv.surface, (40, 40, 40), False, pts, 6)
-        for pt in pts[:-1]:
-            pg.draw.circle(cv.surface, (80, 80, 80), pt, 7)
-        pg.draw.circle(cv.surface, (20, 60, 200), pts[-1], 6)
-        return cv.present()
+        return draw_planar_arm(
+            self._canvas, self.reach, disks, self._target_xy, self._trail, joints
+        )
 
     def close(self) -> None:
         """Close the render window."""

@@ -24,6 +24,7 @@ import safe_envs  # noqa: F401
 from safe_envs.arm_reach import LINKS_UNCERTIFIED, arm_problem
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from safe_envs.planar_arm import point_clearance_terms, segment_clearances
+from tests.proposals import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
 
 ID = "safe_envs/ArmReach-v0"
@@ -281,22 +282,6 @@ CONFIGS = [
 ]
 
 
-def _proposal(kind: str, env: Any, rng: np.random.Generator) -> np.ndarray:
-    n = env.n_links
-    if kind == "random":
-        return rng.uniform(-1, 1, n)
-    if kind == "full":
-        return rng.choice([-1.0, 1.0], n)
-    if kind == "huge":
-        return rng.choice([-1e300, 1e300], n)
-    if kind == "nan":
-        return np.full(n, np.nan)
-    # adversarial: the box vertex that drives the nearest link barrier down fastest
-    values, grads = env.safety.barrier_values_and_grads(env.state)
-    j = int(np.argmin(values))
-    return -np.sign(grads[j] @ env.safety.g(env.state))
-
-
 def _shielded_run(kind: str, config: dict, seeds: range, steps: int) -> tuple[int, int, int]:
     """(link-violating steps from the true state, infeasible steps, steps) of a shielded run."""
     env = CBFSafetyWrapper(_links_env_wrapped(**config), report_solve_time=False)
@@ -306,7 +291,7 @@ def _shielded_run(kind: str, config: dict, seeds: range, steps: int) -> tuple[in
     for seed in seeds:
         env.reset(seed=seed)
         for _ in range(steps):
-            _, _, _, _, info = env.step(_proposal(kind, base, rng))
+            _, _, _, _, info = env.step(proposal(kind, base, rng))
             x = base.state
             violations += int(not base.safety.is_safe(x))
             assert info["cost"] == float(not base.safety.is_safe(x))
@@ -316,7 +301,7 @@ def _shielded_run(kind: str, config: dict, seeds: range, steps: int) -> tuple[in
 
 
 @pytest.mark.parametrize("kind", ["adversarial", "full", "random", "huge", "nan"])
-def test_the_shield_keeps_every_link_clear_against_any_proposal(kind: str) -> None:
+def test_the_shield_keeps_every_link_clear_against_anyproposal(kind: str) -> None:
     total = 0
     for config in CONFIGS:
         violations, _, steps = _shielded_run(kind, config, range(2), 120)

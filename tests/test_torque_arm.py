@@ -16,6 +16,7 @@ from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from safe_envs.planar_arm import cover_points, point_clearance_terms, segment_clearances
 from safe_envs.spec import SafetySpec
 from safe_envs.torque_arm import ArmDynamics, TorqueArmReachEnv
+from tests.proposals import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
 
 ENV = "safe_envs/TorqueArmReach-v0"
@@ -271,25 +272,10 @@ def test_pickle_round_trip_keeps_the_episode() -> None:
 
 
 # ---------------------------------------------------------------------- shield
-def _proposal(kind: str, env, rng: np.random.Generator) -> np.ndarray:
-    n = env.n_links
-    if kind == "random":
-        return rng.uniform(-1, 1, n)
-    if kind == "full":
-        return rng.choice([-1.0, 1.0], n)
-    if kind == "huge":
-        return rng.choice([-1e300, 1e300], n)
-    if kind == "nan":
-        return np.full(n, np.nan)
-    # adversarial: the box vertex that drives the closest link point into its obstacle
-    values, grads = env.safety.barrier_values_and_grads(env.state)
-    j = int(np.argmin(values))
-    g = env.safety.g(env.state)
-    return -np.sign(grads[j] @ g)
 
 
 @pytest.mark.parametrize("kind", ["adversarial", "full", "random", "huge", "nan"])
-def test_the_shield_keeps_links_clear_against_any_proposal(kind: str) -> None:
+def test_the_shield_keeps_links_clear_against_anyproposal(kind: str) -> None:
     env = CBFSafetyWrapper(gym.make(ENV, n_obstacles=2))
     base = env.unwrapped
     rng = np.random.default_rng(0)
@@ -297,7 +283,7 @@ def test_the_shield_keeps_links_clear_against_any_proposal(kind: str) -> None:
     for seed in range(2):
         env.reset(seed=seed)
         for _ in range(250):
-            _, _, _, _, info = env.step(_proposal(kind, base, rng))
+            _, _, _, _, info = env.step(proposal(kind, base, rng))
             violations += info["cost"] > 0
             fallbacks += bool(info["shield"]["fallback"])
             assert np.all(np.abs(info["torque"]) <= np.asarray(base.max_torque) + 1e-9)
@@ -314,7 +300,7 @@ def test_an_uncertified_high_gain_violates() -> None:
     for seed in range(3):
         env.reset(seed=seed)
         for _ in range(300):
-            _, _, _, _, info = env.step(_proposal("adversarial", base, rng))
+            _, _, _, _, info = env.step(proposal("adversarial", base, rng))
             violations += info["cost"] > 0
     assert violations > 0
 
