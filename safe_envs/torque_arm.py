@@ -52,7 +52,7 @@ MAX_NOISE_RATIO = 0.1
 #: the braking deceleration is this fraction of the largest one the torque budget allows
 BRAKING_FRACTION = 0.9
 #: one period of full torque may change a joint speed by at most this many speed limits
-MAX_SPEED_STEP = 1.0
+MAX_SPEED_STEP = 0.75
 #: sampled bounds (inverse mass matrix, accelerations) are raised by this factor
 SAMPLED_BOUND_SAFETY = 1.25
 #: the backup's braking law decelerates like qd / BRAKING_TIME (s), at most b
@@ -475,7 +475,8 @@ class TorqueArmReachEnv(SafeEnv):
     torque noise above 10% of the smallest ``max_torque``; a torque budget too
     small to brake at the speed limit (``b <= 0``: gravity, Coriolis and
     friction terms at ``V`` and the noise use it all); a control period in which
-    full torque changes a joint speed by more than its limit (``A_k dt > V_k``,
+    full torque changes a joint speed by more than 0.75 of its limit (``A_k dt >
+    0.75 V_k``,
     ``A_k`` the largest joint acceleration); ``barrier_gain`` above ``b / (2
     V)``; obstacles (given ones, at construction or reset) that reach the base
     within their clearance; a given start pose outside the certified set.
@@ -834,9 +835,9 @@ class TorqueArmReachEnv(SafeEnv):
         """Configurations at the region's edges: 2 and 4 links, noise at its bound, gravity."""
         return [
             {"n_links": 2},
-            {"n_links": 4},
+            {"n_links": 4, "dt": 0.005},
             {"torque_noise": MAX_NOISE_RATIO * 10.0, "noise_mode": "adversarial"},
-            {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0},
+            {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
             {"collision": "end_effector"},
             {"n_obstacles": 3},
         ]

@@ -18,3 +18,6 @@ safe_envs/ArmReach-v0:
   n_timesteps: 150000
 safe_envs/AdaptiveCruise-v0:
   n_timesteps: 100000
+# TorqueArmReach: a first budget, not tuned yet (issue 14)
+safe_envs/TorqueArmReach-v0:
+  n_timesteps: 300000

@@ -21,3 +21,7 @@ safe_envs/ArmReach-v0:
   n_timesteps: 40000
 safe_envs/AdaptiveCruise-v0:
   n_timesteps: 15000
+# TorqueArmReach: episodes are 1,000 steps (10 s at 10 ms); a first budget, not tuned yet
+# (learning behind the shield is issue 14)
+safe_envs/TorqueArmReach-v0:
+  n_timesteps: 100000
