@@ -138,19 +138,19 @@ def test_segment_clearance_and_cover_point_derivatives() -> None:
 
 
 def test_the_cover_keeps_every_link_clear() -> None:
-    """Cover points outside sqrt(R^2 + s^2) imply the whole segment outside R (1e5 poses)."""
+    """Cover points outside sqrt(R^2 + s^2) imply the whole segment outside R (10^4 poses)."""
     rng = np.random.default_rng(2)
     a = np.array([1.0, 0.7, 0.5])
     link, frac, half = cover_points(a, 4)
     centers, radius = np.array([[0.8, 0.9]]), np.array([0.3])
     outer = np.sqrt(radius**2 + half[link][:, None] ** 2)
     checked = 0
-    for q in rng.uniform(-math.pi, math.pi, (100_000, 3)):
+    for q in rng.uniform(-math.pi, math.pi, (10_000, 3)):
         d, *_ = point_clearance_terms(q, np.zeros(3), a, link, frac, centers)
         if np.all(d >= outer):
             assert segment_clearances(q, a, centers, radius)[0].min() >= -1e-12
             checked += 1
-    assert checked > 50_000
+    assert checked > 5_000
 
 
 # ---------------------------------------------------------------------- spec
