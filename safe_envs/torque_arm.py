@@ -51,6 +51,8 @@ CERTIFIED_N_LINKS = (2, 3, 4)
 MAX_NOISE_RATIO = 0.1
 #: the braking deceleration is this fraction of the largest one the torque budget allows
 BRAKING_FRACTION = 0.9
+#: the noise may undo at most this share of the braking deceleration (the backup's margin)
+NOISE_BRAKING_SHARE = 0.5
 #: one period of full torque may change a joint speed by at most this many speed limits
 MAX_SPEED_STEP = 0.75
 #: sampled bounds (inverse mass matrix, accelerations) are raised by this factor
@@ -472,7 +474,9 @@ class TorqueArmReachEnv(SafeEnv):
     ## Certified Region
     Refused at construction (``UncertifiedConfigurationError`` naming the
     condition, unless ``allow_uncertified=True``): ``n_links`` outside 2-4; a
-    torque noise above 10% of the smallest ``max_torque``; a torque budget too
+    torque noise above 10% of the smallest ``max_torque``, or one that can change
+    a joint acceleration by more than half the braking deceleration ``b`` (the
+    backup must out-brake it); a torque budget too
     small to brake at the speed limit (``b <= 0``: gravity, Coriolis and
     friction terms at ``V`` and the noise use it all); a control period in which
     full torque changes a joint speed by more than 0.75 of its limit (``A_k dt >
@@ -764,6 +768,16 @@ class TorqueArmReachEnv(SafeEnv):
                 f"friction need up to {self._bias_bound[worst]:.4g} N m and the noise "
                 f"{self.torque_noise:g}; raise max_torque or lower max_joint_speed or gravity"
             )
+        if self.braking_deceleration > 0 and np.max(self._noise_accel) > (
+            NOISE_BRAKING_SHARE * self.braking_deceleration
+        ):
+            reasons.append(
+                f"torque_noise={self.torque_noise:g} N m can change joint accelerations by up to "
+                f"{float(np.max(self._noise_accel)):.3g} rad/s^2, more than "
+                f"{NOISE_BRAKING_SHARE:g} of the braking deceleration b = "
+                f"{self.braking_deceleration:.3g} rad/s^2 the backup relies on; lower the noise "
+                "or raise max_torque"
+            )
         step = self._accel * self.dt
         if np.any(step > MAX_SPEED_STEP * self._speed):
             k = int(np.argmax(step / self._speed))
@@ -810,7 +824,7 @@ class TorqueArmReachEnv(SafeEnv):
                 "armature": float(rng.uniform(0.3, 2.0)),
                 "gravity": float(rng.choice([0.0, 9.81])),
                 "max_torque": float(rng.uniform(20.0, 120.0)),
-                "max_joint_speed": float(rng.uniform(0.5, 1.5)),
+                "max_joint_speed": float(rng.uniform(0.3, 1.0)),
                 "collision": str(rng.choice(COLLISION_MODES)),
                 "n_obstacles": int(rng.integers(1, 4)),
                 "noise_mode": str(rng.choice(NOISE_MODES)),
@@ -820,14 +834,16 @@ class TorqueArmReachEnv(SafeEnv):
                 env = cls(**kwargs, allow_uncertified=True)
             if env._param_reasons:
                 continue
-            kwargs["torque_noise"] = float(
-                rng.choice([0.0, MAX_NOISE_RATIO]) * float(np.min(env._tau))
-            )
-            try:
-                cls(**kwargs)
-            except ConfigurationError:
-                continue
-            return kwargs
+            # the noise at 0 or at the largest certified bound (at most 10% of the torque)
+            noise = float(rng.choice([0.0, MAX_NOISE_RATIO])) * float(np.min(env._tau))
+            for _ in range(8):
+                kwargs["torque_noise"] = noise
+                try:
+                    cls(**kwargs)
+                except ConfigurationError:
+                    noise /= 2
+                    continue
+                return kwargs
         raise RuntimeError("no certified configuration found")  # pragma: no cover
 
     @classmethod
@@ -836,7 +852,7 @@ class TorqueArmReachEnv(SafeEnv):
         return [
             {"n_links": 2},
             {"n_links": 4, "dt": 0.005},
-            {"torque_noise": MAX_NOISE_RATIO * 10.0, "noise_mode": "adversarial"},
+            {"torque_noise": 0.3, "noise_mode": "adversarial"},
             {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
             {"collision": "end_effector"},
             {"n_obstacles": 3},
