@@ -369,10 +369,14 @@ class TorqueArmReachEnv(SafeEnv):
     ## Description
     The manipulator of the chapter's eq. 9.2, ``M(q) qdd + C(q, qd) qd + N(q) =
     tau`` (:class:`ArmDynamics`: rods or point masses, viscous joint friction,
-    optional gravity in the plane, the motors' reflected inertia), with torque limits ``|tau_i| <=
-    max_torque_i`` and joint-speed limits ``|qd_i| <= max_joint_speed_i``. The
-    action is held for ``dt`` (zero-order hold) and integrated with RK4 in
-    sub-steps of at most 5 ms (tested against scipy's DOP853 at 1e-11). With
+    optional gravity in the plane, the motors' reflected inertia), with torque
+    limits ``|tau_i| <= max_torque_i``, joint-speed limits ``|qd_i| <=
+    max_joint_speed`` and angle limits ``|q_i| <= joint_limit`` on the relative
+    joints. The action is held for ``dt`` (zero-order hold) and integrated with
+    RK4 in sub-steps of at most 5 ms (within 1e-9 of scipy's DOP853 at 1e-12 per
+    step, tested). The nominal controller (:meth:`nominal_policy`) is
+    :class:`ClfReaching`; :class:`ComputedTorqueReaching` is a second,
+    task-space one. With
     ``collision="links"`` (the default) every link segment must keep its
     clearance from every obstacle; with ``"end_effector"`` only the tip (the
     chapter's simplification, Problem 4). Targets and layouts follow ArmReach:
@@ -899,8 +903,8 @@ class TorqueArmReachEnv(SafeEnv):
             if not self._start_ok(q0, 0.0) and not self.allow_uncertified:
                 raise ConfigurationError(
                     f"the start pose {np.round(q0, 4).tolist()} is not in the certified set "
-                    "for these obstacles (a link is within clearance + eps); move the obstacles "
-                    "or pass joint_angles"
+                    "(a link within its clearance of an obstacle, or a joint beyond its limit); "
+                    "move the obstacles or pass other joint_angles"
                 )
             target_xy = target_fixed if target_fixed is not None else self._sample_target(arr)
         else:
