@@ -3,8 +3,9 @@
 The chapter's manipulator model ``M(q) qdd + C(q, qd) qd + N(q) = B u`` (eq.
 9.2, with ``N`` gravity plus viscous friction and ``B u`` the joint torques)
 as a Gymnasium environment. The position constraints have relative degree two
-under torque (``L_g c = 0``), so the certified barriers are braking-distance
-aware: see :class:`TorqueArmReachEnv`, "Safety".
+under torque (``L_g c = 0``), so the certified barriers are high-order CBFs
+(``psi = cdot + k c``) on a cover of each link, with a gain certified for the
+torque limits: see :class:`TorqueArmReachEnv`, "Safety".
 """
 
 from __future__ import annotations
