@@ -12,7 +12,14 @@ import numpy as np
 
 from safe_envs.spec import Array
 
-__all__ = ["forward_kinematics", "jacobian", "joint_positions"]
+__all__ = [
+    "cover_points",
+    "forward_kinematics",
+    "jacobian",
+    "joint_positions",
+    "point_clearance_terms",
+    "segment_clearances",
+]
 
 
 def _angles(q: Array) -> tuple[Array, Array]:
@@ -52,23 +59,6 @@ def jacobian(q: Array, link_lengths: Array) -> Array:
     jx = -np.flip(np.cumsum(np.flip(as_, -1), -1), -1)
     jy = np.flip(np.cumsum(np.flip(ac, -1), -1), -1)
     return np.stack([jx, jy], axis=-2)
-
-
-def lever_bounds(link_lengths: Array) -> Array:
-    """``l[i, k]``: a bound on ``|d c / d q_k|`` for any point of link ``i`` (shape ``(n, n)``).
-
-    Turning joint ``k`` (at ``joint_positions[k]``) moves a point ``X`` of link
-    ``i >= k`` with speed ``|X - joint_k|`` per rad/s, at most the length of
-    links ``k..i``; links before ``k`` do not move. So any distance ``c`` from a
-    point of link ``i`` to a fixed point has ``|dc/dq_k| <= l[i, k]``.
-    """
-    a = np.asarray(link_lengths, dtype=np.float64)
-    n = a.shape[0]
-    out = np.zeros((n, n))
-    for i in range(n):
-        for k in range(i + 1):
-            out[i, k] = a[k : i + 1].sum()
-    return out
 
 
 def segment_clearances(

@@ -33,7 +33,6 @@ from safe_envs.planar_arm import (
     forward_kinematics,
     jacobian,
     joint_positions,
-    lever_bounds,
     point_clearance_terms,
     segment_clearances,
 )
@@ -738,7 +737,6 @@ class TorqueArmReachEnv(SafeEnv):
         self.braking_deceleration = b
         self._b = np.full(n, max(b, 1e-9))
         self._gain_limit = 0.5 * max(b, 0.0) / float(speed.max())
-        self._lever = lever_bounds(self._a)  # (links, joints)
         per_link = self.points_per_link
         link, frac, half = cover_points(self._a, per_link)
         if self.collision == "end_effector":

@@ -24,7 +24,8 @@ import safe_envs  # noqa: F401
 from safe_envs.arm_reach import LINKS_UNCERTIFIED, arm_problem
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from safe_envs.planar_arm import point_clearance_terms, segment_clearances
-from tests.proposals import proposal
+from tests.arm_testing import finite_differences as _fd
+from tests.arm_testing import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
 
 ID = "safe_envs/ArmReach-v0"
@@ -39,15 +40,6 @@ def _links_env_wrapped(**kwargs: Any) -> Any:
 
 def _links_env(**kwargs: Any) -> Any:
     return _links_env_wrapped(**kwargs).unwrapped
-
-
-def _fd(fun, x: np.ndarray, eps: float = 1e-6) -> np.ndarray:
-    cols = []
-    for k in range(x.shape[0]):
-        e = np.zeros_like(x)
-        e[k] = eps
-        cols.append((np.asarray(fun(x + e)) - np.asarray(fun(x - e))) / (2 * eps))
-    return np.stack(cols, axis=-1)
 
 
 # ---------------------------------------------------------------------- barriers

@@ -16,19 +16,11 @@ from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from safe_envs.planar_arm import cover_points, point_clearance_terms, segment_clearances
 from safe_envs.spec import SafetySpec
 from safe_envs.torque_arm import ArmDynamics, TorqueArmReachEnv
-from tests.proposals import proposal
+from tests.arm_testing import finite_differences as _fd
+from tests.arm_testing import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
 
 ENV = "safe_envs/TorqueArmReach-v0"
-
-
-def _fd(fun, x, eps=1e-6):
-    out = []
-    for k in range(x.shape[0]):
-        e = np.zeros_like(x)
-        e[k] = eps
-        out.append((np.asarray(fun(x + e)) - np.asarray(fun(x - e))) / (2 * eps))
-    return np.stack(out, axis=-1)
 
 
 # ---------------------------------------------------------------------- dynamics

@@ -1,4 +1,4 @@
-"""Proposals that try to break a shield on the arm envs (shared by their tests)."""
+"""Helpers shared by the arm envs' tests: finite differences and shield-breaking proposals."""
 
 from __future__ import annotations
 
@@ -25,3 +25,13 @@ def proposal(kind: str, env: Any, rng: np.random.Generator) -> np.ndarray:
     values, grads = env.safety.barrier_values_and_grads(env.state)
     j = int(np.argmin(values))
     return -np.sign(grads[j] @ env.safety.g(env.state))
+
+
+def finite_differences(fun: Any, x: np.ndarray, eps: float = 1e-6) -> np.ndarray:
+    """Central differences of ``fun`` at ``x``, the last axis over ``x``'s coordinates."""
+    cols = []
+    for k in range(x.shape[0]):
+        e = np.zeros_like(x)
+        e[k] = eps
+        cols.append((np.asarray(fun(x + e)) - np.asarray(fun(x - e))) / (2 * eps))
+    return np.stack(cols, axis=-1)
