@@ -29,6 +29,7 @@ from safe_envs.errors import (
     check_choice,
     check_finite,
     check_range,
+    check_reset_options,
 )
 from safe_envs.interface import Figure, SafeEnv, WorkspaceFigure
 from safe_envs.planar_arm import (
@@ -1234,17 +1235,14 @@ class ArmReachEnv(SafeEnv):
         why in ``uncertified``).
         """
         super().reset(seed=seed)
-        if options is not None and not isinstance(options, Mapping):
-            raise ConfigurationError(
-                f"reset options must be a dict or None, got {type(options).__name__} {options!r}"
-            )
-        options = dict(options or {})
-        unknown = set(options) - {"target", "obstacles", "joint_angles"}
-        if unknown:
-            raise ConfigurationError(
-                f"unknown reset option(s) {sorted(unknown)}; "
-                "allowed: target, obstacles, joint_angles"
-            )
+        options = check_reset_options(
+            options,
+            (
+                "target",
+                "obstacles",
+                "joint_angles",
+            ),
+        )
         if "joint_angles" in options:
             q0 = self._check_angles("joint_angles", options["joint_angles"])
             noise = 0.0

@@ -28,6 +28,7 @@ from safe_envs.errors import (
     check_choice,
     check_finite,
     check_range,
+    check_reset_options,
 )
 from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
@@ -704,14 +705,7 @@ class AdaptiveCruiseEnv(SafeEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Sample the start state (or take ``options["state"]``) and the lead profile."""
         super().reset(seed=seed)
-        if options is not None and not isinstance(options, Mapping):
-            raise ConfigurationError(
-                f"options must be a dict or None, got {type(options).__name__} {options!r}"
-            )
-        options = dict(options or {})
-        unknown = set(options) - {"state"}
-        if unknown:
-            raise ConfigurationError(f"unknown reset option(s) {sorted(unknown)}; allowed: state")
+        options = check_reset_options(options, ("state",))
         if "state" in options:
             x0 = self._check_state(options["state"])
         else:

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import difflib
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 __all__ = [
@@ -21,6 +21,7 @@ __all__ = [
     "check_choice",
     "check_finite",
     "check_range",
+    "check_reset_options",
 ]
 
 
@@ -144,3 +145,27 @@ def _flatten(value: Any) -> Iterable[Any]:
         yield from _flatten(value.tolist())
     else:
         yield value
+
+
+def check_reset_options(options: Any, allowed: Iterable[str]) -> dict[str, Any]:
+    """``reset(options=...)`` as a dict, refusing a non-mapping or an unknown key.
+
+    Returns:
+        a copy of ``options`` (an empty dict for ``None``).
+
+    Raises:
+        ConfigurationError: ``options`` is neither a mapping nor ``None``, or names a key
+            outside ``allowed``.
+    """
+    if options is not None and not isinstance(options, Mapping):
+        raise ConfigurationError(
+            f"reset options must be a dict or None, got {type(options).__name__} {options!r}"
+        )
+    out = dict(options or {})
+    names = list(allowed)
+    unknown = set(out) - set(names)
+    if unknown:
+        raise ConfigurationError(
+            f"unknown reset option(s) {sorted(unknown)}; allowed: {', '.join(names)}"
+        )
+    return out

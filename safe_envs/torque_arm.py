@@ -26,6 +26,7 @@ from safe_envs.errors import (
     check_choice,
     check_finite,
     check_range,
+    check_reset_options,
 )
 from safe_envs.interface import Line, Panel, Reference, SafeEnv, SignalFigure, WorkspaceFigure
 from safe_envs.planar_arm import (
@@ -867,17 +868,14 @@ class TorqueArmReachEnv(SafeEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Sample a layout, or take ``target``, ``obstacles``, ``joint_angles`` from ``options``."""
         super().reset(seed=seed)
-        if options is not None and not isinstance(options, Mapping):
-            raise ConfigurationError(
-                f"reset options must be a dict or None, got {type(options).__name__} {options!r}"
-            )
-        options = dict(options or {})
-        unknown = set(options) - {"target", "obstacles", "joint_angles"}
-        if unknown:
-            raise ConfigurationError(
-                f"unknown reset option(s) {sorted(unknown)}; allowed: target, obstacles, "
-                "joint_angles"
-            )
+        options = check_reset_options(
+            options,
+            (
+                "target",
+                "obstacles",
+                "joint_angles",
+            ),
+        )
         if "joint_angles" in options:
             q0 = self._check_angles("joint_angles", options["joint_angles"])
         else:
