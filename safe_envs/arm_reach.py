@@ -1862,26 +1862,6 @@ class ArmReachEnv(SafeEnv):
             self._canvas, self.reach, disks, self._target_xy, self._trail, joints
         )
 
-    def close(self) -> None:
-        """Close the render window."""
-        if self._canvas is not None:
-            self._canvas.close()
-            self._canvas = None
-
-    # ------------------------------------------------------------------ pickling
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_safety"] = None
-        state["_canvas"] = None
-        state["_episode_started"] = self._safety is not None
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        started = state.pop("_episode_started", False)
-        self.__dict__.update(state)
-        if started:
-            self._safety = self._build_spec()
-
 
 # ---------------------------------------------------------------------- nominal controllers
 def two_link_ik(target: Array, a1: float, a2: float) -> Array:

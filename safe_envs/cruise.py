@@ -1125,23 +1125,6 @@ class AdaptiveCruiseEnv(SafeEnv):
         cv.text("safe distance T_h v", (max(0, safe_x - 60), road_y + 45), marker)
         return cv.present()
 
-    def close(self) -> None:
-        """Close the render window."""
-        if self._canvas is not None:
-            self._canvas.close()
-            self._canvas = None
-
-    # ------------------------------------------------------------------ pickling
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_safety"] = None
-        state["_canvas"] = None
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__dict__.update(state)
-        self._safety = self._build_spec()
-
 
 def _check_parameter(name: str, value: Any) -> float:
     """``check_range`` against :data:`PARAMETER_RANGES` (the error names the value and range)."""

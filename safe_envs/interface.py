@@ -146,6 +146,11 @@ class SafeEnv(gym.Env):
     Subclasses implement ``safety`` (the current episode's spec) and
     ``state`` (a copy of the true state), and override what they offer of the
     methods below. Generic code calls them on ``env.unwrapped``.
+
+    Subclasses that keep their render canvas in ``_canvas`` and their spec in
+    ``_safety`` (built by ``_build_spec()``, ``None`` before the first reset)
+    inherit :meth:`close` and pickling: the canvas is dropped and the spec
+    (closures over the env) is rebuilt on unpickling.
     """
 
     #: the id :data:`safe_envs.ENV_IDS` registers the class under (``"safe_envs/Name-v0"``);
@@ -209,6 +214,25 @@ class SafeEnv(gym.Env):
     def report_figures(self) -> tuple[Figure, ...]:
         """The figures an evaluation report draws for this env from :meth:`trace_signals`."""
         return ()
+
+    # ------------------------------------------------------------------ plumbing
+    def close(self) -> None:
+        """Close the render window, if one is open."""
+        canvas = getattr(self, "_canvas", None)
+        if canvas is not None:
+            canvas.close()
+            self._canvas = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        state["_canvas"] = None
+        state["_spec_built"] = state.pop("_safety", None) is not None
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        built = state.pop("_spec_built", False)
+        self.__dict__.update(state)
+        self.__dict__["_safety"] = self._build_spec() if built else None  # type: ignore[attr-defined]
 
 
 def env_class(env_id: str) -> type:

@@ -1512,22 +1512,3 @@ class TorqueArmReachEnv(SafeEnv):
         return draw_planar_arm(
             self._canvas, self.reach, disks, self._target_xy, self._trail, joints
         )
-
-    def close(self) -> None:
-        """Close the render window."""
-        if self._canvas is not None:
-            self._canvas.close()
-            self._canvas = None
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = self.__dict__.copy()
-        state["_safety"] = None
-        state["_canvas"] = None
-        state["_episode_started"] = self._safety is not None
-        return state
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        started = state.pop("_episode_started", False)
-        self.__dict__.update(state)
-        if started:
-            self._safety = self._build_spec()
