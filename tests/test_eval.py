@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import functools
 import json
 import math
 from pathlib import Path
@@ -200,22 +201,23 @@ def test_cli_is_deterministic_given_seeds(tmp_path: Path) -> None:
 
 @pytest.fixture(scope="module")
 def trained_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Two seeds per shield, each trained in this process (``--seeds``' parallel processes are
+    tested in test_train.py; spawning them here cost most of this fixture's time)."""
     root = tmp_path_factory.mktemp("runs")
-    for shield in ("none", "cbf"):
+    for shield, seed in ((s, seed) for s in ("none", "cbf") for seed in ("0", "1")):
         argv = [
             "--algo",
             "ppo",
             "--env",
             ARM,
             "-n",
-            "800",
+            "400",  # 256 steps per env: one full 200-step episode each for the training plot
             "--n-envs",
             "2",
             "--shield",
             shield,
-            "--seeds",
-            "0",
-            "1",
+            "--seed",
+            seed,
             "--log-folder",
             str(root),
             "--no-progress",
@@ -303,10 +305,9 @@ def _error_argparse(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
     return capsys.readouterr().err
 
 
-def test_demo_runs_end_to_end_on_a_tiny_budget(tmp_path: Path) -> None:
+def _demo(out: Path) -> None:
     from eval.demo import main as demo_main
 
-    out = tmp_path / "demo"
     argv = ["--out", str(out), "--arm-steps", "300", "--cruise-steps", "300", "--episodes", "1",
             "--torque-episodes", "1", "--no-progress"]  # fmt: skip
     assert demo_main(argv) == 0
@@ -323,6 +324,25 @@ def test_demo_runs_end_to_end_on_a_tiny_budget(tmp_path: Path) -> None:
     assert hj["certified_volumes"]["cbf_outside_hj_beyond_resolution"] == 0.0
     for name in ("ArmReach_training.png", "AdaptiveCruise_signals.png", "ArmReach_shield.gif"):
         assert (out / name).stat().st_size > 0
+
+
+def test_demo_runs_end_to_end_on_a_tiny_budget(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every stage of the demo; its animations keep one frame in 20 (not 2): GIF encoding of
+    TorqueArmReach's 1,000-step episodes was most of this test's time. Every episode is still
+    stepped in full; the default frame rate is drawn by test_cli_report_matches_the_per_episode_log
+    and, for the whole demo, by the slow test below."""
+    import eval.report
+
+    sparse = functools.partial(eval.report.animate_shield, frames_every=20)
+    monkeypatch.setattr(eval.report, "animate_shield", sparse)
+    _demo(tmp_path / "demo")
+
+
+@pytest.mark.slow
+def test_demo_runs_end_to_end_with_full_animations(tmp_path: Path) -> None:
+    _demo(tmp_path / "demo")
 
 
 def test_sweep_table_compares_shielded_with_unshielded() -> None:
