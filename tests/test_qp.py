@@ -84,17 +84,27 @@ def _close(x, y, tol=1e-6) -> bool:
     return bool(np.max(np.abs(x - y) / (1.0 + np.abs(y))) <= tol)
 
 
-def test_exact_agrees_with_clarabel_on_10000_instances() -> None:
+def _agrees_with_clarabel(count: int) -> None:
     clarabel = ClarabelQP()
     counts: dict[str, int] = {}
-    for kind, inst in _instances(10_400, seed=0):
+    for kind, inst in _instances(count, seed=0):
         a, b = solve_exact(*inst), clarabel(*inst)
         assert a.status == b.status, (kind, inst, a, b)
         if a.status == "optimal":
             assert _close(a.x, b.x), (kind, inst, a.x, b.x)
         counts[kind] = counts.get(kind, 0) + 1
-    assert sum(counts.values()) >= 10_000
-    assert all(c > 2000 for c in counts.values())
+    assert sum(counts.values()) >= count - count // 48  # at most one skip per 48 (shape, kind)
+    assert len(counts) == 4 and all(c > count // 5 for c in counts.values())
+
+
+def test_exact_agrees_with_clarabel_on_2400_instances() -> None:
+    """Every (shape, kind) 50 times; the first 2,400 instances of the slow test's 10,400."""
+    _agrees_with_clarabel(2_400)
+
+
+@pytest.mark.slow
+def test_exact_agrees_with_clarabel_on_10000_instances() -> None:
+    _agrees_with_clarabel(10_400)
 
 
 def _cvxpy_model(n: int, k: int):
@@ -128,10 +138,10 @@ def _solve_reference(prob: cp.Problem) -> bool:
     return True
 
 
-def test_exact_agrees_with_an_independent_cvxpy_model_on_10000_instances() -> None:
+def _agrees_with_cvxpy(count: int) -> None:
     models = {shape: _cvxpy_model(*shape) for shape in SHAPES}
     seen = retried = 0
-    for kind, (p, q, G, h, lo, hi) in _instances(10_400, seed=1):
+    for kind, (p, q, G, h, lo, hi) in _instances(count, seed=1):
         n, k = G.shape[1], G.shape[0]
         prob, x, params = models[(n, k)]
         big = 1e6  # cvxpy parameters must be finite: a far bound stands in for -inf
@@ -148,8 +158,18 @@ def test_exact_agrees_with_an_independent_cvxpy_model_on_10000_instances() -> No
             assert ours.status == "optimal", (kind, p, q, G, h, lo, hi)
             assert _close(ours.x, x.value), (kind, ours.x, x.value)
         seen += 1
-    assert seen >= 10_000
+    assert seen >= count - count // 48
     assert retried < 0.01 * seen
+
+
+def test_exact_agrees_with_an_independent_cvxpy_model_on_2400_instances() -> None:
+    """Every (shape, kind) 50 times; the first 2,400 instances of the slow test's 10,400."""
+    _agrees_with_cvxpy(2_400)
+
+
+@pytest.mark.slow
+def test_exact_agrees_with_an_independent_cvxpy_model_on_10000_instances() -> None:
+    _agrees_with_cvxpy(10_400)
 
 
 def test_exact_solution_satisfies_kkt() -> None:
