@@ -108,7 +108,9 @@ def _assert_safe(totals: dict) -> None:
     assert totals["interventions"] > 0, totals  # the shield was really tested
 
 
-CASES = [(ARM, kw, policy, 40) for kw, policy in ARM_CASES] + [
+# 20 arm episodes per case and form (240 in all): the filter without its disturbance term
+# (robust=False) or its sampled-data margin violates within them in the same cases as at 40
+CASES = [(ARM, kw, policy, 20) for kw, policy in ARM_CASES] + [
     (ACC, kw, policy, 25) for kw, policy in ACC_CASES
 ]
 CASE_IDS = [f"arm-{i}" for i in _ids(ARM_CASES)] + [f"cruise-{i}" for i in _ids(ACC_CASES)]
