@@ -46,7 +46,12 @@ Backends:
     monotone piecewise-linear equation ``a^T clip(-(q + lambda a) / p, lo, hi) = b``,
     located exactly between its sorted breakpoints;
   - otherwise: the dual active-set method of Goldfarb and Idnani (1983),
-    which needs no feasible start and detects infeasibility.
+    which needs no feasible start and detects infeasibility (on plain floats
+    while ``n (n + k) <= SMALL_ACTIVE_SET``, with numpy above).
+
+  :func:`solve_on_active_set` is the warm start for a sequence of similar
+  problems: the minimiser of a guessed active set, returned only when the KKT
+  conditions certify it as the optimum.
 
 * ``"clarabel"`` (default for anything else) with a persistent workspace: the
   sparse CSC matrices keep a fixed pattern, so each call only updates
@@ -62,6 +67,8 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from itertools import repeat
+from operator import add, mul, neg, sub, truediv
 from typing import Any, Literal, NamedTuple, Protocol
 
 import numpy as np
@@ -89,6 +96,7 @@ __all__ = [
     "solve",
     "solve_exact",
     "solve_interval",
+    "solve_on_active_set",
 ]
 
 _TOL = 1e-12
@@ -100,6 +108,8 @@ BOX_TOL = 1e-9
 REFERENCE_LIMIT = 1e6
 #: "auto" solves problems with ``n + k`` up to this size exactly
 EXACT_MAX_SIZE = 64
+#: the active-set method runs on plain floats while ``n (n + k)`` is at most this
+SMALL_ACTIVE_SET = 64
 
 
 class QPResult(NamedTuple):
@@ -526,6 +536,185 @@ def _solve_goldfarb_idnani(
     return QPResult(None, "failed", "exact:active-set", message="iteration limit")
 
 
+def _solve_goldfarb_idnani_small(
+    p: list, q: list, G: list, h: list, lo: list, hi: list, max_iter: int = 200
+) -> QPResult:
+    """:func:`_solve_goldfarb_idnani` in plain floats, for small problems.
+
+    The same dual active-set method, step for step (the same constraint order,
+    tolerances, step lengths and degeneracy tests), with the box bounds kept as
+    bounds (their slacks and normals are read off, not multiplied out) and the
+    active set's small normal equations solved by Gaussian elimination with
+    partial pivoting: numpy's per-call overhead dominates problems of a few
+    variables and rows (``SMALL_ACTIVE_SET``), the filters' usual ones.
+    """
+    n = len(p)
+    isfinite, sqrt = math.isfinite, math.sqrt
+    # C x >= d: the general rows -G x >= -h, then lo_i <= x_i, then x_i <= hi_i; a box
+    # constraint is (i, sign) so that sign * x_i >= sign * bound
+    rows = [[-g for g in row] for row in G]
+    offsets = [-v for v in h]
+    norms = [max(sqrt(sum(map(mul, row, row))), _TOL) for row in rows]
+    k = len(rows)
+    box = [(i, 1.0, v) for i, v in enumerate(lo) if isfinite(v)]
+    box += [(i, -1.0, -v) for i, v in enumerate(hi) if isfinite(v)]
+    for i, sign, bound in box:
+        row = [0.0] * n
+        row[i] = sign
+        rows.append(row)
+        offsets.append(bound)
+        norms.append(1.0)
+    dinv = [1.0 / v for v in p]
+    x = list(map(mul, map(neg, dinv), q))
+    scale = 1.0 + max(map(abs, offsets), default=0.0) + max(map(abs, x), default=0.0)
+    tol = 1e-11 * scale
+    active: list[int] = []
+    mult: list[float] = []
+    inf = math.inf
+    for _ in range(max_iter):
+        slack = [sum(map(mul, row, x)) - o for row, o in zip(rows[:k], offsets)]
+        slack += [sign * x[i] - bound for i, sign, bound in box]
+        j, worst = -1, inf
+        for idx, (s, nrm) in enumerate(zip(slack, norms)):
+            if idx not in active and s / nrm < worst:
+                j, worst = idx, s / nrm
+        if j < 0 or slack[j] >= -tol * norms[j]:
+            if any(s < -1e-7 * scale * nrm for s, nrm in zip(slack, norms)):
+                return QPResult(None, "failed", "exact:active-set", message="lost feasibility")
+            return QPResult(np.array(x), "optimal", "exact:active-set")
+        n_p = rows[j]
+        d_np = list(map(mul, dinv, n_p))
+        u_plus = mult + [0.0]
+        while True:
+            if active:
+                normals = [rows[a] for a in active]
+                dn = [list(map(mul, dinv, row)) for row in normals]
+                gram = [[sum(map(mul, u, v)) for v in normals] for u in dn]
+                r = _solve_small(gram, [sum(map(mul, u, n_p)) for u in dn])
+                z = d_np
+                for ra, u in zip(r, dn):
+                    z = list(map(sub, z, map(mul, u, repeat(ra))))
+            else:
+                r = []
+                z = d_np
+            t1, drop = inf, -1
+            for idx, ri in enumerate(r):
+                if ri > 1e-14:
+                    ratio = u_plus[idx] / ri
+                    if ratio < t1:
+                        t1, drop = ratio, idx
+            zn = sum(map(mul, z, n_p))
+            s_p = sum(map(mul, n_p, x)) - offsets[j]
+            # z = 0 (n_p in the span of the active normals) means no primal step exists
+            degenerate = len(active) >= n or sqrt(sum(map(mul, z, z))) <= 1e-10 * sqrt(
+                sum(map(mul, d_np, d_np))
+            )
+            t2 = inf if degenerate or zn <= 0.0 else -s_p / zn
+            if t1 == inf and t2 == inf:
+                return QPResult(None, "infeasible", "exact:active-set")
+            if t2 == inf:
+                u_plus = [u - t1 * ri for u, ri in zip(u_plus, r)] + [u_plus[-1] + t1]
+                del active[drop]
+                del u_plus[drop]
+                continue
+            t = min(t1, t2)
+            x = list(map(add, x, map(mul, z, repeat(t))))
+            u_plus = [u - t * ri for u, ri in zip(u_plus, r)] + [u_plus[-1] + t]
+            if t2 <= t1:
+                active.append(j)
+                mult = u_plus
+                break
+            del active[drop]
+            del u_plus[drop]
+    return QPResult(None, "failed", "exact:active-set", message="iteration limit")
+
+
+def solve_on_active_set(
+    problem: QPProblem, rows: Sequence[int], fixed: Sequence[tuple[int, float]]
+) -> Array | None:
+    """The minimiser with ``rows`` tight and the coordinates ``fixed`` at bounds, if optimal.
+
+    A warm start for a sequence of similar problems (the safety filter's, along a
+    trajectory): the equality-constrained minimiser of the guessed active set, from its
+    small normal equations, returned only when it passes the KKT conditions, which for
+    this strictly convex problem certify the unique optimum: every row and bound met (to
+    the active-set method's tolerance, ``1e-11`` of the problem's scale), a nonnegative
+    multiplier for every tight row and bound. ``None`` when the guess is not the optimum
+    (or its rows are dependent): solve the problem then.
+
+    Args:
+        problem: the QP.
+        rows: indices of the guessed tight rows of ``problem.G``, at most ``n`` of them.
+        fixed: ``(coordinate, bound)`` pairs: coordinates guessed at ``lo`` or ``hi``.
+    """
+    p, q, G, h, lo, hi = problem
+    n = len(p)
+    if len(rows) + len(fixed) > n:
+        return None
+    x = list(map(truediv, map(neg, q), p))
+    dinv = [1.0 / v for v in p]
+    for i, bound in fixed:
+        x[i] = bound
+        dinv[i] = 0.0  # the fixed coordinates do not move
+    normals = [G[j] for j in rows]
+    lam: list = []
+    if normals:
+        dn = [list(map(mul, dinv, row)) for row in normals]
+        gram = [[sum(map(mul, u, v)) for v in normals] for u in dn]
+        excess = [sum(map(mul, row, x)) - h[j] for row, j in zip(normals, rows)]
+        try:
+            lam = _solve_small(gram, excess)
+        except ZeroDivisionError:
+            return None
+        for la, u in zip(lam, dn):
+            x = list(map(sub, x, map(mul, u, repeat(la))))
+    scale = 1.0 + max(map(abs, h), default=0.0) + max(map(abs, map(truediv, q, p)))
+    tol = 1e-11 * scale
+    if lam and min(lam) < -tol:
+        return None
+    for i, bound in fixed:  # the bound's multiplier: -+(p x + q + G_A^T lambda)_i >= 0
+        grad = p[i] * x[i] + q[i] + sum([la * row[i] for la, row in zip(lam, normals)])
+        if (grad > tol) if bound == hi[i] else (grad < -tol):
+            return None
+    for v, a, b in zip(x, lo, hi):
+        if v < a - tol or v > b + tol:
+            return None
+    for row, bj in zip(G, h):
+        if sum(map(mul, row, x)) - bj > tol * math.sqrt(sum(map(mul, row, row)) or 1.0):
+            return None
+    return np.array(x)
+
+
+def _solve_small(a: list, b: list) -> list:
+    """``a^{-1} b`` for a small square system by Gaussian elimination with partial pivoting.
+
+    Raises ``ZeroDivisionError`` on an exactly singular ``a`` (as ``np.linalg.solve``
+    raises ``LinAlgError``; :func:`solve` reports either as a failed backend).
+    """
+    m = len(b)
+    if m == 1:
+        return [b[0] / a[0][0]]
+    if m == 2:  # Cramer's rule
+        (a00, a01), (a10, a11) = a
+        det = a00 * a11 - a01 * a10
+        return [(b[0] * a11 - a01 * b[1]) / det, (a00 * b[1] - a10 * b[0]) / det]
+    rows = [row + [v] for row, v in zip(a, b)]
+    for c in range(m):
+        piv = max(range(c, m), key=lambda r: abs(rows[r][c]))
+        rows[c], rows[piv] = rows[piv], rows[c]
+        top = rows[c]
+        inv = 1.0 / top[c]
+        for r in range(c + 1, m):
+            f = rows[r][c] * inv
+            if f != 0.0:
+                rows[r] = [v - f * t for v, t in zip(rows[r], top)]
+    out = [0.0] * m
+    for c in range(m - 1, -1, -1):
+        row = rows[c]
+        out[c] = (row[m] - sum([row[i] * out[i] for i in range(c + 1, m)])) / row[c]
+    return out
+
+
 class IntervalQP:
     """The one-variable exact solver as a backend (plain lists in: 1-input specs' hot path)."""
 
@@ -568,6 +757,8 @@ def solve_exact(p: Any, q: Any, G: Any, h: Any, lo: Any, hi: Any) -> QPResult:
         return QPResult(np.array(_clip_path(p, q, [0.0] * n, 0.0, lo, hi)), "optimal", "exact:box")
     if k == 1:
         return _solve_halfspace(p, q, G[0], h[0], lo, hi)
+    if n * (n + k) <= SMALL_ACTIVE_SET:
+        return _solve_goldfarb_idnani_small(p, q, G, h, lo, hi)
     return _solve_goldfarb_idnani(
         np.asarray(p, dtype=np.float64),
         np.asarray(q, dtype=np.float64),
