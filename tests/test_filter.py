@@ -106,10 +106,23 @@ def test_a_safe_reference_comes_back_bit_exact(env_id: str) -> None:
     assert unchanged > 50
 
 
+_PROJECTIONS: dict[tuple[int, int], tuple] = {}
+
+
 def _cvxpy_projection(res, u_ref):
-    u = cp.Variable(u_ref.shape[0])
-    cons = [u >= res.action_low, u <= res.action_high, res.G @ u <= res.b]
-    prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(u - u_ref)), cons)
+    """The projection as a cvxpy model, built once per shape (its data are parameters)."""
+    shape = res.G.shape
+    if shape not in _PROJECTIONS:
+        k, m = shape
+        u, ref = cp.Variable(m), cp.Parameter(m)
+        lo, hi, G, b = cp.Parameter(m), cp.Parameter(m), cp.Parameter((k, m)), cp.Parameter(k)
+        cons = [u >= lo, u <= hi, G @ u <= b]
+        prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(u - ref)), cons)
+        _PROJECTIONS[shape] = prob, u, (ref, lo, hi, G, b)
+    prob, u, params = _PROJECTIONS[shape]
+    values = (u_ref, res.action_low, res.action_high, res.G, res.b)
+    for par, val in zip(params, values, strict=True):
+        par.value = np.asarray(val, dtype=np.float64)
     prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
     return prob.status, u.value
 
