@@ -123,9 +123,12 @@ class Disturbance:
 
 
 class BarrierTerms(NamedTuple):
-    """Everything a CBF condition needs about the barriers at one state, as plain floats.
+    """Everything a CBF condition needs about the barriers at one state.
 
-    For barriers ``j = 1..k`` and ``m`` action dimensions (lists are fastest):
+    For barriers ``j = 1..k`` and ``m`` action dimensions: plain floats in lists are
+    fastest for a few barriers; with many (``wrappers.filter.SCREEN_MIN_ROWS`` or more),
+    float64 arrays of shapes ``(k,)`` and ``(k, m)``, which the filter reads without
+    conversion.
 
     Attributes:
         values: ``h_j(x)``.
@@ -135,11 +138,11 @@ class BarrierTerms(NamedTuple):
         rate_bound: ``M_j(x, dt)`` of :class:`Barrier` (``nan`` where unknown).
     """
 
-    values: Sequence[float]
-    drift: Sequence[float]
-    input: Sequence[Sequence[float]]
-    disturbance: Sequence[float]
-    rate_bound: Sequence[float]
+    values: Sequence[float] | Array
+    drift: Sequence[float] | Array
+    input: Sequence[Sequence[float]] | Array
+    disturbance: Sequence[float] | Array
+    rate_bound: Sequence[float] | Array
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,17 @@ projection, however large the proposal); one further than
 ray first (``fallback="rescaled_reference"``, still a checked answer of the
 QP; see :mod:`wrappers.qp`).
 
+**Many rows** (``SCREEN_MIN_ROWS`` or more, e.g. a cover of several links by
+several obstacles). The rows are built with whole-array operations (the spec's
+terms may come as arrays) and screened: a row that no action in the box can
+violate (``b_j`` above ``sum_i |G_ji| max(|lo_i|, |hi_i|)`` by a relative
+``SCREEN_MARGIN``) cannot change the projection, so the proposal, its clip and
+the QP see only the others; the result still reports every row. The exact
+solvers then start from the previous answer's active set
+(:func:`wrappers.qp.solve_on_active_set`, taken only when the KKT conditions
+certify it as the optimum; along a trajectory it rarely changes), else solve from
+scratch. Both change the cost, not the answer (tested against the plain path).
+
 **Relative degree.** A barrier with ``L_g h = 0`` everywhere (a position
 barrier of a force-controlled plant) leaves the QP nothing to act on; the
 filter refuses a spec whose barrier has ``L_g h = 0`` at the probe state and
@@ -85,12 +96,15 @@ from safe_envs.errors import ConfigurationError, check_bool, check_choice, check
 from safe_envs.spec import Barrier, SafetySpec
 from wrappers.qp import (
     EXACT_MAX_SIZE,
+    ExactQP,
     QPProblem,
+    QPResult,
     bounded_reference,
     project_box_halfspace_batch,
     rows_met_batch,
     select_backends,
     solve,
+    solve_on_active_set,
 )
 
 Array = NDArray[np.float64]
@@ -105,6 +119,11 @@ RELAXATIONS = ("backup", "slack")
 EXACT_MAX_VARIABLES = EXACT_MAX_SIZE
 #: perturbed copies of the probe state on which a barrier's L_g h must not vanish everywhere
 RELATIVE_DEGREE_PROBES = 16
+#: filters enforcing at least this many rows build them as arrays and screen them (see below)
+SCREEN_MIN_ROWS = 16
+#: a row whose largest value over the action box stays below its right-hand side by more
+#: than this share of their magnitudes is met by every action in the box
+SCREEN_MARGIN = 1e-12
 
 
 @dataclass(slots=True)
@@ -340,6 +359,12 @@ class SafetyFilter:
         self._backends = select_backends(solver, self.m, self.k)
         self._relaxed_backends = select_backends(solver, self.m + self.k, self.k)
         self._scalar_exact = self.m == 1 and self._backends[0].name == "exact"
+        self._screen = self.k >= SCREEN_MIN_ROWS
+        # the exact solvers start from the last answer's active set (see _warm_start)
+        self._warm = self.m > 1 and isinstance(self._backends[0], ExactQP)
+        self._guess: tuple[list, list] | None = None
+        # b_j - r_j > SCREEN_MARGIN (|b_j| + r_j) with r_j >= 0 is b_j > r_j (1 + M) / (1 - M)
+        self._screen_factor = (1.0 + SCREEN_MARGIN) / (1.0 - SCREEN_MARGIN)
         self._reciprocal = self.form == "reciprocal"
         # linear zeroing gain: alpha_dt(h) = min(alpha, 1/dt) h for h >= 0 when sampled
         self._linear_cap: float | None = None
@@ -432,6 +457,39 @@ class SafetyFilter:
             rhs.append(bj)
         return values, rows, rhs
 
+    def _screened_rows(self, x: Array) -> tuple[list, list, list, list | None]:
+        """:meth:`_rows` with whole-array operations, and the rows that may bind.
+
+        The same numbers as :meth:`_rows` (the same operations, elementwise; specs with
+        many barriers return their terms as arrays, read here without conversion), plus
+        the indices of the rows that some action in the box could violate: row ``j`` is
+        met by every ``u`` in the box when its right-hand side ``b_j`` exceeds ``r_j =
+        sum_i |G_ji| max(|lo_i|, |hi_i|)`` by more than ``SCREEN_MARGIN (|b_j| + r_j)``,
+        far above the rounding of either side, so a proposal or a QP answer inside the
+        box need only be checked against the others (and the QP's answer is the same:
+        those rows do not cut the box). ``None`` instead of the indices when some number
+        is not finite (the caller's checks act).
+        """
+        values, drift, inputs, worst, rates = self._terms(x)
+        h = np.asarray(values, dtype=np.float64)
+        lg = np.asarray(inputs, dtype=np.float64).reshape(self.k, self.m)
+        if self._linear_cap is not None:  # cap h for h >= 0, gain h below (as in _rows)
+            b = h * np.where(h >= 0.0, self._linear_cap, float(self._alpha_gain))  # type: ignore[arg-type]
+        else:
+            b = np.array(self._gains(h.tolist()))
+        b += np.asarray(drift, dtype=np.float64)
+        if self._use_worst:
+            b += np.asarray(worst, dtype=np.float64)
+        if self._half_dt:
+            b -= self._half_dt * np.asarray(rates, dtype=np.float64)
+        reach = np.abs(lg) @ self._reach
+        rows, rhs = (-lg).tolist(), b.tolist()
+        if type(values) is not list:
+            values = h.tolist()
+        if not _isfinite(float(reach.sum()) + float(b.sum())):
+            return values, rows, rhs, None
+        return values, rows, rhs, np.flatnonzero(b <= reach * self._screen_factor).tolist()
+
     def _gains(self, values: list) -> list:
         """``alpha_dt(h_j)`` for the zeroing form, its reciprocal-form equivalent otherwise.
 
@@ -473,21 +531,28 @@ class SafetyFilter:
         u = u_arr.tolist()
         if not _all_finite(x.tolist()):
             return self._backup(x, u_arr, t0, "non_finite_state", [math.nan] * self.k, [], [])
-        values, rows, rhs = self._rows(x)
+        if self._screen:
+            values, rows, rhs, binding = self._screened_rows(x)
+        else:
+            (values, rows, rhs), binding = self._rows(x), None
         if not _all_finite(u):
             return self._backup(x, u_arr, t0, "non_finite_reference", values, rows, rhs)
         if self._reciprocal and min(values) <= 0.0:
             return self._backup(x, u_arr, t0, "outside_interior", values, rows, rhs, feasible=False)
-        if not (
+        if binding is not None:  # finite (checked with the screen): only these rows can bind
+            act_rows, act_rhs = [rows[j] for j in binding], [rhs[j] for j in binding]
+        elif not (
             _isfinite(sum(rhs) + sum(map(sum, rows)))
             or _all_finite(rhs + [g for row in rows for g in row])
         ):
             return self._backup(x, u_arr, t0, "non_finite_state", values, rows, rhs, feasible=False)
+        else:
+            act_rows, act_rhs = rows, rhs
         low, high = self._low_list, self._high_list
         if (
-            _satisfies_scalar(u[0], rows, rhs, low[0], high[0])
+            _satisfies_scalar(u[0], act_rows, act_rhs, low[0], high[0])
             if self.m == 1
-            else _satisfies(u, rows, rhs, low, high)
+            else _satisfies(u, act_rows, act_rhs, low, high)
         ):
             return FilterResult(
                 action=u_arr.copy(), intervened=False, feasible=True, correction_norm=0.0,
@@ -497,17 +562,21 @@ class SafetyFilter:
             )  # fmt: skip
         if self._scalar_exact:  # one input: the interval solution is a clip, exact at any size
             ref, rescaled = u, False
-            problem = QPProblem(self._ones_list, [-u[0]], rows, rhs, low, high)
+            problem = QPProblem(self._ones_list, [-u[0]], act_rows, act_rhs, low, high)
         else:
             clipped = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(u, low, high)]
-            if clipped != u and _satisfies(clipped, rows, rhs, low, high):
+            if clipped != u and _satisfies(clipped, act_rows, act_rhs, low, high):
                 # the box's projection already meets the rows: it is the projection onto the
                 # polytope inside the box, exact for a proposal of any magnitude
                 return self._result(np.array(clipped), u_arr, u, values, rows, rhs, "clip", "", t0)
             ref, rescaled = bounded_reference(u, low, high)
-            problem = QPProblem(self._ones_list, [-v for v in ref], rows, rhs, low, high)
-        res = solve(problem, self._backends)
+            problem = QPProblem(self._ones_list, [-v for v in ref], act_rows, act_rhs, low, high)
+        res = self._warm_start(problem, binding) if self._guess is not None else None
+        if res is None:
+            res = solve(problem, self._backends)
         if res.status == "optimal":
+            if self._warm:
+                self._remember(res.x, problem, binding)  # type: ignore[arg-type]
             return self._result(
                 res.x, u_arr, u, values, rows, rhs, res.backend, res.message, t0,  # type: ignore[arg-type]
                 fallback="rescaled_reference" if rescaled else None,
@@ -521,6 +590,43 @@ class SafetyFilter:
         return self._backup(
             x, u_arr, t0, "infeasible", values, rows, rhs, feasible=False, message=res.message
         )
+
+    def _warm_start(self, problem: QPProblem, binding: list | None) -> QPResult | None:
+        """The QP's answer from the last answer's active set, when that set is still optimal.
+
+        Along a trajectory the tight rows and bounds rarely change from one call to the
+        next; :func:`wrappers.qp.solve_on_active_set` returns the guess's minimiser only
+        when it passes the KKT conditions (then it is the unique optimum, the same point
+        the active-set method finds) and the answer passes the same check as any
+        backend's. ``None``: solve from scratch.
+        """
+        rows, fixed = self._guess  # type: ignore[misc]
+        if binding is not None:  # the guess names full rows, the problem holds the binding ones
+            try:
+                rows = [binding.index(j) for j in rows]
+            except ValueError:
+                return None  # a guessed row cannot bind any more
+        x = solve_on_active_set(problem, rows, fixed)
+        if x is None:
+            return None
+        checked, _ = problem.accept(x)
+        return None if checked is None else QPResult(checked, "optimal", "exact:warm-start")
+
+    def _remember(self, x: Array, problem: QPProblem, binding: list | None) -> None:
+        """Keep the answer's tight rows and bounds as the next call's guess (at most ``m``)."""
+        xs = x.tolist()
+        tight = _active_rows(xs, problem.G, problem.h)
+        fixed = [
+            (i, a if abs(v - a) <= abs(v - b) else b)
+            for i, (v, a, b) in enumerate(zip(xs, problem.lo, problem.hi))
+            if abs(v - a) <= 1e-12 * (1.0 + abs(a)) or abs(v - b) <= 1e-12 * (1.0 + abs(b))
+        ]
+        if len(tight) + len(fixed) > self.m:
+            self._guess = None
+        elif binding is not None:
+            self._guess = ([binding[t] for t in tight], fixed)
+        else:
+            self._guess = (list(tight), fixed)
 
     def _result(
         self,

@@ -1,0 +1,156 @@
+"""The many-row path of the safety filter: screened rows and the active-set warm start.
+
+With ``SCREEN_MIN_ROWS`` rows or more the filter builds its rows with whole-array
+operations, drops the rows that no action in the box can violate and starts the QP
+from the last answer's active set. Each test compares it with the plain path (the rows
+as lists, every row in the QP, the active-set method from scratch): the same rows to
+the bit, the same actions to rounding, the same decisions, the Euclidean projection.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import cvxpy as cp
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_envs  # noqa: F401
+from safe_envs.spec import Barrier, Disturbance, SafetySpec
+from wrappers import SafetyFilter
+from wrappers.filter import SCREEN_MIN_ROWS
+
+TORQUE = "safe_envs/TorqueArmReach-v0"
+
+
+def _half_planes(k: int, seed: int, noise: float = 0.0) -> SafetySpec:
+    """``xdot = u`` in the plane, ``|u_i| <= 1``, ``k`` walls ``h_j = c_j - a_j . x``."""
+    rng = np.random.default_rng(seed)
+    angles = rng.uniform(-np.pi, np.pi, k)
+    normals = np.stack([np.cos(angles), np.sin(angles)], axis=1)
+    offsets = rng.uniform(0.5, 3.0, k)
+
+    def wall(j: int) -> Barrier:
+        a, c = normals[j], offsets[j]
+        return Barrier(
+            name=f"wall{j}",
+            h=lambda x: c - x @ a,
+            grad=lambda x: -np.broadcast_to(a, np.shape(x)).copy(),
+            rate_bound=lambda x, dt: np.zeros(np.shape(x)[:-1]),  # hdot = -a . u
+        )
+
+    walls = tuple(wall(j) for j in range(k))
+    return SafetySpec(
+        f=lambda x: np.zeros_like(x),
+        g=lambda x: np.broadcast_to(np.eye(2), np.shape(x) + (2,)).copy(),
+        dt=0.1,
+        action_low=-np.ones(2),
+        action_high=np.ones(2),
+        constraints=walls,
+        barriers=walls,
+        backup=lambda x: np.zeros(np.shape(x)),
+        disturbance=Disturbance(np.eye(2), [-noise] * 2, [noise] * 2) if noise else None,
+        alpha=2.0,
+        probe_state=np.zeros(2),
+        vectorized=True,
+    )
+
+
+def _plain(spec: SafetySpec, **kwargs) -> SafetyFilter:
+    """The reference: every row as lists and in the QP, no warm start."""
+    f = SafetyFilter(spec, **kwargs)
+    f._screen = False
+    f._warm = False
+    return f
+
+
+def _same_decision(fast, plain) -> None:
+    assert fast.values == plain.values and fast.rows == plain.rows and fast.rhs == plain.rhs
+    # (a reference pulled back from far outside the box is some 1e6 away: its rounding)
+    tol = 1e-9 if plain.fallback == "rescaled_reference" else 1e-12
+    np.testing.assert_allclose(fast.action, plain.action, rtol=tol, atol=tol)
+    assert fast.feasible == plain.feasible and fast.fallback == plain.fallback
+    assert fast.intervened == plain.intervened or fast.correction_norm < 1e-12
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.2])
+def test_screened_rows_and_warm_starts_decide_like_the_plain_path(noise: float) -> None:
+    spec = _half_planes(24, seed=0, noise=noise)
+    fast, plain = SafetyFilter(spec), _plain(spec)
+    assert fast.k >= SCREEN_MIN_ROWS and fast._screen and fast._warm
+    rng = np.random.default_rng(1)
+    x = np.zeros(2)
+    kinds = {"none": 0, "clip": 0, "warm": 0, "cold": 0, "fallback": 0}
+    for step in range(1500):
+        if step % 100 == 0:
+            x = rng.uniform(-3.0, 3.0, 2)  # some starts outside the walls: infeasible rows
+        u = rng.uniform(-1.5, 1.5, 2)
+        if step % 97 == 0:
+            u = np.array([np.nan, 0.0]) if step % 2 else rng.choice([-1e300, 1e300], 2)
+        a, b = fast.filter(x, u), plain.filter(x, u)
+        _same_decision(a, b)
+        if a.fallback not in (None, "rescaled_reference"):
+            kinds["fallback"] += 1
+        elif a.backend in ("none", "clip"):
+            kinds[a.backend] += 1
+        else:
+            kinds["warm" if a.backend == "exact:warm-start" else "cold"] += 1
+        x = x + spec.dt * (a.action + rng.uniform(-noise, noise, 2))
+    assert all(count > 10 for count in kinds.values()), kinds  # (random proposals: few warm)
+
+
+def test_the_rows_left_out_hold_on_the_whole_box() -> None:
+    spec = _half_planes(40, seed=2)
+    f = SafetyFilter(spec)
+    rng = np.random.default_rng(3)
+    vertices = np.array(list(itertools.product([-1.0, 1.0], repeat=2)))
+    dropped = 0
+    for _ in range(300):
+        values, rows, rhs, binding = f._screened_rows(rng.uniform(-2.0, 2.0, 2))
+        G, b = np.array(rows), np.array(rhs)
+        out = np.setdiff1d(np.arange(f.k), binding)
+        assert np.all(vertices @ G[out].T <= b[out])
+        dropped += out.size
+    assert dropped > 3000
+
+
+def _states(count: int, seed: int):
+    env = gym.make(TORQUE, n_obstacles=3)
+    rng = np.random.default_rng(seed)
+    out = []
+    episode = 0
+    while len(out) < count:
+        env.reset(seed=seed + episode)
+        episode += 1
+        spec = env.unwrapped.safety
+        shield = SafetyFilter(spec)
+        greedy = env.unwrapped.nominal_policy()
+        obs = env.unwrapped._get_obs()
+        for _ in range(80):
+            x = env.unwrapped.state
+            u = greedy(obs) if episode % 2 else rng.uniform(-1, 1, env.action_space.shape)
+            out.append((spec, x, np.asarray(u, dtype=np.float64)))
+            obs, _, terminated, truncated, _ = env.step(shield.filter(x, u).action)
+            if terminated or truncated:
+                break
+    return out[:count]
+
+
+def test_the_torque_arm_is_filtered_like_the_plain_path_and_projects_exactly() -> None:
+    fast = plain = spec = None
+    warm = 0
+    for i, (s, x, u) in enumerate(_states(240, seed=4)):
+        if s is not spec:
+            spec, fast, plain = s, SafetyFilter(s), _plain(s)
+        a, b = fast.filter(x, u), plain.filter(x, u)
+        _same_decision(a, b)
+        warm += a.backend == "exact:warm-start"
+        if i % 4 == 0 and a.fallback is None and a.intervened:  # the Euclidean projection
+            v = cp.Variable(u.shape[0])
+            cons = [v >= a.action_low, v <= a.action_high, a.G @ v <= a.b]
+            prob = cp.Problem(cp.Minimize(0.5 * cp.sum_squares(v - u)), cons)
+            prob.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
+            np.testing.assert_allclose(a.action, v.value, atol=1e-6)
+            assert a.satisfied()
+    assert warm > 50  # (the greedy episodes: the active set persists along the path)
