@@ -108,10 +108,11 @@ def _assert_safe(totals: dict) -> None:
     assert totals["interventions"] > 0, totals  # the shield was really tested
 
 
-# 20 arm episodes per case and form (240 in all): the filter without its disturbance term
-# (robust=False) or its sampled-data margin violates within them in the same cases as at 40
+# 20 arm and 15 cruise episodes per case and form (240 and 180 in all): the filter without its
+# disturbance term (robust=False) or its sampled-data margin, and the textbook QP (neither),
+# violate within them in the same cases as at 40 and 25 episodes
 CASES = [(ARM, kw, policy, 20) for kw, policy in ARM_CASES] + [
-    (ACC, kw, policy, 25) for kw, policy in ACC_CASES
+    (ACC, kw, policy, 15) for kw, policy in ACC_CASES
 ]
 CASE_IDS = [f"arm-{i}" for i in _ids(ARM_CASES)] + [f"cruise-{i}" for i in _ids(ACC_CASES)]
 
