@@ -10,15 +10,19 @@ torque limits: see :class:`TorqueArmReachEnv`, "Safety".
 
 from __future__ import annotations
 
+import bisect
 import functools
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
+from itertools import repeat
+from operator import add, mul, neg, truediv
 from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.arm_planning import RouteFollower
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
@@ -119,6 +123,12 @@ class ArmDynamics:
         self.armature = np.broadcast_to(np.asarray(armature, dtype=np.float64), (n,)).copy()
         self._armature = np.diag(self.armature)
         self._inertia = np.diag(self.inertia)
+        # plain-float copies for :meth:`inverse_mass_and_bias` (the filter's hot path)
+        self._diag_rows = np.diag(np.diag(self.W) + self.inertia).tolist()
+        self._pairs = [(k, j, float(self.W[k, j])) for k in range(n) for j in range(k + 1, n)]
+        self._moment_list = self.gravity_moment.tolist()
+        self._friction_list = self.friction.tolist()
+        self._armature_list = self.armature.tolist()
 
     def mass_matrix(self, q: Array) -> Array:
         """``M(q)``, shape ``(..., n, n)``, symmetric positive definite."""
@@ -144,6 +154,55 @@ class ArmDynamics:
         mass = self._tri.T @ (self.W * np.cos(diff) + self._inertia) @ self._tri + self._armature
         total = (self.W * np.sin(diff)) @ (thetad * thetad) + self.gravity_moment * np.cos(theta)
         return mass, total @ self._tri + self.friction * qd
+
+    def inverse_mass_and_bias(
+        self, q: Sequence[float], qd: Sequence[float]
+    ) -> tuple[list[list[float]], list[float]]:
+        """``M(q)^{-1}`` (as rows) and the bias of one state, in plain floats.
+
+        The quantities of :meth:`mass_and_bias` (and ``np.linalg.inv`` of the mass
+        matrix; tested to agree) for the barrier rows' hot path, where numpy's
+        per-call overhead costs more than the arithmetic of an ``n <= 8`` chain:
+        ``M = S^T M^theta S + diag(armature)`` as suffix sums of ``M^theta``, the bias
+        as suffix sums of the Coriolis and gravity moments, and the inverse in closed
+        form (the adjugate) for 2 and 3 links, by Gauss-Jordan elimination otherwise
+        (``M`` is symmetric positive definite: no pivoting needed).
+        """
+        n = self.n
+        cos, sin = math.cos, math.sin
+        theta, sq = [], []
+        t = w = 0.0
+        for qi, vi in zip(q, qd, strict=True):
+            t += qi
+            w += vi
+            theta.append(t)
+            sq.append(w * w)
+        m_theta = [row[:] for row in self._diag_rows]  # W_kk + I_k on the diagonal
+        total = [g * cos(tk) for g, tk in zip(self._moment_list, theta, strict=True)]
+        for k, j, wkj in self._pairs:  # k < j: cos is symmetric, sin antisymmetric
+            dkj = theta[k] - theta[j]
+            c = wkj * cos(dkj)
+            s = wkj * sin(dkj)
+            m_theta[k][j] = m_theta[j][k] = c
+            total[k] += s * sq[j]
+            total[j] -= s * sq[k]
+        for row in m_theta:  # M^theta S: suffix sums along each row
+            for j in range(n - 2, -1, -1):
+                row[j] += row[j + 1]
+        below = m_theta[n - 1]
+        for i in range(n - 2, -1, -1):  # S^T (M^theta S): suffix sums down each column
+            row = m_theta[i]
+            for j in range(n):
+                row[j] += below[j]
+            below = row
+        for i, arm in enumerate(self._armature_list):
+            m_theta[i][i] += arm
+        bias = [0.0] * n
+        acc = 0.0
+        for j in range(n - 1, -1, -1):
+            acc += total[j]
+            bias[j] = acc + self._friction_list[j] * qd[j]
+        return _spd_inverse(m_theta), bias
 
     def acceleration(self, q: Array, qd: Array, tau: Array) -> Array:
         """``qdd = M(q)^{-1} (tau - C qd - N - D qd)``."""
@@ -180,6 +239,35 @@ class ArmDynamics:
             q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
             qd = qd + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
         return q, qd
+
+
+def _spd_inverse(m: list[list[float]]) -> list[list[float]]:
+    """The inverse of a small symmetric positive definite matrix given as rows (plain floats).
+
+    The adjugate over the determinant for 2 x 2 and 3 x 3, Gauss-Jordan elimination
+    without pivoting (safe for a positive definite matrix) for larger ones.
+    """
+    n = len(m)
+    if n == 2:
+        (a, b), (_, d) = m
+        det = a * d - b * b
+        return [[d / det, -b / det], [-b / det, a / det]]
+    if n == 3:
+        (a, b, c), (_, d, e), (_, _, f) = m
+        c00, c01, c02 = d * f - e * e, c * e - b * f, b * e - c * d
+        c11, c12, c22 = a * f - c * c, b * c - a * e, a * d - b * b
+        inv = 1.0 / (a * c00 + b * c01 + c * c02)
+        c00, c01, c02, c11, c12, c22 = (v * inv for v in (c00, c01, c02, c11, c12, c22))
+        return [[c00, c01, c02], [c01, c11, c12], [c02, c12, c22]]
+    rows = [row[:] + [1.0 if i == j else 0.0 for j in range(n)] for i, row in enumerate(m)]
+    for c in range(n):
+        pivot = rows[c]
+        scale = 1.0 / pivot[c]
+        pivot = rows[c] = [v * scale for v in pivot]
+        for r in range(n):
+            if r != c and (f := rows[r][c]) != 0.0:
+                rows[r] = [v - f * p for v, p in zip(rows[r], pivot, strict=True)]
+    return [row[n:] for row in rows]
 
 
 @functools.lru_cache(maxsize=64)
@@ -281,14 +369,29 @@ def _jerk_table(dyn_key: tuple[Any, ...], speed: Any, torque: Any, noise: float)
 
 # ---------------------------------------------------------------------- nominal
 class ComputedTorqueReaching:
-    """Computed-torque task-space reaching, blind to the obstacles.
+    """Computed-torque reaching along a planned joint-space route (the nominal controller).
 
-    A damped-least-squares joint-velocity reference ``qd_ref = J^T (J J^T +
-    lambda^2 I)^{-1} k_p (p_target - p)`` (capped at ``speed_fraction`` of the
-    joint-speed limit), tracked by computed torque ``tau = M(q) k_d (qd_ref -
-    qd) + C qd + N + D qd`` (the model inverted exactly), normalized by
-    ``max_torque`` and clipped to the box. Greedy: the straight path runs into
-    the obstacle placed on it.
+    A joint-velocity reference ``qd_ref``, tracked by computed torque ``tau =
+    M(q) k_d (qd_ref - qd) + C qd + N + D qd`` (the model inverted exactly),
+    normalized by ``max_torque`` and clipped to the box. The reference:
+
+    - with ``route=True`` (the default), towards the next waypoint of a
+      joint-space route from :class:`safe_envs.arm_planning.RouteFollower` (a
+      wavefront planner over the joint grid, replanned each episode), at
+      ``speed_fraction`` of the joint-speed limit. The planner reads the obstacle
+      disks from the observation and keeps ``route_margin`` (default: the
+      env's ``clearance``) from them; it knows neither the cover of the links,
+      nor the braking the barriers demand, nor the torque limits, so its routes
+      graze the constraint boundary: unshielded the arm violates in most
+      episodes; behind the shield it is held off, and when it has stalled for
+      ``patience`` steps it replans with a margin larger by ``margin_step``;
+    - past the route's end (or without a route), or with ``route=False`` (blind
+      to the obstacles, greedy: the straight path runs into the obstacle placed
+      on it and, behind a shield, stalls against it), the damped-least-squares
+      task-space reference ``qd_ref = J^T (J J^T + lambda^2 I)^{-1} k_p (p_target
+      - p)``, capped at the same speed.
+
+    It reads only the observation (joint angles and speeds, target, obstacles).
     """
 
     def __init__(
@@ -297,26 +400,51 @@ class ComputedTorqueReaching:
         gain: float = 2.0,
         damping_gain: float = 12.0,
         damping: float = 0.1,
-        speed_fraction: float = 0.8,
+        speed_fraction: float = 0.95,
+        route: bool = True,
+        route_margin: float | None = None,
+        patience: int = 25,
+        margin_step: float = 0.2,
     ) -> None:
         self.env = env
         self.gain, self.damping_gain, self.damping = gain, damping_gain, damping
         self.speed_fraction = speed_fraction
+        margin = env.clearance if route_margin is None else float(route_margin)
+        self.follower = (
+            RouteFollower(
+                env._a,
+                env.joint_limit,
+                margin=margin,
+                patience=patience,
+                margin_step=margin_step,
+                max_margin=margin + 3 * margin_step,
+            )
+            if route
+            else None
+        )
 
     def __call__(self, obs: Array) -> Array:
         """Action for one observation (the layout of :class:`TorqueArmReachEnv`)."""
         env = self.env
         n = env.n_links
-        q = np.arctan2(obs[n : 2 * n], obs[:n]).astype(np.float64)
-        qd = np.asarray(obs[2 * n : 3 * n], dtype=np.float64) * env._speed
-        error = -np.asarray(obs[3 * n + 2 : 3 * n + 4], dtype=np.float64)  # p_target - p
-        jac = jacobian(q, env._a)
-        jjt = jac @ jac.T + self.damping**2 * np.eye(2)
-        qd_ref = jac.T @ np.linalg.solve(jjt, self.gain * error)
-        cap = self.speed_fraction * env._speed
-        scale = np.max(np.abs(qd_ref) / cap)
-        if scale > 1.0:
-            qd_ref = qd_ref / scale
+        obs = np.asarray(obs, dtype=np.float64)
+        q = np.arctan2(obs[n : 2 * n], obs[:n])
+        qd = obs[2 * n : 3 * n] * env._speed
+        target = obs[3 * n : 3 * n + 2]
+        error = -obs[3 * n + 2 : 3 * n + 4]  # p_target - p
+        cap = self.speed_fraction * float(np.min(env._speed))
+        qd_ref = None
+        if self.follower is not None:
+            disks = obs[3 * n + 4 :].reshape(-1, 4)
+            centers = disks[:, :2] + (target - error)
+            qd_ref = self.follower.reference(q, target, centers, disks[:, 2], cap)
+        if qd_ref is None:
+            jac = jacobian(q, env._a)
+            jjt = jac @ jac.T + self.damping**2 * np.eye(2)
+            qd_ref = jac.T @ np.linalg.solve(jjt, self.gain * error)
+            scale = np.max(np.abs(qd_ref)) / cap
+            if scale > 1.0:
+                qd_ref = qd_ref / scale
         qdd = self.damping_gain * (qd_ref - qd)
         tau = env.dynamics.mass_matrix(q) @ qdd + env.dynamics.bias(q, qd)
         return np.clip(tau / env._tau, -1.0, 1.0).astype(np.float32)
@@ -376,8 +504,10 @@ class TorqueArmReachEnv(SafeEnv):
     joints. The action is held for ``dt`` (zero-order hold) and integrated with
     RK4 in sub-steps of at most 5 ms (within 1e-9 of scipy's DOP853 at 1e-12 per
     step, tested). The nominal controller (:meth:`nominal_policy`) is
-    :class:`ClfReaching`; :class:`ComputedTorqueReaching` is a second,
-    task-space one. With
+    :class:`ComputedTorqueReaching` on a route planned around the obstacle disks
+    (grazing the constraints; it needs the shield); :class:`ClfReaching`
+    (Sontag's formula) and ``ComputedTorqueReaching(route=False)`` are blind to
+    the obstacles. With
     ``collision="links"`` (the default) every link segment must keep its
     clearance from every obstacle; with ``"end_effector"`` only the tip (the
     chapter's simplification, Problem 4). Targets and layouts follow ArmReach:
@@ -1181,25 +1311,163 @@ class TorqueArmReachEnv(SafeEnv):
             return self._jerk_table[-1] * (ratio / JERK_CAPS[-1]) ** 3  # beyond: cubic growth
         return self._jerk_table[i]
 
+    def _fused_constants(self) -> None:
+        """What :meth:`_fused_terms` reads, laid out for it (built with each spec).
+
+        The pair levers ``(P k, n + k)``: row ``(p, j)`` holds the levers of cover point
+        ``p`` and a one for obstacle ``j``, whose row of the per-link table holds ``-C_j``,
+        so one product gives ``X_p - C_j`` and every lever-weighted point quantity per
+        (point, obstacle) pair. Columns of that table: ``X - C`` (2), then the x parts of
+        ``X'``, ``X''``, ``G M^-1 diag(tau)`` (``n``) and, with torque noise, of ``G``
+        (``n``), then the same y parts, then ``G qdd``'s x and y, the lever-weighted
+        squared absolute-speed bound and the jerk moment of the rate bound.
+        """
+        n, k = self.n_links, self.n_obstacles
+        points = self._point_levers.shape[0]
+        levers = np.zeros((points * k, n + k))
+        levers[:, :n] = np.repeat(self._point_levers, k, axis=0)
+        levers[np.arange(points * k), n + np.tile(np.arange(k), points)] = 1.0
+        self._pair_levers = levers
+        noise = self.torque_noise > 0
+        block = 2 + n + (n if noise else 0)  # X', X'', G M^-1 diag(tau)[, G]
+        self._fast_block = block
+        width = 2 + 2 * block + 4
+        obstacle_rows = np.zeros((k, width))
+        obstacle_rows[:, :2] = -self._centers
+        self._fast_obstacle_rows = obstacle_rows.tolist()
+        self._pair_radii = self._cover_radii.reshape(-1)
+        self._pair_floor = 0.5 * self._pair_radii
+        self._fast_push = (self._tau + self.torque_noise) / self._tau
+        self._fast_tau = self._tau.tolist()
+        self._fast_speed = self._speed.tolist()
+        self._fast_accel = self._accel.tolist()
+        self._fast_accel_dt = (self._accel * self.dt).tolist()
+        self._fast_jerk = self._jerk_table.tolist()
+        self._fast_noise = self._noise_accel.tolist() if noise else None
+        self._fast_gain = (self.joint_limit, self.barrier_gain)
+
     def _fused_terms(self, x: Array) -> BarrierTerms:
-        """Every term of the barrier rows at ``x`` in one pass (the filter's hot path)."""
-        x = np.asarray(x, dtype=np.float64)
+        """Every term of the barrier rows at ``x`` in one pass (the filter's hot path).
+
+        The quantities of the generic composition of :meth:`_stacked`, ``f``, ``g``,
+        the disturbance and :meth:`_rate_bounds` (tested to agree to 1e-12), computed
+        without the per-point Jacobians: the cover point ``X_p = sum_m l_pm e(theta_m)``
+        (``l`` the point's levers, ``e(theta) = (cos, sin)``) has the Jacobian columns
+        ``dX/dq_a = sum_{m >= a} l_pm perp(e_m)``, so with absolute-angle rates ``w = S
+        qd`` and drift accelerations ``wd = S M^-1 (-bias)``::
+
+            X' = G qd = sum_m l_pm w_m perp(e_m),
+            X'' = G qdd + d/dt(G) qd = sum_m l_pm (wd_m perp(e_m) - w_m^2 e_m),
+            G M^-1 = sum_m l_pm perp(e_m) (S M^-1)_m,
+
+        and for a centre ``C`` at distance ``d`` (unit vector ``nu`` from ``C`` to ``X``)
+        ``psi = nu . X' + k c``, ``L_f psi = (|X'|^2 - (nu . X')^2) / d + nu . X'' + k nu .
+        X'`` and ``L_g psi = nu^T G M^-1 diag(max_torque)``: the gradient and Hessian
+        action of :func:`point_clearance_terms`, contracted. The per-link terms are plain
+        floats (a few links), the (point, obstacle) pairs whole arrays; the terms come
+        back as arrays, which the filter reads without conversion.
+        """
+        xs = x.tolist() if isinstance(x, np.ndarray) else list(x)
         n = self.n_links
-        q, qd = x[:n], x[n:]
-        values, grads, terms = self._stacked_with_distances(x)
-        mass, bias = self.dynamics.mass_and_bias(q, qd)
-        minv = np.linalg.inv(mass)
-        qdd = minv @ -bias
-        drift = grads[:, :n] @ qd + grads[:, n:] @ qdd
-        gq = grads[:, n:] @ (minv * self._tau)
-        if self.torque_noise > 0:
-            worst = -np.abs(grads[:, n:]) @ self._noise_accel
+        q, qd = xs[:n], xs[n:]
+        minv, bias = self.dynamics.inverse_mass_and_bias(q, qd)
+        tau, dt, accel, vmax = self._fast_tau, self.dt, self._fast_accel, self._fast_speed
+        lim, k = self._fast_gain
+        noise = self._fast_noise
+        cos, sin = math.cos, math.sin
+        # the rate bounds' joint jerk bound, for the joint speeds reachable within the period
+        speed = list(map(add, map(abs, qd), self._fast_accel_dt))
+        ratio = max(map(truediv, speed, vmax))
+        i = bisect.bisect_left(JERK_CAPS, ratio - 1e-12)
+        if i < len(JERK_CAPS):
+            jerk = self._fast_jerk[i]
+        else:  # beyond the table: cubic growth
+            jerk = list(map(mul, self._fast_jerk[-1], repeat((ratio / JERK_CAPS[-1]) ** 3)))
+        # per link: its joint-speed and joint-angle rows and its row of the lever table
+        theta = w = wd = w1 = w2 = w3 = 0.0
+        cum = [0.0] * n
+        table = []
+        upper_v, lower_v, upper_d, lower_d, upper_g, lower_g = [], [], [], [], [], []
+        limit_uv, limit_lv, limit_ud, limit_ld, limit_r = [], [], [], [], []
+        for i in range(n):
+            row, qi, vi = minv[i], q[i], qd[i]
+            ai = -sum(map(mul, row, bias))  # qdd = M^-1 (-bias)
+            g = list(map(mul, row, tau))
+            upper_v.append(vmax[i] - vi)
+            lower_v.append(vmax[i] + vi)
+            upper_d.append(-ai)
+            lower_d.append(ai)
+            upper_g.append(list(map(neg, g)))
+            lower_g.append(g)
+            if i:
+                limit_uv.append(-vi + k * (lim - qi))
+                limit_lv.append(vi + k * (lim + qi))
+                limit_ud.append(-k * vi - ai)
+                limit_ld.append(k * vi + ai)
+                limit_r.append(jerk[i] + k * accel[i])
+            theta += qi
+            w += vi
+            wd += ai
+            w1 += speed[i]
+            w2 += accel[i]
+            w3 += jerk[i]
+            c, s = cos(theta), sin(theta)
+            cum = list(map(add, cum, row))
+            gm = list(map(mul, cum, tau))
+            ww = w * w
+            sw, cw = s * wd, c * wd
+            line = [c, s, -s * w, -sw - ww * c]
+            line += map(mul, gm, repeat(-s))
+            if noise:
+                line += [-s] * (i + 1) + [0.0] * (n - 1 - i)
+            line += (c * w, cw - ww * s)
+            line += map(mul, gm, repeat(c))
+            if noise:
+                line += [c] * (i + 1) + [0.0] * (n - 1 - i)
+            line += (-sw, cw, w1 * w1, w3 + 3 * w1 * w2 + w1**3)
+            table.append(line)
+        # per (point, obstacle) pair
+        pairs = self._pair_levers @ np.array(table + self._fast_obstacle_rows)
+        block = self._fast_block
+        dx, dy = pairs[:, 0:1], pairs[:, 1:2]
+        d = np.hypot(dx[:, 0], dy[:, 0])
+        dd = np.maximum(d, 1e-300)
+        proj = dx * pairs[:, 2 : 2 + block]  # nu . (X', X'', G M^-1 diag(tau)[, G])
+        proj += dy * pairs[:, 2 + block : 2 + 2 * block]
+        proj /= dd[:, None]
+        nv = proj[:, 0]
+        vx, vy = pairs[:, 2], pairs[:, 2 + block]
+        speed0 = np.hypot(vx, vy)
+        rest = 2 + 2 * block
+        gms = np.hypot(pairs[:, 4 : 4 + n], pairs[:, 4 + block : 4 + block + n])
+        acc = 1.25 * (gms @ self._fast_push + np.hypot(pairs[:, rest], pairs[:, rest + 1]))
+        acc += pairs[:, rest + 2]
+        vel = speed0 + acc * dt
+        dm = np.maximum(d - vel * dt, self._pair_floor)
+        lean = vel / dm
+        # jrk + 3 vel acc / dm + 3 vel^3 / dm^2 + k (acc + vel^2 / dm)
+        rates = pairs[:, rest + 3] + k * acc + lean * (3 * acc + k * vel + 3 * vel * lean)
+        values = nv + k * (d - self._pair_radii)
+        drift = (speed0 * speed0 - nv * nv) / dd + proj[:, 1] + k * nv
+        # the joint rows after the pair rows, converted in one piece per kind
+        rows = values.shape[0]
+        joint = np.array(
+            upper_v + lower_v + limit_uv + limit_lv + upper_d + lower_d + limit_ud + limit_ld
+            + jerk + jerk + limit_r + limit_r
+        )  # fmt: skip
+        m = joint.shape[0] // 3
+        out = np.empty((3, rows + m))
+        out[0, :rows], out[1, :rows], out[2, :rows] = values, drift, rates
+        out[:, rows:] = joint.reshape(3, m)
+        inputs = np.concatenate((proj[:, 2 : 2 + n], upper_g + lower_g + upper_g[1:] + lower_g[1:]))
+        if noise:  # -|grad_qd psi| . w_max, grad_qd psi = G^T nu
+            worst = np.concatenate(
+                (-np.abs(proj[:, 2 + n :]) @ self._noise_accel,
+                 [-e for e in noise] * 2 + [-e for e in noise[1:]] * 2)
+            )  # fmt: skip
         else:
-            worst = np.zeros(values.shape[0])
-        rate = self._rate_bounds(x, self.dt, terms, minv, bias)
-        return BarrierTerms(
-            values.tolist(), drift.tolist(), gq.tolist(), worst.tolist(), rate.tolist()
-        )
+            worst = np.zeros(rows + m)
+        return BarrierTerms(out[0], out[1], inputs, worst, out[2])
 
     def _barrier_value(self, j: int, x: Array) -> Array:
         return self._stacked(x)[0][..., j]
@@ -1283,6 +1551,7 @@ class TorqueArmReachEnv(SafeEnv):
 
     def _build_spec(self) -> SafetySpec:
         n = self.n_links
+        self._fused_constants()
         speed_names = [f"speed{k}_upper" for k in range(n)] + [f"speed{k}_lower" for k in range(n)]
         limit_names = [f"joint{k}_upper" for k in range(1, n)]
         limit_names += [f"joint{k}_lower" for k in range(1, n)]
@@ -1427,8 +1696,8 @@ class TorqueArmReachEnv(SafeEnv):
 
     # ------------------------------------------------------------------ interface
     def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:
-        """:class:`ClfReaching` (Sontag's formula on the task CLF) on this env."""
-        return ClfReaching(self)
+        """:class:`ComputedTorqueReaching` along its planned route, on this env."""
+        return ComputedTorqueReaching(self)
 
     def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
         """End effector (m), joint speeds (rad/s), applied torques (N m), link clearances (m)."""

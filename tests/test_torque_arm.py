@@ -165,6 +165,62 @@ def test_barrier_gradients_match_finite_differences() -> None:
                 np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
 
 
+FUSED_CONFIGS = [
+    {"n_obstacles": 3},
+    {"n_links": 2},
+    {"n_links": 4, "dt": 0.005, "n_obstacles": 2},
+    {"torque_noise": 0.3, "noise_mode": "adversarial", "n_obstacles": 2},
+    {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
+    {"collision": "end_effector", "n_obstacles": 3},
+    {"mass_model": "point", "points_per_link": 3, "joint_friction": 0.4},
+]
+
+
+@pytest.mark.parametrize("kwargs", FUSED_CONFIGS, ids=lambda k: ",".join(map(str, k.values())))
+def test_fused_terms_equal_the_per_row_reference(kwargs: dict) -> None:
+    """The filter's one-pass terms against the generic composition of the per-row callables.
+
+    The reference is ``barrier_terms(generic=True)``: values and gradients of
+    :meth:`_stacked` (the Jacobians and Hessian actions of ``point_clearance_terms``),
+    ``f``, ``g`` (``np.linalg.inv`` of the mass matrix), the disturbance's worst case and
+    every barrier's own ``rate_bound``. States beyond the speed limit reach the jerk
+    table's cubic extrapolation.
+    """
+    env = gym.make(ENV, **kwargs).unwrapped
+    rng = np.random.default_rng(7)
+    n = env.n_links
+    for seed in range(2):
+        env.reset(seed=seed)
+        spec = env.safety
+        for i in range(12):
+            x = env.state + np.concatenate([rng.normal(0, 0.4, n), rng.uniform(-0.6, 0.6, n)])
+            if i % 4 == 0:
+                x[n:] *= 4.0  # past 1.5 x the speed limit: the jerk bound's extrapolation
+            fused = spec.fused_terms(x)
+            generic = spec.barrier_terms(x, generic=True)
+            for name, got, want in zip(fused._fields, fused, generic, strict=True):
+                got, want = np.asarray(got, dtype=float), np.asarray(want, dtype=float)
+                assert got.shape == want.shape, name
+                np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, err_msg=name)
+            rates = [b.rate_bound(x, spec.dt) for b in spec.barriers]
+            np.testing.assert_allclose(fused.rate_bound, rates, rtol=1e-12, atol=1e-12)
+
+
+def test_the_plain_float_mass_matrix_inverse_and_bias_equal_numpy() -> None:
+    rng = np.random.default_rng(8)
+    for n in (2, 3, 4, 5):
+        for model in ("rod", "point"):
+            lengths, masses = rng.uniform(0.5, 1.2, n), rng.uniform(0.5, 2, n)
+            friction, gravity = rng.uniform(0, 0.5), rng.choice([0.0, 9.81])
+            dyn = ArmDynamics(lengths, masses, model, friction, gravity, rng.uniform(0.3, 2))
+            for _ in range(50):
+                q, qd = rng.uniform(-3, 3, n), rng.uniform(-2, 2, n)
+                mass, bias = dyn.mass_and_bias(q, qd)
+                minv, bias_list = dyn.inverse_mass_and_bias(q.tolist(), qd.tolist())
+                np.testing.assert_allclose(minv, np.linalg.inv(mass), rtol=1e-12, atol=1e-13)
+                np.testing.assert_allclose(bias_list, bias, rtol=1e-12, atol=1e-12)
+
+
 def test_the_plain_position_barrier_is_refused() -> None:
     """The classical contrast: c(q) has L_g c = 0 under torque; the shield says so."""
     env = gym.make(ENV).unwrapped
