@@ -638,8 +638,9 @@ def solve_on_active_set(
     trajectory): the equality-constrained minimiser of the guessed active set, from its
     small normal equations, returned only when it passes the KKT conditions, which for
     this strictly convex problem certify the unique optimum: every row and bound met (to
-    the active-set method's tolerance, ``1e-11`` of the problem's scale), a nonnegative
-    multiplier for every tight row and bound. ``None`` when the guess is not the optimum
+    ``1e-11`` of the scale of the right-hand sides and the answer), a nonnegative
+    multiplier for every tight row and bound (to ``1e-11`` of the reference's scale).
+    ``None`` when the guess is not the optimum
     (or its rows are dependent): solve the problem then.
 
     Args:
@@ -668,14 +669,16 @@ def solve_on_active_set(
             return None
         for la, u in zip(lam, dn):
             x = list(map(sub, x, map(mul, u, repeat(la))))
-    scale = 1.0 + max(map(abs, h), default=0.0) + max(map(abs, map(truediv, q, p)))
-    tol = 1e-11 * scale
+    # the multipliers scale with the reference, the slacks with the answer
+    top = max(map(abs, h), default=0.0)
+    tol = 1e-11 * (1.0 + top + max(map(abs, map(truediv, q, p))))
     if lam and min(lam) < -tol:
         return None
     for i, bound in fixed:  # the bound's multiplier: -+(p x + q + G_A^T lambda)_i >= 0
         grad = p[i] * x[i] + q[i] + sum([la * row[i] for la, row in zip(lam, normals)])
         if (grad > tol) if bound == hi[i] else (grad < -tol):
             return None
+    tol = 1e-11 * (1.0 + top + max(map(abs, x)))
     for v, a, b in zip(x, lo, hi):
         if v < a - tol or v > b + tol:
             return None
