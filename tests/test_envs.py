@@ -126,15 +126,23 @@ def test_barrier_gradients_match_finite_differences(env_id: str) -> None:
         x0 = env.unwrapped.state
         for _ in range(20):
             x = x0 + rng.normal(scale=0.3, size=x0.shape) * np.maximum(1.0, np.abs(x0))
-            for barrier in spec.barriers + spec.constraints:
-                eps = 1e-6 * np.maximum(1.0, np.abs(x))
+            eps = 1e-6 * np.maximum(1.0, np.abs(x))
+            steps = list(enumerate(np.diag(eps)))
+            for barrier in spec.constraints:
                 fd = np.array(
-                    [
-                        (barrier.h(x + e) - barrier.h(x - e)) / (2 * e[i])
-                        for i, e in enumerate(np.diag(eps))
-                    ]
+                    [(barrier.h(x + e) - barrier.h(x - e)) / (2 * e[i]) for i, e in steps]
                 )
                 np.testing.assert_allclose(barrier.grad(x), fd, rtol=1e-5, atol=1e-6)
+            # the barriers' differences from one call per point that returns every barrier's
+            # value (each barrier's own h is checked equal to its entry at x just below)
+            stacked = [
+                (spec.barrier_values_and_grads(x + e)[0] - spec.barrier_values_and_grads(x - e)[0])
+                / (2 * e[i])
+                for i, e in steps
+            ]
+            fd_barriers = np.stack(stacked, axis=-1)  # (k, n)
+            for j, barrier in enumerate(spec.barriers):
+                np.testing.assert_allclose(barrier.grad(x), fd_barriers[j], rtol=1e-5, atol=1e-6)
             values, grads = spec.barrier_values_and_grads(x)
             np.testing.assert_allclose(values, [b.h(x) for b in spec.barriers])
             np.testing.assert_allclose(grads, [b.grad(x) for b in spec.barriers])
