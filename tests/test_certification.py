@@ -10,6 +10,8 @@ the worst-case declared disturbance, including the sampled-data margin
 
 from __future__ import annotations
 
+import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -43,9 +45,16 @@ def _assert_feasible_everywhere(spec: SafetySpec, xs: np.ndarray) -> int:
         slack = _box_max(lg[:, 0], spec.action_low, spec.action_high) - b[:, 0]
         assert slack.min() >= 0, f"barrier condition infeasible at {xs[np.argmin(slack)]}"
         return len(xs)
-    # several barriers: first try the backup action, then an LP for the rest
+    # several barriers: first try the backup action, then the box's vertices (any action that
+    # meets every row is a witness), then an LP for the rest
     ub = spec.backup(xs)
     ok = np.all(np.einsum("Nkm,Nm->Nk", lg, ub) >= b, axis=-1)
+    if spec.action_dim <= 6:
+        box = zip(spec.action_low, spec.action_high, strict=True)
+        vertices = np.array(list(itertools.product(*box)))
+        rest = np.flatnonzero(~ok)
+        rows = np.einsum("Nkm,Vm->NVk", lg[rest], vertices) >= b[rest][:, None, :]
+        ok[rest] = np.any(np.all(rows, axis=-1), axis=-1)
     for i in np.flatnonzero(~ok):
         res = linprog(
             np.zeros(lg.shape[2]),
