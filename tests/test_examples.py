@@ -11,9 +11,23 @@ from eval import examples
 
 @pytest.fixture(scope="module")
 def results(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """The CLI's run, and each example's numbers as the CLI got them (recorded, not rerun)."""
     out = tmp_path_factory.mktemp("examples")
-    assert examples.main(["--out", str(out), "--quick"]) == 0
-    return out, {name: fn(out, quick=True) for name, fn in examples.EXAMPLES.items()}
+    got: dict = {}
+
+    def recording(name, fn):
+        def run(*args, **kwargs):
+            got[name] = fn(*args, **kwargs)
+            return got[name]
+
+        return run
+
+    with pytest.MonkeyPatch.context() as mp:
+        for name, fn in list(examples.EXAMPLES.items()):
+            mp.setitem(examples.EXAMPLES, name, recording(name, fn))
+        assert examples.main(["--out", str(out), "--quick"]) == 0
+    assert set(got) == set(examples.EXAMPLES)
+    return out, got
 
 
 def test_every_figure_is_written(results) -> None:
