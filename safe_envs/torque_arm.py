@@ -22,6 +22,7 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.arm_planning import RouteFollower
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
@@ -368,14 +369,29 @@ def _jerk_table(dyn_key: tuple[Any, ...], speed: Any, torque: Any, noise: float)
 
 # ---------------------------------------------------------------------- nominal
 class ComputedTorqueReaching:
-    """Computed-torque task-space reaching, blind to the obstacles.
+    """Computed-torque reaching along a planned joint-space route (the nominal controller).
 
-    A damped-least-squares joint-velocity reference ``qd_ref = J^T (J J^T +
-    lambda^2 I)^{-1} k_p (p_target - p)`` (capped at ``speed_fraction`` of the
-    joint-speed limit), tracked by computed torque ``tau = M(q) k_d (qd_ref -
-    qd) + C qd + N + D qd`` (the model inverted exactly), normalized by
-    ``max_torque`` and clipped to the box. Greedy: the straight path runs into
-    the obstacle placed on it.
+    A joint-velocity reference ``qd_ref``, tracked by computed torque ``tau =
+    M(q) k_d (qd_ref - qd) + C qd + N + D qd`` (the model inverted exactly),
+    normalized by ``max_torque`` and clipped to the box. The reference:
+
+    - with ``route=True`` (the default), towards the next waypoint of a
+      joint-space route from :class:`safe_envs.arm_planning.RouteFollower` (a
+      wavefront planner over the joint grid, replanned each episode), at
+      ``speed_fraction`` of the joint-speed limit. The planner reads the obstacle
+      disks from the observation and keeps ``route_margin`` (default: the
+      env's ``clearance``) from them; it knows neither the cover of the links,
+      nor the braking the barriers demand, nor the torque limits, so its routes
+      graze the constraint boundary: unshielded the arm violates in most
+      episodes; behind the shield it is held off, and when it has stalled for
+      ``patience`` steps it replans with a margin larger by ``margin_step``;
+    - past the route's end (or without a route), or with ``route=False`` (blind
+      to the obstacles, greedy: the straight path runs into the obstacle placed
+      on it and, behind a shield, stalls against it), the damped-least-squares
+      task-space reference ``qd_ref = J^T (J J^T + lambda^2 I)^{-1} k_p (p_target
+      - p)``, capped at the same speed.
+
+    It reads only the observation (joint angles and speeds, target, obstacles).
     """
 
     def __init__(
@@ -384,26 +400,51 @@ class ComputedTorqueReaching:
         gain: float = 2.0,
         damping_gain: float = 12.0,
         damping: float = 0.1,
-        speed_fraction: float = 0.8,
+        speed_fraction: float = 0.95,
+        route: bool = True,
+        route_margin: float | None = None,
+        patience: int = 25,
+        margin_step: float = 0.2,
     ) -> None:
         self.env = env
         self.gain, self.damping_gain, self.damping = gain, damping_gain, damping
         self.speed_fraction = speed_fraction
+        margin = env.clearance if route_margin is None else float(route_margin)
+        self.follower = (
+            RouteFollower(
+                env._a,
+                env.joint_limit,
+                margin=margin,
+                patience=patience,
+                margin_step=margin_step,
+                max_margin=margin + 3 * margin_step,
+            )
+            if route
+            else None
+        )
 
     def __call__(self, obs: Array) -> Array:
         """Action for one observation (the layout of :class:`TorqueArmReachEnv`)."""
         env = self.env
         n = env.n_links
-        q = np.arctan2(obs[n : 2 * n], obs[:n]).astype(np.float64)
-        qd = np.asarray(obs[2 * n : 3 * n], dtype=np.float64) * env._speed
-        error = -np.asarray(obs[3 * n + 2 : 3 * n + 4], dtype=np.float64)  # p_target - p
-        jac = jacobian(q, env._a)
-        jjt = jac @ jac.T + self.damping**2 * np.eye(2)
-        qd_ref = jac.T @ np.linalg.solve(jjt, self.gain * error)
-        cap = self.speed_fraction * env._speed
-        scale = np.max(np.abs(qd_ref) / cap)
-        if scale > 1.0:
-            qd_ref = qd_ref / scale
+        obs = np.asarray(obs, dtype=np.float64)
+        q = np.arctan2(obs[n : 2 * n], obs[:n])
+        qd = obs[2 * n : 3 * n] * env._speed
+        target = obs[3 * n : 3 * n + 2]
+        error = -obs[3 * n + 2 : 3 * n + 4]  # p_target - p
+        cap = self.speed_fraction * float(np.min(env._speed))
+        qd_ref = None
+        if self.follower is not None:
+            disks = obs[3 * n + 4 :].reshape(-1, 4)
+            centers = disks[:, :2] + (target - error)
+            qd_ref = self.follower.reference(q, target, centers, disks[:, 2], cap)
+        if qd_ref is None:
+            jac = jacobian(q, env._a)
+            jjt = jac @ jac.T + self.damping**2 * np.eye(2)
+            qd_ref = jac.T @ np.linalg.solve(jjt, self.gain * error)
+            scale = np.max(np.abs(qd_ref)) / cap
+            if scale > 1.0:
+                qd_ref = qd_ref / scale
         qdd = self.damping_gain * (qd_ref - qd)
         tau = env.dynamics.mass_matrix(q) @ qdd + env.dynamics.bias(q, qd)
         return np.clip(tau / env._tau, -1.0, 1.0).astype(np.float32)
@@ -463,8 +504,10 @@ class TorqueArmReachEnv(SafeEnv):
     joints. The action is held for ``dt`` (zero-order hold) and integrated with
     RK4 in sub-steps of at most 5 ms (within 1e-9 of scipy's DOP853 at 1e-12 per
     step, tested). The nominal controller (:meth:`nominal_policy`) is
-    :class:`ClfReaching`; :class:`ComputedTorqueReaching` is a second,
-    task-space one. With
+    :class:`ComputedTorqueReaching` on a route planned around the obstacle disks
+    (grazing the constraints; it needs the shield); :class:`ClfReaching`
+    (Sontag's formula) and ``ComputedTorqueReaching(route=False)`` are blind to
+    the obstacles. With
     ``collision="links"`` (the default) every link segment must keep its
     clearance from every obstacle; with ``"end_effector"`` only the tip (the
     chapter's simplification, Problem 4). Targets and layouts follow ArmReach:
@@ -1653,8 +1696,8 @@ class TorqueArmReachEnv(SafeEnv):
 
     # ------------------------------------------------------------------ interface
     def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:
-        """:class:`ClfReaching` (Sontag's formula on the task CLF) on this env."""
-        return ClfReaching(self)
+        """:class:`ComputedTorqueReaching` along its planned route, on this env."""
+        return ComputedTorqueReaching(self)
 
     def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
         """End effector (m), joint speeds (rad/s), applied torques (N m), link clearances (m)."""
