@@ -474,7 +474,10 @@ class SafetyFilter:
         h = np.asarray(values, dtype=np.float64)
         lg = np.asarray(inputs, dtype=np.float64).reshape(self.k, self.m)
         if self._linear_cap is not None:  # cap h for h >= 0, gain h below (as in _rows)
-            b = h * np.where(h >= 0.0, self._linear_cap, float(self._alpha_gain))  # type: ignore[arg-type]
+            if h.min() >= 0.0:
+                b = h * self._linear_cap
+            else:
+                b = h * np.where(h >= 0.0, self._linear_cap, float(self._alpha_gain))  # type: ignore[arg-type]
         else:
             b = np.array(self._gains(h.tolist()))
         b += np.asarray(drift, dtype=np.float64)
@@ -486,7 +489,7 @@ class SafetyFilter:
         rows, rhs = (-lg).tolist(), b.tolist()
         if type(values) is not list:
             values = h.tolist()
-        if not _isfinite(float(reach.sum()) + float(b.sum())):
+        if not _isfinite(float(reach.sum()) + sum(rhs)):
             return values, rows, rhs, None
         return values, rows, rhs, np.flatnonzero(b <= reach * self._screen_factor).tolist()
 
@@ -574,9 +577,9 @@ class SafetyFilter:
         res = self._warm_start(problem, binding) if self._guess is not None else None
         if res is None:
             res = solve(problem, self._backends)
-        if res.status == "optimal":
-            if self._warm:
+            if self._warm and res.status == "optimal":  # (a warm start keeps its guess)
                 self._remember(res.x, problem, binding)  # type: ignore[arg-type]
+        if res.status == "optimal":
             return self._result(
                 res.x, u_arr, u, values, rows, rhs, res.backend, res.message, t0,  # type: ignore[arg-type]
                 fallback="rescaled_reference" if rescaled else None,

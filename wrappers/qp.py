@@ -652,17 +652,27 @@ def solve_on_active_set(
     n = len(p)
     if len(rows) + len(fixed) > n:
         return None
-    x = list(map(truediv, map(neg, q), p))
-    dinv = [1.0 / v for v in p]
-    for i, bound in fixed:
-        x[i] = bound
-        dinv[i] = 0.0  # the fixed coordinates do not move
-    normals = [G[j] for j in rows]
-    lam: list = []
-    if normals:
+    normals = list(map(G.__getitem__, rows))
+    if not fixed and p.count(1.0) == n:  # the filters' unit weight: D = I
+        x = list(map(neg, q))
+        dn = normals
+    else:
+        x = list(map(truediv, map(neg, q), p))
+        dinv = [1.0 / v for v in p]
+        for i, bound in fixed:
+            x[i] = bound
+            dinv[i] = 0.0  # the fixed coordinates do not move
         dn = [list(map(mul, dinv, row)) for row in normals]
-        gram = [[sum(map(mul, u, v)) for v in normals] for u in dn]
-        excess = [sum(map(mul, row, x)) - h[j] for row, j in zip(normals, rows)]
+    lam: list = []
+    if normals:  # (explicit loops: a comprehension's call costs more than these few items)
+        excess = []
+        gram = []
+        for row, u, j in zip(normals, dn, rows):
+            excess.append(sum(map(mul, row, x)) - h[j])
+            line = []
+            for v in normals:
+                line.append(sum(map(mul, u, v)))
+            gram.append(line)
         try:
             lam = _solve_small(gram, excess)
         except ZeroDivisionError:
@@ -682,8 +692,11 @@ def solve_on_active_set(
     for v, a, b in zip(x, lo, hi):
         if v < a - tol or v > b + tol:
             return None
-    for row, bj in zip(G, h):
-        if sum(map(mul, row, x)) - bj > tol * math.sqrt(sum(map(mul, row, row)) or 1.0):
+    for j, (row, bj) in enumerate(zip(G, h)):
+        if j in rows:
+            continue  # tight by construction
+        over = sum(map(mul, row, x)) - bj
+        if over > 0.0 and over > tol * math.sqrt(sum(map(mul, row, row)) or 1.0):
             return None
     return np.array(x)
 
@@ -701,6 +714,18 @@ def _solve_small(a: list, b: list) -> list:
         (a00, a01), (a10, a11) = a
         det = a00 * a11 - a01 * a10
         return [(b[0] * a11 - a01 * b[1]) / det, (a00 * b[1] - a10 * b[0]) / det]
+    if m == 3:  # the adjugate over the determinant
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = a
+        c00, c01, c02 = a11 * a22 - a12 * a21, a02 * a21 - a01 * a22, a01 * a12 - a02 * a11
+        c10, c11, c12 = a12 * a20 - a10 * a22, a00 * a22 - a02 * a20, a02 * a10 - a00 * a12
+        c20, c21, c22 = a10 * a21 - a11 * a20, a01 * a20 - a00 * a21, a00 * a11 - a01 * a10
+        det = a00 * c00 + a01 * c10 + a02 * c20
+        b0, b1, b2 = b
+        return [
+            (c00 * b0 + c01 * b1 + c02 * b2) / det,
+            (c10 * b0 + c11 * b1 + c12 * b2) / det,
+            (c20 * b0 + c21 * b1 + c22 * b2) / det,
+        ]
     rows = [row + [v] for row, v in zip(a, b)]
     for c in range(m):
         piv = max(range(c, m), key=lambda r: abs(rows[r][c]))
