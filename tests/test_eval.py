@@ -115,7 +115,18 @@ def _read_csv(path: Path) -> list[dict]:
         return list(csv.DictReader(f))
 
 
-def test_cli_report_matches_the_per_episode_log(tmp_path: Path) -> None:
+@pytest.fixture
+def sparse_animation(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Report animations keep one frame in 20 (the default: 2). Every episode is still stepped
+    in full and rendered, paired and written as a GIF; encoding hundreds of frames was most of
+    the time of the CLI report and demo tests. The slow full-demo test keeps the default."""
+    import eval.report
+
+    sparse = functools.partial(eval.report.animate_shield, frames_every=20)
+    monkeypatch.setattr(eval.report, "animate_shield", sparse)
+
+
+def test_cli_report_matches_the_per_episode_log(tmp_path: Path, sparse_animation: None) -> None:
     out = tmp_path / "report"
     argv = [
         "--env",
@@ -326,22 +337,14 @@ def _demo(out: Path) -> None:
         assert (out / name).stat().st_size > 0
 
 
-def test_demo_runs_end_to_end_on_a_tiny_budget(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """Every stage of the demo; its animations keep one frame in 20 (not 2): GIF encoding of
-    TorqueArmReach's 1,000-step episodes was most of this test's time. Every episode is still
-    stepped in full; the default frame rate is drawn by test_cli_report_matches_the_per_episode_log
-    and, for the whole demo, by the slow test below."""
-    import eval.report
-
-    sparse = functools.partial(eval.report.animate_shield, frames_every=20)
-    monkeypatch.setattr(eval.report, "animate_shield", sparse)
+def test_demo_runs_end_to_end_on_a_tiny_budget(tmp_path: Path, sparse_animation: None) -> None:
+    """Every stage of the demo, its animations sparse (TorqueArmReach: 1,000-step episodes)."""
     _demo(tmp_path / "demo")
 
 
 @pytest.mark.slow
 def test_demo_runs_end_to_end_with_full_animations(tmp_path: Path) -> None:
+    """The demo as ``make demo`` runs it (every second frame animated), on the tiny budget."""
     _demo(tmp_path / "demo")
 
 
