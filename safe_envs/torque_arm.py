@@ -383,8 +383,10 @@ class ComputedTorqueReaching:
       env's ``clearance``) from them; it knows neither the cover of the links,
       nor the braking the barriers demand, nor the torque limits, so its routes
       graze the constraint boundary: unshielded the arm violates in most
-      episodes; behind the shield it is held off, and when it has stalled for
-      ``patience`` steps it replans with a margin larger by ``margin_step``;
+      episodes; behind the shield it is held off, and when it has come less
+      than ``progress`` (rad) closer to its waypoint in ``patience`` steps it
+      replans from where it stands with a margin larger by ``margin_step`` (m,
+      at most three times);
     - past the route's end (or without a route), or with ``route=False`` (blind
       to the obstacles, greedy: the straight path runs into the obstacle placed
       on it and, behind a shield, stalls against it), the damped-least-squares
@@ -400,11 +402,12 @@ class ComputedTorqueReaching:
         gain: float = 2.0,
         damping_gain: float = 12.0,
         damping: float = 0.1,
-        speed_fraction: float = 0.95,
+        speed_fraction: float = 1.0,
         route: bool = True,
         route_margin: float | None = None,
-        patience: int = 25,
-        margin_step: float = 0.2,
+        patience: int = 20,
+        progress: float = 0.04,
+        margin_step: float = 0.25,
     ) -> None:
         self.env = env
         self.gain, self.damping_gain, self.damping = gain, damping_gain, damping
@@ -416,6 +419,7 @@ class ComputedTorqueReaching:
                 env.joint_limit,
                 margin=margin,
                 patience=patience,
+                progress=progress,
                 margin_step=margin_step,
                 max_margin=margin + 3 * margin_step,
             )
