@@ -70,7 +70,9 @@ the QP see only the others; the result still reports every row. The exact
 solvers then start from the previous answer's active set
 (:func:`wrappers.qp.solve_on_active_set`, taken only when the KKT conditions
 certify it as the optimum; along a trajectory it rarely changes), else solve from
-scratch. Both change the cost, not the answer (tested against the plain path).
+scratch; a proposal further than one box width outside the box is always solved
+from scratch (the two answers differ by rounding of the proposal's size). Both
+change the cost, not the answer (tested against the plain path).
 
 **Relative degree.** A barrier with ``L_g h = 0`` everywhere (a position
 barrier of a force-controlled plant) leaves the QP nothing to act on; the
@@ -363,6 +365,7 @@ class SafetyFilter:
         # the exact solvers start from the last answer's active set (see _warm_start)
         self._warm = self.m > 1 and isinstance(self._backends[0], ExactQP)
         self._guess: tuple[list, list] | None = None
+        self._width_list = (self._high - self._low).tolist()
         # b_j - r_j > SCREEN_MARGIN (|b_j| + r_j) with r_j >= 0 is b_j > r_j (1 + M) / (1 - M)
         self._screen_factor = (1.0 + SCREEN_MARGIN) / (1.0 - SCREEN_MARGIN)
         self._reciprocal = self.form == "reciprocal"
@@ -574,7 +577,11 @@ class SafetyFilter:
                 return self._result(np.array(clipped), u_arr, u, values, rows, rhs, "clip", "", t0)
             ref, rescaled = bounded_reference(u, low, high)
             problem = QPProblem(self._ones_list, [-v for v in ref], act_rows, act_rhs, low, high)
-        res = self._warm_start(problem, binding) if self._guess is not None else None
+        res = None
+        if self._guess is not None and all(
+            a - w <= v <= b + w for v, a, b, w in zip(u, low, high, self._width_list)
+        ):  # (near the box: the warm and the cold answer then agree to ~1e-15)
+            res = self._warm_start(problem, binding)
         if res is None:
             res = solve(problem, self._backends)
             if self._warm and res.status == "optimal":  # (a warm start keeps its guess)
