@@ -337,8 +337,21 @@ def _demo(out: Path) -> None:
         assert (out / name).stat().st_size > 0
 
 
-def test_demo_runs_end_to_end_on_a_tiny_budget(tmp_path: Path, sparse_animation: None) -> None:
-    """Every stage of the demo, its animations sparse (TorqueArmReach: 1,000-step episodes)."""
+def test_demo_runs_end_to_end_on_a_tiny_budget(
+    tmp_path: Path, sparse_animation: None, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every stage of the demo, its animations sparse (TorqueArmReach: 1,000-step episodes) and
+    its four agents trained in this process, one after the other: spawning the training
+    processes (torch imported in each) was a third of this test's time. train_many's processes
+    are tested in test_train.py; the slow full-demo test below runs the demo unchanged."""
+    from dataclasses import replace
+
+    import train.run
+
+    def in_process(configs: list, workers: int | None = None) -> list[dict]:
+        return [train.run.run_training(replace(cfg, progress=False)) for cfg in configs]
+
+    monkeypatch.setattr(train.run, "train_many", in_process)
     _demo(tmp_path / "demo")
 
 
