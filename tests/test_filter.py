@@ -13,6 +13,7 @@ import pytest
 
 import safe_envs  # noqa: F401
 from safe_envs.spec import Barrier
+from tests.rollouts import rollout_records
 from tests.toy import toy_spec
 from wrappers import SafetyFilter
 from wrappers.qp import QPResult
@@ -22,25 +23,14 @@ ARM, ACC = "safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"
 
 def _states(env_id: str, count: int, seed: int, **kwargs):
     """(spec, state) pairs: true states of random shielded and unshielded rollouts."""
-    env = gym.make(env_id, **kwargs)
-    rng = np.random.default_rng(seed)
-    out = []
-    episode = 0
-    while len(out) < count:
-        env.reset(seed=seed + episode)
-        episode += 1
-        spec = env.unwrapped.safety
-        shield = SafetyFilter(spec)
-        for _ in range(60):
-            x = env.unwrapped.state
-            out.append((spec, x))
-            a = rng.uniform(-1, 1, env.action_space.shape)
-            if rng.random() < 0.7:
-                a = shield.filter(x, a).action
-            _, _, terminated, truncated, _ = env.step(a)
-            if terminated or truncated:
-                break
-    return out[:count]
+
+    def choose(env, shield, x, _obs, rng, _episode):
+        a = rng.uniform(-1, 1, env.action_space.shape)
+        if rng.random() < 0.7:
+            a = shield.filter(x, a).action
+        return (shield.spec, x), a
+
+    return rollout_records(env_id, count, seed, 60, choose, **kwargs)
 
 
 def _reference_rows(spec, x, alpha, *, robust=True, sampled=True):

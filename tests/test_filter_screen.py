@@ -12,12 +12,12 @@ from __future__ import annotations
 import itertools
 
 import cvxpy as cp
-import gymnasium as gym
 import numpy as np
 import pytest
 
 import safe_envs  # noqa: F401
 from safe_envs.spec import Barrier, Disturbance, SafetySpec
+from tests.rollouts import rollout_records
 from wrappers import SafetyFilter
 from wrappers.filter import SCREEN_MIN_ROWS
 
@@ -116,25 +116,18 @@ def test_the_rows_left_out_hold_on_the_whole_box() -> None:
 
 
 def _states(count: int, seed: int):
-    env = gym.make(TORQUE, n_obstacles=3)
-    rng = np.random.default_rng(seed)
-    out = []
-    episode = 0
-    while len(out) < count:
-        env.reset(seed=seed + episode)
-        episode += 1
-        spec = env.unwrapped.safety
-        shield = SafetyFilter(spec)
-        greedy = env.unwrapped.nominal_policy()
-        obs = env.unwrapped._get_obs()
-        for _ in range(80):
-            x = env.unwrapped.state
-            u = greedy(obs) if episode % 2 else rng.uniform(-1, 1, env.action_space.shape)
-            out.append((spec, x, np.asarray(u, dtype=np.float64)))
-            obs, _, terminated, truncated, _ = env.step(shield.filter(x, u).action)
-            if terminated or truncated:
-                break
-    return out[:count]
+    """(spec, state, proposal): the nominal in odd episodes, uniform proposals in even ones."""
+    greedy: dict = {}
+
+    def choose(env, shield, x, obs, rng, episode):
+        if episode not in greedy:
+            greedy.clear()
+            greedy[episode] = env.unwrapped.nominal_policy()
+        u = greedy[episode](obs) if episode % 2 else rng.uniform(-1, 1, env.action_space.shape)
+        u = np.asarray(u, dtype=np.float64)
+        return (shield.spec, x, u), shield.filter(x, u).action
+
+    return rollout_records(TORQUE, count, seed, 80, choose, n_obstacles=3)
 
 
 def test_the_torque_arm_is_filtered_like_the_plain_path_and_projects_exactly() -> None:
