@@ -1312,7 +1312,8 @@ class TorqueArmReachEnv(SafeEnv):
         ratio = float(np.max(speed / self._speed))
         i = int(np.searchsorted(JERK_CAPS, ratio - 1e-12))
         if i >= len(JERK_CAPS):
-            return self._jerk_table[-1] * (ratio / JERK_CAPS[-1]) ** 3  # beyond: cubic growth
+            # beyond: cubic growth (numpy's power: inf, not OverflowError, for absurd speeds)
+            return self._jerk_table[-1] * float(np.power(ratio / JERK_CAPS[-1], 3.0))
         return self._jerk_table[i]
 
     def _fused_constants(self) -> None:
@@ -1386,7 +1387,10 @@ class TorqueArmReachEnv(SafeEnv):
         if i < len(JERK_CAPS):
             jerk = self._fast_jerk[i]
         else:  # beyond the table: cubic growth
-            jerk = list(map(mul, self._fast_jerk[-1], repeat((ratio / JERK_CAPS[-1]) ** 3)))
+            # (numpy's power: a finite but absurd speed gives inf, which the filter
+            # refuses as a non-finite row, where float ** 3 would raise OverflowError)
+            grow = float(np.power(ratio / JERK_CAPS[-1], 3.0))
+            jerk = list(map(mul, self._fast_jerk[-1], repeat(grow)))
         # per link: its joint-speed and joint-angle rows and its row of the lever table
         theta = w = wd = w1 = w2 = w3 = 0.0
         cum = [0.0] * n
@@ -1428,7 +1432,7 @@ class TorqueArmReachEnv(SafeEnv):
             line += map(mul, gm, repeat(c))
             if noise:
                 line += [c] * (i + 1) + [0.0] * (n - 1 - i)
-            line += (-sw, cw, w1 * w1, w3 + 3 * w1 * w2 + w1**3)
+            line += (-sw, cw, w1 * w1, w3 + 3 * w1 * w2 + w1 * w1 * w1)
             table.append(line)
         # per (point, obstacle) pair
         pairs = self._pair_levers @ np.array(table + self._fast_obstacle_rows)

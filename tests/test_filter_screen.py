@@ -12,6 +12,7 @@ from __future__ import annotations
 import itertools
 
 import cvxpy as cp
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -147,3 +148,46 @@ def test_the_torque_arm_is_filtered_like_the_plain_path_and_projects_exactly() -
             np.testing.assert_allclose(a.action, v.value, atol=1e-6)
             assert a.satisfied()
     assert warm > 50  # (the greedy episodes: the active set persists along the path)
+
+
+def test_the_warm_start_rejects_a_wrong_active_set_of_a_large_scale_spec() -> None:
+    """A certified fast, strong arm: rows of large scale, where a bare multiplier test passed a
+    row that should have been released (the red team's two-call reproducer, 2e-5 off)."""
+    env = gym.make(TORQUE, n_obstacles=3, max_joint_speed=10.0, dt=0.001, max_torque=3000.0)
+    env.reset(seed=516)
+    spec = env.unwrapped.safety
+    assert spec.uncertified == ()
+    x0 = np.array([-0.5853781077303624, 1.1873334646393356, 0.9173412118514035,
+                   -4.478458595691401, 2.8201722000601555, 3.3690429305379874])  # fmt: skip
+    u0 = np.array([0.036600906401872635, 0.07415458559989929, -0.014923445880413055])
+    x1 = np.array([-0.5898442240588793, 1.19015077906956, 0.9207068464050918,
+                   -4.453766728875565, 2.814480703952255, 3.3622426172992865])  # fmt: skip
+    u1 = np.array([0.03755524381995201, 0.07433938980102539, -0.015469461679458618])
+    warm = SafetyFilter(spec)
+    warm.filter(x0, u0)
+    np.testing.assert_allclose(
+        warm.filter(x1, u1).action, SafetyFilter(spec).filter(x1, u1).action, atol=1e-12
+    )
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{}, {"n_links": 2}, {"n_links": 4, "dt": 0.005}, {"collision": "end_effector"}]
+)
+def test_absurd_finite_states_fall_back_and_never_raise(kwargs: dict) -> None:
+    env = gym.make(TORQUE, **kwargs)
+    env.reset(seed=0)
+    n = env.unwrapped.n_links
+    shield = SafetyFilter(env.unwrapped.safety)
+    states = []
+    for v in (1e100, 1e103, 1e155, 1e300, 1.7e308):
+        for j in range(2 * n):
+            x = np.zeros(2 * n)
+            x[1:n] = 0.5
+            x[j] = v
+            states.append(x)
+            r = shield.filter(x, np.zeros(n))
+            if j >= n:  # an absurd joint speed: no row is finite, the backup acts
+                assert r.fallback is not None and not r.feasible
+            assert np.all(np.isfinite(r.action)) and np.all(np.abs(r.action) <= 1.0)
+    batch = shield.filter_batch(np.array(states), np.zeros((len(states), n)))
+    assert np.all(np.isfinite(batch.actions)) and np.all(np.abs(batch.actions) <= 1.0)

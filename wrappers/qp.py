@@ -639,7 +639,8 @@ def solve_on_active_set(
     small normal equations, returned only when it passes the KKT conditions, which for
     this strictly convex problem certify the unique optimum: every row and bound met (to
     ``1e-11`` of the scale of the right-hand sides and the answer), a nonnegative
-    multiplier for every tight row and bound (to ``1e-11`` of the reference's scale).
+    multiplier for every tight row and bound (the row's force ``lambda_j ||G_j||`` and
+    the bound's multiplier to ``1e-11`` of the reference's scale).
     ``None`` when the guess is not the optimum
     (or its rows are dependent): solve the problem then.
 
@@ -679,11 +680,14 @@ def solve_on_active_set(
             return None
         for la, u in zip(lam, dn):
             x = list(map(sub, x, map(mul, u, repeat(la))))
-    # the multipliers scale with the reference, the slacks with the answer
+    # a row's force lambda_j ||G_j|| and a bound's multiplier have the action's units:
+    # compare them with the reference's scale (a bare lambda_j shrinks as the row grows,
+    # and a wrong tight row of a large-scale spec would pass); the slacks with the answer
     top = max(map(abs, h), default=0.0)
-    tol = 1e-11 * (1.0 + top + max(map(abs, map(truediv, q, p))))
-    if lam and min(lam) < -tol:
-        return None
+    tol = 1e-11 * (1.0 + max(map(abs, map(truediv, q, p))))
+    for la, row in zip(lam, normals):
+        if la < 0.0 and la * math.sqrt(sum(map(mul, row, row))) < -tol:
+            return None
     for i, bound in fixed:  # the bound's multiplier: -+(p x + q + G_A^T lambda)_i >= 0
         grad = p[i] * x[i] + q[i] + sum([la * row[i] for la, row in zip(lam, normals)])
         if (grad > tol) if bound == hi[i] else (grad < -tol):
