@@ -198,6 +198,8 @@ def plan_joint_route(
                 path.append(path[-1] + move * steps)
                 here = tuple(nxt)
                 break
+        else:  # pragma: no cover - every cell the wave reached has a neighbour one closer
+            return None
     # the goal cell reaches the target only to the grid's resolution: refine it by
     # damped least squares, kept if the refined pose is in sight and keeps the margin
     goal_q = path[-1].copy()
