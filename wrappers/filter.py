@@ -108,6 +108,7 @@ from wrappers.qp import (
     solve,
     solve_on_active_set,
 )
+from wrappers.screening import assemble_and_screen
 
 Array = NDArray[np.float64]
 Form = Literal["zeroing", "reciprocal"]
@@ -368,6 +369,7 @@ class SafetyFilter:
         self._width_list = (self._high - self._low).tolist()
         # b_j - r_j > SCREEN_MARGIN (|b_j| + r_j) with r_j >= 0 is b_j > r_j (1 + M) / (1 - M)
         self._screen_factor = (1.0 + SCREEN_MARGIN) / (1.0 - SCREEN_MARGIN)
+        self._no_gains = np.empty(0)
         self._reciprocal = self.form == "reciprocal"
         # linear zeroing gain: alpha_dt(h) = min(alpha, 1/dt) h for h >= 0 when sampled
         self._linear_cap: float | None = None
@@ -461,10 +463,11 @@ class SafetyFilter:
         return values, rows, rhs
 
     def _screened_rows(self, x: Array) -> tuple[list, list, list, list | None]:
-        """:meth:`_rows` with whole-array operations, and the rows that may bind.
+        """:meth:`_rows` in one compiled pass, and the rows that may bind.
 
-        The same numbers as :meth:`_rows` (the same operations, elementwise; specs with
-        many barriers return their terms as arrays, read here without conversion), plus
+        The same numbers as :meth:`_rows` (the same operations in the same order, in
+        :func:`wrappers.screening.assemble_and_screen`; specs with many barriers return
+        their terms as arrays, read there without conversion), plus
         the indices of the rows that some action in the box could violate: row ``j`` is
         met by every ``u`` in the box when its right-hand side ``b_j`` exceeds ``r_j =
         sum_i |G_ji| max(|lo_i|, |hi_i|)`` by more than ``SCREEN_MARGIN (|b_j| + r_j)``,
@@ -475,26 +478,18 @@ class SafetyFilter:
         """
         values, drift, inputs, worst, rates = self._terms(x)
         h = np.asarray(values, dtype=np.float64)
-        lg = np.asarray(inputs, dtype=np.float64).reshape(self.k, self.m)
-        if self._linear_cap is not None:  # cap h for h >= 0, gain h below (as in _rows)
-            if h.min() >= 0.0:
-                b = h * self._linear_cap
-            else:
-                b = h * np.where(h >= 0.0, self._linear_cap, float(self._alpha_gain))  # type: ignore[arg-type]
-        else:
-            b = np.array(self._gains(h.tolist()))
-        b += np.asarray(drift, dtype=np.float64)
-        if self._use_worst:
-            b += np.asarray(worst, dtype=np.float64)
-        if self._half_dt:
-            b -= self._half_dt * np.asarray(rates, dtype=np.float64)
-        reach = np.abs(lg) @ self._reach
-        rows, rhs = (-lg).tolist(), b.tolist()
+        linear = self._linear_cap is not None
+        gains = self._no_gains if linear else np.array(self._gains(h.tolist()))
+        G, b, binding, finite = assemble_and_screen(
+            h, np.asarray(drift, dtype=np.float64),
+            np.asarray(inputs, dtype=np.float64).reshape(self.k, self.m),
+            np.asarray(worst, dtype=np.float64), np.asarray(rates, dtype=np.float64),
+            gains, linear, self._linear_cap or 0.0, float(self._alpha_gain or 0.0),
+            self._use_worst, self._half_dt, self._reach, self._screen_factor,
+        )  # fmt: skip
         if type(values) is not list:
             values = h.tolist()
-        if not _isfinite(float(reach.sum()) + sum(rhs)):
-            return values, rows, rhs, None
-        return values, rows, rhs, np.flatnonzero(b <= reach * self._screen_factor).tolist()
+        return values, G.tolist(), b.tolist(), binding.tolist() if finite else None
 
     def _gains(self, values: list) -> list:
         """``alpha_dt(h_j)`` for the zeroing form, its reciprocal-form equivalent otherwise.

@@ -1,0 +1,96 @@
+r"""Compiled assembly and screening of many barrier rows (the filter's hot path).
+
+For a spec with many barriers (``wrappers.filter.SCREEN_MIN_ROWS`` or more, e.g.
+a cover of several links by points times several obstacles), the filter writes
+every barrier condition as a row of ``G u <= b`` (module docstring of
+:mod:`wrappers.filter`)::
+
+    G_j = -L_g h_j,
+    b_j = L_f h_j + alpha_dt(h_j) [+ min_w grad h_j . E w] [- m_j dt / 2],
+
+and keeps for the QP only the rows that some action of the box could violate:
+row ``j`` is met by every ``u`` in the box when ``b_j > r_j (1 + M) / (1 - M)``
+with ``r_j = sum_i |G_ji| max(|lo_i|, |hi_i|)`` (``M`` = ``SCREEN_MARGIN``, far
+above the rounding of either side). :func:`assemble_and_screen` does this in one
+compiled pass: the same floating-point operations in the same order as the plain
+filter's :meth:`~wrappers.filter.SafetyFilter._rows` (so ``b`` is bit for bit the
+same), without numpy's per-call overhead, which for tens of rows costs more than
+the arithmetic. Compiled with numba (``cache=True``: the first call in a fresh
+install compiles for a few seconds, later processes load the cache).
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+__all__ = ["assemble_and_screen"]
+
+
+@numba.njit(cache=True, nogil=True)
+def assemble_and_screen(
+    values: np.ndarray,
+    drift: np.ndarray,
+    inputs: np.ndarray,
+    worst: np.ndarray,
+    rates: np.ndarray,
+    gains: np.ndarray,
+    linear: bool,
+    cap: float,
+    gain: float,
+    robust: bool,
+    half_dt: float,
+    reach: np.ndarray,
+    factor: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+    """``(G, b, binding, finite)`` of the rows above.
+
+    Args:
+        values: ``h_j``, shape ``(k,)``.
+        drift: ``L_f h_j``, shape ``(k,)``.
+        inputs: ``L_g h_j``, shape ``(k, m)``.
+        worst: the disturbance's worst case ``min_w grad h_j . E w``, shape ``(k,)``.
+        rates: the sampled-data rate bounds ``m_j``, shape ``(k,)``.
+        gains: ``alpha_dt(h_j)``, read unless ``linear``.
+        linear: the linear zeroing gain: ``cap h`` for ``h >= 0``, ``gain h`` below.
+        cap: the gain for ``h >= 0`` (``min(alpha, 1/dt)`` with the sampled-data cap).
+        gain: the gain for ``h < 0``.
+        robust: add the worst case.
+        half_dt: ``dt / 2`` (``0``: no sampled-data margin).
+        reach: ``max(|lo_i|, |hi_i|)`` per input, shape ``(m,)``.
+        factor: ``(1 + M) / (1 - M)``.
+
+    Returns:
+        ``G`` ``(k, m)``, ``b`` ``(k,)``, the indices of the rows that may bind, and
+        whether every number of ``G`` and ``b`` is finite (if not, ``binding`` is
+        meaningless and the caller's checks act).
+    """
+    k, m = inputs.shape
+    G = np.empty((k, m))
+    b = np.empty(k)
+    binding = np.empty(k, dtype=np.int64)
+    count = 0
+    finite = True
+    for j in range(k):
+        h = values[j]
+        if linear:
+            a = cap * h if h >= 0.0 else gain * h
+        else:
+            a = gains[j]
+        bj = drift[j] + a
+        if robust:
+            bj += worst[j]
+        if half_dt != 0.0:
+            bj -= half_dt * rates[j]
+        b[j] = bj
+        r = 0.0
+        for i in range(m):
+            g = inputs[j, i]
+            G[j, i] = -g
+            r += abs(g) * reach[i]
+        if not np.isfinite(bj + r):
+            finite = False
+        if bj <= r * factor:
+            binding[count] = j
+            count += 1
+    return G, b, binding[:count], finite
