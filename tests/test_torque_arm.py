@@ -206,21 +206,6 @@ def test_fused_terms_equal_the_per_row_reference(kwargs: dict) -> None:
             np.testing.assert_allclose(fused.rate_bound, rates, rtol=1e-12, atol=1e-12)
 
 
-def test_the_plain_float_mass_matrix_inverse_and_bias_equal_numpy() -> None:
-    rng = np.random.default_rng(8)
-    for n in (2, 3, 4, 5):
-        for model in ("rod", "point"):
-            lengths, masses = rng.uniform(0.5, 1.2, n), rng.uniform(0.5, 2, n)
-            friction, gravity = rng.uniform(0, 0.5), rng.choice([0.0, 9.81])
-            dyn = ArmDynamics(lengths, masses, model, friction, gravity, rng.uniform(0.3, 2))
-            for _ in range(50):
-                q, qd = rng.uniform(-3, 3, n), rng.uniform(-2, 2, n)
-                mass, bias = dyn.mass_and_bias(q, qd)
-                minv, bias_list = dyn.inverse_mass_and_bias(q.tolist(), qd.tolist())
-                np.testing.assert_allclose(minv, np.linalg.inv(mass), rtol=1e-12, atol=1e-13)
-                np.testing.assert_allclose(bias_list, bias, rtol=1e-12, atol=1e-12)
-
-
 def test_the_plain_position_barrier_is_refused() -> None:
     """The classical contrast: c(q) has L_g c = 0 under torque; the shield says so."""
     env = gym.make(ENV).unwrapped
