@@ -121,6 +121,12 @@ class ArmDynamics:
         self.armature = np.broadcast_to(np.asarray(armature, dtype=np.float64), (n,)).copy()
         self._armature = np.diag(self.armature)
         self._inertia = np.diag(self.inertia)
+        #: the model's constants as the compiled kernels read them
+        self._kernel_model = tuple(
+            np.ascontiguousarray(v, dtype=np.float64)
+            for v in (self.W, self.gravity_moment, self.friction, self.armature,
+                      np.diag(self.W) + self.inertia)
+        )  # fmt: skip
 
     def mass_matrix(self, q: Array) -> Array:
         """``M(q)``, shape ``(..., n, n)``, symmetric positive definite."""
@@ -168,8 +174,23 @@ class ArmDynamics:
         return float(0.5 * qd @ self.mass_matrix(q) @ qd) + potential
 
     def step(self, q: Array, qd: Array, tau: Array, dt: float) -> tuple[Array, Array]:
-        """Hold ``tau`` for ``dt``: classical RK4 with sub-steps of at most 5 ms."""
+        """Hold ``tau`` for ``dt``: classical RK4 with sub-steps of at most 5 ms.
+
+        One state goes through the compiled :func:`_hold_kernel` (the same arithmetic;
+        tested against this numpy form and a tight scipy integration), a batch through
+        numpy.
+        """
         steps = max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9))
+        if np.ndim(q) == 1:
+            return _hold_kernel(
+                np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64),
+                np.asarray(tau, dtype=np.float64), float(dt), steps, *self._kernel_model,
+            )  # fmt: skip
+        return self._step_numpy(q, qd, tau, dt, steps)
+
+    def _step_numpy(
+        self, q: Array, qd: Array, tau: Array, dt: float, steps: int
+    ) -> tuple[Array, Array]:
         h = dt / steps
         for _ in range(steps):
             k1q, k1v = qd, self.acceleration(q, qd, tau)
@@ -182,6 +203,134 @@ class ArmDynamics:
             q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
             qd = qd + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
         return q, qd
+
+
+# ---------------------------------------------------------------------- compiled model
+@numba.njit(cache=True, nogil=True)
+def _mass_and_bias_kernel(
+    q: Array,
+    qd: Array,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+) -> tuple[Array, Array]:
+    """``M(q)`` and ``C(q, qd) qd + N(q) + D qd`` of one state (:class:`ArmDynamics`).
+
+    ``M = S^T M^theta S + diag(armature)`` as suffix sums of ``M^theta_kl = W_kl
+    cos(theta_k - theta_l)`` (``W_kk + I_k`` on the diagonal, ``diag``), the bias as
+    suffix sums of the Coriolis and gravity moments ``sum_l W_kl sin(theta_k -
+    theta_l) thetad_l^2 + g_k cos(theta_k)``, plus friction. Tested against
+    :meth:`ArmDynamics.mass_and_bias`.
+    """
+    n = q.shape[0]
+    theta = np.empty(n)
+    sq = np.empty(n)
+    t = 0.0
+    w = 0.0
+    for i in range(n):
+        t += q[i]
+        w += qd[i]
+        theta[i] = t
+        sq[i] = w * w
+    mt = np.zeros((n, n))
+    total = np.empty(n)
+    for i in range(n):
+        mt[i, i] = diag[i]
+        total[i] = moment[i] * math.cos(theta[i])
+    for a in range(n):
+        for b in range(a + 1, n):
+            dab = theta[a] - theta[b]
+            c = w_pairs[a, b] * math.cos(dab)
+            s = w_pairs[a, b] * math.sin(dab)
+            mt[a, b] = c
+            mt[b, a] = c
+            total[a] += s * sq[b]
+            total[b] -= s * sq[a]
+    for i in range(n):  # M^theta S: suffix sums along each row
+        for j in range(n - 2, -1, -1):
+            mt[i, j] += mt[i, j + 1]
+    for i in range(n - 2, -1, -1):  # S^T (M^theta S): suffix sums down each column
+        for j in range(n):
+            mt[i, j] += mt[i + 1, j]
+    for i in range(n):
+        mt[i, i] += armature[i]
+    bias = np.empty(n)
+    acc_sum = 0.0
+    for j in range(n - 1, -1, -1):
+        acc_sum += total[j]
+        bias[j] = acc_sum + friction[j] * qd[j]
+    return mt, bias
+
+
+@numba.njit(cache=True, nogil=True)
+def _acceleration_kernel(
+    q: Array,
+    qd: Array,
+    tau: Array,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+) -> Array:
+    """``qdd = M(q)^{-1} (tau - bias)`` by a Cholesky factorization (``M`` is SPD)."""
+    n = q.shape[0]
+    mass, bias = _mass_and_bias_kernel(q, qd, w_pairs, moment, friction, armature, diag)
+    low = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = mass[i, j]
+            for p in range(j):
+                s -= low[i, p] * low[j, p]
+            if i == j:
+                low[i, i] = math.sqrt(s)
+            else:
+                low[i, j] = s / low[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = tau[i] - bias[i]
+        for p in range(i):
+            s -= low[i, p] * y[p]
+        y[i] = s / low[i, i]
+    out = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for p in range(i + 1, n):
+            s -= low[p, i] * out[p]
+        out[i] = s / low[i, i]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _hold_kernel(
+    q: Array,
+    qd: Array,
+    tau: Array,
+    dt: float,
+    steps: int,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+) -> tuple[Array, Array]:
+    """:meth:`ArmDynamics.step` of one state: classical RK4, ``steps`` sub-steps."""
+    h = dt / steps
+    args = (w_pairs, moment, friction, armature, diag)
+    for _ in range(steps):
+        k1q = qd
+        k1v = _acceleration_kernel(q, qd, tau, *args)
+        k2q = qd + 0.5 * h * k1v
+        k2v = _acceleration_kernel(q + 0.5 * h * k1q, k2q, tau, *args)
+        k3q = qd + 0.5 * h * k2v
+        k3v = _acceleration_kernel(q + 0.5 * h * k2q, k3q, tau, *args)
+        k4q = qd + h * k3v
+        k4v = _acceleration_kernel(q + h * k3q, k4q, tau, *args)
+        q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
+        qd = qd + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
+    return q, qd
 
 
 def _inverse_mass_bound(
@@ -334,43 +483,8 @@ def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one pass by design
     q = x[:n]
     qd = x[n:]
 
-    # --- the mass matrix M = S^T M^theta S + diag(armature) and the bias (eq. 9.2)
-    theta = np.empty(n)
-    sq = np.empty(n)
-    t = 0.0
-    w = 0.0
-    for i in range(n):
-        t += q[i]
-        w += qd[i]
-        theta[i] = t
-        sq[i] = w * w
-    mt = np.zeros((n, n))
-    total = np.empty(n)
-    for i in range(n):
-        mt[i, i] = diag[i]
-        total[i] = moment[i] * math.cos(theta[i])
-    for a in range(n):
-        for b in range(a + 1, n):
-            dab = theta[a] - theta[b]
-            c = w_pairs[a, b] * math.cos(dab)
-            s = w_pairs[a, b] * math.sin(dab)
-            mt[a, b] = c
-            mt[b, a] = c
-            total[a] += s * sq[b]
-            total[b] -= s * sq[a]
-    for i in range(n):  # M^theta S: suffix sums along each row
-        for j in range(n - 2, -1, -1):
-            mt[i, j] += mt[i, j + 1]
-    for i in range(n - 2, -1, -1):  # S^T (M^theta S): suffix sums down each column
-        for j in range(n):
-            mt[i, j] += mt[i + 1, j]
-    for i in range(n):
-        mt[i, i] += armature[i]
-    bias = np.empty(n)
-    acc_sum = 0.0
-    for j in range(n - 1, -1, -1):
-        acc_sum += total[j]
-        bias[j] = acc_sum + friction[j] * qd[j]
+    # --- the mass matrix and the bias (eq. 9.2)
+    mt, bias = _mass_and_bias_kernel(q, qd, w_pairs, moment, friction, armature, diag)
     # the inverse by Gauss-Jordan elimination (M is symmetric positive definite)
     aug = np.zeros((n, 2 * n))
     for i in range(n):

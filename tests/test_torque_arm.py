@@ -103,6 +103,24 @@ def test_integration_matches_a_tight_scipy_reference(n: int) -> None:
     assert worst <= 1e-9  # per 10 ms step, against DOP853 at 1e-12
 
 
+def test_the_compiled_model_equals_the_numpy_model() -> None:
+    """One state's RK4 hold (compiled) against the numpy form of the same arithmetic."""
+    rng = np.random.default_rng(9)
+    for n in (2, 3, 4, 5):
+        for model in ("rod", "point"):
+            lengths, masses = rng.uniform(0.5, 1.2, n), rng.uniform(0.5, 2, n)
+            friction, gravity = rng.uniform(0, 0.5), float(rng.choice([0.0, 9.81]))
+            dyn = ArmDynamics(lengths, masses, model, friction, gravity, rng.uniform(0.3, 2))
+            for _ in range(20):
+                q, qd = rng.uniform(-3, 3, n), rng.uniform(-2, 2, n)
+                tau = rng.uniform(-50, 50, n)
+                dt = float(rng.choice([0.001, 0.01, 0.05]))
+                got = dyn.step(q, qd, tau, dt)
+                want = dyn.step(q[None], qd[None], tau[None], dt)  # a batch: numpy
+                for a, b in zip(got, want, strict=True):
+                    np.testing.assert_allclose(a, b[0], rtol=1e-12, atol=1e-12)
+
+
 # ---------------------------------------------------------------------- geometry
 def test_segment_clearance_and_cover_point_derivatives() -> None:
     rng = np.random.default_rng(1)
