@@ -21,6 +21,7 @@ from safe_envs.spec import Barrier, Disturbance, SafetySpec
 from tests.rollouts import rollout_records
 from wrappers import SafetyFilter
 from wrappers.filter import SCREEN_MIN_ROWS
+from wrappers.qp import EXACT_MAX_SIZE
 
 TORQUE = "safe_envs/TorqueArmReach-v0"
 
@@ -191,3 +192,34 @@ def test_absurd_finite_states_fall_back_and_never_raise(kwargs: dict) -> None:
             assert np.all(np.isfinite(r.action)) and np.all(np.abs(r.action) <= 1.0)
     batch = shield.filter_batch(np.array(states), np.zeros((len(states), n)))
     assert np.all(np.isfinite(batch.actions)) and np.all(np.abs(batch.actions) <= 1.0)
+
+
+def test_a_spec_too_large_for_the_exact_solver_solves_its_screened_problems_exactly() -> None:
+    """4 links x 3 obstacles: 62 rows + 4 inputs exceed ``EXACT_MAX_SIZE``, so "auto" gives
+    the whole problem to Clarabel, but the screened problems (the rows that may bind) are
+    small and go to the exact solvers: every answer exact, checked against the plain path,
+    and no solver failure under saturated and huge proposals (red team: Clarabel's false
+    failures at this size)."""
+    env = gym.make(TORQUE, n_links=4, n_obstacles=3, dt=0.005).unwrapped
+    rng = np.random.default_rng(4)
+    backends: dict[str, int] = {}
+    for episode in range(3):
+        env.reset(seed=episode)
+        fast, plain = SafetyFilter(env.safety), _plain(env.safety)
+        assert fast.m + fast.k > EXACT_MAX_SIZE and fast._backends[0].name == "clarabel"
+        for step in range(120):
+            x = env.state
+            u = rng.choice([-1.0, 1.0], 4) * (1e3 if episode == 2 else 1.0)
+            if step % 3 == 0:
+                u = rng.uniform(-1.0, 1.0, 4)
+            a = fast.filter(x, u)
+            assert a.fallback in (None, "rescaled_reference"), a.fallback
+            assert a.satisfied()
+            if a.backend not in ("none", "clip"):
+                assert a.backend.startswith("exact"), a.backend
+                b = plain.filter(x, u)  # (Clarabel on all 62 rows: its tolerance)
+                if b.fallback in (None, "rescaled_reference"):
+                    np.testing.assert_allclose(a.action, b.action, atol=1e-6)
+            backends[a.backend] = backends.get(a.backend, 0) + 1
+            env.step(a.action)
+    assert sum(v for k, v in backends.items() if k.startswith("exact")) > 30, backends

@@ -363,8 +363,17 @@ class SafetyFilter:
         self._relaxed_backends = select_backends(solver, self.m + self.k, self.k)
         self._scalar_exact = self.m == 1 and self._backends[0].name == "exact"
         self._screen = self.k >= SCREEN_MIN_ROWS
+        # a screened problem holds only the rows that may bind: "auto" solves it exactly
+        # whenever it is small, however many rows the spec has
+        self._screened_backends = (
+            select_backends(solver, self.m, 0)
+            if self._screen and solver == "auto" and self.m > 1
+            else self._backends
+        )
         # the exact solvers start from the last answer's active set (see _warm_start)
-        self._warm = self.m > 1 and isinstance(self._backends[0], ExactQP)
+        self._warm = self.m > 1 and isinstance(
+            (self._screened_backends if self._screen else self._backends)[0], ExactQP
+        )
         self._guess: tuple[list, list] | None = None
         self._width_list = (self._high - self._low).tolist()
         # b_j - r_j > SCREEN_MARGIN (|b_j| + r_j) with r_j >= 0 is b_j > r_j (1 + M) / (1 - M)
@@ -578,7 +587,10 @@ class SafetyFilter:
         ):  # (near the box: the warm and the cold answer then agree to ~1e-15)
             res = self._warm_start(problem, binding)
         if res is None:
-            res = solve(problem, self._backends)
+            backends = self._backends
+            if binding is not None and self.m + len(binding) <= EXACT_MAX_SIZE:
+                backends = self._screened_backends
+            res = solve(problem, backends)
             if self._warm and res.status == "optimal":  # (a warm start keeps its guess)
                 self._remember(res.x, problem, binding)  # type: ignore[arg-type]
         if res.status == "optimal":
