@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-EXTRAS := dev,train,render,report,hj
+EXTRAS := dev,train,render,report,hj,ray
 
 .PHONY: install test test-slow demo examples tables sweep lint typecheck bench clean
 

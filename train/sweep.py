@@ -10,6 +10,21 @@ parallel processes; a run whose ``summary.json`` exists is reused unless
 (each seed: the mean over ``--eval-episodes`` deterministic episodes), the
 success rate, the violation steps during training and during evaluation, and
 the shielded/unshielded return comparison the README quotes.
+
+Backends (``--backend``):
+
+* ``local`` (default): a pool of local processes (:func:`train.run.train_many`),
+  ``--workers`` at a time;
+* ``ray``: one Ray task per run (:mod:`train.ray_backend`), on a local Ray
+  instance (``--ray-num-cpus`` CPUs) or on an existing cluster
+  (``--address auto`` or ``HOST:PORT``). The run folders are shipped back and
+  written by this process under ``--log-folder``; a failed run is retried once,
+  and a run that fails twice is reported, left out of the table, and makes the
+  exit status 1.
+
+Both backends skip the same finished runs (same ``args.json``) and build the
+table with the same code from the ``summary.json`` files, so the same grid and
+seeds give the same table (wall times aside).
 """
 
 from __future__ import annotations
@@ -22,7 +37,7 @@ from typing import Any
 
 import numpy as np
 
-from safe_envs.errors import SafeEnvsError
+from safe_envs.errors import ConfigurationError, SafeEnvsError, check_range
 from train.cli import StrictParser
 
 __all__ = ["main", "table"]
@@ -136,13 +151,38 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--eval-episodes", type=int, default=50)
     p.add_argument("--log-folder", default="runs/sweep")
     p.add_argument("--out", default=None, help="Markdown table (default: LOG_FOLDER/table.md)")
-    p.add_argument("--workers", type=int, default=None)
+    p.add_argument("--n-envs", type=int, default=None, help="parallel envs per run (YAML default)")
+    p.add_argument(
+        "--hyperparams",
+        nargs="*",
+        default=[],
+        metavar="KEY:VALUE",
+        help="override the YAML hyperparameters of every run",
+    )
+    p.add_argument("--workers", type=int, default=None, help="runs at a time (default: CPUs)")
     p.add_argument("--force", action="store_true", help="retrain runs that already finished")
+    p.add_argument(
+        "--backend",
+        default="local",
+        choices=["local", "ray"],
+        help="local processes (default) or Ray tasks (pip install -e .[ray])",
+    )
+    p.add_argument(
+        "--address",
+        default=None,
+        help="ray: an existing cluster (auto, HOST:PORT); default: start a local Ray",
+    )
+    p.add_argument(
+        "--ray-num-cpus", type=int, default=None, help="ray: CPUs of the local Ray (default: all)"
+    )
     args = p.parse_args(argv)
     command = shlex.join(["python", "-m", "train.sweep", *argv])
     try:
+        from train.config import parse_key_values
         from train.run import validate
 
+        _check_backend_options(args)
+        hyperparams = parse_key_values(args.hyperparams, "--hyperparams")
         configs = [
             RunConfig(
                 algo=args.algo,
@@ -150,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
                 shield=shield,
                 seed=seed,
                 n_timesteps=args.n_timesteps,
+                n_envs=args.n_envs,
+                hyperparams=dict(hyperparams),
                 log_folder=args.log_folder,
                 eval_episodes=args.eval_episodes,
                 command=command,
@@ -160,25 +202,73 @@ def main(argv: list[str] | None = None) -> int:
         ]
         for cfg in configs:
             validate(cfg)
+        todo = [c for c in configs if args.force or not _finished(c)]
+        print(f"{len(configs)} runs, {len(configs) - len(todo)} reused, {len(todo)} to train")
+        failed: list[Any] = []
+        if todo and args.backend == "ray":
+            from train.ray_backend import run_on_ray
+
+            failed = run_on_ray(
+                todo,
+                address=args.address,
+                num_cpus=args.ray_num_cpus,
+                max_in_flight=args.workers,
+                log=lambda line: print(line, flush=True),
+            )
+        elif todo:
+            from train.run import train_many
+
+            for cfg, s in zip(todo, train_many(todo, args.workers), strict=True):
+                print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s", flush=True)
     except SafeEnvsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    todo = [c for c in configs if args.force or not _finished(c)]
-    print(f"{len(configs)} runs, {len(configs) - len(todo)} reused, {len(todo)} to train")
-    if todo:
-        from train.run import train_many
-
-        for cfg, s in zip(todo, train_many(todo, args.workers), strict=True):
-            print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s", flush=True)
-    summaries = [json.loads((c.run_dir() / "summary.json").read_text()) for c in configs]
-    text, data = table(summaries)
+    lost = {f.run_dir for f in failed}
+    done = [c for c in configs if c.run_dir() not in lost]
     out = Path(args.out) if args.out else Path(args.log_folder) / "table.md"
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(f"Produced by `{command}`.\n\n" + text)
-    out.with_suffix(".json").write_text(json.dumps({"command": command, "table": data}, indent=2))
-    print(text)
-    print(f"-> {out}")
+    if done:
+        summaries = [json.loads((c.run_dir() / "summary.json").read_text()) for c in done]
+        text, data = table(summaries)
+        report: dict[str, Any] = {"command": command, "table": data}
+        if failed:
+            text += (
+                f"\n{len(failed)} of {len(configs)} runs failed twice and are not in this table:\n"
+                + "".join(f"- {f.describe()}\n" for f in failed)
+            )
+            report["failed"] = {str(f.run_dir): list(f.errors) for f in failed}
+        out.write_text(f"Produced by `{command}`.\n\n" + text)
+        out.with_suffix(".json").write_text(json.dumps(report, indent=2))
+        print(text)
+        print(f"-> {out}")
+    if failed:
+        print(
+            f"error: {len(failed)} of {len(configs)} runs failed twice (a retry each):\n"
+            + "".join(f"  {f.describe()}\n" for f in failed)
+            + ("the table has the other runs" if done else "no run finished: no table written"),
+            file=sys.stderr,
+        )
+        return 1
     return 0
+
+
+def _check_backend_options(args: Any) -> None:
+    """Options that only one backend takes, and the counts, are checked before any run."""
+    if args.workers is not None:
+        check_range("--workers", args.workers, 1)
+    if args.backend != "ray":
+        for flag, value in (("--address", args.address), ("--ray-num-cpus", args.ray_num_cpus)):
+            if value is not None:
+                raise ConfigurationError(f"{flag} {value} needs --backend ray")
+        return
+    if args.ray_num_cpus is not None:
+        check_range("--ray-num-cpus", args.ray_num_cpus, 1)
+        if args.address is not None:
+            raise ConfigurationError(
+                f"--ray-num-cpus {args.ray_num_cpus} sizes a local Ray instance; with "
+                f"--address {args.address} the cluster's CPUs are used (set them with "
+                "`ray start --num-cpus`)"
+            )
 
 
 if __name__ == "__main__":
