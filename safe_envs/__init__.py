@@ -8,6 +8,11 @@ Importing the package registers the environments::
     env = gym.make("safe_envs/ArmReach-v0")
     spec = env.unwrapped.safety  # the control-affine model and certified barriers
 
+Envs with a native vector env (``ENV_IDS``' third entry) register it as their
+``vector_entry_point``: ``gym.make_vec(id, num_envs=N)`` then steps all ``N``
+sub-environments at once in numpy (``vectorization_mode="sync"`` still gives
+Gymnasium's ``SyncVectorEnv``); see :mod:`safe_envs.vector`.
+
 Only numpy and gymnasium are needed here; the shields live in ``wrappers``.
 """
 
@@ -38,13 +43,23 @@ __all__ = [
     "TorqueArmReachEnv",
 ]
 
-#: Every environment id this package registers, with its time limit (steps).
-ENV_IDS = {
-    "safe_envs/ArmReach-v0": ("safe_envs.arm_reach:ArmReachEnv", 200),
-    "safe_envs/AdaptiveCruise-v0": ("safe_envs.cruise:AdaptiveCruiseEnv", 300),
-    "safe_envs/TorqueArmReach-v0": ("safe_envs.torque_arm:TorqueArmReachEnv", 1000),
+#: Every environment id this package registers: its entry point, its time limit (steps)
+#: and its native vector env (``None``: ``gym.make_vec`` falls back to ``SyncVectorEnv``).
+ENV_IDS: dict[str, tuple[str, int, str | None]] = {
+    "safe_envs/ArmReach-v0": ("safe_envs.arm_reach:ArmReachEnv", 200, None),
+    "safe_envs/AdaptiveCruise-v0": (
+        "safe_envs.cruise:AdaptiveCruiseEnv",
+        300,
+        "safe_envs.cruise:AdaptiveCruiseVectorEnv",
+    ),
+    "safe_envs/TorqueArmReach-v0": ("safe_envs.torque_arm:TorqueArmReachEnv", 1000, None),
 }
 
-for _env_id, (_entry_point, _steps) in ENV_IDS.items():
+for _env_id, (_entry_point, _steps, _vector_entry_point) in ENV_IDS.items():
     if _env_id not in registry:
-        register(id=_env_id, entry_point=_entry_point, max_episode_steps=_steps)
+        register(
+            id=_env_id,
+            entry_point=_entry_point,
+            max_episode_steps=_steps,
+            vector_entry_point=_vector_entry_point,
+        )

@@ -33,11 +33,13 @@ from safe_envs.errors import (
 from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
+from safe_envs.vector import Group, NativeVectorEnv
 
 __all__ = [
     "LEAD_PROFILES",
     "PARAMETER_RANGES",
     "AdaptiveCruiseEnv",
+    "AdaptiveCruiseVectorEnv",
     "CruiseSpeedTracking",
     "cruise_parameters",
     "cruise_problem",
@@ -189,6 +191,68 @@ class _Plant(NamedTuple):
         return (
             th * big_v + big_v**2 / (2 * a) + (th * a + 2 * big_v + 0.5 * dt * max(m0, mb)) / alpha
         )
+
+
+def _rk4_step(v: Any, h: float, c0: Any, c1: float, c2: float) -> tuple[Any, Any]:
+    """One RK4 step of ``vdot = c0 + c1 v + c2 v^2``, ``sdot = v``: ``(v(h), s(h))``.
+
+    ``c0 = (F - f0) / m``, ``c1 = -f1 / m``, ``c2 = -f2 / m`` (``m vdot = F - F_r(v)``).
+    Floats or arrays (elementwise, the same operations in the same order, so a
+    sub-environment of the vector env and the single env agree bit for bit). The
+    distance is RK4's for ``sdot = v``: ``h (v + 2 v_2 + 2 v_3 + v_4) / 6`` with the stage
+    speeds ``v_2 = v + h k_1 / 2``, ... is ``h v + h^2 (k_1 + k_2 + k_3) / 6``.
+    """
+    half = 0.5 * h
+    k1 = c0 + v * (c1 + c2 * v)
+    y = v + half * k1
+    k2 = c0 + y * (c1 + c2 * y)
+    y = v + half * k2
+    k3 = c0 + y * (c1 + c2 * y)
+    y = v + h * k3
+    k4 = c0 + y * (c1 + c2 * y)
+    k23 = k2 + k3
+    return v + h / 6.0 * (k1 + 2.0 * k23 + k4), h * v + h * h / 6.0 * (k1 + k23)
+
+
+def _integrate_ego(
+    v: float, force: float, h: float, n: int, f0: float, mass: float, c1: float, c2: float
+) -> tuple[float, float]:
+    """``n`` RK4 sub-steps of ``h`` from speed ``v`` under ``force``: ``(speed, distance)``.
+
+    A sub-step that would end below zero speed is replaced by the stop (located by
+    bisection of the sub-step's length); a stopped car stays stopped while ``F <= f0``.
+    """
+    c0 = (force - f0) / mass
+    held = force <= f0  # a stopped car cannot move
+    travelled = 0.0
+    half, sixth, sq6 = 0.5 * h, h / 6.0, h * h / 6.0
+    for _ in range(n):
+        if v <= 0.0 and held:
+            return 0.0, travelled
+        # _rk4_step(v, h, c0, c1, c2), inlined (the same operations; a call costs as much)
+        k1 = c0 + v * (c1 + c2 * v)
+        y = v + half * k1
+        k2 = c0 + y * (c1 + c2 * y)
+        y = v + half * k2
+        k3 = c0 + y * (c1 + c2 * y)
+        y = v + h * k3
+        k4 = c0 + y * (c1 + c2 * y)
+        k23 = k2 + k3
+        v_new = v + sixth * (k1 + 2.0 * k23 + k4)
+        ds = h * v + sq6 * (k1 + k23)
+        if v_new < 0.0:
+            lo, hi = 0.0, h  # locate the stop: v(lo) > 0 >= v(hi)
+            for _ in range(50):
+                mid = 0.5 * (lo + hi)
+                if _rk4_step(v, mid, c0, c1, c2)[0] > 0.0:
+                    lo = mid
+                else:
+                    hi = mid
+            travelled += _rk4_step(v, hi, c0, c1, c2)[1]
+            v = 0.0
+            continue
+        v, travelled = v_new, travelled + ds
+    return v, travelled
 
 
 def _plant(params: Mapping[str, Any]) -> _Plant:
@@ -481,6 +545,9 @@ class AdaptiveCruiseEnv(SafeEnv):
         self._ego_brake = self.force_coefficient * self.gravity  # a: guaranteed deceleration
         self._lead_brake_bound = max(self.lead_max_brake, self._ego_brake)  # b
         self._substeps = max(RK4_SUBSTEPS, math.ceil(round(self.dt / RK4_MAX_SUBSTEP, 9)))
+        self._h = self.dt / self._substeps  # the RK4 sub-step
+        self._dt2 = self.dt**2
+        self._c1, self._c2 = -self.f1 / self.mass, -self.f2 / self.mass  # vdot's v and v^2 terms
         plant = _plant(checked)
         self.speed_cap = plant.speed_cap()  # V, m/s
         self._uncertified = check_certified(
@@ -494,7 +561,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float32)
 
-        self._x = np.array([self.desired_speed, self.lead_speed, 100.0])
+        self._set_state(self.desired_speed, self.lead_speed, 100.0)
         self._t = 0.0
         self._ego_pos = 0.0
         self._lead_accel = 0.0
@@ -586,43 +653,17 @@ class AdaptiveCruiseEnv(SafeEnv):
         """``F_r(v) = f0 + f1 v + f2 v^2`` (N); ``v`` a float or an array."""
         return self.f0 + self.f1 * v + self.f2 * v * v
 
-    def _accel(self, v: float, force: float) -> float:
-        return float((force - self.resistance(v)) / self.mass)
-
-    def _rk4(self, v: float, h: float, force: float) -> tuple[float, float]:
-        """One RK4 step of ``(v, s)``, ``vdot = (F - F_r(v)) / m``, ``sdot = v``."""
-        k1 = self._accel(v, force)
-        k2 = self._accel(v + 0.5 * h * k1, force)
-        k3 = self._accel(v + 0.5 * h * k2, force)
-        k4 = self._accel(v + h * k3, force)
-        v_new = v + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        s_new = h / 6.0 * (v + 2 * (v + 0.5 * h * k1) + 2 * (v + 0.5 * h * k2) + (v + h * k3))
-        return v_new, s_new
-
     def integrate_ego(self, v: float, force: float, duration: float) -> tuple[float, float]:
-        """Ego speed and distance travelled after holding ``force`` for ``duration``."""
+        """Ego speed and distance travelled after holding ``force`` for ``duration``.
+
+        RK4 over ``max(10, ceil(duration / 0.01 s))`` sub-steps (:func:`_rk4_step`); a
+        sub-step that would end below zero speed is replaced by the stop, located by
+        bisection, and a stopped car whose force cannot move it (``F <= f0``) stays put.
+        """
         n = self._substeps
         if duration != self.dt:
             n = max(RK4_SUBSTEPS, math.ceil(round(duration / RK4_MAX_SUBSTEP, 9)))
-        h = duration / n
-        travelled = 0.0
-        for _ in range(n):
-            if v <= 0.0 and force <= self.f0:
-                return 0.0, travelled  # stopped, and the force cannot move the car
-            v_new, ds = self._rk4(v, h, force)
-            if v_new < 0.0:
-                lo, hi = 0.0, h  # locate the stop: v(lo) > 0 >= v(hi)
-                for _ in range(50):
-                    mid = 0.5 * (lo + hi)
-                    if self._rk4(v, mid, force)[0] > 0.0:
-                        lo = mid
-                    else:
-                        hi = mid
-                travelled += self._rk4(v, hi, force)[1]
-                v = 0.0
-                continue
-            v, travelled = v_new, travelled + ds
-        return v, travelled
+        return _integrate_ego(v, force, duration / n, n, self.f0, self.mass, self._c1, self._c2)
 
     @staticmethod
     def integrate_lead(v_lead: float, accel: float, duration: float) -> tuple[float, float]:
@@ -651,7 +692,7 @@ class AdaptiveCruiseEnv(SafeEnv):
     def _lead_command(self) -> float:
         """The profile's acceleration for the coming period (before clipping)."""
         rng, prof = self.np_random, self.lead_profile
-        v_l = self._x[1]
+        v_l = self._xs[1]
         a_max, b_max = self.lead_max_accel, self.lead_max_brake
         if prof == "constant":
             return 0.0
@@ -697,7 +738,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         return min(self._phase_param, (self._cruise_speed - v_l) / self.dt)
 
     def _tracking(self, speed: float) -> float:
-        return (speed - self._x[1]) / self.dt
+        return (speed - self._xs[1]) / self.dt
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
@@ -713,7 +754,7 @@ class AdaptiveCruiseEnv(SafeEnv):
             vl0 = self.lead_speed
             d0 = self.minimum_safe_gap(v0, vl0) + self.np_random.uniform(20.0, 80.0)
             x0 = np.array([v0, vl0, d0])
-        self._x = x0
+        self._set_state(*x0.tolist())
         self._t = 0.0
         self._ego_pos = 0.0
         self._lead_accel = 0.0
@@ -767,15 +808,18 @@ class AdaptiveCruiseEnv(SafeEnv):
         """Hold the force for ``dt`` while the lead follows its profile."""
         if not self._started:
             raise RuntimeError("call reset() before step()")
-        u_arr = np.asarray(action, dtype=np.float64).reshape(-1)
-        if u_arr.shape != (1,):
-            raise ValueError(f"action must have shape (1,), got {np.shape(action)}")
-        if not np.all(np.isfinite(u_arr)):
-            raise ValueError(f"action must be finite, got {u_arr.tolist()}; the state is unchanged")
-        u = float(u_arr[0])
+        if type(action) is np.ndarray and action.shape == (1,):
+            u = float(action[0])  # the common case: no conversion of the whole array
+        else:
+            u_arr = np.asarray(action, dtype=np.float64).reshape(-1)
+            if u_arr.shape != (1,):
+                raise ValueError(f"action must have shape (1,), got {np.shape(action)}")
+            u = float(u_arr[0])
+        if not math.isfinite(u):
+            raise ValueError(f"action must be finite, got {[u]}; the state is unchanged")
         clipped = not (-1.0 <= u <= 1.0)
         u = min(1.0, max(-1.0, u))
-        v, v_l, d = self._x
+        v, v_l, d = self._xs
         a_l = min(self.lead_max_accel, max(-self.lead_max_brake, self._lead_command()))
         dt = self.dt
         if v_l + a_l * dt > LEAD_SPEED_CAP:  # reach the cap exactly at the period's end
@@ -785,24 +829,28 @@ class AdaptiveCruiseEnv(SafeEnv):
             a_l = -v_l / dt
             vl_new, lead_dist = 0.0, 0.5 * v_l * dt
         else:
-            vl_new, lead_dist = self.integrate_lead(v_l, a_l, dt)
+            vl_new, lead_dist = v_l + a_l * dt, v_l * dt + 0.5 * a_l * self._dt2
         self._lead_accel = a_l
-        v_new, ego_dist = self.integrate_ego(v, u * self._force_scale, dt)
-        self._x = np.array([v_new, vl_new, d + lead_dist - ego_dist])
+        v_new, ego_dist = _integrate_ego(
+            v, u * self._force_scale, self._h, self._substeps, self.f0, self.mass, self._c1,
+            self._c2,
+        )  # fmt: skip
+        d_new = d + lead_dist - ego_dist
+        self._set_state(v_new, vl_new, d_new)
         self._ego_pos += ego_dist
-        self._t += self.dt
+        self._t += dt
         info = self._get_info(u, clipped)
         reward = info["reward_speed"] + info["reward_ctrl"]
-        terminated = bool(info["collision"] or (self.terminate_on_violation and info["cost"] > 0))
+        terminated = info["collision"] or (self.terminate_on_violation and info["cost"] > 0.0)
         if self.render_mode == "human":
             self.render()
-        return self._get_obs(), float(reward), terminated, False, info
+        return self._get_obs(), reward, terminated, False, info
 
     # ------------------------------------------------------------------ safety spec
     @property
     def state(self) -> Array:
         """A copy of the true state ``(v, v_lead, D)`` in (m/s, m/s, m)."""
-        return self._x.copy()
+        return np.array(self._xs)
 
     @property
     def safety(self) -> SafetySpec:
@@ -966,25 +1014,33 @@ class AdaptiveCruiseEnv(SafeEnv):
         )
 
     # ------------------------------------------------------------------ obs / info
+    def _set_state(self, v: float, v_lead: float, gap: float) -> None:
+        self._xs = (v, v_lead, gap)  # plain floats: the step's arithmetic runs on them
+
     def _get_obs(self) -> np.ndarray:
-        v, vl, d = self._x
-        vd, gap_scale = self.desired_speed, self.headway * self.desired_speed
+        """The observation (the operations of :meth:`AdaptiveCruiseVectorEnv._observations`)."""
+        v, vl, d = self._xs
+        vd, th = self.desired_speed, self.headway
+        gap_scale = th * vd
         return np.array(
-            [v / vd, vl / vd, d / gap_scale, (d - self.headway * v) / gap_scale], dtype=np.float32
+            [v / vd, vl / vd, d / gap_scale, (d - th * v) / gap_scale], dtype=np.float32
         )
 
     def _get_info(self, u: float, clipped: bool) -> dict[str, Any]:
-        v, vl, d = self._x
-        h = float(d - self.headway * v)
-        tracking = abs(v - self.desired_speed) <= 1.0
-        following = abs(v - vl) <= 1.0 and 0.0 <= h <= self.headway * v
+        """The info dict (the same operations as :func:`_cruise_infos`)."""
+        v, vl, d = self._xs
+        th, vd = self.headway, self.desired_speed
+        h = d - th * v
+        tracking = abs(v - vd) <= 1.0
+        following = abs(v - vl) <= 1.0 and 0.0 <= h <= th * v
+        q = (v - vd) / vd
         return {
-            "cost": float(h < 0.0),
+            "cost": 1.0 if h < 0.0 else 0.0,
             "constraint_values": np.array([h]),
             "min_constraint": h,
-            "collision": bool(d <= 0.0),
-            "is_success": bool((tracking or following) and h >= 0.0),
-            "reward_speed": 1.0 - float(((v - self.desired_speed) / self.desired_speed) ** 2),
+            "collision": d <= 0.0,
+            "is_success": (tracking or following) and h >= 0.0,
+            "reward_speed": 1.0 - q * q,
             "reward_ctrl": -self.ctrl_cost_weight * u * u,
             "action_clipped": clipped,
             "lead_acceleration": self._lead_accel,
@@ -1011,7 +1067,7 @@ class AdaptiveCruiseEnv(SafeEnv):
 
         ``force`` (the applied wheel force, N) only on steps (it is ``info["force"]``).
         """
-        v, vl, d = self._x
+        v, vl, d = self._xs
         out = {
             "speed": float(v),
             "lead_speed": float(vl),
@@ -1077,7 +1133,7 @@ class AdaptiveCruiseEnv(SafeEnv):
             )
         cv = self._canvas
         pg = cv.pygame
-        v, vl, d = self._x
+        v, vl, d = self._xs
         span = max(80.0, 1.3 * max(d, self.headway * v) + 20.0)
         scale = (width - 40) / span
         origin = self._ego_pos - 10.0
@@ -1124,6 +1180,326 @@ class AdaptiveCruiseEnv(SafeEnv):
         )
         cv.text("safe distance T_h v", (max(0, safe_x - 60), road_y + 45), marker)
         return cv.present()
+
+
+# ---------------------------------------------------------------------- the native vector env
+_CRUISE, _BRAKE, _WAIT, _RECOVER = 0, 1, 2, 3  # the lead's phases (stop_and_go, hard_braking)
+#: up to this many sub-environments, the vector env integrates each ego car in plain floats
+_SCALAR_ROWS = 16
+#: how many numbers each lead profile draws when an episode starts
+_PROFILE_DRAWS = {"sinusoidal": 2, "stop_and_go": 1, "hard_braking": 1}
+
+
+def _uniform(r: Any, low: float, high: float) -> Any:
+    """``Generator.uniform(low, high)`` from the generator's ``random()`` draw(s) ``r``.
+
+    numpy computes ``low + (high - low) * random()``; so does this, elementwise.
+    """
+    return low + (high - low) * r
+
+
+def _cruise_infos(
+    env: AdaptiveCruiseEnv, v: Array, vl: Array, d: Array, u: Array, clipped: Any, a_lead: Array
+) -> dict[str, Any]:
+    """:meth:`AdaptiveCruiseEnv._get_info` for arrays of sub-environments (the same operations)."""
+    th, vd = env.headway, env.desired_speed
+    h = d - th * v
+    tracking = np.abs(v - vd) <= 1.0
+    following = (np.abs(v - vl) <= 1.0) & (0.0 <= h) & (h <= th * v)
+    q = (v - vd) / vd
+    return {
+        "cost": (h < 0.0).astype(np.float64),
+        "constraint_values": h[:, None].copy(),
+        "min_constraint": h,
+        "collision": d <= 0.0,
+        "is_success": (tracking | following) & (h >= 0.0),
+        "reward_speed": 1.0 - q * q,
+        "reward_ctrl": -env.ctrl_cost_weight * u * u,
+        "action_clipped": clipped,
+        "lead_acceleration": a_lead,
+        "force": u * env._force_scale,
+    }
+
+
+class AdaptiveCruiseVectorEnv(NativeVectorEnv):
+    """``num_envs`` AdaptiveCruise sub-environments stepped at once with numpy.
+
+    ``gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=N,
+    vectorization_mode="vector_entry_point", **kwargs)`` builds it (the default
+    ``vectorization_mode`` for this id). Every sub-environment is an
+    :class:`AdaptiveCruiseEnv` built with ``kwargs``: the same dynamics (the
+    ego's RK4 and its stop, the lead's exact motion and its caps), lead profiles,
+    rewards, costs, infos and resets, computed for all of them at once, and
+    sub-environment ``i`` agrees with ``gym.make(id, **kwargs)`` reset with seed
+    ``seed + i`` under the same actions (a test compares whole trajectories
+    across autoresets). Seeding, autoreset (``NEXT_STEP``), the time limit and
+    the infos' masks are :class:`~safe_envs.vector.NativeVectorEnv`'s, as
+    ``gym.make_vec(..., vectorization_mode="sync")`` does them.
+
+    ``reset(options={"state": x})`` takes ``x`` of shape ``(3,)`` (every reset
+    sub-environment starts there, as ``SyncVectorEnv`` passes the option on) or
+    ``(num_envs, 3)`` (row ``i`` for sub-environment ``i``); each row must lie in
+    the single env's box. A non-finite action raises ``ValueError`` naming the
+    sub-environments and leaves every state unchanged. The spec
+    (:attr:`safety`, the single env's) is the same for every sub-environment,
+    so a shield filters the whole batch with one spec. No rendering.
+
+    Args:
+        num_envs: the number of sub-environments.
+        max_episode_steps: the time limit (``make_vec`` passes the registration's 300).
+        **kwargs: :class:`AdaptiveCruiseEnv`'s arguments (``render_mode`` must be ``None``).
+    """
+
+    def __init__(
+        self, num_envs: int = 1, max_episode_steps: int | None = None, **kwargs: Any
+    ) -> None:
+        if kwargs.get("render_mode") is not None:
+            raise ConfigurationError(
+                f"render_mode={kwargs['render_mode']!r}: the native vector env does not render; "
+                "use vectorization_mode='sync' or a single env to render"
+            )
+        env = AdaptiveCruiseEnv(**kwargs)
+        super().__init__(
+            num_envs, env.observation_space, env.action_space, max_episode_steps, env.metadata
+        )
+        #: a single env with the same parameters (never stepped): its attributes and spec
+        self.single_env = env
+        n = self.num_envs
+        self._v = np.full(n, env.desired_speed)
+        self._vl = np.full(n, env.lead_speed)
+        self._d = np.full(n, 100.0)
+        self._t = np.zeros(n)
+        self._phase = np.zeros(n, dtype=np.int8)
+        self._phase_left = np.zeros(n)
+        self._phase_param = np.zeros(n)
+        self._period = np.ones(n)
+        self._ids = np.arange(n)
+
+    # ------------------------------------------------------------------ what the shields read
+    @property
+    def states(self) -> Array:
+        """The true states ``(v, v_lead, D)``, shape ``(num_envs, 3)`` (a new array)."""
+        return np.stack([self._v, self._vl, self._d], axis=1)
+
+    @property
+    def safety(self) -> SafetySpec:
+        """The :class:`~safe_envs.spec.SafetySpec` of every sub-environment (the single env's)."""
+        return self.single_env.safety
+
+    # ------------------------------------------------------------------ resets
+    def _reset_group(self, group: Group, options: dict[str, Any]) -> dict[str, Any]:
+        env = self.single_env
+        options = check_reset_options(options, ("state",))
+        ids = self._ids[group]
+        k = ids.shape[0]
+        given = "state" in options
+        n_draws = _PROFILE_DRAWS.get(env.lead_profile, 0) + (0 if given else 2)
+        draws = np.empty((k, n_draws))
+        if n_draws:
+            for p, i in enumerate(ids.tolist()):  # each sub-environment's own generator
+                draws[p] = self.generator(i).random(n_draws)
+        if given:
+            v0, vl0, d0 = self._given_states(options["state"], ids)
+            col = 0
+        else:  # as AdaptiveCruiseEnv.reset: v_0, then the margin over the minimum gap
+            v0 = _uniform(draws[:, 0], 0.6, 1.0) * env.desired_speed
+            vl0 = np.full(k, env.lead_speed)
+            d0 = self._minimum_safe_gap(v0, vl0) + _uniform(draws[:, 1], 20.0, 80.0)
+            col = 2
+        self._v[group], self._vl[group], self._d[group] = v0, vl0, d0
+        self._t[group] = 0.0
+        self._phase[group] = _CRUISE
+        self._phase_param[group] = 0.0
+        prof = env.lead_profile
+        if prof == "sinusoidal":  # as AdaptiveCruiseEnv._start_profile
+            self._phase_param[group] = _uniform(draws[:, col], -math.pi, math.pi)
+            self._period[group] = _uniform(draws[:, col + 1], 8.0, 16.0)
+        elif prof == "stop_and_go":
+            self._phase_left[group] = _uniform(draws[:, col], 3.0, 8.0)
+        elif prof == "hard_braking":
+            self._phase_left[group] = _uniform(draws[:, col], 2.0, 8.0)
+        elif prof == "random":
+            self._phase_left[group] = 0.0
+        zeros = np.zeros(k)
+        return _cruise_infos(env, v0, vl0, d0, zeros, np.zeros(k, dtype=np.bool_), zeros.copy())
+
+    def _given_states(self, state: Any, ids: np.ndarray) -> tuple[Array, Array, Array]:
+        """``options["state"]`` as columns for sub-environments ``ids``, each row checked."""
+        x = np.asarray(state, dtype=np.float64) if np.ndim(state) == 2 else None
+        if x is not None and x.shape != (self.num_envs, 3):
+            raise ConfigurationError(
+                f"state must have shape (3,) or (num_envs, 3) = ({self.num_envs}, 3), got {x.shape}"
+            )
+        if x is None:
+            rows = np.tile(self.single_env._check_state(state), (ids.shape[0], 1))
+        else:
+            rows = np.array([self.single_env._check_state(x[i]) for i in ids.tolist()])
+        return rows[:, 0].copy(), rows[:, 1].copy(), rows[:, 2].copy()
+
+    def _minimum_safe_gap(self, v: Array, v_lead: Array) -> Array:
+        """:meth:`AdaptiveCruiseEnv.minimum_safe_gap` for arrays (the same operations)."""
+        env = self.single_env
+        a, b, th = env._ego_brake, env._lead_brake_bound, env.headway
+        x = np.stack([v, v_lead, np.maximum(th * v, th * v + v * v / (2 * a) - v_lead * v_lead /
+                                            (2 * b))], axis=1)  # fmt: skip
+        for _ in range(64):  # a few ulps at most
+            short = ~np.all(env._stacked(x)[0] >= 0.0, axis=1)
+            if not short.any():
+                break
+            x[short, 2] = np.nextafter(x[short, 2], math.inf)
+        return x[:, 2].copy()
+
+    # ------------------------------------------------------------------ steps
+    def _step_group(
+        self, group: Group, actions: np.ndarray
+    ) -> tuple[Array, np.ndarray, dict[str, Any]]:
+        env = self.single_env
+        u = np.asarray(actions, dtype=np.float64).reshape(-1)
+        finite = np.isfinite(u)
+        if not finite.all():
+            bad = np.flatnonzero(~finite)
+            raise ValueError(
+                f"actions must be finite; sub-environment(s) {self._ids[group][bad].tolist()} got "
+                f"{u[bad].tolist()}; no state changed"
+            )
+        clipped = ~((u >= -1.0) & (u <= 1.0))
+        u = np.minimum(1.0, np.maximum(-1.0, u))
+        v, vl, d = self._v[group], self._vl[group], self._d[group]
+        dt = env.dt
+        a_l = np.minimum(env.lead_max_accel, np.maximum(-env.lead_max_brake, self._lead(group, vl)))
+        vl_new = vl + a_l * dt
+        lead_dist = vl * dt + 0.5 * a_l * env._dt2
+        up, down = vl_new > LEAD_SPEED_CAP, vl_new < 0.0
+        if up.any():  # reach the cap exactly at the period's end (as AdaptiveCruiseEnv.step)
+            a_l = np.where(up, (LEAD_SPEED_CAP - vl) / dt, a_l)
+            lead_dist = np.where(up, 0.5 * (vl + LEAD_SPEED_CAP) * dt, lead_dist)
+            vl_new = np.where(up, LEAD_SPEED_CAP, vl_new)
+        if down.any():  # stop exactly at the period's end
+            a_l = np.where(down, -vl / dt, a_l)
+            lead_dist = np.where(down, 0.5 * vl * dt, lead_dist)
+            vl_new = np.where(down, 0.0, vl_new)
+        v_new, ego_dist = self._integrate_ego(v, u * env._force_scale)
+        d_new = d + lead_dist - ego_dist
+        self._v[group], self._vl[group], self._d[group] = v_new, vl_new, d_new
+        self._t[group] += dt
+        infos = _cruise_infos(env, v_new, vl_new, d_new, u, clipped, a_l)
+        reward = infos["reward_speed"] + infos["reward_ctrl"]
+        terminated = infos["collision"]
+        if env.terminate_on_violation:
+            terminated = terminated | (infos["cost"] > 0.0)
+        return reward, terminated.copy(), infos
+
+    def _integrate_ego(self, v: Array, force: Array) -> tuple[Array, Array]:
+        """:func:`_integrate_ego` for arrays: RK4 for all, the stops redone one by one.
+
+        Every sub-step runs on every sub-environment with :func:`_rk4_step` (the scalar
+        integrator's operations); a sub-environment whose speed reached zero on some
+        sub-step (the stop's bisection) is integrated again by the scalar
+        :func:`_integrate_ego`, and a stopped car held by ``F <= f0`` stays put, as there.
+        """
+        env = self.single_env
+        h, n, f0, mass, c1, c2 = env._h, env._substeps, env.f0, env.mass, env._c1, env._c2
+        if v.shape[0] <= _SCALAR_ROWS:  # numpy's per-call cost exceeds a loop over a few cars
+            out = [
+                _integrate_ego(vi, fi, h, n, f0, mass, c1, c2)
+                for vi, fi in zip(v.tolist(), force.tolist(), strict=True)
+            ]
+            return np.array([o[0] for o in out]), np.array([o[1] for o in out])
+        c0 = (force - f0) / mass
+        speed, travelled = v, np.zeros_like(v)
+        lowest = np.full_like(v, math.inf)
+        with np.errstate(over="ignore", invalid="ignore"):  # stopped cars' rows are redone
+            for _ in range(n):
+                speed, ds = _rk4_step(speed, h, c0, c1, c2)
+                travelled = travelled + ds
+                np.minimum(lowest, speed, out=lowest)
+        held = (v <= 0.0) & (force <= f0)
+        stops = lowest <= 0.0
+        if held.any() or stops.any():
+            speed, travelled = speed.copy(), travelled.copy()
+            speed[held], travelled[held] = 0.0, 0.0
+            for p in np.flatnonzero(stops & ~held).tolist():
+                speed[p], travelled[p] = _integrate_ego(
+                    float(v[p]), float(force[p]), h, n, f0, mass, c1, c2
+                )
+        return speed, travelled
+
+    def _lead(self, group: Group, vl: Array) -> Array:
+        """:meth:`AdaptiveCruiseEnv._lead_command` for the sub-environments of ``group``."""
+        env = self.single_env
+        prof, dt = env.lead_profile, env.dt
+        a_max, b_max = env.lead_max_accel, env.lead_max_brake
+        if prof == "constant":
+            return np.zeros(vl.shape[0])
+        if prof == "sinusoidal":
+            amp = 0.6 * min(a_max, b_max)
+            t, period, offset = self._t[group], self._period[group], self._phase_param[group]
+            return amp * np.sin(2 * math.pi * t / period + offset)
+        ids = self._ids[group]
+        left, param = self._phase_left[group].copy(), self._phase_param[group].copy()
+        if prof == "random":
+            for p in np.flatnonzero(left <= 0.0).tolist():
+                pair = self.generator(int(ids[p])).random(2)
+                param[p], left[p] = _uniform(pair[0], -b_max, a_max), _uniform(pair[1], 0.5, 3.0)
+            self._phase_left[group], self._phase_param[group] = left - dt, param
+            return param
+        # stop_and_go and hard_braking: the single env's state machine, one branch per phase
+        sng = prof == "stop_and_go"
+        cruise_speed = env.lead_speed
+        phase = self._phase[group].copy()
+        track = (cruise_speed - vl) / dt
+        cmd = np.zeros(vl.shape[0])
+        in_cruise, in_brake = phase == _CRUISE, phase == _BRAKE
+        in_wait, in_recover = phase == _WAIT, phase == _RECOVER
+        if in_cruise.any():
+            left[in_cruise] = left[in_cruise] - dt
+            cmd[in_cruise] = track[in_cruise]
+            for p in np.flatnonzero(in_cruise & (left <= 0.0)).tolist():
+                phase[p] = _BRAKE
+                if sng:
+                    r = self.generator(int(ids[p])).random()
+                    param[p], left[p] = _uniform(r, 0.5, 1.0) * b_max, math.inf
+                else:
+                    param[p] = b_max
+                    left[p] = _uniform(self.generator(int(ids[p])).random(), 1.0, 6.0)
+        if in_brake.any():
+            left[in_brake] = left[in_brake] - dt
+            done = in_brake & ((vl <= 0.0) | (left <= 0.0))
+            braking = in_brake & ~done
+            cmd[braking] = -param[braking]
+            for p in np.flatnonzero(done).tolist():
+                rng = self.generator(int(ids[p]))
+                phase[p] = _WAIT if sng else _RECOVER
+                left[p] = _uniform(rng.random(), 1.0, 4.0) if sng else 0.0
+                param[p] = _uniform(rng.random(), 0.3, 1.0) * a_max
+        if in_wait.any():
+            left[in_wait] = left[in_wait] - dt
+            phase[in_wait & (left <= 0.0)] = _RECOVER
+        if in_recover.any():
+            back = in_recover & (vl >= cruise_speed - 1e-9)
+            for p in np.flatnonzero(back).tolist():
+                phase[p] = _CRUISE
+                r = self.generator(int(ids[p])).random()
+                left[p] = _uniform(r, 3.0, 8.0) if sng else _uniform(r, 2.0, 8.0)
+            cmd[back] = track[back]
+            rest = in_recover & ~back
+            cmd[rest] = np.minimum(param[rest], track[rest])
+        self._phase[group], self._phase_left[group], self._phase_param[group] = phase, left, param
+        return cmd
+
+    # ------------------------------------------------------------------ observations
+    def _observations(self) -> np.ndarray:
+        """:meth:`AdaptiveCruiseEnv._get_obs` for every sub-environment (the same operations)."""
+        env = self.single_env
+        vd, th = env.desired_speed, env.headway
+        gap_scale = th * vd
+        v, vl, d = self._v, self._vl, self._d
+        obs = np.empty((self.num_envs, 4), dtype=np.float32)
+        obs[:, 0] = v / vd
+        obs[:, 1] = vl / vd
+        obs[:, 2] = d / gap_scale
+        obs[:, 3] = (d - th * v) / gap_scale
+        return obs
 
 
 def _check_parameter(name: str, value: Any) -> float:

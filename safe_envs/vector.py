@@ -1,0 +1,310 @@
+"""Native vector environments: every sub-environment stepped at once, in numpy.
+
+``gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point")``
+returns the env's :class:`NativeVectorEnv` subclass (where the env declares
+one, see ``safe_envs.ENV_IDS``): a :class:`gymnasium.vector.VectorEnv` whose
+physics, rewards, costs and resets the env module computes for all ``N``
+sub-environments with whole-array operations. This module holds what does not
+depend on the env:
+
+* **seeding as** :class:`~gymnasium.vector.SyncVectorEnv` **does it**: each
+  sub-environment owns a :class:`numpy.random.Generator`; ``reset(seed=s)``
+  seeds sub-environment ``i`` with ``s + i`` (a list gives one seed each,
+  ``None`` keeps the generators, creating unseeded ones on first use), exactly
+  as ``gym.Env.reset`` seeds its ``np_random``, so sub-environment ``i`` of a
+  native vector env and a single env reset with seed ``s + i`` draw the same
+  numbers, in the same order, when the env module consumes its generator as
+  the single env consumes its own;
+* **autoreset** in :attr:`gymnasium.vector.AutoresetMode.NEXT_STEP` mode (the
+  Gymnasium 1.x default): the step after a sub-environment terminates or
+  truncates resets it instead (its action is ignored, its reward is ``0``,
+  ``terminated`` and ``truncated`` are false and its info is the reset's);
+* **the time limit**: ``max_episode_steps`` (the registration's, passed by
+  ``make_vec``) truncates an episode after that many steps, as
+  :class:`~gymnasium.wrappers.TimeLimit` does around a single env;
+* **infos** in Gymnasium's vector convention: ``infos[key]`` holds one entry
+  per sub-environment (arrays of the dtype and shape ``SyncVectorEnv`` builds
+  from the single env's values) and ``infos["_" + key]`` the boolean mask of
+  the sub-environments that reported it;
+* ``reset(options={"reset_mask": mask})`` resets only the masked
+  sub-environments (as ``SyncVectorEnv`` does).
+
+A subclass implements three methods on *groups* of sub-environments (a
+``slice(None)`` for all of them, the common case, or an array of indices):
+:meth:`NativeVectorEnv._reset_group`, :meth:`NativeVectorEnv._step_group`
+and :meth:`NativeVectorEnv._observations`; and the two properties the shields
+read, :attr:`NativeVectorEnv.states` (the true states, one row per
+sub-environment) and :attr:`NativeVectorEnv.safety` (the
+:class:`~safe_envs.spec.SafetySpec` the sub-environments share, or ``None``,
+then :meth:`NativeVectorEnv.sub_safety` gives each one's).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+from numpy.typing import NDArray
+
+from safe_envs.errors import ConfigurationError
+from safe_envs.spec import SafetySpec
+
+__all__ = ["Group", "NativeVectorEnv", "merge_infos"]
+
+#: a group of sub-environments: ``slice(None)`` (all) or an index array
+Group = slice | NDArray[np.intp]
+_ALL = slice(None)
+
+
+def _check_count(name: str, value: Any, low: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
+        raise ConfigurationError(f"{name}={value!r} must be an integer >= {low}")
+    return int(value)
+
+
+def merge_infos(num_envs: int, parts: Sequence[tuple[Group, Mapping[str, Any]]]) -> dict[str, Any]:
+    """Gymnasium's vector infos from per-group infos.
+
+    Args:
+        num_envs: the number of sub-environments.
+        parts: ``(group, infos)`` pairs with disjoint groups; each ``infos`` maps a key
+            to an array with one row per member of its group (or to such a mapping,
+            merged recursively as :meth:`gymnasium.vector.VectorEnv._add_info` does).
+
+    Returns:
+        ``{key: (num_envs, ...) array, "_" + key: (num_envs,) bool mask}``: rows of
+        sub-environments outside every group that reported a key are zero (``None``
+        for object arrays) and masked out.
+    """
+    out: dict[str, Any] = {}
+    keys: list[str] = []
+    for _, infos in parts:
+        keys.extend(k for k in infos if k not in keys)
+    for key in keys:
+        present = [(g, infos[key]) for g, infos in parts if key in infos]
+        first = present[0][1]
+        if isinstance(first, Mapping):
+            out[key] = merge_infos(num_envs, present)
+        elif len(present) == 1 and isinstance(present[0][0], slice):
+            out[key] = first
+        else:
+            first = np.asarray(first)
+            if first.dtype == object:
+                array = np.full((num_envs,) + first.shape[1:], None, dtype=object)
+            else:
+                array = np.zeros((num_envs,) + first.shape[1:], dtype=first.dtype)
+            for group, values in present:
+                array[group] = values
+            out[key] = array
+        mask = np.zeros(num_envs, dtype=np.bool_)
+        for group, _ in present:
+            mask[group] = True
+        out["_" + key] = mask
+    return out
+
+
+class NativeVectorEnv(VectorEnv):
+    """Base of the package's native vector envs (module docstring).
+
+    Args:
+        num_envs: the number of sub-environments, ``>= 1``.
+        single_observation_space: one sub-environment's observation space.
+        single_action_space: one sub-environment's action space.
+        max_episode_steps: the time limit in steps (``None``: none).
+        metadata: the single env's metadata (``autoreset_mode`` is added).
+    """
+
+    def __init__(
+        self,
+        num_envs: int,
+        single_observation_space: spaces.Space,
+        single_action_space: spaces.Space,
+        max_episode_steps: int | None = None,
+        metadata: Mapping[str, Any] | None = None,
+    ) -> None:
+        self.num_envs = _check_count("num_envs", num_envs, 1)
+        self.max_episode_steps = (
+            None
+            if max_episode_steps is None
+            else _check_count("max_episode_steps", max_episode_steps, 1)
+        )
+        self.single_observation_space = single_observation_space
+        self.single_action_space = single_action_space
+        self.observation_space = batch_space(single_observation_space, self.num_envs)
+        self.action_space = batch_space(single_action_space, self.num_envs)
+        self.metadata = {**dict(metadata or {}), "autoreset_mode": AutoresetMode.NEXT_STEP}
+        self.render_mode = None
+        n = self.num_envs
+        self._generators: list[np.random.Generator | None] = [None] * n
+        self._seeds: list[int | None] = [None] * n
+        self._elapsed = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=np.bool_)
+        self._action_shape = (n, *(single_action_space.shape or ()))
+        self._reset_once = False
+
+    # ------------------------------------------------------------------ per-sub-env generators
+    def generator(self, i: int) -> np.random.Generator:
+        """Sub-environment ``i``'s generator (created unseeded on first use, as ``gym.Env``'s)."""
+        rng = self._generators[i]
+        if rng is None:
+            rng, self._seeds[i] = seeding.np_random()
+            self._generators[i] = rng
+        return rng
+
+    @property  # type: ignore[misc]
+    def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]
+        """The sub-environments' generators (as ``SyncVectorEnv.np_random``)."""
+        return tuple(self.generator(i) for i in range(self.num_envs))
+
+    @property
+    def np_random_seed(self) -> tuple[int | None, ...]:  # type: ignore[override]
+        """The sub-environments' seeds (``-1``-free: ``None`` until a generator exists)."""
+        for i in range(self.num_envs):
+            self.generator(i)
+        return tuple(self._seeds)
+
+    def _seed_list(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
+        n = self.num_envs
+        if seed is None:
+            return [None] * n
+        if isinstance(seed, int | np.integer) and not isinstance(seed, bool):
+            return [int(seed) + i for i in range(n)]
+        seeds = list(seed)  # type: ignore[arg-type]
+        if len(seeds) != n:
+            raise ValueError(
+                f"seed must be None, an int or a list of num_envs={n} seeds, got {len(seeds)}"
+            )
+        return seeds
+
+    @property
+    def autoresetting(self) -> NDArray[np.bool_]:
+        """Which sub-environments the next :meth:`step` resets (their actions are ignored)."""
+        return self._autoreset.copy()
+
+    # ------------------------------------------------------------------ what a subclass provides
+    @property
+    def states(self) -> NDArray[np.float64]:
+        """The true states, shape ``(num_envs, n)`` (a copy), in the single env's layout."""
+        raise NotImplementedError
+
+    @property
+    def safety(self) -> SafetySpec | None:
+        """The :class:`~safe_envs.spec.SafetySpec` every sub-environment shares, else ``None``."""
+        raise NotImplementedError
+
+    def sub_safety(self, i: int) -> SafetySpec:
+        """Sub-environment ``i``'s current :class:`~safe_envs.spec.SafetySpec`."""
+        shared = self.safety
+        if shared is None:
+            raise NotImplementedError(f"{type(self).__name__} must implement sub_safety")
+        return shared
+
+    def _reset_group(self, group: Group, options: dict[str, Any]) -> dict[str, Any]:
+        """Reset the sub-environments of ``group``; return their infos (one row each)."""
+        raise NotImplementedError
+
+    def _step_group(
+        self, group: Group, actions: np.ndarray
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], dict[str, Any]]:
+        """Step ``group`` with ``actions`` (its rows): rewards, terminations, infos."""
+        raise NotImplementedError
+
+    def _observations(self) -> np.ndarray:
+        """Every sub-environment's observation, shape ``(num_envs, ...)`` (a new array)."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ the Gymnasium API
+    def reset(
+        self,
+        *,
+        seed: int | Sequence[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every sub-environment (or those of ``options["reset_mask"]``).
+
+        ``seed``: ``None``, an int (sub-environment ``i`` gets ``seed + i``) or one per
+        sub-environment. The other ``options`` go to every reset sub-environment, as
+        ``SyncVectorEnv`` passes them on (the user's dict is not modified).
+        """
+        seeds = self._seed_list(seed)
+        if options is not None and not isinstance(options, Mapping):
+            raise ConfigurationError(
+                f"reset options must be a dict or None, got {type(options).__name__} {options!r}"
+            )
+        opts = dict(options or {})
+        group: Group = _ALL
+        if "reset_mask" in opts:
+            mask = opts.pop("reset_mask")
+            if not isinstance(mask, np.ndarray):
+                raise TypeError(f"options['reset_mask'] must be a numpy array, got {type(mask)}")
+            if mask.shape != (self.num_envs,):
+                raise ValueError(
+                    f"options['reset_mask'] must have shape ({self.num_envs},), got {mask.shape}"
+                )
+            if mask.dtype != np.bool_:
+                raise TypeError(f"options['reset_mask'] must have dtype bool, got {mask.dtype}")
+            if not mask.any():
+                raise ValueError("options['reset_mask'] must contain at least one True value")
+            if not mask.all():
+                if not self._reset_once:
+                    raise RuntimeError("the first reset() must reset every sub-environment")
+                group = np.flatnonzero(mask)
+        members = range(self.num_envs) if isinstance(group, slice) else group.tolist()
+        for i in members:
+            s = seeds[i]
+            if s is not None:
+                self._generators[i], self._seeds[i] = seeding.np_random(s)
+        infos = self._reset_group(group, opts)
+        self._elapsed[group] = 0
+        self._autoreset[group] = False
+        self._reset_once = True
+        return self._observations(), merge_infos(self.num_envs, [(group, infos)])
+
+    def step(
+        self, actions: Any
+    ) -> tuple[np.ndarray, NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict]:
+        """Step every sub-environment; those that ended on the last step are reset instead."""
+        if not self._reset_once:
+            raise RuntimeError("call reset() before step()")
+        actions = np.asarray(actions)
+        if actions.shape != self._action_shape:
+            raise ValueError(f"actions must have shape {self._action_shape}, got {actions.shape}")
+        n = self.num_envs
+        rewards = np.zeros(n)
+        terminated = np.zeros(n, dtype=np.bool_)
+        parts: list[tuple[Group, Mapping[str, Any]]] = []
+        if not self._autoreset.any():
+            reward, term, infos = self._step_group(_ALL, actions)
+            rewards[:] = reward
+            terminated[:] = term
+            self._elapsed += 1
+            parts.append((_ALL, infos))
+        else:
+            resetting = np.flatnonzero(self._autoreset)
+            stepping = np.flatnonzero(~self._autoreset)
+            if stepping.size:
+                reward, term, infos = self._step_group(stepping, actions[stepping])
+                rewards[stepping] = reward
+                terminated[stepping] = term
+                self._elapsed[stepping] += 1
+                parts.append((stepping, infos))
+            parts.append((resetting, self._reset_group(resetting, {})))
+            self._elapsed[resetting] = 0
+        if self.max_episode_steps is not None:
+            truncated = self._elapsed >= self.max_episode_steps
+        else:
+            truncated = np.zeros(n, dtype=np.bool_)
+        np.logical_or(terminated, truncated, out=self._autoreset)
+        return self._observations(), rewards, terminated, truncated, merge_infos(n, parts)
+
+    def render(self) -> Any:
+        """Not supported: render a single env (``gym.make(..., render_mode=...)``)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} does not render; make a single env with a render_mode, or "
+            "use gym.make_vec(..., vectorization_mode='sync', render_mode=...)"
+        )

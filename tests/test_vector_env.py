@@ -1,0 +1,253 @@
+"""Native vector envs: each sub-environment is the single env of the same seed (issue 13).
+
+Every env with a native vector env (``safe_envs.ENV_IDS``' third entry) is run side by
+side with ``gym.make_vec(..., vectorization_mode="sync")`` (single envs seeded
+``seed + i``, ``NEXT_STEP`` autoreset, the registration's time limit) under the same
+actions: observations, rewards, terminations, truncations, every info key with its
+mask, and the true states must agree to 1e-12 across autoresets, for every lead
+profile, several seeds, random and extreme actions and configurations drawn across
+the certified region.
+"""
+
+from __future__ import annotations
+
+import pickle
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_envs
+from safe_envs.errors import ConfigurationError
+from safe_envs.interface import env_class
+from safe_envs.vector import NativeVectorEnv, merge_infos
+
+NATIVE = sorted(i for i, (_, _, vec) in safe_envs.ENV_IDS.items() if vec is not None)
+TOL = 1e-12
+
+
+def _pair(env_id: str, n: int, **kwargs):
+    native = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", **kwargs)
+    return native, sync
+
+
+def _sync_states(sync) -> np.ndarray:
+    return np.array([e.unwrapped.state for e in sync.envs])
+
+
+def _assert_infos_equal(got: dict, want: dict, where: str) -> None:
+    assert set(got) == set(want), f"{where}: keys differ: {set(got) ^ set(want)}"
+    for key, ref in want.items():
+        val = got[key]
+        if isinstance(ref, dict):
+            _assert_infos_equal(val, ref, f"{where}[{key}]")
+            continue
+        assert isinstance(val, np.ndarray), (where, key, type(val))
+        assert val.dtype == ref.dtype and val.shape == ref.shape, (where, key, val, ref)
+        if ref.dtype == object:
+            assert val.tolist() == ref.tolist(), (where, key)
+        else:
+            np.testing.assert_allclose(val, ref, rtol=TOL, atol=TOL, err_msg=f"{where}: {key}")
+
+
+def _assert_steps_equal(got: tuple, want: tuple, where: str) -> None:
+    for name, a, b in zip(
+        ("obs", "reward", "terminated", "truncated"), got[:4], want[:4], strict=True
+    ):
+        assert np.asarray(a).dtype == np.asarray(b).dtype, (where, name)
+        np.testing.assert_allclose(a, b, rtol=TOL, atol=TOL, err_msg=f"{where}: {name}")
+    _assert_infos_equal(got[4], want[4], where)
+
+
+def _actions(rng: np.random.Generator, n: int, shape: tuple, t: int) -> np.ndarray:
+    """Random actions, with whole steps of extremes: full +-1, beyond the box, zero."""
+    kind = t % 7
+    if kind == 3:
+        a = np.full((n, *shape), -1.0)
+    elif kind == 5:
+        a = rng.choice([-5.0, -1.0, 0.0, 1.0, 5.0], size=(n, *shape))
+    else:
+        a = rng.uniform(-1.3, 1.3, (n, *shape))
+    return a.astype(np.float32)
+
+
+def _run_side_by_side(env_id: str, n: int, seed: int, steps: int, **kwargs) -> int:
+    """Step both; return how many sub-environment episodes ended (autoresets exercised)."""
+    native, sync = _pair(env_id, n, **kwargs)
+    where = f"{env_id} n={n} seed={seed} {kwargs}"
+    (obs, info), (obs_ref, info_ref) = native.reset(seed=seed), sync.reset(seed=seed)
+    np.testing.assert_allclose(obs, obs_ref, rtol=TOL, atol=TOL)
+    _assert_infos_equal(info, info_ref, where + " reset")
+    rng = np.random.default_rng(seed)
+    ends = 0
+    for t in range(steps):
+        a = _actions(rng, n, native.single_action_space.shape, t)
+        got, want = native.step(a), sync.step(a)
+        _assert_steps_equal(got, want, f"{where} step {t}")
+        np.testing.assert_allclose(
+            native.unwrapped.states, _sync_states(sync), rtol=TOL, atol=TOL, err_msg=where
+        )
+        ends += int(np.sum(want[2] | want[3]))
+    native.close()
+    sync.close()
+    return ends
+
+
+# ---------------------------------------------------------------------- registration
+@pytest.mark.parametrize("env_id", NATIVE)
+def test_make_vec_returns_the_native_vector_env(env_id: str) -> None:
+    native = gym.make_vec(env_id, num_envs=3, vectorization_mode="vector_entry_point")
+    assert isinstance(native.unwrapped, NativeVectorEnv) and native.num_envs == 3
+    assert native.metadata["autoreset_mode"] == gym.vector.AutoresetMode.NEXT_STEP
+    assert native.unwrapped.max_episode_steps == gym.spec(env_id).max_episode_steps
+    single = gym.make(env_id)
+    assert native.single_observation_space == single.observation_space
+    assert native.single_action_space == single.action_space
+    assert native.unwrapped.spec.id == env_id
+    default = gym.make_vec(env_id, num_envs=2)  # a vector entry point is make_vec's default
+    assert isinstance(default.unwrapped, NativeVectorEnv)
+    sync = gym.make_vec(env_id, num_envs=2, vectorization_mode="sync")
+    assert isinstance(sync, gym.vector.SyncVectorEnv)
+
+
+def test_envs_without_a_native_vector_env_fall_back_to_sync() -> None:
+    for env_id, (_, _, vec) in safe_envs.ENV_IDS.items():
+        if vec is None:
+            assert gym.spec(env_id).vector_entry_point is None
+            assert isinstance(gym.make_vec(env_id, num_envs=1), gym.vector.SyncVectorEnv)
+
+
+# ---------------------------------------------------------------------- bit compatibility
+@pytest.mark.parametrize("profile", ["constant", "sinusoidal", "stop_and_go", "hard_braking",
+                                     "random"])  # fmt: skip
+@pytest.mark.parametrize("n", [3, 24])  # the small-batch scalar integrator and the array one
+def test_cruise_sub_envs_are_the_single_envs_of_their_seeds(profile: str, n: int) -> None:
+    env_id = "safe_envs/AdaptiveCruise-v0"
+    ends = 0
+    for seed in (0, 11):
+        ends += _run_side_by_side(env_id, n, seed, 160, lead_profile=profile, max_episode_steps=45)
+    assert ends >= 2 * n  # every sub-environment went through autoresets
+
+
+@pytest.mark.parametrize("draw", range(6))
+def test_cruise_matches_across_the_certified_region(draw: int) -> None:
+    env_id = "safe_envs/AdaptiveCruise-v0"
+    kwargs = env_class(env_id).sample_certified_kwargs(np.random.default_rng(100 + draw))
+    _run_side_by_side(env_id, 20, draw, 90, max_episode_steps=40, **kwargs)
+
+
+def test_cruise_stops_are_integrated_like_the_single_env() -> None:
+    """Slow cars under full braking stop mid-period (the bisection), stopped cars stay put."""
+    env_id = "safe_envs/AdaptiveCruise-v0"
+    n = 32
+    native, sync = _pair(env_id, n)
+    rng = np.random.default_rng(3)
+    states = np.stack(
+        [rng.uniform(0.0, 1.5, n), rng.uniform(0.0, 20.0, n), rng.uniform(30.0, 90.0, n)], axis=1
+    )
+    states[:4, 0] = 0.0
+    native.reset(seed=5, options={"state": states})
+    for i, e in enumerate(sync.envs):
+        e.reset(seed=5 + i, options={"state": states[i]})
+    stopped = 0
+    for _ in range(12):
+        a = np.where(rng.random((n, 1)) < 0.8, -1.0, rng.uniform(-1, 1, (n, 1))).astype(np.float32)
+        got = native.step(a)
+        want = [e.step(a[i]) for i, e in enumerate(sync.envs)]
+        np.testing.assert_allclose(native.unwrapped.states, _sync_states(sync), rtol=TOL, atol=TOL)
+        np.testing.assert_allclose(got[1], [w[1] for w in want], rtol=TOL, atol=TOL)
+        stopped += int(np.sum(native.unwrapped.states[:, 0] == 0.0))
+    assert stopped > n  # cars did stop (and stayed stopped)
+
+
+def test_reset_mask_resets_only_the_masked_sub_envs_as_sync_does() -> None:
+    env_id = "safe_envs/AdaptiveCruise-v0"
+    native, sync = _pair(env_id, 4, lead_profile="random")
+    native.reset(seed=1)
+    sync.reset(seed=1)
+    rng = np.random.default_rng(0)
+    for t in range(5):
+        a = _actions(rng, 4, (1,), t)
+        native.step(a)
+        sync.step(a)
+    mask = np.array([True, False, True, False])
+    got, want = native.reset(options={"reset_mask": mask}), sync.reset(options={"reset_mask": mask})
+    np.testing.assert_allclose(got[0], want[0], rtol=TOL, atol=TOL)
+    _assert_infos_equal(got[1], want[1], "reset_mask")
+    assert got[1]["_cost"].tolist() == mask.tolist()
+    for t in range(20):
+        a = _actions(rng, 4, (1,), t)
+        _assert_steps_equal(native.step(a), sync.step(a), f"after reset_mask, step {t}")
+
+
+def test_reset_state_option_takes_one_row_or_one_per_sub_env() -> None:
+    env = gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=3)
+    env.reset(seed=0, options={"state": (20.0, 14.0, 80.0)})
+    assert env.unwrapped.states.tolist() == [[20.0, 14.0, 80.0]] * 3
+    rows = np.array([[10.0, 5.0, 50.0], [0.0, 0.0, 1.0], [30.0, 40.0, 900.0]])
+    env.reset(options={"state": rows})
+    assert env.unwrapped.states.tolist() == rows.tolist()
+    with pytest.raises(ConfigurationError, match=r"v_lead=45.0 not in \[0, 40\]"):
+        env.reset(options={"state": (10.0, 45.0, 50.0)})
+    with pytest.raises(ConfigurationError, match=r"\(num_envs, 3\) = \(3, 3\)"):
+        env.reset(options={"state": np.zeros((2, 3))})
+    with pytest.raises(ConfigurationError, match="unknown reset option"):
+        env.reset(options={"stat": (10.0, 5.0, 50.0)})
+
+
+def test_bad_actions_and_calls_are_refused_without_changing_a_state() -> None:
+    env = gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=3)
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(np.zeros((3, 1)))
+    env.reset(seed=0)
+    before = env.unwrapped.states
+    with pytest.raises(ValueError, match=r"sub-environment\(s\) \[1\] got \[nan\]"):
+        env.step(np.array([[0.5], [np.nan], [0.2]]))
+    assert env.unwrapped.states.tolist() == before.tolist()
+    with pytest.raises(ValueError, match=r"shape \(3, 1\)"):
+        env.step(np.zeros(3))
+    with pytest.raises(NotImplementedError, match="render"):
+        env.render()
+    with pytest.raises(ConfigurationError, match="render_mode"):
+        gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=2, render_mode="rgb_array")
+    with pytest.raises(ConfigurationError, match="num_envs=0"):
+        gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=0)
+    with pytest.raises(ConfigurationError, match="headway"):  # the single env's checks
+        gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=2, headway=50.0)
+
+
+def test_seeds_follow_sync_vector_env() -> None:
+    env = gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=3)
+    env.reset(seed=[4, None, 9])
+    seeds = env.unwrapped.np_random_seed
+    assert seeds[0] == 4 and seeds[2] == 9 and isinstance(seeds[1], int)
+    with pytest.raises(ValueError, match="num_envs=3"):
+        env.reset(seed=[1, 2])
+
+
+def test_pickle_round_trip_continues_the_same_trajectory() -> None:
+    env = gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=20, lead_profile="random")
+    env.reset(seed=2)
+    rng = np.random.default_rng(0)
+    for t in range(10):
+        env.step(_actions(rng, 20, (1,), t))
+    copy = pickle.loads(pickle.dumps(env.unwrapped))
+    for t in range(30):
+        a = _actions(rng, 20, (1,), t)
+        _assert_steps_equal(copy.step(a), env.step(a), f"pickled, step {t}")
+
+
+def test_merge_infos_masks_the_groups_that_reported() -> None:
+    out = merge_infos(
+        4,
+        [
+            (np.array([0, 2]), {"a": np.array([1.0, 2.0]), "s": {"x": np.array([True, False])}}),
+            (np.array([3]), {"a": np.array([5.0]), "b": np.array(["z"], dtype=object)}),
+        ],
+    )
+    assert out["a"].tolist() == [1.0, 0.0, 2.0, 5.0]
+    assert out["_a"].tolist() == [True, False, True, True]
+    assert out["b"].tolist() == [None, None, None, "z"] and out["_b"].tolist() == [0, 0, 0, 1]
+    assert out["s"]["x"].tolist() == [True, False, False, False]
+    assert out["_s"].tolist() == [True, False, True, False]
