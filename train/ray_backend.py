@@ -268,7 +268,6 @@ def _run(
     log: Callable[[str], None],
 ) -> list[Failure]:
     task = ray.remote(num_cpus=1, max_retries=0)(_train_task)
-    fingerprint = source_fingerprint()
     errors: dict[int, list[str]] = {k: [] for k in range(len(configs))}
     pending = list(range(len(configs)))
     in_flight: dict[Any, int] = {}
@@ -278,7 +277,8 @@ def _run(
             k = pending.pop(0)
             cfg = configs[k]
             kill = len(errors[k]) < plan.get(cfg.run_dir().name, 0)
-            in_flight[task.remote(cfg, fingerprint, kill)] = k
+            # the sources as they are now (a few ms): a worker checks them when it starts the run
+            in_flight[task.remote(cfg, source_fingerprint(), kill)] = k
         (ref,), _ = ray.wait(list(in_flight), num_returns=1)
         k = in_flight.pop(ref)
         cfg = configs[k]

@@ -56,7 +56,13 @@ def _finished(cfg: Any) -> bool:
     old = {
         k: v for k, v in json.loads((folder / "args.json").read_text()).items() if k not in ignore
     }
-    return old == {k: v for k, v in asdict(cfg).items() if k not in ignore}
+    expected = asdict(cfg)
+    # args.json records by value what the run resolved from the YAML (RunConfig.learning(),
+    # where the config has it: the base controller, residual scale and shaping weight)
+    resolve = getattr(cfg, "learning", None)
+    if callable(resolve):
+        expected.update(resolve())
+    return old == {k: v for k, v in expected.items() if k not in ignore}
 
 
 def _row(summaries: list[dict[str, Any]]) -> dict[str, Any]:
