@@ -251,3 +251,120 @@ def test_merge_infos_masks_the_groups_that_reported() -> None:
     assert out["b"].tolist() == [None, None, None, "z"] and out["_b"].tolist() == [0, 0, 0, 1]
     assert out["s"]["x"].tolist() == [True, False, False, False]
     assert out["_s"].tolist() == [True, False, True, False]
+
+
+# ---------------------------------------------------------------------- the batched shield
+def _shielded_pair(env_id: str, n: int, shield: str = "cbf", penalty: float = 0.0, **kwargs):
+    from wrappers import CBFSafetyWrapper, VectorCBFSafetyWrapper
+
+    def wrap(e):
+        return CBFSafetyWrapper(e, shield, correction_penalty=penalty, report_solve_time=False)
+
+    native = VectorCBFSafetyWrapper(
+        gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs),
+        shield,
+        correction_penalty=penalty,
+        report_solve_time=False,
+    )
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", wrappers=[wrap], **kwargs)
+    return native, sync
+
+
+def _wild_proposals(rng: np.random.Generator, n: int, t: int) -> np.ndarray:
+    u = rng.uniform(-1.2, 1.2, (n, 1))
+    pick = rng.random(n)
+    u[pick < 0.05, 0] = np.nan
+    u[(pick >= 0.05) & (pick < 0.08), 0] = np.inf
+    u[(pick >= 0.08) & (pick < 0.1), 0] = 1e300
+    u[(pick >= 0.1) & (pick < 0.3), 0] = 1.0  # full throttle: the shield must act
+    with np.errstate(over="ignore"):  # 1e300 is inf in float32
+        return u if t % 2 else u.astype(np.float32)
+
+
+def _compare_shielded(native, sync, steps: int, seed: int, where: str) -> dict[str, int]:
+    rng = np.random.default_rng(seed)
+    seen = {"intervened": 0, "fallbacks": 0, "infeasible": 0, "masked": 0}
+    for t in range(steps):
+        u = _wild_proposals(rng, native.num_envs, t)
+        got, want = native.step(u), sync.step(u)
+        for name, a, b in zip(("obs", "reward", "term", "trunc"), got[:4], want[:4], strict=True):
+            np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9, err_msg=f"{where} {t} {name}")
+        if "shield" not in want[4]:  # every sub-environment reset on this step
+            assert "shield" not in got[4] and "_shield" not in got[4], (where, t)
+            seen["masked"] += native.num_envs
+            continue
+        g, w = got[4]["shield"], want[4]["shield"]
+        assert got[4]["_shield"].tolist() == want[4]["_shield"].tolist(), (where, t)
+        assert set(g) == set(w), set(g) ^ set(w)
+        mask = want[4]["_shield"]
+        for key, ref in w.items():
+            val = g[key]
+            assert val.dtype == ref.dtype and val.shape == ref.shape, (where, t, key)
+            if key.startswith("_"):
+                assert val.tolist() == ref.tolist(), (where, t, key)
+            elif ref.dtype == object:
+                assert val[mask].tolist() == ref[mask].tolist(), (where, t, key, val, ref)
+            else:
+                np.testing.assert_allclose(
+                    val[mask], ref[mask], rtol=1e-9, atol=1e-9, err_msg=f"{where} {t} {key}"
+                )
+        seen["intervened"] += int(w["intervened"][mask].sum())
+        seen["fallbacks"] += int(w["fallback_used"][mask].sum())
+        seen["infeasible"] += int((~w["feasible"][mask]).sum())
+        seen["masked"] += int((~mask).sum())
+    return seen
+
+
+@pytest.mark.parametrize("n", [3, 40])
+def test_batched_shield_reports_each_sub_env_as_the_single_wrapper(n: int) -> None:
+    env_id = "safe_envs/AdaptiveCruise-v0"
+    native, sync = _shielded_pair(env_id, n, penalty=0.3, lead_profile="hard_braking",
+                                  max_episode_steps=40)  # fmt: skip
+    native.reset(seed=4)
+    sync.reset(seed=4)
+    seen = _compare_shielded(native, sync, 130, 4, f"n={n}")
+    assert seen["intervened"] > n and seen["fallbacks"] > n and seen["masked"] >= n
+    assert native.unwrapped.states.shape == (n, 3)
+
+
+def test_batched_shield_reports_infeasible_rows_and_uncertified_configurations() -> None:
+    """Start outside the certified set (no action can meet the rows): the backup acts."""
+    env_id = "safe_envs/AdaptiveCruise-v0"
+    n = 24
+    kwargs = {"dt": 0.5, "headway": 0.5, "allow_uncertified": True}
+    with pytest.warns(UserWarning, match="uncertified"):
+        native, sync = _shielded_pair(env_id, n, **kwargs)
+    rng = np.random.default_rng(8)
+    states = np.stack([rng.uniform(10, 30, n), rng.uniform(0, 5, n), rng.uniform(2, 40, n)], axis=1)
+    native.reset(seed=0, options={"state": states})
+    sync.reset(seed=0)
+    for i, e in enumerate(sync.envs):
+        e.reset(seed=i, options={"state": states[i]})
+    seen = _compare_shielded(native, sync, 6, 8, "infeasible")
+    assert seen["infeasible"] > 0
+    _, _, _, _, infos = native.step(np.zeros((n, 1)))
+    assert set(infos["shield"]["uncertified"].tolist()) != {""}
+
+
+def test_shields_without_filter_batch_are_called_per_sub_env() -> None:
+    from wrappers import VectorCBFSafetyWrapper
+
+    env_id = "safe_envs/AdaptiveCruise-v0"
+    native, sync = _shielded_pair(env_id, 5, shield="clf_cbf")
+    assert not hasattr(native._shield_for(native.unwrapped.safety), "filter_batch")
+    native.reset(seed=1)
+    sync.reset(seed=1)
+    _compare_shielded(native, sync, 25, 1, "clf_cbf")
+    with pytest.raises(ValueError, match=r"shape \(5, 1\)"):
+        native.step(np.zeros(5))
+    assert isinstance(native, VectorCBFSafetyWrapper)
+
+
+def test_batched_shield_refuses_action_wrappers_below_it() -> None:
+    from wrappers import VectorCBFSafetyWrapper
+
+    envs = gym.make_vec("safe_envs/AdaptiveCruise-v0", num_envs=2)
+    two = np.array([2.0], dtype=np.float32)
+    rescaled = gym.wrappers.vector.RescaleAction(envs, -two, two)
+    with pytest.raises(ConfigurationError, match="RescaleAction"):
+        VectorCBFSafetyWrapper(rescaled)

@@ -88,7 +88,7 @@ import math
 import time
 import warnings
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
@@ -220,6 +220,15 @@ class BatchFilterResult:
     is None`` of the single-state :class:`FilterResult` (a non-finite proposal is never
     counted feasible here, whether or not the backup happens to meet the rows).
 
+    Rows the batch answers itself are the proposals that meet every row and the box
+    (passed unchanged, as :meth:`SafetyFilter.filter` passes them: backend ``"none"``)
+    and, for one input, the closed-form projection onto the rows and the box (the
+    interval solution :meth:`SafetyFilter.filter` finds: ``"exact:interval"``). Every
+    other row goes through :meth:`SafetyFilter.filter` (QPs of several inputs,
+    non-finite numbers, infeasible rows, answers the batch's check rejected); its
+    :class:`FilterResult` is kept in ``details``, so a caller can report that row
+    exactly as a single call would (its fallback reason, backend and slack).
+
     Attributes:
         actions: ``(N, m)`` safe actions.
         intervened: ``(N,)``.
@@ -228,6 +237,9 @@ class BatchFilterResult:
         barrier_values: ``(N, k)``.
         fallback: ``(N,)`` booleans: the backup or slack path acted.
         solve_time: wall time of the whole batch, in seconds.
+        details: row index -> the :class:`FilterResult` of the rows that took
+            :meth:`SafetyFilter.filter` (empty when the batch answered every row).
+        batch_backend: the backend the batch's own intervening rows report.
     """
 
     actions: Array
@@ -237,6 +249,16 @@ class BatchFilterResult:
     barrier_values: Array
     fallback: NDArray[np.bool_]
     solve_time: float
+    details: dict[int, FilterResult] = field(default_factory=dict)
+    batch_backend: str = "exact:interval"
+
+    def backends(self) -> NDArray[np.object_]:
+        """``(N,)`` backend names, as :attr:`FilterResult.backend` reports them for each row."""
+        names = np.array(["none", self.batch_backend], dtype=object)
+        out = names.take(self.intervened.view(np.uint8))
+        for i, res in self.details.items():
+            out[i] = res.backend
+        return out
 
 
 def _validate_alpha(alpha: Callable[[Array], Array]) -> None:
@@ -767,9 +789,15 @@ class SafetyFilter:
             for j in range(k):
                 good &= values[:, j] > 0.0
         if m == 1:  # the closed-form projection (exact for any magnitude), checked like any answer
-            act, feas = project_box_halfspace_batch(U[:, 0], G[:, :, 0], b, low[0], high[0])
+            u, g = U[:, 0], G[:, :, 0]
+            # a proposal that meets every row and the box passes unchanged, as in filter()
+            passes = (u >= low[0]) & (u <= high[0])
+            for j in range(k):
+                passes &= g[:, j] * u <= b[:, j]
+            act, feas = project_box_halfspace_batch(u, g, b, low[0], high[0])
+            np.copyto(act, u, where=passes)
             actions = act[:, None]
-            good &= feas & rows_met_batch(G, b, actions, self._reach)
+            good &= passes | (feas & rows_met_batch(G, b, actions, self._reach))
         else:  # proposals that already meet every row and the box pass; the rest need a QP
             actions = np.empty_like(U)
             for c in range(m):
@@ -779,17 +807,26 @@ class SafetyFilter:
             actions[good] = U[good]
         feasible = good.copy()
         fallback = np.zeros(n_states, dtype=bool)
-        for i in np.flatnonzero(~good):  # QPs, fallbacks, rejected answers: the single-state path
-            res = self.filter(X[i], U[i])
+        details: dict[int, FilterResult] = {}
+        for i in np.flatnonzero(~good).tolist():  # QPs, fallbacks, rejected answers: filter()
+            res = details[i] = self.filter(X[i], U[i])
             actions[i] = res.action
             fallback[i] = res.fallback is not None
             feasible[i] = res.feasible and res.fallback is None
         diff = actions - U
-        corr = np.sqrt(diff * diff @ np.ones(m))
+        if m == 1:
+            corr = np.abs(diff[:, 0])  # as filter(): |u* - u_ref|
+        else:
+            corr = np.sqrt(diff * diff @ np.ones(m))
+            for i in np.flatnonzero(np.isinf(corr)).tolist():  # the squares overflowed
+                corr[i] = math.hypot(*diff[i].tolist())
         intervened = (corr > 0.0) | ~np.isfinite(corr)
+        for i, res in details.items():  # exactly as the single call reports them
+            corr[i], intervened[i] = res.correction_norm, res.intervened
         return BatchFilterResult(
             actions=actions, intervened=intervened, feasible=feasible, correction_norm=corr,
             barrier_values=values, fallback=fallback, solve_time=time.perf_counter() - t0,
+            details=details,
         )  # fmt: skip
 
     def _terms_batch(self, X: Array) -> tuple[Array, Array, Array]:
@@ -839,6 +876,7 @@ class SafetyFilter:
             barrier_values=np.stack([r.barrier_values for r in results]),
             fallback=np.array([r.fallback is not None for r in results]),
             solve_time=time.perf_counter() - t0,
+            details=dict(enumerate(results)),
         )
 
 

@@ -13,11 +13,12 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.vector import VectorEnv, VectorWrapper
+from gymnasium.vector import VectorActionWrapper, VectorEnv, VectorWrapper
 
 from safe_envs.errors import ConfigurationError, check_bool, check_range
 from safe_envs.spec import SafetySpec
-from wrappers.filter import FilterResult
+from safe_envs.vector import NativeVectorEnv
+from wrappers.filter import BatchFilterResult, FilterResult
 from wrappers.registry import Shield, make_shield
 
 __all__ = ["CBFSafetyWrapper", "VectorCBFSafetyWrapper", "shield_info"]
@@ -211,14 +212,79 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._sync_filter(try_only=True)
 
 
-class VectorCBFSafetyWrapper(VectorWrapper):
-    """Shield every sub-environment of an in-process vector env (``SyncVectorEnv``).
+def _batched(per_env: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Per-env shield infos as Gymnasium's vector infos batch them (``VectorEnv._add_info``).
 
-    Filters each sub-environment's action at its own true state and
-    specification, then steps the vector env with the safe actions; the
-    shield's info arrives batched as ``infos["shield"][key]`` arrays. For
-    ``AsyncVectorEnv`` (sub-environments in other processes) shield each
-    sub-environment instead: ``gym.make_vec(id, n, wrappers=[CBFSafetyWrapper])``.
+    Numbers and bools become arrays of their type, arrays are stacked, anything else
+    (strings) goes into an object array: what ``SyncVectorEnv`` makes of the
+    sub-environments' ``info["shield"]``.
+    """
+    out: dict[str, np.ndarray] = {}
+    for key, first in per_env[0].items():
+        values = [p[key] for p in per_env]
+        if type(first) in (int, float, bool) or isinstance(first, np.number):
+            out[key] = np.array(values, dtype=type(first))
+        elif isinstance(first, np.ndarray):
+            out[key] = np.stack(values)
+        else:
+            array = np.empty(len(values), dtype=object)
+            array[:] = values
+            out[key] = array
+    return out
+
+
+def _object_array(n: int, value: str) -> np.ndarray:
+    out = np.empty(n, dtype=object)
+    out.fill(value)
+    return out
+
+
+class VectorCBFSafetyWrapper(VectorWrapper):
+    """Shield every sub-environment of a vector env.
+
+    **Native vector envs** (:class:`safe_envs.vector.NativeVectorEnv`, what
+    ``gym.make_vec(env_id, n)`` returns for an env that declares one): the
+    whole batch is filtered at the true states (``env.unwrapped.states``) in
+    one :meth:`~wrappers.filter.SafetyFilter.filter_batch` call with the spec
+    the sub-environments share (``env.unwrapped.safety``); sub-environments
+    with specs of their own (``safety is None``) get one filter per spec.
+    Shields without ``filter_batch`` (today ``clf_cbf``, ``hj`` and
+    ``hj_cbf``) are called once per sub-environment. ``infos["shield"]``
+    holds, per key of :class:`CBFSafetyWrapper`'s ``info["shield"]``, one
+    entry per sub-environment with its ``"_" + key`` mask, and
+    ``infos["_shield"]`` says which sub-environments were stepped: exactly
+    what ``gym.make_vec(id, n, vectorization_mode="sync",
+    wrappers=[CBFSafetyWrapper])`` reports (a test compares them): each
+    entry as the single wrapper reports it (non-finite proposals, infeasible
+    rows and fallbacks with their reasons and backends), and a sub-environment
+    that the step autoresets (its action is ignored) masked out (no
+    ``"shield"`` key at all when every one of them resets).
+    ``solve_time_us`` is the batch's wall time shared equally by its rows.
+
+    **SyncVectorEnv**: each sub-environment's action is filtered at its own
+    true state and specification, one :class:`CBFSafetyWrapper` filter per
+    sub-environment; the shield's info arrives batched as
+    ``infos["shield"][key]`` arrays. For ``AsyncVectorEnv``
+    (sub-environments in other processes) shield each sub-environment instead:
+    ``gym.make_vec(id, n, vectorization_mode="async", wrappers=[CBFSafetyWrapper])``.
+
+    Args:
+        env: the vector env.
+        shield: a registered shield name (``"cbf"``, the default) or a factory
+            ``spec -> shield``.
+        correction_penalty: ``w >= 0``; each reward becomes ``r - w ||u_safe - u_proposed||^2``
+            (as :class:`CBFSafetyWrapper`'s).
+        report_solve_time: put ``solve_time_us`` in the infos (native vector envs).
+        **filter_options: passed to the shield.
+
+    Example:
+        >>> import gymnasium as gym, numpy as np, safe_envs
+        >>> from wrappers import VectorCBFSafetyWrapper
+        >>> envs = VectorCBFSafetyWrapper(gym.make_vec("safe_envs/AdaptiveCruise-v0", 64))
+        >>> _ = envs.reset(seed=0)
+        >>> _, _, _, _, infos = envs.step(np.ones((64, 1)))
+        >>> infos["shield"]["safe_action"].shape, bool(infos["_shield"].all())
+        ((64, 1), True)
     """
 
     def __init__(
@@ -226,47 +292,189 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         env: VectorEnv,
         shield: str | Any = "cbf",
         correction_penalty: float = 0.0,
+        report_solve_time: bool = True,
         **filter_options: Any,
     ) -> None:
         super().__init__(env)
-        sub_envs = getattr(env.unwrapped, "envs", None)
+        self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)
+        self.report_solve_time = check_bool("report_solve_time", report_solve_time)
+        self._factory = shield
+        self._options = dict(filter_options)
+        self.last_result: Any = None
+        base = env.unwrapped
+        self._native = isinstance(base, NativeVectorEnv)
+        if self._native:
+            box = base.single_action_space
+            if not isinstance(box, spaces.Box):
+                raise ConfigurationError(
+                    f"the shield needs a Box action space, got {type(box).__name__}"
+                )
+            inner: Any = env
+            while isinstance(inner, VectorWrapper):
+                if isinstance(inner, VectorActionWrapper):
+                    raise ConfigurationError(
+                        f"{type(inner).__name__} sits between the shield and the plant and would "
+                        "change the filtered action; apply action wrappers outside the shield"
+                    )
+                inner = inner.env
+            self._low = np.asarray(box.low, dtype=np.float64)
+            self._high = np.asarray(box.high, dtype=np.float64)
+            self._shields: dict[int, tuple[SafetySpec, Shield]] = {}
+            return
+        sub_envs = getattr(base, "envs", None)
         if sub_envs is None:
             raise ConfigurationError(
-                f"{type(env.unwrapped).__name__} keeps its sub-environments out of process; "
+                f"{type(base).__name__} keeps its sub-environments out of process; "
                 "shield each one instead: gym.make_vec(id, n, wrappers=[CBFSafetyWrapper])"
             )
-        self._shields = [
+        self._sub_shields = [
             CBFSafetyWrapper(e, shield, correction_penalty, **filter_options) for e in sub_envs
         ]
+
+    @property
+    def filter(self) -> Shield | None:
+        """The shield of the spec the native sub-environments share (``None`` before a step)."""
+        if not self._native or len(self._shields) != 1:
+            return None
+        return next(iter(self._shields.values()))[1]
+
+    def _shield_for(self, spec: SafetySpec) -> Shield:
+        """The shield of ``spec``, built on first use (the cache keeps the specs in use)."""
+        entry = self._shields.get(id(spec))
+        if entry is None or entry[0] is not spec:
+            entry = (spec, make_shield(self._factory, spec, **self._options))
+            self._shields[id(spec)] = entry
+        return entry[1]
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         """Reset the vector env and rebuild the sub-filters whose specs changed."""
         obs, infos = self.env.reset(seed=seed, options=options)
-        for s in self._shields:
-            s._sync_filter()
+        if not self._native:
+            for s in self._sub_shields:
+                s._sync_filter()
         return obs, infos
 
     def step(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
-        """Filter each sub-environment's action, then step them all."""
+        """Filter every sub-environment's action, then step them all."""
+        if not self._native:
+            return self._step_per_env(actions)
+        base: NativeVectorEnv = self.env.unwrapped  # type: ignore[assignment]
+        n = base.num_envs
+        U = np.asarray(actions, dtype=np.float64)
+        if U.shape != (n, *self._low.shape):
+            raise ValueError(f"actions must have shape {(n, *self._low.shape)}, got {U.shape}")
+        X = base.states
+        stepped = ~base.autoresetting  # the others reset this step: their actions are ignored
+        spec = base.safety
+        if spec is not None:
+            self._shields = {id(spec): self._shields[id(spec)]} if id(spec) in self._shields else {}
+            shield = self._shield_for(spec)
+            if hasattr(shield, "filter_batch"):
+                result = shield.filter_batch(X, U)
+                safe = result.actions
+                shield_infos = self._batch_infos(result, U, spec.uncertified)
+            else:
+                results = [shield.filter(x, u) for x, u in zip(X, U, strict=True)]
+                safe, shield_infos = self._loop_infos(results, [spec] * n)
+                result = results
+        else:
+            specs = [base.sub_safety(i) for i in range(n)]
+            keep = {id(s) for s in specs}
+            self._shields = {k: v for k, v in self._shields.items() if k in keep}
+            results = [
+                self._shield_for(s).filter(x, u) for s, x, u in zip(specs, X, U, strict=True)
+            ]
+            safe, shield_infos = self._loop_infos(results, specs)
+            result = results
+        self.last_result = result
+        obs, rewards, terminated, truncated, infos = self.env.step(safe)
+        if self.correction_penalty:
+            corr = shield_infos["correction_norm"]
+            diameter = self._high - self._low
+            w = self.correction_penalty  # as _penalty: w |du|^2, the box diameter^2 if undefined
+            with np.errstate(over="ignore"):  # a huge proposal costs inf, as in _penalty
+                charge = np.where(
+                    np.isfinite(corr), w * corr * corr, w * float(diameter @ diameter)
+                )
+            rewards = rewards - np.where(stepped, charge, 0.0)
+        infos = dict(infos)
+        if stepped.any():  # (as SyncVectorEnv: no key where no sub-environment reported it)
+            for key in list(shield_infos):
+                shield_infos["_" + key] = stepped.copy()
+            infos["shield"], infos["_shield"] = shield_infos, stepped
+        return obs, rewards, terminated, truncated, infos
+
+    def _batch_infos(
+        self, result: BatchFilterResult, U: np.ndarray, uncertified: tuple[str, ...]
+    ) -> dict[str, Any]:
+        """The per-key arrays of :func:`shield_info` from one ``filter_batch`` result."""
+        n = U.shape[0]
+        values = result.barrier_values
+        min_barrier = values.min(axis=1) if values.shape[1] else np.full(n, math.inf)
+        feasible = result.feasible.copy()
+        fallback = _object_array(n, "")
+        slack = np.zeros(n)
+        for i, res in result.details.items():  # rows the single-state path answered
+            feasible[i] = res.feasible
+            min_barrier[i] = res.min_barrier
+            fallback[i] = res.fallback or ""
+            slack[i] = max(res.slack) if res.slack else 0.0
+        out = {
+            "intervened": result.intervened,
+            "feasible": feasible,
+            "correction_norm": result.correction_norm,
+            "min_barrier": min_barrier,
+            "fallback": fallback,
+            "fallback_used": result.fallback,
+            "backend": result.backends(),
+            "proposed_action": U.copy(),
+            "safe_action": result.actions.copy(),
+            "max_slack": slack,
+            "uncertified": _object_array(n, "; ".join(uncertified)),
+        }
+        if self.report_solve_time:
+            out["solve_time_us"] = np.full(n, 1e6 * result.solve_time / n)
+        return out
+
+    def _loop_infos(
+        self, results: list[FilterResult], specs: list[SafetySpec]
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Safe actions and batched :func:`shield_info` of one filter call per sub-environment."""
+        per_env = [
+            shield_info(r, self.report_solve_time, s.uncertified)
+            for r, s in zip(results, specs, strict=True)
+        ]
+        return np.stack([r.action for r in results]), _batched(per_env)
+
+    def _step_per_env(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
+        """``SyncVectorEnv``: filter each sub-environment's action, then step them all."""
         actions = np.asarray(actions, dtype=np.float64)
         safe = np.empty_like(actions)
         results = []
-        for i, s in enumerate(self._shields):
+        for i, s in enumerate(self._sub_shields):
             s._sync_filter()  # a sub-env may have auto-reset with a new layout
             res = s.filter.filter(s.env.unwrapped.state, actions[i])  # type: ignore[union-attr,attr-defined]
             safe[i] = res.action
             results.append(res)
         obs, rewards, terminated, truncated, infos = self.env.step(safe)
-        penalty = self._shields[0].correction_penalty
+        penalty = self._sub_shields[0].correction_penalty
         if penalty:
-            low, high = self._shields[0]._low, self._shields[0]._high
+            low, high = self._sub_shields[0]._low, self._sub_shields[0]._high
             rewards = rewards - np.array([_penalty(r, penalty, low, high) for r in results])
         per_env = [
             shield_info(r, True, s._spec.uncertified if s._spec is not None else ())
-            for r, s in zip(results, self._shields, strict=True)
+            for r, s in zip(results, self._sub_shields, strict=True)
         ]
         infos = dict(infos)
         infos["shield"] = {key: np.array([p[key] for p in per_env]) for key in per_env[0]}
+        self.last_result = results
         return obs, rewards, terminated, truncated, infos
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        if self._native:
+            state["_shields"] = {}  # rebuilt from the specs on the next step
+        state["last_result"] = None
+        return state
