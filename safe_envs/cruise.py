@@ -1286,6 +1286,9 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         """The :class:`~safe_envs.spec.SafetySpec` of every sub-environment (the single env's)."""
         return self.single_env.safety
 
+    def _sub_env_attributes(self, i: int) -> AdaptiveCruiseEnv:
+        return self.single_env  # every sub-environment has its parameters
+
     # ------------------------------------------------------------------ resets
     def _reset_group(self, group: Group, options: dict[str, Any]) -> dict[str, Any]:
         env = self.single_env

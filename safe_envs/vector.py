@@ -204,6 +204,18 @@ class NativeVectorEnv(VectorEnv):
             raise NotImplementedError(f"{type(self).__name__} must implement sub_safety")
         return shared
 
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Each sub-environment's attribute ``name`` (as ``SyncVectorEnv.get_attr``).
+
+        What the sub-environments were built with (constructor parameters, spaces,
+        the spec): :meth:`_sub_env_attributes` says where sub-environment ``i``'s live.
+        """
+        return tuple(getattr(self._sub_env_attributes(i), name) for i in range(self.num_envs))
+
+    def _sub_env_attributes(self, i: int) -> Any:
+        """An object with sub-environment ``i``'s parameters as attributes."""
+        raise NotImplementedError
+
     def _reset_group(self, group: Group, options: dict[str, Any]) -> dict[str, Any]:
         """Reset the sub-environments of ``group``; return their infos (one row each)."""
         raise NotImplementedError

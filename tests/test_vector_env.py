@@ -368,3 +368,75 @@ def test_batched_shield_refuses_action_wrappers_below_it() -> None:
     rescaled = gym.wrappers.vector.RescaleAction(envs, -two, two)
     with pytest.raises(ConfigurationError, match="RescaleAction"):
         VectorCBFSafetyWrapper(rescaled)
+
+
+# ---------------------------------------------------------------------- SB3
+def test_sb3_adapter_gives_what_a_dummy_vec_env_of_single_envs_gives() -> None:
+    """Same seeds, same actions: observations, rewards, dones, terminal observations, episodes."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from train.vec_env import make_native_vec_env
+    from wrappers import CBFSafetyWrapper
+
+    env_id, n = "safe_envs/AdaptiveCruise-v0", 6
+    kwargs = {"lead_profile": "stop_and_go"}
+    native = make_native_vec_env(
+        env_id, n, seed=3, env_kwargs=kwargs, shield="cbf", correction_penalty=0.2
+    )
+    dummy = make_vec_env(
+        env_id, n_envs=n, seed=3, env_kwargs=kwargs, wrapper_class=CBFSafetyWrapper,
+        wrapper_kwargs={"correction_penalty": 0.2},
+    )  # fmt: skip
+    np.testing.assert_allclose(native.reset(), dummy.reset(), rtol=TOL, atol=TOL)
+    rng = np.random.default_rng(0)
+    episodes = 0
+    for t in range(340):  # through the 300-step time limit, with collisions before it
+        a = rng.uniform(-1, 1, (n, 1)).astype(np.float32) if t % 3 else np.ones((n, 1))
+        got, want = native.step(a), dummy.step(a)
+        for x, y in zip(got[:3], want[:3], strict=True):
+            assert np.asarray(x).dtype == np.asarray(y).dtype
+            np.testing.assert_allclose(x, y, rtol=1e-9, atol=1e-9, err_msg=f"step {t}")
+        for i, (g, w) in enumerate(zip(got[3], want[3], strict=True)):
+            assert g["TimeLimit.truncated"] == w["TimeLimit.truncated"]
+            assert g["cost"] == w["cost"] and g["is_success"] == w["is_success"]
+            np.testing.assert_allclose(g["shield"]["safe_action"], w["shield"]["safe_action"],
+                                       rtol=1e-9, atol=1e-9)  # fmt: skip
+            assert g["shield"]["intervened"] == w["shield"]["intervened"]
+            assert ("terminal_observation" in g) == ("terminal_observation" in w), (t, i)
+            if "episode" in w:
+                episodes += 1
+                assert g["episode"]["l"] == w["episode"]["l"]
+                assert g["episode"]["r"] == pytest.approx(w["episode"]["r"], rel=1e-6)
+                np.testing.assert_allclose(g["terminal_observation"], w["terminal_observation"],
+                                           rtol=1e-6, atol=1e-6)  # fmt: skip
+    assert episodes >= n
+    assert native.get_attr("desired_speed", [0]) == [24.0]
+    native.close()
+
+
+def test_train_cli_trains_ppo_on_the_native_vector_env(tmp_path) -> None:
+    import json
+
+    from train.cli import main
+
+    argv = [
+        "--algo", "ppo", "--env", "safe_envs/AdaptiveCruise-v0", "--shield", "cbf",
+        "--vec-env", "native", "--n-envs", "8", "-n", "512", "--log-folder", str(tmp_path),
+        "--hyperparams", "n_steps:32", "batch_size:64", "n_epochs:1", "--no-progress",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    run = tmp_path / "ppo" / "AdaptiveCruise_cbf_seed0"
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["n_timesteps"] == 512 and summary["training"]["steps"] == 512
+    assert json.loads((run / "args.json").read_text())["vec_env"] == "native"
+    assert "shielded" in summary["final_evaluation"]
+
+
+def test_train_cli_refuses_native_for_an_env_without_one(capsys) -> None:
+    from train.cli import main
+
+    plain = [i for i, (_, _, vec) in safe_envs.ENV_IDS.items() if vec is None]
+    if not plain:
+        pytest.skip("every env has a native vector env")
+    assert main(["--env", plain[0], "--vec-env", "native", "-n", "10"]) == 2
+    assert "no native vector env" in capsys.readouterr().err

@@ -3,6 +3,8 @@ r"""``python -m train`` / ``safe-train``: train SB3 agents with or without a shi
     python -m train --algo ppo --env safe_envs/ArmReach-v0 --shield cbf -n 100000 --seed 0
     python -m train --env safe_envs/AdaptiveCruise-v0 --shield cbf --shield-kwargs alpha:2.0 \\
         --env-kwargs lead_profile:hard_braking --seeds 0 1 2
+    python -m train --algo ppo --env safe_envs/AdaptiveCruise-v0 --shield cbf --vec-env native \\
+        --n-envs 64
 
 Unknown flags and unknown keys are errors with a did-you-mean.
 """
@@ -42,7 +44,7 @@ class StrictParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface (rl-baselines3-zoo style)."""
-    from train.run import ALGOS
+    from train.run import ALGOS, VEC_ENVS
 
     p = StrictParser(
         prog="python -m train", description=__doc__.splitlines()[0], allow_abbrev=False
@@ -61,7 +63,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="several seeds, one process each (overrides --seed)",
     )
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs (YAML default)")
-    p.add_argument("--vec-env", default="dummy", choices=["dummy", "subproc"])
+    p.add_argument(
+        "--vec-env",
+        default="dummy",
+        choices=list(VEC_ENVS),
+        help="dummy/subproc: SB3 vector envs of single envs; native: the env's own vector env "
+        "(numpy over all sub-envs, one batched shield call per step)",
+    )
     p.add_argument("--shield", default="none", help="none, cbf, clf_cbf, ...")
     p.add_argument(
         "--shield-kwargs",

@@ -37,6 +37,9 @@ from train.callbacks import SafetyLogger
 __all__ = ["ALGOS", "RunConfig", "algo_class", "evaluate_policy", "run_training", "train_many"]
 
 ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
+#: ``--vec-env``: SB3's ``DummyVecEnv``/``SubprocVecEnv`` of single envs, or the env's native
+#: vector env (all sub-environments at once, one batched shield call; :mod:`train.vec_env`)
+VEC_ENVS = ("dummy", "subproc", "native")
 OFF_POLICY = ("sac", "td3", "ddpg")
 
 
@@ -98,7 +101,14 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
 
     check_choice("algo", cfg.algo, ALGOS)
     check_choice("env", cfg.env, sorted(safe_envs.ENV_IDS))
-    check_choice("vec_env", cfg.vec_env, ["dummy", "subproc"])
+    check_choice("vec_env", cfg.vec_env, list(VEC_ENVS))
+    if cfg.vec_env == "native" and gym.spec(cfg.env).vector_entry_point is None:
+        from train.vec_env import native_env_ids
+
+        raise ConfigurationError(
+            f"--vec-env native: {cfg.env} has no native vector env (envs with one: "
+            f"{', '.join(native_env_ids(sorted(safe_envs.ENV_IDS)))}); use dummy or subproc"
+        )
     check_choice("shield", cfg.shield, ["none", *shield_names()])
     env_cls: Any = env_class(cfg.env)
     env_init = env_cls.__init__
@@ -192,17 +202,24 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
     n_envs = int(params.pop("n_envs"))
     normalize = bool(params.pop("normalize", False))
     policy = params.pop("policy", "MlpPolicy")
-    venv = make_vec_env(
-        cfg.env,
-        n_envs=n_envs,
-        seed=cfg.seed,
-        env_kwargs=cfg.env_kwargs,
-        vec_env_cls=SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv,
-        wrapper_class=CBFSafetyWrapper if shielded else None,
-        wrapper_kwargs={"shield": cfg.shield, "correction_penalty": penalty, **filter_opts}
-        if shielded
-        else None,
-    )
+    if cfg.vec_env == "native":
+        from train.vec_env import make_native_vec_env
+
+        venv = make_native_vec_env(
+            cfg.env, n_envs, cfg.seed, cfg.env_kwargs, cfg.shield, filter_opts, penalty
+        )
+    else:
+        venv = make_vec_env(
+            cfg.env,
+            n_envs=n_envs,
+            seed=cfg.seed,
+            env_kwargs=cfg.env_kwargs,
+            vec_env_cls=SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv,
+            wrapper_class=CBFSafetyWrapper if shielded else None,
+            wrapper_kwargs={"shield": cfg.shield, "correction_penalty": penalty, **filter_opts}
+            if shielded
+            else None,
+        )
     if normalize:
         venv = VecNormalize(venv, gamma=params.get("gamma", 0.99))
     if buffer_action == "executed":
