@@ -25,9 +25,11 @@ TINY = [
 
 
 @pytest.fixture(scope="module")
-def ray_instance() -> Any:
+def ray_instance(tmp_path_factory: pytest.TempPathFactory) -> Any:
     ray = pytest.importorskip("ray")
-    ray.init(num_cpus=2, include_dashboard=False)
+    # the workers' scratch folders under pytest's, so a killed worker's leftovers go with them
+    scratch = str(tmp_path_factory.mktemp("ray-scratch"))
+    ray.init(num_cpus=2, include_dashboard=False, runtime_env={"env_vars": {"TMPDIR": scratch}})
     yield ray
     ray.shutdown()
 
@@ -98,7 +100,7 @@ def test_a_killed_worker_is_retried_and_a_run_killed_twice_is_reported(
     retried = tmp_path / "ppo" / "AdaptiveCruise_none_seed1"
     lost = tmp_path / "ppo" / "AdaptiveCruise_cbf_seed1"
     assert f"{retried}: attempt 1 failed (the worker process died" in out
-    assert (retried / "summary.json").exists() and not (lost / "summary.json").exists()
+    assert (retried / "summary.json").exists() and not (lost / "summary.json").exists(), out + err
     assert "1 of 2 runs failed twice" in err
     assert f"{lost}: attempt 1: the worker process died" in err
     assert "attempt 2: the worker process died" in err
