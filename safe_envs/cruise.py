@@ -18,6 +18,7 @@ from collections.abc import Callable, Mapping
 from typing import Any, ClassVar, NamedTuple
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium import spaces
 
@@ -53,6 +54,7 @@ RK4_SUBSTEPS = 10  # the fewest RK4 sub-steps per control period
 RK4_MAX_SUBSTEP = 0.01  # s; longer periods get more sub-steps
 CERTIFIED_ALPHA = 1.0  # the spec's linear class-K gain
 CERTIFICATE_CELLS = 2048  # speed cells of the construction-time check
+_COMPILED_MIN = 64  # batches of more states than this go through the compiled spec callables
 
 # name: (low, high, low_inclusive, unit); every range is closed unless low_inclusive is False
 PARAMETER_RANGES: dict[str, tuple[float, float, bool, str]] = {
@@ -193,14 +195,13 @@ class _Plant(NamedTuple):
         )
 
 
-def _rk4_step(v: Any, h: float, c0: Any, c1: float, c2: float) -> tuple[Any, Any]:
+@numba.njit(cache=True, nogil=True)
+def _rk4_step(v: float, h: float, c0: float, c1: float, c2: float) -> tuple[float, float]:
     """One RK4 step of ``vdot = c0 + c1 v + c2 v^2``, ``sdot = v``: ``(v(h), s(h))``.
 
     ``c0 = (F - f0) / m``, ``c1 = -f1 / m``, ``c2 = -f2 / m`` (``m vdot = F - F_r(v)``).
-    Floats or arrays (elementwise, the same operations in the same order, so a
-    sub-environment of the vector env and the single env agree bit for bit). The
-    distance is RK4's for ``sdot = v``: ``h (v + 2 v_2 + 2 v_3 + v_4) / 6`` with the stage
-    speeds ``v_2 = v + h k_1 / 2``, ... is ``h v + h^2 (k_1 + k_2 + k_3) / 6``.
+    The distance is RK4's for ``sdot = v``: ``h (v + 2 v_2 + 2 v_3 + v_4) / 6`` with the
+    stage speeds ``v_2 = v + h k_1 / 2``, ... is ``h v + h^2 (k_1 + k_2 + k_3) / 6``.
     """
     half = 0.5 * h
     k1 = c0 + v * (c1 + c2 * v)
@@ -214,6 +215,7 @@ def _rk4_step(v: Any, h: float, c0: Any, c1: float, c2: float) -> tuple[Any, Any
     return v + h / 6.0 * (k1 + 2.0 * k23 + k4), h * v + h * h / 6.0 * (k1 + k23)
 
 
+@numba.njit(cache=True, nogil=True)
 def _integrate_ego(
     v: float, force: float, h: float, n: int, f0: float, mass: float, c1: float, c2: float
 ) -> tuple[float, float]:
@@ -221,25 +223,16 @@ def _integrate_ego(
 
     A sub-step that would end below zero speed is replaced by the stop (located by
     bisection of the sub-step's length); a stopped car stays stopped while ``F <= f0``.
+    Compiled (numba, no fast-math: the IEEE operations of the plain Python function,
+    ``_integrate_ego.py_func``, bit for bit; a test checks it).
     """
     c0 = (force - f0) / mass
     held = force <= f0  # a stopped car cannot move
     travelled = 0.0
-    half, sixth, sq6 = 0.5 * h, h / 6.0, h * h / 6.0
     for _ in range(n):
         if v <= 0.0 and held:
             return 0.0, travelled
-        # _rk4_step(v, h, c0, c1, c2), inlined (the same operations; a call costs as much)
-        k1 = c0 + v * (c1 + c2 * v)
-        y = v + half * k1
-        k2 = c0 + y * (c1 + c2 * y)
-        y = v + half * k2
-        k3 = c0 + y * (c1 + c2 * y)
-        y = v + h * k3
-        k4 = c0 + y * (c1 + c2 * y)
-        k23 = k2 + k3
-        v_new = v + sixth * (k1 + 2.0 * k23 + k4)
-        ds = h * v + sq6 * (k1 + k23)
+        v_new, ds = _rk4_step(v, h, c0, c1, c2)
         if v_new < 0.0:
             lo, hi = 0.0, h  # locate the stop: v(lo) > 0 >= v(hi)
             for _ in range(50):
@@ -253,6 +246,102 @@ def _integrate_ego(
             continue
         v, travelled = v_new, travelled + ds
     return v, travelled
+
+
+@numba.njit(cache=True, nogil=True)
+def _integrate_egos(
+    v: Array, force: Array, h: float, n: int, f0: float, mass: float, c1: float, c2: float
+) -> tuple[Array, Array]:
+    """:func:`_integrate_ego` for every car of a batch: ``(speeds, distances)``.
+
+    The sub-steps run car after car inside each sub-step (independent cars: the loop
+    vectorises), with :func:`_integrate_ego`'s operations; a car whose speed reached
+    zero on some sub-step is integrated again by :func:`_integrate_ego` itself (the
+    stop's bisection), and a stopped car held by ``F <= f0`` stays put, as there.
+    """
+    cars = v.shape[0]
+    speed = v.copy()
+    travelled = np.zeros(cars)
+    lowest = np.full(cars, np.inf)
+    c0 = np.empty(cars)
+    for i in range(cars):
+        c0[i] = (force[i] - f0) / mass
+    half, sixth, sq6 = 0.5 * h, h / 6.0, h * h / 6.0
+    for _ in range(n):
+        for i in range(cars):  # _rk4_step, written out so that the loop vectorises
+            s, c = speed[i], c0[i]
+            k1 = c + s * (c1 + c2 * s)
+            y = s + half * k1
+            k2 = c + y * (c1 + c2 * y)
+            y = s + half * k2
+            k3 = c + y * (c1 + c2 * y)
+            y = s + h * k3
+            k4 = c + y * (c1 + c2 * y)
+            k23 = k2 + k3
+            s_new = s + sixth * (k1 + 2.0 * k23 + k4)
+            travelled[i] = travelled[i] + (h * s + sq6 * (k1 + k23))
+            speed[i] = s_new
+            lowest[i] = min(lowest[i], s_new)
+    for i in range(cars):
+        if v[i] <= 0.0 and force[i] <= f0:
+            speed[i], travelled[i] = 0.0, 0.0
+        elif lowest[i] <= 0.0:
+            speed[i], travelled[i] = _integrate_ego(v[i], force[i], h, n, f0, mass, c1, c2)
+    return speed, travelled
+
+
+@numba.njit(cache=True, nogil=True)
+def _stacked_rows(x: Array, a: float, b: float, th: float) -> tuple[Array, Array]:
+    """:meth:`AdaptiveCruiseEnv._stacked` for states of shape ``(N, 3)`` (the same operations)."""
+    cars = x.shape[0]
+    values = np.empty((cars, 2))
+    grads = np.empty((cars, 2, 3))
+    for i in range(cars):
+        v, vl, d = x[i, 0], x[i, 1], x[i, 2]
+        h0 = d - th * v
+        values[i, 0] = h0
+        values[i, 1] = h0 - v * v / (2 * a) + vl * vl / (2 * b)
+        grads[i, 0, 0], grads[i, 0, 1], grads[i, 0, 2] = -th, 0.0, 1.0
+        grads[i, 1, 0], grads[i, 1, 1], grads[i, 1, 2] = -th - v / a, vl / b, 1.0
+    return values, grads
+
+
+@numba.njit(cache=True, nogil=True)
+def _drift_rows(x: Array, f0: float, f1: float, f2: float, mass: float) -> Array:
+    """:meth:`AdaptiveCruiseEnv._drift` for states of shape ``(N, 3)`` (the same operations)."""
+    out = np.empty((x.shape[0], 3))
+    for i in range(x.shape[0]):
+        v = x[i, 0]
+        out[i, 0] = -(f0 + f1 * v + f2 * v * v) / mass
+        out[i, 1] = 0.0
+        out[i, 2] = x[i, 1] - v
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _rate_bound_rows(x: Array, dt: float, plant: tuple[float, ...], braking: bool) -> Array:
+    """The barriers' ``rate_bound`` for states ``(N, 3)`` (the same operations).
+
+    Those of :meth:`AdaptiveCruiseEnv._rate_bound_headway` (``braking=False``) or of
+    ``_rate_bound_braking``; ``plant = (c g, f0, f1, f2, m, B, T_h, a, b)``.
+    """
+    c_g, f0, f1, f2, mass, big_b, th, a, b = plant
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        v_max = x[i, 0] + c_g * dt
+        big_a = c_g + (f0 + f1 * v_max + f2 * v_max * v_max) / mass
+        dfr = f1 + 2 * f2 * v_max
+        if braking:
+            out[i] = (
+                big_b
+                + big_a
+                + big_b * big_b / b
+                + big_a * big_a / a
+                + (v_max / a + th) * dfr * big_a / mass
+            )
+        else:
+            out[i] = big_b + big_a + th * dfr * big_a / mass
+    return out
 
 
 def _plant(params: Mapping[str, Any]) -> _Plant:
@@ -314,8 +403,9 @@ class AdaptiveCruiseEnv(SafeEnv):
     rolling resistance ``f0`` never pushes a stopped car backwards). The ego
     dynamics are integrated with RK4 over ``max(10, ceil(dt / 0.01 s))``
     sub-steps per control period (``10`` at the default ``dt``; the stop is
-    located by bisection); the lead's motion is exact (its acceleration is held
-    over each period).
+    located by bisection; compiled with numba, without fast-math, and shared with
+    the native vector env, :class:`AdaptiveCruiseVectorEnv`); the lead's motion is
+    exact (its acceleration is held over each period).
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: the wheel force as a fraction of ``c m g``.
@@ -663,7 +753,9 @@ class AdaptiveCruiseEnv(SafeEnv):
         n = self._substeps
         if duration != self.dt:
             n = max(RK4_SUBSTEPS, math.ceil(round(duration / RK4_MAX_SUBSTEP, 9)))
-        return _integrate_ego(v, force, duration / n, n, self.f0, self.mass, self._c1, self._c2)
+        return _integrate_ego(
+            float(v), float(force), duration / n, n, self.f0, self.mass, self._c1, self._c2
+        )
 
     @staticmethod
     def integrate_lead(v_lead: float, accel: float, duration: float) -> tuple[float, float]:
@@ -860,6 +952,10 @@ class AdaptiveCruiseEnv(SafeEnv):
     def _stacked(self, x: Array) -> tuple[Array, Array]:
         """Values and gradients of ``(headway, braking)``: shapes ``(..., 2)``, ``(..., 2, 3)``."""
         x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2 and x.shape[1] == 3 and x.shape[0] > _COMPILED_MIN:  # a batch: compiled
+            return _stacked_rows(
+                np.ascontiguousarray(x), self._ego_brake, self._lead_brake_bound, self.headway
+            )
         v, vl, d = x[..., 0], x[..., 1], x[..., 2]
         a, b, th = self._ego_brake, self._lead_brake_bound, self.headway
         values = np.empty(x.shape[:-1] + (2,))
@@ -882,13 +978,31 @@ class AdaptiveCruiseEnv(SafeEnv):
         dfr = self.f1 + 2 * self.f2 * v_max
         return big_a, v_max, big_b, dfr
 
+    def _rate_rows(self, x: Any, dt: float, braking: bool) -> Array | None:
+        """The compiled rate bounds of a batch of states ``(N, 3)``, else ``None``."""
+        if not (isinstance(x, np.ndarray) and x.ndim == 2 and x.shape[0] > _COMPILED_MIN):
+            return None
+        plant = (
+            self._ego_brake, self.f0, self.f1, self.f2, self.mass,
+            max(self.lead_max_brake, self.lead_max_accel), self.headway, self._ego_brake,
+            self._lead_brake_bound,
+        )  # fmt: skip
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        return _rate_bound_rows(x, float(dt), plant, braking)
+
     def _rate_bound_headway(self, x: Array, dt: float) -> Array:
         r"""``|d/ds [(v_l - v) - T_h vdot(u)]| <= B + A + T_h F_r'(v_max) A / m``."""
+        rows = self._rate_rows(x, dt, False)
+        if rows is not None:
+            return rows
         big_a, _, big_b, dfr = self._motion_bounds(x, dt)
         return big_b + big_a + self.headway * dfr * big_a / self.mass
 
     def _rate_bound_braking(self, x: Array, dt: float) -> Array:
         r"""Bound for ``h_brake``: ``B + A + B^2/b + A^2/a + (v_max/a + T_h) F_r'(v_max) A / m``."""
+        rows = self._rate_rows(x, dt, True)
+        if rows is not None:
+            return rows
         big_a, v_max, big_b, dfr = self._motion_bounds(x, dt)
         a, b = self._ego_brake, self._lead_brake_bound
         return (
@@ -934,6 +1048,9 @@ class AdaptiveCruiseEnv(SafeEnv):
 
     # the spec's callables: bound methods and partials of them, so the spec pickles
     def _drift(self, x: Array) -> Array:
+        if isinstance(x, np.ndarray) and x.ndim == 2 and x.shape[0] > _COMPILED_MIN:
+            x = np.ascontiguousarray(x, dtype=np.float64)
+            return _drift_rows(x, self.f0, self.f1, self.f2, self.mass)
         v, vl = x[..., 0], x[..., 1]
         return np.stack([-self.resistance(v) / self.mass, np.zeros_like(v), vl - v], axis=-1)
 
@@ -1184,8 +1301,6 @@ class AdaptiveCruiseEnv(SafeEnv):
 
 # ---------------------------------------------------------------------- the native vector env
 _CRUISE, _BRAKE, _WAIT, _RECOVER = 0, 1, 2, 3  # the lead's phases (stop_and_go, hard_braking)
-#: up to this many sub-environments, the vector env integrates each ego car in plain floats
-_SCALAR_ROWS = 16
 #: how many numbers each lead profile draws when an episode starts
 _PROFILE_DRAWS = {"sinusoidal": 2, "stop_and_go": 1, "hard_braking": 1}
 
@@ -1393,39 +1508,12 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         return reward, terminated.copy(), infos
 
     def _integrate_ego(self, v: Array, force: Array) -> tuple[Array, Array]:
-        """:func:`_integrate_ego` for arrays: RK4 for all, the stops redone one by one.
-
-        Every sub-step runs on every sub-environment with :func:`_rk4_step` (the scalar
-        integrator's operations); a sub-environment whose speed reached zero on some
-        sub-step (the stop's bisection) is integrated again by the scalar
-        :func:`_integrate_ego`, and a stopped car held by ``F <= f0`` stays put, as there.
-        """
+        """Every car's speed and distance after holding ``force`` (:func:`_integrate_egos`)."""
         env = self.single_env
-        h, n, f0, mass, c1, c2 = env._h, env._substeps, env.f0, env.mass, env._c1, env._c2
-        if v.shape[0] <= _SCALAR_ROWS:  # numpy's per-call cost exceeds a loop over a few cars
-            out = [
-                _integrate_ego(vi, fi, h, n, f0, mass, c1, c2)
-                for vi, fi in zip(v.tolist(), force.tolist(), strict=True)
-            ]
-            return np.array([o[0] for o in out]), np.array([o[1] for o in out])
-        c0 = (force - f0) / mass
-        speed, travelled = v, np.zeros_like(v)
-        lowest = np.full_like(v, math.inf)
-        with np.errstate(over="ignore", invalid="ignore"):  # stopped cars' rows are redone
-            for _ in range(n):
-                speed, ds = _rk4_step(speed, h, c0, c1, c2)
-                travelled = travelled + ds
-                np.minimum(lowest, speed, out=lowest)
-        held = (v <= 0.0) & (force <= f0)
-        stops = lowest <= 0.0
-        if held.any() or stops.any():
-            speed, travelled = speed.copy(), travelled.copy()
-            speed[held], travelled[held] = 0.0, 0.0
-            for p in np.flatnonzero(stops & ~held).tolist():
-                speed[p], travelled[p] = _integrate_ego(
-                    float(v[p]), float(force[p]), h, n, f0, mass, c1, c2
-                )
-        return speed, travelled
+        return _integrate_egos(
+            np.ascontiguousarray(v), np.ascontiguousarray(force), env._h, env._substeps,
+            env.f0, env.mass, env._c1, env._c2,
+        )  # fmt: skip
 
     def _lead(self, group: Group, vl: Array) -> Array:
         """:meth:`AdaptiveCruiseEnv._lead_command` for the sub-environments of ``group``."""

@@ -349,3 +349,37 @@ def test_the_spec_pickles_and_gives_the_same_values() -> None:
     assert clone.barrier_terms(xs[0]) == spec.barrier_terms(xs[0])
     np.testing.assert_array_equal(clone.state_box[1], spec.state_box[1])
     assert clone.uncertified == spec.uncertified == ()
+
+
+def test_compiled_integrators_are_their_plain_python_form_bit_for_bit() -> None:
+    """numba without fast-math runs the same IEEE operations as the Python source."""
+    from safe_envs.cruise import _integrate_ego, _integrate_egos
+
+    env = AdaptiveCruiseEnv()
+    rng = np.random.default_rng(0)
+    v = np.concatenate([rng.uniform(0, 40, 300), rng.uniform(0, 0.5, 100), np.zeros(20)])
+    force = rng.uniform(-1, 1, v.size) * env.force_coefficient * env.mass * env.gravity
+    force[300:400] = -env.force_coefficient * env.mass * env.gravity  # slow cars brake: stops
+    force[-10:] = env.f0  # stopped and held at exactly F = f0
+    args = (env._h, env._substeps, env.f0, env.mass, env._c1, env._c2)
+    plain = np.array([_integrate_ego.py_func(a, f, *args) for a, f in zip(v, force, strict=True)])
+    one = np.array([_integrate_ego(a, f, *args) for a, f in zip(v, force, strict=True)])
+    speeds, distances = _integrate_egos(v, force, *args)
+    assert np.array_equal(one, plain)
+    assert np.array_equal(speeds, plain[:, 0]) and np.array_equal(distances, plain[:, 1])
+    assert (plain[300:400, 0] == 0.0).sum() > 50  # the stops (bisections) were exercised
+
+
+def test_compiled_spec_callables_match_the_numpy_form_bit_for_bit() -> None:
+    env = gym.make(ID, lead_max_brake=6.0).unwrapped
+    spec = env.safety
+    rng = np.random.default_rng(1)
+    X = np.stack([rng.uniform(0, 40, 300), rng.uniform(0, 40, 300), rng.uniform(0, 300, 300)], 1)
+    values, grads = spec.barrier_values_and_grads(X)
+    rows = [spec.barrier_values_and_grads(x) for x in X]  # one state: the numpy form
+    assert np.array_equal(values, np.array([r[0] for r in rows]))
+    assert np.array_equal(grads, np.array([r[1] for r in rows]))
+    assert np.array_equal(spec.f(X), np.array([spec.f(x) for x in X]))
+    for barrier in spec.barriers:
+        batch = barrier.rate_bound(X, spec.dt)
+        assert np.array_equal(batch, np.array([barrier.rate_bound(x, spec.dt) for x in X]))

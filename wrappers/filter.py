@@ -91,6 +91,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
+import numba
 import numpy as np
 from numpy.typing import NDArray
 
@@ -98,12 +99,11 @@ from safe_envs.errors import ConfigurationError, check_bool, check_choice, check
 from safe_envs.spec import Barrier, SafetySpec
 from wrappers.qp import (
     EXACT_MAX_SIZE,
+    ROW_TOL,
     ExactQP,
     QPProblem,
     QPResult,
     bounded_reference,
-    project_box_halfspace_batch,
-    rows_met_batch,
     select_backends,
     solve,
     solve_on_active_set,
@@ -122,6 +122,9 @@ RELAXATIONS = ("backup", "slack")
 EXACT_MAX_VARIABLES = EXACT_MAX_SIZE
 #: perturbed copies of the probe state on which a barrier's L_g h must not vanish everywhere
 RELATIVE_DEGREE_PROBES = 16
+#: filter_batch answers batches of at most this many states with one filter() call each (numpy's
+#: per-call cost exceeds the arithmetic of a few states; the answers are filter()'s anyway)
+BATCH_LOOP_MAX = 8
 #: filters enforcing at least this many rows build them as arrays and screen them (see below)
 SCREEN_MIN_ROWS = 16
 #: a row whose largest value over the action box stays below its right-hand side by more
@@ -259,6 +262,81 @@ class BatchFilterResult:
         for i, res in self.details.items():
             out[i] = res.backend
         return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _one_input_batch(
+    u: Array, g: Array, b: Array, lo: float, hi: float, reach: float, row_tol: float
+) -> tuple[Array, NDArray[np.bool_]]:
+    """One input, many states: the batch's answers and where they stand (one compiled pass).
+
+    Per state ``i`` (rows ``g_ij u <= b_ij``, box ``[lo, hi]``): a proposal ``u_i`` that
+    meets every row and the box passes unchanged (as in :meth:`SafetyFilter.filter`);
+    otherwise the projection onto the rows' interval and the box
+    (:func:`wrappers.qp.project_box_halfspace_batch`'s operations), checked like any
+    answer (:func:`wrappers.qp.rows_met_batch`: every row met within ``row_tol``).
+    Returns the actions (``nan`` where infeasible) and whether each state was answered;
+    the others (and every non-finite one, which the caller screens out) go to ``filter``.
+    """
+    n, k = g.shape
+    act = np.empty(n)
+    answered = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        ui = u[i]
+        passes = ui >= lo and ui <= hi
+        for j in range(k):
+            passes = passes and g[i, j] * ui <= b[i, j]
+        if passes:
+            act[i], answered[i] = ui, True
+            continue
+        upper, lower, bad = hi, lo, False
+        for j in range(k):
+            a, bj = g[i, j], b[i, j]
+            if a > 0.0:
+                upper = min(upper, bj / a)
+            elif a < 0.0:
+                lower = max(lower, bj / a)
+            else:
+                bad = bad or bj < 0.0
+        if not (lower <= upper) or bad:
+            act[i] = np.nan
+            continue
+        v = min(upper, max(lower, ui))
+        ok = True
+        for j in range(k):
+            a, bj = g[i, j], b[i, j]
+            ok = ok and a * v - bj <= (abs(a) * reach + abs(bj)) * row_tol
+        act[i], answered[i] = v, ok
+    return act, answered
+
+
+@numba.njit(cache=True, nogil=True)
+def _lie_derivatives(grads: Array, fx: Array, gx: Array) -> tuple[Array, Array]:
+    """``L_f h`` ``(N, k)`` and ``G = -L_g h`` ``(N, k, m)`` from ``grad h``, ``f`` and ``g``.
+
+    Shapes ``(N, k, n)``, ``(N, n)``, ``(N, n, m)``; each sum runs over the state
+    dimension in order, as the single-state filter's generic composition does.
+    """
+    cars, k, n = grads.shape
+    m = gx.shape[2]
+    lf = np.empty((cars, k))
+    G = np.empty((cars, k, m))
+    for p in range(cars):
+        for j in range(k):
+            s = grads[p, j, 0] * fx[p, 0]
+            for i in range(1, n):
+                s += grads[p, j, i] * fx[p, i]
+            lf[p, j] = s
+            for c in range(m):
+                s = grads[p, j, 0] * gx[p, 0, c]
+                for i in range(1, n):
+                    s += grads[p, j, i] * gx[p, i, c]
+                G[p, j, c] = -s
+    return lf, G
+
+
+def _c64(a: Any) -> Array:
+    return np.ascontiguousarray(a, dtype=np.float64)
 
 
 def _validate_alpha(alpha: Callable[[Array], Array]) -> None:
@@ -753,7 +831,8 @@ class SafetyFilter:
         """Filter many states at once: ``X`` of shape ``(N, n)``, ``U_ref`` of shape ``(N, m)``.
 
         Vectorized for specs with ``vectorized=True`` (one-input systems are solved
-        exactly in closed form for the whole batch); otherwise a loop over :meth:`filter`.
+        exactly in closed form for the whole batch); otherwise, and for batches of at most
+        ``BATCH_LOOP_MAX`` states, a loop over :meth:`filter`.
         """
         t0 = time.perf_counter()
         X = np.asarray(X, dtype=np.float64)
@@ -772,7 +851,7 @@ class SafetyFilter:
             )  # fmt: skip
         if self._x_shape is not None and X.shape[1:] != self._x_shape:
             raise ValueError(f"expected X of shape (N, {self._x_shape[0]}), got {X.shape}")
-        if not self.spec.vectorized or not self._all_spec_barriers:
+        if not self.spec.vectorized or not self._all_spec_barriers or X.shape[0] <= BATCH_LOOP_MAX:
             return self._loop_batch(X, U, t0)
         with np.errstate(over="ignore", invalid="ignore"):  # overflows only fail the checks
             return self._filter_batch(X, U, t0)
@@ -789,15 +868,13 @@ class SafetyFilter:
             for j in range(k):
                 good &= values[:, j] > 0.0
         if m == 1:  # the closed-form projection (exact for any magnitude), checked like any answer
-            u, g = U[:, 0], G[:, :, 0]
-            # a proposal that meets every row and the box passes unchanged, as in filter()
-            passes = (u >= low[0]) & (u <= high[0])
-            for j in range(k):
-                passes &= g[:, j] * u <= b[:, j]
-            act, feas = project_box_halfspace_batch(u, g, b, low[0], high[0])
-            np.copyto(act, u, where=passes)
+            act, answered = _one_input_batch(
+                np.ascontiguousarray(U[:, 0]), np.ascontiguousarray(G[:, :, 0]),
+                np.ascontiguousarray(b), float(low[0]), float(high[0]), float(self._reach[0]),
+                ROW_TOL,
+            )  # fmt: skip
             actions = act[:, None]
-            good &= passes | (feas & rows_met_batch(G, b, actions, self._reach))
+            good &= answered
         else:  # proposals that already meet every row and the box pass; the rest need a QP
             actions = np.empty_like(U)
             for c in range(m):
@@ -832,18 +909,14 @@ class SafetyFilter:
     def _terms_batch(self, X: Array) -> tuple[Array, Array, Array]:
         """Vectorized :meth:`_rows`: values ``(N, k)``, ``G`` ``(N, k, m)``, ``b`` ``(N, k)``.
 
-        Contractions loop over the (tiny) state dimension: numpy reductions along
-        short trailing axes cost far more than a few whole-column operations.
+        The contractions ``L_f h = grad h . f`` and ``L_g h = grad h . g`` run in one
+        compiled pass (:func:`_lie_derivatives`): numpy reductions along short trailing
+        axes, or a few whole-column operations per state dimension, cost far more.
         """
         spec = self.spec
         values, grads = spec.barrier_values_and_grads(X)  # (N, k), (N, k, n)
         fx, gx = spec.f(X), spec.g(X)  # (N, n), (N, n, m)
-        n = fx.shape[1]
-        lf = grads[:, :, 0] * fx[:, None, 0]
-        lg = grads[:, :, 0, None] * gx[:, None, 0, :]
-        for i in range(1, n):
-            lf += grads[:, :, i] * fx[:, None, i]
-            lg += grads[:, :, i, None] * gx[:, None, i, :]
+        lf, G = _lie_derivatives(_c64(grads), _c64(fx), _c64(gx))
         rhs = lf + self._gains_array(values)
         if self._use_worst:
             rhs += spec.disturbance.worst_case(grads)  # type: ignore[union-attr]
@@ -851,7 +924,7 @@ class SafetyFilter:
             dt = spec.dt
             for j, barrier in enumerate(self.barriers):
                 rhs[:, j] -= 0.5 * dt * barrier.rate_bound(X, dt)  # type: ignore[misc]
-        return values, -lg, rhs
+        return values, G, rhs
 
     def _gains_array(self, h: Array) -> Array:
         """Vectorized :meth:`_gains` for arrays of barrier values."""

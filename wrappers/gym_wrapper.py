@@ -412,7 +412,9 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         """The per-key arrays of :func:`shield_info` from one ``filter_batch`` result."""
         n = U.shape[0]
         values = result.barrier_values
-        min_barrier = values.min(axis=1) if values.shape[1] else np.full(n, math.inf)
+        min_barrier = np.full(n, math.inf)
+        for j in range(values.shape[1]):  # columns: a reduction along a short axis is slow
+            np.minimum(min_barrier, values[:, j], out=min_barrier)
         feasible = result.feasible.copy()
         fallback = _object_array(n, "")
         slack = np.zeros(n)
