@@ -11,6 +11,7 @@ force over time).
 
 from __future__ import annotations
 
+import copy
 import functools
 import inspect
 import math
@@ -1301,6 +1302,9 @@ class AdaptiveCruiseEnv(SafeEnv):
 
 # ---------------------------------------------------------------------- the native vector env
 _CRUISE, _BRAKE, _WAIT, _RECOVER = 0, 1, 2, 3  # the lead's phases (stop_and_go, hard_braking)
+_PHASE_NAMES = ("cruise", "brake", "wait", "recover")  # AdaptiveCruiseEnv's names of the codes
+#: groups of at most this many sub-environments step through the single env's own code
+_SCALAR_MAX = 8
 #: how many numbers each lead profile draws when an episode starts
 _PROFILE_DRAWS = {"sinusoidal": 2, "stop_and_go": 1, "hard_braking": 1}
 
@@ -1334,6 +1338,18 @@ def _cruise_infos(
         "lead_acceleration": a_lead,
         "force": u * env._force_scale,
     }
+
+
+def _stack_infos(infos: list[dict[str, Any]]) -> dict[str, Any]:
+    """Single-env infos as :func:`_cruise_infos` arrays (the dtypes ``SyncVectorEnv`` builds)."""
+    out: dict[str, Any] = {}
+    for key, first in infos[0].items():
+        values = [info[key] for info in infos]
+        if isinstance(first, np.ndarray):
+            out[key] = np.stack(values)
+        else:
+            out[key] = np.array(values, dtype=np.bool_ if isinstance(first, bool) else np.float64)
+    return out
 
 
 class AdaptiveCruiseVectorEnv(NativeVectorEnv):
@@ -1379,6 +1395,7 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         )
         #: a single env with the same parameters (never stepped): its attributes and spec
         self.single_env = env
+        self._scratch = copy.copy(env)  # steps small groups, one sub-environment at a time
         n = self.num_envs
         self._v = np.full(n, env.desired_speed)
         self._vl = np.full(n, env.lead_speed)
@@ -1410,6 +1427,8 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         options = check_reset_options(options, ("state",))
         ids = self._ids[group]
         k = ids.shape[0]
+        if k <= _SCALAR_MAX:
+            return self._reset_one_by_one(ids, options)
         given = "state" in options
         n_draws = _PROFILE_DRAWS.get(env.lead_profile, 0) + (0 if given else 2)
         draws = np.empty((k, n_draws))
@@ -1440,6 +1459,42 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
             self._phase_left[group] = 0.0
         zeros = np.zeros(k)
         return _cruise_infos(env, v0, vl0, d0, zeros, np.zeros(k, dtype=np.bool_), zeros.copy())
+
+    def _reset_one_by_one(self, ids: np.ndarray, options: dict[str, Any]) -> dict[str, Any]:
+        """Reset sub-environments ``ids`` with :meth:`AdaptiveCruiseEnv.reset` itself."""
+        rows = None
+        if "state" in options:
+            v0, vl0, d0 = self._given_states(options["state"], ids)  # checked
+            rows = np.stack([v0, vl0, d0], axis=1)
+        infos = []
+        for p, i in enumerate(ids.tolist()):
+            self._load(i)
+            opts = {"state": rows[p]} if rows is not None else None
+            infos.append(self._scratch.reset(options=opts)[1])
+            self._store(i)
+        return _stack_infos(infos)
+
+    def _load(self, i: int) -> None:
+        """Put sub-environment ``i``'s state (and generator) into the scratch single env."""
+        e = self._scratch
+        e._set_state(float(self._v[i]), float(self._vl[i]), float(self._d[i]))
+        e._t = float(self._t[i])
+        e._phase = _PHASE_NAMES[int(self._phase[i])]
+        e._phase_left = float(self._phase_left[i])
+        e._phase_param = float(self._phase_param[i])
+        e._period = float(self._period[i])
+        e._np_random = self.generator(i)
+        e._started = True
+
+    def _store(self, i: int) -> None:
+        """Read the scratch single env's state back into sub-environment ``i``."""
+        e = self._scratch
+        self._v[i], self._vl[i], self._d[i] = e._xs
+        self._t[i] = e._t
+        self._phase[i] = _PHASE_NAMES.index(e._phase)
+        self._phase_left[i] = e._phase_left
+        self._phase_param[i] = e._phase_param
+        self._period[i] = getattr(e, "_period", 1.0)
 
     def _given_states(self, state: Any, ids: np.ndarray) -> tuple[Array, Array, Array]:
         """``options["state"]`` as columns for sub-environments ``ids``, each row checked."""
@@ -1479,6 +1534,18 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
             raise ValueError(
                 f"actions must be finite; sub-environment(s) {self._ids[group][bad].tolist()} got "
                 f"{u[bad].tolist()}; no state changed"
+            )
+        ids = self._ids[group]
+        if ids.shape[0] <= _SCALAR_MAX:  # AdaptiveCruiseEnv.step itself, one by one
+            steps = []
+            for p, i in enumerate(ids.tolist()):
+                self._load(i)
+                steps.append(self._scratch.step(u[p : p + 1]))
+                self._store(i)
+            return (
+                np.array([s[1] for s in steps]),
+                np.array([s[2] for s in steps], dtype=np.bool_),
+                _stack_infos([s[4] for s in steps]),
             )
         clipped = ~((u >= -1.0) & (u <= 1.0))
         u = np.minimum(1.0, np.maximum(-1.0, u))
@@ -1584,6 +1651,12 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         env = self.single_env
         vd, th = env.desired_speed, env.headway
         gap_scale = th * vd
+        if self.num_envs <= _SCALAR_MAX:  # plain floats (the same operations) beat numpy here
+            rows = zip(self._v.tolist(), self._vl.tolist(), self._d.tolist(), strict=True)
+            return np.array(
+                [[v / vd, vl / vd, d / gap_scale, (d - th * v) / gap_scale] for v, vl, d in rows],
+                dtype=np.float32,
+            )
         v, vl, d = self._v, self._vl, self._d
         obs = np.empty((self.num_envs, 4), dtype=np.float32)
         obs[:, 0] = v / vd

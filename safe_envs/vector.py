@@ -73,8 +73,8 @@ def merge_infos(num_envs: int, parts: Sequence[tuple[Group, Mapping[str, Any]]])
     Args:
         num_envs: the number of sub-environments.
         parts: ``(group, infos)`` pairs with disjoint groups; each ``infos`` maps a key
-            to an array with one row per member of its group (or to such a mapping,
-            merged recursively as :meth:`gymnasium.vector.VectorEnv._add_info` does).
+            to an array with one row per member of its group (or to such a dict, merged
+            recursively as :meth:`gymnasium.vector.VectorEnv._add_info` does).
 
     Returns:
         ``{key: (num_envs, ...) array, "_" + key: (num_envs,) bool mask}``: rows of
@@ -82,13 +82,19 @@ def merge_infos(num_envs: int, parts: Sequence[tuple[Group, Mapping[str, Any]]])
         for object arrays) and masked out.
     """
     out: dict[str, Any] = {}
+    if len(parts) == 1 and isinstance(parts[0][0], slice):  # every sub-environment reported
+        everyone = np.ones(num_envs, dtype=np.bool_)
+        for key, value in parts[0][1].items():
+            out[key] = merge_infos(num_envs, [(_ALL, value)]) if isinstance(value, dict) else value
+            out["_" + key] = everyone.copy()
+        return out
     keys: list[str] = []
     for _, infos in parts:
         keys.extend(k for k in infos if k not in keys)
     for key in keys:
         present = [(g, infos[key]) for g, infos in parts if key in infos]
         first = present[0][1]
-        if isinstance(first, Mapping):
+        if isinstance(first, dict):
             out[key] = merge_infos(num_envs, present)
         elif len(present) == 1 and isinstance(present[0][0], slice):
             out[key] = first

@@ -402,7 +402,7 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         infos = dict(infos)
         if stepped.any():  # (as SyncVectorEnv: no key where no sub-environment reported it)
             for key in list(shield_infos):
-                shield_infos["_" + key] = stepped.copy()
+                shield_infos["_" + key] = stepped.copy()  # one mask each, as SyncVectorEnv
             infos["shield"], infos["_shield"] = shield_infos, stepped
         return obs, rewards, terminated, truncated, infos
 
