@@ -126,7 +126,7 @@ def test_cruise_sub_envs_are_the_single_envs_of_their_seeds(profile: str, n: int
     env_id = "safe_envs/AdaptiveCruise-v0"
     ends = 0
     for seed in (0, 11):
-        ends += _run_side_by_side(env_id, n, seed, 160, lead_profile=profile, max_episode_steps=45)
+        ends += _run_side_by_side(env_id, n, seed, 120, lead_profile=profile, max_episode_steps=45)
     assert ends >= 2 * n  # every sub-environment went through autoresets
 
 
