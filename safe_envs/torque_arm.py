@@ -894,10 +894,22 @@ class TorqueArmReachEnv(SafeEnv):
        speed (sampled bounds raised by 25%), and the certified gains are ``k <=
        b / (2 V)`` (default ``b / (4 V)``). A larger gain demands decelerations
        the motors do not have near obstacles, and the arm collides
-       (``tests/test_torque_arm.py`` shows it).
-    4. *Joint feasibility* of every row together (several links near several
-       obstacles, the speed limits, the noise's worst case) is not implied by
-       3; it is checked by sampling (``python -m wrappers.certify --env
+       (``tests/test_torque_arm.py`` shows it). This bounds the continuous-time
+       approach only: it leaves out the sampled-data margin ``M dt / 2`` every
+       row adds and the centripetal term ``nu . (dG/dt) qd`` of ``d2c/dt2``
+       (its curvature term ``(|X'|^2 - (nu . X')^2) / d`` is non-negative).
+    4. *Feasibility is not certified*, of one row or of all together. At a
+       singular contact (a cover point at the end of a straight sub-chain, at
+       rest, touching an obstacle whose centre lies on that line) ``L_g psi =
+       0`` and ``L_f psi = 0``, so the row asks ``0 >= M dt / 2 > 0``: infeasible
+       for every gain, period and torque limit, in the default configuration
+       with an obstacle just beyond the reach
+       (``tests/test_torque_arm_certificate.py``). Elsewhere the margin ``M dt
+       / 2`` is what the torques fail to cover at high joint speeds, near an
+       angle limit or at high ``A dt / V`` (without it nearly every sampled
+       infeasible state becomes feasible): closing the region needs another
+       sampled-data condition for the HOCBF rows, not another gain. Feasibility
+       is checked by sampling (``python -m wrappers.certify --env
        safe_envs/TorqueArmReach-v0``) and by the region campaign of
        ``make test-slow``. Where the rows are infeasible the shield applies the
        braking law and reports the fallback.
