@@ -24,6 +24,7 @@ from safe_envs.arm_reach import ArmReachEnv
 from safe_envs.cruise import LEAD_PROFILES, AdaptiveCruiseEnv
 from safe_envs.errors import ConfigurationError, SafeEnvsError, SpecificationError
 from safe_envs.spec import Barrier, Disturbance, Lyapunov, SafetySpec
+from safe_envs.stepping_stones import SteppingStonesEnv
 from safe_envs.torque_arm import TorqueArmReachEnv
 
 __version__ = "0.1.0"
@@ -40,6 +41,7 @@ __all__ = [
     "SafeEnvsError",
     "SafetySpec",
     "SpecificationError",
+    "SteppingStonesEnv",
     "TorqueArmReachEnv",
 ]
 
@@ -53,6 +55,7 @@ ENV_IDS: dict[str, tuple[str, int, str | None]] = {
         "safe_envs.cruise:AdaptiveCruiseVectorEnv",
     ),
     "safe_envs/TorqueArmReach-v0": ("safe_envs.torque_arm:TorqueArmReachEnv", 1000, None),
+    "safe_envs/SteppingStones-v0": ("safe_envs.stepping_stones:SteppingStonesEnv", 600, None),
 }
 
 for _env_id, (_entry_point, _steps, _vector_entry_point) in ENV_IDS.items():

@@ -1,0 +1,1814 @@
+"""SteppingStones: a walker places each footstep on a stone (chapter 9.3.5, Figures 9.4 and 9.5).
+
+The chapter's third application of the CLF-CBF QP (eq. 9.34), after Nguyen and
+Sreenath ("Safety-critical control for dynamical bipedal walking with precise
+footstep placement", 2015): a biped crosses discontinuous terrain, and per step
+two circles through the ends of the next stone's safe interval, with the floor,
+bound the region the swing foot may occupy, so that it can only touch down on
+the stone (Figure 9.5). The walker is reduced to what footstep placement needs:
+a linear inverted pendulum (LIP) over the stance foot and a kinematic swing foot
+whose velocity is the action, with hybrid steps. This module holds the env, its
+terrain, its physics and impact map, its safety specification (the two circles,
+the floor and two capture barriers, certified for the swing foot's speed limits
+and the control period) and the region of parameters where that certificate
+holds (checked at construction), and what it declares to the generic tooling
+(:class:`~safe_envs.interface.SafeEnv`): its nominal controller (the blind
+fixed-step gait :class:`FixedStepGait`), the signals its report records and its
+figure. See :class:`SteppingStonesEnv` for the model and the certificate.
+"""
+
+from __future__ import annotations
+
+import functools
+import inspect
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from safe_envs.errors import (
+    ConfigurationError,
+    check_bool,
+    check_certified,
+    check_choice,
+    check_finite,
+    check_range,
+    check_reset_options,
+)
+from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
+from safe_envs.spec import Array, Barrier, BarrierTerms, Lyapunov, SafetySpec
+
+__all__ = [
+    "BARRIER_NAMES",
+    "CONSTRAINT_NAMES",
+    "PARAMETER_RANGES",
+    "FixedStepGait",
+    "SteppingStonesEnv",
+    "Terrain",
+    "WalkerDesign",
+    "first_contact",
+    "lip_flow",
+    "walker_design",
+]
+
+# ---------------------------------------------------------------------- the certificate's constants
+#: the barriers' design speed ``V`` (m/s) as a share of the swing speed bound ``V_x``
+PROGRESS_FRACTION = 5.0 / 6.0
+#: the circles' slope where they meet the landing plane, as a share of ``V_z / L_max``
+SLOPE_FRACTION = 0.75
+#: ``xi_lo``: the least capture-point lead over the swing foot at touch-down (m)
+CAPTURE_MARGIN = 0.05
+#: the floor's bend (from its slope to flat) spans this share of ``a_min``
+FLOOR_BLEND = 0.2
+#: the floor lies this far below the lowest start of a trailing foot (m)
+FLOOR_CLEARANCE = 1e-3
+#: the outer circle meets the landing plane this far behind the longest step (m)
+REAR_CLEARANCE = 0.2
+#: ``xi_hi`` is this share of the largest value the impact condition allows
+CAPTURE_HEADROOM = 0.95
+#: the spec's class-K gain times ``dt`` (the one-step gain ``1 / dt``: the filter caps it there)
+ALPHA_DT = 1.0
+#: added to every barrier's rate bound (m/s^2): a strict margin in every row, so the barriers
+#: stay strictly positive under rounding and the QP's tolerance (a bound may always be raised)
+RATE_FLOOR = 0.05
+#: slope of the post-impact exclusion (the "landing domain" constraint) behind ``x_c``
+DOMAIN_SLOPE = 100.0
+#: smoothing width of that constraint's corner (m)
+DOMAIN_SMOOTHING = 1e-3
+
+BARRIER_NAMES = ("outer_circle", "inner_circle", "floor", "capture_late", "capture_early")
+CONSTRAINT_NAMES = (
+    "stance_rear",
+    "stance_front",
+    "capture_forward",
+    "capture_backward",
+    "landing_domain",
+)
+STATE_NAMES = ("y", "v", "sx", "sz", "a", "w", "stance_rear", "stance_front")
+
+# name: (low, high, unit); every range is closed
+PARAMETER_RANGES: dict[str, tuple[float, float, str]] = {
+    "gravity": (1.0, 30.0, "m/s^2"),
+    "com_height": (0.3, 3.0, "m"),
+    "swing_speed": (0.5, 30.0, "m/s"),
+    "lift_speed": (0.5, 30.0, "m/s"),
+    "stone_width": (0.05, 2.0, "m"),
+    "gap": (0.0, 2.0, "m"),
+    "stone_height": (0.0, 0.5, "m"),
+    "foot_margin": (0.0, 0.2, "m"),
+    "first_stone_width": (0.3, 5.0, "m"),
+    "leg_reach": (0.2, 5.0, "m"),
+    "desired_speed": (0.05, 10.0, "m/s"),
+    "dt": (0.002, 0.05, "s"),
+    "ctrl_cost_weight": (0.0, 1e3, ""),
+}
+NUM_STONES_RANGE = (2, 10_000)
+
+
+# ---------------------------------------------------------------------- the LIP
+def lip_flow(y: Any, v: Any, omega: float, t: Any) -> tuple[Any, Any]:
+    """The LIP ``ydd = omega^2 y`` over time ``t`` in closed form.
+
+    ``y(t) = y cosh(omega t) + (v / omega) sinh(omega t)``,
+    ``v(t) = y omega sinh(omega t) + v cosh(omega t)`` (``omega = sqrt(g / z0)``).
+    """
+    c, s = np.cosh(omega * t), np.sinh(omega * t)
+    return y * c + v / omega * s, y * omega * s + v * c
+
+
+# ---------------------------------------------------------------------- the design
+@dataclass(frozen=True)
+class WalkerDesign:
+    """The constants of the walker's safe set, derived from its parameters (see the env's docs).
+
+    Attributes:
+        omega: ``sqrt(g / z0)``, 1/s.
+        vx: the swing foot's horizontal speed bound ``V_x``, m/s.
+        vz: its vertical speed bound ``V_z``, m/s.
+        dt: the control period, s.
+        alpha: the spec's linear class-K gain (``1 / dt``), 1/s.
+        progress: ``V``, the design speed of the late capture barrier, m/s.
+        lead_max: ``L_max = V (1 + omega e^{omega dt} dt / 2)``: the largest horizontal
+            swing speed the timing barriers may demand, m/s.
+        slope: ``s``, both circles' slope where they meet the landing plane (at most).
+        margin: ``m``, the foot margin: the safe interval is the stone less ``m`` at each end.
+        a_min: the nearest safe end of a target stone from the stance foot, m.
+        a_max: the farthest near end, m.
+        w_lo: the shortest safe interval ``b - a``, m.
+        w_hi: the longest safe interval, m.
+        b_min: the nearest far end, m.
+        b_max: the farthest far end (the longest step), m.
+        rear: ``l_1 < 0``, where the outer circle meets the landing plane behind, m.
+        outer_depth: ``d_1``, the depth of the outer circle's centre below the plane, m.
+        inner_ratio: ``kappa``: the inner circle's centre lies ``kappa a`` below the plane.
+        floor_depth: ``D_f = 2 stone_height``, the lowest a swing foot starts below the plane, m.
+        floor_slope: ``k_f = s``: the floor rises at this slope behind the stance foot.
+        floor_knee: ``x_k``: the floor reaches the plane there (``x_k <= 0``), m.
+        floor_blend: ``delta``: over ``[x_k - delta, x_k]`` its slope falls from ``k_f`` to 0, m.
+        floor_drop: ``beta``: ahead of the stance foot the floor falls as ``-beta x^2``, 1/m.
+        domain_x: ``x_c = a_min / 2``: ahead of it the landing-domain constraint is ``z >= 0``.
+        xi_lo: the early capture barrier's margin (and the backward capture limit), m.
+        xi_hi: the late capture barrier's overshoot at the far end ``b``, m.
+        reach: the forward capture limit (``leg_reach``), m.
+        gap_min: the shortest gap, m.
+        width_min: the narrowest stone, m.
+        width_max: the widest stone, m.
+        height: the stone tops' bound ``|H| <= stone_height``, m.
+    """
+
+    omega: float
+    vx: float
+    vz: float
+    dt: float
+    alpha: float
+    progress: float
+    lead_max: float
+    slope: float
+    margin: float
+    a_min: float
+    a_max: float
+    w_lo: float
+    w_hi: float
+    b_min: float
+    b_max: float
+    rear: float
+    outer_depth: float
+    inner_ratio: float
+    floor_depth: float
+    floor_slope: float
+    floor_knee: float
+    floor_blend: float
+    floor_drop: float
+    domain_x: float
+    xi_lo: float
+    xi_hi: float
+    reach: float
+    gap_min: float
+    width_min: float
+    width_max: float
+    height: float
+
+    # -------------------------------------------------------------- geometry
+    def inner_circle(self, a: Any) -> tuple[Any, Any, Any]:
+        """``C_2`` through ``(0, 0)`` and ``(a, 0)``: centre ``(a/2, -kappa a)``, radius."""
+        k = self.inner_ratio
+        return 0.5 * a, -k * a, a * math.sqrt(0.25 + k * k)
+
+    def outer_circle(self, b: Any) -> tuple[Any, Any, Any]:
+        """``C_1`` through ``(l_1, 0)`` and ``(b, 0)``: centre ``((b + l_1)/2, -d_1)``, radius."""
+        half = 0.5 * (b - self.rear)
+        return 0.5 * (b + self.rear), -self.outer_depth, np.sqrt(half * half + self.outer_depth**2)
+
+    def floor(self, x: Any) -> Any:
+        """``psi(x)``, concave and once differentiable (the class docstring, "Safety").
+
+        ``k_f (x - x_k) + k_f delta / 2`` up to ``x_k - delta``, ``-k_f (x - x_k)^2 / (2 delta)``
+        up to ``x_k``, ``0`` up to the stance foot and ``-beta x^2`` ahead of it.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        k, knee, blend = self.floor_slope, self.floor_knee, self.floor_blend
+        t = np.clip(x - knee, -blend, 0.0)
+        ahead = np.maximum(x, 0.0)
+        return (
+            k * np.minimum(x - knee + blend, 0.0)
+            - k * t * t / (2.0 * blend)
+            - self.floor_drop * ahead * ahead
+        )
+
+    def floor_slope_at(self, x: Any) -> Any:
+        """``psi'(x)``: ``k_f``, falling linearly to 0 over the blend, 0, then ``-2 beta x``."""
+        x = np.asarray(x, dtype=np.float64)
+        t = np.clip(x - self.floor_knee, -self.floor_blend, 0.0)
+        return -self.floor_slope * t / self.floor_blend - 2.0 * self.floor_drop * np.maximum(x, 0.0)
+
+    def deadline(self, x: Any, b: Any) -> Any:
+        """``E(x) = (b + xi_hi) exp(-omega (b - x) / V)``: the late barrier's bound on ``xi``."""
+        return (b + self.xi_hi) * np.exp(-self.omega * (b - x) / self.progress)
+
+
+def _check_parameter(name: str, value: Any) -> float:
+    low, high, _ = PARAMETER_RANGES[name]
+    return check_range(name, value, low, high)
+
+
+def _check_pair(name: str, value: Any) -> tuple[float, float]:
+    """A ``(low, high)`` range parameter, each end in the parameter's range, ordered."""
+    low, high, _ = PARAMETER_RANGES[name]
+    if isinstance(value, str | bytes) or not hasattr(value, "__len__") or len(value) != 2:
+        raise ConfigurationError(
+            f"{name}={value!r} must be a (low, high) pair of numbers in [{low}, {high}]"
+        )
+    lo = check_range(f"{name}[0]", value[0], low, high)
+    hi = check_range(f"{name}[1]", value[1], low, high)
+    if hi < lo:
+        raise ConfigurationError(f"{name}={value!r} must have low <= high")
+    return lo, hi
+
+
+def walker_design(params: Mapping[str, Any]) -> WalkerDesign:
+    """The safe set's constants for checked parameters (see :class:`SteppingStonesEnv`)."""
+    g, z0 = float(params["gravity"]), float(params["com_height"])
+    vx, vz, dt = float(params["swing_speed"]), float(params["lift_speed"]), float(params["dt"])
+    w_min, w_max = (float(v) for v in params["stone_width"])
+    g_min, g_max = (float(v) for v in params["gap"])
+    height, m = float(params["stone_height"]), float(params["foot_margin"])
+    omega = math.sqrt(g / z0)
+    progress = PROGRESS_FRACTION * vx
+    lead_max = progress * (1.0 + omega * math.exp(omega * dt) * dt / 2.0)
+    slope = SLOPE_FRACTION * vz / lead_max
+    a_min, a_max = g_min + 2.0 * m, g_max + w_max
+    w_lo, w_hi = w_min - 2.0 * m, w_max - 2.0 * m
+    b_min, b_max = a_min + w_lo, a_max + w_hi
+    rear = -(b_max + REAR_CLEARANCE)
+    outer_depth = 0.5 * (b_max - rear) / slope
+    floor_depth = 2.0 * height
+    blend = FLOOR_BLEND * a_min
+    # the floor is at -D_f where the nearest start lies (x = -a_min) and reaches 0 at the knee
+    knee = -a_min + blend / 2.0 + (floor_depth + FLOOR_CLEARANCE) / slope
+    floor_drop = 2.0 * vz * dt / (a_min * a_min) if a_min > 0 else math.inf
+    base = WalkerDesign(
+        omega=omega, vx=vx, vz=vz, dt=dt, alpha=ALPHA_DT / dt, progress=progress,
+        lead_max=lead_max, slope=slope, margin=m, a_min=a_min, a_max=a_max, w_lo=w_lo,
+        w_hi=w_hi, b_min=b_min, b_max=b_max, rear=rear, outer_depth=outer_depth,
+        inner_ratio=0.5 / slope, floor_depth=floor_depth, floor_slope=slope, floor_knee=knee,
+        floor_blend=blend, floor_drop=floor_drop, domain_x=0.5 * a_min, xi_lo=CAPTURE_MARGIN,
+        xi_hi=0.0,
+        reach=float(params["leg_reach"]), gap_min=g_min, width_min=w_min, width_max=w_max,
+        height=height,
+    )  # fmt: skip
+    xi_hi = CAPTURE_HEADROOM * float(_largest_overshoot(base, g_min + w_min, g_max + w_max))
+    return WalkerDesign(**{**base.__dict__, "xi_hi": xi_hi})
+
+
+def _largest_overshoot(d: WalkerDesign, c_min: float, c_max: float) -> float:
+    """The largest ``xi_hi`` with which every touch-down starts the next step in the set.
+
+    The impact condition of the class docstring, whatever the next stone.
+
+    With the trailing foot held for the rest of the impact period, a touch-down at ``x_l =
+    b - u`` (``0 <= u <= b - a``) with ``xi <= E(x_l)`` must give ``(E(x_l) - x_l) e^{omega dt}
+    <= E'(-x_l)``, where the next target has ``b' = c + u`` (``c`` = the next gap plus the next
+    stone's width, in ``[c_min, c_max]``). Both sides are linear in ``xi_hi``; the difference is
+    concave in ``u`` and quasi-concave in ``c``, so the ends of both ranges are the worst cases.
+    """
+    if not (d.w_lo > 0 and d.a_min > 0):
+        return 0.0
+    om, vp, hold = d.omega, d.progress, math.exp(d.omega * d.dt)
+    best = math.inf
+    for b in np.linspace(d.b_min, d.b_max, 64):
+        for u in (0.0, min(d.w_hi, b - d.a_min)):
+            if u < 0:
+                continue
+            for c in (c_min, c_max):
+                q = math.exp(-om * (c + b) / vp)  # e^{-omega (b' + x_l) / V}, b' + x_l = c + b
+                shrink = math.exp(-om * u / vp)
+                # lhs = ((b + xh) shrink - (b - u)) hold, rhs = (c + u + xh) q
+                slope = shrink * hold - q
+                free = (c + u) * q - (b * shrink - (b - u)) * hold
+                if slope > 0:
+                    best = min(best, free / slope)
+                elif free < 0:
+                    return 0.0
+    return max(0.0, best)
+
+
+# ---------------------------------------------------------------------- barriers and constraints
+def _barrier_values_and_grads(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
+    """The five barriers at ``x`` ``(..., 8)``: values ``(..., 5)``, gradients ``(..., 5, 8)``.
+
+    In :data:`BARRIER_NAMES` order, with ``s = (sx, sz)``, ``b = a + w`` and ``xi = y + v /
+    omega``: ``r_1 - ||s - c_1||``, ``||s - c_2|| - r_2``, ``sz - psi(sx)``, ``E(sx) - xi``,
+    ``xi - xi_lo - sx``.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y, v, sx, sz, a, w = (x[..., i] for i in range(6))
+    b = a + w
+    om = d.omega
+    values = np.empty(x.shape[:-1] + (5,))
+    grads = np.zeros(x.shape[:-1] + (5, 8))
+    # outer circle: inside C_1
+    half = 0.5 * (b - d.rear)
+    r1 = np.sqrt(half * half + d.outer_depth**2)
+    dx1, dz1 = sx - 0.5 * (b + d.rear), sz + d.outer_depth
+    rho1 = np.hypot(dx1, dz1)
+    values[..., 0] = r1 - rho1
+    grads[..., 0, 2] = -dx1 / rho1
+    grads[..., 0, 3] = -dz1 / rho1
+    db1 = 0.5 * half / r1 + 0.5 * dx1 / rho1
+    grads[..., 0, 4] = db1
+    grads[..., 0, 5] = db1
+    # inner circle: outside C_2
+    k = d.inner_ratio
+    q2 = math.sqrt(0.25 + k * k)
+    dx2, dz2 = sx - 0.5 * a, sz + k * a
+    rho2 = np.hypot(dx2, dz2)
+    values[..., 1] = rho2 - q2 * a
+    grads[..., 1, 2] = dx2 / rho2
+    grads[..., 1, 3] = dz2 / rho2
+    grads[..., 1, 4] = (-0.5 * dx2 + k * dz2) / rho2 - q2
+    # floor
+    values[..., 2] = sz - d.floor(sx)
+    grads[..., 2, 2] = -d.floor_slope_at(sx)
+    grads[..., 2, 3] = 1.0
+    # capture: late and early
+    xi = y + v / om
+    growth = np.exp(-om * (b - sx) / d.progress)
+    e = (b + d.xi_hi) * growth
+    values[..., 3] = e - xi
+    grads[..., 3, 0] = -1.0
+    grads[..., 3, 1] = -1.0 / om
+    grads[..., 3, 2] = om / d.progress * e
+    grads[..., 3, 4] = growth - om / d.progress * e
+    grads[..., 3, 5] = grads[..., 3, 4]
+    values[..., 4] = xi - d.xi_lo - sx
+    grads[..., 4, 0] = 1.0
+    grads[..., 4, 1] = 1.0 / om
+    grads[..., 4, 2] = -1.0
+    return values, grads
+
+
+def _barrier_rate_bounds(d: WalkerDesign, x: Array, dt: float) -> Array:
+    """``M_j(x, dt)`` of the five barriers, shape ``(..., 5)`` (see the class docstring, Safety).
+
+    The outer circle's rate ``-n . u`` has ``d/ds = -|u_perp|^2 / rho >= -V_max^2 / (rho -
+    V_max dt)``; the inner circle and the floor are convex in the foot's position (``M = 0``);
+    the late barrier's ``E'' u_x^2 - omega^2 xi(s) >= -omega^2 xi e^{omega dt}``; the early
+    barrier's ``omega^2 xi(s) >= -omega^2 max(-xi, 0) e^{omega dt}``; each plus
+    :data:`RATE_FLOOR`.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    sx, sz, b = x[..., 2], x[..., 3], x[..., 4] + x[..., 5]
+    vmax = math.hypot(d.vx, d.vz)
+    rho1 = np.hypot(sx - 0.5 * (b + d.rear), sz + d.outer_depth)
+    xi = x[..., 0] + x[..., 1] / d.omega
+    grow = d.omega * d.omega * math.exp(d.omega * dt)
+    out = np.full(x.shape[:-1] + (5,), RATE_FLOOR)
+    out[..., 0] += vmax * vmax / np.maximum(rho1 - vmax * dt, 1e-9)
+    out[..., 3] += grow * np.maximum(xi, 0.0)
+    out[..., 4] += grow * np.maximum(-xi, 0.0)
+    return out
+
+
+def _constraint_values_and_grads(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
+    """The five constraints (:data:`CONSTRAINT_NAMES`): values and gradients, like the barriers.
+
+    ``-sigma_lo`` and ``sigma_hi`` (the stance foot on its stone), ``reach - xi`` and ``xi -
+    xi_lo`` (the capture point within the capture region), and the landing domain ``sz +
+    K sp(x_c - sx)`` (``sp`` a smoothed ``max(., 0)``: negative only below the landing plane
+    ahead of ``x_c``, where the impact has already happened).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    xi = x[..., 0] + x[..., 1] / d.omega
+    values = np.empty(x.shape[:-1] + (5,))
+    grads = np.zeros(x.shape[:-1] + (5, 8))
+    values[..., 0] = -x[..., 6]
+    grads[..., 0, 6] = -1.0
+    values[..., 1] = x[..., 7]
+    grads[..., 1, 7] = 1.0
+    values[..., 2] = d.reach - xi
+    grads[..., 2, 0] = -1.0
+    grads[..., 2, 1] = -1.0 / d.omega
+    values[..., 3] = xi - d.xi_lo
+    grads[..., 3, 0] = 1.0
+    grads[..., 3, 1] = 1.0 / d.omega
+    t = d.domain_x - x[..., 2]
+    root = np.sqrt(t * t + DOMAIN_SMOOTHING**2)
+    values[..., 4] = x[..., 3] + DOMAIN_SLOPE * 0.5 * (t + root)
+    grads[..., 4, 2] = -DOMAIN_SLOPE * 0.5 * (1.0 + t / root)
+    grads[..., 4, 3] = 1.0
+    return values, grads
+
+
+def _lip_drift(d: WalkerDesign, x: Array) -> Array:
+    """``f(x)``: ``ydot = v``, ``vdot = omega^2 y`` (the LIP), nothing else moves by itself."""
+    x = np.asarray(x, dtype=np.float64)
+    out = np.zeros_like(x)
+    out[..., 0] = x[..., 1]
+    out[..., 1] = d.omega * d.omega * x[..., 0]
+    return out
+
+
+def _swing_input(d: WalkerDesign, x: Array) -> Array:
+    """``g(x)``: the swing foot's velocity ``(V_x u_0, V_z u_1)``, shape ``(..., 8, 2)``."""
+    out = np.zeros(np.shape(x)[:-1] + (8, 2))
+    out[..., 2, 0] = d.vx
+    out[..., 3, 1] = d.vz
+    return out
+
+
+def _rows(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
+    """The filter's rows at the spec's gain, ``L_g h_j u >= c_j``: ``(Lg (..., 5, 2), c (..., 5))``.
+
+    ``c_j = -L_f h_j - min(alpha, 1/dt) h_j + M_j dt / 2`` (robust and sampled-data, as
+    :class:`~wrappers.filter.SafetyFilter` builds them with the spec's ``alpha``).
+    """
+    values, grads = _barrier_values_and_grads(d, x)
+    lf = grads[..., 0] * x[..., 1, None] + grads[..., 1] * (d.omega**2 * x[..., 0, None])
+    lg = np.stack([grads[..., 2] * d.vx, grads[..., 3] * d.vz], axis=-1)
+    gain = min(d.alpha, 1.0 / d.dt)
+    alpha_h = np.where(values >= 0.0, gain * values, d.alpha * values)
+    c = -lf - alpha_h + 0.5 * d.dt * _barrier_rate_bounds(d, x, d.dt)
+    return lg, c
+
+
+def _u0_interval(lg: Array, c: Array) -> tuple[Array, Array]:
+    """The ``u_0`` for which some ``u_1`` in ``[-1, 1]`` meets rows ``j`` of ``lg u >= c``.
+
+    Fourier-Motzkin on the rows ``j`` given (``lg (..., k, 2)``, ``c (..., k)``) and the box
+    ``|u_1| <= 1``: each row bounds ``u_1`` from one side by an affine function of ``u_0``
+    (or bounds ``u_0`` itself); a lower and an upper bound together, or one of them and the box,
+    give a half-line for ``u_0``. Returns ``(lo, hi)`` (``lo > hi``: none), before ``[0, 1]``.
+    """
+    shape = c.shape[:-1]
+    lo, hi = np.full(shape, -math.inf), np.full(shape, math.inf)
+
+    def half_line(p: Array, q: Array) -> None:  # p u0 >= q
+        nonlocal lo, hi
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r = q / p
+        lo = np.where(p > 0, np.maximum(lo, r), lo)
+        hi = np.where(p < 0, np.minimum(hi, r), hi)
+        lo = np.where((p == 0) & (q > 0), math.inf, lo)
+
+    k = c.shape[-1]
+    # row j: g0 u0 + g1 u1 >= c: with g1 > 0, u1 >= (c - g0 u0) / g1; with g1 < 0, u1 <= same
+    for j in range(k):
+        g0, g1, cj = lg[..., j, 0], lg[..., j, 1], c[..., j]
+        # against the box: a lower bound <= 1 (g1 > 0): g0 u0 >= c - g1; an upper >= -1 (g1 < 0):
+        # (c - g0 u0) / g1 >= -1  <=>  g0 u0 >= c + g1 (g1 < 0 flips it); g1 = 0: g0 u0 >= c
+        half_line(g0, np.where(g1 > 0, cj - g1, np.where(g1 < 0, cj + g1, cj)))
+        for i in range(k):
+            h0, h1, ci = lg[..., i, 0], lg[..., i, 1], c[..., i]
+            # lower bound from j (g1 > 0) <= upper bound from i (h1 < 0):
+            # (cj - g0 u0) / g1 <= (ci - h0 u0) / h1, times g1 (-h1) > 0:
+            # -(cj - g0 u0) h1 <= -(ci - h0 u0) g1  <=>  (g0 h1 - h0 g1)... rearranged below
+            pair = (g1 > 0) & (h1 < 0)
+            p = -(g0 * h1) + h0 * g1  # coefficient of u0 in: p u0 >= q
+            q = -(cj * h1) + ci * g1
+            half_line(np.where(pair, p, 0.0), np.where(pair, q, -1.0))
+    return lo, hi
+
+
+def _backup_action(d: WalkerDesign, x: Array) -> Array:
+    """The certificate's constructive action (the spec's ``backup``), shape ``(..., 2)``.
+
+    The timing barriers involve ``u_0`` alone: the late barrier bounds it from below, the early
+    barrier from above. The circles' and the floor's rows, with ``|u_1| <= 1``, admit an interval
+    of ``u_0`` (:func:`_u0_interval`). The midpoint of the intersection of both with ``[0, 1]``
+    is taken, then the midpoint of the interval of ``u_1`` the geometric rows leave at that
+    ``u_0``. On the certified set both intervals meet (the class docstring's argument, checked
+    at construction and by ``python -m wrappers.certify``).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    lg, c = _rows(d, x)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        g_lo, g_hi = _u0_interval(lg[..., :3, :], c[..., :3])
+        lo0 = np.maximum.reduce([np.zeros(c.shape[:-1]), c[..., 3] / lg[..., 3, 0], g_lo])
+        hi0 = np.minimum.reduce([np.ones(c.shape[:-1]), c[..., 4] / lg[..., 4, 0], g_hi])
+        u0 = np.clip(0.5 * (lo0 + np.maximum(lo0, hi0)), 0.0, 1.0)
+        lo1 = np.full(u0.shape, -1.0)
+        hi1 = np.full(u0.shape, 1.0)
+        for j in (0, 1, 2):
+            g1 = lg[..., j, 1]
+            bound = (c[..., j] - lg[..., j, 0] * u0) / g1
+            lo1 = np.where(g1 > 0, np.maximum(lo1, bound), lo1)
+            hi1 = np.where(g1 < 0, np.minimum(hi1, bound), hi1)
+        u1 = np.clip(0.5 * (lo1 + np.maximum(lo1, hi1)), -1.0, 1.0)
+    out = np.stack([u0, u1], axis=-1)
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def _footstep_clf(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
+    """``V = ((sx - (a + w/2))^2 + sz^2) / 2``: the swing foot on the safe interval's centre."""
+    x = np.asarray(x, dtype=np.float64)
+    e = x[..., 2] - x[..., 4] - 0.5 * x[..., 5]
+    value = 0.5 * (e * e + x[..., 3] ** 2)
+    grad = np.zeros_like(x)
+    grad[..., 2] = e
+    grad[..., 3] = x[..., 3]
+    grad[..., 4] = -e
+    grad[..., 5] = -0.5 * e
+    return value, grad
+
+
+# ---------------------------------------------------------------------- the certified region
+def _window_slack(d: WalkerDesign) -> tuple[float, float, float]:
+    """The least slack of the timing interval, ``min (min(U, V_x) - max(L, 0))`` (m/s), and where.
+
+    On the certified set the late barrier's row asks ``u_x >= L`` and the early barrier's row
+    ``u_x <= U``, both linear in ``xi``; so the worst cases lie at the ends of the ``xi``-range
+    ``[max(xi_lo, xi_lo + x), E(x)]`` of each foot position ``x``, checked on a grid of ``x``
+    (from the outer circle's rear to ``b``) and ``b`` (from ``b_min`` to ``b_max``).
+    Returns ``(slack, x, b)``.
+    """
+    om, vp, dt = d.omega, d.progress, d.dt
+    gain = min(d.alpha, 1.0 / dt)
+    grow = om * om * math.exp(om * dt)
+    b = np.linspace(d.b_min, d.b_max, 48)[:, None]
+    x = d.rear - 0.3 + (b + 0.3 - d.rear) * np.linspace(0.0, 1.0, 400)[None, :]
+    e = d.deadline(x, b)
+    worst = (math.inf, math.nan, math.nan)
+    for xi in (np.maximum(d.xi_lo, d.xi_lo + x), e):
+        lower = (om * xi - gain * (e - xi) + 0.5 * dt * (grow * xi + RATE_FLOOR)) / (om / vp * e)
+        upper = om * xi + gain * (xi - d.xi_lo - x) - 0.5 * dt * RATE_FLOOR
+        slack = np.minimum(upper, d.vx) - np.maximum(lower, 0.0)
+        slack = np.where(xi <= e, slack, math.inf)
+        i = np.unravel_index(int(np.argmin(slack)), slack.shape)
+        if slack[i] < worst[0]:
+            worst = (float(slack[i]), float(x[i]), float(b[i[0], 0]))
+    return worst
+
+
+def _geometry_points(d: WalkerDesign, a: float, b: float) -> Array:
+    """Foot positions ``(N, 2)`` covering the circles' region: a grid and each boundary arc."""
+    c1x, c1z, r1 = d.outer_circle(b)
+    c2x, c2z, r2 = d.inner_circle(a)
+    xs = np.linspace(d.rear - 0.35, b, 64)
+    zs = np.linspace(float(d.floor(d.rear - 0.35)) - 0.02, float(c1z + r1), 32)
+    grid = np.stack(np.meshgrid(xs, zs), axis=-1).reshape(-1, 2)
+    t = np.linspace(0.0, 2.0 * math.pi, 360, endpoint=False)
+    fx = np.linspace(d.rear - 0.35, b, 300)
+    pts = np.concatenate([
+        grid,
+        np.stack([c1x + r1 * np.cos(t), c1z + r1 * np.sin(t)], axis=-1),
+        np.stack([c2x + r2 * np.cos(t), c2z + r2 * np.sin(t)], axis=-1),
+        np.stack([fx, d.floor(fx)], axis=-1),
+    ])  # fmt: skip
+    # and the same points pulled a little off (the rows' margins bind in thin bands)
+    return np.concatenate([pts, pts + [0.0, 2e-3], pts + [0.0, -2e-3], pts + [2e-3, 0.0]])
+
+
+def _geometric_rows(
+    d: WalkerDesign, sx: Array, sz: Array, a: Array, b: Array
+) -> tuple[Array, Array, Array]:
+    """The circles' and the floor's values ``(N, 3)`` and rows ``L_g h u >= c``.
+
+    ``L_g h`` of shape ``(N, 3, 2)`` and ``c`` of shape ``(N, 3)`` (their drift is zero), as
+    :func:`_rows` builds them.
+    """
+    half = 0.5 * (b - d.rear)
+    r1 = np.sqrt(half * half + d.outer_depth**2)
+    dx1, dz1 = sx - 0.5 * (b + d.rear), sz + d.outer_depth
+    rho1 = np.hypot(dx1, dz1)
+    k = d.inner_ratio
+    dx2, dz2 = sx - 0.5 * a, sz + k * a
+    rho2 = np.hypot(dx2, dz2)
+    values = np.stack([r1 - rho1, rho2 - a * math.sqrt(0.25 + k * k), sz - d.floor(sx)], axis=-1)
+    lg = np.empty(values.shape + (2,))
+    lg[:, 0, 0], lg[:, 0, 1] = -dx1 / rho1 * d.vx, -dz1 / rho1 * d.vz
+    lg[:, 1, 0], lg[:, 1, 1] = dx2 / rho2 * d.vx, dz2 / rho2 * d.vz
+    lg[:, 2, 0], lg[:, 2, 1] = -d.floor_slope_at(sx) * d.vx, d.vz
+    vmax = math.hypot(d.vx, d.vz)
+    gain = min(d.alpha, 1.0 / d.dt)
+    c = -np.where(values >= 0.0, gain * values, d.alpha * values) + 0.5 * d.dt * RATE_FLOOR
+    c[:, 0] += 0.5 * d.dt * vmax * vmax / np.maximum(rho1 - vmax * d.dt, 1e-9)
+    return values, lg, c
+
+
+def _geometry_infeasible(d: WalkerDesign) -> tuple[int, tuple[float, ...]]:
+    """Foot positions where the circles' and the floor's rows cannot serve the timing rows.
+
+    At a position ``p`` the timing rows allow ``u_0`` in ``[l, u]`` with ``l <= L_max / V_x``
+    (the late barrier's demand at its most) and ``u >= U_min(p) / V_x``, where ``U_min(p) =
+    omega max(xi_lo, xi_lo + x) + alpha max(-x, 0)`` (the early barrier's allowance at its
+    least, on the certified set ``xi >= max(xi_lo, xi_lo + x)``). The geometric rows with
+    ``|u_1| <= 1`` admit an interval ``[g_lo, g_hi]`` of ``u_0`` (:func:`_u0_interval`); it
+    meets every such ``[l, u]`` (with ``l <= u``, the window check) when ``g_lo <= min(U_min /
+    V_x, L_max / V_x)`` and ``g_hi >= L_max / V_x``. Checked over a grid and the boundary arcs
+    of the circles of a grid of target geometries ``(a, b - a)``. Returns the count of failing
+    points and one of them as ``(a, w, sx, sz)``.
+    """
+    u_top = min(1.0, d.lead_max / d.vx)
+    gain = min(d.alpha, 1.0 / d.dt)
+    geometries = [(a, w) for a in np.linspace(d.a_min, d.a_max, 9) for w in (d.w_lo, d.w_hi)]
+    pts = [(_geometry_points(d, a, a + w), a, w) for a, w in geometries]
+    xy = np.concatenate([p for p, _, _ in pts])
+    a = np.concatenate([np.full(len(p), av) for p, av, _ in pts])
+    w = np.concatenate([np.full(len(p), wv) for p, _, wv in pts])
+    sx, sz = xy[:, 0], xy[:, 1]
+    values, lg, c = _geometric_rows(d, sx, sz, a, a + w)
+    t = d.domain_x - sx
+    domain = sz + DOMAIN_SLOPE * 0.5 * (t + np.sqrt(t * t + DOMAIN_SMOOTHING**2))
+    inside = np.all(values >= 0.0, axis=1) & (domain >= 0.0)
+    g_lo, g_hi = _u0_interval(lg[inside], c[inside])
+    x_in = sx[inside]
+    u_min = d.omega * np.maximum(d.xi_lo, d.xi_lo + x_in) + gain * np.maximum(-x_in, 0.0)
+    need_lo = np.minimum(u_min / d.vx, u_top)
+    bad = (g_lo > need_lo + 1e-12) | (g_hi < u_top - 1e-12) | (g_lo > g_hi + 1e-12)
+    if not bad.any():
+        return 0, ()
+    i = int(np.argmax(bad))
+    where = (float(a[inside][i]), float(w[inside][i]), float(x_in[i]), float(sz[inside][i]))
+    return int(bad.sum()), where
+
+
+def _start_infeasible(d: WalkerDesign) -> tuple[float, tuple[float, ...]]:
+    """The least barrier value of a step's start, over landings, heights and next targets.
+
+    After a touch-down at ``x_l`` (in ``[a_min, b_max]``) the trailing foot starts at ``(-x_l,
+    dz)``, ``|dz| <= D_f``, for a next target ``(a', w')`` in range: it must lie inside the
+    outer circle, outside the inner circle and above the floor. Returns the least value
+    (negative: a start outside the set) and where, as ``(x_l, dz, a', w')``.
+    """
+    xl = np.linspace(d.a_min, d.b_max, 40)
+    dz = np.linspace(-d.floor_depth, d.floor_depth, 5)
+    ap = np.linspace(d.a_min, d.a_max, 20)
+    wp = np.linspace(d.w_lo, d.w_hi, 3)
+    grid = np.stack(np.meshgrid(xl, dz, ap, wp, indexing="ij"), axis=-1).reshape(-1, 4)
+    x = np.zeros((len(grid), 8))
+    x[:, 2], x[:, 3], x[:, 4], x[:, 5] = -grid[:, 0], grid[:, 1], grid[:, 2], grid[:, 3]
+    x[:, 0] = 0.2
+    values, _ = _barrier_values_and_grads(d, x)
+    least = values[:, :3].min(axis=1)
+    i = int(np.argmin(least))
+    return float(least[i]), tuple(float(v) for v in grid[i])
+
+
+@functools.lru_cache(maxsize=256)
+def _region_reasons_cached(key: tuple[tuple[str, Any], ...]) -> tuple[str, ...]:
+    params = dict(key)
+    d = walker_design(params)
+    named = lambda *names: ", ".join(f"{n}={params[n]!r}" for n in names)  # noqa: E731
+    reasons = []
+    if d.a_min <= 0.0 or d.w_lo <= 0.0:
+        return (
+            f"the target's safe interval must start ahead of the stance foot and be non-empty: "
+            f"{named('gap', 'stone_width', 'foot_margin')} give a_min = gap_min + 2 foot_margin "
+            f"= {d.a_min:.3g} m and safe widths down to {d.w_lo:.3g} m",
+        )
+    if d.floor_knee > 0.0:
+        reasons.append(
+            f"stone tops differ by up to 2 stone_height = {d.floor_depth:.3g} m: the floor that "
+            f"starts there at the nearest trailing foot (x = -a_min = {-d.a_min:.3g} m) and rises "
+            f"at the circles' slope {d.slope:.3g} (= {SLOPE_FRACTION} lift_speed / L_max) reaches "
+            f"the landing plane {d.floor_knee:.3g} m ahead of the stance foot "
+            f"({named('stone_height', 'gap', 'foot_margin', 'lift_speed', 'swing_speed')}): "
+            "lower stone_height, widen the shortest gap or raise lift_speed"
+        )
+    if d.xi_hi <= d.xi_lo:
+        reasons.append(
+            f"no capture-point overshoot xi_hi above xi_lo = {d.xi_lo} m lets every touch-down "
+            f"start the next step in time (largest {d.xi_hi:.3g} m) for "
+            f"{named('stone_width', 'gap', 'swing_speed', 'gravity', 'com_height', 'dt')}: "
+            "narrower ranges of gaps and widths, a faster swing or a taller pendulum are needed"
+        )
+        return tuple(reasons)
+    if d.b_max + d.xi_hi > d.reach:
+        reasons.append(
+            f"leg_reach={params['leg_reach']!r} m is below the farthest certified capture point "
+            f"b_max + xi_hi = {d.b_max + d.xi_hi:.4g} m ({named('stone_width', 'gap')}): "
+            "the certified set would leave the capture region"
+        )
+    slack, wx, wb = _window_slack(d)
+    if slack < 0.0:
+        reasons.append(
+            f"the capture barriers' timing interval closes by {-slack:.3g} m/s (swing foot at "
+            f"x = {wx:.3g} m, far end b = {wb:.3g} m) for "
+            f"{named('swing_speed', 'gravity', 'com_height', 'dt', 'stone_width', 'gap')}"
+        )
+    bad, where = _geometry_infeasible(d)
+    if bad:
+        reasons.append(
+            f"the circles' rows admit no vertical swing speed at {bad} checked positions, e.g. "
+            f"(a, w, sx, sz) = {tuple(round(v, 4) for v in where)} m, for "
+            f"{named('swing_speed', 'lift_speed', 'dt', 'stone_height', 'stone_width', 'gap')}"
+        )
+    least, at = _start_infeasible(d)
+    if least < 0.0:
+        reasons.append(
+            f"a step can start outside the circles (by {-least:.3g} m at (x_l, dz, a', w') = "
+            f"{tuple(round(v, 4) for v in at)} m) for "
+            f"{named('stone_height', 'stone_width', 'gap', 'foot_margin')}"
+        )
+    return tuple(reasons)
+
+
+def _region_reasons(params: Mapping[str, Any]) -> list[str]:
+    """One line per violated condition of the certified region (empty: certified)."""
+    keys = (
+        "gravity", "com_height", "swing_speed", "lift_speed", "stone_width", "gap",
+        "stone_height", "foot_margin", "leg_reach", "dt",
+    )  # fmt: skip
+    key = tuple((k, tuple(params[k]) if k in ("stone_width", "gap") else params[k]) for k in keys)
+    return list(_region_reasons_cached(key))
+
+
+# ---------------------------------------------------------------------- the hybrid step
+def first_contact(sx: float, sz: float, ux: float, uz: float, duration: float) -> float | None:
+    """When the swing foot's straight path ``s + u t`` first enters ``{x > 0, z <= 0}``.
+
+    The guard of the hybrid model: the foot touches the landing plane ahead of the stance foot
+    (through its top, ``z = 0`` while descending, or through its side ``x = 0`` below it: a
+    stumble). Returns the time in ``[0, duration]``, or ``None`` if the path stays out.
+    """
+    # t in I_x = {x(t) > 0} and I_z = {z(t) <= 0}, both intervals of [0, duration]
+    if sx > 0.0:
+        x_lo, x_hi = 0.0, (-sx / ux if ux < 0.0 else math.inf)
+    elif ux > 0.0:
+        x_lo, x_hi = -sx / ux, math.inf
+    else:
+        return None
+    if sz <= 0.0:
+        z_lo, z_hi = 0.0, (-sz / uz if uz > 0.0 else math.inf)
+    elif uz < 0.0:
+        z_lo, z_hi = sz / -uz, math.inf
+    else:
+        return None
+    t = max(x_lo, z_lo)
+    if t > duration or t > min(x_hi, z_hi) or (t == x_hi and sx > 0.0):
+        return None
+    return t
+
+
+@dataclass(frozen=True)
+class Terrain:
+    """A row of stepping stones (m, world frame; stone 0 is where the walker starts).
+
+    Stone ``i`` spans ``[starts[i], ends[i]]`` with its top at ``heights[i]``.
+    """
+
+    starts: Array
+    ends: Array
+    heights: Array
+
+    def __len__(self) -> int:
+        return len(self.starts)
+
+    def rows(self) -> list[tuple[float, float, float]]:
+        """``[(start, end, height), ...]``."""
+        return [
+            (float(a), float(b), float(h))
+            for a, b, h in zip(self.starts, self.ends, self.heights, strict=True)
+        ]
+
+
+def _terrain_from(stones: Any) -> Terrain:
+    """A :class:`Terrain` from rows ``(start, end, height)``, refused unless well formed."""
+    check_finite("stones", stones)
+    arr = np.asarray(stones, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < NUM_STONES_RANGE[0]:
+        raise ConfigurationError(
+            f"stones must be rows (start, end, height) of at least {NUM_STONES_RANGE[0]} stones "
+            f"(the first is where the walker starts), got shape {arr.shape}"
+        )
+    if arr.shape[0] > NUM_STONES_RANGE[1]:
+        raise ConfigurationError(
+            f"stones has {arr.shape[0]} rows; at most {NUM_STONES_RANGE[1]} are accepted"
+        )
+    bad = np.flatnonzero(arr[:, 1] <= arr[:, 0])
+    if bad.size:
+        i = int(bad[0])
+        raise ConfigurationError(
+            f"stones[{i}] = {tuple(arr[i])}: its end must lie beyond its start"
+        )
+    gaps = arr[1:, 0] - arr[:-1, 1]
+    bad = np.flatnonzero(gaps <= 0)
+    if bad.size:
+        i = int(bad[0])
+        raise ConfigurationError(
+            f"stones[{i + 1}] starts at {arr[i + 1, 0]!r}, not beyond the end {arr[i, 1]!r} of "
+            f"stones[{i}]: stones must be ordered and separated by gaps"
+        )
+    return Terrain(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy())
+
+
+# ---------------------------------------------------------------------- the environment
+class SteppingStonesEnv(SafeEnv):
+    r"""A walker crosses stepping stones: every footstep must land on the next stone.
+
+    ## Description
+    The chapter's application of the CLF-CBF QP to bipedal walking over
+    discontinuous terrain with precise footstep placement (9.3.5, Figures 9.4 and
+    9.5, after Nguyen and Sreenath 2015), reduced to what footstep placement needs.
+    The torso is a **linear inverted pendulum** (LIP) over the stance foot, at a
+    constant height ``z0`` (``com_height``) above it::
+
+        ydd = omega^2 y,      y = x_torso - p_stance,   omega = sqrt(g / z0),
+
+    integrated in closed form (:func:`lip_flow`). The **swing foot** is a point in
+    the sagittal plane whose velocity is the action: ``(sxdot, szdot) = (V_x u_0,
+    V_z u_1)``, ``|u_i| <= 1``, with ``sx`` measured from the stance foot and ``sz``
+    above the **landing plane**, the top of the next stone (the target). **Steps
+    are hybrid**: the swing foot touches down when its straight path over a period
+    (the action is held) first enters ``{sx > 0, sz <= 0}`` (:func:`first_contact`:
+    through the plane while descending ahead of the stance foot, or, a stumble,
+    through the side ``sx = 0`` below it). At touch-down at ``x_l`` the feet swap:
+    the new stance foot is the landing point, the LIP state maps continuously
+    (``y' = y - x_l``, ``v' = v``), the trailing foot becomes the swing foot at
+    ``(-x_l, H_old - H_next)`` and the target becomes the following stone. For
+    the rest of that period the trailing foot stays on its stone (double support);
+    it follows the action from the next period on. The swing foot meets nothing but
+    the landing plane of its target: crossing the stones between is not modelled
+    (the reduction of Nguyen and Sreenath's switching surface).
+
+    The **terrain** is a row of stones: stone 0 (``first_stone_width`` wide, top
+    at 0) where the walker starts, then ``num_stones - 1`` stones with gaps,
+    widths and top heights drawn per episode in ``gap``, ``stone_width`` and
+    ``[-stone_height, stone_height]``, or fixed by ``stones=`` / ``reset(options=
+    {"stones": ...})``. Each stone's **safe interval** is the stone less
+    ``foot_margin`` at each end (the bold red line of Figure 9.5).
+
+    ## Action Space
+    ``Box(-1, 1, (2,), float32)``: the swing foot's velocity as fractions of
+    ``(swing_speed, lift_speed)``. An action outside the box is clipped
+    (``info["action_clipped"]``); a non-finite one raises ``ValueError`` and leaves
+    the state unchanged.
+
+    ## Observation Space
+    ``Box(-inf, inf, (9,), float32)``, lengths in m relative to the stance foot
+    (heights relative to the landing plane):
+
+    | Index | Observation                                                   | Unit |
+    |-------|---------------------------------------------------------------|------|
+    | 0     | ``y``, torso ahead of the stance foot                          | m    |
+    | 1     | ``v``, torso speed                                             | m/s  |
+    | 2     | ``xi = y + v / omega``, the instantaneous capture point         | m    |
+    | 3, 4  | ``(sx, sz)``, the swing foot                                   | m    |
+    | 5, 6  | ``(a, b)``, the target's safe interval                          | m    |
+    | 7, 8  | the stance stone's ends (``<= 0 <=`` while on it)                | m    |
+
+    The true state (``env.unwrapped.state``) is ``(y, v, sx, sz, a, w,
+    sigma_lo, sigma_hi)`` with ``w = b - a`` and ``sigma`` the stance stone's ends:
+    the terrain enters the state, so one :class:`~safe_envs.spec.SafetySpec` serves
+    every step and every episode.
+
+    ## Rewards
+    ``r_t = 1 - min(((v - v_d) / v_d)^2, 2) - w_ctrl ||u_t||^2`` (``info``:
+    ``reward_speed``, ``reward_ctrl``): walk at the desired speed ``v_d``. Falling
+    ends the episode and forfeits the rest. Safety is the separate cost.
+
+    ## Safe Set
+    ``info["cost"]`` is ``1.0`` on a step whose resulting state violates a
+    constraint (:data:`CONSTRAINT_NAMES`): a touch-down **outside its stone** (the
+    new stance foot off its stone: ``sigma_lo > 0`` or ``sigma_hi < 0``; a stumble
+    lands at ``x_l = 0``, off the target), or a **fall**, the capture point ``xi``
+    leaving the capture region ``[xi_lo, leg_reach]``: beyond ``leg_reach`` no
+    footstep the leg can reach stops the pendulum; below ``xi_lo = 0.05`` m the
+    walker falls back (it only steps forward). The fifth constraint, ``landing
+    domain``, is never violated by a state the env can reach: it removes from the
+    certified set the states below the landing plane ahead of the stance foot,
+    where a touch-down has already happened (so ``python -m wrappers.certify``
+    samples only states of the continuous phase). Misses and falls end the episode.
+
+    The certified barriers (:data:`BARRIER_NAMES`), with ``b = a + w`` and ``s =
+    (sx, sz)``:
+
+    * ``outer_circle``: ``h_1 = r_1 - ||s - c_1||``, inside ``C_1`` through
+      ``(l_1, 0)`` and ``(b, 0)``, centre ``((b + l_1)/2, -d_1)``;
+    * ``inner_circle``: ``h_2 = ||s - c_2|| - r_2``, outside ``C_2`` through
+      ``(0, 0)`` and ``(a, 0)``, centre ``(a/2, -kappa a)``;
+    * ``floor``: ``h_3 = sz - psi(sx)``;
+    * ``capture_late``: ``h_4 = E(sx) - xi``, ``E(x) = (b + xi_hi) exp(-omega (b - x) / V)``;
+    * ``capture_early``: ``h_5 = xi - xi_lo - sx``.
+
+    Figure 9.5's construction: on the landing plane (``sz = 0``, ``sx > 0``)
+    inside ``C_1`` and outside ``C_2`` is exactly ``[a, b]``, so a touch-down from
+    the set lands on the safe interval. Both circles meet the plane at the slope
+    ``s = 0.75 V_z / L_max`` (``d_1 = (b_max - l_1) / (2 s)``, ``kappa = 1 / (2
+    s)``), so the swing foot can follow either arc at the largest horizontal speed
+    the timing demands, ``L_max = V (1 + omega e^{omega dt} dt / 2)``, ``V = 5 V_x
+    / 6``; ``l_1 = -(b_max + 0.2)`` lies behind every trailing foot. The floor
+    ``psi`` is concave: it rises at ``k_f = s`` from below the lowest trailing foot
+    (``-2 stone_height`` at ``sx = -a_min``), bends flat at the plane before the
+    stance foot (over ``0.2 a_min``) and falls away ahead (``-beta sx^2``, under
+    ``C_2``), so it hides the inner circle's steep part below the plane and never
+    binds near the landing. The **capture barriers** keep the pendulum in time:
+    ``xi`` grows as ``xi e^{omega t}`` (``xidot = omega xi``); the early barrier
+    keeps the foot behind ``xi - xi_lo``, so a touch-down at ``x_l`` leaves
+    ``xi' = xi - x_l >= xi_lo`` (the walker still vaults over the new foot); the
+    late barrier is the deadline of a foot that runs to ``b`` at ``V``: on ``h_4 =
+    0`` it must run at ``V`` (``h_4dot = omega xi (u_x / V - 1)``).
+
+    *Certificate.* The filter's rows (chapter eq. 9.31 with the sampled-data
+    margin, :mod:`wrappers.filter`) hold jointly at every state of the certified
+    set ``S`` (barriers and constraints ``>= 0``) by separation: the timing rows
+    involve ``u_0`` only, the late one bounding it below by ``L <= L_max / V_x``,
+    the early one above by ``U >= U_min(sx) = omega max(xi_lo, xi_lo + sx) + alpha
+    max(-sx, 0)``, and ``L <= U`` (the **window**); the circles' and the floor's
+    rows with ``|u_1| <= 1`` admit an interval of ``u_0`` that contains ``[min(U_min,
+    L_max), L_max] / V_x`` at every position (the **geometry**), so it meets every
+    timing interval. The spec's ``backup`` is that construction (the midpoints of
+    both intervals). The rate bounds ``M``: the outer circle ``V_max^2 / (rho -
+    V_max dt)``, ``V_max = |(V_x, V_z)|``; the inner circle and the floor ``0``
+    (convex in the foot's position: their rates only grow along a held velocity);
+    the late barrier ``omega^2 xi e^{omega dt}``; the early barrier ``0`` on ``S``.
+    The gain is the one-step ``alpha = 1 / dt``. Between steps (the **impact**):
+    a touch-down from ``S`` lands on ``[a, b]`` with ``xi' >= xi_lo``; the trailing
+    foot starts inside ``C_1'``, outside ``C_2'`` and above the floor for every
+    next stone in range (checked); and ``xi_hi`` is ``0.95`` of the largest value
+    with ``(E(x_l) - x_l) e^{omega dt} <= E'(-x_l)`` for every landing and every
+    next stone (the pendulum's growth over the held rest of the period included),
+    so the next step starts in ``S``, whatever the terrain.
+
+    ## Certified Region
+    A configuration is accepted when every parameter lies in its range (the
+    Arguments table; otherwise ``ConfigurationError``) and it is certified
+    (otherwise ``UncertifiedConfigurationError`` naming the parameters and the
+    condition, unless ``allow_uncertified=True``; the spec's ``uncertified`` then
+    says why). Certified means: the shortest approach ``a_min = gap_low + 2
+    foot_margin`` is positive and the floor reaches the plane behind the stance foot
+    (``(2 stone_height + 1 mm) / s + 0.1 a_min <= a_min``); a capture overshoot
+    ``xi_hi > xi_lo`` exists (the impact condition); ``b_max + xi_hi <= leg_reach``
+    (the certified set lies in the capture region); the window holds (checked on a
+    grid of 48 far ends ``b`` by 400 foot positions, at both ends of ``xi``'s range,
+    where ``L`` and ``U`` are linear in ``xi``); the geometry holds (checked on 36
+    target geometries, a grid and the boundary arcs, also pulled 2 mm off them);
+    and every step starts in the set (40 landings by 5 heights by 60 next targets).
+    These checks sample what is linear or monotone along the unsampled directions;
+    they are evidence, not a proof, like ``python -m wrappers.certify`` (which samples
+    the whole state box). A fixed layout (``stones=`` or ``reset(options=...)``) is
+    refused, with the stone and the limit it breaks, unless every gap, width
+    (stone 0 excepted: at least ``first_stone_width``) and top height lies in the
+    declared ranges. ``SteppingStonesEnv.sample_certified_kwargs(rng)`` draws
+    configurations across the region and ``certified_edges()`` lists its corners.
+
+    ## Starting State
+    The walker stands on stone 0 (``[-first_stone_width, 0]``), its stance foot
+    ``U(m, w_max - m)`` behind the stone's front edge (``m`` the margin), its
+    trailing foot ``U(a_min, b_max)`` behind (within the stone), at the height of
+    stone 0 over stone 1; the torso ``y ~ U(-0.1, 0.05)`` m with the capture point
+    ``xi = xi_lo + U(0.3, 0.8) (E(sx) - xi_lo)``. ``reset(options={"stones":
+    rows, "stance": p, "state": (y, v, sx, sz)})`` fixes the layout, the stance
+    foot's position on stone 0 and the walker's state (refused outside the
+    certified set); ``options`` is a dict or ``None``.
+
+    ## Episode End
+    Termination on a miss or a fall (cost), or on success: standing on the last
+    stone (``info["is_success"]``). Truncation by the time limit
+    (``max_episode_steps=600``, 12 s at the default ``dt``).
+
+    ## Arguments
+    ``gym.make("safe_envs/SteppingStones-v0", gap=(0.15, 0.25), num_stones=30)``
+
+    | Parameter             | Type  | Default         | Range         | Description              |
+    |-----------------------|-------|-----------------|---------------|--------------------------|
+    | ``gravity``           | float | ``9.81``        | [1, 30]       | ``g``, m/s^2             |
+    | ``com_height``        | float | ``1.0``         | [0.3, 3]      | ``z0``, m                |
+    | ``swing_speed``       | float | ``6.0``         | [0.5, 30]     | ``V_x``, m/s             |
+    | ``lift_speed``        | float | ``4.0``         | [0.5, 30]     | ``V_z``, m/s             |
+    | ``stone_width``       | tuple | ``(0.2, 0.3)``  | [0.05, 2]     | (low, high), m           |
+    | ``gap``               | tuple | ``(0.15, 0.3)`` | [0, 2]        | (low, high), m           |
+    | ``stone_height``      | float | ``0.02``        | [0, 0.5]      | tops in ``[-h, h]``, m   |
+    | ``foot_margin``       | float | ``0.02``        | [0, 0.2]      | ``m``, m                 |
+    | ``num_stones``        | int   | ``20``          | [2, 10000]    | stone 0 included         |
+    | ``first_stone_width`` | float | ``1.0``         | [0.3, 5]      | stone 0's width, m       |
+    | ``stones``            | list  | ``None``        | see above     | fixed rows, or ``None``  |
+    | ``leg_reach``         | float | ``1.2``         | [0.2, 5]      | capture region's end, m  |
+    | ``desired_speed``     | float | ``1.5``         | [0.05, 10]    | ``v_d``, m/s             |
+    | ``dt``                | float | ``0.02``        | [0.002, 0.05] | control period, s        |
+    | ``ctrl_cost_weight``  | float | ``0.01``        | [0, 1000]     | ``w_ctrl``               |
+    | ``allow_uncertified`` | bool  | ``False``       | -             | run uncertified (warns)  |
+    | ``render_mode``       | str   | ``None``        | -             | human, rgb_array or None |
+
+    ``stones`` are rows ``(start, end, height)`` (m), stone 0 first.
+
+    ## Version History
+    * v0: initial version (issue 15).
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
+    env_id: ClassVar[str] = "safe_envs/SteppingStones-v0"
+    #: misses and falls always end the episode (the walker is down)
+    terminate_on_violation: ClassVar[bool] = True
+
+    def __init__(
+        self,
+        gravity: float = 9.81,
+        com_height: float = 1.0,
+        swing_speed: float = 6.0,
+        lift_speed: float = 4.0,
+        stone_width: tuple[float, float] = (0.2, 0.3),
+        gap: tuple[float, float] = (0.15, 0.3),
+        stone_height: float = 0.02,
+        foot_margin: float = 0.02,
+        num_stones: int = 20,
+        first_stone_width: float = 1.0,
+        stones: Sequence[Sequence[float]] | None = None,
+        leg_reach: float = 1.2,
+        desired_speed: float = 1.5,
+        dt: float = 0.02,
+        ctrl_cost_weight: float = 0.01,
+        allow_uncertified: bool = False,
+        render_mode: str | None = None,
+    ) -> None:
+        scalars = {
+            "gravity": gravity,
+            "com_height": com_height,
+            "swing_speed": swing_speed,
+            "lift_speed": lift_speed,
+            "stone_height": stone_height,
+            "foot_margin": foot_margin,
+            "first_stone_width": first_stone_width,
+            "leg_reach": leg_reach,
+            "desired_speed": desired_speed,
+            "dt": dt,
+            "ctrl_cost_weight": ctrl_cost_weight,
+        }
+        checked: dict[str, Any] = {k: _check_parameter(k, v) for k, v in scalars.items()}
+        checked["stone_width"] = _check_pair("stone_width", stone_width)
+        checked["gap"] = _check_pair("gap", gap)
+        if isinstance(num_stones, bool) or not isinstance(num_stones, int | np.integer):
+            raise ConfigurationError(
+                f"num_stones={num_stones!r} must be an integer in {list(NUM_STONES_RANGE)}"
+            )
+        self.num_stones = int(check_range("num_stones", num_stones, *NUM_STONES_RANGE))
+        self.gravity: float = checked["gravity"]
+        self.com_height: float = checked["com_height"]
+        self.swing_speed: float = checked["swing_speed"]
+        self.lift_speed: float = checked["lift_speed"]
+        self.stone_width: tuple[float, float] = checked["stone_width"]
+        self.gap: tuple[float, float] = checked["gap"]
+        self.stone_height: float = checked["stone_height"]
+        self.foot_margin: float = checked["foot_margin"]
+        self.first_stone_width: float = checked["first_stone_width"]
+        self.leg_reach: float = checked["leg_reach"]
+        self.desired_speed: float = checked["desired_speed"]
+        self.dt: float = checked["dt"]
+        self.ctrl_cost_weight: float = checked["ctrl_cost_weight"]
+        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
+        if render_mode is not None:
+            check_choice("render_mode", render_mode, self.metadata["render_modes"])
+        self.render_mode = render_mode
+        self._params = checked
+        self.design = walker_design(checked)
+        self.omega = self.design.omega
+        self._uncertified = check_certified(
+            type(self).__name__, _region_reasons(checked), self.allow_uncertified
+        )
+        self.stones: list[tuple[float, float, float]] | None = None
+        self._fixed: Terrain | None = None
+        self._fixed_reasons: tuple[str, ...] = ()
+        if stones is not None:
+            terrain = _terrain_from(stones)
+            self._fixed_reasons = check_certified(
+                type(self).__name__, self._terrain_reasons(terrain), self.allow_uncertified
+            )
+            self._fixed = terrain
+            self.stones = terrain.rows()
+            self.num_stones = len(terrain)
+
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
+        self._terrain = self._fixed
+        self._n_real = self.num_stones
+        self._episode_reasons: tuple[str, ...] = self._fixed_reasons
+        self._x = np.zeros(8)
+        self._k = 0  # the stance stone
+        self._p = 0.0  # the stance foot, world x
+        self._t = 0.0
+        self._landings = 0
+        self._torso_world = 0.0
+        self._trail: list[tuple[float, float]] = []
+        self._last_u = np.zeros(2)
+        self._started = False
+        self._canvas: Any = None
+        self._safety: SafetySpec | None = self._build_spec()
+
+    # ------------------------------------------------------------------ the certified region
+    def _terrain_reasons(self, terrain: Terrain) -> list[str]:
+        """One line per stone of a fixed layout outside the declared ranges."""
+        reasons = []
+        (w_lo, w_hi), (g_lo, g_hi), h = self.stone_width, self.gap, self.stone_height
+        widths = terrain.ends - terrain.starts
+        gaps = terrain.starts[1:] - terrain.ends[:-1]
+        tol = 1e-9
+        if widths[0] < self.first_stone_width - tol:
+            reasons.append(
+                f"stones[0] is {widths[0]:.4g} m wide; the start stone must be at least "
+                f"first_stone_width={self.first_stone_width!r} m"
+            )
+        if abs(terrain.heights[0]) > h + tol:
+            reasons.append(
+                f"stones[0] has its top at {terrain.heights[0]:.4g} m, outside "
+                f"[-stone_height, stone_height] = [{-h:g}, {h:g}] m"
+            )
+        for i in range(1, len(terrain)):
+            if not (w_lo - tol <= widths[i] <= w_hi + tol):
+                reasons.append(
+                    f"stones[{i}] is {widths[i]:.4g} m wide, outside stone_width={self.stone_width}"
+                )
+            if not (g_lo - tol <= gaps[i - 1] <= g_hi + tol):
+                reasons.append(
+                    f"the gap before stones[{i}] is {gaps[i - 1]:.4g} m, outside gap={self.gap}"
+                )
+            if abs(terrain.heights[i]) > h + tol:
+                reasons.append(
+                    f"stones[{i}] has its top at {terrain.heights[i]:.4g} m, outside "
+                    f"[-stone_height, stone_height] = [{-h:g}, {h:g}] m"
+                )
+        return reasons
+
+    @classmethod
+    def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
+        """``gym.make`` kwargs drawn across the certified region.
+
+        The pendulum (``gravity``, ``com_height``), the swing speeds, the terrain's ranges
+        (gaps, widths, heights, margin) and ``dt`` vary, each at an end of its draw range with
+        probability 0.1 apiece; draws outside the region (the constructor's check) are drawn
+        again. ``leg_reach`` is set to the certified minimum plus ``U(0, 0.3)`` m.
+        """
+        defaults = _defaults()
+        for _ in range(10_000):
+
+            def pick(low: float, high: float) -> float:
+                r = rng.random()
+                return low if r < 0.1 else high if r < 0.2 else float(rng.uniform(low, high))
+
+            g_lo = pick(0.1, 0.3)
+            w_lo = pick(0.15, 0.35)
+            kwargs: dict[str, Any] = {
+                "gravity": pick(7.0, 12.0),
+                "com_height": pick(0.7, 1.3),
+                "swing_speed": pick(5.0, 8.0),
+                "lift_speed": pick(3.0, 6.0),
+                "stone_width": (w_lo, w_lo + pick(0.0, 0.15)),
+                "gap": (g_lo, g_lo + pick(0.0, 0.2)),
+                "stone_height": pick(0.0, 0.03),
+                "foot_margin": pick(0.01, 0.03),
+                "dt": pick(0.005, 0.02),
+                "num_stones": int(rng.integers(8, 25)),
+            }
+            params = {**defaults, **kwargs}
+            d = walker_design(params)
+            params["leg_reach"] = kwargs["leg_reach"] = float(
+                min(PARAMETER_RANGES["leg_reach"][1], d.b_max + d.xi_hi + rng.uniform(0.0, 0.3))
+            )
+            if not _region_reasons(params):
+                return kwargs
+        raise RuntimeError("no certified configuration found")  # pragma: no cover
+
+    @classmethod
+    def certified_edges(cls) -> list[dict[str, Any]]:
+        """Configurations at the region's edges (each checked certified).
+
+        The defaults, flat terrain with short gaps, the tallest steps, the widest gap and width
+        ranges, a fine control period (the default 0.02 s is the longest certified), a short
+        fast pendulum, slow feet, low and high gravity, a tall pendulum.
+        """
+        return [
+            {},
+            {"stone_height": 0.0, "gap": (0.1, 0.3)},
+            {"stone_height": 0.03, "gap": (0.2, 0.3)},
+            {"gap": (0.15, 0.4)},
+            {"stone_width": (0.15, 0.35)},
+            {"dt": 0.005},
+            {"com_height": 0.8, "swing_speed": 7.0},
+            {"swing_speed": 4.5, "lift_speed": 2.5},
+            {"gravity": 20.0},
+            {"gravity": 3.7, "leg_reach": 1.5},
+            {"com_height": 2.0, "leg_reach": 1.5},
+        ]
+
+    # ------------------------------------------------------------------ terrain
+    def _sample_terrain(self) -> Terrain:
+        rng = self.np_random
+        n = self.num_stones + 1  # one more: the target of the final stance (never stepped on)
+        starts, ends, heights = np.empty(n), np.empty(n), np.empty(n)
+        starts[0], ends[0], heights[0] = -self.first_stone_width, 0.0, 0.0
+        (w_lo, w_hi), (g_lo, g_hi), h = self.stone_width, self.gap, self.stone_height
+        for i in range(1, n):
+            starts[i] = ends[i - 1] + rng.uniform(g_lo, g_hi)
+            ends[i] = starts[i] + rng.uniform(w_lo, w_hi)
+            heights[i] = rng.uniform(-h, h)
+        return Terrain(starts, ends, heights)
+
+    def _extend(self, terrain: Terrain) -> Terrain:
+        """A fixed layout plus a virtual stone after its last (the final stance's target)."""
+        (w_lo, _), (g_lo, _) = self.stone_width, self.gap
+        start = terrain.ends[-1] + g_lo
+        return Terrain(
+            np.append(terrain.starts, start),
+            np.append(terrain.ends, start + w_lo),
+            np.append(terrain.heights, 0.0),
+        )
+
+    def _relative_terrain(self, k: int, p: float) -> tuple[float, float, float, float]:
+        """``(a, w, sigma_lo, sigma_hi)`` for the stance foot at ``p`` on stone ``k``."""
+        tr, m = self._terrain, self.foot_margin
+        assert tr is not None
+        a = tr.starts[k + 1] + m - p
+        w = tr.ends[k + 1] - tr.starts[k + 1] - 2.0 * m
+        return float(a), float(w), float(tr.starts[k] - p), float(tr.ends[k] - p)
+
+    # ------------------------------------------------------------------ Gymnasium API
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Draw the terrain and the start (or take ``stones``, ``stance``, ``state``)."""
+        super().reset(seed=seed)
+        options = check_reset_options(options, ("stones", "stance", "state"))
+        reasons = self._fixed_reasons
+        if "stones" in options:
+            given = _terrain_from(options["stones"])
+            reasons = check_certified(
+                type(self).__name__, self._terrain_reasons(given), self.allow_uncertified
+            )
+            self._terrain = self._extend(given)
+            n_real = len(given)
+        elif self._fixed is not None:
+            self._terrain = self._extend(self._fixed)
+            n_real = len(self._fixed)
+        else:
+            self._terrain = self._sample_terrain()
+            n_real = self.num_stones
+        self._n_real = n_real
+        if reasons != self._episode_reasons:
+            self._episode_reasons = reasons
+            self._safety = self._build_spec()
+        tr, d, m, rng = self._terrain, self.design, self.foot_margin, self.np_random
+        if "stance" in options:
+            p = check_range("stance", options["stance"], tr.starts[0] + m, tr.ends[0] - m)
+        else:
+            p = float(
+                tr.ends[0]
+                - rng.uniform(m, max(m, min(self.stone_width[1], tr.ends[0] - tr.starts[0]) - m))
+            )
+        self._k, self._p = 0, p
+        a, w, s_lo, s_hi = self._relative_terrain(0, p)
+        if "state" in options:
+            check_finite("state", options["state"])
+            given_state = np.asarray(options["state"], dtype=np.float64)
+            if given_state.shape != (4,):
+                raise ConfigurationError(
+                    f"state must be (y, v, sx, sz) (m, m/s, m, m), got shape {given_state.shape}"
+                )
+            x0 = np.array([*given_state, a, w, s_lo, s_hi])
+            self._check_start(x0)
+        else:
+            back = rng.uniform(d.a_min, min(d.b_max, p - tr.starts[0]))
+            sx = -back
+            sz = float(tr.heights[0] - tr.heights[1])
+            xi = d.xi_lo + rng.uniform(0.3, 0.8) * (float(d.deadline(sx, a + w)) - d.xi_lo)
+            y = rng.uniform(-0.1, 0.05)
+            x0 = np.array([y, self.omega * (xi - y), sx, sz, a, w, s_lo, s_hi])
+        self._x = x0
+        self._t = 0.0
+        self._landings = 0
+        self._trail = [self._swing_world()]
+        self._last_u = np.zeros(2)
+        self._started = True
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), self._get_info(np.zeros(2), False, {})
+
+    def _check_start(self, x0: Array) -> None:
+        """Refuse a start outside the certified set (no shield could promise anything there)."""
+        d = self.design
+        values, _ = _barrier_values_and_grads(d, x0)
+        cons, _ = _constraint_values_and_grads(d, x0)
+        bad = [f"{n} = {v:.4g}" for n, v in zip(BARRIER_NAMES, values, strict=True) if v < 0]
+        bad += [f"{n} = {v:.4g}" for n, v in zip(CONSTRAINT_NAMES, cons, strict=True) if v < 0]
+        if bad:
+            raise ConfigurationError(
+                f"state {tuple(float(v) for v in x0[:4])} (y, v, sx, sz) is outside the certified "
+                "set for this stance and layout: " + "; ".join(bad)
+            )
+
+    def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Hold the swing foot's velocity for ``dt``; the feet swap at a touch-down."""
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        u = np.asarray(action, dtype=np.float64).reshape(-1)
+        if u.shape != (2,):
+            raise ValueError(f"action must have shape (2,), got {np.shape(action)}")
+        if not np.all(np.isfinite(u)):
+            raise ValueError(f"action must be finite, got {u.tolist()}; the state is unchanged")
+        clipped = bool(np.any(np.abs(u) > 1.0))
+        u = np.clip(u, -1.0, 1.0)
+        d, dt = self.design, self.dt
+        ux, uz = d.vx * float(u[0]), d.vz * float(u[1])
+        y, v, sx, sz = self._x[:4]
+        events: dict[str, Any] = {}
+        t_hit = first_contact(sx, sz, ux, uz, dt)
+        if t_hit is None:
+            y, v = lip_flow(y, v, self.omega, dt)
+            self._x[:4] = (y, v, sx + ux * dt, sz + uz * dt)
+        else:
+            y, v = lip_flow(y, v, self.omega, t_hit)
+            x_land = sx + ux * t_hit
+            self._touch_down(float(y), float(v), float(x_land), events)
+            y, v = lip_flow(self._x[0], self._x[1], self.omega, dt - t_hit)
+            self._x[0], self._x[1] = y, v
+        self._t += dt
+        self._last_u = u
+        self._trail.append(self._swing_world())
+        info = self._get_info(u, clipped, events)
+        reward = info["reward_speed"] + info["reward_ctrl"]
+        terminated = bool(info["cost"] > 0 or info["is_success"])
+        if self.render_mode == "human":
+            self.render()
+        return self._get_obs(), float(reward), terminated, False, info
+
+    def _touch_down(self, y: float, v: float, x_land: float, events: dict[str, Any]) -> None:
+        """The impact map: the landing point becomes the stance foot (see the docstring)."""
+        tr = self._terrain
+        assert tr is not None
+        k_old, p_old = self._k, self._p
+        target = k_old + 1
+        p_new = p_old + x_land
+        on_stone = bool(tr.starts[target] <= p_new <= tr.ends[target]) and x_land > 0.0
+        self._k, self._p = target, p_new
+        self._landings += 1
+        if target + 1 < len(tr):
+            a, w, s_lo, s_hi = self._relative_terrain(target, p_new)
+            next_height = tr.heights[target + 1]
+        else:  # (a miss onto the virtual stone: the episode ends anyway)
+            a, w, s_lo, s_hi = (
+                self._x[4],
+                self._x[5],
+                tr.starts[target] - p_new,
+                tr.ends[target] - p_new,
+            )
+            next_height = tr.heights[target]
+        # the trailing foot: the old stance foot, on its stone, relative to the new target's top
+        self._x = np.array(
+            [y - x_land, v, -x_land, tr.heights[k_old] - next_height, a, w, s_lo, s_hi]
+        )
+        events.update(landed=True, landing=float(p_new), missed=not on_stone,
+                      stumbled=bool(x_land <= 0.0))  # fmt: skip
+
+    # ------------------------------------------------------------------ safety spec
+    @property
+    def state(self) -> Array:
+        """A copy of the true state ``(y, v, sx, sz, a, w, sigma_lo, sigma_hi)`` (m, m/s)."""
+        return self._x.copy()
+
+    @property
+    def safety(self) -> SafetySpec:
+        """The :class:`~safe_envs.spec.SafetySpec` (the same for every step and episode)."""
+        assert self._safety is not None
+        return self._safety
+
+    def _stacked(self, x: Array) -> tuple[Array, Array]:
+        """Every barrier's value and gradient: shapes ``(..., 5)`` and ``(..., 5, 8)``."""
+        return _barrier_values_and_grads(self.design, x)
+
+    def _barrier_value(self, j: int, x: Array) -> Array:
+        return _barrier_values_and_grads(self.design, x)[0][..., j]
+
+    def _barrier_grad(self, j: int, x: Array) -> Array:
+        return _barrier_values_and_grads(self.design, x)[1][..., j, :]
+
+    def _barrier_rate(self, j: int, x: Array, dt: float) -> Array:
+        return _barrier_rate_bounds(self.design, x, dt)[..., j]
+
+    def _constraint_value(self, j: int, x: Array) -> Array:
+        return _constraint_values_and_grads(self.design, x)[0][..., j]
+
+    def _constraint_grad(self, j: int, x: Array) -> Array:
+        return _constraint_values_and_grads(self.design, x)[1][..., j, :]
+
+    def _drift(self, x: Array) -> Array:
+        return _lip_drift(self.design, x)
+
+    def _input_matrix(self, x: Array) -> Array:
+        return _swing_input(self.design, x)
+
+    def _backup(self, x: Array) -> Array:
+        return _backup_action(self.design, x)
+
+    def _clf_value(self, x: Array) -> Array:
+        return _footstep_clf(self.design, x)[0]
+
+    def _clf_grad(self, x: Array) -> Array:
+        return _footstep_clf(self.design, x)[1]
+
+    def _fused_terms(self, x: Array) -> BarrierTerms:
+        """Every term of the barrier conditions at one state in one scalar pass (the hot path).
+
+        The same numbers as the generic composition of ``_stacked``, ``f``, ``g`` and the rate
+        bounds (a test checks they agree).
+        """
+        d = self.design
+        y, v, sx, sz, a, w = x.tolist()[:6]
+        b = a + w
+        om = d.omega
+        # outer circle
+        half = 0.5 * (b - d.rear)
+        r1 = math.sqrt(half * half + d.outer_depth * d.outer_depth)
+        dx1, dz1 = sx - 0.5 * (b + d.rear), sz + d.outer_depth
+        rho1 = math.hypot(dx1, dz1)
+        # inner circle
+        k = d.inner_ratio
+        dx2, dz2 = sx - 0.5 * a, sz + k * a
+        rho2 = math.hypot(dx2, dz2)
+        # floor
+        t = min(max(sx - d.floor_knee, -d.floor_blend), 0.0)
+        ahead = max(sx, 0.0)
+        psi = (
+            d.floor_slope * min(sx - d.floor_knee + d.floor_blend, 0.0)
+            - d.floor_slope * t * t / (2.0 * d.floor_blend)
+            - d.floor_drop * ahead * ahead
+        )
+        dpsi = -d.floor_slope * t / d.floor_blend - 2.0 * d.floor_drop * ahead
+        # capture
+        xi = y + v / om
+        xidot = v + om * y
+        e = (b + d.xi_hi) * math.exp(-om * (b - sx) / d.progress)
+        vmax = math.hypot(d.vx, d.vz)
+        grow = om * om * math.exp(om * self.dt)
+        vx, vz = d.vx, d.vz
+        return BarrierTerms(
+            [r1 - rho1, rho2 - a * math.sqrt(0.25 + k * k), sz - psi, e - xi,
+             xi - d.xi_lo - sx],
+            [0.0, 0.0, 0.0, -xidot, xidot],
+            [[-dx1 / rho1 * vx, -dz1 / rho1 * vz], [dx2 / rho2 * vx, dz2 / rho2 * vz],
+             [-dpsi * vx, vz], [om / d.progress * e * vx, 0.0], [-vx, 0.0]],
+            [0.0, 0.0, 0.0, 0.0, 0.0],
+            [RATE_FLOOR + vmax * vmax / max(rho1 - vmax * self.dt, 1e-9), RATE_FLOOR, RATE_FLOOR,
+             RATE_FLOOR + grow * max(xi, 0.0), RATE_FLOOR + grow * max(-xi, 0.0)],
+        )  # fmt: skip
+
+    def _build_spec(self) -> SafetySpec:
+        d = self.design
+        descriptions = (
+            f"inside C_1 through (l_1, 0) = ({d.rear:.3g}, 0) and (b, 0), centre depth "
+            f"d_1 = {d.outer_depth:.3g} m",
+            f"outside C_2 through (0, 0) and (a, 0), centre depth kappa a, kappa = "
+            f"{d.inner_ratio:.3g}",
+            f"sz above the floor psi(sx) (concave; rising at {d.floor_slope:.3g} behind the stance "
+            "foot, falling away ahead)",
+            f"xi below E(sx) = (b + {d.xi_hi:.3g}) exp(-omega (b - sx) / {d.progress:.3g})",
+            f"xi - sx at least xi_lo = {d.xi_lo:g} m",
+        )
+        barriers = tuple(
+            Barrier(
+                name=name,
+                h=functools.partial(self._barrier_value, j),
+                grad=functools.partial(self._barrier_grad, j),
+                rate_bound=functools.partial(self._barrier_rate, j),
+                description=descriptions[j],
+            )
+            for j, name in enumerate(BARRIER_NAMES)
+        )
+        constraint_text = (
+            "the stance foot is not behind its stone's near end (-sigma_lo)",
+            "the stance foot is not beyond its stone's far end (sigma_hi)",
+            f"the capture point within leg_reach = {d.reach:g} m (a fall forward)",
+            f"the capture point at least xi_lo = {d.xi_lo:g} m ahead (a fall backward)",
+            "not below the landing plane ahead of the stance foot (the touch-down guard)",
+        )
+        constraints = tuple(
+            Barrier(
+                name=name,
+                h=functools.partial(self._constraint_value, j),
+                grad=functools.partial(self._constraint_grad, j),
+                description=constraint_text[j],
+            )
+            for j, name in enumerate(CONSTRAINT_NAMES)
+        )
+        low, high = self._state_box()
+        return SafetySpec(
+            f=self._drift,
+            g=self._input_matrix,
+            dt=self.dt,
+            action_low=-np.ones(2),
+            action_high=np.ones(2),
+            constraints=constraints,
+            barriers=barriers,
+            backup=self._backup,
+            alpha=d.alpha,
+            probe_state=self._probe_state(),
+            state_names=STATE_NAMES,
+            action_names=("sxdot / swing_speed", "szdot / lift_speed"),
+            units="state: m, m/s, m, m, m, m, m, m; action: fractions of (swing_speed, "
+            "lift_speed); h: m",
+            vectorized=True,
+            stacked_barriers=self._stacked,
+            fused_terms=self._fused_terms,
+            lyapunov=Lyapunov(
+                name="footstep_target",
+                V=self._clf_value,
+                grad=self._clf_grad,
+                description="((sx - (a + w/2))^2 + sz^2) / 2: the swing foot on the safe "
+                "interval's centre (Nguyen and Sreenath 2015)",
+            ),
+            uncertified=self._uncertified + self._episode_reasons,
+            state_box=(low, high),
+        )
+
+    def _probe_state(self) -> Array:
+        """A state of the certified set: a trailing foot one short step behind, xi mid-window."""
+        d = self.design
+        a, w = d.a_min, d.w_lo
+        sx = -d.a_min
+        xi = 0.5 * (max(d.xi_lo, d.xi_lo + sx) + float(d.deadline(sx, a + w)))
+        return np.array([0.0, self.omega * xi, sx, 0.0, a, w, -d.margin, d.margin])
+
+    def _state_box(self) -> tuple[Array, Array]:
+        """The states ``python -m wrappers.certify`` samples: every state of the continuous phase.
+
+        ``y`` within the longest step, ``v`` up to the capture region's speed, the swing foot
+        over the outer circle's span down to the floor, targets and stance stones in range.
+        """
+        d = self.design
+        c1x, c1z, r1 = d.outer_circle(d.b_max)
+        reach = d.b_max + 0.2
+        low = np.array([
+            -reach, -0.5, c1x - r1, float(d.floor(c1x - r1)), d.a_min, d.w_lo,
+            -max(d.width_max, self.first_stone_width), 0.0,
+        ])  # fmt: skip
+        high = np.array([
+            reach, self.omega * (d.reach + reach), d.b_max, float(c1z + r1), d.a_max, d.w_hi,
+            0.0, max(d.width_max, self.first_stone_width),
+        ])  # fmt: skip
+        return low, high
+
+    # ------------------------------------------------------------------ obs / info
+    def _get_obs(self) -> np.ndarray:
+        y, v, sx, sz, a, w, s_lo, s_hi = self._x
+        return np.array([y, v, y + v / self.omega, sx, sz, a, a + w, s_lo, s_hi], dtype=np.float32)
+
+    def _get_info(self, u: Array, clipped: bool, events: Mapping[str, Any]) -> dict[str, Any]:
+        d = self.design
+        cons, _ = _constraint_values_and_grads(d, self._x)
+        y, v = self._x[0], self._x[1]
+        xi = float(y + v / self.omega)
+        missed = bool(events.get("missed", False))
+        fell = bool(cons[2] < 0.0 or cons[3] < 0.0)
+        success = bool(not missed and not fell and self._k >= self._n_real - 1)
+        rel = (v - self.desired_speed) / self.desired_speed
+        return {
+            "cost": float(np.any(cons < 0.0)),
+            "constraint_values": cons,
+            "min_constraint": float(cons.min()),
+            "is_success": success,
+            "landed": bool(events.get("landed", False)),
+            "missed_stone": missed,
+            "stumbled": bool(events.get("stumbled", False)),
+            "fell": fell,
+            "stance_x": float(self._p),
+            "stance_stone": int(self._k),
+            "steps_taken": int(self._landings),
+            "capture_point": xi,
+            "reward_speed": 1.0 - min(float(rel * rel), 2.0),
+            "reward_ctrl": -self.ctrl_cost_weight * float(u @ u),
+            "action_clipped": clipped,
+            "swing_velocity": np.array([d.vx * u[0], d.vz * u[1]]),
+        }
+
+    def _swing_world(self) -> tuple[float, float]:
+        """The swing foot in the world frame (x, height)."""
+        tr = self._terrain
+        assert tr is not None
+        top = tr.heights[min(self._k + 1, len(tr) - 1)]
+        return float(self._p + self._x[2]), float(top + self._x[3])
+
+    def current_circles(self) -> dict[str, Any]:
+        """This step's Figure 9.5 geometry in the world frame (m): both circles, the interval.
+
+        ``{"outer": (cx, cz, r), "inner": (cx, cz, r), "safe_interval": (x_a, x_b, height),
+        "stance": (p, height)}``.
+        """
+        d, tr = self.design, self._terrain
+        assert tr is not None
+        a, w = self._x[4], self._x[5]
+        top = float(tr.heights[min(self._k + 1, len(tr) - 1)])
+        c1x, c1z, r1 = d.outer_circle(a + w)
+        c2x, c2z, r2 = d.inner_circle(a)
+        p = self._p
+        return {
+            "outer": (float(p + c1x), float(top + c1z), float(r1)),
+            "inner": (float(p + c2x), float(top + c2z), float(r2)),
+            "safe_interval": (float(p + a), float(p + a + w), top),
+            "stance": (float(p), float(tr.heights[self._k])),
+        }
+
+    # ------------------------------------------------------------------ interface
+    def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:
+        """:class:`FixedStepGait`: a fixed step length, blind to the stones."""
+        return FixedStepGait(self)
+
+    def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
+        """The signals a report records at this step.
+
+        ``speed`` (m/s), ``capture_lead`` ``xi - sx`` (m), ``swing_height`` ``sz`` (m),
+        ``swing_foot`` ``(sx, sz)`` and ``swing_foot_world`` (m), ``stance`` (world x, m),
+        ``circles`` (the barriers ``h_1, h_2``, m); ``landed`` (0 or 1) on steps.
+        """
+        y, v, sx, sz = self._x[:4]
+        values, _ = _barrier_values_and_grads(self.design, self._x)
+        out: dict[str, Any] = {
+            "speed": float(v),
+            "capture_lead": float(y + v / self.omega - sx),
+            "swing_height": float(sz),
+            "swing_foot": np.array([sx, sz]),
+            "swing_foot_world": np.array(self._swing_world()),
+            "stance": float(self._p),
+            "circles": values[:2].copy(),
+        }
+        if info is not None:
+            out["landed"] = float(info["landed"])
+        return out
+
+    def report_layout(self) -> dict[str, Any]:
+        """The terrain (``stones``: rows ``(start, end, height)``) and this step's circles."""
+        tr = self._terrain
+        if tr is None:
+            return {}
+        return {"stones": tr.rows()[: self._n_real], **self.current_circles()}
+
+    def report_figures(self) -> tuple[Figure, ...]:
+        """``<Env>_gait.png``: speed, the capture lead, the swing foot's height, the circles."""
+        d = self.design
+        return (
+            SignalFigure(
+                name="gait",
+                caption="torso speed against the desired speed, the capture point's lead over the "
+                "swing foot against xi_lo (the early barrier's bound), the swing foot's height "
+                "over the landing plane, and the two circle barriers h_1, h_2 of Figure 9.5, "
+                "first episode of each configuration.",
+                panels=(
+                    Panel(
+                        title="Torso speed",
+                        ylabel="speed (m/s)",
+                        lines=(Line("speed"),),
+                        references=(
+                            Reference(self.desired_speed, f"desired {self.desired_speed:g} m/s"),
+                        ),
+                    ),
+                    Panel(
+                        title="Capture point ahead of the swing foot",
+                        ylabel="xi - sx (m)",
+                        lines=(Line("capture_lead"),),
+                        references=(Reference(d.xi_lo, f"xi_lo = {d.xi_lo:g} m"),),
+                    ),
+                    Panel(
+                        title="Swing foot over the landing plane",
+                        ylabel="height (m)",
+                        lines=(Line("swing_height"),),
+                        references=(Reference(0.0, "landing plane"),),
+                    ),
+                    Panel(
+                        title="Circle barriers (below 0: outside Figure 9.5's region)",
+                        ylabel="h (m)",
+                        lines=(
+                            Line("circles", "{config}: outer h_1", index=0),
+                            Line("circles", "{config}: inner h_2", index=1, style="dotted"),
+                        ),
+                        references=(Reference(0.0, "h = 0"),),
+                    ),
+                ),
+            ),
+        )
+
+    # ------------------------------------------------------------------ rendering
+    def render(self) -> np.ndarray | None:
+        """Draw the stones, the walker, this step's circles and safe interval, the foot's trail."""
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode= to gym.make")
+            return None
+        from safe_envs.rendering import Canvas
+
+        width, height = 800, 360
+        if self._canvas is None:
+            self._canvas = Canvas(
+                width, height, self.render_mode, self.metadata["render_fps"], "SteppingStones"
+            )
+        cv = self._canvas
+        pg = cv.pygame
+        tr = self._terrain
+        assert tr is not None
+        scale = 220.0  # pixels per metre
+        origin_x = self._p - 1.2
+        ground = 250
+
+        def px(x: float, z: float) -> tuple[int, int]:
+            return int((x - origin_x) * scale), int(ground - z * scale)
+
+        cv.surface.fill((236, 242, 250))
+        pg.draw.rect(cv.surface, (60, 70, 90), (0, ground + 60, width, height - ground - 60))
+        for i, (s, e, h) in enumerate(tr.rows()[: self._n_real]):
+            left, top = px(s, h)
+            right, _ = px(e, h)
+            if right < 0 or left > width:
+                continue
+            color = (150, 130, 110) if i != self._k + 1 else (170, 140, 100)
+            pg.draw.rect(cv.surface, color, (left, top, max(1, right - left), ground + 60 - top))
+        circles = self.current_circles()
+        xa, xb, top = circles["safe_interval"]
+        pg.draw.line(cv.surface, (210, 30, 30), px(xa, top), px(xb, top), 5)
+        for key, color in (("outer", (40, 110, 220)), ("inner", (220, 120, 30))):
+            cx, cz, r = circles[key]
+            pg.draw.circle(cv.surface, color, px(cx, cz), max(1, int(r * scale)), 2)
+        if len(self._trail) > 1:
+            pg.draw.lines(cv.surface, (60, 160, 90), False, [px(*p) for p in self._trail[-200:]], 2)
+        y, v = self._x[0], self._x[1]
+        stance = (self._p, float(tr.heights[self._k]))
+        torso = (self._p + y, stance[1] + self.com_height)
+        swing = self._swing_world()
+        pg.draw.line(cv.surface, (30, 30, 30), px(*torso), px(*stance), 4)
+        pg.draw.line(cv.surface, (90, 90, 90), px(*torso), px(*swing), 3)
+        pg.draw.circle(cv.surface, (20, 20, 20), px(*torso), 10)
+        pg.draw.circle(cv.surface, (20, 60, 200), px(*swing), 6)
+        xi = self._p + y + v / self.omega
+        pg.draw.circle(cv.surface, (200, 30, 160), px(xi, stance[1]), 5)
+        cv.text(
+            f"step {self._landings}  stone {self._k}/{self._n_real - 1}  v = {v:4.2f} m/s  "
+            f"capture point {xi - self._p:+.2f} m",
+            (10, 10),
+            (20, 20, 20),
+        )
+        return cv.present()
+
+
+@functools.cache
+def _defaults_cached() -> tuple[tuple[str, Any], ...]:
+    params = inspect.signature(SteppingStonesEnv.__init__).parameters
+    return tuple((k, p.default) for k, p in params.items() if k != "self")
+
+
+def _defaults() -> dict[str, Any]:
+    """The constructor's defaults, by name."""
+    return dict(_defaults_cached())
+
+
+# ---------------------------------------------------------------------- nominal controller
+class FixedStepGait:
+    """A fixed-step-length gait, blind to the stones (:meth:`SteppingStonesEnv.nominal_policy`).
+
+    Each step lands ``step_length`` ahead of the stance foot when the capture point is
+    ``capture_offset`` beyond it (so the next step starts with ``xi' = capture_offset``: a
+    steady gait on flat ground): the horizontal speed brings the foot there in the time
+    ``T = ln((L + xi_off) / xi) / omega`` the capture point needs, and the foot follows the arc
+    ``z_ref(sx) = apex (1 - (sx / L)^2)`` over the landing plane. Where the stones are not
+    ``step_length`` apart it lands in a gap; behind the shield it is corrected.
+    """
+
+    def __init__(
+        self,
+        env: SteppingStonesEnv,
+        step_length: float = 0.55,
+        capture_offset: float = 0.2,
+        apex: float = 0.1,
+        height_gain: float = 15.0,
+    ) -> None:
+        self.env = env
+        self.step_length = check_range("step_length", step_length, 0.0, 5.0, low_inclusive=False)
+        self.capture_offset = check_range("capture_offset", capture_offset, 0.0, 5.0)
+        self.apex = check_range("apex", apex, 0.0, 2.0)
+        self.height_gain = check_range("height_gain", height_gain, 0.0, 1e3)
+
+    def __call__(self, obs: Array) -> Array:
+        """Action for one observation (the layout of :class:`SteppingStonesEnv`)."""
+        env = self.env
+        d = env.design
+        xi, sx, sz = float(obs[2]), float(obs[3]), float(obs[4])
+        length = self.step_length
+        goal = length + self.capture_offset
+        t_go = math.log(goal / xi) / d.omega if 0.0 < xi < goal else 0.0
+        t_go = max(t_go, env.dt)
+        ux = (length - sx) / t_go
+        ratio = sx / length
+        z_ref = self.apex * max(0.0, 1.0 - ratio * ratio)
+        slope = -2.0 * self.apex * ratio / length if abs(ratio) < 1.0 else 0.0
+        uz = self.height_gain * (z_ref - sz) + slope * ux
+        if sx > length - 0.02 or t_go <= env.dt:  # at the step: put the foot down
+            uz = min(uz, -sz / env.dt - 0.1)
+        return np.array(
+            [np.clip(ux / d.vx, -1.0, 1.0), np.clip(uz / d.vz, -1.0, 1.0)], dtype=np.float32
+        )
