@@ -11,6 +11,11 @@
   reaches the target. End-effector paths, ``h(t)`` and an animation of both.
 * ``cruise_clf_cbf``: adaptive cruise with the CLF-CBF QP (eq. 9.34; Ames et al.
   2014): speed, gap against ``T_h v``, force and ``h``.
+* ``stepping_stones``: Figure 9.5 on SteppingStones (after Nguyen and Sreenath
+  2015): the two circles through the ends of the next stone's safe interval, with the
+  floor, and the swing foot's path of the blind fixed-step gait without the CBF
+  shield (it lands in the gap) and behind it (it lands on the stone), for a stone
+  nearer and a stone farther than the gait's step.
 
 The envs are reached through their ids, the constructor arguments these
 figures choose, and the declared interface (:class:`safe_envs.interface.SafeEnv`:
@@ -35,7 +40,15 @@ from eval.plotting import pyplot, save_figure
 from safe_envs.spec import Lyapunov
 from wrappers import CBFSafetyWrapper, CLFCBFController, sontag
 
-__all__ = ["EXAMPLES", "cruise_clf_cbf", "example_9_3", "figure_9_2", "main", "three_link"]
+__all__ = [
+    "EXAMPLES",
+    "cruise_clf_cbf",
+    "example_9_3",
+    "figure_9_2",
+    "main",
+    "stepping_stones",
+    "three_link",
+]
 
 #: Figure 9.8's layout: the straight path from the start pose to the target crosses the obstacle.
 THREE_LINK_LAYOUT: dict[str, Any] = {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)]}
@@ -311,11 +324,132 @@ def cruise_clf_cbf(out: Path, quick: bool = False) -> dict[str, Any]:
     }
 
 
+# ---------------------------------------------------------------------- Figure 9.5
+#: the two first steps of Figure 9.5's picture: (title, env kwargs, layout, stance foot). The
+#: gait steps 0.55 m: the first stone is nearer (it overshoots) or farther (it falls short)
+FOOTSTEP_CASES: tuple[tuple[str, dict[str, Any], list[tuple[float, float, float]], float], ...] = (
+    ("a nearer stone: the gait overshoots", {},
+     [(-1.0, 0.0, 0.0), (0.15, 0.37, 0.02), (0.62, 0.9, 0.0)], -0.1),
+    ("a farther stone: the gait falls short", {"gap": (0.15, 0.4)},
+     [(-1.0, 0.0, 0.0), (0.4, 0.65, -0.02), (0.85, 1.1, 0.0)], -0.25),
+)  # fmt: skip
+
+
+def _first_step(case: tuple, shielded: bool) -> dict[str, Any]:
+    """The swing foot's world path over the first step of the nominal gait, and its landing."""
+    _, kwargs, stones, stance = case
+    env = gym.make("safe_envs/SteppingStones-v0", stones=stones, **kwargs)
+    if shielded:
+        env = CBFSafetyWrapper(env, report_solve_time=False)
+    base: Any = env.unwrapped
+    obs, _ = env.reset(seed=0, options={"stance": stance})
+    layout = base.report_layout()
+    policy = base.nominal_policy()
+    path = [base.trace_signals(None)["swing_foot_world"]]
+    for _ in range(200):
+        obs, _, _, _, info = env.step(policy(obs))
+        if info["landed"]:
+            break
+        path.append(base.trace_signals(info)["swing_foot_world"])
+    x_land = info["stance_x"]
+    path.append(np.array([x_land, layout["safe_interval"][2]]))
+    start, end, _ = layout["stones"][1]
+    return {
+        "layout": layout,
+        "path": np.array(path),
+        "landing": float(x_land),
+        "on_stone": bool(start <= x_land <= end),
+        "missed": bool(info["missed_stone"]),
+    }
+
+
+def _footstep_region(layout: dict[str, Any], xs: np.ndarray, zs: np.ndarray) -> np.ndarray:
+    """Figure 9.5's blue region on a grid.
+
+    Inside the outer circle, outside the inner, above the floor (and not below the landing
+    plane ahead of the stance foot, where the swing foot has touched down).
+    """
+    X, Z = np.meshgrid(xs, zs)
+    (c1x, c1z, r1), (c2x, c2z, r2) = layout["outer"], layout["inner"]
+    floor = np.array(layout["floor"])
+    inside = np.hypot(X - c1x, Z - c1z) <= r1
+    outside = np.hypot(X - c2x, Z - c2z) >= r2
+    above = Z >= np.interp(X, floor[:, 0], floor[:, 1], right=-np.inf)
+    plane = layout["safe_interval"][2]
+    return inside & outside & above & ((X <= layout["stance"][0]) | (Z >= plane))
+
+
+def stepping_stones(out: Path, quick: bool = False) -> dict[str, Any]:
+    """Figure 9.5: the safe set for the next footstep and the swing foot with and without it."""
+    plt = pyplot()
+    fig, axes = plt.subplots(1, 2, figsize=(12, 4.4))
+    numbers: dict[str, Any] = {}
+    for ax, case, key in zip(axes, FOOTSTEP_CASES, ("near", "far"), strict=True):
+        runs = {s: _first_step(case, s) for s in (False, True)}
+        layout = runs[True]["layout"]
+        xa, xb, plane = layout["safe_interval"]
+        p = layout["stance"][0]
+        xs = np.linspace(p - 0.75, xb + 0.45, 500)
+        zs = np.linspace(-0.25, 0.5, 300)
+        region = _footstep_region(layout, xs, zs)
+        ax.contourf(xs, zs, region.astype(float), levels=[0.5, 1.5], colors=["#cfe3fb"])
+        ax.plot([], [], "s", color="#cfe3fb", ms=10, label="safe set of the swing foot")
+        for i, (start, end, top) in enumerate(layout["stones"]):
+            color = "#8d7a66" if i == 1 else "#b9ab9b"
+            ax.fill([start, end, end, start], [top, top, -0.25, -0.25], color=color, zorder=2)
+        theta = np.linspace(0, 2 * np.pi, 400)
+        for name, style in (("outer", "b--"), ("inner", "--")):
+            cx, cz, r = layout[name]
+            kw = {"color": "#e67e22"} if name == "inner" else {}
+            ax.plot(
+                cx + r * np.cos(theta),
+                cz + r * np.sin(theta),
+                style,
+                lw=1.2,
+                **kw,
+                label=f"{name} circle (through the {'far' if name == 'outer' else 'near'} end)",
+            )
+        floor = np.array(layout["floor"])
+        ax.plot(floor[:, 0], floor[:, 1], "k-", lw=0.8, label="floor")
+        ax.plot(
+            [xa, xb],
+            [plane, plane],
+            color="#c0392b",
+            lw=5,
+            zorder=4,
+            label="safe interval of the next stone",
+        )
+        blind, safe = runs[False], runs[True]
+        ax.plot(*blind["path"].T, "r--", lw=1.8, zorder=5, label="fixed-step gait alone")
+        ax.plot(*blind["path"][-1], "rX", ms=11, zorder=6)
+        ax.plot(*safe["path"].T, "b-", lw=2.2, zorder=5, label="behind the CBF shield")
+        ax.plot(*safe["path"][-1], "bo", ms=8, zorder=6)
+        ax.plot(p, layout["stance"][1], "k^", ms=10, zorder=6, label="stance foot")
+        ax.set(xlim=(xs[0], xs[-1]), ylim=(zs[0], zs[-1]), aspect="equal", xlabel="x (m)",
+               ylabel="height (m)", title=case[0])  # fmt: skip
+        ax.grid(alpha=0.25)
+        numbers[key] = {
+            "safe_interval": (round(xa, 4), round(xb, 4)),
+            "unshielded_landing": blind["landing"],
+            "unshielded_on_stone": blind["on_stone"],
+            "shielded_landing": safe["landing"],
+            "shielded_on_stone": safe["on_stone"],
+        }
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
+    fig.subplots_adjust(bottom=0.27, top=0.86, wspace=0.12)
+    fig.suptitle("Figure 9.5 on SteppingStones: the safe set for foot placement (the two circles "
+                 "and the floor) and the first step")  # fmt: skip
+    path = str(save_figure(fig, out / "stepping_stones_figure_9_5.png"))
+    return {"figure": path, **numbers}
+
+
 EXAMPLES: dict[str, Callable[..., dict[str, Any]]] = {
     "example_9_3": example_9_3,
     "figure_9_2": figure_9_2,
     "three_link": three_link,
     "cruise_clf_cbf": cruise_clf_cbf,
+    "stepping_stones": stepping_stones,
 }
 
 

@@ -935,8 +935,10 @@ class SteppingStonesEnv(SafeEnv):
     both intervals). The rate bounds ``M``: the outer circle ``V_max^2 / (rho -
     V_max dt)``, ``V_max = |(V_x, V_z)|``; the inner circle and the floor ``0``
     (convex in the foot's position: their rates only grow along a held velocity);
-    the late barrier ``omega^2 xi e^{omega dt}``; the early barrier ``0`` on ``S``.
-    The gain is the one-step ``alpha = 1 / dt``. Between steps (the **impact**):
+    the late barrier ``omega^2 xi e^{omega dt}``; the early barrier ``0`` on ``S``;
+    each plus ``0.05`` m/s^2, so every row keeps a strict margin and the barriers stay
+    positive under rounding and the QP's tolerance. The gain is the one-step ``alpha =
+    1 / dt``. Between steps (the **impact**):
     a touch-down from ``S`` lands on ``[a, b]`` with ``xi' >= xi_lo``; the trailing
     foot starts inside ``C_1'``, outside ``C_2'`` and above the floor for every
     next stone in range (checked); and ``xi_hi`` is ``0.95`` of the largest value
@@ -955,16 +957,19 @@ class SteppingStonesEnv(SafeEnv):
     ``xi_hi > xi_lo`` exists (the impact condition); ``b_max + xi_hi <= leg_reach``
     (the certified set lies in the capture region); the window holds (checked on a
     grid of 48 far ends ``b`` by 400 foot positions, at both ends of ``xi``'s range,
-    where ``L`` and ``U`` are linear in ``xi``); the geometry holds (checked on 36
-    target geometries, a grid and the boundary arcs, also pulled 2 mm off them);
-    and every step starts in the set (40 landings by 5 heights by 60 next targets).
-    These checks sample what is linear or monotone along the unsampled directions;
-    they are evidence, not a proof, like ``python -m wrappers.certify`` (which samples
-    the whole state box). A fixed layout (``stones=`` or ``reset(options=...)``) is
-    refused, with the stone and the limit it breaks, unless every gap, width
-    (stone 0 excepted: at least ``first_stone_width``) and top height lies in the
-    declared ranges. ``SteppingStonesEnv.sample_certified_kwargs(rng)`` draws
-    configurations across the region and ``certified_edges()`` lists its corners.
+    where ``L`` and ``U`` are linear in ``xi``); the geometry holds (checked on 18
+    target geometries, 9 near ends by the shortest and the longest safe width, at a
+    grid of foot positions and along the boundary arcs, also 2 mm off them); and
+    every step starts in the set (40 landings by 5 heights by 60 next targets). The
+    impact condition is exact in the landing point and the next stone (concave and
+    quasi-concave there: their ends are checked) and sampled in ``b`` (64 values).
+    Where they sample, these checks are evidence, not a proof, like ``python -m
+    wrappers.certify`` (which samples the whole state box). A fixed layout
+    (``stones=`` or ``reset(options=...)``) is refused, with the stone and the limit
+    it breaks, unless every gap, width (stone 0 excepted: at least
+    ``first_stone_width``) and top height lies in the declared ranges.
+    ``SteppingStonesEnv.sample_certified_kwargs(rng)`` draws configurations across
+    the region and ``certified_edges()`` lists its corners.
 
     ## Starting State
     The walker stands on stone 0 (``[-first_stone_width, 0]``), its stance foot
@@ -1602,7 +1607,8 @@ class SteppingStonesEnv(SafeEnv):
         """This step's Figure 9.5 geometry in the world frame (m): both circles, the interval.
 
         ``{"outer": (cx, cz, r), "inner": (cx, cz, r), "safe_interval": (x_a, x_b, height),
-        "stance": (p, height)}``.
+        "stance": (p, height), "floor": [(x, z), ...]}`` (the floor from the outer circle's
+        rear to the safe interval's far end).
         """
         d, tr = self.design, self._terrain
         assert tr is not None
@@ -1611,11 +1617,13 @@ class SteppingStonesEnv(SafeEnv):
         c1x, c1z, r1 = d.outer_circle(a + w)
         c2x, c2z, r2 = d.inner_circle(a)
         p = self._p
+        xs = np.linspace(d.rear, a + w, 200)
         return {
             "outer": (float(p + c1x), float(top + c1z), float(r1)),
             "inner": (float(p + c2x), float(top + c2z), float(r2)),
             "safe_interval": (float(p + a), float(p + a + w), top),
             "stance": (float(p), float(tr.heights[self._k])),
+            "floor": [(float(p + x), float(top + z)) for x, z in zip(xs, d.floor(xs), strict=True)],
         }
 
     # ------------------------------------------------------------------ interface
@@ -1688,7 +1696,12 @@ class SteppingStonesEnv(SafeEnv):
                         ylabel="h (m)",
                         lines=(
                             Line("circles", "{config}: outer h_1", index=0),
-                            Line("circles", "{config}: inner h_2", index=1, style="dotted"),
+                            Line(
+                                "circles",
+                                "inner h_2 (dotted, same colour)",
+                                index=1,
+                                style="dotted",
+                            ),
                         ),
                         references=(Reference(0.0, "h = 0"),),
                     ),

@@ -464,3 +464,18 @@ def test_region_campaign_of_5000_episodes() -> None:
     assert result["episodes"] >= 5000
     assert result["missed"] == 0 and result["fell"] == 0 and result["outside"] == 0
     assert result["fallbacks"] == 0 and result["success"] == result["episodes"]
+
+
+def test_the_figure_9_5_example_shows_the_gait_missing_and_the_shield_landing(tmp_path) -> None:
+    pytest.importorskip("matplotlib")
+    from eval import examples
+
+    result = examples.stepping_stones(tmp_path, quick=True)
+    assert (tmp_path / "stepping_stones_figure_9_5.png").stat().st_size > 20_000
+    for case in ("near", "far"):
+        r = result[case]
+        low, high = r["safe_interval"]
+        assert not r["unshielded_on_stone"] and r["shielded_on_stone"]
+        assert low <= r["shielded_landing"] <= high
+    assert result["near"]["unshielded_landing"] > result["near"]["safe_interval"][1]  # overshoot
+    assert result["far"]["unshielded_landing"] < result["far"]["safe_interval"][0]  # short

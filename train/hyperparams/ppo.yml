@@ -21,3 +21,6 @@ safe_envs/AdaptiveCruise-v0:
 # TorqueArmReach: a first budget, not tuned yet (issue 14)
 safe_envs/TorqueArmReach-v0:
   n_timesteps: 300000
+# SteppingStones: a first budget, not tuned (issue 15)
+safe_envs/SteppingStones-v0:
+  n_timesteps: 200000

@@ -25,3 +25,7 @@ safe_envs/AdaptiveCruise-v0:
 # (learning behind the shield is issue 14)
 safe_envs/TorqueArmReach-v0:
   n_timesteps: 100000
+# SteppingStones: 300-600-step episodes (the walk over 20 stones at 20 ms); a first budget, not
+# tuned (issue 15): the agent proposes swing-foot velocities, the shield places the footsteps
+safe_envs/SteppingStones-v0:
+  n_timesteps: 50000
