@@ -938,7 +938,11 @@ class SteppingStonesEnv(SafeEnv):
     the late barrier ``omega^2 xi e^{omega dt}``; the early barrier ``0`` on ``S``;
     each plus ``0.05`` m/s^2, so every row keeps a strict margin and the barriers stay
     positive under rounding and the QP's tolerance. The gain is the one-step ``alpha =
-    1 / dt``. Between steps (the **impact**):
+    1 / dt``. The constraints need no row: the stance stone's ends do not move between
+    touch-downs, ``xi >= xi_lo > 0`` only grows (``xidot = omega xi``), ``xi <=
+    leg_reach`` follows from ``h_4 >= 0`` (``E(sx) <= b_max + xi_hi`` inside ``C_1``),
+    and the landing domain is left only through the guard. Between steps (the
+    **impact**):
     a touch-down from ``S`` lands on ``[a, b]`` with ``xi' >= xi_lo``; the trailing
     foot starts inside ``C_1'``, outside ``C_2'`` and above the floor for every
     next stone in range (checked); and ``xi_hi`` is ``0.95`` of the largest value
