@@ -852,6 +852,12 @@ class SteppingStonesEnv(SafeEnv):
     {"stones": ...})``. Each stone's **safe interval** is the stone less
     ``foot_margin`` at each end (the bold red line of Figure 9.5).
 
+    The nominal controller (:meth:`nominal_policy`) is :class:`FixedStepGait`, a
+    fixed step length blind to the stones: alone it misses a stone in most episodes
+    of the default terrain (all 150 of the README's evaluation). The spec's task CLF
+    (``spec.lyapunov``, for the CLF-CBF QP of eq. 9.34) is the next footstep's
+    target, ``V = ((sx - (a + w/2))^2 + sz^2) / 2``.
+
     ## Action Space
     ``Box(-1, 1, (2,), float32)``: the swing foot's velocity as fractions of
     ``(swing_speed, lift_speed)``. An action outside the box is clipped
