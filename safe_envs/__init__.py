@@ -48,7 +48,11 @@ __all__ = [
 #: Every environment id this package registers: its entry point, its time limit (steps)
 #: and its native vector env (``None``: ``gym.make_vec`` falls back to ``SyncVectorEnv``).
 ENV_IDS: dict[str, tuple[str, int, str | None]] = {
-    "safe_envs/ArmReach-v0": ("safe_envs.arm_reach:ArmReachEnv", 200, None),
+    "safe_envs/ArmReach-v0": (
+        "safe_envs.arm_reach:ArmReachEnv",
+        200,
+        "safe_envs.arm_reach:ArmReachVectorEnv",
+    ),
     "safe_envs/AdaptiveCruise-v0": (
         "safe_envs.cruise:AdaptiveCruiseEnv",
         300,

@@ -36,7 +36,9 @@ and :meth:`NativeVectorEnv._observations`; and the two properties the shields
 read, :attr:`NativeVectorEnv.states` (the true states, one row per
 sub-environment) and :attr:`NativeVectorEnv.safety` (the
 :class:`~safe_envs.spec.SafetySpec` the sub-environments share, or ``None``,
-then :meth:`NativeVectorEnv.sub_safety` gives each one's).
+then :meth:`NativeVectorEnv.sub_safety` gives each one's, and
+:meth:`NativeVectorEnv.batched_safety` may give one spec over extended states
+that covers them all).
 """
 
 from __future__ import annotations
@@ -209,6 +211,16 @@ class NativeVectorEnv(VectorEnv):
         if shared is None:
             raise NotImplementedError(f"{type(self).__name__} must implement sub_safety")
         return shared
+
+    def batched_safety(self) -> tuple[SafetySpec, NDArray[np.float64]] | None:
+        """One spec covering every sub-environment at once, and the states it reads, or ``None``.
+
+        For sub-environments whose specs differ (:attr:`safety` is ``None``), a spec over
+        states extended by what distinguishes them (an episode's layout), whose barrier
+        rows at sub-environment ``i``'s extended state are those of :meth:`sub_safety`
+        ``(i)`` at its state: a shield can then filter the whole batch in one call.
+        """
+        return None
 
     def get_attr(self, name: str) -> tuple[Any, ...]:
         """Each sub-environment's attribute ``name`` (as ``SyncVectorEnv.get_attr``).

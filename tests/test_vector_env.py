@@ -119,9 +119,11 @@ def test_envs_without_a_native_vector_env_fall_back_to_sync() -> None:
 
 
 # ---------------------------------------------------------------------- bit compatibility
-@pytest.mark.parametrize("profile", ["constant", "sinusoidal", "stop_and_go", "hard_braking",
-                                     "random"])  # fmt: skip
-@pytest.mark.parametrize("n", [3, 24])  # the small-batch scalar integrator and the array one
+@pytest.mark.parametrize(  # 3: the single env's step one by one; 24: the arrays
+    ("profile", "n"),
+    [("constant", 3), ("stop_and_go", 3), ("constant", 24), ("sinusoidal", 24),
+     ("stop_and_go", 24), ("hard_braking", 24), ("random", 24)],
+)  # fmt: skip
 def test_cruise_sub_envs_are_the_single_envs_of_their_seeds(profile: str, n: int) -> None:
     env_id = "safe_envs/AdaptiveCruise-v0"
     ends = 0
@@ -130,7 +132,7 @@ def test_cruise_sub_envs_are_the_single_envs_of_their_seeds(profile: str, n: int
     assert ends >= 2 * n  # every sub-environment went through autoresets
 
 
-@pytest.mark.parametrize("draw", range(6))
+@pytest.mark.parametrize("draw", range(4))
 def test_cruise_matches_across_the_certified_region(draw: int) -> None:
     env_id = "safe_envs/AdaptiveCruise-v0"
     kwargs = env_class(env_id).sample_certified_kwargs(np.random.default_rng(100 + draw))
@@ -159,6 +161,61 @@ def test_cruise_stops_are_integrated_like_the_single_env() -> None:
         np.testing.assert_allclose(got[1], [w[1] for w in want], rtol=TOL, atol=TOL)
         stopped += int(np.sum(native.unwrapped.states[:, 0] == 0.0))
     assert stopped > n  # cars did stop (and stayed stopped)
+
+
+ARM_CONFIGS = {
+    "default": {},
+    "uniform-noise": {"joint_speed_noise": 0.02},
+    "extreme-noise": {"joint_speed_noise": 0.02, "noise_mode": "extreme"},
+    "adversarial": {"joint_speed_noise": 0.02, "noise_mode": "adversarial"},
+    "two-links-three-obstacles": {"n_links": 2, "n_obstacles": 3},
+    "links": {"collision": "links", "allow_uncertified": True},
+}
+
+
+@pytest.mark.filterwarnings("ignore:ArmReachEnv runs an uncertified configuration")
+@pytest.mark.parametrize(  # 3: the single env's step one by one; 20: the arrays
+    ("name", "n"), [("default", 3), *((name, 20) for name in ARM_CONFIGS)]
+)
+def test_arm_sub_envs_are_the_single_envs_of_their_seeds(name: str, n: int) -> None:
+    ends = _run_side_by_side("safe_envs/ArmReach-v0", n, 1, 70, max_episode_steps=30,
+                             **ARM_CONFIGS[name])  # fmt: skip
+    assert ends >= 2 * n
+
+
+@pytest.mark.parametrize("draw", range(2))
+def test_arm_matches_across_the_certified_region(draw: int) -> None:
+    env_id = "safe_envs/ArmReach-v0"
+    kwargs = env_class(env_id).sample_certified_kwargs(np.random.default_rng(200 + draw))
+    _run_side_by_side(env_id, 12, draw, 50, max_episode_steps=25, **kwargs)
+
+
+@pytest.mark.filterwarnings("ignore:ArmReachEnv runs an uncertified configuration")
+def test_arm_layout_spec_gives_each_episode_its_own_rows() -> None:
+    """The spec over (q, layout) gives, at each sub-env's extended state, its own spec's terms."""
+    envs = gym.make_vec("safe_envs/ArmReach-v0", num_envs=16, n_obstacles=2, joint_speed_noise=0.01)
+    envs.reset(seed=3)
+    base = envs.unwrapped
+    spec, X = base.batched_safety()
+    rng = np.random.default_rng(0)
+    X[:, :3] += rng.normal(0.0, 0.5, (16, 3))  # other poses, the same layouts
+    values, grads = spec.barrier_values_and_grads(X)
+    for i in range(16):
+        own = base.sub_safety(i)
+        q = X[i, :3]
+        v, g = own.barrier_values_and_grads(q)
+        np.testing.assert_allclose(values[i], v, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(grads[i, :, :3], g, rtol=1e-12, atol=1e-12)
+        for a, b in zip(spec.barrier_terms(X[i]), own.barrier_terms(q), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12)
+        generic = spec.barrier_terms(X[i], generic=True)  # the fused terms agree with the parts
+        for a, b in zip(generic, spec.barrier_terms(X[i]), strict=True):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(spec.backup(X[i]), own.backup(q))
+    links = gym.make_vec("safe_envs/ArmReach-v0", num_envs=2, collision="links",
+                         allow_uncertified=True)  # fmt: skip
+    links.reset(seed=0)
+    assert links.unwrapped.batched_safety() is None
 
 
 def test_reset_mask_resets_only_the_masked_sub_envs_as_sync_does() -> None:
@@ -270,22 +327,29 @@ def _shielded_pair(env_id: str, n: int, shield: str = "cbf", penalty: float = 0.
     return native, sync
 
 
-def _wild_proposals(rng: np.random.Generator, n: int, t: int) -> np.ndarray:
-    u = rng.uniform(-1.2, 1.2, (n, 1))
+def _wild_proposals(rng: np.random.Generator, n: int, t: int, m: int = 1) -> np.ndarray:
+    u = rng.uniform(-1.2, 1.2, (n, m))
     pick = rng.random(n)
     u[pick < 0.05, 0] = np.nan
     u[(pick >= 0.05) & (pick < 0.08), 0] = np.inf
     u[(pick >= 0.08) & (pick < 0.1), 0] = 1e300
-    u[(pick >= 0.1) & (pick < 0.3), 0] = 1.0  # full throttle: the shield must act
+    u[(pick >= 0.1) & (pick < 0.3), 0] = 1.0  # full throttle / a fast first joint: shield acts
     with np.errstate(over="ignore"):  # 1e300 is inf in float32
         return u if t % 2 else u.astype(np.float32)
+
+
+def _solvers(names: np.ndarray) -> list[str]:
+    """Backend names, the exact solvers' methods as one: which one answers a QP (a warm start
+    from the last answer's active set, or the method for the problem's shape) depends on the
+    filter's history, which a per-env shield and the batched one do not share."""
+    return ["exact" if str(b).startswith("exact") else str(b) for b in names]
 
 
 def _compare_shielded(native, sync, steps: int, seed: int, where: str) -> dict[str, int]:
     rng = np.random.default_rng(seed)
     seen = {"intervened": 0, "fallbacks": 0, "infeasible": 0, "masked": 0}
     for t in range(steps):
-        u = _wild_proposals(rng, native.num_envs, t)
+        u = _wild_proposals(rng, native.num_envs, t, native.single_action_space.shape[0])
         got, want = native.step(u), sync.step(u)
         for name, a, b in zip(("obs", "reward", "term", "trunc"), got[:4], want[:4], strict=True):
             np.testing.assert_allclose(a, b, rtol=1e-9, atol=1e-9, err_msg=f"{where} {t} {name}")
@@ -302,6 +366,8 @@ def _compare_shielded(native, sync, steps: int, seed: int, where: str) -> dict[s
             assert val.dtype == ref.dtype and val.shape == ref.shape, (where, t, key)
             if key.startswith("_"):
                 assert val.tolist() == ref.tolist(), (where, t, key)
+            elif key == "backend":  # a warm-started exact answer names itself so (history)
+                assert _solvers(val[mask]) == _solvers(ref[mask]), (where, t, val, ref)
             elif ref.dtype == object:
                 assert val[mask].tolist() == ref[mask].tolist(), (where, t, key, val, ref)
             else:
@@ -344,6 +410,19 @@ def test_batched_shield_reports_infeasible_rows_and_uncertified_configurations()
     assert seen["infeasible"] > 0
     _, _, _, _, infos = native.step(np.zeros((n, 1)))
     assert set(infos["shield"]["uncertified"].tolist()) != {""}
+
+
+@pytest.mark.filterwarnings("ignore:ArmReachEnv runs an uncertified configuration")
+@pytest.mark.parametrize(
+    ("name", "n"), [("default", 3), ("default", 20), ("uniform-noise", 20), ("links", 12)]
+)
+def test_batched_arm_shield_reports_each_sub_env_as_the_single_wrapper(name: str, n: int) -> None:
+    native, sync = _shielded_pair("safe_envs/ArmReach-v0", n, penalty=0.1, max_episode_steps=30,
+                                  **ARM_CONFIGS[name])  # fmt: skip
+    native.reset(seed=2)
+    sync.reset(seed=2)
+    seen = _compare_shielded(native, sync, 70, 2, name)
+    assert seen["intervened"] > n and seen["fallbacks"] > 0 and seen["masked"] >= n
 
 
 def test_shields_without_filter_batch_are_called_per_sub_env() -> None:

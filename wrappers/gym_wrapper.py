@@ -247,7 +247,10 @@ class VectorCBFSafetyWrapper(VectorWrapper):
     whole batch is filtered at the true states (``env.unwrapped.states``) in
     one :meth:`~wrappers.filter.SafetyFilter.filter_batch` call with the spec
     the sub-environments share (``env.unwrapped.safety``); sub-environments
-    with specs of their own (``safety is None``) get one filter per spec.
+    with specs of their own (``safety is None``, each episode its layout) are
+    filtered in one call with the env's spec over extended states
+    (``env.unwrapped.batched_safety()``), where it declares one, else with one
+    filter per spec.
     Shields without ``filter_batch`` (today ``clf_cbf``, ``hj`` and
     ``hj_cbf``) are called once per sub-environment. ``infos["shield"]``
     holds, per key of :class:`CBFSafetyWrapper`'s ``info["shield"]``, one
@@ -374,20 +377,33 @@ class VectorCBFSafetyWrapper(VectorWrapper):
             if hasattr(shield, "filter_batch"):
                 result = shield.filter_batch(X, U)
                 safe = result.actions
-                shield_infos = self._batch_infos(result, U, spec.uncertified)
+                shield_infos = self._batch_infos(
+                    result, U, _object_array(n, "; ".join(spec.uncertified))
+                )
             else:
                 results = [shield.filter(x, u) for x, u in zip(X, U, strict=True)]
                 safe, shield_infos = self._loop_infos(results, [spec] * n)
                 result = results
         else:
             specs = [base.sub_safety(i) for i in range(n)]
-            keep = {id(s) for s in specs}
+            batched = base.batched_safety()
+            keep = {id(s) for s in specs} | ({id(batched[0])} if batched else set())
             self._shields = {k: v for k, v in self._shields.items() if k in keep}
-            results = [
-                self._shield_for(s).filter(x, u) for s, x, u in zip(specs, X, U, strict=True)
-            ]
-            safe, shield_infos = self._loop_infos(results, specs)
-            result = results
+            layout_shield = self._shield_for(batched[0]) if batched else None
+            if batched is not None and hasattr(layout_shield, "filter_batch"):
+                result = layout_shield.filter_batch(batched[1], U)  # type: ignore[union-attr]
+                safe = result.actions
+                reasons = _object_array(n, "")
+                for i, s in enumerate(specs):
+                    if s.uncertified:
+                        reasons[i] = "; ".join(s.uncertified)
+                shield_infos = self._batch_infos(result, U, reasons)
+            else:
+                results = [
+                    self._shield_for(s).filter(x, u) for s, x, u in zip(specs, X, U, strict=True)
+                ]
+                safe, shield_infos = self._loop_infos(results, specs)
+                result = results
         self.last_result = result
         obs, rewards, terminated, truncated, infos = self.env.step(safe)
         if self.correction_penalty:
@@ -407,7 +423,7 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         return obs, rewards, terminated, truncated, infos
 
     def _batch_infos(
-        self, result: BatchFilterResult, U: np.ndarray, uncertified: tuple[str, ...]
+        self, result: BatchFilterResult, U: np.ndarray, uncertified: np.ndarray
     ) -> dict[str, Any]:
         """The per-key arrays of :func:`shield_info` from one ``filter_batch`` result."""
         n = U.shape[0]
@@ -434,7 +450,7 @@ class VectorCBFSafetyWrapper(VectorWrapper):
             "proposed_action": U.copy(),
             "safe_action": result.actions.copy(),
             "max_slack": slack,
-            "uncertified": _object_array(n, "; ".join(uncertified)),
+            "uncertified": uncertified,
         }
         if self.report_solve_time:
             out["solve_time_us"] = np.full(n, 1e6 * result.solve_time / n)
