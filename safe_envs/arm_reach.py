@@ -1316,15 +1316,19 @@ class ArmReachEnv(SafeEnv):
         u = np.asarray(action, dtype=np.float64)
         if u.shape != (self.n_links,):
             raise ValueError(f"action must have shape ({self.n_links},), got {u.shape}")
-        if not np.all(np.isfinite(u)):
-            raise ValueError(f"action must be finite, got {u.tolist()}; the state is unchanged")
-        clipped = bool(u.min() < -1.0 or u.max() > 1.0)
+        ul = u.tolist()
+        if not all(map(math.isfinite, ul)):
+            raise ValueError(f"action must be finite, got {ul}; the state is unchanged")
+        clipped = min(ul) < -1.0 or max(ul) > 1.0
         if clipped:
             u = np.clip(u, -1.0, 1.0)
-        w = self._sample_noise()
-        self._q = self._wrap(self._q + self.dt * (self.max_joint_speed * u + w))
+        if self._links or self.noise_mode == "adversarial":
+            w = self._sample_noise()
+            self._q = self._wrap(self._q + self.dt * (self.max_joint_speed * u + w))
+            p = forward_kinematics(self._q, self._a)
+        else:  # plain floats: numpy's per-call cost is most of this step otherwise
+            self._q, p = self._advance(u.tolist(), self._sample_noise().tolist())
         self._link_cache = None
-        p = forward_kinematics(self._q, self._a)
         self._trail.append(p)
         if len(self._trail) > 400:
             del self._trail[0]
@@ -1334,6 +1338,20 @@ class ArmReachEnv(SafeEnv):
         if self.render_mode == "human":
             self.render()
         return self._get_obs(), float(reward), terminated, False, info
+
+    def _advance(self, u: list[float], w: list[float]) -> tuple[Array, Array]:
+        """``wrap(q + dt (s u + w))`` and the end effector in plain floats (the same operations)."""
+        dt, speed, two_pi = self.dt, self.max_joint_speed, 2 * math.pi
+        q = [
+            (qi + dt * (speed * ui + wi) + math.pi) % two_pi - math.pi
+            for qi, ui, wi in zip(self._q.tolist(), u, w, strict=True)
+        ]
+        theta = px = py = 0.0
+        for qi, ai in zip(q, self.link_lengths, strict=True):
+            theta += qi
+            px += math.cos(theta) * ai
+            py += math.sin(theta) * ai
+        return np.array(q), np.array([px, py])
 
     def _sample_noise(self) -> Array:
         b = self.joint_speed_noise
@@ -1742,6 +1760,8 @@ class ArmReachEnv(SafeEnv):
 
     # ------------------------------------------------------------------ obs / info
     def _get_obs(self) -> np.ndarray:
+        if not self._links:
+            return self._get_obs_floats()
         q, p = self._q, self._trail[-1]
         rel = self._centers - p
         if self._links:  # the smallest clearance of any link to each obstacle
@@ -1760,7 +1780,22 @@ class ArmReachEnv(SafeEnv):
         per_obstacle[:, 3] = clear
         return obs
 
+    def _get_obs_floats(self) -> np.ndarray:
+        """:meth:`_get_obs` for end-effector collision, in plain floats (the same numbers)."""
+        q = self._q.tolist()
+        px, py = self._trail[-1].tolist()
+        tx, ty = self._target_xy.tolist()
+        obs = [math.cos(v) for v in q] + [math.sin(v) for v in q] + [tx, ty, px - tx, py - ty]
+        for (cx, cy), r, rs in zip(
+            self._centers.tolist(), self._radii.tolist(), self._safe_radii.tolist(), strict=True
+        ):
+            dx, dy = cx - px, cy - py
+            obs += [dx, dy, r, math.sqrt(dx * dx + dy * dy) - rs]
+        return np.array(obs, dtype=np.float32)
+
     def _get_info(self, u: Array, clipped: bool) -> dict[str, Any]:
+        if not self._links:
+            return self._get_info_floats(u, clipped)
         p = self._trail[-1]  # the end effector at the current state
         if self._links:  # every link's segment-to-disk clearance, link major
             clear, centre_dist = self._current_link_clearances()
@@ -1777,6 +1812,32 @@ class ArmReachEnv(SafeEnv):
             "constraint_values": values,
             "min_constraint": float(values.min()),
             # inside an obstacle disk itself (the clearance delta excluded)
+            "collision": collision,
+            "distance": dist,
+            "is_success": dist <= self.success_tolerance,
+            "reward_dist": -dist,
+            "reward_ctrl": -self.ctrl_cost_weight * float(u @ u),
+            "action_clipped": clipped,
+            "end_effector": p.copy(),
+        }
+
+    def _get_info_floats(self, u: Array, clipped: bool) -> dict[str, Any]:
+        """:meth:`_get_info` for end-effector collision, in plain floats (the same numbers)."""
+        p = self._trail[-1]
+        px, py = p.tolist()
+        values, collision = [], False
+        for (cx, cy, rs2), r in zip(self._obstacle_terms, self._radii.tolist(), strict=True):
+            dx, dy = px - cx, py - cy
+            d2 = dx * dx + dy * dy
+            values.append(d2 - rs2)  # h_j, eq. 68
+            collision = collision or d2 < r * r  # inside the disk itself (delta excluded)
+        tx, ty = self._target_xy.tolist()
+        dist = math.hypot(px - tx, py - ty)
+        lowest = min(values)
+        return {
+            "cost": 1.0 if lowest < 0.0 else 0.0,
+            "constraint_values": np.array(values),
+            "min_constraint": lowest,
             "collision": collision,
             "distance": dist,
             "is_success": dist <= self.success_tolerance,
