@@ -94,7 +94,8 @@ def _worker(path: str) -> None:
     sys.path.insert(0, path)  # before the editable install's finder, which comes last
     import safe_envs as envs_here  # the version under ``path``
 
-    print(json.dumps({"safe_envs": envs_here.__file__}), flush=True)
+    hello = {"safe_envs": envs_here.__file__, "env_ids": sorted(envs_here.ENV_IDS)}
+    print(json.dumps(hello), flush=True)
     for line in sys.stdin:
         req = json.loads(line)
         if req["what"] == "step":
@@ -117,7 +118,8 @@ class _Worker:
             cwd=path,
             env=env,
         )
-        self.origin = json.loads(self._read())["safe_envs"]
+        hello = json.loads(self._read())
+        self.origin, self.env_ids = hello["safe_envs"], hello["env_ids"]
 
     def _read(self) -> str:
         line = self.proc.stdout.readline()  # type: ignore[union-attr]
@@ -172,7 +174,8 @@ def compare(rev: str, steps: int, rounds: int) -> None:
             )
             print(header)
             print("-" * len(header))
-            for env_id in sorted(safe_envs.ENV_IDS):
+            both = [i for i in sorted(safe_envs.ENV_IDS) if i in old.env_ids]
+            for env_id in both:
                 for what in ("step", "filter"):
                     times: dict[str, list[float]] = {"old": [], "new": []}
                     for _ in range(rounds):
@@ -180,6 +183,9 @@ def compare(rev: str, steps: int, rounds: int) -> None:
                         times["new"] += new.ask(what, env_id, steps)
                     a, b = np.median(times["old"]), np.median(times["new"])
                     print(f"{env_id:30s} {what:7s} {a * 1e6:8.1f} {b * 1e6:8.1f} {a / b:8.2f}")
+            missing = sorted(set(safe_envs.ENV_IDS) - set(both))
+            if missing:
+                print(f"\nnot registered at {rev}: {', '.join(missing)}")
         finally:
             old.close()
             new.close()
