@@ -16,9 +16,9 @@ each batch size ``N``, in one run:
 Each figure is an episode's average: ``N E / (E t_step + t_reset)`` with ``E``
 the registered episode length, ``t_step`` the mean time of one vector step
 (``--steps`` steps, or ``--seconds``, at least 3, inside one episode) and
-``t_reset`` the time to reset all ``N`` sub-environments (timed on up to 64 of
-them with ``reset_mask`` and scaled to ``N``: both paths reset sub-environment
-by sub-environment), since every sub-environment resets once per episode.
+``t_reset`` the time to reset all ``N`` sub-environments, since every
+sub-environment resets once per episode (for ``sync`` timed on up to 64 of them
+with ``reset_mask`` and scaled to ``N``: it resets them one by one).
 Actions are uniform random in the action box (an untrained policy: the
 shield intervenes often). Columns: filtered env-steps per second of each, and
 ``native / sync``.
@@ -40,7 +40,9 @@ from wrappers import CBFSafetyWrapper, VectorCBFSafetyWrapper
 RESET_SAMPLE = 64  # sub-environments whose reset is timed (then scaled to N)
 
 
-def _throughput(envs: gym.vector.VectorEnv, n: int, steps: int, seconds: float) -> float:
+def _throughput(
+    envs: gym.vector.VectorEnv, n: int, steps: int, seconds: float, sample_resets: bool
+) -> float:
     """Episode-averaged env-steps per second (module docstring)."""
     episode = gym.spec(envs.unwrapped.spec.id).max_episode_steps  # type: ignore[union-attr]
     rng = np.random.default_rng(0)
@@ -57,7 +59,7 @@ def _throughput(envs: gym.vector.VectorEnv, n: int, steps: int, seconds: float) 
         if done >= 3 and time.perf_counter() - start > seconds:
             break
     t_step = (time.perf_counter() - start) / done
-    sample = min(n, RESET_SAMPLE)
+    sample = min(n, RESET_SAMPLE) if sample_resets else n
     mask = np.zeros(n, dtype=np.bool_)
     mask[:sample] = True
     start = time.perf_counter()
@@ -85,12 +87,12 @@ def main() -> None:
     for env_id in ids:
         for n in args.sizes:
             sync = gym.make_vec(env_id, n, vectorization_mode="sync", wrappers=[CBFSafetyWrapper])
-            s = _throughput(sync, n, args.steps, args.seconds)
+            s = _throughput(sync, n, args.steps, args.seconds, True)
             sync.close()
             raw = gym.make_vec(env_id, n, vectorization_mode="vector_entry_point")
             native = VectorCBFSafetyWrapper(raw)
-            f = _throughput(native, n, args.steps, args.seconds)
-            r = _throughput(raw, n, args.steps, args.seconds)
+            f = _throughput(native, n, args.steps, args.seconds, False)
+            r = _throughput(raw, n, args.steps, args.seconds, False)
             native.close()
             name = env_id.split("/")[-1]
             print(f"{name:28s} {n:5d} {s:12,.0f} {f:12,.0f} {f / s:12.1f} {r:12,.0f}", flush=True)
