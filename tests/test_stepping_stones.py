@@ -369,7 +369,10 @@ def _campaign(configs: list[dict], episodes: int, seed: int = 0) -> dict[str, in
     Counted from the true state: at every touch-down the new stance foot must lie on its
     stone of the layout (read from ``report_layout``, not from the env's own flag) and the
     capture point in the capture region; at every step the state must stay in the certified
-    set (every barrier and constraint ``>= 0``).
+    set (every barrier and constraint ``>= 0``). Each episode may last as long as the late
+    barrier allows a walk over its stones: a step ends before ``xi`` grows from ``xi_lo`` to
+    ``b_max + xi_hi``, in at most ``T = ln((b_max + xi_hi) / xi_lo) / omega + dt``, so an
+    episode that has not reached its last stone after ``(num_stones - 1) T`` counts as failed.
     """
     rng = np.random.default_rng(seed)
     out = dict.fromkeys(
@@ -385,7 +388,9 @@ def _campaign(configs: list[dict], episodes: int, seed: int = 0) -> dict[str, in
             stones = np.array(plain.report_layout()["stones"])
             nominal, greedy, push = plain.nominal_policy(), _greedy(plain), rng.choice([-1, 1], 2)
             controller = CLFCBFController(spec, clf_rate=5.0) if name == "clf_cbf" else None
-            for t in range(3000):
+            d = plain.design
+            step_time = math.log((d.b_max + d.xi_hi) / d.xi_lo) / d.omega + d.dt
+            for t in range(math.ceil((len(stones) - 1) * step_time / d.dt)):
                 if controller is not None:
                     result = controller.filter(plain.state, np.zeros(2))
                     obs, _, terminated, truncated, info = plain.step(result.action)
