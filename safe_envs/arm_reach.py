@@ -1984,17 +1984,7 @@ class ArmReachVectorEnv(NativeVectorEnv):
     def __init__(
         self, num_envs: int = 1, max_episode_steps: int | None = None, **kwargs: Any
     ) -> None:
-        if kwargs.get("render_mode") is not None:
-            raise ConfigurationError(
-                f"render_mode={kwargs['render_mode']!r}: the native vector env does not render; "
-                "use vectorization_mode='sync' or a single env to render"
-            )
-        env = ArmReachEnv(**kwargs)
-        super().__init__(
-            num_envs, env.observation_space, env.action_space, max_episode_steps, env.metadata
-        )
-        #: a single env with the same parameters (never stepped)
-        self.single_env = env
+        env = self._init_around(ArmReachEnv, num_envs, max_episode_steps, kwargs)
         n, k = env.n_links, env.n_obstacles
         #: one env object per sub-environment: its episode's layout, spec and resets
         self._episodes = [copy.copy(env) for _ in range(self.num_envs)]

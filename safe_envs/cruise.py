@@ -1384,17 +1384,7 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
     def __init__(
         self, num_envs: int = 1, max_episode_steps: int | None = None, **kwargs: Any
     ) -> None:
-        if kwargs.get("render_mode") is not None:
-            raise ConfigurationError(
-                f"render_mode={kwargs['render_mode']!r}: the native vector env does not render; "
-                "use vectorization_mode='sync' or a single env to render"
-            )
-        env = AdaptiveCruiseEnv(**kwargs)
-        super().__init__(
-            num_envs, env.observation_space, env.action_space, max_episode_steps, env.metadata
-        )
-        #: a single env with the same parameters (never stepped): its attributes and spec
-        self.single_env = env
+        env = self._init_around(AdaptiveCruiseEnv, num_envs, max_episode_steps, kwargs)
         self._scratch = copy.copy(env)  # steps small groups, one sub-environment at a time
         n = self.num_envs
         self._v = np.full(n, env.desired_speed)

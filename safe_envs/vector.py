@@ -155,6 +155,27 @@ class NativeVectorEnv(VectorEnv):
         self._action_shape = (n, *(single_action_space.shape or ()))
         self._reset_once = False
 
+    def _init_around(
+        self, env_cls: type, num_envs: int, max_episode_steps: int | None, kwargs: dict[str, Any]
+    ) -> Any:
+        """Build the single env ``env_cls(**kwargs)`` and this vector env around its spaces.
+
+        For a subclass's ``__init__``; the single env is kept as :attr:`single_env`
+        (never stepped) and returned. Native vector envs do not render.
+        """
+        if kwargs.get("render_mode") is not None:
+            raise ConfigurationError(
+                f"render_mode={kwargs['render_mode']!r}: the native vector env does not render; "
+                "use vectorization_mode='sync' or a single env to render"
+            )
+        env = env_cls(**kwargs)
+        NativeVectorEnv.__init__(
+            self, num_envs, env.observation_space, env.action_space, max_episode_steps, env.metadata
+        )
+        #: a single env with the same parameters (never stepped)
+        self.single_env = env
+        return env
+
     # ------------------------------------------------------------------ per-sub-env generators
     def generator(self, i: int) -> np.random.Generator:
         """Sub-environment ``i``'s generator (created unseeded on first use, as ``gym.Env``'s)."""
