@@ -108,7 +108,8 @@ def build_configurations(
                 )
             targets = [source.env_id] if source.env_id else envs
             parent = source.path.parent if source.path is not None else None
-            key: tuple[Any, ...] = (source.algo, source.trained_shield, parent, shield)
+            key: tuple[Any, ...] = (source.algo, source.trained_shield, source.policy_base)
+            key += (parent, shield)
         else:
             targets, key = envs, (source.name, shield)
         shield_opts = shield_kwargs if shield != "none" else {}

@@ -10,7 +10,11 @@ each fresh env (:meth:`PolicySource.bind`), giving ``act(obs) -> action``:
   centred at the nominal action and reading the true state;
 - a run folder written by ``python -m train`` (``model.zip`` plus
   ``args.json``; ``vecnormalize.pkl`` is applied when present), or a model
-  ``.zip`` file (its folder's ``args.json`` is used when present).
+  ``.zip`` file (its folder's ``args.json`` is used when present). An agent
+  trained as a residual on a base controller (``args.json``'s ``policy_base``
+  and ``residual_scale``) acts through the same composition
+  (:class:`wrappers.residual.ResidualPolicy` on the env's base), so the
+  evaluated agent is the trained one.
 
 Every problem with a source (a missing folder, a corrupt model, an agent
 trained on another env or with another observation shape, an unknown name)
@@ -51,6 +55,8 @@ class PolicySource:
     trained_shield: str | None = None
     seed: int | None = None
     path: Path | None = None
+    policy_base: str = "none"  # the base controller a residual agent was trained on
+    residual_scale: float | None = None
     _model: Any = field(default=None, repr=False)
     _vecnorm: Any = field(default=None, repr=False)
 
@@ -85,34 +91,22 @@ class PolicySource:
                 net_obs = vecnorm.normalize_obs(obs) if vecnorm is not None else obs
                 return model.predict(net_obs, deterministic=True)[0]
 
-            return act_trained
+            if self.policy_base == "none":
+                return act_trained
+            from wrappers.residual import ResidualPolicy, make_policy_base
+
+            assert self.residual_scale is not None  # resolve_policy sets both
+            base = make_policy_base(env, self.policy_base)
+            return ResidualPolicy(act_trained, base, self.residual_scale, env.action_space)
         if self.name == "random":
             return lambda obs: env.action_space.sample()
         if self.name == "zero":
             zero = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
             return lambda obs: zero
-        from safe_envs.nominal import nominal_policy
+        from wrappers.residual import make_policy_base
 
-        nominal = nominal_policy(env)
-        if self.name == "nominal":
-            return nominal
-        return _clf_cbf_policy(env, nominal)
-
-
-def _clf_cbf_policy(env: gym.Env, nominal: Act) -> Act:
-    from wrappers import CLFCBFController
-
-    base: Any = env.unwrapped
-    cache: dict[str, Any] = {"spec": None, "controller": None}
-
-    def act(obs: np.ndarray) -> np.ndarray:
-        spec = base.safety  # the arm's spec changes with each episode's layout
-        if spec is not cache["spec"]:
-            cache["spec"], cache["controller"] = spec, CLFCBFController(spec)
-        u_ref = np.asarray(nominal(obs), dtype=np.float64).reshape(-1)
-        return cache["controller"].filter(base.state, u_ref).action
-
-    return act
+        # clf_cbf: the CLF-CBF QP centred at the nominal action, at the true state
+        return make_policy_base(env, self.name)
 
 
 def _read_json(path: Path) -> dict[str, Any]:
@@ -153,6 +147,31 @@ def _load_vecnormalize(path: Path) -> Any:
     return vecnorm
 
 
+def _residual_args(args: dict[str, Any], folder: Path) -> tuple[str, float | None]:
+    """``args.json``'s base controller and residual scale (a folder without them: no base)."""
+    from wrappers.residual import MAX_RESIDUAL_SCALE, POLICY_BASES
+
+    base = args.get("policy_base") or "none"
+    if base == "none":
+        return "none", None
+    if base not in POLICY_BASES:
+        raise ConfigurationError(
+            f"{folder / 'args.json'} names an unknown policy_base {base!r} "
+            f"(allowed: none, {', '.join(POLICY_BASES)})"
+        )
+    scale = args.get("residual_scale")
+    if (
+        isinstance(scale, bool)
+        or not isinstance(scale, int | float)
+        or not 0 < scale <= MAX_RESIDUAL_SCALE
+    ):
+        raise ConfigurationError(
+            f"{folder / 'args.json'}: policy_base {base!r} needs a residual_scale in "
+            f"(0, {MAX_RESIDUAL_SCALE}], got {scale!r}"
+        )
+    return base, float(scale)
+
+
 def resolve_policy(spec: str) -> PolicySource:
     """A built-in name or the path of a run folder / model file -> :class:`PolicySource`."""
     if spec in BUILTIN_POLICIES:
@@ -183,6 +202,9 @@ def resolve_policy(spec: str) -> PolicySource:
     vecnorm = _load_vecnormalize(vecnorm_path) if vecnorm_path.exists() else None
     shield = args.get("shield")
     trained = f"trained with {shield}" if shield and shield != "none" else "trained unshielded"
+    policy_base, residual_scale = _residual_args(args, folder)
+    if policy_base != "none":
+        trained += f", residual on {policy_base}"
     return PolicySource(
         name=str(path),
         label=f"{algo.upper()} ({trained})",
@@ -191,6 +213,8 @@ def resolve_policy(spec: str) -> PolicySource:
         trained_shield=shield,
         seed=args.get("seed"),
         path=folder,
+        policy_base=policy_base,
+        residual_scale=residual_scale,
         _model=model,
         _vecnorm=vecnorm,
     )

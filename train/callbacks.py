@@ -24,7 +24,7 @@ from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
 
-__all__ = ["EPISODE_FIELDS", "SafetyLogger"]
+__all__ = ["EPISODE_FIELDS", "ResidualWarmup", "SafetyLogger"]
 
 EPISODE_FIELDS = [
     "timestep",
@@ -174,3 +174,33 @@ class SafetyLogger(BaseCallback):
         for f in (self._file, self._eval_file):
             if f is not None:
                 f.close()
+
+
+class ResidualWarmup(BaseCallback):
+    """Hold a residual agent's (zeroed) output layer still for the first ``steps`` steps.
+
+    The critic learns the value of the base controller's neighbourhood (the
+    agent explores with its noise around ``a = 0``) before the actor may move
+    away from the base: a randomly initialised critic otherwise pulls the
+    actor off a good base at once (the burn-in of residual RL, Johannink et
+    al. 2019). The rest of the actor (its noise scale) trains from the start.
+
+    Args:
+        layer: the output layer (``torch.nn.Linear``) that
+            :func:`train.run.start_residual_at_zero` zeroed.
+        steps: environment steps before it trains.
+    """
+
+    def __init__(self, layer: Any, steps: int) -> None:
+        super().__init__(verbose=0)
+        self.layer, self.steps = layer, int(steps)
+        self.released_at: int | None = None
+
+    def _on_training_start(self) -> None:
+        self.layer.requires_grad_(False)
+
+    def _on_step(self) -> bool:
+        if self.released_at is None and self.num_timesteps >= self.steps:
+            self.layer.requires_grad_(True)
+            self.released_at = int(self.num_timesteps)
+        return True

@@ -5,6 +5,7 @@ r"""``python -m train`` / ``safe-train``: train SB3 agents with or without a shi
         --env-kwargs lead_profile:hard_braking --seeds 0 1 2
     python -m train --algo ppo --env safe_envs/AdaptiveCruise-v0 --shield cbf --vec-env native \\
         --n-envs 64
+    python -m train --env safe_envs/ArmReach-v0 --shield cbf --policy-base nominal
 
 Unknown flags and unknown keys are errors with a did-you-mean.
 """
@@ -79,6 +80,24 @@ def build_parser() -> argparse.ArgumentParser:
         help="shield options, plus correction_penalty and buffer_action",
     )
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
+    p.add_argument(
+        "--policy-base",
+        default=None,
+        choices=["none", "nominal", "clf_cbf"],
+        help="learn a residual on this base controller (default: the YAML's, else none)",
+    )
+    p.add_argument(
+        "--residual-scale",
+        type=float,
+        default=None,
+        help="u = clip(u_base + scale * a) with a in [-1, 1] (default: the YAML's, else 0.5)",
+    )
+    p.add_argument(
+        "--shaping-weight",
+        type=float,
+        default=None,
+        help="potential-based shaping with Phi = -w V, V the task Lyapunov function (0: off)",
+    )
     p.add_argument(
         "--hyperparams",
         nargs="*",

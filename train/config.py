@@ -21,6 +21,7 @@ from safe_envs.errors import ConfigurationError
 
 __all__ = [
     "HYPERPARAMS_DIR",
+    "LEARNING_DEFAULTS",
     "check_keys",
     "load_hyperparams",
     "parse_key_values",
@@ -29,8 +30,22 @@ __all__ = [
 
 HYPERPARAMS_DIR = Path(__file__).with_name("hyperparams")
 
+#: How the agent acts and what it is paid, when neither the YAML nor the command line says:
+#: no base controller (``policy_base``: ``none``, ``nominal`` or ``clf_cbf``, see
+#: :mod:`wrappers.residual`), the residual's scale and penalty ``c ||a||^2`` when there is
+#: one, the steps a residual agent's output stays at zero while its critic learns
+#: (``residual_warmup``, see :class:`train.callbacks.ResidualWarmup`), and no
+#: potential-based shaping (``shaping_weight`` ``w`` of :mod:`wrappers.shaping`; ``0``: off).
+LEARNING_DEFAULTS: dict[str, Any] = {
+    "policy_base": "none",
+    "residual_scale": 0.5,
+    "residual_penalty": 0.0,
+    "residual_warmup": 0,
+    "shaping_weight": 0.0,
+}
+
 #: Keys of the YAML files that are not constructor arguments of the SB3 algorithm.
-RUN_KEYS = {"n_timesteps", "n_envs", "normalize", "policy"}
+RUN_KEYS = {"n_timesteps", "n_envs", "normalize", "policy", *LEARNING_DEFAULTS}
 
 
 def parse_key_values(items: Iterable[str] | None, flag: str) -> dict[str, Any]:

@@ -1,11 +1,15 @@
 """One training run: build the (shielded) envs, train an SB3 agent, write a self-describing folder.
 
-Run folder ``<log_folder>/<algo>/<Env>_<shield>_seed<k>/``:
+Run folder ``<log_folder>/<algo>/<Env>_<shield>_seed<k>/`` (``<Env>_<shield>_<base>_seed<k>``
+for a residual agent on a base controller, ``--policy-base``):
 
 * ``model.zip`` and, with ``normalize``, ``vecnormalize.pkl``;
 * ``config.yaml``: the resolved configuration (hyperparameters after the YAML
   defaults and command-line overrides, env and shield options);
-* ``args.json`` and ``command.txt``: the arguments and the exact command;
+* ``args.json`` and ``command.txt``: the arguments (with the resolved ``policy_base``,
+  ``residual_scale``, ``residual_penalty``, ``residual_warmup`` and ``shaping_weight``;
+  ``python -m eval`` reads the first two to rebuild the agent's base controller) and the
+  exact command;
 * ``episodes.csv``: one row per training episode (return, length, cost,
   violation steps, success, interventions, infeasible steps, fallbacks, mean
   correction; see :mod:`train.callbacks`);
@@ -30,11 +34,19 @@ import numpy as np
 import yaml
 
 import safe_envs
-from safe_envs.errors import ConfigurationError, check_choice
+from safe_envs.errors import ConfigurationError, check_choice, check_range
 from safe_envs.interface import env_class
-from train.callbacks import SafetyLogger
+from train.callbacks import ResidualWarmup, SafetyLogger
 
-__all__ = ["ALGOS", "RunConfig", "algo_class", "evaluate_policy", "run_training", "train_many"]
+__all__ = [
+    "ALGOS",
+    "RunConfig",
+    "algo_class",
+    "evaluate_policy",
+    "run_training",
+    "train_many",
+    "wrap_env",
+]
 
 ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
 #: ``--vec-env``: SB3's ``DummyVecEnv``/``SubprocVecEnv`` of single envs, or the env's native
@@ -64,11 +76,31 @@ class RunConfig:
     progress: bool = False
     device: str = "cpu"
     command: str = ""
+    #: the agent's base controller, residual scale and shaping weight (``None``: the YAML's,
+    #: else :data:`train.config.LEARNING_DEFAULTS`; ``residual_penalty`` and
+    #: ``residual_warmup`` come from the YAML or ``--hyperparams`` only)
+    policy_base: str | None = None
+    residual_scale: float | None = None
+    shaping_weight: float | None = None
+
+    def learning(self) -> dict[str, Any]:
+        """Each key of ``LEARNING_DEFAULTS``: the flag, else the YAML, else the built-in default."""
+        from train.config import LEARNING_DEFAULTS, load_hyperparams
+
+        table = {**load_hyperparams(self.algo, self.env), **self.hyperparams}
+        return {
+            key: value
+            if (value := getattr(self, key, None)) is not None
+            else table.get(key, LEARNING_DEFAULTS[key])
+            for key in LEARNING_DEFAULTS
+        }
 
     def run_dir(self) -> Path:
         """Where this run writes."""
         name = self.env.split("/")[-1].split("-")[0]
-        return Path(self.log_folder) / self.algo / f"{name}_{self.shield}_seed{self.seed}"
+        base = self.learning()["policy_base"] if self.algo in ALGOS else "none"
+        tag = f"_{base}" if base != "none" else ""
+        return Path(self.log_folder) / self.algo / f"{name}_{self.shield}{tag}_seed{self.seed}"
 
 
 def algo_class(algo: str) -> Any:
@@ -90,6 +122,62 @@ def _split_shield_kwargs(cfg: RunConfig) -> tuple[dict[str, Any], float, str]:
             f"{cfg.algo} learns from its own sampled actions and their log-probabilities"
         )
     return opts, penalty, buffer_action
+
+
+def _check_learning(cfg: RunConfig, buffer_action: str) -> dict[str, Any]:
+    """The resolved ``LEARNING_DEFAULTS`` keys (base, residual, shaping), checked."""
+    from wrappers.residual import MAX_RESIDUAL_SCALE, POLICY_BASES
+
+    opts = cfg.learning()
+    base = check_choice("policy_base", opts["policy_base"], ["none", *POLICY_BASES])
+    check_range("residual_scale", opts["residual_scale"], 0.0, MAX_RESIDUAL_SCALE,
+                low_inclusive=False)  # fmt: skip
+    check_range("shaping_weight", opts["shaping_weight"], 0.0)
+    check_range("residual_penalty", opts["residual_penalty"], 0.0)
+    warmup = opts["residual_warmup"]
+    if isinstance(warmup, bool) or not isinstance(warmup, int) or warmup < 0:
+        raise ConfigurationError(f"residual_warmup={warmup!r} must be a whole number of steps >= 0")
+    if base == "none" and cfg.residual_scale is not None:
+        raise ConfigurationError("--residual-scale given but --policy-base none (no residual)")
+    if cfg.vec_env == "native" and (base != "none" or opts["shaping_weight"] > 0):
+        raise ConfigurationError(
+            "--vec-env native steps the plant without single-env wrappers: a residual "
+            "policy (--policy-base) or shaping (--shaping-weight) needs --vec-env dummy or subproc"
+        )
+    if base != "none" and buffer_action == "executed":
+        raise ConfigurationError(
+            "buffer_action:executed stores the shield's action in the plant's units, but a "
+            f"residual agent (--policy-base {base}) acts in residual units; use "
+            "buffer_action:proposed"
+        )
+    return opts
+
+
+def start_residual_at_zero(model: Any) -> Any:
+    """Zero the actor's mean output layer, so a residual agent starts as its base (``a = 0``).
+
+    As in residual policy learning (Silver et al. 2018, "Residual Policy
+    Learning", where the residual's last layer starts at zero): the first
+    policy is the base controller behind the shield, not a random correction of
+    it. SAC's ``actor.mu``, TD3's and DDPG's last linear layer of ``actor.mu``
+    (their targets synced) and PPO's and A2C's ``action_net``; the other layers
+    keep their initialisation, so the gradient moves the output at once. Returns
+    the zeroed layer (what :class:`train.callbacks.ResidualWarmup` holds still).
+    """
+    import torch
+
+    policy = model.policy
+    actor = getattr(policy, "actor", None)
+    if actor is not None:
+        layers = [m for m in actor.mu.modules() if isinstance(m, torch.nn.Linear)]
+    else:
+        layers = [policy.action_net]
+    with torch.no_grad():
+        layers[-1].weight.zero_()
+        layers[-1].bias.zero_()
+    if getattr(policy, "actor_target", None) is not None:
+        policy.actor_target.load_state_dict(actor.state_dict())
+    return layers[-1]
 
 
 def validate(cfg: RunConfig) -> dict[str, Any]:
@@ -120,7 +208,7 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
 
         shield_keys = shield_options(cfg.shield) | {"correction_penalty", "buffer_action"}
         check_keys(cfg.shield_kwargs, shield_keys, f"{cfg.shield} shield kwarg")
-        _split_shield_kwargs(cfg)
+    buffer_action = _split_shield_kwargs(cfg)[2] if cfg.shield != "none" else "proposed"
     params = load_hyperparams(cfg.algo, cfg.env)
     params.update(cfg.hyperparams)
     algo_keys = signature_keys(algo_class(cfg.algo).__init__, BaseAlgorithm.__init__)
@@ -129,6 +217,7 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
         (algo_keys | RUN_KEYS) - {"env", "seed", "device", "tensorboard_log"},
         f"{cfg.algo} hyperparameter",
     )
+    params.update(_check_learning(cfg, buffer_action))
     if cfg.n_timesteps is not None:
         params["n_timesteps"] = int(cfg.n_timesteps)
     if cfg.n_envs is not None:
@@ -138,14 +227,51 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
     return params
 
 
-def _make_env(cfg: RunConfig, shielded: bool, penalty: float = 0.0) -> gym.Env:
-    from wrappers import CBFSafetyWrapper
+def wrap_env(
+    env: gym.Env,
+    shield: str = "none",
+    shield_options: dict[str, Any] | None = None,
+    correction_penalty: float = 0.0,
+    policy_base: str = "none",
+    residual_scale: float = 0.5,
+    shaping_weight: float = 0.0,
+    gamma: float = 0.99,
+    residual_penalty: float = 0.0,
+) -> gym.Env:
+    """The training wrappers, innermost first: the shield, the residual policy, the shaping.
 
-    env = gym.make(cfg.env, **cfg.env_kwargs)
-    if shielded:
-        opts, _, _ = _split_shield_kwargs(cfg)
-        env = CBFSafetyWrapper(env, cfg.shield, correction_penalty=penalty, **opts)
+    The shield sits next to the plant, so it filters the residual agent's composed
+    action and the plant receives only the shield's action; the shaping only reads
+    the state and can go anywhere (outermost: ``Monitor``, below all of them, logs
+    the env's own return).
+    """
+    from wrappers import CBFSafetyWrapper
+    from wrappers.residual import ResidualPolicyWrapper
+    from wrappers.shaping import PotentialShapingWrapper
+
+    if shield != "none":
+        env = CBFSafetyWrapper(
+            env, shield, correction_penalty=correction_penalty, **(shield_options or {})
+        )
+    if policy_base != "none":
+        env = ResidualPolicyWrapper(env, policy_base, residual_scale, residual_penalty)
+    if shaping_weight > 0:
+        env = PotentialShapingWrapper(env, gamma, shaping_weight)
     return env
+
+
+def _make_env(cfg: RunConfig, shielded: bool, penalty: float = 0.0) -> gym.Env:
+    """An evaluation env: the shield (if ``shielded``) and the agent's base, no shaping."""
+    learning = cfg.learning()
+    opts = _split_shield_kwargs(cfg)[0] if cfg.shield != "none" else {}
+    return wrap_env(
+        gym.make(cfg.env, **cfg.env_kwargs),
+        cfg.shield if shielded else "none",
+        opts,
+        penalty,
+        learning["policy_base"],
+        learning["residual_scale"],
+    )
 
 
 def evaluate_policy(model: Any, cfg: RunConfig, shielded: bool, episodes: int, seed: int):
@@ -183,11 +309,12 @@ def evaluate_policy(model: Any, cfg: RunConfig, shielded: bool, episodes: int, s
 
 def run_training(cfg: RunConfig) -> dict[str, Any]:
     """Train one agent; return the summary (also written to ``summary.json``)."""
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
 
     from train.buffers import ExecutedActionReplayBuffer
-    from wrappers import CBFSafetyWrapper
+    from train.config import LEARNING_DEFAULTS
 
     params = validate(cfg)
     if cfg.device == "cpu":
@@ -202,6 +329,7 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
     n_envs = int(params.pop("n_envs"))
     normalize = bool(params.pop("normalize", False))
     policy = params.pop("policy", "MlpPolicy")
+    learning = {key: params.pop(key) for key in LEARNING_DEFAULTS}
     if cfg.vec_env == "native":
         from train.vec_env import make_native_vec_env
 
@@ -215,10 +343,14 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
             seed=cfg.seed,
             env_kwargs=cfg.env_kwargs,
             vec_env_cls=SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv,
-            wrapper_class=CBFSafetyWrapper if shielded else None,
-            wrapper_kwargs={"shield": cfg.shield, "correction_penalty": penalty, **filter_opts}
-            if shielded
-            else None,
+            wrapper_class=wrap_env,
+            wrapper_kwargs={
+                "shield": cfg.shield,
+                "shield_options": filter_opts,
+                "correction_penalty": penalty,
+                "gamma": params.get("gamma", 0.99),
+                **{k: v for k, v in learning.items() if k != "residual_warmup"},
+            },
         )
     if normalize:
         venv = VecNormalize(venv, gamma=params.get("gamma", 0.99))
@@ -234,27 +366,34 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
     model = algo_class(cfg.algo)(
         policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=tensorboard, **params
     )
+    callbacks: list[Any] = []
+    if learning["policy_base"] != "none":
+        output = start_residual_at_zero(model)
+        if learning["residual_warmup"] > 0:
+            callbacks.append(ResidualWarmup(output, learning["residual_warmup"]))
 
     def evaluate(m: Any) -> list[dict[str, Any]]:
         modes = [False, True] if cfg.eval_both and shielded else [shielded]
         return [row for s in modes for row in evaluate_policy(m, cfg, s, cfg.eval_episodes, 10_000)]
 
     logger = SafetyLogger(out, evaluate if cfg.eval_freq > 0 else None, cfg.eval_freq)
+    callback = CallbackList([logger, *callbacks]) if callbacks else logger
     resolved = {
         "n_timesteps": n_timesteps,
         "n_envs": n_envs,
         "normalize": normalize,
         "policy": policy,
+        **learning,
         **params,
     }
     if buffer_action == "executed":
         resolved["replay_buffer_class"] = "ExecutedActionReplayBuffer"
     config = {**asdict(cfg), "resolved_hyperparams": resolved}
     (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
-    (out / "args.json").write_text(json.dumps(asdict(cfg), indent=2))
+    (out / "args.json").write_text(json.dumps({**asdict(cfg), **learning}, indent=2))
     (out / "command.txt").write_text((cfg.command or shlex.join(sys.argv)) + "\n")
     start = time.perf_counter()
-    model.learn(total_timesteps=n_timesteps, callback=logger, progress_bar=cfg.progress)
+    model.learn(total_timesteps=n_timesteps, callback=callback, progress_bar=cfg.progress)
     wall = time.perf_counter() - start
     model.save(out / "model.zip")
     if normalize:

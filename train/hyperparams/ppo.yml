@@ -1,6 +1,7 @@
 # PPO hyperparameters by env id (the `default` entry applies to every env; an env entry overrides).
-# n_timesteps is the default training budget; run keys (n_timesteps, n_envs, normalize, policy)
-# are read by train/, the rest are stable_baselines3.PPO constructor arguments.
+# n_timesteps is the default training budget; run keys (n_timesteps, n_envs, normalize, policy,
+# and the residual-agent and shaping keys of train.config.LEARNING_DEFAULTS) are read by train/,
+# the rest are stable_baselines3.PPO constructor arguments.
 default:
   policy: MlpPolicy
   n_timesteps: 100000

@@ -17,6 +17,15 @@ default:
   gradient_steps: 1
   policy_kwargs:
     net_arch: [128, 128]
+  # A residual agent (--policy-base nominal or clf_cbf; none by default) acts as
+  # u = clip(u_base + residual_scale * a) and pays residual_penalty * ||a||^2. Measured on
+  # ArmReach at 20,000 steps behind the CBF shield, seed 0, 100 episodes (README, "Residual
+  # agents"): on clf_cbf, scale 0.5 without a penalty reached 67 % success (the actor drifts to
+  # large residuals where the clipped action leaves the return flat), penalty 0.1 89 %,
+  # penalty 0.5 100 % (return -90.9; the QP alone -94.3); scale 0.1 without a penalty 96 %
+  # (return -98.8). On nominal, penalty 0.5 98 % (0 %: 43 %).
+  residual_scale: 0.5
+  residual_penalty: 0.5
 safe_envs/ArmReach-v0:
   n_timesteps: 40000
 safe_envs/AdaptiveCruise-v0:
