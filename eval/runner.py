@@ -85,12 +85,18 @@ class Trace:
 
 @dataclass
 class Result:
-    """A configuration's episodes, its recorded traces and the env's report figures."""
+    """A configuration's episodes, its recorded traces and the env's report declarations.
+
+    ``figures`` are the env's :meth:`~safe_envs.interface.SafeEnv.report_figures`,
+    ``constraint_unit`` its :meth:`~safe_envs.interface.SafeEnv.constraint_unit`
+    (``None``: not declared).
+    """
 
     config: Configuration
     episodes: list[Episode]
     traces: list[Trace]
-    figures: tuple[Any, ...] = ()  # the env's report_figures() (safe_envs.interface specs)
+    figures: tuple[Any, ...] = ()
+    constraint_unit: str | None = None
 
 
 def make_env(
@@ -155,9 +161,9 @@ def run_configuration(
                 traces.append(trace)
             if progress is not None:
                 progress.update(1)
-    figures = base.report_figures()
+    figures, unit = base.report_figures(), base.constraint_unit()
     env.close()
-    return Result(config, records, traces, tuple(figures))
+    return Result(config, records, traces, tuple(figures), unit)
 
 
 def _snapshot(

@@ -1888,6 +1888,13 @@ class ArmReachEnv(SafeEnv):
         """``end_effector``: the position ``p(q)`` (m), at the reset and every step."""
         return {"end_effector": self.end_effector}
 
+    def constraint_unit(self) -> str:
+        """The unit of ``h_j``: ``m^2`` for the end effector's ``||p - c_j||^2 - R_j^2`` (eq. 68).
+
+        ``m`` for the links' clearances ``dist(link_i, c_j) - R_j`` (``collision="links"``).
+        """
+        return "m" if self._links else "m^2"
+
     def report_layout(self) -> dict[str, Any]:
         """The episode's obstacle disks with their clearance, the target and the reach."""
         return {

@@ -1196,6 +1196,10 @@ class AdaptiveCruiseEnv(SafeEnv):
             out["force"] = float(info["force"])
         return out
 
+    def constraint_unit(self) -> str:
+        """``m``: the headway constraint ``h = D - T_h v``."""
+        return "m"
+
     def report_figures(self) -> tuple[Figure, ...]:
         """``<Env>_signals.png``: the gap against ``T_h v``, the speed, the applied force."""
         desired = self.desired_speed

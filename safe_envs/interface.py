@@ -22,8 +22,9 @@ answer):
   ``safe_envs/data/hj``);
 - its **report extras**: :meth:`SafeEnv.trace_signals` (per-step signals the
   evaluation records), :meth:`SafeEnv.report_layout` (the episode's workspace
-  geometry) and :meth:`SafeEnv.report_figures` (declarative figure specs the
-  report draws from those signals).
+  geometry), :meth:`SafeEnv.report_figures` (declarative figure specs the
+  report draws from those signals) and :meth:`SafeEnv.constraint_unit` (the unit
+  of the constraint values ``h_j(x)``, printed beside every ``min h``).
 
 Everything here is plain data and plain methods: drawing lives in ``eval``,
 solving in ``wrappers``. :func:`env_class` resolves a registered id to its
@@ -214,6 +215,16 @@ class SafeEnv(gym.Env):
     def report_figures(self) -> tuple[Figure, ...]:
         """The figures an evaluation report draws for this env from :meth:`trace_signals`."""
         return ()
+
+    def constraint_unit(self) -> str | None:
+        """The unit of the constraint values ``h_j(x)`` (``info["min_constraint"]``).
+
+        Plain text as tables print it, powers with ``^`` (``"m"``, ``"m^2"``); ``""`` for
+        dimensionless values; constraints in several units list them all
+        (``"m, rad/s or rad"``). ``None`` (the default): not declared, and the
+        report says so.
+        """
+        return None
 
     # ------------------------------------------------------------------ plumbing
     def close(self) -> None:

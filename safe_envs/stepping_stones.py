@@ -1663,6 +1663,10 @@ class SteppingStonesEnv(SafeEnv):
             out["landed"] = float(info["landed"])
         return out
 
+    def constraint_unit(self) -> str:
+        """``m``: the stance foot on its stone, the capture point's bounds, the landing domain."""
+        return "m"
+
     def report_layout(self) -> dict[str, Any]:
         """The terrain (``stones``: rows ``(start, end, height)``) and this step's circles."""
         tr = self._terrain

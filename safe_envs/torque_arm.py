@@ -1910,6 +1910,10 @@ class TorqueArmReachEnv(SafeEnv):
             out["torque"] = np.asarray(info["torque"], dtype=float)
         return out
 
+    def constraint_unit(self) -> str:
+        """Link clearances (m), joint-speed margins (rad/s) and joint-limit margins (rad)."""
+        return "m, rad/s or rad"
+
     def report_layout(self) -> dict[str, Any]:
         """Obstacles with their clearance, the target and the reach circle."""
         return {
