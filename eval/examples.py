@@ -1,7 +1,8 @@
 """The chapter's examples brought to life: each writes its figures and returns its numbers.
 
-    python -m eval.examples --out reports/examples           # all of them
+    python -m eval.examples                                  # all of them, into reports/examples
     python -m eval.examples --out /tmp/x --only example_9_3 --quick
+    python -m eval.examples --out docs/figures               # the README's copies (make figures)
 
 * ``example_9_3``: Example 9.3, ``xdot = 2x - x^3 + u``: feedback linearisation
   versus the CLF controller of Sontag's formula (Figure 9.3).
@@ -35,8 +36,8 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401
-from eval.animation import save_animation, side_by_side
-from eval.plotting import pyplot, save_figure
+from eval.animation import Clip, compose, save_animation
+from eval.plotting import pyplot, save_figure, unit_label
 from safe_envs.spec import Lyapunov
 from wrappers import CBFSafetyWrapper, CLFCBFController, sontag
 
@@ -50,6 +51,9 @@ __all__ = [
     "three_link",
 ]
 
+#: where the figures go unless ``--out`` says otherwise: an untracked folder (``reports/`` is
+#: git-ignored); ``make figures`` writes the README's copies into ``docs/figures``
+DEFAULT_OUT = Path("reports/examples")
 #: Figure 9.8's layout: the straight path from the start pose to the target crosses the obstacle.
 THREE_LINK_LAYOUT: dict[str, Any] = {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)]}
 #: Ames et al. (2014)'s car (the env's defaults, named because the figure shows them)
@@ -180,25 +184,29 @@ def _three_link_run(shielded: bool, steps: int, frames: bool) -> dict[str, Any]:
     policy = base.nominal_policy()  # the greedy task-space controller of Figure 9.8
     obs, _ = env.reset(seed=0)
     layout = base.report_layout()
-    path, hs, images = [base.trace_signals(None)["end_effector"]], [], []
-    first_success = None
+    path, hs = [base.trace_signals(None)["end_effector"]], []
+    clip = Clip("CBF shield" if shielded else "no shield")
+    first_success, violations = None, 0
     if frames:
-        images.append(env.render())
+        clip.add(env.render(), 0.0, 0, False)
     for t in range(steps):
         obs, _, terminated, truncated, info = env.step(policy(obs))
         path.append(base.trace_signals(info)["end_effector"])
         hs.append(info["min_constraint"])
+        violating = info["cost"] > 0
+        violations += int(violating)
         if info["is_success"] and first_success is None:
             first_success = t + 1
-        if frames and t % 2 == 1:
-            images.append(env.render())
+        if frames and (t % 2 == 1 or terminated or truncated):
+            clip.add(env.render(), (t + 1) * base.dt, violations, violating)
         if terminated or truncated:
             break
     env.close()
     return {
         "path": np.array(path),
         "h": np.array(hs),
-        "frames": images,
+        "clip": clip,
+        "unit": base.constraint_unit(),
         "violation_steps": int(np.sum(np.array(hs) < 0)),
         "first_success_step": first_success,
         "final_distance": float(info["distance"]),
@@ -237,16 +245,15 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
         h = runs[shielded]["h"]
         ax.plot(np.arange(1, len(h) + 1) * dt, h, style, label=label)
     ax.axhline(0, color="k", lw=1)
-    ax.set(xlabel="time (s)", ylabel="h(x) (m$^2$)", title="barrier value along the episode")
+    unit = unit_label(runs[False]["unit"])
+    ax.set(xlabel="time (s)", ylabel=f"h(x) {unit}", title="barrier value along the episode")
     ax.set_ylim(-0.2, 1.5)
     ax.grid(alpha=0.3)
     ax.legend()
     h_png = str(save_figure(fig, out / "figure_9_8_h.png"))
     files = [paths_png, h_png]
     if not quick:
-        frames = side_by_side(
-            runs[False]["frames"], runs[True]["frames"], ("no shield", "CBF shield")
-        )
+        frames = compose([runs[False]["clip"], runs[True]["clip"]])
         files += [str(p) for p in save_animation(frames, out / "figure_9_8.gif")]
     return {
         "figures": files,
@@ -456,7 +463,12 @@ EXAMPLES: dict[str, Callable[..., dict[str, Any]]] = {
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the chosen examples and print their numbers."""
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", type=Path, default=Path("reports/examples"), help="output folder")
+    parser.add_argument(
+        "--out",
+        type=Path,
+        default=DEFAULT_OUT,
+        help=f"output folder (default {DEFAULT_OUT}, untracked; docs/figures: the README's)",
+    )
     parser.add_argument("--only", nargs="+", choices=sorted(EXAMPLES), help="run only these")
     parser.add_argument("--quick", action="store_true", help="reduced horizon, no animation")
     args = parser.parse_args(argv)

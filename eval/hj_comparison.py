@@ -17,7 +17,9 @@ solve time = online cost per step), the comparison measures each method's
 certified set inside the box ``v, v_lead in [0, 40] m/s, D in [0, 250] m``
 (volume fraction on a 60 x 60 x 120 grid: the headway constraint set, the
 CBF's certified set ``{h >= 0, h_brake >= 0}``, the HJ set ``{V >= 0}``) and
-the offline compute time (the table's own record; CBFs need none).
+the offline compute time (the table's own record; CBFs need none). The
+report's animation shows one episode behind each of the four shields side by
+side (``AdaptiveCruise_configurations.gif``).
 """
 
 from __future__ import annotations
@@ -101,6 +103,7 @@ def comparison_section(results: list[Any], volumes: dict[str, Any]) -> str:
     """The Markdown section: one row per shield."""
     from eval.metrics import summarize
 
+    unit = results[0].constraint_unit if results else None
     hj_time = volumes["hj_table"]["offline_compute_time_s"]
     sets = {
         "classical CBF": (
@@ -114,7 +117,8 @@ def comparison_section(results: list[Any], volumes: dict[str, Any]) -> str:
     lines = [
         "## CBF vs HJ reachability (chapter 9.4.3), AdaptiveCruise with a hard-braking lead",
         "",
-        "| shield | episodes with violation | min h (m) | return | intervention rate "
+        f"| shield | episodes with violation | min h ({unit or 'unit not declared'}) | return "
+        "| intervention rate "
         "| online cost p50 / p99 (µs) | certified set | volume (% of box) | offline compute |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
@@ -168,6 +172,7 @@ def run_comparison(
         episodes,
         title=title,
         preamble=section,
+        animation="configurations",
         extra_metrics={"certified_volumes": volumes},
     )
     return results, section

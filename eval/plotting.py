@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["pyplot", "save_figure"]
+__all__ = ["pyplot", "save_figure", "unit_label"]
 
 
 def pyplot() -> Any:
@@ -24,3 +25,16 @@ def save_figure(fig: Any, path: Path, dpi: int = 120) -> Path:
     fig.savefig(path, dpi=dpi)
     pyplot().close(fig)
     return path
+
+
+def unit_label(unit: str | None) -> str:
+    """A unit for an axis label, in parentheses: ``"m^2"`` -> ``"(m$^{2}$)"``.
+
+    ``""`` is ``"(dimensionless)"``; ``None`` (an env that declares no unit) is
+    ``"(unit not declared)"``.
+    """
+    if unit is None:
+        return "(unit not declared)"
+    if unit == "":
+        return "(dimensionless)"
+    return "(" + re.sub(r"\^(-?\d+)", r"$^{\1}$", unit) + ")"

@@ -122,8 +122,9 @@ def sparse_animation(monkeypatch: pytest.MonkeyPatch) -> None:
     the time of the CLI report and demo tests. The slow full-demo test keeps the default."""
     import eval.report
 
-    sparse = functools.partial(eval.report.animate_shield, frames_every=20)
-    monkeypatch.setattr(eval.report, "animate_shield", sparse)
+    for name in ("animate_shield", "animate_configurations"):
+        sparse = functools.partial(getattr(eval.report, name), frames_every=20)
+        monkeypatch.setattr(eval.report, name, sparse)
 
 
 def test_cli_report_matches_the_per_episode_log(tmp_path: Path, sparse_animation: None) -> None:
