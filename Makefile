@@ -5,7 +5,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 EXTRAS := dev,train,render,report,hj,ray
 
-.PHONY: install test test-slow demo examples tables sweep lint typecheck bench clean
+.PHONY: install test test-slow demo examples figures tables sweep lint typecheck bench clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -28,8 +28,28 @@ test-slow: $(STAMP)
 demo: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.demo --out reports/demo
 
+# the chapter's examples into reports/examples (untracked; `make figures` refreshes docs/figures)
 examples: $(STAMP)
+	SDL_VIDEODRIVER=dummy $(PY) -m eval.examples --out reports/examples
+
+# the README's figures: rewrites the tracked files in docs/figures. The chapter's examples,
+# then the report figures of the built-in controllers (deterministic: the same on any machine),
+# each run's first episode (seed 0), copied from reports/figures (the animations stay there)
+FIGURES := reports/figures
+figures: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.examples --out docs/figures
+	SDL_VIDEODRIVER=dummy $(PY) -m eval --env safe_envs/ArmReach-v0 safe_envs/AdaptiveCruise-v0 \
+		--policy nominal clf_cbf --shield none cbf --episodes 1 --seeds 0 --no-progress \
+		--out $(FIGURES)/builtin
+	SDL_VIDEODRIVER=dummy $(PY) -m eval.hj_comparison --episodes 1 --seeds 0 --no-progress \
+		--out $(FIGURES)/hj
+	SDL_VIDEODRIVER=dummy $(PY) -m eval --env safe_envs/TorqueArmReach-v0 --compare nominal:none \
+		nominal:cbf clf_cbf --episodes 1 --seeds 0 --no-progress --no-animate --out $(FIGURES)/torque
+	for f in ArmReach_paths ArmReach_barrier AdaptiveCruise_signals AdaptiveCruise_summary; do \
+		cp $(FIGURES)/builtin/$$f.png docs/figures/report_$$f.png; done
+	cp $(FIGURES)/hj/AdaptiveCruise_signals.png docs/figures/hj_AdaptiveCruise_signals.png
+	cp $(FIGURES)/torque/TorqueArmReach_paths.png docs/figures/torque_arm_paths.png
+	cp $(FIGURES)/torque/TorqueArmReach_signals.png docs/figures/torque_arm_signals.png
 
 # the HJ value tables shipped in safe_envs/data/hj (JAX; about half a minute)
 tables: $(STAMP)

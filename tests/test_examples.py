@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import re
+import subprocess
 from pathlib import Path
 
 import pytest
 
 from eval import examples
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
@@ -54,3 +58,34 @@ def test_full_run_writes_the_animation(tmp_path: Path) -> None:
     result = examples.three_link(tmp_path, quick=False)
     assert (tmp_path / "figure_9_8.gif").exists()
     assert str(tmp_path / "figure_9_8.gif") in result["figures"]
+
+
+def _recipe(target: str) -> str:
+    """The recipe of ``target`` in the Makefile (its tab-indented lines, continuations joined)."""
+    lines = (ROOT / "Makefile").read_text().splitlines()
+    start = next(i for i, line in enumerate(lines) if line.startswith(f"{target}:"))
+    body = []
+    for line in lines[start + 1 :]:
+        if not line.startswith("\t"):
+            break
+        body.append(line.strip().rstrip("\\"))
+    return " ".join(body)
+
+
+def _tracked(path: str) -> bool:
+    """Whether git tracks anything under ``path``, or would track a new file there."""
+    listed = subprocess.run(["git", "ls-files", path], cwd=ROOT, capture_output=True, text=True)
+    ignored = subprocess.run(
+        ["git", "check-ignore", "-q", f"{path.rstrip('/')}/probe.png"], cwd=ROOT
+    )
+    return bool(listed.stdout.strip()) or ignored.returncode != 0
+
+
+@pytest.mark.skipif(not (ROOT / ".git").exists(), reason="needs the git checkout")
+def test_make_examples_writes_no_tracked_file() -> None:
+    """``make examples`` and the CLI's default write into an ignored folder; only ``make
+    figures`` (asked for explicitly) rewrites the README's tracked ``docs/figures``."""
+    out = re.search(r"--out (\S+)", _recipe("examples"))
+    assert out is not None and not _tracked(out.group(1)), out
+    assert not _tracked(str(examples.DEFAULT_OUT))
+    assert "--out docs/figures" in _recipe("figures") and _tracked("docs/figures")
