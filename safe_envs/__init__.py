@@ -58,8 +58,16 @@ ENV_IDS: dict[str, tuple[str, int, str | None]] = {
         300,
         "safe_envs.cruise:AdaptiveCruiseVectorEnv",
     ),
-    "safe_envs/TorqueArmReach-v0": ("safe_envs.torque_arm:TorqueArmReachEnv", 1000, None),
-    "safe_envs/SteppingStones-v0": ("safe_envs.stepping_stones:SteppingStonesEnv", 600, None),
+    "safe_envs/TorqueArmReach-v0": (
+        "safe_envs.torque_arm:TorqueArmReachEnv",
+        1000,
+        "safe_envs.torque_arm:TorqueArmReachVectorEnv",
+    ),
+    "safe_envs/SteppingStones-v0": (
+        "safe_envs.stepping_stones:SteppingStonesEnv",
+        600,
+        "safe_envs.stepping_stones:SteppingStonesVectorEnv",
+    ),
 }
 
 for _env_id, (_entry_point, _steps, _vector_entry_point) in ENV_IDS.items():

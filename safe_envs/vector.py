@@ -56,7 +56,7 @@ from numpy.typing import NDArray
 from safe_envs.errors import ConfigurationError
 from safe_envs.spec import SafetySpec
 
-__all__ = ["Group", "NativeVectorEnv", "merge_infos"]
+__all__ = ["Group", "NativeVectorEnv", "merge_infos", "stack_infos"]
 
 #: a group of sub-environments: ``slice(None)`` (all) or an index array
 Group = slice | NDArray[np.intp]
@@ -113,6 +113,28 @@ def merge_infos(num_envs: int, parts: Sequence[tuple[Group, Mapping[str, Any]]])
         for group, _ in present:
             mask[group] = True
         out["_" + key] = mask
+    return out
+
+
+def stack_infos(infos: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Single-env infos (one dict per sub-environment) as one array per key.
+
+    The dtypes ``SyncVectorEnv`` builds from the single env's values
+    (:meth:`gymnasium.vector.VectorEnv._add_info`): a Python ``int``, ``float`` or
+    ``bool`` or a numpy scalar gives an array of its type, an array a stack of them,
+    anything else an object array.
+    """
+    out: dict[str, Any] = {}
+    for key, first in infos[0].items():
+        values = [info[key] for info in infos]
+        if type(first) in (int, float, bool) or isinstance(first, np.number):
+            out[key] = np.array(values, dtype=type(first))
+        elif isinstance(first, np.ndarray):
+            out[key] = np.stack(values)
+        else:
+            array = np.empty(len(values), dtype=object)
+            array[:] = values
+            out[key] = array
     return out
 
 

@@ -218,6 +218,122 @@ def test_arm_layout_spec_gives_each_episode_its_own_rows() -> None:
     assert links.unwrapped.batched_safety() is None
 
 
+STONES_CONFIGS = {
+    "default": {},
+    "short-walks": {"num_stones": 3, "gap": (0.1, 0.2)},
+    "fixed-stones": {"stones": [(-1.0, 0.0, 0.0), (0.2, 0.45, 0.01), (0.7, 0.95, -0.01),
+                                (1.2, 1.45, 0.0)]},
+}  # fmt: skip
+
+
+def _gait_side_by_side(env_id: str, n: int, seed: int, steps: int, **kwargs) -> dict[str, int]:
+    """Both envs under each sub-env's nominal controller (noised): landings, misses, successes."""
+    native, sync = _pair(env_id, n, **kwargs)
+    where = f"{env_id} gait n={n} seed={seed} {kwargs}"
+    (obs, info), (obs_ref, info_ref) = native.reset(seed=seed), sync.reset(seed=seed)
+    np.testing.assert_allclose(obs, obs_ref, rtol=TOL, atol=TOL)
+    _assert_infos_equal(info, info_ref, where + " reset")
+    policies = [e.unwrapped.nominal_policy() for e in sync.envs]
+    rng = np.random.default_rng(seed)
+    seen = {"landed": 0, "missed_stone": 0, "stumbled": 0, "is_success": 0, "fell": 0, "ends": 0}
+    for t in range(steps):
+        a = np.stack([p(o) for p, o in zip(policies, obs_ref, strict=True)])
+        a = a + rng.normal(0.0, 0.3, a.shape).astype(np.float32) * (rng.random((n, 1)) < 0.3)
+        got, want = native.step(a), sync.step(a)
+        _assert_steps_equal(got, want, f"{where} step {t}")
+        np.testing.assert_allclose(
+            native.unwrapped.states, _sync_states(sync), rtol=TOL, atol=TOL, err_msg=where
+        )
+        obs_ref = want[0]
+        for key in seen:
+            if key != "ends":
+                seen[key] += int(np.sum(want[4][key] & want[4]["_" + key]))
+        seen["ends"] += int(np.sum(want[2] | want[3]))
+    return seen
+
+
+@pytest.mark.parametrize(  # random actions, beyond the box: falls and stumbles
+    ("name", "n"), [("default", 3), ("default", 20), ("short-walks", 20)]
+)
+def test_stepping_stones_sub_envs_are_the_single_envs_of_their_seeds(name: str, n: int) -> None:
+    ends = _run_side_by_side("safe_envs/SteppingStones-v0", n, 2, 90, max_episode_steps=30,
+                             **STONES_CONFIGS[name])  # fmt: skip
+    assert ends >= 2 * n
+
+
+@pytest.mark.parametrize("name", list(STONES_CONFIGS))
+def test_stepping_stones_impacts_stance_switches_and_terrains_match(name: str) -> None:
+    """The gait: touch-downs on each sub-env's own terrain, misses, successes, autoresets."""
+    seen = _gait_side_by_side("safe_envs/SteppingStones-v0", 16, 5, 160, max_episode_steps=120,
+                              **STONES_CONFIGS[name])  # fmt: skip
+    assert seen["landed"] > 16 and seen["ends"] >= 16, seen
+    if name != "default":  # short walks end at their last stone
+        assert seen["is_success"] > 0, seen
+
+
+def test_stepping_stones_matches_across_the_certified_region() -> None:
+    env_id = "safe_envs/SteppingStones-v0"
+    for draw in range(2):
+        kwargs = env_class(env_id).sample_certified_kwargs(np.random.default_rng(300 + draw))
+        _gait_side_by_side(env_id, 8, draw, 60, max_episode_steps=50, **kwargs)
+
+
+def test_vector_touch_down_guard_is_first_contact() -> None:
+    """``_first_contacts`` (arrays) against ``first_contact`` (scalars), edge cases included."""
+    from safe_envs.stepping_stones import _first_contacts, first_contact
+
+    rng = np.random.default_rng(0)
+    edges = [0.0, -0.0, 1e-3, -1e-3, 0.02, -0.02, 5.0, -5.0]
+    sx = np.concatenate([rng.uniform(-0.5, 0.5, 4000), rng.choice(edges, 4000)])
+    sz = np.concatenate([rng.uniform(-0.1, 0.2, 4000), rng.choice(edges, 4000)])
+    ux = np.concatenate([rng.uniform(-6, 6, 4000), rng.choice(edges + [6.0], 4000)])
+    uz = np.concatenate([rng.uniform(-4, 4, 4000), rng.choice(edges + [-4.0], 4000)])
+    got = _first_contacts(sx, sz, ux, uz, 0.02)
+    hits = 0
+    for i in range(sx.shape[0]):
+        want = first_contact(float(sx[i]), float(sz[i]), float(ux[i]), float(uz[i]), 0.02)
+        if want is None:
+            assert np.isnan(got[i]), (sx[i], sz[i], ux[i], uz[i], got[i])
+        else:
+            hits += 1
+            assert got[i] == want, (sx[i], sz[i], ux[i], uz[i], got[i], want)
+    assert 500 < hits < sx.shape[0] - 500
+
+
+TORQUE_CONFIGS = {
+    "default": {},
+    "uniform-noise": {"torque_noise": 0.2},
+    "extreme-noise": {"torque_noise": 0.2, "noise_mode": "extreme"},
+    "adversarial": {"torque_noise": 0.2, "noise_mode": "adversarial"},
+    "end-effector": {"collision": "end_effector", "allow_uncertified": True},
+    "two-links-two-obstacles": {"n_links": 2, "n_obstacles": 2, "terminate_on_violation": True},
+}
+
+
+@pytest.mark.filterwarnings("ignore:TorqueArmReachEnv runs an uncertified configuration")
+@pytest.mark.parametrize("name", list(TORQUE_CONFIGS))
+def test_torque_arm_sub_envs_are_the_single_envs_of_their_seeds(name: str) -> None:
+    ends = _run_side_by_side("safe_envs/TorqueArmReach-v0", 5, 1, 30, max_episode_steps=12,
+                             **TORQUE_CONFIGS[name])  # fmt: skip
+    assert ends >= 2 * 5
+
+
+@pytest.mark.filterwarnings("ignore:TorqueArmReachEnv runs an uncertified configuration")
+def test_torque_arm_batched_hold_is_the_single_hold() -> None:
+    """``_hold_batch_kernel`` row by row is ``ArmDynamics.step`` (the compiled single hold)."""
+    from safe_envs.torque_arm import _hold_batch_kernel
+
+    env = gym.make("safe_envs/TorqueArmReach-v0", gravity=9.81, n_links=4,
+                   allow_uncertified=True).unwrapped  # fmt: skip
+    rng = np.random.default_rng(0)
+    q, qd = rng.uniform(-3, 3, (50, 4)), rng.uniform(-1, 1, (50, 4))
+    tau = rng.uniform(-40, 40, (50, 4))
+    got_q, got_qd = _hold_batch_kernel(q, qd, tau, 0.01, 2, *env.dynamics._kernel_model)
+    for i in range(50):
+        want_q, want_qd = env.dynamics.step(q[i], qd[i], tau[i], 0.01)
+        assert got_q[i].tolist() == want_q.tolist() and got_qd[i].tolist() == want_qd.tolist()
+
+
 def test_reset_mask_resets_only_the_masked_sub_envs_as_sync_does() -> None:
     env_id = "safe_envs/AdaptiveCruise-v0"
     native, sync = _pair(env_id, 4, lead_profile="random")
@@ -293,6 +409,21 @@ def test_pickle_round_trip_continues_the_same_trajectory() -> None:
     for t in range(30):
         a = _actions(rng, 20, (1,), t)
         _assert_steps_equal(copy.step(a), env.step(a), f"pickled, step {t}")
+
+
+@pytest.mark.parametrize("env_id", NATIVE)
+def test_every_native_env_pickles_and_continues_the_same_trajectory(env_id: str) -> None:
+    env = gym.make_vec(env_id, num_envs=3, max_episode_steps=8)
+    env.reset(seed=4)
+    rng = np.random.default_rng(1)
+    shape = env.single_action_space.shape
+    for t in range(5):
+        env.step(_actions(rng, 3, shape, t))
+    copy = pickle.loads(pickle.dumps(env.unwrapped))
+    assert (copy.safety is None) == (env.unwrapped.safety is None)
+    for t in range(12):  # through an autoreset
+        a = _actions(rng, 3, shape, t)
+        _assert_steps_equal(copy.step(a), env.step(a), f"{env_id} pickled, step {t}")
 
 
 def test_merge_infos_masks_the_groups_that_reported() -> None:
@@ -423,6 +554,30 @@ def test_batched_arm_shield_reports_each_sub_env_as_the_single_wrapper(name: str
     sync.reset(seed=2)
     seen = _compare_shielded(native, sync, 70, 2, name)
     assert seen["intervened"] > n and seen["fallbacks"] > 0 and seen["masked"] >= n
+
+
+def test_batched_shield_on_stepping_stones_is_one_filter_batch_call() -> None:
+    """One spec for every terrain: one ``filter_batch`` call, each row as the single wrapper's."""
+    from wrappers.filter import BatchFilterResult
+
+    native, sync = _shielded_pair("safe_envs/SteppingStones-v0", 24, penalty=0.2,
+                                  max_episode_steps=40)  # fmt: skip
+    native.reset(seed=6)
+    sync.reset(seed=6)
+    assert native.unwrapped.safety is not None
+    seen = _compare_shielded(native, sync, 90, 6, "stepping stones")
+    assert seen["intervened"] > 24 and seen["masked"] >= 24, seen
+    assert isinstance(native.last_result, BatchFilterResult)
+
+
+def test_batched_shield_on_the_torque_arm_filters_each_episode_with_its_spec() -> None:
+    native, sync = _shielded_pair("safe_envs/TorqueArmReach-v0", 4, penalty=0.1,
+                                  max_episode_steps=15)  # fmt: skip
+    native.reset(seed=3)
+    sync.reset(seed=3)
+    assert native.unwrapped.safety is None
+    seen = _compare_shielded(native, sync, 35, 3, "torque arm")
+    assert seen["intervened"] > 4 and seen["masked"] >= 4, seen
 
 
 def test_shields_without_filter_batch_are_called_per_sub_env() -> None:
