@@ -55,9 +55,11 @@ figures: $(STAMP)
 tables: $(STAMP)
 	$(PY) -m wrappers.hj ship
 
-# the README's training table: SAC, 3 seeds, with and without the CBF shield (about 30 min)
+# the README's training table: SAC, 3 seeds, with and without the CBF shield, 100 evaluation
+# episodes per seed (about an hour on 2 cores; README, "Default algorithm and budget")
 sweep: $(STAMP)
-	$(PY) -m train.sweep --algo sac --seeds 0 1 2 --log-folder runs/sweep --eval-episodes 50
+	$(PY) -m train.sweep --algo sac --seeds 0 1 2 --shields none cbf --log-folder runs/sweep \
+		--eval-episodes 100
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -12,7 +13,7 @@ import pytest
 import yaml
 
 from train.cli import main
-from train.run import ALGOS
+from train.run import ALGOS, RunConfig, finished, run_training
 
 ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
 SMALL = {
@@ -46,7 +47,9 @@ def _train(tmp_path: Path, *extra: str, algo: str = "ppo", env: str = ENVS[0], s
     assert main(argv) == 0
     shield = extra[extra.index("--shield") + 1] if "--shield" in extra else "none"
     name = env.split("/")[-1].split("-")[0]
-    return tmp_path / algo / f"{name}_{shield}_seed0"
+    # <Env>_<shield>_seed0, or <Env>_<shield>_<base>_seed0 for a residual agent (SAC's ArmReach)
+    (run,) = [p for p in (tmp_path / algo).glob(f"{name}_{shield}_*seed0") if p.is_dir()]
+    return run
 
 
 def _episodes(run: Path) -> list[dict]:
@@ -176,8 +179,51 @@ def test_executed_action_training_runs(tmp_path: Path) -> None:
         "cbf",
         "--shield-kwargs",
         "buffer_action:executed",
+        "--policy-base",
+        "none",
         algo="sac",
         steps=200,
     )
     config = yaml.safe_load((run / "config.yaml").read_text())
     assert config["resolved_hyperparams"]["replay_buffer_class"] == "ExecutedActionReplayBuffer"
+
+
+def _tiny_sac(tmp_path: Path, **kwargs) -> RunConfig:
+    return RunConfig(
+        algo="sac",
+        env=ENVS[1],
+        n_timesteps=300,
+        log_folder=str(tmp_path),
+        eval_episodes=1,
+        hyperparams={"learning_starts": 64, "batch_size": 32},
+        **kwargs,
+    )
+
+
+def test_status_lines_while_training(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A status line per check (here: every step), each with the run, steps, return, violations."""
+    run_training(_tiny_sac(tmp_path), status_every=1e-9)
+    lines = [line for line in capsys.readouterr().out.splitlines() if line]
+    assert all(line.startswith("[sac/AdaptiveCruise_none_seed0] ") for line in lines)
+    steps = [line for line in lines if "/300 steps" in line]
+    assert len(steps) >= 250 and "violation steps so far" in steps[-1]
+    assert any("last 1 episodes: return" in line for line in steps)
+    assert lines[-1].startswith("[sac/AdaptiveCruise_none_seed0] done: unshielded return")
+    run_training(_tiny_sac(tmp_path / "quiet"))
+    assert capsys.readouterr().out == ""
+
+
+def test_a_finished_run_is_recognised_by_its_arguments(tmp_path: Path) -> None:
+    cfg = _tiny_sac(tmp_path, command="python -m train ...")
+    assert not finished(cfg)
+    run_training(cfg)
+    assert finished(cfg) and finished(replace(cfg, command="other", progress=True))
+    assert not finished(replace(cfg, n_timesteps=301))
+    assert not finished(replace(cfg, hyperparams={"learning_starts": 65, "batch_size": 32}))
+    # a run written before a field was added to RunConfig matches at the field's default
+    args = json.loads((cfg.run_dir() / "args.json").read_text())
+    del args["device"]
+    (cfg.run_dir() / "args.json").write_text(json.dumps(args))
+    assert finished(cfg) and not finished(replace(cfg, device="cuda"))
+    (cfg.run_dir() / "summary.json").unlink()  # summary.json is written last
+    assert not finished(cfg)

@@ -11,6 +11,11 @@ row per finished episode to ``episodes.csv`` (readable without SB3):
 ``return`` is the env's own episode return as SB3's ``Monitor`` records it:
 before reward normalisation and without the shield's correction penalty, so
 shielded and unshielded runs compare on the task's reward.
+
+With ``status_every`` it also prints one status line per run at least that
+often (the run's name, steps, the mean return of the last episodes, the
+violation steps so far), flushed at once, so parallel workers show progress
+while they train (``python -m eval.demo``, ``python -m train --seeds``).
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import csv
 import json
 import math
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
@@ -49,13 +55,29 @@ class SafetyLogger(BaseCallback):
         evaluate: ``evaluate(model) -> list[dict]`` called every ``eval_freq`` steps
             (rows appended to ``evaluations.csv``), or ``None``.
         eval_freq: environment steps between evaluations (``0``: never).
+        status_every: seconds between status lines on stdout (``0``: none).
+        name: the run's name in the status lines.
+        total_steps: the training budget the status lines count towards.
     """
 
-    def __init__(self, folder: Path, evaluate: Any = None, eval_freq: int = 0) -> None:
+    def __init__(
+        self,
+        folder: Path,
+        evaluate: Any = None,
+        eval_freq: int = 0,
+        status_every: float = 0.0,
+        name: str = "",
+        total_steps: int = 0,
+    ) -> None:
         super().__init__(verbose=0)
         self.folder = Path(folder)
         self.evaluate = evaluate
         self.eval_freq = int(eval_freq)
+        self.status_every = float(status_every)
+        self.name = name or self.folder.name
+        self.total_steps = int(total_steps)
+        self._recent: deque[tuple[float, int]] = deque(maxlen=10)  # (return, success)
+        self._last_status = 0.0
         self.totals = {
             "steps": 0,
             "violation_steps": 0,
@@ -82,7 +104,25 @@ class SafetyLogger(BaseCallback):
         # plain lists: element updates of numpy arrays cost more than the shield itself
         keys = ("ret", "len", "cost", "viol", "int", "inf", "fb", "corr")
         self._acc: dict[str, list[float]] = {k: [0.0] * n for k in keys}
-        self._start = time.perf_counter()
+        self._start = self._last_status = time.perf_counter()
+        if self.status_every > 0:
+            self.status(f"training, {self.total_steps:,} steps")
+
+    def status(self, what: str) -> None:
+        """Print ``[name] what`` at once (the workers' stdout is the user's terminal)."""
+        print(f"[{self.name}] {what}", flush=True)
+
+    def status_line(self) -> str:
+        """Steps, throughput, the last episodes' mean return and success, violations so far."""
+        elapsed = time.perf_counter() - self._start
+        steps = int(self.num_timesteps)
+        done = f" ({steps / self.total_steps:.0%})" if self.total_steps else ""
+        line = f"{steps:,}/{self.total_steps:,} steps{done}, {steps / max(elapsed, 1e-9):.0f}/s"
+        if self._recent:
+            ret = sum(r for r, _ in self._recent) / len(self._recent)
+            success = sum(s for _, s in self._recent) / len(self._recent)
+            line += f", last {len(self._recent)} episodes: return {ret:.1f}, success {success:.0%}"
+        return line + f"; violation steps so far {self.totals['violation_steps']:,}"
 
     def _on_step(self) -> bool:
         infos = self.locals["infos"]
@@ -105,6 +145,11 @@ class SafetyLogger(BaseCallback):
             if dones[i]:
                 self._finish_episode(i, info)
         self.totals["steps"] = int(self.num_timesteps)
+        if self.status_every > 0:
+            now = time.perf_counter()
+            if now - self._last_status >= self.status_every:
+                self._last_status = now
+                self.status(self.status_line())
         if self.evaluate is not None and self.eval_freq > 0:
             if self.num_timesteps - self._last_eval >= self.eval_freq:
                 self._last_eval = self.num_timesteps
@@ -129,6 +174,7 @@ class SafetyLogger(BaseCallback):
             "mean_correction": float(acc["corr"][i] / max(length, 1)),
         }
         self._writer.writerow(row)
+        self._recent.append((row["return"], row["success"]))
         t = self.totals
         t["episodes"] += 1
         t["violation_steps"] += row["violation_steps"]
@@ -171,6 +217,8 @@ class SafetyLogger(BaseCallback):
 
     def _on_training_end(self) -> None:
         self._write_progress(time.perf_counter())
+        if self.status_every > 0:
+            self.status(f"trained: {self.status_line()}")
         for f in (self._file, self._eval_file):
             if f is not None:
                 f.close()

@@ -25,7 +25,7 @@ import json
 import shlex
 import sys
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -43,6 +43,7 @@ __all__ = [
     "RunConfig",
     "algo_class",
     "evaluate_policy",
+    "finished",
     "run_training",
     "train_many",
     "wrap_env",
@@ -307,8 +308,43 @@ def evaluate_policy(model: Any, cfg: RunConfig, shielded: bool, episodes: int, s
     return rows
 
 
-def run_training(cfg: RunConfig) -> dict[str, Any]:
-    """Train one agent; return the summary (also written to ``summary.json``)."""
+def finished(cfg: RunConfig) -> bool:
+    """Whether ``cfg.run_dir()`` is a finished run trained with exactly this configuration.
+
+    Finished: ``summary.json`` (written last) exists, and ``args.json`` holds the same
+    arguments, the command and the progress display aside, with what the run resolved
+    from the YAML (:meth:`RunConfig.learning`: the base controller, residual scale and
+    penalty, shaping weight) compared by value. ``python -m train.sweep`` and
+    ``python -m eval.demo`` reuse such a run instead of training it again.
+    """
+    folder = cfg.run_dir()
+    if not (folder / "summary.json").exists() or not (folder / "args.json").exists():
+        return False
+    ignore = {"command", "progress"}
+    try:
+        recorded = json.loads((folder / "args.json").read_text())
+    except (OSError, json.JSONDecodeError):
+        return False
+    old = {k: v for k, v in recorded.items() if k not in ignore}
+    expected = asdict(cfg)
+    resolve = getattr(cfg, "learning", None)
+    if callable(resolve):
+        expected.update(resolve())
+    # a field added to RunConfig after the run was written matches at its default value
+    for f in fields(cfg):
+        if f.name not in recorded and f.name in expected:
+            default = f.default if f.default is not MISSING else f.default_factory()  # type: ignore[misc]
+            if expected[f.name] == default:
+                del expected[f.name]
+    return old == {k: v for k, v in expected.items() if k not in ignore}
+
+
+def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
+    """Train one agent; return the summary (also written to ``summary.json``).
+
+    ``status_every > 0``: print a status line (run, steps, return, violations) at least
+    every ``status_every`` seconds while training (:class:`train.callbacks.SafetyLogger`).
+    """
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
@@ -376,7 +412,14 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
         modes = [False, True] if cfg.eval_both and shielded else [shielded]
         return [row for s in modes for row in evaluate_policy(m, cfg, s, cfg.eval_episodes, 10_000)]
 
-    logger = SafetyLogger(out, evaluate if cfg.eval_freq > 0 else None, cfg.eval_freq)
+    logger = SafetyLogger(
+        out,
+        evaluate if cfg.eval_freq > 0 else None,
+        cfg.eval_freq,
+        status_every=status_every,
+        name=f"{cfg.algo}/{out.name}",
+        total_steps=n_timesteps,
+    )
     callback = CallbackList([logger, *callbacks]) if callbacks else logger
     resolved = {
         "n_timesteps": n_timesteps,
@@ -398,6 +441,8 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
     model.save(out / "model.zip")
     if normalize:
         venv.save(str(out / "vecnormalize.pkl"))
+    if status_every > 0:
+        logger.status(f"evaluating {cfg.eval_episodes} episodes")
     final = evaluate(model)
     venv.close()
     summary = {
@@ -412,7 +457,17 @@ def run_training(cfg: RunConfig) -> dict[str, Any]:
         "final_evaluation": _aggregate(final),
     }
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if status_every > 0:
+        logger.status(f"done: {_final_line(summary['final_evaluation'])}, {wall:.0f} s training")
     return summary
+
+
+def _final_line(final: dict[str, Any]) -> str:
+    return "; ".join(
+        f"{mode} return {e['mean_return']:.1f}, success {e['success_rate']:.0%}, "
+        f"{e['violation_steps']} violation steps"
+        for mode, e in final.items()
+    )
 
 
 def _aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
@@ -429,15 +484,27 @@ def _aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
     return out
 
 
-def train_many(configs: list[RunConfig], workers: int | None = None) -> list[dict[str, Any]]:
+#: seconds between the status lines of runs in worker processes (:func:`train_many`)
+STATUS_EVERY_S = 10.0
+
+
+def train_many(
+    configs: list[RunConfig], workers: int | None = None, status_every: float | None = None
+) -> list[dict[str, Any]]:
     """Run :func:`run_training` for every config: in this process for one, else in parallel.
 
     Several configs run in ``spawn``-ed processes (forking a process whose torch
     thread pools are running deadlocks), ``workers`` at a time (default: the
-    CPU count), without progress bars; the summaries come back in order.
+    CPU count), without progress bars but with a status line per run at least
+    every ``status_every`` seconds (default :data:`STATUS_EVERY_S`; ``0``: silent);
+    the summaries come back in order. One config trains in this process, with its
+    progress bar (``cfg.progress``) and status lines only if ``status_every`` is given.
     """
+    if not configs:
+        return []
     if len(configs) == 1:
-        return [run_training(configs[0])]
+        return [run_training(configs[0], status_every or 0.0)]
+    import functools
     import multiprocessing
     import os
     from concurrent.futures import ProcessPoolExecutor
@@ -445,6 +512,7 @@ def train_many(configs: list[RunConfig], workers: int | None = None) -> list[dic
 
     quiet = [replace(cfg, progress=False) for cfg in configs]
     workers = workers or min(len(quiet), os.cpu_count() or 1)
+    every = STATUS_EVERY_S if status_every is None else status_every
     spawn = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
-        return list(pool.map(run_training, quiet))
+        return list(pool.map(functools.partial(run_training, status_every=every), quiet))

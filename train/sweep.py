@@ -46,23 +46,13 @@ ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
 
 
 def _finished(cfg: Any) -> bool:
-    """A finished run folder trained with exactly this configuration (the command aside)."""
-    from dataclasses import asdict
+    """A finished run folder trained with exactly this configuration (the command aside).
 
-    folder = cfg.run_dir()
-    if not (folder / "summary.json").exists() or not (folder / "args.json").exists():
-        return False
-    ignore = {"command", "progress"}
-    old = {
-        k: v for k, v in json.loads((folder / "args.json").read_text()).items() if k not in ignore
-    }
-    expected = asdict(cfg)
-    # args.json records by value what the run resolved from the YAML (RunConfig.learning(),
-    # where the config has it: the base controller, residual scale and shaping weight)
-    resolve = getattr(cfg, "learning", None)
-    if callable(resolve):
-        expected.update(resolve())
-    return old == {k: v for k, v in expected.items() if k not in ignore}
+    One implementation for the sweep and the demo: :func:`train.run.finished`.
+    """
+    from train.run import finished
+
+    return finished(cfg)
 
 
 def _row(summaries: list[dict[str, Any]]) -> dict[str, Any]:
