@@ -22,6 +22,8 @@ SMALL = {
     "sac": ["learning_starts:64", "batch_size:32"],
     "td3": ["learning_starts:64", "batch_size:32"],
     "ddpg": ["learning_starts:64", "batch_size:32"],
+    "ppo_lag": ["n_steps:64", "batch_size:64", "n_epochs:1"],
+    "sac_lag": ["learning_starts:64", "batch_size:32"],
 }
 
 

@@ -6,6 +6,7 @@ r"""``python -m train`` / ``safe-train``: train SB3 agents with or without a shi
     python -m train --algo ppo --env safe_envs/AdaptiveCruise-v0 --shield cbf --vec-env native \\
         --n-envs 64
     python -m train --env safe_envs/ArmReach-v0 --shield cbf --policy-base nominal
+    python -m train --algo sac_lag --env safe_envs/AdaptiveCruise-v0 --cost-limit 0
 
 Unknown flags and unknown keys are errors with a did-you-mean.
 """
@@ -97,6 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=float,
         default=None,
         help="potential-based shaping with Phi = -w V, V the task Lyapunov function (0: off)",
+    )
+    p.add_argument(
+        "--cost-limit",
+        type=float,
+        default=None,
+        help="ppo_lag/sac_lag: the cost limit d, expected cost per episode (sum of info['cost'] "
+        "over an episode; default: the YAML's, 0)",
     )
     p.add_argument(
         "--hyperparams",

@@ -85,13 +85,20 @@ def check_keys(given: Iterable[str], allowed: Iterable[str], what: str) -> None:
 
 
 def load_hyperparams(algo: str, env_id: str, folder: Path = HYPERPARAMS_DIR) -> dict[str, Any]:
-    """The ``default`` entry of ``<algo>.yml`` updated by the entry for ``env_id``."""
+    """The ``default`` entry of ``<algo>.yml`` updated by the entry for ``env_id``.
+
+    A file with a top-level ``extends: <base algo>`` starts from the base algorithm's
+    resolved entries for ``env_id`` (``sac_lag.yml`` extends ``sac.yml``: the Lagrangian
+    agent trains with SAC's defaults plus its own keys).
+    """
     path = folder / f"{algo}.yml"
     if not path.exists():
         raise ConfigurationError(f"no hyperparameter file for algo {algo!r} (expected {path})")
     table = yaml.safe_load(path.read_text()) or {}
     if not isinstance(table, dict):
         raise ConfigurationError(f"{path}: expected a mapping of env ids, got {type(table)}")
-    params = dict(table.get("default") or {})
+    base = table.get("extends")
+    params = load_hyperparams(base, env_id, folder) if base else {}
+    params.update(table.get("default") or {})
     params.update(table.get(env_id) or {})
     return params

@@ -15,6 +15,9 @@ for a residual agent on a base controller, ``--policy-base``):
   correction; see :mod:`train.callbacks`);
 * ``evaluations.csv``: periodic evaluations on separate envs, with and/or
   without the shield;
+* ``lagrangian.csv`` (``ppo_lag``, ``sac_lag``): every update of the Lagrange
+  multiplier (timestep, episodes, their mean cost, the cost limit, the multiplier;
+  :mod:`train.lagrangian`);
 * ``summary.json``: totals over training, throughput, the final evaluation;
 * ``tensorboard/`` when TensorBoard is installed.
 """
@@ -49,11 +52,14 @@ __all__ = [
     "wrap_env",
 ]
 
-ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg")
+ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg", "ppo_lag", "sac_lag")
+#: the Lagrangian algorithms (:mod:`train.lagrangian`): constrained RL on ``info["cost"]``
+#: with ``--cost-limit``
+LAGRANGIAN = ("ppo_lag", "sac_lag")
 #: ``--vec-env``: SB3's ``DummyVecEnv``/``SubprocVecEnv`` of single envs, or the env's native
 #: vector env (all sub-environments at once, one batched shield call; :mod:`train.vec_env`)
 VEC_ENVS = ("dummy", "subproc", "native")
-OFF_POLICY = ("sac", "td3", "ddpg")
+OFF_POLICY = ("sac", "td3", "ddpg", "sac_lag")
 
 
 @dataclass
@@ -83,6 +89,8 @@ class RunConfig:
     policy_base: str | None = None
     residual_scale: float | None = None
     shaping_weight: float | None = None
+    #: a Lagrangian algorithm's cost limit ``d``, expected cost per episode (``None``: the YAML's)
+    cost_limit: float | None = None
 
     def learning(self) -> dict[str, Any]:
         """Each key of ``LEARNING_DEFAULTS``: the flag, else the YAML, else the built-in default."""
@@ -108,6 +116,10 @@ def algo_class(algo: str) -> Any:
     """The Stable-Baselines3 class of ``algo`` (one of ``ALGOS``)."""
     import stable_baselines3 as sb3
 
+    if algo in LAGRANGIAN:
+        from train.lagrangian import PPOLagrangian, SACLagrangian
+
+        return {"ppo_lag": PPOLagrangian, "sac_lag": SACLagrangian}[algo]
     return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C, "ddpg": sb3.DDPG}[algo]
 
 
@@ -212,7 +224,19 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
     buffer_action = _split_shield_kwargs(cfg)[2] if cfg.shield != "none" else "proposed"
     params = load_hyperparams(cfg.algo, cfg.env)
     params.update(cfg.hyperparams)
-    algo_keys = signature_keys(algo_class(cfg.algo).__init__, BaseAlgorithm.__init__)
+    if cfg.cost_limit is not None:
+        if cfg.algo not in LAGRANGIAN:
+            raise ConfigurationError(
+                f"--cost-limit {cfg.cost_limit} needs a Lagrangian algorithm "
+                f"(--algo {' or '.join(LAGRANGIAN)}); {cfg.algo} does not constrain the cost"
+            )
+        params["cost_limit"] = cfg.cost_limit
+    for key in ("cost_limit", "lagrangian_multiplier_init", "lambda_lr"):
+        if key in params:  # cost_limit: expected cost per episode
+            check_range(key, params[key], 0.0)
+    # the constructor arguments of the class and of every SB3 class it extends
+    classes = [c for c in algo_class(cfg.algo).__mro__ if issubclass(c, BaseAlgorithm)]
+    algo_keys = signature_keys(*(c.__init__ for c in classes))
     check_keys(
         params,
         (algo_keys | RUN_KEYS) - {"env", "seed", "device", "tensorboard_log"},
@@ -420,6 +444,10 @@ def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
         name=f"{cfg.algo}/{out.name}",
         total_steps=n_timesteps,
     )
+    if cfg.algo in LAGRANGIAN:
+        from train.lagrangian import LagrangeLog
+
+        callbacks.append(LagrangeLog(out))
     callback = CallbackList([logger, *callbacks]) if callbacks else logger
     resolved = {
         "n_timesteps": n_timesteps,
@@ -456,6 +484,9 @@ def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
         "training": logger.totals,
         "final_evaluation": _aggregate(final),
     }
+    if cfg.algo in LAGRANGIAN:
+        summary["cost_limit"] = float(model.cost_limit)
+        summary["lagrange_multiplier"] = float(model.lagrange_multiplier)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     if status_every > 0:
         logger.status(f"done: {_final_line(summary['final_evaluation'])}, {wall:.0f} s training")

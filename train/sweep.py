@@ -1,15 +1,25 @@
-r"""``python -m train.sweep``: shielded vs unshielded training over seeds, as one table.
+r"""``python -m train.sweep``: algorithms x shields over seeds, trained and evaluated, as one table.
 
     python -m train.sweep --algo sac --seeds 0 1 2 --log-folder runs/sweep \\
         --out runs/sweep/table.md
+    python -m train.sweep --algos sac sac_lag --shields none cbf --seeds 0 1 2 \\
+        --log-folder runs/fourway          # unconstrained, Lagrangian, shielded, both
 
-trains every (env, shield, seed) combination with the YAML defaults (runs in
-parallel processes; a run whose ``summary.json`` exists is reused unless
-``--force``), then reads the run folders and writes a Markdown table and
-``table.json``: per env and shield, over seeds, the final evaluation return
-(each seed: the mean over ``--eval-episodes`` deterministic episodes), the
-success rate, the violation steps during training and during evaluation, and
-the shielded/unshielded return comparison the README quotes.
+trains every (env, seed, algorithm, shield) combination with the YAML defaults
+(in that order: each seed of every configuration before the next seed; runs in
+parallel processes; a finished run with the same ``args.json`` is reused
+unless ``--force``), then evaluates each configuration's run folders with
+``python -m eval``'s own code (:func:`eval.runner.run_configuration` and
+:func:`eval.metrics.summarize`: ``--eval-episodes`` deterministic episodes per
+training seed, episode ``k`` of seed ``s`` reset with ``1,000,000 + 1,000 s +
+k``, the agent behind the shield it trained with), and writes a Markdown table
+and ``table.json``: per env, algorithm and shield, the evaluation return (the
+interquartile mean over seeds of the per-seed mean, with its 95 % bootstrap
+interval), the success rate, the violation steps (and violating episodes)
+during training and in evaluation, a Lagrangian agent's final multiplier, and
+the return against the unconstrained, unshielded agent's. ``table.md`` ends
+with the ``python -m eval --compare`` command whose report has the same
+evaluation numbers.
 
 Backends (``--backend``):
 
@@ -44,6 +54,9 @@ __all__ = ["main", "table"]
 
 ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
 
+#: a configuration of the table: (env id, algorithm, shield)
+Key = tuple[str, str, str]
+
 
 def _finished(cfg: Any) -> bool:
     """A finished run folder trained with exactly this configuration (the command aside).
@@ -55,60 +68,117 @@ def _finished(cfg: Any) -> bool:
     return finished(cfg)
 
 
-def _row(summaries: list[dict[str, Any]]) -> dict[str, Any]:
-    mode = "shielded" if summaries[0]["shield"] != "none" else "unshielded"
-    evals = [s["final_evaluation"][mode] for s in summaries]
-    returns = [e["mean_return"] for e in evals]
+def _row(summaries: list[dict[str, Any]], evaluation: dict[str, Any] | None) -> dict[str, Any]:
+    """One configuration over its seeds; ``evaluation``: :func:`eval.metrics.summarize`'s."""
+    from eval.metrics import iqm_ci
+
+    if evaluation is None:  # the runs' own final evaluations (train.run.evaluate_policy)
+        mode = "shielded" if summaries[0]["shield"] != "none" else "unshielded"
+        evals = [s["final_evaluation"][mode] for s in summaries]
+        returns = [e["mean_return"] for e in evals]
+        point, low, high = iqm_ci(returns)
+        scored = {
+            "eval_episodes_per_seed": evals[0]["episodes"],
+            "return_per_seed": returns,
+            "return_iqm": point,
+            "return_iqm_ci95": [low, high],
+            "success_rate": float(np.mean([e["success_rate"] for e in evals])),
+            "eval_violation_steps": int(sum(e["violation_steps"] for e in evals)),
+            "eval_episodes_with_violation": int(sum(e["episodes_with_violation"] for e in evals)),
+        }
+    else:
+        returns = list(evaluation["return_per_seed"])
+        scored = {
+            "eval_episodes_per_seed": evaluation["episodes"] // len(summaries),
+            "return_per_seed": returns,
+            "return_iqm": evaluation["return_iqm"],
+            "return_iqm_ci95": list(evaluation["return_iqm_ci95"]),
+            "success_rate": evaluation["success_rate"],
+            "eval_violation_steps": evaluation["violation_steps_total"],
+            "eval_episodes_with_violation": round(
+                evaluation["violation_rate"] * evaluation["episodes"]
+            ),
+        }
+    multipliers = [s["lagrange_multiplier"] for s in summaries if "lagrange_multiplier" in s]
     return {
+        "algo": summaries[0].get("algo"),
+        "shield": summaries[0]["shield"],
         "seeds": [s["seed"] for s in summaries],
         "n_timesteps": summaries[0]["n_timesteps"],
-        "eval_episodes_per_seed": evals[0]["episodes"],
         "return_mean": float(np.mean(returns)),
         "return_std": float(np.std(returns)),
-        "return_per_seed": returns,
-        "success_rate": float(np.mean([e["success_rate"] for e in evals])),
+        **scored,
+        "lagrange_multiplier_per_seed": multipliers or None,
+        "cost_limit": summaries[0].get("cost_limit"),
         "train_violation_steps": int(sum(s["training"]["violation_steps"] for s in summaries)),
         "train_episodes_with_violation": int(
             sum(s["training"]["episodes_with_violation"] for s in summaries)
         ),
         "train_episodes": int(sum(s["training"]["episodes"] for s in summaries)),
-        "eval_violation_steps": int(sum(e["violation_steps"] for e in evals)),
-        "eval_episodes_with_violation": int(sum(e["episodes_with_violation"] for e in evals)),
         "wall_time_s_per_seed": float(np.mean([s["wall_time_s"] for s in summaries])),
     }
 
 
-def table(summaries: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
-    """Markdown table and its data from run summaries (grouped by env and shield)."""
-    groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
+def _key(row_algo: str, shield: str, algos: set[str]) -> str:
+    """A row's key in ``table.json``: the shield, or ``algo/shield`` when several algorithms ran."""
+    return shield if len(algos) == 1 else f"{row_algo}/{shield}"
+
+
+def _fmt_multiplier(values: list[float] | None) -> str:
+    if not values:
+        return "–"
+    if len(values) == 1:
+        return f"{values[0]:.3g}"
+    return f"{np.mean(values):.3g} ({min(values):.3g}–{max(values):.3g})"
+
+
+def table(
+    summaries: list[dict[str, Any]], evaluations: dict[Key, dict[str, Any]] | None = None
+) -> tuple[str, dict[str, Any]]:
+    """Markdown table and its data from run summaries (grouped by env, algorithm and shield).
+
+    ``evaluations``: per ``(env, algo, shield)``, :func:`eval.metrics.summarize` of the
+    configuration's evaluation episodes (what :func:`evaluate` returns); without it, the
+    runs' own final evaluations (``summary.json``) fill the evaluation columns.
+    Rows are keyed by shield, or by ``algo/shield`` when the summaries hold several
+    algorithms; the first algorithm's unshielded row is the baseline of the return gaps.
+    """
+    groups: dict[Key, list[dict[str, Any]]] = {}
     for s in summaries:
-        groups.setdefault((s["env"], s["shield"]), []).append(s)
+        groups.setdefault((s["env"], s.get("algo", ""), s["shield"]), []).append(s)
+    algos = list(dict.fromkeys(s.get("algo", "") for s in summaries))
     data: dict[str, Any] = {}
-    for (env, shield), group in sorted(
-        groups.items(), key=lambda kv: (kv[0][0], kv[0][1] != "none")
-    ):
-        data.setdefault(env, {})[shield] = _row(sorted(group, key=lambda s: s["seed"]))
+    order = sorted(groups, key=lambda k: (k[0], algos.index(k[1]), k[2] != "none", k[2]))
+    for env, algo, shield in order:
+        group = sorted(groups[(env, algo, shield)], key=lambda s: s["seed"])
+        evaluation = (evaluations or {}).get((env, algo, shield))
+        data.setdefault(env, {})[_key(algo, shield, set(algos))] = _row(group, evaluation)
     lines = [
-        "| env | shield | seeds | steps | final eval return (mean ± std over seeds) | success "
-        "| violation steps in training (episodes) | violation steps in evaluation "
-        "| wall time / seed |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| env | algo | shield | seeds | steps | eval return, IQM over seeds [95 % CI] "
+        "| success | violation steps in training (episodes) "
+        "| violation steps in evaluation (episodes) | final multiplier λ | wall time / seed |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for env, rows in data.items():
-        for shield, r in rows.items():
+        for r in rows.values():
             eval_episodes = r["eval_episodes_per_seed"] * len(r["seeds"])
+            low, high = r["return_iqm_ci95"]
+            interval = f" [{low:.1f}, {high:.1f}]" if np.isfinite(low) else ""
             lines.append(
-                f"| {env.split('/')[-1]} | {shield} | {len(r['seeds'])} | {r['n_timesteps']:,} | "
-                f"{r['return_mean']:.1f} ± {r['return_std']:.1f} | {r['success_rate']:.0%} | "
+                f"| {env.split('/')[-1]} | {r['algo']} | {r['shield']} | {len(r['seeds'])} | "
+                f"{r['n_timesteps']:,} | {r['return_iqm']:.1f}{interval} | "
+                f"{r['success_rate']:.0%} | "
                 f"{r['train_violation_steps']:,} ({r['train_episodes_with_violation']}/"
                 f"{r['train_episodes']}) | {r['eval_violation_steps']:,} "
-                f"({r['eval_episodes_with_violation']}/{eval_episodes})"
+                f"({r['eval_episodes_with_violation']}/{eval_episodes}) | "
+                f"{_fmt_multiplier(r['lagrange_multiplier_per_seed'])}"
                 f" | {r['wall_time_s_per_seed']:.0f} s |"
             )
-        if "none" in rows and len(rows) > 1:
-            base = rows["none"]["return_mean"]
-            for shield, r in rows.items():
-                if shield == "none":
+        base_key = _key(algos[0], "none", set(algos))
+        if base_key in rows and len(rows) > 1:
+            base = rows[base_key]["return_mean"]
+            for key, r in rows.items():
+                if key == base_key:
                     continue
                 gap = (base - r["return_mean"]) / abs(base) if base else 0.0
                 r["return_gap_vs_unshielded"] = gap
@@ -118,17 +188,49 @@ def table(summaries: list[dict[str, Any]]) -> tuple[str, dict[str, Any]]:
                     and r["eval_violation_steps"] == 0
                 )
     notes = []
+    baseline = "unshielded agent's" if len(algos) == 1 else f"unshielded {algos[0]} agent's"
     for env, rows in data.items():
-        for shield, r in rows.items():
+        for key, r in rows.items():
             if "return_gap_vs_unshielded" in r:
                 worse = r["return_gap_vs_unshielded"]
                 word = "below" if worse > 0 else "above"
                 notes.append(
-                    f"- {env.split('/')[-1]}, {shield}: return {abs(worse):.1%} {word} the "
-                    f"unshielded agent's; zero violations in training and evaluation: "
+                    f"- {env.split('/')[-1]}, {key}: return {abs(worse):.1%} {word} the "
+                    f"{baseline}; zero violations in training and evaluation: "
                     f"{r['train_violation_steps'] == 0 and r['eval_violation_steps'] == 0}"
                 )
     return "\n".join(lines + [""] + notes) + "\n", data
+
+
+def evaluate(configs: list[Any], episodes: int) -> dict[Key, dict[str, Any]]:
+    """Each configuration's run folders through ``python -m eval``'s runner and metrics.
+
+    One :class:`eval.runner.Configuration` per (env, algorithm, shield) holding its
+    seeds' run folders, behind the shield they trained with; ``episodes`` per seed.
+    """
+    from eval.cli import _label
+    from eval.metrics import summarize
+    from eval.policies import resolve_policy
+    from eval.runner import Configuration, run_configuration
+
+    groups: dict[Key, list[Any]] = {}
+    for cfg in configs:
+        groups.setdefault((cfg.env, cfg.algo, cfg.shield), []).append(cfg)
+    out = {}
+    for (env, algo, shield), group in groups.items():
+        sources = [resolve_policy(str(c.run_dir())) for c in sorted(group, key=lambda c: c.seed)]
+        config = Configuration(_label(sources[0], shield), env, sources, shield)
+        result = run_configuration(config, [], episodes, traces_per_run=0)
+        out[(env, algo, shield)] = summarize(result.episodes)
+    return out
+
+
+def eval_command(configs: list[Any], episodes: int, out: str = "reports/sweep") -> str:
+    """The ``python -m eval --compare`` command whose report has the table's evaluation."""
+    entries = [f"{c.run_dir()}:{c.shield}" for c in configs]
+    return shlex.join(
+        ["python", "-m", "eval", "--compare", *entries, "--episodes", str(episodes), "--out", out]
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -139,7 +241,21 @@ def main(argv: list[str] | None = None) -> int:
     )
     from train.run import ALGOS, RunConfig
 
-    p.add_argument("--algo", default="sac", choices=ALGOS)
+    p.add_argument(
+        "--algo",
+        "--algos",
+        dest="algos",
+        nargs="+",
+        default=["sac"],
+        choices=ALGOS,
+        help="one or more algorithms (e.g. sac sac_lag: unconstrained and Lagrangian)",
+    )
+    p.add_argument(
+        "--cost-limit",
+        type=float,
+        default=None,
+        help="the Lagrangian algorithms' cost limit, expected cost per episode (YAML default)",
+    )
     p.add_argument("--envs", nargs="+", default=ENVS)
     p.add_argument("--shields", nargs="+", default=["none", "cbf"])
     p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -179,9 +295,16 @@ def main(argv: list[str] | None = None) -> int:
 
         _check_backend_options(args)
         hyperparams = parse_key_values(args.hyperparams, "--hyperparams")
+        from train.run import LAGRANGIAN
+
+        if args.cost_limit is not None and not set(args.algos) & set(LAGRANGIAN):
+            raise ConfigurationError(
+                f"--cost-limit {args.cost_limit} needs a Lagrangian algorithm among --algos "
+                f"({', '.join(LAGRANGIAN)})"
+            )
         configs = [
             RunConfig(
-                algo=args.algo,
+                algo=algo,
                 env=env,
                 shield=shield,
                 seed=seed,
@@ -191,10 +314,12 @@ def main(argv: list[str] | None = None) -> int:
                 log_folder=args.log_folder,
                 eval_episodes=args.eval_episodes,
                 command=command,
+                cost_limit=args.cost_limit if algo in LAGRANGIAN else None,
             )
             for env in args.envs
-            for shield in args.shields
             for seed in args.seeds
+            for algo in dict.fromkeys(args.algos)
+            for shield in args.shields
         ]
         for cfg in configs:
             validate(cfg)
@@ -225,8 +350,21 @@ def main(argv: list[str] | None = None) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     if done:
         summaries = [json.loads((c.run_dir() / "summary.json").read_text()) for c in done]
-        text, data = table(summaries)
-        report: dict[str, Any] = {"command": command, "table": data}
+        print(f"evaluating {len(done)} runs, {args.eval_episodes} episodes each", flush=True)
+        try:
+            evaluations = evaluate(done, args.eval_episodes)
+        except SafeEnvsError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        text, data = table(summaries, evaluations)
+        again = eval_command(done, args.eval_episodes)
+        text += (
+            "\nThe evaluation columns: the run folders through `python -m eval`'s runner, "
+            f"{args.eval_episodes} episodes per seed (episode k of seed s reset with "
+            "1,000,000 + 1,000 s + k), each agent behind the shield it trained with; "
+            f"the same numbers as the report of\n\n    {again}\n"
+        )
+        report: dict[str, Any] = {"command": command, "eval_command": again, "table": data}
         if failed:
             text += (
                 f"\n{len(failed)} of {len(configs)} runs failed twice and are not in this table:\n"
