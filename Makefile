@@ -34,18 +34,19 @@ examples: $(STAMP)
 
 # the README's figures: rewrites the tracked files in docs/figures. The chapter's examples,
 # then the report figures of the built-in controllers (deterministic: the same on any machine),
-# each run's first episode (seed 0), copied from reports/figures (the animations stay there)
+# the first episode of seed 0 (the summary charts: 3 seeds x 2 episodes), copied from
+# reports/figures (the animations stay there)
 FIGURES := reports/figures
 figures: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.examples --out docs/figures
 	SDL_VIDEODRIVER=dummy $(PY) -m eval --env safe_envs/ArmReach-v0 safe_envs/AdaptiveCruise-v0 \
-		--policy nominal clf_cbf --shield none cbf --episodes 1 --seeds 0 --no-progress \
+		--policy nominal clf_cbf --shield none cbf --episodes 2 --seeds 0 1 2 --no-progress \
 		--out $(FIGURES)/builtin
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.hj_comparison --episodes 1 --seeds 0 --no-progress \
 		--out $(FIGURES)/hj
 	SDL_VIDEODRIVER=dummy $(PY) -m eval --env safe_envs/TorqueArmReach-v0 --compare nominal:none \
 		nominal:cbf clf_cbf --episodes 1 --seeds 0 --no-progress --no-animate --out $(FIGURES)/torque
-	for f in ArmReach_paths ArmReach_barrier AdaptiveCruise_signals AdaptiveCruise_summary; do \
+	for f in ArmReach_paths ArmReach_barrier ArmReach_summary AdaptiveCruise_signals; do \
 		cp $(FIGURES)/builtin/$$f.png docs/figures/report_$$f.png; done
 	cp $(FIGURES)/hj/AdaptiveCruise_signals.png docs/figures/hj_AdaptiveCruise_signals.png
 	cp $(FIGURES)/torque/TorqueArmReach_paths.png docs/figures/torque_arm_paths.png

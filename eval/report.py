@@ -75,7 +75,8 @@ CAPTIONS = {
     "_summary.png": "return against violations, one marker per configuration: the IQM over "
     "seeds of the per-seed mean return with its 95 % bootstrap interval (no bar with one seed), "
     "against the share of episodes with a violation (left) and the violation steps per episode "
-    "(right). Configurations at the same point are one marker, labelled 'identical for: ...'.",
+    "(right). Configurations at the same point are one marker, labelled 'identical for: ...'; "
+    "markers at the same violation level are spread sideways by 1.5 % of the axis.",
     "_training.png": "training curves read from the run folders' episodes.csv: return and "
     "violation steps per episode, mean over seeds with the min-max band.",
     "_shield.gif": "one episode of the first configuration's policy, left without and right "
@@ -91,8 +92,16 @@ CAPTIONS = {
 COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f"]
 #: line styles of the curves drawn over each other, in drawing order (":" stays for the
 #: declared dotted references)
-DASHES: list[Any] = ["-", (0, (6, 2)), (0, (6, 2, 1, 2)), (0, (1.5, 1.5)), (0, (10, 3, 2, 3))]
+DASHES: list[Any] = [
+    "-",
+    (0, (6, 2)),
+    (0, (6, 2, 1, 2)),
+    (0, (4, 1.5, 1, 1.5, 1, 1.5)),
+    (0, (10, 3)),
+]
 MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*"]
+#: the summary chart spreads the markers that share an x by this fraction of the x range
+SPREAD = 0.015
 #: curves closer than this fraction of the data's range at every point are one curve
 COINCIDE_RTOL = 1e-3
 
@@ -363,7 +372,9 @@ def summary_figure(results: list[Result], summaries: dict[str, dict[str, Any]]) 
 
     Left: the share of episodes with a violation; right: violation steps per
     episode. Configurations at the same point (to :data:`COINCIDE_RTOL` of each
-    axis' range) are one marker with a combined label.
+    axis' range) are one marker with a combined label; markers at the same ``x``
+    but another return are spread sideways by :data:`SPREAD` of the x range, so
+    their intervals do not hide each other.
     """
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.2), sharey=True)
@@ -383,13 +394,15 @@ def summary_figure(results: list[Result], summaries: dict[str, dict[str, Any]]) 
     ):
         points = [np.array([a, b]) for a, b in zip(x, y, strict=True)]
         scaled = [p / np.maximum(np.ptp(np.array(points), axis=0), 1e-12) for p in points]
-        for group in coincident_groups(scaled):
+        groups = coincident_groups(scaled)
+        shift = _spread([x[g[0]] for g in groups], SPREAD * max(float(np.ptp(x)), 1.0))
+        for group, dx in zip(groups, shift, strict=True):
             k = group[0]
             err = None
             if np.isfinite(ci[k]).all():
                 err = np.array([[y[k] - ci[k, 0]], [ci[k, 1] - y[k]]])
             ax.errorbar(
-                x[k],
+                x[k] + dx,
                 y[k],
                 yerr=err,
                 fmt=MARKERS[k % len(MARKERS)],
@@ -411,6 +424,21 @@ def summary_figure(results: list[Result], summaries: dict[str, dict[str, Any]]) 
     )
     axes[1].legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     return fig
+
+
+def _spread(xs: list[float], step: float) -> list[float]:
+    """Offsets that spread the points sharing an ``x`` (to ``step / 10``) ``step`` apart."""
+    out = [0.0] * len(xs)
+    order = sorted(range(len(xs)), key=lambda i: xs[i])
+    i = 0
+    while i < len(order):
+        j = i
+        while j + 1 < len(order) and xs[order[j + 1]] - xs[order[i]] <= step / 10:
+            j += 1
+        for rank, k in enumerate(order[i : j + 1]):
+            out[k] = (rank - (j - i) / 2) * step
+        i = j + 1
+    return out
 
 
 def plot_summary(results: list[Result], summaries: dict[str, dict[str, Any]], path: Path) -> Path:

@@ -144,10 +144,17 @@ def test_the_summary_chart_puts_return_against_violations(results) -> None:
     assert "return" in left.get_ylabel()
     points = {c.get_label(): c for c in left.containers}
     assert sum(len(" ".join(k.split()).split("; ")) for k in points) == len(res)
+    rates = [100 * s["violation_rate"] for s in summaries.values()]
+    spread = report.SPREAD * max(float(np.ptp(rates)), 1.0)
+    drawn = []
     for label, s in summaries.items():
         key = next(k for k in points if label in " ".join(k.split()))
         x, y = np.asarray(points[key].lines[0].get_xydata())[0]
-        assert x == pytest.approx(100 * s["violation_rate"]) and y == pytest.approx(s["return_iqm"])
+        assert abs(x - 100 * s["violation_rate"]) <= len(res) * spread  # spread sideways, at most
+        assert y == pytest.approx(s["return_iqm"])
+        drawn.append((key, x))
+    xs = {key: x for key, x in drawn}
+    assert len(set(xs.values())) == len(xs)  # markers at the same violation rate do not overlap
 
 
 def test_a_report_writes_the_summary_chart_and_the_unit(tmp_path: Path, results) -> None:
