@@ -666,9 +666,9 @@ def write_report(
     episodes: int,
     animate: bool = True,
     title: str = "safe-envs evaluation report",
-    animation: str = "shield",
     preamble: str = "",
     extra_metrics: dict[str, Any] | None = None,
+    animation: str = "shield",
 ) -> dict[str, Any]:
     """Write the report files into ``out``; return the ``metrics.json`` content.
 
