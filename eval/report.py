@@ -461,8 +461,12 @@ def training_curves(run_dirs: list[Path], bins: int = 30) -> dict[str, np.ndarra
 
     Each run's ``episodes.csv`` is averaged within ``bins`` equal step bins
     (empty bins carry the previous value forward); the statistics are over runs.
+    Folders without an ``episodes.csv`` are left out (``{}`` when none has one).
     """
-    data = [_read_episodes_csv(d / "episodes.csv") for d in run_dirs]
+    # a folder without the training log (a shipped agent, a bare model) has no curve
+    data = [
+        _read_episodes_csv(d / "episodes.csv") for d in run_dirs if (d / "episodes.csv").exists()
+    ]
     data = [d for d in data if len(d)]
     if not data:
         return {}

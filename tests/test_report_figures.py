@@ -262,3 +262,10 @@ def test_animate_configurations_writes_one_panel_per_configuration(tmp_path, res
     assert len(frames) >= 2  # the first frame, every 60th step and the last
     # three square panels in two columns: a 2 x 2 grid, each frame under its readout strip
     assert frames[0].shape[:2] == (2 * (h + READOUT_HEIGHT) + 6, 2 * w + 6)
+
+
+def test_training_curves_leave_out_folders_without_a_training_log(tmp_path: Path) -> None:
+    """A shipped agent's folder holds the model but no episodes.csv: no curve, no crash."""
+    (tmp_path / "agent").mkdir()
+    assert report.training_curves([tmp_path / "agent"]) == {}
+    assert report.plot_training({"agent": [tmp_path / "agent"]}, tmp_path / "t.png") is None
