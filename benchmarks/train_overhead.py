@@ -1,59 +1,140 @@
-"""Training wall time with the CBF shield against without it, same algorithm, seed and steps.
+"""Training time with the CBF shield against without it, same algorithm, seed and steps.
 
-    python benchmarks/train_overhead.py [--steps 20000] [--repeats 3]
+    python benchmarks/train_overhead.py [--steps 20000] [--repeats 3] [--env ID ...]
+    python benchmarks/train_overhead.py --profile [--steps 8192] [--env ID ...]
 
 For each env, PPO (the default hyperparameters) trains ``--steps`` steps
 unshielded and shielded, ``--repeats`` pairs in this one process after one
 discarded warm-up pair (the first runs of a process are slower: imports, JIT
 caches, page faults); the pairs alternate their order (none first, then cbf
-first) so drift cancels. The table gives the median wall time of each, the
-ratio of the medians, and the median of the per-pair ratios.
+first) so drift cancels. Each run records its wall time and this process's CPU
+time (``time.process_time``: on a machine shared with other jobs the wall time
+also counts the time the other jobs held the cores, the CPU time does not). The
+table gives, for each, the median of each side, the ratio of the medians and
+the median of the per-pair ratios.
+
+``--profile`` trains one unshielded and one shielded run per env under
+``cProfile`` (after a warm-up pair) and prints where the shielded run's extra
+time goes: the profiled seconds of the whole run, of ``CBFSafetyWrapper.step``
+(the env step under it, ``SafetyFilter.filter``, ``shield_info``, and the rest:
+the wrapper's own Python) and of ``copy.deepcopy`` (SB3's ``DummyVecEnv``
+deep-copies every step's infos). Profiled seconds inflate Python against
+compiled code; compare the columns with each other.
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
+import inspect
+import pstats
 import tempfile
 import time
 
 import numpy as np
 
+from safe_envs.interface import env_class
 from train.run import RunConfig, run_training
 
 ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+#: (label, file suffix, function name) of the profiled functions
+PROFILED = (
+    ("CBFSafetyWrapper.step", "wrappers/gym_wrapper.py", "step"),
+    ("SafetyFilter.filter", "wrappers/filter.py", "filter"),
+    ("shield_info", "wrappers/gym_wrapper.py", "shield_info"),
+    ("copy.deepcopy", "copy.py", "deepcopy"),
+)
+
+
+def _config(env: str, steps: int, shield: str, folder: str) -> RunConfig:
+    return RunConfig(
+        algo="ppo",
+        env=env,
+        n_timesteps=steps,
+        seed=0,
+        shield=shield,
+        log_folder=folder,
+        eval_episodes=1,
+    )
+
+
+def _cumulative(stats: dict, suffix: str, name: str) -> float:
+    return sum(
+        v[3]
+        for (f, _, n), v in stats.items()
+        if n == name and f.replace("\\", "/").endswith(suffix)
+    )
+
+
+def profile(envs: list[str], steps: int) -> None:
+    """Where the shielded run's extra time goes (module docstring)."""
+    print(f"PPO, {steps} steps per run under cProfile (profiled seconds)\n")
+    header = f"{'env':30s} {'shield':>6s} {'run':>8s} " + " ".join(
+        f"{label:>22s}" for label, _, _ in PROFILED
+    )
+    print(header + f" {'env step':>9s}", flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for env in envs:
+            for shield in ("none", "cbf"):
+                run_training(_config(env, steps, shield, f"{tmp}/warm"))
+            for shield in ("none", "cbf"):
+                prof = cProfile.Profile()
+                prof.enable()
+                run_training(_config(env, steps, shield, f"{tmp}/{shield}"))
+                prof.disable()
+                stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
+                total = max(v[3] for v in stats.values())
+                cols = [_cumulative(stats, suffix, name) for _, suffix, name in PROFILED]
+                source = inspect.getsourcefile(env_class(env))
+                step = sum(v[3] for (f, _, n), v in stats.items() if n == "step" and f == source)
+                print(
+                    f"{env:30s} {shield:>6s} {total:8.2f} "
+                    + " ".join(f"{c:22.2f}" for c in cols)
+                    + f" {step:9.2f}",
+                    flush=True,
+                )
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=20_000)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--env", action="append", help="env id (repeatable; default: both)")
+    parser.add_argument("--profile", action="store_true", help="where the shield's time goes")
     args = parser.parse_args()
+    envs = args.env or ENVS
+    if args.profile:
+        profile(envs, args.steps)
+        return
     print(f"PPO, {args.steps} steps per run, median of {args.repeats} pairs after a warm-up\n")
-    print(
-        f"{'env':30s} {'no shield s':>12s} {'CBF shield s':>13s} {'ratio':>7s} {'pair ratio':>12s}"
+    header = (
+        f"{'env':30s} {'clock':>5s} {'no shield s':>12s} {'CBF shield s':>13s} "
+        f"{'ratio':>7s} {'pair ratio':>11s} {'pair ratios (min-max)':>22s}"
     )
+    print(header, flush=True)
     with tempfile.TemporaryDirectory() as tmp:
-        for env in ENVS:
-            times: dict[str, list[float]] = {"none": [], "cbf": []}
+        for env in envs:
+            times: dict[str, dict[str, list[float]]] = {
+                clock: {"none": [], "cbf": []} for clock in ("wall", "cpu")
+            }
             for r in range(-1, args.repeats):  # r = -1: the warm-up pair
                 order = ("none", "cbf") if r % 2 == 0 else ("cbf", "none")
                 for shield in order:
-                    cfg = RunConfig(
-                        algo="ppo",
-                        env=env,
-                        n_timesteps=args.steps,
-                        seed=0,
-                        shield=shield,
-                        log_folder=f"{tmp}/{r}",
-                        eval_episodes=1,
-                    )
-                    t0 = time.perf_counter()
+                    cfg = _config(env, args.steps, shield, f"{tmp}/{r}")
+                    t0, c0 = time.perf_counter(), time.process_time()
                     run_training(cfg)
                     if r >= 0:
-                        times[shield].append(time.perf_counter() - t0)
-            a, b = np.median(times["none"]), np.median(times["cbf"])
-            pairs = np.median(np.array(times["cbf"]) / np.array(times["none"]))
-            print(f"{env:30s} {a:12.1f} {b:13.1f} {b / a:7.3f} {pairs:12.3f}")
+                        times["wall"][shield].append(time.perf_counter() - t0)
+                        times["cpu"][shield].append(time.process_time() - c0)
+            for clock, t in times.items():
+                a, b = np.median(t["none"]), np.median(t["cbf"])
+                pairs = np.array(t["cbf"]) / np.array(t["none"])
+                spread = f"{pairs.min():.3f}-{pairs.max():.3f}"
+                print(
+                    f"{env:30s} {clock:>5s} {a:12.1f} {b:13.1f} {b / a:7.3f} "
+                    f"{np.median(pairs):11.3f} {spread:>22s}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -512,14 +512,19 @@ class SafetyFilter:
         if spec.probe_state is None:
             return
         x0 = np.asarray(spec.probe_state, dtype=np.float64)
+        probes = [x0]  # the random probes are drawn on first need (the probe state decides most)
         rng = np.random.default_rng(0)
         scale = np.maximum(1.0, np.abs(x0))
-        probes = [x0] + [
-            x0 + 0.1 * scale * rng.standard_normal(x0.shape) for _ in range(RELATIVE_DEGREE_PROBES)
-        ]
+
+        def probe(i: int) -> Array:
+            while len(probes) <= i:
+                probes.append(x0 + 0.1 * scale * rng.standard_normal(x0.shape))
+            return probes[i]
+
         for b in self.barriers:
             moved = False
-            for x in probes:
+            for i in range(RELATIVE_DEGREE_PROBES + 1):
+                x = probe(i)
                 try:
                     grad = np.asarray(b.grad(x), dtype=np.float64)
                     lg = grad @ np.asarray(spec.g(x))
