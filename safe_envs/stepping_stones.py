@@ -1882,6 +1882,12 @@ class SteppingStonesVectorEnv(NativeVectorEnv):
         #: the single env's spec: ``copy.copy`` would build one per copy)
         self._episodes = [self._share(env) for _ in range(n)]
         self._x = np.zeros((n, 8))
+        # each episode's stance stone, stance x, landings and last stone (its env object's,
+        # kept as arrays: they change only at resets and impacts)
+        self._k = np.zeros(n, dtype=np.int64)
+        self._p = np.zeros(n)
+        self._landings = np.zeros(n, dtype=np.int64)
+        self._last = np.zeros(n, dtype=np.int64)
         self._ids = np.arange(n)
         self._shared: SafetySpec | None = env.safety
 
@@ -1913,13 +1919,22 @@ class SteppingStonesVectorEnv(NativeVectorEnv):
     # ------------------------------------------------------------------ resets and steps
     def _reset_group(self, group: Group, options: dict[str, Any]) -> dict[str, Any]:
         infos = []
+        shared = self._shared
         for i in self._ids[group].tolist():
             e = self._episodes[i]
             e._np_random = self.generator(i)
             infos.append(e.reset(options=options or None)[1])
             self._x[i] = e._x
-        self._find_shared()
+            self._sync_episode(i)
+            shared = shared if e._safety is shared else None
+        if shared is None:  # some episode has a spec of its own (or had): look at all of them
+            self._find_shared()
         return stack_infos(infos)
+
+    def _sync_episode(self, i: int) -> None:
+        e = self._episodes[i]
+        self._k[i], self._p[i], self._landings[i] = e._k, e._p, e._landings
+        self._last[i] = e._n_real - 1
 
     def _find_shared(self) -> None:
         first = self._episodes[0].safety
@@ -1972,12 +1987,11 @@ class SteppingStonesVectorEnv(NativeVectorEnv):
             e._touch_down(float(y1), float(v1), float(old[2] + float(ux[r]) * t), events)
             e._x[0], e._x[1] = lip_flow(e._x[0], e._x[1], omega, dt - t)
             x[r] = e._x
+            self._sync_episode(i)
             landed[r], missed[r], stumbled[r] = True, events["missed"], events["stumbled"]
         self._x[group] = x
-        stance = np.array([self._episodes[i]._p for i in ids.tolist()])
-        stone = np.array([self._episodes[i]._k for i in ids.tolist()], dtype=np.int64)
-        taken = np.array([self._episodes[i]._landings for i in ids.tolist()], dtype=np.int64)
-        last = np.array([self._episodes[i]._n_real - 1 for i in ids.tolist()], dtype=np.int64)
+        stance, stone = self._p[group].copy(), self._k[group].copy()  # (infos own their arrays)
+        taken, last = self._landings[group].copy(), self._last[group]
         cons, _ = _constraint_values_and_grads(d, x)
         lowest = cons[:, 0].copy()
         for j in range(1, cons.shape[1]):  # columns: a reduction along a short axis is slow
