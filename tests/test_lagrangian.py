@@ -252,3 +252,19 @@ def test_the_sweep_compares_algorithms_and_agrees_with_the_eval_report(tmp_path:
         assert evaluated["return_per_seed"] == row["return_per_seed"]
         assert evaluated["success_rate"] == row["success_rate"]
         assert evaluated["violation_steps_total"] == row["eval_violation_steps"]
+
+
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--algos", "sac", "--cost-limit", "1"], "needs a Lagrangian algorithm among --algos"),
+        (["--algos", "sac", "sac_lag", "--cost-limit", "-2"], "cost_limit=-2.0 is out of range"),
+    ],
+)
+def test_the_sweep_refuses_a_cost_limit_it_cannot_use(
+    tmp_path: Path, extra: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from train.sweep import main as sweep_main
+
+    assert sweep_main([*extra, "--log-folder", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err and not list(tmp_path.iterdir())
