@@ -666,11 +666,17 @@ def test_train_cli_trains_ppo_on_the_native_vector_env(tmp_path) -> None:
     assert "shielded" in summary["final_evaluation"]
 
 
-def test_train_cli_refuses_native_for_an_env_without_one(capsys) -> None:
-    from train.cli import main
+def test_an_env_without_a_native_vector_env_is_refused_by_name() -> None:
+    """Every package env has one, so a user env registered without one is the case to refuse."""
+    from train.vec_env import make_native_vec_env, native_env_ids
 
-    plain = [i for i, (_, _, vec) in safe_envs.ENV_IDS.items() if vec is None]
-    if not plain:
-        pytest.skip("every env has a native vector env")
-    assert main(["--env", plain[0], "--vec-env", "native", "-n", "10"]) == 2
-    assert "no native vector env" in capsys.readouterr().err
+    env_id = "safe_envs_test/EchoNoVector-v0"
+    gym.register(env_id, entry_point="tests.toy:EchoEnv")
+    try:
+        assert native_env_ids([env_id, "safe_envs/AdaptiveCruise-v0"]) == [
+            "safe_envs/AdaptiveCruise-v0"
+        ]
+        with pytest.raises(ConfigurationError, match="EchoNoVector-v0 has no native vector env"):
+            make_native_vec_env(env_id, 2)
+    finally:
+        gym.registry.pop(env_id)
