@@ -11,10 +11,11 @@ r"""``python -m eval`` / ``safe-eval``: evaluate policies with shields and write
         runs/sac/AdaptiveCruise_cbf_seed0:cbf nominal:cbf clf_cbf --out reports/acc
 
 A policy is a built-in (``random``, ``zero``, ``nominal``, ``clf_cbf``), a run
-folder of ``python -m train`` or a model ``.zip``. With several ``--env``,
-built-ins run on each env and trained agents on the env they were trained on.
-Bad input (unknown names, missing or corrupt run folders, an agent trained on
-another env) is a one-line error, exit status 2.
+folder of ``python -m train``, a model ``.zip`` or a shipped agent
+``zoo:ALGO/ENV/SHIELD[/seedK]`` (``zoo:sac/ArmReach-v0/cbf``: its seeds, grouped).
+With several ``--env``, built-ins run on each env and trained agents on the
+env they were trained on. Bad input (unknown names, missing or corrupt run
+folders, an agent trained on another env) is a one-line error, exit status 2.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import shlex
 import sys
 from typing import Any
 
-from eval.policies import PolicySource, resolve_policy
+from eval.policies import ZOO_PREFIX, PolicySource, expand_policy, resolve_policy
 from eval.runner import Configuration
 from safe_envs.errors import ConfigurationError, SafeEnvsError, check_choice
 from train.cli import StrictParser
@@ -75,6 +76,9 @@ def _check_shield(name: str) -> str:
 
 
 def _split_entry(entry: str) -> tuple[str, str]:
+    if entry.startswith(ZOO_PREFIX):  # zoo:NAME or zoo:NAME:SHIELD
+        policy, sep, shield = entry[len(ZOO_PREFIX) :].partition(":")
+        return ZOO_PREFIX + policy, shield if sep else "none"
     if ":" in entry:
         policy, shield = entry.rsplit(":", 1)
         if policy and not shield.startswith(("/", "\\")):
@@ -89,7 +93,9 @@ def build_configurations(
     shield_kwargs: dict[str, Any],
 ) -> list[Configuration]:
     """``(policy, shield)`` entries -> configurations, trained seeds grouped, envs routed."""
-    resolved = [(resolve_policy(p), _check_shield(s)) for p, s in entries]
+    resolved = [
+        (resolve_policy(one), _check_shield(s)) for p, s in entries for one in expand_policy(p)
+    ]
     if not envs:
         envs = sorted({src.env_id for src, _ in resolved if src.env_id})
         if not envs or any(not src.trained for src, _ in resolved):

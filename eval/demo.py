@@ -2,21 +2,29 @@
 
     python -m eval.demo --out reports/demo
 
-1. trains the default agent (SAC, ``train/hyperparams/sac.yml``) on
-   ArmReach and AdaptiveCruise, unshielded and behind the CBF shield, on a
-   small budget (``--arm-steps``, ``--cruise-steps``; two processes);
+1. trains the default agent (SAC, ``train/hyperparams/sac.yml``: on ArmReach a
+   residual agent on the nominal controller) on ArmReach and AdaptiveCruise,
+   unshielded and behind the CBF shield, on a small budget (``--arm-steps``,
+   ``--cruise-steps``; two processes, each printing a status line at least
+   every 10 s). A run folder under ``--out/runs`` that finished with the same
+   arguments (:func:`train.run.finished`) is reused, so a second demo trains
+   nothing;
 2. evaluates, per env: the unshielded agent alone and behind the shield, the
-   agent trained with the shield, the nominal controller alone and behind the
-   shield, and the CLF-CBF QP (eq. 9.34); on TorqueArmReach (eq. 9.2, torque
-   control, whole-arm collision) the nominal controller alone and behind the
-   shield and the CLF-CBF QP (no training: its episodes are 1,000 steps);
+   agent trained with the shield, the zoo's default agents of the same seed
+   (:mod:`wrappers.zoo`: full budget, shipped with the package, so their rows
+   are the same on every machine, where the freshly trained rows vary), the
+   nominal controller alone and behind the shield, and the CLF-CBF QP
+   (eq. 9.34); on the envs of :data:`CONTROLLER_ENVS` (TorqueArmReach: eq. 9.2,
+   torque control, whole-arm collision; SteppingStones: the chapter's Figure
+   9.5 walker) the nominal controller alone and behind the shield and the
+   CLF-CBF QP, no training;
 3. writes the report (``report.md``, ``metrics.json``, figures, animation)
    into ``--out``; the run folders go to ``--out/runs``;
 4. compares the classical CBF, the robust CBF and the two HJ filters on
    AdaptiveCruise with a hard-braking lead (chapter 9.4.3,
    :mod:`eval.hj_comparison`) into ``--out/hj``, and puts its table in the report.
 
-About ten minutes on a 2-core laptop with the defaults.
+Timings with the machine: README, "Two commands".
 """
 
 from __future__ import annotations
@@ -31,7 +39,9 @@ from pathlib import Path
 #: the demo's envs and the option that sets each one's training budget
 ENVS = (("safe_envs/ArmReach-v0", "arm_steps"), ("safe_envs/AdaptiveCruise-v0", "cruise_steps"))
 #: envs the demo evaluates with built-in controllers only (one row per shield)
-CONTROLLER_ENVS = ("safe_envs/TorqueArmReach-v0",)
+CONTROLLER_ENVS = ("safe_envs/TorqueArmReach-v0", "safe_envs/SteppingStones-v0")
+#: seconds between the training workers' status lines
+STATUS_EVERY_S = 10.0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,11 +56,24 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cruise-steps", type=int, default=10_000, help="ACC training steps")
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
     parser.add_argument(
-        "--torque-episodes", type=int, default=10, help="TorqueArmReach evaluation episodes"
+        "--controller-episodes",
+        "--torque-episodes",
+        dest="controller_episodes",
+        type=int,
+        default=10,
+        help="evaluation episodes on the controller-only envs (TorqueArmReach, SteppingStones)",
     )
     parser.add_argument("--seed", type=int, default=0, help="training seed")
     parser.add_argument("--workers", type=int, default=2, help="training processes")
-    parser.add_argument("--no-progress", dest="progress", action="store_false")
+    parser.add_argument(
+        "--no-zoo", dest="zoo", action="store_false", help="leave the zoo's agents out"
+    )
+    parser.add_argument(
+        "--no-progress",
+        dest="progress",
+        action="store_false",
+        help="no progress bars and no training status lines",
+    )
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     command = shlex.join(["python", "-m", "eval.demo", *argv])
@@ -74,10 +97,16 @@ def main(argv: list[str] | None = None) -> int:
         for env, steps in ENVS
         for shield in ("none", "cbf")
     ]
-    print(f"[1/4] training {len(configs)} {args.algo.upper()} agents -> {runs}", flush=True)
-    from train.run import train_many
+    from train.run import finished, train_many
 
-    for cfg, s in zip(configs, train_many(configs, args.workers), strict=True):
+    todo = [cfg for cfg in configs if not finished(cfg)]
+    print(
+        f"[1/4] training {len(todo)} {args.algo.upper()} agents -> {runs} "
+        f"({len(configs) - len(todo)} finished runs with the same arguments reused)",
+        flush=True,
+    )
+    trained = train_many(todo, args.workers, STATUS_EVERY_S if args.progress else 0.0)
+    for cfg, s in zip(todo, trained, strict=True):
         t = s["training"]
         print(
             f"      {cfg.run_dir().name}: {s['n_timesteps']} steps in "
@@ -92,16 +121,21 @@ def main(argv: list[str] | None = None) -> int:
             entries += [(folder, "none"), (folder, "cbf")]
         else:
             entries.append((folder, "cbf"))
+    zoo = _zoo_entries(args.algo, args.seed) if args.zoo else []
+    entries += zoo
     entries += [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")]
     evaluation = build_configurations([env for env, _ in ENVS], entries, {}, {})
     results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
-    controllers = build_configurations(
-        list(CONTROLLER_ENVS),
-        [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")],
-        {},
-        {},
-    )
-    results += evaluate_all(controllers, [args.seed], args.torque_episodes, 1, args.progress)
+    if CONTROLLER_ENVS:
+        controllers = build_configurations(
+            list(CONTROLLER_ENVS),
+            [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")],
+            {},
+            {},
+        )
+        results += evaluate_all(
+            controllers, [args.seed], args.controller_episodes, 1, args.progress
+        )
     print("[3/4] CBF vs HJ reachability (hard-braking lead)", flush=True)
     from eval.hj_comparison import run_comparison
 
@@ -114,14 +148,22 @@ def main(argv: list[str] | None = None) -> int:
         title="safe-envs demo: CBF vs HJ reachability",
     )
     print("[4/4] writing the report", flush=True)
+    controller_names = " and ".join(e.split("/")[-1].split("-")[0] for e in CONTROLLER_ENVS)
     preamble = (
         f"The demo: {args.algo.upper()} trained for {args.arm_steps:,} (ArmReach) and "
         f"{args.cruise_steps:,} (AdaptiveCruise) steps, seed {args.seed}, unshielded and behind "
-        "the CBF shield, evaluated beside the nominal controllers and the CLF-CBF QP (eq. 9.34); "
-        f"TorqueArmReach ({args.torque_episodes} episodes): its nominal controller alone and "
-        "behind the shield, and the CLF-CBF QP. "
+        "the CBF shield, evaluated beside "
+        + ("the zoo's default agents of the same seed (`zoo`), " if zoo else "")
+        + "the nominal controllers and the CLF-CBF QP (eq. 9.34); "
+        f"{controller_names} ({args.controller_episodes} episodes): the nominal controller alone "
+        "and behind the shield, and the CLF-CBF QP. "
         "The run folders are in `runs/`. A small budget: for the multi-seed training table see "
-        "the README (`python -m train.sweep`)."
+        "the README (`python -m train.sweep`).\n\n"
+        "**The freshly trained agents' rows vary across machines** (training is chaotic: any "
+        "difference in floating point, from the machine's libraries or the code, changes the "
+        "agent). The other rows reproduce exactly on any machine: the controllers are "
+        "deterministic, and the zoo's agents (rows with `zoo`, shipped with the package, see "
+        "`safe_envs/data/agents/ZOO.md`) are fixed models evaluated on seeded episodes."
     )
     preamble += (
         "\n\n"
@@ -140,6 +182,20 @@ def main(argv: list[str] | None = None) -> int:
     print_summary(results)
     print(f"\nreport: {args.out / 'report.md'} ({time.perf_counter() - start:.0f} s)")
     return 0
+
+
+def _zoo_entries(algo: str, seed: int) -> list[tuple[str, str]]:
+    """The zoo's agents of ``algo`` and ``seed`` on the demo's envs: each behind its shield."""
+    from wrappers.zoo import zoo_folders, zoo_names
+
+    names = set(zoo_names())
+    entries = []
+    for env, _ in ENVS:
+        for shield in ("none", "cbf"):
+            group = f"{algo}/{env.split('/')[-1]}/{shield}"
+            if group in names and any(f.name == f"seed{seed}" for f in zoo_folders(group)):
+                entries.append((f"zoo:{group}/seed{seed}", shield))
+    return entries
 
 
 if __name__ == "__main__":

@@ -14,7 +14,10 @@ each fresh env (:meth:`PolicySource.bind`), giving ``act(obs) -> action``:
   trained as a residual on a base controller (``args.json``'s ``policy_base``
   and ``residual_scale``) acts through the same composition
   (:class:`wrappers.residual.ResidualPolicy` on the env's base), so the
-  evaluated agent is the trained one.
+  evaluated agent is the trained one;
+- ``zoo:ALGO/ENV/SHIELD[/seedK]``: an agent shipped with the package
+  (:mod:`wrappers.zoo`), its run folder(s) read as above; without ``/seedK``
+  every seed (:func:`expand_policy`), one configuration as a sweep's run folders.
 
 Every problem with a source (a missing folder, a corrupt model, an agent
 trained on another env or with another observation shape, an unknown name)
@@ -37,7 +40,10 @@ import numpy as np
 
 from safe_envs.errors import ConfigurationError
 
-__all__ = ["BUILTIN_POLICIES", "PolicySource", "resolve_policy"]
+__all__ = ["BUILTIN_POLICIES", "ZOO_PREFIX", "PolicySource", "expand_policy", "resolve_policy"]
+
+#: the prefix of a zoo agent's name on the command line (``zoo:sac/ArmReach-v0/cbf``)
+ZOO_PREFIX = "zoo:"
 
 BUILTIN_POLICIES = ("random", "zero", "nominal", "clf_cbf")
 
@@ -172,11 +178,28 @@ def _residual_args(args: dict[str, Any], folder: Path) -> tuple[str, float | Non
     return base, float(scale)
 
 
+def expand_policy(spec: str) -> list[str]:
+    """``spec`` as policy specs of one agent each: a zoo group -> its seeds' run folders."""
+    if not spec.startswith(ZOO_PREFIX):
+        return [spec]
+    from wrappers.zoo import zoo_folders
+
+    return [str(folder) for folder in zoo_folders(spec)]
+
+
 def resolve_policy(spec: str) -> PolicySource:
-    """A built-in name or the path of a run folder / model file -> :class:`PolicySource`."""
+    """A built-in name, a zoo agent or a run folder / model file -> :class:`PolicySource`."""
     if spec in BUILTIN_POLICIES:
         labels = {"clf_cbf": "CLF-CBF QP"}
         return PolicySource(name=spec, label=labels.get(spec, spec))
+    if spec.startswith(ZOO_PREFIX):
+        folders = expand_policy(spec)
+        if len(folders) != 1:
+            raise ConfigurationError(
+                f"{spec!r} names {len(folders)} zoo agents (one per seed); name one with "
+                f"/seedK, or use expand_policy"
+            )
+        spec = folders[0]
     path = Path(spec)
     if not path.exists():
         close = difflib.get_close_matches(spec, BUILTIN_POLICIES, n=1)
@@ -205,9 +228,12 @@ def resolve_policy(spec: str) -> PolicySource:
     policy_base, residual_scale = _residual_args(args, folder)
     if policy_base != "none":
         trained += f", residual on {policy_base}"
+    from wrappers.zoo import ZOO_DIR
+
+    zoo = " zoo" if ZOO_DIR in folder.resolve().parents else ""
     return PolicySource(
         name=str(path),
-        label=f"{algo.upper()} ({trained})",
+        label=f"{algo.upper()}{zoo} ({trained})",
         env_id=args.get("env"),
         algo=algo,
         trained_shield=shield,

@@ -317,21 +317,34 @@ def _error_argparse(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
     return capsys.readouterr().err
 
 
+DEMO_ARGV = ["--arm-steps", "300", "--cruise-steps", "300", "--episodes", "1",
+             "--controller-episodes", "1", "--no-progress"]  # fmt: skip
+ARM_SHIELDED = "SAC (trained with cbf, residual on nominal) + CBF shield"
+
+
 def _demo(out: Path) -> None:
+    from eval.demo import CONTROLLER_ENVS
     from eval.demo import main as demo_main
 
-    argv = ["--out", str(out), "--arm-steps", "300", "--cruise-steps", "300", "--episodes", "1",
-            "--torque-episodes", "1", "--no-progress"]  # fmt: skip
-    assert demo_main(argv) == 0
+    assert demo_main(["--out", str(out), *DEMO_ARGV]) == 0
     report = (out / "report.md").read_text()
     assert "CBF vs HJ reachability" in report and "SAC (trained with cbf) + CBF shield" in report
+    assert "rows vary across machines" in report
     metrics = json.loads((out / "metrics.json").read_text())
-    torque = "safe_envs/TorqueArmReach-v0"
-    assert set(metrics["environments"]) == {ARM, ACC, torque}
-    rows = metrics["environments"][torque]["configurations"]
-    assert rows["nominal + CBF shield"]["violation_steps_total"] == 0
+    assert CONTROLLER_ENVS == ("safe_envs/TorqueArmReach-v0", "safe_envs/SteppingStones-v0")
+    assert set(metrics["environments"]) == {ARM, ACC, *CONTROLLER_ENVS}
+    for env_id in CONTROLLER_ENVS:
+        rows = metrics["environments"][env_id]["configurations"]
+        assert set(rows) == {"nominal + no shield", "nominal + CBF shield", "CLF-CBF QP"}
+        assert rows["nominal + CBF shield"]["violation_steps_total"] == 0
     configs = metrics["environments"][ARM]["configurations"]
-    assert configs["SAC (trained with cbf) + CBF shield"]["violation_steps_total"] == 0
+    assert configs[ARM_SHIELDED]["violation_steps_total"] == 0
+    # the zoo's agents of seed 0 beside the fresh ones: fixed models, the same rows everywhere
+    zoo = configs["SAC zoo (trained with cbf, residual on nominal) + CBF shield"]
+    assert zoo["violation_steps_total"] == 0 and zoo["seeds"] == [0]
+    assert (
+        "SAC zoo (trained unshielded) + no shield" in metrics["environments"][ACC]["configurations"]
+    )
     hj = json.loads((out / "hj" / "metrics.json").read_text())
     assert hj["certified_volumes"]["cbf_outside_hj_beyond_resolution"] == 0.0
     for name in ("ArmReach_training.png", "AdaptiveCruise_signals.png", "ArmReach_shield.gif"):
@@ -339,21 +352,37 @@ def _demo(out: Path) -> None:
 
 
 def test_demo_runs_end_to_end_on_a_tiny_budget(
-    tmp_path: Path, sparse_animation: None, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path,
+    sparse_animation: None,
+    monkeypatch: pytest.MonkeyPatch,
+    capsys: pytest.CaptureFixture[str],
 ) -> None:
     """Every stage of the demo, its animations sparse (TorqueArmReach: 1,000-step episodes) and
     its four agents trained in this process, one after the other: spawning the training
     processes (torch imported in each) was a third of this test's time. train_many's processes
-    are tested in test_train.py; the slow full-demo test below runs the demo unchanged."""
+    are tested in test_train.py; the slow full-demo test below runs the demo unchanged. A second
+    demo in the same folder reuses the four finished runs (it trains nothing)."""
     from dataclasses import replace
 
     import train.run
 
-    def in_process(configs: list, workers: int | None = None) -> list[dict]:
+    trained: list[list] = []
+
+    def in_process(configs: list, workers: int | None = None, status_every=None) -> list[dict]:
+        trained.append(list(configs))
         return [train.run.run_training(replace(cfg, progress=False)) for cfg in configs]
 
     monkeypatch.setattr(train.run, "train_many", in_process)
     _demo(tmp_path / "demo")
+    assert len(trained[0]) == 4 and "training 4 SAC agents" in capsys.readouterr().out
+    monkeypatch.setattr("eval.demo.CONTROLLER_ENVS", ())
+    monkeypatch.setattr("eval.hj_comparison.run_comparison", lambda *a, **k: (None, ""))
+    from eval.demo import main as demo_main
+
+    assert demo_main(["--out", str(tmp_path / "demo"), *DEMO_ARGV, "--no-zoo"]) == 0
+    assert trained[1] == [] and "4 finished runs with the same arguments reused" in (
+        capsys.readouterr().out
+    )
 
 
 @pytest.mark.slow

@@ -20,6 +20,26 @@ tightest) and reports, for each barrier:
   cannot be kept);
 * **joint feasibility**: states where no single action meets every row (the
   backup action is tried first, then a linear program, ``scipy.optimize.linprog``);
+* **the backup, where the rows are infeasible** (:func:`_backup_certified`): at
+  such a state the filter applies ``spec.backup``, so each one is followed as
+  the shield would follow it: the env's true held plant where it declares one
+  (``certification_plant()`` on the env, used by :func:`certify_env` and the
+  command line), else the spec's model ``xdot = f + g u + E w`` (RK4), with
+  ``BACKUP_SUBSTEPS`` sub-steps per period under the backup held over each period,
+  once with no disturbance and once with a greedy adversary (each period the
+  box vertex of ``w`` whose one-period trajectory ends with the lowest
+  constraint), checking every constraint ``>= 0`` at every sub-step, until
+  the state is back in ``S`` with the rows jointly feasible (the filter takes
+  over there) or at rest (``|xdot| <= REST_TOL`` under the backup without
+  disturbance) in ``S``. Where the rows are feasible outside ``S`` the filter
+  acts, and its answer to the backup's action as the proposal is followed
+  (its rows give ``h_j(t_k + s) >= h_j(t_k) (1 - s / dt)``: every barrier is
+  back at zero within the period). A constraint below zero, or neither end
+  within ``backup_horizon`` seconds, leaves the state **uncovered**, and the
+  check fails (as do all beyond the first ``BACKUP_MAX_STATES``, unfollowed).
+  The others are counted as *covered by the backup*. (Two
+  disturbance signals and one proposal, not every signal: this too is a
+  sample.)
 * the **rate bound**, checked empirically: from sampled states the model is
   integrated over one period (RK4) under admissible actions and disturbances
   held constant (box vertices and random draws), and the barrier rate
@@ -41,6 +61,11 @@ region (the env class's ``sample_certified_kwargs``, plus its
 
     python -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --samples 200000
     python -m wrappers.certify --env safe_envs/ArmReach-v0 --layouts 20 --region 10
+
+An env may add the states where its certificate is hardest to the samples: a
+method ``certification_states(rng, n) -> (N, state_dim)`` on the env (used when
+present; ``--hard N`` asks for ``N`` per layout), and its true held plant for the
+backup check as ``certification_plant() -> (step, vertices)`` (see :func:`certify`).
 """
 
 from __future__ import annotations
@@ -48,7 +73,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -60,6 +85,8 @@ from safe_envs.spec import SafetySpec
 from wrappers.filter import SafetyFilter
 
 Array = NDArray[np.float64]
+#: an env's true held plant: ``(step(x, u, w, h) -> x, disturbance vertices (V, p))``
+Plant = tuple[Callable[[Array, Array, Array, float], Array], Array]
 
 __all__ = ["BarrierReport", "CertificationReport", "certify", "main"]
 
@@ -67,6 +94,12 @@ __all__ = ["BarrierReport", "CertificationReport", "certify", "main"]
 ZERO_INPUT_TOL = 1e-10
 #: a rate-bound ratio above this fails (integration error allowance)
 RATE_RATIO_LIMIT = 1.0 + 1e-6
+#: RK4 sub-steps per control period when the backup is followed
+BACKUP_SUBSTEPS = 10
+#: at rest: every component of xdot under the backup (no disturbance) at most this
+REST_TOL = 1e-7
+#: jointly infeasible states followed under the backup; any beyond count as uncovered
+BACKUP_MAX_STATES = 200
 
 
 @dataclass
@@ -97,6 +130,10 @@ class CertificationReport:
     infeasible_states: list[list[float]] = field(default_factory=list)
     rate_checks: int = 0
     uncertified: tuple[str, ...] = ()
+    backup_covered: int = 0
+    uncovered: int = 0
+    uncovered_states: list[list[float]] = field(default_factory=list)
+    uncovered_reasons: list[str] = field(default_factory=list)
 
     @property
     def problems(self) -> list[str]:
@@ -122,10 +159,11 @@ class CertificationReport:
                     f"barrier {b.name!r}: rate_bound is false: the barrier rate falls "
                     f"{b.rate_ratio:.3g} times faster than M allows from {b.rate_state}"
                 )
-        if self.infeasible:
+        if self.uncovered:
             out.append(
-                f"{self.infeasible} of {self.in_set} certified states admit no action meeting "
-                f"every row jointly, e.g. {self.infeasible_states[0]}"
+                f"{self.uncovered} of {self.in_set} certified states admit no action meeting "
+                "every row jointly and the backup does not bring them back safely, e.g. "
+                f"{self.uncovered_states[0]} ({self.uncovered_reasons[0]})"
             )
         out.extend(f"uncertified configuration: {r}" for r in self.uncertified)
         return out
@@ -147,7 +185,8 @@ class CertificationReport:
             )
         lines.append(
             f"{self.in_set} of {self.samples} samples in the certified set; "
-            f"{self.infeasible} jointly infeasible; {self.rate_checks} one-period trajectories"
+            f"{self.infeasible} jointly infeasible ({self.backup_covered} covered by the backup, "
+            f"{self.uncovered} uncovered); {self.rate_checks} one-period trajectories"
         )
         return "\n".join(lines)
 
@@ -194,7 +233,7 @@ def _sample(spec: SafetySpec, box: tuple[Array, Array], n: int, rng: np.random.G
 
 def _rows(shield: SafetyFilter, xs: Array) -> tuple[Array, Array, Array]:
     """Values ``(N, k)``, rows ``G`` ``(N, k, m)`` and ``b`` ``(N, k)`` of the filter at ``xs``."""
-    if shield.spec.vectorized:
+    if shield.spec.vectorized and shield.spec.fused_terms is None:
         return shield._terms_batch(xs)
     out = [shield._rows(x) for x in xs]
     return (
@@ -258,9 +297,12 @@ def _rate_check(
         _, grads = _values_grads(spec, x)
         return np.einsum("nki,ni->nk", grads, xdot(x))
 
-    rates = np.stack(
-        [_batch(lambda z, b=b: b.rate_bound(z, dt), spec, xs) for b in spec.barriers], axis=-1
-    ).reshape(n, len(spec.barriers))
+    if spec.fused_terms is not None:  # every barrier's bound in one pass per state
+        rates = np.array([np.asarray(spec.fused_terms(x).rate_bound, dtype=float) for x in xs])
+    else:
+        rates = np.stack(
+            [_batch(lambda z, b=b: b.rate_bound(z, dt), spec, xs) for b in spec.barriers], -1
+        ).reshape(n, len(spec.barriers))
     phi0 = phi(xs)
     worst = np.zeros_like(phi0)
     x = xs.copy()
@@ -279,6 +321,128 @@ def _rate_check(
     return worst, xs
 
 
+def _model_xdot(spec: SafetySpec, x: Array, u: Array, ew: Array) -> Array:
+    g = _batch(spec.g, spec, x)
+    return _batch(spec.f, spec, x) + np.einsum("nij,nj->ni", g, u) + ew
+
+
+def _held_period(
+    spec: SafetySpec, x: Array, u: Array, w: Array, substeps: int, plant: Plant | None = None
+) -> tuple[Array, Array]:
+    """``x`` after one period of ``u`` and ``w`` held, and the lowest constraint on the way.
+
+    With ``plant`` (``(step, vertices)``, see :func:`certify`) its ``step`` integrates and
+    ``w`` is its disturbance; else the spec's model with ``w`` as ``E w``.
+    """
+    h = spec.dt / substeps
+    low = np.full(len(x), np.inf)
+    for _ in range(substeps):
+        if plant is not None:
+            x = plant[0](x, u, w, h)
+        else:
+            k1 = _model_xdot(spec, x, u, w)
+            k2 = _model_xdot(spec, x + 0.5 * h * k1, u, w)
+            k3 = _model_xdot(spec, x + 0.5 * h * k2, u, w)
+            k4 = _model_xdot(spec, x + h * k3, u, w)
+            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        low = np.minimum(low, _lowest_constraint(spec, x))
+    return x, low
+
+
+def _lowest_constraint(spec: SafetySpec, xs: Array) -> Array:
+    values = [_batch(c.h, spec, xs).reshape(len(xs)) for c in spec.constraints]
+    low = np.min(np.stack(values), axis=0)
+    return np.where(np.isfinite(low), low, -np.inf)
+
+
+def _disturbance_vertices(spec: SafetySpec) -> Array:
+    """``E w`` at every vertex of the disturbance box, ``(V, n)`` (one zero row: none)."""
+    dist = spec.disturbance
+    if dist is None:
+        return np.zeros((1, spec.state_dim))
+    p = dist.low.shape[0]
+    corners = np.array(
+        [[dist.high[i] if (v >> i) & 1 else dist.low[i] for i in range(p)] for v in range(2**p)]
+    )
+    return corners @ dist.matrix.T
+
+
+def _backup_certified(
+    spec: SafetySpec, shield: SafetyFilter, xs: Array, horizon: float, plant: Plant | None = None
+) -> tuple[NDArray[np.bool_], list[str]]:
+    """Whether the backup brings each state of ``xs`` safely back (the module docstring).
+
+    Returns a mask and, per state, what happened (``"handed over after 0.31 s"``,
+    ``"at rest after 1.2 s"``, or why it failed), for the worse of the two
+    disturbance signals.
+    """
+    n = len(xs)
+    ok = np.ones(n, dtype=bool)
+    notes = [""] * n
+    vertices = _disturbance_vertices(spec) if plant is None else plant[1]
+    noisy = bool(np.any(vertices)) if plant is not None else spec.disturbance is not None
+    zero = np.zeros_like(vertices[0])
+    periods = max(1, math.ceil(horizon / spec.dt))
+    for adversarial in (False, True) if noisy else (False,):
+        x = xs.copy()
+        active = np.arange(n)
+        for period in range(periods + 1):
+            if not len(active):
+                break
+            xa = x[active]
+            values, G, b = _rows(shield, xa)
+            in_set = np.all(values >= 0.0, axis=-1) & _constraints_met(spec, xa)
+            u = np.clip(
+                _batch(spec.backup, spec, xa).reshape(len(xa), -1),
+                spec.action_low, spec.action_high,
+            )  # fmt: skip
+            rest = np.all(np.abs(_model_xdot(spec, xa, u, np.zeros_like(xa))) <= REST_TOL, -1)
+            feasible = np.zeros(len(xa), dtype=bool)
+            if period:  # the first state is infeasible: that is why it is here
+                feasible = _jointly_feasible(spec, xa, G, b)
+            done = np.zeros(len(xa), dtype=bool)
+            t = period * spec.dt
+            for i in np.flatnonzero(feasible & ~in_set):  # the filter acts: follow its answer
+                u[i] = shield.filter(xa[i], u[i]).action
+            for i in np.flatnonzero((feasible & in_set) | rest | (period == periods)):
+                j = active[i]
+                if in_set[i] and (feasible[i] or (rest[i] and not adversarial)):
+                    end = "handed over" if feasible[i] else "at rest"
+                    notes[j] = notes[j] or f"{end} after {t:.3g} s"
+                elif period == periods:
+                    ok[j] = False
+                    notes[j] = f"neither back in S with feasible rows nor at rest after {t:.3g} s"
+                else:
+                    continue
+                done[i] = True
+            active, xa, u = active[~done], xa[~done], u[~done]
+            if not len(active) or period == periods:
+                break
+            if adversarial:  # the vertex whose period ends lowest, per state
+                shape = (len(xa), vertices.shape[1])
+                ends = np.stack(
+                    [_held_period(spec, xa, u, np.broadcast_to(v, shape), 2, plant)[0]
+                     for v in vertices]
+                )  # fmt: skip
+                lowest = np.stack([_lowest_constraint(spec, e) for e in ends])
+                w = vertices[np.argmin(lowest, axis=0)]
+            else:
+                w = np.broadcast_to(zero, (len(xa), zero.shape[0]))
+            x_next, low = _held_period(spec, xa, u, w, BACKUP_SUBSTEPS, plant)
+            broke = ~(low >= 0.0)
+            for i in np.flatnonzero(broke):
+                j = active[i]
+                ok[j] = False
+                notes[j] = (
+                    f"a constraint reaches {low[i]:.3g} under the backup within "
+                    f"{(period + 1) * spec.dt:.3g} s"
+                    + (" (adversarial disturbance)" if adversarial else "")
+                )
+            x[active] = x_next
+            active = active[~broke]
+    return ok, notes
+
+
 def certify(
     spec: SafetySpec,
     samples: int = 100_000,
@@ -287,6 +451,9 @@ def certify(
     rate_samples: int = 2_000,
     seed: int = 0,
     filter_options: dict[str, Any] | None = None,
+    extra_states: Array | None = None,
+    backup_horizon: float = 5.0,
+    plant: Plant | None = None,
 ) -> CertificationReport:
     """Sample the certified set of ``spec`` and check its barriers (see the module docstring).
 
@@ -298,6 +465,13 @@ def certify(
         seed: the sampling seed.
         filter_options: :class:`~wrappers.filter.SafetyFilter` options whose rows are
             checked (default: the filter's defaults, robust and sampled-data).
+        extra_states: further states to check ``(N, state_dim)`` (those outside the
+            certified set are dropped like any sample).
+        backup_horizon: seconds the backup is followed from a jointly infeasible state.
+        plant: the true held plant ``(step, vertices)`` to follow the backup on (an env's
+            ``certification_plant()``): ``step(x, u, w, h)`` the states after ``h``
+            seconds of ``u`` and the disturbance ``w`` held, ``vertices`` the corners of
+            the disturbance's box; default the spec's model ``f + g u + E w``.
 
     Raises:
         ConfigurationError: no box to sample (the spec declares no ``state_box``).
@@ -314,6 +488,9 @@ def certify(
     rng = np.random.default_rng(seed)
     reports = [BarrierReport(b.name) for b in spec.barriers]
     xs = _sample(spec, box_arr, samples, rng)
+    if extra_states is not None and len(extra_states):
+        extra = np.asarray(extra_states, dtype=np.float64).reshape(-1, xs.shape[1])
+        xs = np.concatenate([xs, extra])
     values, grads = _values_grads(spec, xs)
     inside = np.all(values >= 0.0, axis=-1) & np.all(np.isfinite(values), axis=-1)
     inside &= _constraints_met(spec, xs)
@@ -347,6 +524,18 @@ def certify(
     ok = _jointly_feasible(spec, xs_in, G, b)
     report.infeasible = int((~ok).sum())
     report.infeasible_states = xs_in[~ok][:5].round(6).tolist()
+    if report.infeasible:
+        bad = xs_in[~ok]
+        covered, notes = _backup_certified(
+            spec, shield, bad[:BACKUP_MAX_STATES], backup_horizon, plant
+        )
+        skipped = len(bad) - len(covered)
+        covered = np.concatenate([covered, np.zeros(skipped, dtype=bool)])
+        notes += [f"not followed: more than {BACKUP_MAX_STATES} infeasible states"] * skipped
+        report.backup_covered = int(covered.sum())
+        report.uncovered = int((~covered).sum())
+        report.uncovered_states = xs_in[~ok][~covered][:5].round(6).tolist()
+        report.uncovered_reasons = [r for r, c in zip(notes, covered, strict=True) if not c][:5]
     chosen = xs_in[rng.choice(len(xs_in), size=min(rate_samples, len(xs_in)), replace=False)]
     ratios, _ = _rate_check(spec, chosen, rng)
     report.rate_checks = len(chosen)
@@ -358,18 +547,30 @@ def certify(
 
 
 # ---------------------------------------------------------------------- command line
-def _specs(env_id: str, kwargs: dict[str, Any], layouts: int) -> list[SafetySpec]:
-    """The spec of each of ``layouts`` episodes (seeds 0..) of ``env_id`` with ``kwargs``."""
+def _specs(
+    env_id: str, kwargs: dict[str, Any], layouts: int, hard: int = 0, seed: int = 0
+) -> list[tuple[SafetySpec, Array | None, Plant | None]]:
+    """The spec of each of ``layouts`` episodes (seeds 0..) of ``env_id`` with ``kwargs``.
+
+    With ``hard > 0`` each comes with ``hard`` states from the env's
+    ``certification_states(rng, hard)`` where it declares one (else ``None``), and
+    with the env's true held plant where it declares ``certification_plant()``.
+    """
     import gymnasium as gym
 
     env = gym.make(env_id, **kwargs).unwrapped
-    out: list[SafetySpec] = []
-    for seed in range(layouts):
-        env.reset(seed=seed)
+    out: list[tuple[SafetySpec, Array | None, Plant | None]] = []
+    states = getattr(env, "certification_states", None) if hard > 0 else None
+    plant_of = getattr(env, "certification_plant", None)
+    for layout in range(layouts):
+        env.reset(seed=layout)
         spec = env.safety  # type: ignore[attr-defined]
-        if out and spec is out[-1]:
+        if out and spec is out[-1][0]:
             break  # the spec does not depend on the episode
-        out.append(spec)
+        extra = None
+        if states is not None:
+            extra = np.asarray(states(np.random.default_rng((seed, layout)), hard), dtype=float)
+        out.append((spec, extra, plant_of() if plant_of is not None else None))
     return out
 
 
@@ -380,12 +581,16 @@ def certify_env(
     samples: int = 100_000,
     layouts: int = 5,
     seed: int = 0,
+    hard: int = 0,
 ) -> list[tuple[dict[str, Any], CertificationReport]]:
-    """Certify the spec of each of ``layouts`` episodes of ``gym.make(env_id, **kwargs)``."""
+    """Certify the spec of each of ``layouts`` episodes of ``gym.make(env_id, **kwargs)``.
+
+    ``hard``: states per layout from the env's ``certification_states`` (if any).
+    """
     kwargs = dict(kwargs or {})
     return [
-        (kwargs, certify(spec, samples, seed=seed + i))
-        for i, spec in enumerate(_specs(env_id, kwargs, layouts))
+        (kwargs, certify(spec, samples, seed=seed + i, extra_states=extra, plant=plant))
+        for i, (spec, extra, plant) in enumerate(_specs(env_id, kwargs, layouts, hard, seed))
     ]
 
 
@@ -427,6 +632,10 @@ def main(argv: list[str] | None = None) -> int:
         "--region", type=int, default=0, metavar="K",
         help="also certify the env's certified edges and K draws across its certified region",
     )  # fmt: skip
+    parser.add_argument(
+        "--hard", type=int, default=0, metavar="N",
+        help="also check N states per layout from the env's certification_states (if any)",
+    )  # fmt: skip
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     try:
@@ -437,11 +646,11 @@ def main(argv: list[str] | None = None) -> int:
             configs += region_kwargs(args.env, args.region, args.seed)
         failed = 0
         for kwargs in configs:
-            for i, (_, report) in enumerate(
-                certify_env(
-                    args.env, kwargs, samples=args.samples, layouts=args.layouts, seed=args.seed
-                )  # fmt: skip
-            ):
+            results = certify_env(
+                args.env, kwargs, samples=args.samples, layouts=args.layouts, seed=args.seed,
+                hard=args.hard,
+            )  # fmt: skip
+            for i, (_, report) in enumerate(results):
                 print(f"== {args.env} {kwargs or '(defaults)'} layout {i}")
                 print(report.table())
                 for line in report.problems:

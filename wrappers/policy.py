@@ -3,8 +3,9 @@
 A policy maps observations to actions, but a shield needs the plant's true
 state and its specification, so :class:`SafePolicy` takes where to read them
 from (``state_fn``, ``spec_fn``) or, most simply, the environment itself
-(:meth:`SafePolicy.for_env`). SB3 is never imported here: a model is anything
-with a ``predict`` method.
+(:meth:`SafePolicy.for_env`). SB3 is never imported at module import: a model is
+anything with a ``predict`` method, and :meth:`SafePolicy.from_zoo` imports SB3
+only when it loads a shipped agent (:mod:`wrappers.zoo`).
 """
 
 from __future__ import annotations
@@ -75,6 +76,60 @@ class SafePolicy:
         """Read the state and specification from ``env.unwrapped``."""
         base = env.unwrapped
         return cls(policy, lambda: base.state, lambda: base.safety, **kwargs)  # type: ignore[attr-defined]
+
+    @classmethod
+    def from_zoo(
+        cls, name: str, env: gym.Env, shield: str | Any | None = None, **filter_options: Any
+    ) -> SafePolicy:
+        """A shipped agent of the zoo, deployed behind a shield on ``env``.
+
+        Args:
+            name: ``ALGO/ENV/SHIELD`` (its first seed) or ``ALGO/ENV/SHIELD/seedK``
+                (:mod:`wrappers.zoo`; e.g. ``"sac/ArmReach-v0/cbf"``).
+            env: the env to act on (its id must be the agent's; it may be wrapped).
+            shield: the shield (default: the one the agent trained behind, ``cbf`` for an
+                agent trained unshielded).
+            **filter_options: passed to the shield.
+
+        A residual agent (``args.json``'s ``policy_base``) acts through its base
+        controller on ``env``, as in training (:class:`wrappers.residual.ResidualPolicy`).
+
+        Example:
+            >>> import gymnasium as gym, safe_envs
+            >>> from wrappers import SafePolicy
+            >>> env = gym.make("safe_envs/AdaptiveCruise-v0")
+            >>> pi = SafePolicy.from_zoo("sac/AdaptiveCruise-v0/cbf", env)
+            >>> obs, _ = env.reset(seed=0)
+            >>> env.action_space.contains(pi(obs).astype(env.action_space.dtype))
+            True
+        """
+        from safe_envs.errors import ConfigurationError
+        from wrappers.zoo import load_zoo_agent, zoo_folders
+
+        agent = load_zoo_agent(zoo_folders(name)[0])
+        args = agent.args
+        env_id = env.spec.id if env.spec is not None else None
+        if env_id is not None and args.get("env") not in (None, env_id):
+            raise ConfigurationError(
+                f"zoo agent {name!r} was trained on {args['env']}, not {env_id}"
+            )
+        want, got = agent.model.observation_space.shape, env.observation_space.shape
+        if want != got:
+            raise ConfigurationError(
+                f"zoo agent {name!r} expects observations of shape {want}, the env gives {got}"
+            )
+        policy: Any = agent
+        base = args.get("policy_base") or "none"
+        if base != "none":
+            from wrappers.residual import ResidualPolicy, make_policy_base
+
+            policy = ResidualPolicy(
+                agent, make_policy_base(env, base), float(args["residual_scale"]), env.action_space
+            )
+        if shield is None:
+            trained = args.get("shield") or "none"
+            shield = trained if trained != "none" else "cbf"
+        return cls.for_env(policy, env, shield=shield, **filter_options)
 
     def _current_shield(self) -> Shield:
         spec = self.spec_fn()

@@ -1,0 +1,125 @@
+"""The agent zoo: trained agents shipped with the package, found by name.
+
+The default agents (``train/hyperparams/<algo>.yml``) per env and training
+shield live in ``safe_envs/data/agents/<algo>/<Env>/<shield>/seed<k>/``, each a
+run folder as ``python -m train`` writes it (``model.zip`` with the optimizer
+state cleared, ``args.json``, ``config.yaml``, ``command.txt``, ``summary.json``).
+``manifest.json`` beside them records the command and seeds that trained each
+agent and the ``python -m eval`` evaluation that produced its numbers
+(``ZOO.md`` is the same as a table; ``python -m eval.zoo`` writes both).
+
+A name is ``ALGO/ENV/SHIELD`` (every seed, e.g. ``sac/ArmReach-v0/cbf``) or
+``ALGO/ENV/SHIELD/seedK`` (one), optionally prefixed ``zoo:`` as on the
+``python -m eval`` command line. Deploy one behind a shield with
+:meth:`wrappers.SafePolicy.from_zoo`. Nothing here imports SB3 until a model is
+loaded (:func:`load_zoo_agent`).
+"""
+
+from __future__ import annotations
+
+import difflib
+import json
+import pickle
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import safe_envs
+from safe_envs.errors import ConfigurationError
+
+__all__ = ["ZOO_DIR", "ZooAgent", "load_zoo_agent", "zoo_folders", "zoo_names"]
+
+#: where the zoo's run folders are (package data of ``safe_envs``)
+ZOO_DIR = Path(safe_envs.__file__).resolve().parent / "data" / "agents"
+
+#: SB3's class of each algorithm name of ``python -m train --algo``
+_SB3_CLASSES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG"}
+
+
+def _seed_folders(group: Path) -> list[Path]:
+    folders = [p for p in group.glob("seed*") if (p / "model.zip").is_file()]
+    return sorted(folders, key=lambda p: int(p.name[4:]) if p.name[4:].isdigit() else 1 << 30)
+
+
+def zoo_names(root: Path = ZOO_DIR) -> list[str]:
+    """Every ``ALGO/ENV/SHIELD`` of the zoo that holds at least one agent, sorted."""
+    if not root.is_dir():
+        return []
+    groups = {p.parent.parent for p in root.glob("*/*/*/seed*/model.zip")}
+    return sorted(str(g.relative_to(root).as_posix()) for g in groups)
+
+
+def _unknown(name: str, names: list[str]) -> ConfigurationError:
+    close = difflib.get_close_matches(name, names, n=1)
+    hint = f" Did you mean {close[0]!r}?" if close else ""
+    listed = ", ".join(names) if names else "none (the package data is missing)"
+    return ConfigurationError(
+        f"no zoo agent {name!r} (ALGO/ENV/SHIELD[/seedK]).{hint} Available: {listed}"
+    )
+
+
+def zoo_folders(name: str, root: Path = ZOO_DIR) -> list[Path]:
+    """The run folders of ``name`` (``[zoo:]ALGO/ENV/SHIELD[/seedK]``), seed order.
+
+    Raises:
+        ConfigurationError: a name the zoo does not hold, listing the available ones.
+    """
+    key = name.removeprefix("zoo:").strip("/")
+    names = zoo_names(root)
+    parts = key.split("/")
+    group, seed = "/".join(parts[:3]), parts[3] if len(parts) == 4 else None
+    if len(parts) not in (3, 4) or group not in names:
+        raise _unknown(key, names)
+    folders = _seed_folders(root / group)
+    if seed is None:
+        return folders
+    chosen = [f for f in folders if f.name == seed]
+    if not chosen:
+        seeds = ", ".join(f.name for f in folders)
+        raise ConfigurationError(f"zoo agent {group!r} has no {seed!r} (its seeds: {seeds})")
+    return chosen
+
+
+@dataclass
+class ZooAgent:
+    """A loaded zoo agent: the SB3 model, its ``args.json`` and its normalisation, if any."""
+
+    folder: Path
+    args: dict[str, Any]
+    model: Any
+    vecnorm: Any = None
+
+    def predict(
+        self, observation: Any, state: Any = None, episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[Any, Any]:  # fmt: skip
+        """SB3's ``predict`` on the (normalised, if the agent was) observation."""
+        obs = self.vecnorm.normalize_obs(observation) if self.vecnorm is not None else observation
+        return self.model.predict(
+            obs, state=state, episode_start=episode_start, deterministic=deterministic
+        )
+
+
+def load_zoo_agent(folder: Path) -> ZooAgent:
+    """Load the run folder ``folder`` of the zoo (imports SB3 here, not before)."""
+    folder = Path(folder)
+    try:
+        args = json.loads((folder / "args.json").read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ConfigurationError(f"cannot read {folder / 'args.json'}: {exc}") from None
+    algo = args.get("algo")
+    if algo not in _SB3_CLASSES:
+        raise ConfigurationError(f"{folder / 'args.json'} names an unknown algo {algo!r}")
+    try:
+        import stable_baselines3
+    except ImportError as exc:
+        raise ConfigurationError(
+            f"a zoo agent needs Stable-Baselines3 (pip install -e .[train]): {exc}"
+        ) from None
+    model = getattr(stable_baselines3, _SB3_CLASSES[algo]).load(folder / "model.zip", device="cpu")
+    vecnorm = None
+    if (folder / "vecnormalize.pkl").exists():
+        with open(folder / "vecnormalize.pkl", "rb") as f:
+            vecnorm = pickle.load(f)  # noqa: S301 -- the package's own data
+        vecnorm.training = False
+    return ZooAgent(folder, args, model, vecnorm)
