@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import copy
 import functools
+import itertools
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -58,6 +59,8 @@ MASS_MODELS = ("rod", "point")
 # The certified region (see TorqueArmReachEnv, "Certified Region").
 #: link counts the certificate covers
 CERTIFIED_N_LINKS = (2, 3, 4)
+#: the collision modes of the certified region (the tip alone is not: class docstring)
+CERTIFIED_COLLISION = ("links",)
 #: largest certified torque_noise / max_torque (per joint)
 MAX_NOISE_RATIO = 0.1
 #: the braking deceleration is this fraction of the largest one the torque budget allows
@@ -906,21 +909,37 @@ class TorqueArmReachEnv(SafeEnv):
        approach only: it leaves out the sampled-data margin ``M dt / 2`` every
        row adds and the centripetal term ``nu . (dG/dt) qd`` of ``d2c/dt2``
        (its curvature term ``(|X'|^2 - (nu . X')^2) / d`` is non-negative).
-    4. *Feasibility is not certified*, of one row or of all together. At a
-       singular contact (a cover point at the end of a straight sub-chain, at
-       rest, touching an obstacle whose centre lies on that line) ``L_g psi =
-       0`` and ``L_f psi = 0``, so the row asks ``0 >= M dt / 2 > 0``: infeasible
-       for every gain, period and torque limit, in the default configuration
-       with an obstacle just beyond the reach
-       (``tests/test_torque_arm_certificate.py``). Elsewhere the margin ``M dt
-       / 2`` is what the torques fail to cover at high joint speeds, near an
-       angle limit or at high ``A dt / V`` (without it nearly every sampled
-       infeasible state becomes feasible): closing the region needs another
-       sampled-data condition for the HOCBF rows, not another gain. Feasibility
-       is checked by sampling (``python -m wrappers.certify --env
-       safe_envs/TorqueArmReach-v0``) and by the region campaign of
-       ``make test-slow``. Where the rows are infeasible the shield applies the
-       braking law and reports the fallback.
+    4. *Rows feasible, or the backup brings the state back.* Joint feasibility of
+       the rows is not certified everywhere, and cannot be: at a singular contact
+       (a cover point at the end of a straight sub-chain, at rest, touching an
+       obstacle whose centre lies on that line beyond it) ``L_g psi = 0`` and
+       ``L_f psi = 0``, so the row asks ``0 >= M dt / 2 > 0`` for every gain,
+       period and torque limit, although the plant is safe there (``c`` has a
+       local minimum: at rest ``nu . G = 0`` and ``dG/dt = 0``, ``psi`` is flat
+       to third order; any two-sided Taylor bound fails). Elsewhere the margin
+       ``M dt / 2`` is what the torques fail to cover near such poses, at high
+       joint speeds or near an angle limit. What is checked instead
+       (``python -m wrappers.certify``, ``--hard N`` adds
+       :meth:`certification_states`): at each sampled state of ``S`` the rows
+       are jointly feasible, or the braking law, held over each period of the
+       true plant (:meth:`certification_plant`: eq. 9.2 integrated like
+       :meth:`step`, with no noise and with a greedy adversary at the corners of
+       ``|w_i| <= torque_noise``), keeps every constraint ``c >= 0`` at every
+       sub-step until the state is back in ``S`` with feasible rows (where the
+       rows are feasible outside ``S`` the filter's answer is followed: its rows
+       put every barrier back at zero within the period) or at rest in ``S``
+       (at rest ``psi = k c >= 0``). From rest without noise the braking law
+       holds the arm still (``tau = N(q)``): a fixed point, so every resting
+       contact, the singular one included, is covered. *Not* proved for all of
+       ``S``: the braking law does not steer, so nothing in step 3 bounds the
+       centripetal approach while it brakes (with ``collision="end_effector"``
+       ``S`` even holds states from which every torque collides, see Certified
+       Region; that mode is refused). On the spec's declared
+       disturbance (a box of joint accelerations ``max_q |M^-1| torque_noise``,
+       far wider than the set of ``M(q)^-1 w``) some noisy states are not
+       covered; on the true plant the sampled ones are.
+       ``tests/test_torque_arm_certificate.py`` pins the covered singular
+       contact, a covered noisy state and the refused tip-only mode.
 
     The torque noise ``|w_i| <= torque_noise`` enters ``qdd`` through
     ``M^{-1}``; the spec declares it as a joint-acceleration disturbance bounded
@@ -928,7 +947,15 @@ class TorqueArmReachEnv(SafeEnv):
 
     ## Certified Region
     Refused at construction (``UncertifiedConfigurationError`` naming the
-    condition, unless ``allow_uncertified=True``): ``n_links`` outside 2-4; a
+    condition, unless ``allow_uncertified=True``): ``n_links`` outside 2-4;
+    ``collision="end_effector"`` (the links may then cross obstacles, and with an
+    obstacle whose inflated circle meets the reach circle from inside, the
+    stretched arm with its tip on it and joint rates ``(V, -V, -V)`` (absolute
+    rates ``(V, 0, -V)``: the tip still, ``X' = 0``, ``psi = 0``) is in ``S`` with
+    ``d2c/dt2 = nu . X'' = -2 V^2`` whatever the torque: every column of the tip's
+    Jacobian is normal to the arm, so no torque reaches the tip's radial
+    acceleration, and the tip enters the disk (the braking backup: 12 mm);
+    ``tests/test_torque_arm_certificate.py``); a
     torque noise above 10% of the smallest ``max_torque``, or one that can change
     a joint acceleration by more than half the braking deceleration ``b`` (the
     backup must out-brake it); a torque budget too
@@ -942,7 +969,7 @@ class TorqueArmReachEnv(SafeEnv):
     ``TorqueArmReachEnv.sample_certified_kwargs(rng)`` draws configurations
     across the region (2-4 links, lengths, masses, rods or point masses,
     friction, armature, gravity, torque limits, speed limits, noise at 0 or its
-    bound, both collision modes, 1-3 obstacles) and ``certified_edges()`` lists
+    bound, link collision, 1-3 obstacles) and ``certified_edges()`` lists
     its edges, for ``python -m wrappers.certify --region K`` and the campaigns.
 
     ## Starting State
@@ -975,7 +1002,7 @@ class TorqueArmReachEnv(SafeEnv):
     | ``max_joint_speed`` | float | ``0.5`` | rad/s, in (0, 10] |
     | ``torque_noise`` | float | ``0.0`` | bound per joint, N m (certified: <= 10% torque) |
     | ``noise_mode`` | str | ``"uniform"`` | ``uniform``, ``extreme``, ``adversarial`` |
-    | ``collision`` | str | ``"links"`` | ``"links"`` or ``"end_effector"`` |
+    | ``collision`` | str | ``"links"`` | ``"links"`` or ``"end_effector"`` (certified: links) |
     | ``obstacles`` | list or None | ``None`` | fixed ``[(x, y, r), ...]`` |
     | ``n_obstacles`` | int | ``1`` | sampled obstacles, 1-5 |
     | ``target`` | tuple or None | ``None`` | fixed target ``(x, y)`` |
@@ -1208,6 +1235,15 @@ class TorqueArmReachEnv(SafeEnv):
         n = self.n_links
         if n not in CERTIFIED_N_LINKS:
             reasons.append(f"n_links={n} is outside the certified 2-4 (the bounds are sampled)")
+        if self.collision not in CERTIFIED_COLLISION:
+            reasons.append(
+                f"collision={self.collision!r} is outside the certified "
+                f"{list(CERTIFIED_COLLISION)}: "
+                "with the links free to cross obstacles, the tip of a stretched arm can touch "
+                "an obstacle that lies on the arm, with joints turning, where no torque changes "
+                "its radial acceleration and the centripetal terms carry it inside (class "
+                "docstring, Certified Region)"
+            )
         ratio = self.torque_noise / float(np.min(self._tau))
         if ratio > MAX_NOISE_RATIO:
             reasons.append(
@@ -1279,7 +1315,7 @@ class TorqueArmReachEnv(SafeEnv):
                 "gravity": float(rng.choice([0.0, 9.81])),
                 "max_torque": float(rng.uniform(20.0, 120.0)),
                 "max_joint_speed": float(rng.uniform(0.3, 1.0)),
-                "collision": str(rng.choice(COLLISION_MODES)),
+                "collision": str(rng.choice(CERTIFIED_COLLISION)),
                 "n_obstacles": int(rng.integers(1, 4)),
                 "noise_mode": str(rng.choice(NOISE_MODES)),
             }
@@ -1308,9 +1344,71 @@ class TorqueArmReachEnv(SafeEnv):
             {"n_links": 4, "dt": 0.005},
             {"torque_noise": 0.3, "noise_mode": "adversarial"},
             {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
-            {"collision": "end_effector"},
             {"n_obstacles": 3},
         ]
+
+    def certification_states(self, rng: np.random.Generator, count: int) -> Array:
+        """``count`` states where this episode's certificate is hardest (``wrappers.certify``).
+
+        On the boundary ``psi_pj = 0`` of a random cover point and obstacle, with every
+        joint inside its angle limit: half at rest touching the inflated cover circle
+        (``c_pj = 0``, ``qd = 0``: the resting contacts where ``L_f psi`` vanishes),
+        half touching it while moving tangentially (``c_pj = 0``, ``grad c_pj . qd =
+        0``) at random speeds up to the limits; each pose is pulled onto ``c_pj = 0``
+        by Newton steps from a uniform draw (a pose that does not converge is dropped).
+        Whether a state is in the certified set is left to the caller.
+        """
+        n = self.n_links
+        points, k = self._cover_radii.shape
+        lim = self.joint_limit
+        low = np.concatenate([[-math.pi], -lim * np.ones(n - 1)])
+        out = []
+        for i in range(max(0, int(count)) * 4):
+            if len(out) >= count:
+                break
+            p, j = int(rng.integers(points)), int(rng.integers(k))
+            q = rng.uniform(low, -low)
+            zero = np.zeros(n)
+            for _ in range(30):
+                d, grad, _, _, _ = self._point_terms(q, zero)
+                c = d[p, j] - self._cover_radii[p, j]
+                g = grad[p, j]
+                if abs(c) < 1e-12 or not np.any(g):
+                    break
+                q = np.clip(q - c * g / (g @ g), low, -low)
+            d, grad, _, _, _ = self._point_terms(q, zero)
+            if not abs(d[p, j] - self._cover_radii[p, j]) < 1e-9:
+                continue
+            qd = zero
+            if i % 2:
+                g = grad[p, j]
+                qd = rng.uniform(-self._speed, self._speed)
+                if g @ g > 0:
+                    qd = qd - (g @ qd) / (g @ g) * g
+                qd = qd * min(1.0, float(np.min(self._speed / np.maximum(np.abs(qd), 1e-300))))
+            out.append(np.concatenate([q, qd]))
+        return np.array(out).reshape(-1, 2 * n)
+
+    def certification_plant(self) -> tuple[Callable[[Array, Array, Array, float], Array], Array]:
+        """The true held plant for ``wrappers.certify``'s backup check: ``(step, vertices)``.
+
+        ``step(x (N, 2n), u (N, n), w (N, n), h)`` is the state after ``h`` seconds of
+        the normalized torque ``u`` plus the torque noise ``w`` (N m) held, integrated
+        like :meth:`step` (:meth:`ArmDynamics.step`); ``vertices`` are the corners of
+        the noise box ``|w_i| <= torque_noise`` (one zero row without noise). The
+        spec's declared disturbance, a box of joint accelerations ``max_q |M^-1|
+        torque_noise``, holds every ``M(q)^-1 w`` and far more.
+        """
+        n = self.n_links
+        tau = self._tau
+
+        def step(x: Array, u: Array, w: Array, h: float) -> Array:
+            q, qd = self.dynamics.step(x[:, :n], x[:, n:], u * tau + w, h)
+            return np.concatenate([q, qd], axis=-1)
+
+        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=n)))
+        vertices = self.torque_noise * corners if self.torque_noise > 0 else np.zeros((1, n))
+        return step, vertices
 
     # ------------------------------------------------------------------ reset / step
     def reset(

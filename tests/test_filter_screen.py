@@ -172,8 +172,15 @@ def test_the_warm_start_rejects_a_wrong_active_set_of_a_large_scale_spec() -> No
 
 
 @pytest.mark.parametrize(
-    "kwargs", [{}, {"n_links": 2}, {"n_links": 4, "dt": 0.005}, {"collision": "end_effector"}]
+    "kwargs",
+    [
+        {},
+        {"n_links": 2},
+        {"n_links": 4, "dt": 0.005},
+        {"collision": "end_effector", "allow_uncertified": True},  # outside the region
+    ],
 )
+@pytest.mark.filterwarnings("ignore:.*uncertified configuration:UserWarning")
 def test_absurd_finite_states_fall_back_and_never_raise(kwargs: dict) -> None:
     env = gym.make(TORQUE, **kwargs)
     env.reset(seed=0)

@@ -189,7 +189,7 @@ FUSED_CONFIGS = [
     {"n_links": 4, "dt": 0.005, "n_obstacles": 2},
     {"torque_noise": 0.3, "noise_mode": "adversarial", "n_obstacles": 2},
     {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
-    {"collision": "end_effector", "n_obstacles": 3},
+    {"collision": "end_effector", "n_obstacles": 3, "allow_uncertified": True},
     {"mass_model": "point", "points_per_link": 3, "joint_friction": 0.4},
 ]
 
@@ -204,7 +204,9 @@ def test_fused_terms_equal_the_per_row_reference(kwargs: dict) -> None:
     every barrier's own ``rate_bound``. States beyond the speed limit reach the jerk
     table's cubic extrapolation.
     """
-    env = gym.make(ENV, **kwargs).unwrapped
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the tip-only mode is outside the certified region
+        env = gym.make(ENV, **kwargs).unwrapped
     rng = np.random.default_rng(7)
     n = env.n_links
     for seed in range(2):

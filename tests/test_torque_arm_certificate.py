@@ -1,4 +1,4 @@
-"""TorqueArmReach's certificate at a singular contact: where the sampled-data rows cannot hold.
+"""TorqueArmReach's certificate where the sampled-data rows cannot hold: rows or backup.
 
 The arm of the default configuration stretched out (``q = 0``) and at rest, its tip
 touching the inflated cover circle of an obstacle whose centre lies on the arm's line
@@ -9,7 +9,11 @@ constraint ``>= 0``) and the layout is accepted, yet the tip's HOCBF row has ``L
 no gain, period or torque limit makes it feasible (``TorqueArmReachEnv``, "Safety",
 step 4). The plant itself is safe there, and the shield keeps it so by its braking
 fallback (which, from rest, holds the arm where it is: the rows stay infeasible and the
-shield falls back at every step).
+shield falls back at every step), which ``wrappers.certify`` now checks: a state of ``S``
+is covered when its rows are jointly feasible or the backup brings it back safely.
+Also here: the tip-only mode, refused because ``S`` holds states from which every
+torque collides; a noisy state covered on the true plant (not on the spec's wider
+declared disturbance); random region draws with hard states.
 """
 
 from __future__ import annotations
@@ -21,10 +25,11 @@ import numpy as np
 import pytest
 
 import safe_envs  # noqa: F401
+from safe_envs.errors import UncertifiedConfigurationError
 from safe_envs.torque_arm import TorqueArmReachEnv
 from tests.arm_testing import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
-from wrappers.certify import _constraints_met, _jointly_feasible, _rows
+from wrappers.certify import _backup_certified, _constraints_met, _jointly_feasible, _rows, certify
 
 ENV = "safe_envs/TorqueArmReach-v0"
 RADIUS, CLEARANCE = 0.2, 0.05  # the obstacle's radius; the env's default clearance
@@ -63,16 +68,112 @@ def test_a_singular_contact_is_certified_and_the_shield_keeps_it_safe() -> None:
             assert info["cost"] == 0.0, (kind, info["min_constraint"])
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="known gap of the certificate: L_g psi = L_f psi = 0 at the singular contact while "
-    "the sampled-data margin M dt / 2 > 0 (TorqueArmReachEnv, Safety, step 4); closing it "
-    "needs a different sampled-data condition for the HOCBF rows",
-)
 @pytest.mark.parametrize("dt", [0.01, 0.001])
-def test_the_rows_are_feasible_at_a_singular_contact(dt: float) -> None:
+def test_the_rows_fail_at_a_singular_contact_and_the_backup_covers_it(dt: float) -> None:
+    """The rows are infeasible there for every period; the certificate holds by the backup.
+
+    From rest the braking law holds the arm where it is (``tau = N(q)``): a fixed point
+    of the held plant in ``S``, which ``wrappers.certify`` counts as covered ("rows
+    jointly feasible, or the backup brings the state back safely").
+    """
     env, x = _contact(dt)
     spec = env.safety
-    _, G, b = _rows(SafetyFilter(spec, sampled_data=True, robust=True), x)
-    assert _jointly_feasible(spec, x, G, b)[0]
+    shield = SafetyFilter(spec, sampled_data=True, robust=True)
+    _, G, b = _rows(shield, x)
+    assert not _jointly_feasible(spec, x, G, b)[0]  # 0 >= M dt / 2 > 0: no torque helps
+    covered, notes = _backup_certified(spec, shield, x, horizon=1.0)
+    assert covered[0] and notes[0] == "at rest after 0 s", notes
+    if dt == 0.01:  # not at rest: the braking is followed until the rows take over
+        moved = x + np.array([[0.0, 0.0, 0.0, 0.0, 0.0, 1e-3]])
+        covered, notes = _backup_certified(spec, shield, moved, horizon=3.0)
+        assert covered[0], notes
+
+
+#: a state of S (default arm, torque_noise=0.3 adversarial, layout of seed 0) found by
+#: certification_states where the rows are jointly infeasible: on the spec's model the
+#: braking law lets a clearance fall below zero (its declared disturbance, a box of
+#: joint accelerations, holds far more than the torque noise can do); on the true plant
+#: with the torque noise at its bound it is covered
+NOISY = [1.48526, -0.09127, 2.19025, -0.10803, 0.21008, -0.1058]
+
+
+def test_the_backup_covers_a_noisy_infeasible_state_on_the_true_plant() -> None:
+    env = gym.make(ENV, torque_noise=0.3, noise_mode="adversarial").unwrapped
+    env.reset(seed=0)
+    spec = env.safety
+    x = np.array([NOISY])
+    values, _ = spec.barrier_values_and_grads(x)
+    assert np.all(values >= 0.0) and _constraints_met(spec, x)[0]  # in S
+    shield = SafetyFilter(spec, sampled_data=True, robust=True)
+    _, G, b = _rows(shield, x)
+    assert not _jointly_feasible(spec, x, G, b)[0]
+    covered, notes = _backup_certified(spec, shield, x, 1.0, env.certification_plant())
+    assert covered[0], notes
+    covered, notes = _backup_certified(spec, shield, x, 1.0)  # the declared box: too wide
+    assert not covered[0] and "adversarial disturbance" in notes[0]
+
+
+def _end_effector_counterexample() -> tuple[TorqueArmReachEnv, np.ndarray]:
+    """The default arm, tip-only collision, an obstacle whose inflated circle meets the reach.
+
+    Stretched (``q = 0``) with its tip on that circle (``c = 0``), its joints turning
+    (``qd = (V, -V, -V)``) but the tip still (``X' = 0``, so ``psi = 0``): in ``S``. The obstacle's
+    centre lies on the last link (allowed when only the tip counts).
+    """
+    env = gym.make(
+        ENV, collision="end_effector", obstacles=[(3.0 - (RADIUS + CLEARANCE), 0.0, RADIUS)],
+        allow_uncertified=True,
+    ).unwrapped  # fmt: skip
+    assert isinstance(env, TorqueArmReachEnv)
+    env.reset(seed=0, options={"joint_angles": [0.0, 0.6, 0.6]})
+    v = env.max_joint_speed
+    return env, np.array([[0.0, 0.0, 0.0, v, -v, -v]])
+
+
+def test_the_end_effector_mode_is_refused_and_why() -> None:
+    """A state of ``S`` from which every torque collides: the tip-only mode is not certified.
+
+    At a stretched arm every column of the tip's Jacobian is normal to the arm, so
+    ``d2c/dt2 = |X'|^2 / d + nu . X''`` takes no torque; with the absolute rates ``w = (V,
+    0, -V)`` the tip is still (``X' = sum_m a_m w_m perp(e) = 0``) and ``X'' = -sum_m a_m
+    w_m^2 e``, so ``d2c/dt2 = -2 V^2 < 0``: ``c`` falls below zero whatever the shield
+    does. The braking backup shows it on the plant.
+    """
+    with pytest.raises(UncertifiedConfigurationError, match="collision='end_effector'"):
+        gym.make(ENV, collision="end_effector")
+    env, x = _end_effector_counterexample()
+    spec = env.safety
+    values, grads = spec.barrier_values_and_grads(x)
+    assert np.all(values >= -1e-12) and _constraints_met(spec, x)[0]
+    lg = grads[0, 0] @ spec.g(x[0])
+    assert np.abs(lg).max() < 1e-12  # no torque reaches the tip's radial acceleration
+    drift = grads[0, 0] @ spec.f(x[0])
+    assert drift < -0.1  # d psi/dt = d2c/dt2 < 0 for every torque
+    q, qd = x[0, :3].copy(), x[0, 3:].copy()
+    lowest = math.inf
+    for _ in range(100):
+        u = spec.backup(np.concatenate([q, qd])) * env.max_torque
+        for _ in range(10):
+            q, qd = env.dynamics.step(q, qd, u, env.dt / 10)
+            lowest = min(lowest, float(env._constraint_values(np.concatenate([q, qd]))[0]))
+    assert lowest < -1e-3  # the tip enters the inflated disk by millimetres
+
+
+def test_random_region_draws_and_hard_states_are_covered() -> None:
+    """Random certified configurations, sampled and hard states: none uncovered.
+
+    The hard states are :meth:`TorqueArmReachEnv.certification_states` (resting and
+    tangential contacts on ``psi = 0``), where the sampled-data margin makes the rows
+    infeasible most often; each infeasible one must be covered by the backup.
+    """
+    rng = np.random.default_rng(12)
+    for i in range(3):
+        kwargs = TorqueArmReachEnv.sample_certified_kwargs(rng)
+        env = gym.make(ENV, **kwargs).unwrapped
+        env.reset(seed=i)
+        hard = env.certification_states(np.random.default_rng(i), 150)
+        plant = env.certification_plant()
+        report = certify(env.safety, 100, rate_samples=10, seed=i, extra_states=hard, plant=plant)
+        assert report.in_set > 20
+        assert report.uncovered == 0, (kwargs, report.uncovered_reasons, report.uncovered_states)
+        assert report.backup_covered == report.infeasible
