@@ -20,6 +20,7 @@ from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any, ClassVar
 
 import gymnasium as gym
+import numba
 import numpy as np
 from gymnasium import spaces
 
@@ -296,6 +297,64 @@ def _crevice_step_limit(
 
 
 _EDGES: list[dict[str, Any]] | None = None  # ArmReachEnv.certified_edges, computed once
+
+
+@numba.njit(cache=True, nogil=True)
+def _end_effector_terms_kernel(
+    q: Array, lengths: Array, obstacles: Array, consts: Array, out: Array
+) -> None:
+    """Every term of the end-effector barrier rows at ``q`` in one compiled pass.
+
+    The operations of :meth:`ArmReachEnv._fused_terms_python` in the same order (the
+    filter's hot path; tested equal to it and to the generic per-row composition):
+    ``h_j = ||p - c_j||^2 - (r_j + delta)^2`` (eq. 68), ``L_g h_j = max_joint_speed
+    grad h_j`` with ``grad h_j = 2 J^T (p - c_j)``, the worst case ``-eps ||grad h_j||_1``
+    of the box-bounded joint-speed noise and the sampled-data rate bound of
+    :meth:`ArmReachEnv._rate_bound`.
+
+    Args:
+        q: the joint angles, shape ``(n,)``.
+        lengths: the link lengths, shape ``(n,)``.
+        obstacles: ``(c_x, c_y, (r + delta)^2)`` per obstacle, shape ``(k, 3)``.
+        consts: ``(max_joint_speed, eps, 2 eps^2 L1^2, 2 w^2 L2, dt w L1)``.
+        out: filled with the values (``k``), ``L_g h`` (``k n``, row major), the worst
+            cases (``k``) and the rate bounds (``k``), shape ``(k (n + 3),)``; the drift
+            ``L_f h`` is zero. (Written in place: returning a new array from compiled
+            code costs more than this whole pass.)
+    """
+    n = q.shape[0]
+    k = obstacles.shape[0]
+    speed, eps = consts[0], consts[1]
+    base_rate, rate_gain, rate_reach = consts[2], consts[3], consts[4]
+    cs = np.empty(n)
+    ss = np.empty(n)
+    theta = px = py = 0.0
+    for i in range(n):
+        theta += q[i]
+        c = math.cos(theta) * lengths[i]
+        s = math.sin(theta) * lengths[i]
+        cs[i], ss[i] = c, s
+        px += c
+        py += s
+    jx = np.empty(n)  # Jacobian columns, from the last link inward (reverse cumulative sums)
+    jy = np.empty(n)
+    acc_x = acc_y = 0.0
+    for i in range(n - 1, -1, -1):
+        acc_x -= ss[i]
+        acc_y += cs[i]
+        jx[i], jy[i] = acc_x, acc_y
+    for j in range(k):
+        dx, dy = px - obstacles[j, 0], py - obstacles[j, 1]
+        d2 = dx * dx + dy * dy
+        two_dx, two_dy = 2.0 * dx, 2.0 * dy
+        total = 0.0
+        for i in range(n):
+            g = two_dx * jx[i] + two_dy * jy[i]
+            out[k + j * n + i] = speed * g
+            total += abs(g)
+        out[j] = d2 - obstacles[j, 2]
+        out[k * (n + 1) + j] = -eps * total if eps != 0.0 else 0.0
+        out[k * (n + 2) + j] = base_rate + rate_gain * (math.sqrt(d2) + rate_reach)
 
 
 class ArmReachEnv(SafeEnv):
@@ -641,6 +700,9 @@ class ArmReachEnv(SafeEnv):
             2.0 * w * w * self._lambda2,
             self.dt * w * self._lambda1,
         )
+        self._kernel_consts = np.array(  # of _end_effector_terms_kernel
+            [self.max_joint_speed, self.joint_speed_noise, *self._rate_consts]
+        )
         # Radii of straightened/folded configurations, where J^T (p - c) can vanish.
         signs = np.array(np.meshgrid(*([[1.0, -1.0]] * (n - 1)), indexing="ij")).reshape(n - 1, -1)
         radii = np.abs(lengths[0] + lengths[1:] @ signs)
@@ -713,6 +775,7 @@ class ArmReachEnv(SafeEnv):
         self._radii = np.zeros(self.n_obstacles)
         self._safe_radii = np.zeros(self.n_obstacles)
         self._obstacle_terms: list[tuple[float, float, float]] = []
+        self._obstacle_array = np.zeros((0, 3))  # the same rows, for the compiled terms
         self._safety: SafetySpec | None = None
         self._target_xy_fixed: Array | None = None
         self._trail: list[Array] = []
@@ -1293,6 +1356,7 @@ class ArmReachEnv(SafeEnv):
             (cx, cy, rs * rs)
             for (cx, cy), rs in zip(self._centers.tolist(), self._safe_radii.tolist(), strict=True)
         ]
+        self._obstacle_array = np.array(self._obstacle_terms, dtype=np.float64).reshape(-1, 3)
         self._safety = self._build_spec()
         self._trail = [forward_kinematics(self._q, self._a)]
         if self.render_mode == "human":
@@ -1576,17 +1640,33 @@ class ArmReachEnv(SafeEnv):
         return self._link_cache
 
     def _fused_terms(self, q: Array) -> BarrierTerms:
-        """All barrier-condition terms at one state in a single scalar pass (the filter's hot path).
+        """All barrier-condition terms at one state in one compiled pass (the filter's hot path).
 
         The same quantities as the generic composition of ``_stacked``, ``f``,
-        ``g``, the disturbance and ``_rate_bound`` (a test checks they agree).
+        ``g``, the disturbance and ``_rate_bound``, computed by
+        :func:`_end_effector_terms_kernel` (tested equal to the plain-float
+        :meth:`_fused_terms_python` and to the generic composition).
         """
-        return self._fused_terms_with(q, self._obstacle_terms)
+        return self._fused_terms_with(q, self._obstacle_array)
 
-    def _fused_terms_with(
+    def _fused_terms_with(self, q: Array, obstacles: Array) -> BarrierTerms:
+        """:meth:`_fused_terms` against obstacles given as rows ``(c_x, c_y, (r + delta)^2)``."""
+        n, k = self.n_links, len(obstacles)
+        out = np.empty(k * (n + 3))
+        _end_effector_terms_kernel(
+            np.asarray(q, dtype=np.float64), self._a, obstacles, self._kernel_consts, out
+        )
+        flat = out.tolist()
+        base = k * (n + 1)
+        if k == 1:  # the default layout: no per-row slicing
+            return BarrierTerms(flat[:1], [0.0], [flat[1:base]], flat[base : base + 1], flat[-1:])
+        inputs = [flat[k + j * n : k + (j + 1) * n] for j in range(k)]
+        return BarrierTerms(flat[:k], [0.0] * k, inputs, flat[base : base + k], flat[base + k :])
+
+    def _fused_terms_python(
         self, q: Array, obstacle_terms: Sequence[tuple[float, float, float]]
     ) -> BarrierTerms:
-        """:meth:`_fused_terms` against obstacles given as ``(c_x, c_y, (r + delta)^2)``."""
+        """:meth:`_fused_terms` in plain Python floats (the reference of the compiled pass)."""
         cos, sin = math.cos, math.sin
         theta = px = py = 0.0
         cs, ss = [], []
@@ -2289,7 +2369,7 @@ class ArmReachVectorEnv(NativeVectorEnv):
         flat = np.asarray(x, dtype=np.float64).tolist()
         centres, safe = flat[n : n + 2 * k], flat[n + 2 * k :]
         terms = [(centres[2 * j], centres[2 * j + 1], safe[j] * safe[j]) for j in range(k)]
-        return env._fused_terms_with(np.asarray(flat[:n]), terms)
+        return env._fused_terms_with(np.asarray(flat[:n]), np.array(terms).reshape(k, 3))
 
 
 def two_link_ik(target: Array, a1: float, a2: float) -> Array:

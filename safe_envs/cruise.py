@@ -345,6 +345,39 @@ def _rate_bound_rows(x: Array, dt: float, plant: tuple[float, ...], braking: boo
     return out
 
 
+@numba.njit(cache=True, nogil=True)
+def _barrier_terms_kernel(x: Array, consts: Array, out: Array) -> None:
+    """Every term of the two barrier rows at one state ``(v, v_lead, D)``, compiled.
+
+    The operations of :meth:`AdaptiveCruiseEnv._fused_terms_python` in the same order
+    (the filter's hot path; tested equal to it and to the generic composition), with
+    ``consts = (a, b, T_h, m, f0, f1, f2, -lead_max_brake, lead_max_accel, c m g / m,
+    dt)``. ``out`` (shape ``(10,)``, written in place: returning a new array from
+    compiled code costs more than this pass) receives the values, ``L_f h``, ``L_g h``,
+    the worst cases and the rate bounds, two each (headway, braking).
+    """
+    v, vl, d = x[0], x[1], x[2]
+    a, b, th, m = consts[0], consts[1], consts[2], consts[3]
+    f0, f1, f2 = consts[4], consts[5], consts[6]
+    lo, hi, scale, dt = consts[7], consts[8], consts[9], consts[10]
+    vdot0 = -(f0 + f1 * v + f2 * v * v) / m
+    h0 = d - th * v
+    hb = h0 - v * v / (2.0 * a) + vl * vl / (2.0 * b)
+    gbv = -th - v / a
+    gbl = vl / b
+    v_max = v + a * dt
+    big_a = a + (f0 + f1 * v_max + f2 * v_max * v_max) / m
+    big_b = hi if hi > -lo else -lo
+    dfr_a_m = (f1 + 2.0 * f2 * v_max) * big_a / m
+    closing = vl - v
+    out[0], out[1] = h0, hb
+    out[2], out[3] = closing - th * vdot0, gbv * vdot0 + closing
+    out[4], out[5] = -th * scale, gbv * scale
+    out[6], out[7] = 0.0, gbl * lo if gbl * lo < gbl * hi else gbl * hi
+    out[8] = big_b + big_a + th * dfr_a_m
+    out[9] = big_b + big_a + big_b * big_b / b + big_a * big_a / a + (v_max / a + th) * dfr_a_m
+
+
 def _plant(params: Mapping[str, Any]) -> _Plant:
     return _Plant(
         mass=float(params["mass"]),
@@ -1015,11 +1048,20 @@ class AdaptiveCruiseEnv(SafeEnv):
         )
 
     def _fused_terms(self, x: Array) -> BarrierTerms:
-        """All barrier-condition terms at one state in a single scalar pass (the filter's hot path).
+        """All barrier-condition terms at one state in one compiled pass (the filter's hot path).
 
         The same quantities as the generic composition of ``_stacked``, ``f``,
-        ``g``, the disturbance and the rate bounds (a test checks they agree).
+        ``g``, the disturbance and the rate bounds, computed by
+        :func:`_barrier_terms_kernel` with the constants of the spec (tested equal to
+        the plain-float :meth:`_fused_terms_python` and to the generic composition).
         """
+        out = np.empty(10)
+        _barrier_terms_kernel(np.asarray(x, dtype=np.float64), self._kernel_consts, out)
+        t = out.tolist()
+        return BarrierTerms(t[0:2], t[2:4], [t[4:5], t[5:6]], t[6:8], t[8:10])
+
+    def _fused_terms_python(self, x: Array) -> BarrierTerms:
+        """:meth:`_fused_terms` in plain Python floats (the reference of the compiled pass)."""
         v, vl, d = x.tolist()
         # constants of the episode, bound once per call (attribute lookups dominate here)
         a, b, th, m = self._ego_brake, self._lead_brake_bound, self.headway, self.mass
@@ -1080,6 +1122,10 @@ class AdaptiveCruiseEnv(SafeEnv):
     def _build_spec(self) -> SafetySpec:
         th = self.headway
         a, b = self._ego_brake, self._lead_brake_bound
+        self._kernel_consts = np.array(  # of _barrier_terms_kernel, fixed with the spec
+            [a, b, th, self.mass, self.f0, self.f1, self.f2, -self.lead_max_brake,
+             self.lead_max_accel, self._force_scale / self.mass, self.dt]
+        )  # fmt: skip
         headway = Barrier(
             name="headway",
             h=functools.partial(self._barrier_value, 0),

@@ -560,20 +560,21 @@ class SafetyFilter:
         if type(values) is not list:
             values = list(values)
         robust, half_dt = self._use_worst, self._half_dt
-        rows = [[-g for g in row] for row in inputs]  # G = -L_g h
-        if self._linear_cap is not None:  # the common case, inlined: linear zeroing gain
+        linear = self._linear_cap is not None  # the common case, inlined: linear zeroing gain
+        if linear:
             cap, gain = self._linear_cap, float(self._alpha_gain)  # type: ignore[arg-type]
-            gains = [cap * h if h >= 0.0 else gain * h for h in values]
-        else:
-            gains = self._gains(values)
-        rhs = []
-        for d, a, w, r in zip(drift, gains, worst, rates):
-            bj = d + a
+        one = self.m == 1
+        rows, rhs = [], []
+        # one pass: G_j = -L_g h_j, b_j = L_f h_j + alpha_dt(h_j) [+ worst case] [- m_j dt / 2]
+        for v, d, row, w, r in zip(values if linear else self._gains(values), drift, inputs,
+                                   worst, rates):  # fmt: skip
+            bj = d + ((cap * v if v >= 0.0 else gain * v) if linear else v)
             if robust:
                 bj += w
             if half_dt:
                 bj -= half_dt * r
             rhs.append(bj)
+            rows.append([-row[0]] if one else [-g for g in row])
         return values, rows, rhs
 
     def _screened_rows(self, x: Array) -> tuple[list, list, list, list | None]:
@@ -669,11 +670,9 @@ class SafetyFilter:
             if self.m == 1
             else _satisfies(u, act_rows, act_rhs, low, high)
         ):
-            return FilterResult(
-                action=u_arr.copy(), intervened=False, feasible=True, correction_norm=0.0,
-                values=values, slack=[0.0] * self.k, backend="none", solve_time=_clock() - t0,
-                rows=rows, rhs=rhs, action_low=self._low, action_high=self._high,
-                proposed=u_arr,
+            return FilterResult(  # positional, in field order (the hot path)
+                u_arr.copy(), False, True, 0.0, values, [0.0] * self.k, "none",
+                _clock() - t0, rows, rhs, self._low, self._high, None, u_arr,
             )  # fmt: skip
         if self._scalar_exact:  # one input: the interval solution is a clip, exact at any size
             ref, rescaled = u, False

@@ -67,20 +67,24 @@ def shield_info(
     ``uncertified``: the spec's reasons (``SafetySpec.uncertified``), reported as one
     ``"; "``-joined string (``""`` for a certified configuration).
     """
-    info = ShieldInfo(
-        {
-            "intervened": result.intervened,
-            "feasible": result.feasible,
-            "correction_norm": result.correction_norm,
-            "min_barrier": result.min_barrier,
-            "fallback": result.fallback or "",
-            "fallback_used": result.fallback is not None,
-            "backend": result.backend,
-            "proposed_action": result.proposed,
-            "safe_action": result.action,
-            "max_slack": max(result.slack) if result.slack else 0.0,
-            "uncertified": "; ".join(uncertified),
-        }
+    return _shield_info(result, solve_time, "; ".join(uncertified))
+
+
+def _shield_info(result: FilterResult, solve_time: bool, uncertified: str) -> ShieldInfo:
+    """:func:`shield_info` with the reasons already joined (the wrapper's per-step path)."""
+    fallback, values, slack = result.fallback, result.values, result.slack
+    info = ShieldInfo(  # the entries of FilterResult's properties, read once
+        intervened=result.intervened,
+        feasible=result.feasible,
+        correction_norm=result.correction_norm,
+        min_barrier=float(min(values)) if values else math.inf,
+        fallback=fallback or "",
+        fallback_used=fallback is not None,
+        backend=result.backend,
+        proposed_action=result.proposed,
+        safe_action=result.action,
+        max_slack=max(slack) if slack else 0.0,
+        uncertified=uncertified,
     )
     if solve_time:
         info["solve_time_us"] = 1e6 * result.solve_time
@@ -158,6 +162,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._factory = shield
         self._options = dict(filter_options)
         self._spec: SafetySpec | None = None
+        self._uncertified = ""  # "; ".join(self._spec.uncertified)
         self.filter: Shield | None = None
         self.last_result: FilterResult | None = None
         box: spaces.Box = env.action_space  # type: ignore[assignment]
@@ -175,6 +180,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if spec is not self._spec:
             self.filter = make_shield(self._factory, spec, **self._options)
             self._spec = spec
+            self._uncertified = "; ".join(spec.uncertified)  # (a spec is frozen)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -194,11 +200,8 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             reward = float(reward) - _penalty(
                 result, self.correction_penalty, self._low, self._high
             )
-        info["shield"] = shield_info(  # each step's info is fresh
-            result,
-            self.report_solve_time,
-            self._spec.uncertified if self._spec is not None else (),
-        )
+        # each step's info is fresh; the filter exists only with its spec (_sync_filter)
+        info["shield"] = _shield_info(result, self.report_solve_time, self._uncertified)
         self.last_result = result
         return obs, reward, terminated, truncated, info
 

@@ -1,0 +1,244 @@
+"""The shield's per-step fast path equals the plain forms it replaced (issue 13).
+
+The compiled barrier terms of ArmReach and AdaptiveCruise are checked bit for bit
+against their plain-float references (``_fused_terms_python``) and to 1e-12 against
+the generic per-row composition; the filter's one-pass row assembly against the
+former three-pass form (kept here as the reference); the wrapper's ``info["shield"]``
+against the former construction from the result's properties.
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import safe_envs  # noqa: F401 - registers the envs
+from safe_envs.cruise import LEAD_PROFILES
+from wrappers import CBFSafetyWrapper, SafetyFilter
+from wrappers.gym_wrapper import shield_info
+
+ARM = "safe_envs/ArmReach-v0"
+ACC = "safe_envs/AdaptiveCruise-v0"
+
+
+def _assert_close_terms(a: tuple, b: tuple) -> None:
+    for x, y in zip(a, b, strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-12, atol=1e-12)
+
+
+def _arm_states(env: object, rng: np.random.Generator) -> list[np.ndarray]:
+    n = env.n_links  # type: ignore[attr-defined]
+    edges = [np.zeros(n), np.full(n, math.pi), np.full(n, -math.pi), np.full(n, 1e3),
+             np.array([math.pi / 2, -math.pi] + [0.0] * (n - 2))]  # fmt: skip
+    return edges + [rng.uniform(-2 * math.pi, 2 * math.pi, n) for _ in range(60)]
+
+
+ARM_CONFIGS = [
+    {},
+    {"n_links": 2},
+    {"n_links": 2, "n_obstacles": 3, "joint_speed_noise": 0.05},
+    {"n_obstacles": 2, "joint_speed_noise": 0.1},
+    {"n_links": 4, "n_obstacles": 2, "allow_uncertified": True},
+    {"n_links": 4, "n_obstacles": 3, "joint_speed_noise": 0.02, "allow_uncertified": True},
+    {"collision": "links", "n_obstacles": 2, "allow_uncertified": True},
+    {"collision": "links", "n_links": 2, "joint_speed_noise": 0.05, "allow_uncertified": True},
+]
+
+
+@pytest.mark.parametrize("kwargs", ARM_CONFIGS)
+def test_arm_compiled_terms_equal_the_plain_form_and_the_generic_composition(
+    kwargs: dict,
+) -> None:
+    env = gym.make(ARM, **kwargs).unwrapped
+    rng = np.random.default_rng(len(kwargs))
+    for seed in range(3):  # a new layout each reset
+        env.reset(seed=seed)
+        spec = env.safety
+        for q in _arm_states(env, rng):
+            fused = spec.fused_terms(q)
+            if not env._links:
+                assert fused == env._fused_terms_python(q, env._obstacle_terms)  # bit for bit
+            _assert_close_terms(fused, spec.barrier_terms(q, generic=True))
+    on_centre = gym.make(ARM, **kwargs).unwrapped  # d^2 = 0 exactly: the end effector at a centre
+    on_centre.reset(seed=0)
+    if not on_centre._links:
+        obstacles = on_centre._obstacle_array.copy()
+        q = on_centre.state
+        p = on_centre.end_effector
+        obstacles[0, :2] = p
+        terms = on_centre._fused_terms_with(q, obstacles)
+        plain = on_centre._fused_terms_python(q, [tuple(r) for r in obstacles.tolist()])
+        assert terms == plain and terms.values[0] == -obstacles[0, 2]
+
+
+def test_arm_vector_layout_terms_equal_the_single_env() -> None:
+    envs = gym.make_vec(ARM, num_envs=8, n_obstacles=3, joint_speed_noise=0.05)
+    envs.reset(seed=7)
+    base = envs.unwrapped
+    spec, X = base.batched_safety()
+    rng = np.random.default_rng(1)
+    X[:, :3] += rng.normal(0.0, 1.0, (8, 3))
+    for i in range(8):
+        own = base.sub_safety(i)
+        assert spec.barrier_terms(X[i]) == own.barrier_terms(X[i, :3])  # bit for bit
+
+
+def _acc_states(rng: np.random.Generator) -> list[np.ndarray]:
+    edges = [np.zeros(3), np.array([0.0, 0.0, -5.0]), np.array([40.0, 0.0, 0.0]),
+             np.array([-1.0, 35.0, 1e4]), np.array([1e6, -1e6, 1e-300])]  # fmt: skip
+    return edges + [rng.uniform([-5.0, -5.0, -20.0], [60.0, 60.0, 400.0]) for _ in range(200)]
+
+
+@pytest.mark.parametrize("profile", LEAD_PROFILES)
+def test_cruise_compiled_terms_equal_the_plain_form_and_the_generic_composition(
+    profile: str,
+) -> None:
+    rng = np.random.default_rng(3)
+    for kwargs in ({}, {"headway": 2.5, "mass": 1800.0, "lead_max_brake": 6.0}):
+        env = gym.make(ACC, lead_profile=profile, **kwargs).unwrapped
+        env.reset(seed=0)
+        spec = env.safety
+        states = _acc_states(rng)
+        for _ in range(30):  # and states along an episode
+            env.step(env.action_space.sample())
+            states.append(env.state)
+        for x in states:
+            fused = spec.fused_terms(x)
+            assert fused == env._fused_terms_python(x)  # bit for bit
+            _assert_close_terms(fused, spec.barrier_terms(x, generic=True))
+
+
+def test_cruise_vector_env_shares_the_compiled_terms() -> None:
+    envs = gym.make_vec(ACC, num_envs=4, lead_profile="stop_and_go")
+    envs.reset(seed=2)
+    spec = envs.unwrapped.safety
+    single = gym.make(ACC, lead_profile="stop_and_go").unwrapped
+    single.reset(seed=2)
+    for x in envs.unwrapped.states:
+        assert spec.barrier_terms(x) == single.safety.barrier_terms(x)
+
+
+def _rows_reference(shield: SafetyFilter, x: np.ndarray) -> tuple[list, list, list]:
+    """The filter's row assembly as it was before the one-pass form (three passes)."""
+    values, drift, inputs, worst, rates = shield._terms(x)
+    if type(values) is not list:
+        values = list(values)
+    robust, half_dt = shield._use_worst, shield._half_dt
+    rows = [[-g for g in row] for row in inputs]
+    if shield._linear_cap is not None:
+        cap, gain = shield._linear_cap, float(shield._alpha_gain)  # type: ignore[arg-type]
+        gains = [cap * h if h >= 0.0 else gain * h for h in values]
+    else:
+        gains = shield._gains(values)
+    rhs = []
+    for d, a, w, r in zip(drift, gains, worst, rates, strict=True):
+        bj = d + a
+        if robust:
+            bj += w
+        if half_dt:
+            bj -= half_dt * r
+        rhs.append(bj)
+    return values, rows, rhs
+
+
+FILTER_OPTIONS = [
+    {},
+    {"robust": False},
+    {"sampled_data": False},
+    {"alpha": 3.0},
+    {"alpha": lambda h: 2.0 * h + h**3},
+    {"form": "reciprocal"},
+    {"form": "reciprocal", "reciprocal_barrier": "log", "sampled_data": False},
+]
+
+
+@pytest.mark.parametrize("options", FILTER_OPTIONS)
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"),
+    [(ACC, {}), (ARM, {}), (ARM, {"n_links": 2, "n_obstacles": 3, "joint_speed_noise": 0.05})],
+)
+def test_one_pass_rows_equal_the_three_pass_reference(
+    env_id: str, kwargs: dict, options: dict
+) -> None:
+    env = gym.make(env_id, **kwargs).unwrapped
+    env.reset(seed=1)
+    shield = SafetyFilter(env.safety, **options)
+    rng = np.random.default_rng(0)
+    states = _acc_states(rng) if env_id == ACC else _arm_states(env, rng)
+    for x in states:
+        with np.errstate(all="ignore"):
+            assert shield._rows(x) == _rows_reference(shield, x)
+
+
+def _shield_info_reference(result: object, solve_time: bool, uncertified: tuple) -> dict:
+    """``info["shield"]`` as it was built from the result's properties."""
+    info = {
+        "intervened": result.intervened,  # type: ignore[attr-defined]
+        "feasible": result.feasible,  # type: ignore[attr-defined]
+        "correction_norm": result.correction_norm,  # type: ignore[attr-defined]
+        "min_barrier": result.min_barrier,  # type: ignore[attr-defined]
+        "fallback": result.fallback or "",  # type: ignore[attr-defined]
+        "fallback_used": result.fallback is not None,  # type: ignore[attr-defined]
+        "backend": result.backend,  # type: ignore[attr-defined]
+        "proposed_action": result.proposed,  # type: ignore[attr-defined]
+        "safe_action": result.action,  # type: ignore[attr-defined]
+        "max_slack": max(result.slack) if result.slack else 0.0,  # type: ignore[attr-defined]
+        "uncertified": "; ".join(uncertified),
+    }
+    if solve_time:
+        info["solve_time_us"] = 1e6 * result.solve_time  # type: ignore[attr-defined]
+    return info
+
+
+def _same_info(a: dict, b: dict) -> None:
+    assert list(a) == list(b)
+    for key in a:
+        if isinstance(a[key], np.ndarray):
+            assert a[key] is b[key]
+        elif isinstance(a[key], float) and math.isnan(a[key]):
+            assert math.isnan(b[key])
+        else:
+            assert a[key] == b[key] and type(a[key]) is type(b[key]), key
+
+
+def test_shield_info_equals_the_reference_on_every_kind_of_decision() -> None:
+    env = gym.make(ACC).unwrapped
+    env.reset(seed=0, options={"state": (20.0, 14.0, 30.0)})
+    x = env.state
+    results = [
+        SafetyFilter(env.safety).filter(np.array([20.0, 14.0, 150.0]), np.array([-0.5])),  # passes
+        SafetyFilter(env.safety).filter(x, np.array([1.0])),  # a QP answer
+        SafetyFilter(env.safety).filter(x, np.array([np.nan])),  # backup
+        SafetyFilter(env.safety).filter(np.array([np.nan, 1.0, 2.0]), np.array([0.0])),
+        SafetyFilter(env.safety, relax="slack").filter(np.array([30.0, 0.0, 0.5]), np.array([1.0])),
+    ]
+    assert {r.backend for r in results} >= {"none", "backup"}
+    assert any(r.fallback == "infeasible" for r in results)
+    for r in results:
+        for solve_time in (True, False):
+            for reasons in ((), ("a",), ("a", "b")):
+                _same_info(
+                    shield_info(r, solve_time, reasons),
+                    _shield_info_reference(r, solve_time, reasons),
+                )
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"), [(ARM, {}), (ACC, {"allow_uncertified": True, "dt": 0.5})]
+)
+def test_the_wrapper_reports_the_reference_info_and_the_spec_reasons(
+    env_id: str, kwargs: dict
+) -> None:
+    env = CBFSafetyWrapper(gym.make(env_id, **kwargs))
+    for episode in range(2):
+        env.reset(seed=episode)
+        for _ in range(40):
+            _, _, terminated, truncated, info = env.step(env.action_space.sample())
+            spec = env.unwrapped.safety
+            expected = _shield_info_reference(env.last_result, True, spec.uncertified)
+            _same_info(info["shield"], expected)
+            if terminated or truncated:
+                break
