@@ -1362,7 +1362,7 @@ class TorqueArmReachEnv(SafeEnv):
         points, k = self._cover_radii.shape
         lim = self.joint_limit
         low = np.concatenate([[-math.pi], -lim * np.ones(n - 1)])
-        out = []
+        out: list[Array] = []
         for i in range(max(0, int(count)) * 4):
             if len(out) >= count:
                 break
