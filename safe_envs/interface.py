@@ -141,6 +141,10 @@ class WorkspaceFigure:
 Figure = SignalFigure | WorkspaceFigure
 
 
+#: ``step(x, u, w, h)``: the state after ``h`` seconds of ``u`` and ``w`` held (batched rows)
+HeldPlant = Callable[[np.ndarray, np.ndarray, np.ndarray, float], np.ndarray]
+
+
 class SafeEnv(gym.Env):
     """A Gymnasium env with a :class:`~safe_envs.spec.SafetySpec` and the declared interface.
 
@@ -170,6 +174,25 @@ class SafeEnv(gym.Env):
     def certified_edges(cls) -> list[dict[str, Any]]:
         """Constructor kwargs at the edges of the certified region (may be empty)."""
         return []
+
+    def certification_states(self, rng: np.random.Generator, count: int) -> np.ndarray | None:
+        """Up to ``count`` states where this episode's certificate is hardest (or ``None``).
+
+        ``python -m wrappers.certify --hard N`` checks them beside its uniform samples
+        (boundary states the uniform draw rarely hits: resting contacts, ``psi = 0``).
+        Whether a state is in the certified set is left to the caller. The default: none.
+        """
+        return None
+
+    def certification_plant(self) -> tuple[HeldPlant, np.ndarray] | None:
+        """The true held plant for ``wrappers.certify``'s backup check (or ``None``).
+
+        ``(step, vertices)``: ``step(x (N, n), u (N, m), w (N, k), h)`` is the state after
+        ``h`` seconds of the action ``u`` and the disturbance ``w`` held; ``vertices`` are
+        the corners of the disturbance's box (one zero row without one). The default:
+        none, and the check integrates the spec's model ``f + g u + E w``.
+        """
+        return None
 
     # ------------------------------------------------------------------ control
     def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:

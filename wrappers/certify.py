@@ -560,7 +560,8 @@ def _specs(
 
     env = gym.make(env_id, **kwargs).unwrapped
     out: list[tuple[SafetySpec, Array | None, Plant | None]] = []
-    states = getattr(env, "certification_states", None) if hard > 0 else None
+    # declared by safe_envs.interface.SafeEnv (None by default); a plain env with a spec has none
+    states_of = getattr(env, "certification_states", None)
     plant_of = getattr(env, "certification_plant", None)
     for layout in range(layouts):
         env.reset(seed=layout)
@@ -568,8 +569,9 @@ def _specs(
         if out and spec is out[-1][0]:
             break  # the spec does not depend on the episode
         extra = None
-        if states is not None:
-            extra = np.asarray(states(np.random.default_rng((seed, layout)), hard), dtype=float)
+        if hard > 0 and states_of is not None:
+            states = states_of(np.random.default_rng((seed, layout)), hard)
+            extra = None if states is None else np.asarray(states, dtype=float)
         out.append((spec, extra, plant_of() if plant_of is not None else None))
     return out
 

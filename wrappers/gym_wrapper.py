@@ -162,7 +162,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self._factory = shield
         self._options = dict(filter_options)
         self._spec: SafetySpec | None = None
-        self._uncertified = ""  # "; ".join(self._spec.uncertified)
+        self._spec_warnings = ""  # "; ".join(self._spec.uncertified)
         self.filter: Shield | None = None
         self.last_result: FilterResult | None = None
         box: spaces.Box = env.action_space  # type: ignore[assignment]
@@ -180,7 +180,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         if spec is not self._spec:
             self.filter = make_shield(self._factory, spec, **self._options)
             self._spec = spec
-            self._uncertified = "; ".join(spec.uncertified)  # (a spec is frozen)
+            self._spec_warnings = "; ".join(spec.uncertified)  # (a spec is frozen)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -201,7 +201,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
                 result, self.correction_penalty, self._low, self._high
             )
         # each step's info is fresh; the filter exists only with its spec (_sync_filter)
-        info["shield"] = _shield_info(result, self.report_solve_time, self._uncertified)
+        info["shield"] = _shield_info(result, self.report_solve_time, self._spec_warnings)
         self.last_result = result
         return obs, reward, terminated, truncated, info
 
