@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+import ast
 import pathlib
 import re
+import subprocess
+import sys
 import warnings
 
 import cvxpy as cp
@@ -297,14 +300,42 @@ def test_bad_configuration_fails_at_construction(kwargs: dict, match: str) -> No
         SafetyFilter(toy_spec(), **kwargs)
 
 
+def _module_level_imports(tree: ast.Module) -> list[str]:
+    """The modules a file imports outside function bodies (at import time)."""
+    names: list[str] = []
+    todo: list[ast.AST] = list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            continue  # a function body runs on call: a lazy import is allowed there
+        if isinstance(node, ast.Import):
+            names += [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            names.append(node.module or "")
+        todo.extend(ast.iter_child_nodes(node))
+    return names
+
+
 def test_no_environment_is_named_in_wrappers() -> None:
+    """wrappers/ names no env, and imports neither SB3 nor torch at import time (design.md)."""
     root = pathlib.Path(__file__).resolve().parents[1] / "wrappers"
     pattern = re.compile(r"arm_?reach|cruise|ArmReach|AdaptiveCruise|safe_envs\.(arm|cruise)")
     for path in root.rglob("*.py"):
         text = path.read_text()
         code = re.sub(r'"""[\s\S]*?"""', "", text)  # docstrings may show examples
         assert not pattern.search(code), f"{path.name} names an environment"
-        assert "stable_baselines3" not in code and "import torch" not in code, path.name
+        eager = [
+            m
+            for m in _module_level_imports(ast.parse(text))
+            if m.split(".")[0] in ("stable_baselines3", "torch")
+        ]
+        assert not eager, f"{path.name} imports {eager} at import time"
+
+
+def test_importing_wrappers_imports_neither_sb3_nor_torch() -> None:
+    code = "import sys, wrappers; print(sorted({'stable_baselines3', 'torch'} & set(sys.modules)))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
 
 
 def test_empty_batches_and_wrong_length_states() -> None:
