@@ -188,7 +188,8 @@ def region_campaign(
 def test_zero_violations_across_the_accepted_region(env_id: str) -> None:
     """Parameters drawn across the certified region (and its edges), every shield and policy."""
     totals = region_campaign(env_id, draws=4, episodes=1, seed=0, combos=2)
-    assert totals["episodes"] >= 20
+    configurations = len(list(region_kwargs(env_id, 4, seed=0)))  # the edges and 4 draws
+    assert configurations >= 8 and totals["episodes"] == 2 * configurations, totals
 
 
 @pytest.mark.slow
@@ -202,7 +203,7 @@ def test_zero_violations_across_the_accepted_region_many_episodes(env_id: str) -
 @pytest.mark.slow
 def test_torque_arm_zero_violations_across_the_accepted_region_many_episodes() -> None:
     """At least 5,000 TorqueArmReach episodes (1 s each): 2-4 links, torque limits, noise at its
-    bound, gravity, both collision modes, every shield and policy, violations from the true
-    state (links and end effector)."""
-    totals = region_campaign(TORQUE, draws=28, episodes=10, seed=1)  # 34 configs x 15 x 10
+    bound, gravity, link collision (the end-effector mode is refused), every shield and policy,
+    violations from the true state (links and end effector)."""
+    totals = region_campaign(TORQUE, draws=30, episodes=10, seed=1)  # 35 configs x 15 x 10
     assert totals["episodes"] >= 5_000, totals
