@@ -41,10 +41,14 @@ def _sweep(capsys: pytest.CaptureFixture[str], folder: Path, *extra: str) -> tup
 
 
 def _untimed(folder: Path) -> tuple[list[str], dict[str, Any]]:
-    """table.md below its command line without the wall-time column, and table.json's rows."""
-    lines = (folder / "table.md").read_text().splitlines()[1:]
+    """table.md below its command line without the wall-time column, and table.json's rows.
+
+    The log folder itself (named in the tables' ``python -m eval --compare`` command) reads
+    ``LOG`` in both.
+    """
+    lines = (folder / "table.md").read_text().replace(str(folder), "LOG").splitlines()[1:]
     text = [line.rsplit("|", 2)[0] if line.startswith("|") else line for line in lines]
-    data = json.loads((folder / "table.json").read_text())["table"]
+    data = json.loads((folder / "table.json").read_text().replace(str(folder), "LOG"))["table"]
     for rows in data.values():
         for row in rows.values():
             row.pop("wall_time_s_per_seed")
@@ -89,6 +93,7 @@ def test_the_ray_table_is_the_local_table_and_a_rerun_trains_nothing(
     assert _untimed(tmp_path / "ray") == (ray_text, ray_data)
 
 
+@pytest.mark.slow  # 45 s of Ray workers killed and restarted: make test-slow
 def test_a_killed_worker_is_retried_and_a_run_killed_twice_is_reported(
     ray_instance: Any, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch
 ) -> None:
