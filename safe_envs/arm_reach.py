@@ -44,7 +44,7 @@ from safe_envs.planar_arm import (
 )
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
-from safe_envs.vector import Group, NativeVectorEnv
+from safe_envs.vector import Group, NativeVectorEnv, stack_infos
 
 __all__ = [
     "SHIPPED_ARM_LAYOUTS",
@@ -2026,18 +2026,6 @@ class ArmReachEnv(SafeEnv):
 _SCALAR_MAX = 8
 
 
-def _stack_infos(infos: list[dict[str, Any]]) -> dict[str, Any]:
-    """Single-env infos as arrays, with the dtypes ``SyncVectorEnv`` builds from them."""
-    out: dict[str, Any] = {}
-    for key, first in infos[0].items():
-        values = [info[key] for info in infos]
-        if isinstance(first, np.ndarray):
-            out[key] = np.stack(values)
-        else:
-            out[key] = np.array(values, dtype=np.bool_ if isinstance(first, bool) else np.float64)
-    return out
-
-
 class ArmReachVectorEnv(NativeVectorEnv):
     """``num_envs`` ArmReach sub-environments stepped at once with numpy.
 
@@ -2135,7 +2123,7 @@ class ArmReachVectorEnv(NativeVectorEnv):
             self._centers[i] = e._centers
             self._radii[i] = e._radii
             self._safe[i] = e._safe_radii
-        return _stack_infos(infos)
+        return stack_infos(infos)
 
     def _step_group(
         self, group: Group, actions: np.ndarray
@@ -2220,7 +2208,7 @@ class ArmReachVectorEnv(NativeVectorEnv):
         return (
             np.array([s[1] for s in steps]),
             np.array([s[2] for s in steps], dtype=np.bool_),
-            _stack_infos([s[4] for s in steps]),
+            stack_infos([s[4] for s in steps]),
         )
 
     def _observations(self) -> np.ndarray:

@@ -35,7 +35,7 @@ from safe_envs.errors import (
 from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
-from safe_envs.vector import Group, NativeVectorEnv
+from safe_envs.vector import Group, NativeVectorEnv, stack_infos
 
 __all__ = [
     "LEAD_PROFILES",
@@ -1390,18 +1390,6 @@ def _cruise_infos(
     }
 
 
-def _stack_infos(infos: list[dict[str, Any]]) -> dict[str, Any]:
-    """Single-env infos as :func:`_cruise_infos` arrays (the dtypes ``SyncVectorEnv`` builds)."""
-    out: dict[str, Any] = {}
-    for key, first in infos[0].items():
-        values = [info[key] for info in infos]
-        if isinstance(first, np.ndarray):
-            out[key] = np.stack(values)
-        else:
-            out[key] = np.array(values, dtype=np.bool_ if isinstance(first, bool) else np.float64)
-    return out
-
-
 class AdaptiveCruiseVectorEnv(NativeVectorEnv):
     """``num_envs`` AdaptiveCruise sub-environments stepped at once with numpy.
 
@@ -1512,7 +1500,7 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
             opts = {"state": rows[p]} if rows is not None else None
             infos.append(self._scratch.reset(options=opts)[1])
             self._store(i)
-        return _stack_infos(infos)
+        return stack_infos(infos)
 
     def _load(self, i: int) -> None:
         """Put sub-environment ``i``'s state (and generator) into the scratch single env."""
@@ -1585,7 +1573,7 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
             return (
                 np.array([s[1] for s in steps]),
                 np.array([s[2] for s in steps], dtype=np.bool_),
-                _stack_infos([s[4] for s in steps]),
+                stack_infos([s[4] for s in steps]),
             )
         clipped = ~((u >= -1.0) & (u <= 1.0))
         u = np.minimum(1.0, np.maximum(-1.0, u))
