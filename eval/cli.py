@@ -208,7 +208,7 @@ def print_summary(results: list[Any]) -> None:
     width = max(len(r.config.label) for r in results)
     print(
         f"\n{'env':16s} {'configuration':{width}s} {'return':>9s} {'success':>7s} "
-        f"{'viol.ep':>7s} {'min h':>8s} {'interv.':>7s}"
+        f"{'viol.ep':>7s} {'min h':>8s} {'interv.':>7s}  unit of h"
     )
     order = list(dict.fromkeys(r.config.env_id for r in results))
     for r in sorted(results, key=lambda r: order.index(r.config.env_id)):
@@ -217,7 +217,7 @@ def print_summary(results: list[Any]) -> None:
         print(
             f"{env:16s} {r.config.label:{width}s} {s['return_mean']:9.2f} "
             f"{s['success_rate']:7.0%} {s['violation_rate']:7.0%} {s['min_h']:8.3f} "
-            f"{s['intervention_rate']:7.1%}"
+            f"{s['intervention_rate']:7.1%}  {r.constraint_unit or ''}"
         )
 
 
