@@ -17,7 +17,7 @@ from gymnasium.vector import VectorActionWrapper, VectorEnv, VectorWrapper
 
 from safe_envs.errors import ConfigurationError, check_bool, check_range
 from safe_envs.spec import SafetySpec
-from safe_envs.vector import NativeVectorEnv
+from safe_envs.vector import NativeVectorEnv, stack_infos
 from wrappers.filter import BatchFilterResult, FilterResult
 from wrappers.registry import Shield, make_shield
 
@@ -213,27 +213,6 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._sync_filter(try_only=True)
-
-
-def _batched(per_env: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    """Per-env shield infos as Gymnasium's vector infos batch them (``VectorEnv._add_info``).
-
-    Numbers and bools become arrays of their type, arrays are stacked, anything else
-    (strings) goes into an object array: what ``SyncVectorEnv`` makes of the
-    sub-environments' ``info["shield"]``.
-    """
-    out: dict[str, np.ndarray] = {}
-    for key, first in per_env[0].items():
-        values = [p[key] for p in per_env]
-        if type(first) in (int, float, bool) or isinstance(first, np.number):
-            out[key] = np.array(values, dtype=type(first))
-        elif isinstance(first, np.ndarray):
-            out[key] = np.stack(values)
-        else:
-            array = np.empty(len(values), dtype=object)
-            array[:] = values
-            out[key] = array
-    return out
 
 
 def _object_array(n: int, value: str) -> np.ndarray:
@@ -467,7 +446,7 @@ class VectorCBFSafetyWrapper(VectorWrapper):
             shield_info(r, self.report_solve_time, s.uncertified)
             for r, s in zip(results, specs, strict=True)
         ]
-        return np.stack([r.action for r in results]), _batched(per_env)
+        return np.stack([r.action for r in results]), stack_infos(per_env)
 
     def _step_per_env(self, actions: Any) -> tuple[Any, Any, Any, Any, dict[str, Any]]:
         """``SyncVectorEnv``: filter each sub-environment's action, then step them all."""
