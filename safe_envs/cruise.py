@@ -1055,10 +1055,14 @@ class AdaptiveCruiseEnv(SafeEnv):
         :func:`_barrier_terms_kernel` with the constants of the spec (tested equal to
         the plain-float :meth:`_fused_terms_python` and to the generic composition).
         """
+        t = self._fused_terms_flat(x).tolist()
+        return BarrierTerms(t[0:2], t[2:4], [t[4:5], t[5:6]], t[6:8], t[8:10])
+
+    def _fused_terms_flat(self, x: Array) -> Array:
+        """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``)."""
         out = np.empty(10)
         _barrier_terms_kernel(np.asarray(x, dtype=np.float64), self._kernel_consts, out)
-        t = out.tolist()
-        return BarrierTerms(t[0:2], t[2:4], [t[4:5], t[5:6]], t[6:8], t[8:10])
+        return out
 
     def _fused_terms_python(self, x: Array) -> BarrierTerms:
         """:meth:`_fused_terms` in plain Python floats (the reference of the compiled pass)."""
@@ -1167,6 +1171,7 @@ class AdaptiveCruiseEnv(SafeEnv):
             ),
             stacked_barriers=self._stacked,
             fused_terms=self._fused_terms,
+            fused_terms_flat=self._fused_terms_flat,
             lyapunov=Lyapunov(
                 name="speed_tracking",
                 V=self._tracking_value,

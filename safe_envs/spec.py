@@ -236,6 +236,12 @@ class SafetySpec:
         fused_terms: optional fast path ``x -> BarrierTerms`` computing every term of
             the barrier conditions in one pass (the single-state filter's hot path);
             must agree with :meth:`barrier_terms`'s generic composition (tested).
+        fused_terms_flat: optional fast path ``x -> (k (4 + m),) float64 array``, the
+            numbers of ``fused_terms`` laid out flat: the values, ``L_f h``, ``L_g h``
+            (row-major, ``k`` rows of ``m``), the worst cases and the rate bounds. The
+            one-input filter then builds, checks and solves its rows in one compiled
+            pass (:func:`wrappers.filter._one_input_decision`); must hold exactly the
+            numbers ``fused_terms`` returns (tested).
         lyapunov: optional task CLF, used by the CLF and CLF-CBF controllers.
         value_tables: HJ value tables known for this plant, by problem name (the
             first is the default of the ``hj`` shields); see :class:`ValueTableRef`.
@@ -268,6 +274,7 @@ class SafetySpec:
         default=None, repr=False
     )
     fused_terms: Callable[[Array], BarrierTerms] | None = field(default=None, repr=False)
+    fused_terms_flat: Callable[[Array], Array] | None = field(default=None, repr=False)
     lyapunov: Lyapunov | None = None
     value_tables: tuple[ValueTableRef, ...] = ()
     uncertified: tuple[str, ...] = ()

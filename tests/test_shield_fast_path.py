@@ -242,3 +242,72 @@ def test_the_wrapper_reports_the_reference_info_and_the_spec_reasons(
             _same_info(info["shield"], expected)
             if terminated or truncated:
                 break
+
+
+def _decision(result: object) -> tuple:
+    """Everything a FilterResult says but its timing, comparable with ``==`` (nan as a str)."""
+    fields = ("intervened", "feasible", "values", "slack", "backend", "rows", "rhs",
+              "fallback", "message")  # fmt: skip
+    out = tuple(repr(getattr(result, f)) for f in fields)
+    action = np.asarray(result.action)  # type: ignore[attr-defined]
+    return (*out, action.tobytes(), action.dtype, repr(result.correction_norm))  # type: ignore[attr-defined]
+
+
+PROPOSALS = [0.0, 1.0, -1.0, 0.5, -0.3, 1.0 + 1e-12, -1.0 - 1e-12, 2.0, -7.0, 1e300, -1e300,
+             math.inf, -math.inf, math.nan, 5e-324, -0.0]  # fmt: skip
+
+
+@pytest.mark.parametrize("options", [*FILTER_OPTIONS, {"relax": "slack"}])
+def test_one_input_compiled_decision_equals_the_general_path(options: dict) -> None:
+    """``SafetySpec.fused_terms_flat``'s one-pass filter decides as the general path does.
+
+    The same filter with the flat terms removed from its spec is the reference: every
+    field of the result (the action to the bit, the rows, the backend, the fallback)
+    agrees, over states across the cruise region (certified draws, extreme and
+    non-finite states, states along episodes) and proposals at every extreme.
+    """
+    import dataclasses
+
+    rng = np.random.default_rng(11)
+    from safe_envs.cruise import AdaptiveCruiseEnv
+
+    configs = [{}, {"lead_profile": "stop_and_go"}]
+    configs += [AdaptiveCruiseEnv.sample_certified_kwargs(rng) for _ in range(4)]
+    engaged = {0: 0, 1: 0}
+    for kwargs in configs:
+        env = gym.make(ACC, **kwargs).unwrapped
+        env.reset(seed=int(rng.integers(1000)))
+        fast = SafetyFilter(env.safety, **options)
+        plain = SafetyFilter(dataclasses.replace(env.safety, fused_terms_flat=None), **options)
+        assert plain._flat_terms is None
+        linear = not callable(options.get("alpha")) and options.get("form") != "reciprocal"
+        assert (fast._flat_terms is not None) == linear
+        if not linear:
+            return  # the general path alone decides: nothing to compare
+        states = _acc_states(rng)[:70]
+        for _ in range(20):
+            env.step(env.action_space.sample())
+            states.append(env.state)
+        states += [np.array([v, vl, d]) for v, vl, d in rng.uniform(-5, 40, (20, 3))]
+        for x in states:
+            for u in [*PROPOSALS, *rng.uniform(-1.5, 1.5, 2)]:
+                proposal = np.array([u])
+                with np.errstate(all="ignore"):
+                    a, b = fast.filter(x, proposal), plain.filter(x, proposal)
+                assert _decision(a) == _decision(b), (x, u)
+                if a.backend == "none":
+                    engaged[0] += 1
+                elif a.backend == "exact:interval":
+                    engaged[1] += 1
+    assert engaged[0] > 100 and engaged[1] > 100  # both outcomes were drawn
+
+
+def test_the_cruise_flat_terms_are_the_fused_terms() -> None:
+    rng = np.random.default_rng(5)
+    env = gym.make(ACC, lead_profile="stop_and_go").unwrapped
+    env.reset(seed=3)
+    spec = env.safety
+    for x in _acc_states(rng):
+        t = spec.fused_terms_flat(x).tolist()
+        values, drift, inputs, worst, rates = spec.fused_terms(x)
+        assert t == [*values, *drift, *(g for row in inputs for g in row), *worst, *rates]

@@ -101,6 +101,7 @@ from wrappers.qp import (
     EXACT_MAX_SIZE,
     ROW_TOL,
     ExactQP,
+    IntervalQP,
     QPProblem,
     QPResult,
     bounded_reference,
@@ -311,6 +312,68 @@ def _one_input_batch(
 
 
 @numba.njit(cache=True, nogil=True)
+def _one_input_decision(
+    t: Array, u: float, lo: float, hi: float, cap: float, gain: float, robust: bool,
+    half_dt: float, row_tol: float, rhs: Array,
+) -> tuple[int, float]:  # fmt: skip
+    """One input, one state, from the flat terms ``t`` (``SafetySpec.fused_terms_flat``).
+
+    The operations of :meth:`SafetyFilter._rows` (linear zeroing gain), of
+    :func:`_satisfies_scalar` and of :func:`wrappers.qp.solve`'s inlined interval
+    solve and check, in the same order: ``rhs`` receives ``b_j = L_f h_j + alpha_dt(h_j)
+    [+ worst_j] [- M_j dt / 2]`` (the rows are ``G_j = -L_g h_j``). Returns ``(0, u)``
+    when the proposal meets the box and every row, ``(1, v)`` for the checked interval
+    answer ``v``, and ``(2, nan)`` for everything else (a non-finite number, an empty
+    interval, a rejected answer), which the caller's general path decides.
+    """
+    k = rhs.shape[0]
+    finite = u - u == 0.0
+    for j in range(k):
+        v = t[j]
+        bj = t[k + j] + (cap * v if v >= 0.0 else gain * v)
+        if robust:
+            bj += t[3 * k + j]
+        if half_dt != 0.0:
+            bj -= half_dt * t[4 * k + j]
+        rhs[j] = bj
+        finite = finite and bj - bj == 0.0 and t[2 * k + j] - t[2 * k + j] == 0.0
+    if not finite:
+        return 2, np.nan
+    passes = lo <= u <= hi
+    for j in range(k):
+        passes = passes and not (-t[2 * k + j]) * u > rhs[j]
+    if passes:
+        return 0, u
+    low, high = lo, hi
+    for j in range(k):
+        gj, bj = -t[2 * k + j], rhs[j]
+        if gj > 0.0:
+            r = bj / gj
+            if r < high:
+                high = r
+        elif gj < 0.0:
+            r = bj / gj
+            if r > low:
+                low = r
+        elif bj < 0.0:
+            return 2, np.nan
+    if not low <= high:
+        return 2, np.nan
+    v = u  # the general path's -q / p with q = -u, p = 1: u itself, exactly
+    v = low if v < low else (high if v > high else v)
+    if v - v != 0.0:
+        return 2, np.nan
+    reach = max(abs(lo), abs(hi))
+    if reach == np.inf:
+        reach = abs(v)
+    for j in range(k):
+        gj, bj = -t[2 * k + j], rhs[j]
+        if gj * v - bj > row_tol * (abs(bj) + abs(gj) * reach):
+            return 2, np.nan
+    return 1, v
+
+
+@numba.njit(cache=True, nogil=True)
 def _lie_derivatives(grads: Array, fx: Array, gx: Array) -> tuple[Array, Array]:
     """``L_f h`` ``(N, k)`` and ``G = -L_g h`` ``(N, k, m)`` from ``grad h``, ``f`` and ``g``.
 
@@ -485,6 +548,20 @@ class SafetyFilter:
         if self._alpha_gain is not None and self.form == "zeroing":
             gain = self._alpha_gain
             self._linear_cap = min(gain, self._inv_dt) if self.sampled_data else gain
+        # one input, flat compiled terms, the exact interval solver, the linear zeroing gain
+        # and no screen: rows, test and solve in one compiled pass (_one_input_decision)
+        self._flat_terms = (
+            spec.fused_terms_flat
+            if barriers is None
+            and self._scalar_exact
+            and len(self._backends) == 1
+            and type(self._backends[0]) is IntervalQP
+            and self._linear_cap is not None
+            and not self._screen
+            else None
+        )
+        self._flat_rhs = np.empty(self.k)
+        self._flat_backends = self._backends  # (a caller replacing the backends leaves it)
         self._slack_low = self._low_list + [0.0] * self.k
         self._slack_high = self._high_list + [math.inf] * self.k
         self._slack_p = self._ones_list + [self.slack_penalty] * self.k
@@ -644,6 +721,10 @@ class SafetyFilter:
             want = f"({self._x_shape[0]},)" if self._x_shape is not None else "(n,)"
             raise ValueError(f"x must be a state vector of shape {want}, got shape {x.shape}")
         u_arr = u_in if u_in.dtype == np.float64 else u_in.astype(np.float64)
+        if self._flat_terms is not None and self._backends is self._flat_backends:
+            done = self._filter_flat(x, u_arr, t0)
+            if done is not None:
+                return done
         u = u_arr.tolist()
         if not _all_finite(x.tolist()):
             return self._backup(x, u_arr, t0, "non_finite_state", [math.nan] * self.k, [], [])
@@ -711,6 +792,38 @@ class SafetyFilter:
         return self._backup(
             x, u_arr, t0, "infeasible", values, rows, rhs, feasible=False, message=res.message
         )
+
+    def _filter_flat(self, x: Array, u_arr: Array, t0: float) -> FilterResult | None:
+        """:meth:`filter`'s answer in one compiled pass, or ``None`` for its general path.
+
+        Only for a one-input spec with ``fused_terms_flat`` (see ``__init__``): the same
+        numbers as the general path (:func:`_one_input_decision`; tested equal to the
+        bit), which decides everything else (non-finite states, proposals and rows,
+        infeasible rows, rejected answers, all rare).
+        """
+        xs = x.tolist()
+        if not _isfinite(sum(xs)):
+            return None
+        t = self._flat_terms(x)  # type: ignore[misc]
+        rhs = self._flat_rhs
+        code, v = _one_input_decision(
+            t, u_arr[0], self._low_list[0], self._high_list[0], self._linear_cap,
+            float(self._alpha_gain), self._use_worst, self._half_dt, ROW_TOL, rhs,
+        )  # fmt: skip
+        if code == 2:
+            return None
+        k = self.k
+        values = t[:k].tolist()
+        rows = [[-g] for g in t[2 * k : 3 * k].tolist()]
+        if code == 0:
+            return FilterResult(  # positional, in field order (the hot path)
+                u_arr.copy(), False, True, 0.0, values, [0.0] * k, "none",
+                _clock() - t0, rows, rhs.tolist(), self._low, self._high, None, u_arr,
+            )  # fmt: skip
+        return self._result(
+            np.array([v]), u_arr, u_arr.tolist(), values, rows, rhs.tolist(),
+            "exact:interval", "", t0,
+        )  # fmt: skip
 
     def _warm_start(self, problem: QPProblem, binding: list | None) -> QPResult | None:
         """The QP's answer from the last answer's active set, when that set is still optimal.
