@@ -73,6 +73,14 @@ MAX_SPEED_STEP = 0.75
 SAMPLED_BOUND_SAFETY = 1.25
 #: the backup's braking law decelerates like qd / BRAKING_TIME (s), at most b
 BRAKING_TIME = 0.1
+#: the backup's retreat: its speed (fraction of max_joint_speed) along the retreat direction
+RETREAT_SPEED = 0.1
+#: a cover point within this clearance (m) of an obstacle's cover circle steers the retreat
+RETREAT_RANGE = 0.1
+#: a joint within this angle (rad) of its limit steers the retreat
+RETREAT_ANGLE = 0.2
+#: the damping of the retreat's weighted least squares
+RETREAT_DAMPING = 0.05
 #: speed caps (fractions of the speed limit) of the sampled jerk table
 JERK_CAPS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.25, 1.5)
 #: integration: RK4 sub-steps of at most this many seconds
@@ -899,8 +907,9 @@ class TorqueArmReachEnv(SafeEnv):
     3. *Gains certified for the limits.* On ``psi = 0`` the arm approaches at
        ``dc/dt = -k c``; stopping that approach must stay within what the torques
        can brake. The braking law ``qdd_k = -sat(qd_k / 0.1 s, b)`` (the spec's
-       ``backup``) needs ``tau = M(q) qdd + C qd + N + D qd``, at most ``sum_k
-       |M_ik| b + bias_i(V)`` on joint ``i``; ``b`` is 0.9 of the largest value
+       ``backup`` brakes like this toward a small retreat velocity, step 4; its
+       ``|qdd_k| <= b`` all the same) needs ``tau = M(q) qdd + C qd + N + D qd``, at
+       most ``sum_k |M_ik| b + bias_i(V)`` on joint ``i``; ``b`` is 0.9 of the largest value
        that keeps this plus the noise within ``max_torque_i`` at every pose and
        speed (sampled bounds raised by 25%), and the certified gains are ``k <=
        b / (2 V)`` (default ``b / (4 V)``). A larger gain demands decelerations
@@ -918,20 +927,34 @@ class TorqueArmReachEnv(SafeEnv):
        local minimum: at rest ``nu . G = 0`` and ``dG/dt = 0``, ``psi`` is flat
        to third order; any two-sided Taylor bound fails). Elsewhere the margin
        ``M dt / 2`` is what the torques fail to cover near such poses, at high
-       joint speeds or near an angle limit. What is checked instead
+       joint speeds or near an angle limit. The backup (:meth:`braking_torque`)
+       therefore steers: ``qdd_k = -sat((qd_k - v_k(q)) / 0.1 s, b)``, braking toward
+       the retreat velocity ``v(q)`` (:meth:`retreat_velocity`: at most ``0.1 V`` per
+       joint, along the damped weighted least-squares direction that raises every
+       cover-point clearance ``c_pj`` within 0.1 m and every joint-angle room within
+       0.2 rad of its limit; zero away from them). Its accelerations stay within
+       ``b``, so its torques are within the budget of step 3 (and clipped to the
+       action box); with ``v = 0`` it is the braking law. Braking only damps the
+       speed: under persistent noise it has no restoring term, and at resting
+       contacts where gravity and ``M dt / 2`` make the rows infeasible the arm
+       would drift without ever handing over; the retreat moves it to where the
+       rows are feasible. What is checked instead of feasibility everywhere
        (``python -m wrappers.certify``, ``--hard N`` adds
        :meth:`certification_states`): at each sampled state of ``S`` the rows
-       are jointly feasible, or the braking law, held over each period of the
+       are jointly feasible, or the backup, held over each period of the
        true plant (:meth:`certification_plant`: eq. 9.2 integrated like
        :meth:`step`, with no noise and with a greedy adversary at the corners of
        ``|w_i| <= torque_noise``), keeps every constraint ``c >= 0`` at every
        sub-step until the state is back in ``S`` with feasible rows (where the
        rows are feasible outside ``S`` the filter's answer is followed: its rows
        put every barrier back at zero within the period) or at rest in ``S``
-       (at rest ``psi = k c >= 0``). From rest without noise the braking law
-       holds the arm still (``tau = N(q)``): a fixed point, so every resting
-       contact, the singular one included, is covered. *Not* proved for all of
-       ``S``: the braking law does not steer, so nothing in step 3 bounds the
+       (at rest ``psi = k c >= 0``; rest counts only without noise). From rest
+       at a singular contact (``grad c = 0``, no other constraint within range:
+       ``v = 0``) without noise the backup holds the arm still (``tau = N(q)``):
+       a fixed point, covered; elsewhere near a constraint it retreats until the
+       rows take over, with and without the adversary. *Not* proved for all of
+       ``S``: the retreat is a heuristic direction (two close obstacles on
+       opposite sides can cancel it) and nothing in step 3 bounds the
        centripetal approach while it brakes (with ``collision="end_effector"``
        ``S`` even holds states from which every torque collides, see Certified
        Region; that mode is refused). On the spec's declared
@@ -939,7 +962,9 @@ class TorqueArmReachEnv(SafeEnv):
        far wider than the set of ``M(q)^-1 w``) some noisy states are not
        covered; on the true plant the sampled ones are.
        ``tests/test_torque_arm_certificate.py`` pins the covered singular
-       contact, a covered noisy state and the refused tip-only mode.
+       contact, a covered noisy state, the resting contacts under gravity and
+       noise that braking alone left uncovered (issue 12) and the refused
+       tip-only mode.
 
     The torque noise ``|w_i| <= torque_noise`` enters ``qdd`` through
     ``M^{-1}``; the spec declares it as a joint-acceleration disturbance bounded
@@ -954,7 +979,7 @@ class TorqueArmReachEnv(SafeEnv):
     rates ``(V, 0, -V)``: the tip still, ``X' = 0``, ``psi = 0``) is in ``S`` with
     ``d2c/dt2 = nu . X'' = -2 V^2`` whatever the torque: every column of the tip's
     Jacobian is normal to the arm, so no torque reaches the tip's radial
-    acceleration, and the tip enters the disk (the braking backup: 12 mm);
+    acceleration, and the tip enters the disk (the backup: 11 mm);
     ``tests/test_torque_arm_certificate.py``); a
     torque noise above 10% of the smallest ``max_torque``, or one that can change
     a joint acceleration by more than half the braking deceleration ``b`` (the
@@ -971,6 +996,11 @@ class TorqueArmReachEnv(SafeEnv):
     friction, armature, gravity, torque limits, speed limits, noise at 0 or its
     bound, link collision, 1-3 obstacles) and ``certified_edges()`` lists
     its edges, for ``python -m wrappers.certify --region K`` and the campaigns.
+    Inside the region nothing more is refused: where the rows are infeasible the
+    retreating backup must hand the state back (Safety, step 4), checked by
+    sampling on those configurations (with gravity and the noise at its bound the
+    resting contacts near obstacles need the retreat; braking alone left some
+    uncovered under the adversary, issue 12).
 
     ## Starting State
     ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``,
@@ -1827,14 +1857,52 @@ class TorqueArmReachEnv(SafeEnv):
         out[..., n:, :] = minv * self._tau
         return out
 
+    def retreat_velocity(self, q: Array) -> Array:
+        """The backup's target joint velocity at the pose ``q``: away from what is close.
+
+        Every cover-point clearance ``c_pj < RETREAT_RANGE`` (m) and every joint within
+        ``RETREAT_ANGLE`` (rad) of its limit (``l_r = joint_limit -+ q_i``) is a row ``r``
+        with the unit gradient ``u_r = grad l_r / |grad l_r|`` and the weight ``w_r = (1 -
+        l_r / range)^2`` (0 beyond the range: the field is continuous in ``q``). The
+        direction is the damped weighted least-squares solution of ``u_r . v = 1`` for
+        every row, ``v = (sum_r w_r u_r u_r^T + RETREAT_DAMPING I)^-1 sum_r w_r u_r``,
+        scaled by ``RETREAT_SPEED max_joint_speed`` and clipped (as a whole) to ``|v_k|
+        <= RETREAT_SPEED max_joint_speed``. Zero far from every constraint and where every
+        close row's gradient vanishes (a singular contact: there ``c`` has a local
+        minimum); finite for every finite ``q``.
+        """
+        q = np.asarray(q, dtype=np.float64)
+        n = self.n_links
+        d, grad, _, _, _ = self._point_terms(q, np.zeros(n))
+        eye = np.eye(n)[1:]
+        lim = self.joint_limit
+        values = np.concatenate([(d - self._cover_radii).reshape(-1), lim - q[1:], lim + q[1:]])
+        grads = np.concatenate([grad.reshape(-1, n), -eye, eye])
+        points = d.size
+        scale = np.full(values.size, RETREAT_ANGLE)
+        scale[:points] = RETREAT_RANGE
+        weight = np.clip(1.0 - values / scale, 0.0, 1.0) ** 2
+        norm = np.sqrt(np.einsum("ri,ri->r", grads, grads))
+        unit = grads / np.maximum(norm, 1e-9)[:, None]  # a vanishing gradient: a vanishing row
+        lhs = np.einsum("r,ri,rj->ij", weight, unit, unit) + RETREAT_DAMPING * np.eye(n)
+        v = np.linalg.solve(lhs, unit.T @ weight)
+        cap = RETREAT_SPEED * self.max_joint_speed
+        v = cap * v / max(1.0, float(np.max(np.abs(v))))
+        return np.where(np.isfinite(v), v, 0.0)
+
     def braking_torque(self, x: Array) -> Array:
-        """The braking law ``qdd_k = -sat(qd_k / 0.1 s, b)`` as a normalized torque (the backup)."""
+        """The backup: ``qdd_k = -sat((qd_k - v_k) / 0.1 s, b)`` as a normalized torque.
+
+        ``v`` is :meth:`retreat_velocity` (zero away from the constraints: the braking
+        law of the class docstring, "Safety", step 3).
+        """
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 2:
             return np.stack([self.braking_torque(row) for row in x])
         n = self.n_links
         q, qd = x[:n], x[n:]
-        qdd = -np.clip(qd / BRAKING_TIME, -self._b, self._b)
+        target = self.retreat_velocity(q)
+        qdd = -np.clip((qd - target) / BRAKING_TIME, -self._b, self._b)
         tau = self.dynamics.mass_matrix(q) @ qdd + self.dynamics.bias(q, qd)
         return np.clip(tau / self._tau, -1.0, 1.0)
 

@@ -177,3 +177,71 @@ def test_random_region_draws_and_hard_states_are_covered() -> None:
         assert report.in_set > 20
         assert report.uncovered == 0, (kwargs, report.uncovered_reasons, report.uncovered_states)
         assert report.backup_covered == report.infeasible
+
+
+#: issue 12: a region draw (gravity, noise at its bound, three obstacles) whose resting
+#: contacts have rows infeasible by far more than the noise's robust term (gravity and the
+#: sampled-data margin at small clearances); braking alone holds them only without noise,
+#: under the adversary it damps the speed but never restores the position
+GRAVITY_NOISE = {
+    "n_links": 2, "link_lengths": (1.0130202538011006, 0.8640176800432535),
+    "link_masses": (1.1943017136939076, 0.9301532981728028), "mass_model": "point",
+    "joint_friction": 0.11457583499835328, "armature": 1.4820135803560914, "gravity": 9.81,
+    "max_torque": 39.54825129765963, "max_joint_speed": 0.9802861916277785,
+    "collision": "links", "n_obstacles": 3, "noise_mode": "uniform",
+    "torque_noise": 0.12358828530518635,
+}  # fmt: skip
+
+
+def test_the_retreat_covers_resting_contacts_under_gravity_and_noise() -> None:
+    """Two of the resting contacts braking left uncovered: the retreat hands them over.
+
+    One with the elbow folded near its angle limit (link 2's tip on obstacle 0), one
+    with link 2 between two obstacles; both are followed on the true plant without
+    noise and under the greedy adversary, and must end "handed over" (rows feasible
+    in ``S``), not merely at rest.
+    """
+    env = gym.make(ENV, **GRAVITY_NOISE).unwrapped
+    assert isinstance(env, TorqueArmReachEnv)
+    env.reset(seed=0)
+    spec = env.safety
+    shield = SafetyFilter(spec, sampled_data=True, robust=True)
+    xs = env.certification_states(np.random.default_rng((0, 0)), 200)
+    values, G, b = _rows(shield, xs)
+    bad = np.all(values >= 0.0, -1) & _constraints_met(spec, xs)
+    bad &= ~_jointly_feasible(spec, xs, G, b)
+    chosen = [
+        xs[bad][np.argmin(np.linalg.norm(xs[bad] - target, axis=-1))]
+        for target in ([-0.139667, 2.453423, 0.0, 0.0], [0.168, -1.1436, 0.0, 0.0])
+    ]
+    x = np.array(chosen)
+    np.testing.assert_allclose(x, [[-0.139667, 2.453423, 0, 0], [0.168, -1.1436, 0, 0]], atol=1e-3)
+    assert np.any(np.abs(env.retreat_velocity(x[0, :2])) > 0)  # not a singular contact
+    covered, notes = _backup_certified(spec, shield, x, 5.0, env.certification_plant())
+    assert covered.all() and all(n.startswith("handed over") for n in notes), notes
+
+
+def test_the_backup_stays_in_the_torque_budget_and_is_finite() -> None:
+    """Its accelerations within ``b``, its torques in the box, its retreat within 0.1 V."""
+    env = gym.make(ENV, **GRAVITY_NOISE).unwrapped
+    assert isinstance(env, TorqueArmReachEnv)
+    env.reset(seed=0)
+    rng = np.random.default_rng(3)
+    n, v = env.n_links, env.max_joint_speed
+    qs = np.concatenate([rng.uniform(-np.pi, np.pi, (300, n)), 50 * rng.standard_normal((20, n))])
+    qds = rng.uniform(-v, v, qs.shape)
+    xs = np.concatenate([qs, qds], -1)
+    xs = np.concatenate([xs, env.certification_states(np.random.default_rng(1), 100)])
+    u = env.safety.backup(xs)
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 1.0)
+    for x, ux in zip(xs, u, strict=True):
+        q, qd = x[:n], x[n:]
+        retreat = env.retreat_velocity(q)
+        assert np.all(np.abs(retreat) <= 0.1 * v + 1e-12)
+        np.testing.assert_allclose(env.safety.backup(x), ux)  # batched = one by one
+        if np.all(np.abs(q[1:]) <= env.joint_limit):  # the budget's poses
+            qdd = env.dynamics.acceleration(q, qd, ux * env._tau)
+            assert np.all(np.abs(qdd) <= env.braking_deceleration * (1 + 1e-9)), (x, qdd)
+    far = gym.make(ENV, obstacles=[(2.5, 2.5, 0.1)]).unwrapped  # nothing within range
+    far.reset(seed=0, options={"joint_angles": [0.0, 0.3, 0.3]})
+    np.testing.assert_array_equal(far.retreat_velocity(np.array([0.0, 0.3, 0.3])), np.zeros(3))
