@@ -266,6 +266,30 @@ class BatchFilterResult:
 
 
 @numba.njit(cache=True, nogil=True)
+def _interval(g: Array, b: Array, lo: float, hi: float) -> tuple[float, float, bool]:
+    """The interval ``[low, high]`` of ``[lo, hi]`` where ``g_j u <= b_j`` for every ``j``.
+
+    The operations of :func:`wrappers.qp.solve_interval` (the compiled passes below share
+    them); ``feasible`` is false for an empty interval, a row ``0 u <= b_j < 0`` or a
+    ``nan`` bound.
+    """
+    low, high = lo, hi
+    for j in range(g.shape[0]):
+        gj, bj = g[j], b[j]
+        if gj > 0.0:
+            r = bj / gj
+            if r < high:
+                high = r
+        elif gj < 0.0:
+            r = bj / gj
+            if r > low:
+                low = r
+        elif bj < 0.0:
+            return low, high, False
+    return low, high, low <= high
+
+
+@numba.njit(cache=True, nogil=True)
 def _one_input_batch(
     u: Array, g: Array, b: Array, lo: float, hi: float, reach: float, row_tol: float
 ) -> tuple[Array, NDArray[np.bool_]]:
@@ -290,16 +314,8 @@ def _one_input_batch(
         if passes:
             act[i], answered[i] = ui, True
             continue
-        upper, lower, bad = hi, lo, False
-        for j in range(k):
-            a, bj = g[i, j], b[i, j]
-            if a > 0.0:
-                upper = min(upper, bj / a)
-            elif a < 0.0:
-                lower = max(lower, bj / a)
-            else:
-                bad = bad or bj < 0.0
-        if not (lower <= upper) or bad:
+        lower, upper, feasible = _interval(g[i], b[i], lo, hi)
+        if not feasible:
             act[i] = np.nan
             continue
         v = min(upper, max(lower, ui))
@@ -339,25 +355,14 @@ def _one_input_decision(
         finite = finite and bj - bj == 0.0 and t[2 * k + j] - t[2 * k + j] == 0.0
     if not finite:
         return 2, np.nan
+    g = -t[2 * k : 3 * k]
     passes = lo <= u <= hi
     for j in range(k):
-        passes = passes and not (-t[2 * k + j]) * u > rhs[j]
+        passes = passes and not g[j] * u > rhs[j]
     if passes:
         return 0, u
-    low, high = lo, hi
-    for j in range(k):
-        gj, bj = -t[2 * k + j], rhs[j]
-        if gj > 0.0:
-            r = bj / gj
-            if r < high:
-                high = r
-        elif gj < 0.0:
-            r = bj / gj
-            if r > low:
-                low = r
-        elif bj < 0.0:
-            return 2, np.nan
-    if not low <= high:
+    low, high, feasible = _interval(g, rhs, lo, hi)
+    if not feasible:
         return 2, np.nan
     v = u  # the general path's -q / p with q = -u, p = 1: u itself, exactly
     v = low if v < low else (high if v > high else v)
@@ -367,7 +372,7 @@ def _one_input_decision(
     if reach == np.inf:
         reach = abs(v)
     for j in range(k):
-        gj, bj = -t[2 * k + j], rhs[j]
+        gj, bj = g[j], rhs[j]
         if gj * v - bj > row_tol * (abs(bj) + abs(gj) * reach):
             return 2, np.nan
     return 1, v
