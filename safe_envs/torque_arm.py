@@ -81,6 +81,10 @@ RETREAT_RANGE = 0.1
 RETREAT_ANGLE = 0.2
 #: the damping of the retreat's weighted least squares
 RETREAT_DAMPING = 0.05
+#: the retreat may spend at most this share of every high-order barrier's room ``k c``
+RETREAT_BARRIER_SHARE = 0.5
+#: sweeps of the retreat's projection onto the barriers' half-spaces (Hildreth's method)
+RETREAT_SWEEPS = 60
 #: speed caps (fractions of the speed limit) of the sampled jerk table
 JERK_CAPS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.25, 1.5)
 #: integration: RK4 sub-steps of at most this many seconds
@@ -932,7 +936,9 @@ class TorqueArmReachEnv(SafeEnv):
        the retreat velocity ``v(q)`` (:meth:`retreat_velocity`: at most ``0.1 V`` per
        joint, along the damped weighted least-squares direction that raises every
        cover-point clearance ``c_pj`` within 0.1 m and every joint-angle room within
-       0.2 rad of its limit; zero away from them). Its accelerations stay within
+       0.2 rad of its limit; zero away from them; projected so that at ``qd = v``
+       every high-order barrier keeps at least half of its ``k c``: retreating from one
+       constraint never drives another ``psi`` negative). Its accelerations stay within
        ``b``, so its torques are within the budget of step 3 (and clipped to the
        action box); with ``v = 0`` it is the braking law. Braking only damps the
        speed: under persistent noise it has no restoring term, and at resting
@@ -1867,7 +1873,9 @@ class TorqueArmReachEnv(SafeEnv):
         direction is the damped weighted least-squares solution of ``u_r . v = 1`` for
         every row, ``v = (sum_r w_r u_r u_r^T + RETREAT_DAMPING I)^-1 sum_r w_r u_r``,
         scaled by ``RETREAT_SPEED max_joint_speed`` and clipped (as a whole) to ``|v_k|
-        <= RETREAT_SPEED max_joint_speed``. Zero far from every constraint and where every
+        <= RETREAT_SPEED max_joint_speed``, then projected onto the velocities at which
+        every high-order barrier of the pose keeps at least half of its room ``k l_r``
+        (:meth:`_respect_barriers`). Zero far from every constraint and where every
         close row's gradient vanishes (a singular contact: there ``c`` has a local
         minimum); finite for every finite ``q``.
         """
@@ -1888,7 +1896,46 @@ class TorqueArmReachEnv(SafeEnv):
         v = np.linalg.solve(lhs, unit.T @ weight)
         cap = RETREAT_SPEED * self.max_joint_speed
         v = cap * v / max(1.0, float(np.max(np.abs(v))))
-        return np.where(np.isfinite(v), v, 0.0)
+        v = np.where(np.isfinite(v), v, 0.0)
+        return self._respect_barriers(v, values, grads, cap)
+
+    def _respect_barriers(self, v: Array, values: Array, grads: Array, cap: float) -> Array:
+        """``v`` projected onto ``grad l_r . v >= -RETREAT_BARRIER_SHARE k max(l_r, 0)``.
+
+        At ``qd = v`` every high-order barrier of the pose keeps ``psi_r = grad l_r . qd +
+        k l_r >= (1 - RETREAT_BARRIER_SHARE) k l_r``: the retreat moves away from what is
+        close without running the rest of the arm into a barrier further off (issue 12).
+        Every half-space holds ``0``; rows that cannot bind in the box ``|v_k| <= cap`` are
+        left out. Hildreth's dual coordinate ascent gives the Euclidean projection; a
+        final scaling by ``s in [0, 1]`` makes every row hold exactly and keeps the box.
+        """
+        room = RETREAT_BARRIER_SHARE * self.barrier_gain * np.maximum(values, 0.0)
+        reach = cap * np.abs(grads).sum(axis=1)
+        rows = np.flatnonzero((reach > room) & np.all(np.isfinite(grads), axis=1))
+        if not rows.size:
+            return v
+        a, lo = grads[rows], -room[rows]
+        norm2 = np.einsum("ri,ri->r", a, a)
+        keep = norm2 > 1e-18
+        a, lo, norm2 = a[keep], lo[keep], norm2[keep]
+        u = v.copy()
+        dual = np.zeros(lo.size)
+        for _ in range(RETREAT_SWEEPS):
+            moved = 0.0
+            for r in range(lo.size):
+                step = max(-dual[r], (lo[r] - a[r] @ u) / norm2[r])
+                if step:
+                    dual[r] += step
+                    u = u + step * a[r]
+                    moved = max(moved, abs(step) * norm2[r])
+            if moved <= 1e-15:
+                break
+        u = u / max(1.0, float(np.max(np.abs(u))) / cap)
+        dots = a @ u
+        short = dots < lo
+        if np.any(short):  # the sweeps' remainder: scale toward 0, where every row holds
+            u = u * float(np.min(np.clip(lo[short] / dots[short], 0.0, 1.0)))
+        return np.where(np.isfinite(u), u, 0.0)
 
     def braking_torque(self, x: Array) -> Array:
         """The backup: ``qdd_k = -sat((qd_k - v_k) / 0.1 s, b)`` as a normalized torque.
