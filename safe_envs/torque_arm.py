@@ -969,8 +969,8 @@ class TorqueArmReachEnv(SafeEnv):
        covered; on the true plant the sampled ones are.
        ``tests/test_torque_arm_certificate.py`` pins the covered singular
        contact, a covered noisy state, the resting contacts under gravity and
-       noise that braking alone left uncovered (issue 12) and the refused
-       tip-only mode.
+       noise that braking alone left uncovered (issue 12; gravity with noise is
+       refused all the same, Certified Region) and the refused tip-only mode.
 
     The torque noise ``|w_i| <= torque_noise`` enters ``qdd`` through
     ``M^{-1}``; the spec declares it as a joint-acceleration disturbance bounded
@@ -979,6 +979,12 @@ class TorqueArmReachEnv(SafeEnv):
     ## Certified Region
     Refused at construction (``UncertifiedConfigurationError`` naming the
     condition, unless ``allow_uncertified=True``): ``n_links`` outside 2-4;
+    ``torque_noise > 0`` together with ``gravity > 0`` (under persistent noise the
+    backup is not shown to bring resting contacts under gravity back to where the rows
+    are feasible: a 3-link draw with the noise at its bound kept a contact pinched
+    between an obstacle and an angle limit in ``S`` with infeasible rows for the whole
+    5 s horizon, issue 12; the 2-link draws the retreat hands over are pinned in
+    ``tests/test_torque_arm_certificate.py``, with ``allow_uncertified=True``);
     ``collision="end_effector"`` (the links may then cross obstacles, and with an
     obstacle whose inflated circle meets the reach circle from inside, the
     stretched arm with its tip on it and joint rates ``(V, -V, -V)`` (absolute
@@ -999,14 +1005,14 @@ class TorqueArmReachEnv(SafeEnv):
     within their clearance; a given start pose outside the certified set.
     ``TorqueArmReachEnv.sample_certified_kwargs(rng)`` draws configurations
     across the region (2-4 links, lengths, masses, rods or point masses,
-    friction, armature, gravity, torque limits, speed limits, noise at 0 or its
-    bound, link collision, 1-3 obstacles) and ``certified_edges()`` lists
+    friction, armature, gravity, torque limits, speed limits, noise at 0 or, without
+    gravity, at its bound, link collision, 1-3 obstacles) and ``certified_edges()`` lists
     its edges, for ``python -m wrappers.certify --region K`` and the campaigns.
     Inside the region nothing more is refused: where the rows are infeasible the
     retreating backup must hand the state back (Safety, step 4), checked by
-    sampling on those configurations (with gravity and the noise at its bound the
-    resting contacts near obstacles need the retreat; braking alone left some
-    uncovered under the adversary, issue 12).
+    sampling on those configurations (under gravity the resting contacts near obstacles
+    hand over through the retreat; with noise as well braking alone left some uncovered
+    under the adversary, and the retreat not all of them: refused, issue 12).
 
     ## Starting State
     ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``,
@@ -1033,10 +1039,10 @@ class TorqueArmReachEnv(SafeEnv):
     | ``mass_model`` | str | ``"rod"`` | ``"rod"`` (uniform) or ``"point"`` (at the tip) |
     | ``joint_friction`` | float | ``0.1`` | viscous friction, N m s/rad, in [0, 100] |
     | ``armature`` | float or tuple | ``1.0`` | reflected rotor inertia per joint, kg m^2 |
-    | ``gravity`` | float | ``0.0`` | along ``-y`` in the plane, m/s^2, in [0, 20] |
+    | ``gravity`` | float | ``0.0`` | m/s^2 along ``-y``, in [0, 20] (certified: without noise) |
     | ``max_torque`` | float, tuple or None | ``None`` | N m per joint; ``None``: ``10 (n - i)`` |
     | ``max_joint_speed`` | float | ``0.5`` | rad/s, in (0, 10] |
-    | ``torque_noise`` | float | ``0.0`` | bound per joint, N m (certified: <= 10% torque) |
+    | ``torque_noise`` | float | ``0.0`` | per joint, N m (certified: <= 10% torque, no gravity) |
     | ``noise_mode`` | str | ``"uniform"`` | ``uniform``, ``extreme``, ``adversarial`` |
     | ``collision`` | str | ``"links"`` | ``"links"`` or ``"end_effector"`` (certified: links) |
     | ``obstacles`` | list or None | ``None`` | fixed ``[(x, y, r), ...]`` |
@@ -1286,6 +1292,14 @@ class TorqueArmReachEnv(SafeEnv):
                 f"torque_noise={self.torque_noise:g} N m is {ratio:.3g} of max_torque; "
                 f"certified up to {MAX_NOISE_RATIO:g}"
             )
+        if self.torque_noise > 0 and self.gravity > 0:
+            reasons.append(
+                f"torque_noise={self.torque_noise:g} N m together with gravity="
+                f"{self.gravity:g} m/s^2: under persistent torque noise the backup is not "
+                "shown to bring resting contacts under gravity back to where the rows are "
+                "feasible (issue 12); set torque_noise=0 or gravity=0, or pass "
+                "allow_uncertified=True"
+            )
         if self.braking_deceleration <= 0:
             worst = int(np.argmin(self._braking_spare))
             reasons.append(
@@ -1360,8 +1374,11 @@ class TorqueArmReachEnv(SafeEnv):
                 env = cls(**kwargs, allow_uncertified=True)
             if env._param_reasons:
                 continue
-            # the noise at 0 or at the largest certified bound (at most 10% of the torque)
+            # the noise at 0 or at the largest certified bound (at most 10% of the torque);
+            # with gravity only 0 (noise and gravity together are refused, issue 12)
             noise = float(rng.choice([0.0, MAX_NOISE_RATIO])) * float(np.min(env._tau))
+            if kwargs["gravity"] > 0:
+                noise = 0.0
             for _ in range(8):
                 kwargs["torque_noise"] = noise
                 try:

@@ -262,6 +262,16 @@ def test_configuration_errors_name_the_parameter() -> None:
         ({"barrier_gain": 50.0}, "barrier_gain"),
         ({"max_joint_speed": 3.0}, "brake"),
         ({"obstacles": [(0.05, 0.0, 0.1)]}, "base"),
+        (
+            {
+                "gravity": 9.81,
+                "max_torque": (90.0, 40.0, 12.0),
+                "armature": 2.0,
+                "dt": 0.005,
+                "torque_noise": 0.3,
+            },
+            "torque_noise=0.3 N m together with gravity=9.81",
+        ),  # fmt: skip
     ],
 )
 def test_uncertified_configurations_are_refused_or_reported(kwargs: dict, match: str) -> None:

@@ -179,7 +179,8 @@ def test_random_region_draws_and_hard_states_are_covered() -> None:
         assert report.backup_covered == report.infeasible
 
 
-#: issue 12: a region draw (gravity, noise at its bound, three obstacles) whose resting
+#: issue 12: a former region draw (gravity, noise at its bound, three obstacles; gravity
+#: with noise is refused now, built here with allow_uncertified=True) whose resting
 #: contacts have rows infeasible by far more than the noise's robust term (gravity and the
 #: sampled-data margin at small clearances); braking alone holds them only without noise,
 #: under the adversary it damps the speed but never restores the position
@@ -201,7 +202,8 @@ def test_the_retreat_covers_resting_contacts_under_gravity_and_noise() -> None:
     noise and under the greedy adversary, and must end "handed over" (rows feasible
     in ``S``), not merely at rest.
     """
-    env = gym.make(ENV, **GRAVITY_NOISE).unwrapped
+    with pytest.warns(UserWarning, match="uncertified"):
+        env = gym.make(ENV, **GRAVITY_NOISE, allow_uncertified=True).unwrapped
     assert isinstance(env, TorqueArmReachEnv)
     env.reset(seed=0)
     spec = env.safety
@@ -221,9 +223,34 @@ def test_the_retreat_covers_resting_contacts_under_gravity_and_noise() -> None:
     assert covered.all() and all(n.startswith("handed over") for n in notes), notes
 
 
+def test_gravity_with_torque_noise_is_refused_and_the_region_avoids_it() -> None:
+    """Issue 12: a 3-link draw with both kept a pinched resting contact uncovered.
+
+    Refused at construction naming both parameters; built with ``allow_uncertified=True``
+    the reason is in ``spec.uncertified``; the region's sampler and edges never combine them.
+    """
+    with pytest.raises(UncertifiedConfigurationError) as err:
+        TorqueArmReachEnv(**GRAVITY_NOISE)
+    message = str(err.value)
+    assert "torque_noise=0.123588 N m together with gravity=9.81" in message
+    assert "set torque_noise=0 or gravity=0, or pass allow_uncertified=True" in message
+    with pytest.warns(UserWarning, match="uncertified"):
+        env = gym.make(ENV, **GRAVITY_NOISE, allow_uncertified=True).unwrapped
+    env.reset(seed=0)
+    assert any("together with gravity=9.81" in r for r in env.safety.uncertified)
+    for kwargs in ({**GRAVITY_NOISE, "torque_noise": 0.0}, {**GRAVITY_NOISE, "gravity": 0.0}):
+        TorqueArmReachEnv(**kwargs)  # either alone is certified
+    rng = np.random.default_rng(7)
+    draws = [TorqueArmReachEnv.sample_certified_kwargs(rng) for _ in range(8)]
+    for kwargs in draws + TorqueArmReachEnv.certified_edges():
+        assert not (kwargs.get("gravity", 0.0) > 0 and kwargs.get("torque_noise", 0.0) > 0)
+    assert any(k["gravity"] > 0 for k in draws) and any(k["torque_noise"] > 0 for k in draws)
+
+
 def test_the_backup_stays_in_the_torque_budget_and_is_finite() -> None:
     """Its accelerations within ``b``, its torques in the box, its retreat within 0.1 V."""
-    env = gym.make(ENV, **GRAVITY_NOISE).unwrapped
+    with pytest.warns(UserWarning, match="uncertified"):  # gravity with noise: the budget's worst
+        env = gym.make(ENV, **GRAVITY_NOISE, allow_uncertified=True).unwrapped
     assert isinstance(env, TorqueArmReachEnv)
     env.reset(seed=0)
     rng = np.random.default_rng(3)
