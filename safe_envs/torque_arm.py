@@ -931,8 +931,10 @@ class TorqueArmReachEnv(SafeEnv):
        local minimum: at rest ``nu . G = 0`` and ``dG/dt = 0``, ``psi`` is flat
        to third order; any two-sided Taylor bound fails). Elsewhere the margin
        ``M dt / 2`` is what the torques fail to cover near such poses, at high
-       joint speeds or near an angle limit. The backup (:meth:`braking_torque`)
-       therefore steers: ``qdd_k = -sat((qd_k - v_k(q)) / 0.1 s, b)``, braking toward
+       joint speeds or near an angle limit. Without noise the backup
+       (:meth:`braking_torque`) is the braking law, and from rest it holds the arm
+       still (``tau = N(q)``): every resting state is a fixed point. With torque noise
+       it steers: ``qdd_k = -sat((qd_k - v_k(q)) / 0.1 s, b)``, braking toward
        the retreat velocity ``v(q)`` (:meth:`retreat_velocity`: at most ``0.1 V`` per
        joint, along the damped weighted least-squares direction that raises every
        cover-point clearance ``c_pj`` within 0.1 m and every joint-angle room within
@@ -954,11 +956,14 @@ class TorqueArmReachEnv(SafeEnv):
        sub-step until the state is back in ``S`` with feasible rows (where the
        rows are feasible outside ``S`` the filter's answer is followed: its rows
        put every barrier back at zero within the period) or at rest in ``S``
-       (at rest ``psi = k c >= 0``; rest counts only without noise). From rest
-       at a singular contact (``grad c = 0``, no other constraint within range:
-       ``v = 0``) without noise the backup holds the arm still (``tau = N(q)``):
-       a fixed point, covered; elsewhere near a constraint it retreats until the
-       rows take over, with and without the adversary. *Not* proved for all of
+       (at rest ``psi = k c >= 0``; rest counts only without noise). Without
+       noise every resting state of ``S`` is a fixed point of the backup, the
+       singular contact included: covered. (Retreating there too lost that: a
+       2-link draw with gravity kept a resting contact pinched between an obstacle
+       and an angle limit retreating for the whole 5 s without handing over, a
+       state braking holds still; ``tests/test_torque_arm_certificate.py``.) With
+       noise it retreats until the rows take over, with and without the
+       adversary. *Not* proved for all of
        ``S``: the retreat is a heuristic direction (two close obstacles on
        opposite sides can cancel it) and nothing in step 3 bounds the
        centripetal approach while it brakes (with ``collision="end_effector"``
@@ -1009,10 +1014,11 @@ class TorqueArmReachEnv(SafeEnv):
     gravity, at its bound, link collision, 1-3 obstacles) and ``certified_edges()`` lists
     its edges, for ``python -m wrappers.certify --region K`` and the campaigns.
     Inside the region nothing more is refused: where the rows are infeasible the
-    retreating backup must hand the state back (Safety, step 4), checked by
-    sampling on those configurations (under gravity the resting contacts near obstacles
-    hand over through the retreat; with noise as well braking alone left some uncovered
-    under the adversary, and the retreat not all of them: refused, issue 12).
+    backup must hand the state back or hold it at rest (Safety, step 4), checked by
+    sampling on those configurations (under gravity without noise the resting contacts
+    near obstacles are fixed points of the braking law; with noise as well braking
+    alone left some uncovered under the adversary, and the retreat not all of them:
+    refused, issue 12).
 
     ## Starting State
     ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``,
@@ -1957,16 +1963,17 @@ class TorqueArmReachEnv(SafeEnv):
     def braking_torque(self, x: Array) -> Array:
         """The backup: ``qdd_k = -sat((qd_k - v_k) / 0.1 s, b)`` as a normalized torque.
 
-        ``v`` is :meth:`retreat_velocity` (zero away from the constraints: the braking
-        law of the class docstring, "Safety", step 3).
+        With torque noise ``v`` is :meth:`retreat_velocity` (zero away from the
+        constraints); without noise ``v = 0``, the braking law of the class docstring
+        ("Safety", steps 3 and 4: it holds a resting arm still, a fixed point).
         """
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 2:
             return np.stack([self.braking_torque(row) for row in x])
         n = self.n_links
         q, qd = x[:n], x[n:]
-        target = self.retreat_velocity(q)
-        qdd = -np.clip((qd - target) / BRAKING_TIME, -self._b, self._b)
+        ahead = qd - self.retreat_velocity(q) if self.torque_noise > 0 else qd
+        qdd = -np.clip(ahead / BRAKING_TIME, -self._b, self._b)
         tau = self.dynamics.mass_matrix(q) @ qdd + self.dynamics.bias(q, qd)
         return np.clip(tau / self._tau, -1.0, 1.0)
 

@@ -223,6 +223,32 @@ def test_the_retreat_covers_resting_contacts_under_gravity_and_noise() -> None:
     assert covered.all() and all(n.startswith("handed over") for n in notes), notes
 
 
+def test_without_noise_the_backup_holds_every_resting_contact_still() -> None:
+    """The same draw without noise: its resting contacts are fixed points of the braking law.
+
+    Among them one pinched between obstacle 0 and the elbow's angle limit (rows
+    infeasible): a backup that retreated there too moved the arm for the whole 5 s
+    without handing it over (``python -m wrappers.certify --region 6``, issue 12);
+    without noise the backup does not retreat, holds it still, and it is covered.
+    """
+    env = gym.make(ENV, **{**GRAVITY_NOISE, "torque_noise": 0.0}).unwrapped
+    env.reset(seed=0)
+    spec = env.safety
+    shield = SafetyFilter(spec, sampled_data=True, robust=True)
+    xs = env.certification_states(np.random.default_rng((0, 0)), 200)
+    values, G, b = _rows(shield, xs)
+    bad = np.all(values >= 0.0, -1) & _constraints_met(spec, xs)
+    bad &= ~_jointly_feasible(spec, xs, G, b)
+    x = xs[bad]
+    resting = np.all(x[:, 2:] == 0.0, axis=-1)
+    assert resting.sum() >= 5
+    pinched = np.argmin(np.linalg.norm(x - [-0.101265, 2.515071, 0.0, 0.0], axis=-1))
+    np.testing.assert_allclose(x[pinched], [-0.101265, 2.515071, 0, 0], atol=1e-3)
+    assert np.any(np.abs(env.retreat_velocity(x[pinched, :2])) > 0)  # a retreat would move it
+    covered, notes = _backup_certified(spec, shield, x[resting], 5.0, env.certification_plant())
+    assert covered.all() and all(n == "at rest after 0 s" for n in notes), notes
+
+
 def test_gravity_with_torque_noise_is_refused_and_the_region_avoids_it() -> None:
     """Issue 12: a 3-link draw with both kept a pinched resting contact uncovered.
 
