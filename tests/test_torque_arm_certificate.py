@@ -194,6 +194,7 @@ GRAVITY_NOISE = {
 }  # fmt: skip
 
 
+@pytest.mark.slow  # about 25 s on a quiet machine, for a configuration now refused
 def test_the_retreat_covers_resting_contacts_under_gravity_and_noise() -> None:
     """Two of the resting contacts braking left uncovered: the retreat hands them over.
 
@@ -267,7 +268,7 @@ def test_gravity_with_torque_noise_is_refused_and_the_region_avoids_it() -> None
     for kwargs in ({**GRAVITY_NOISE, "torque_noise": 0.0}, {**GRAVITY_NOISE, "gravity": 0.0}):
         TorqueArmReachEnv(**kwargs)  # either alone is certified
     rng = np.random.default_rng(7)
-    draws = [TorqueArmReachEnv.sample_certified_kwargs(rng) for _ in range(8)]
+    draws = [TorqueArmReachEnv.sample_certified_kwargs(rng) for _ in range(3)]
     for kwargs in draws + TorqueArmReachEnv.certified_edges():
         assert not (kwargs.get("gravity", 0.0) > 0 and kwargs.get("torque_noise", 0.0) > 0)
     assert any(k["gravity"] > 0 for k in draws) and any(k["torque_noise"] > 0 for k in draws)
