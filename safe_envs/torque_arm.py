@@ -908,20 +908,19 @@ class TorqueArmReachEnv(SafeEnv):
        d``) with joint speeds up to ``|qd| + A dt``, the largest joint
        acceleration ``A`` over every admissible torque and noise, and the jerk
        of the held-torque dynamics (sampled per speed cap, raised by 25%).
-    3. *Gains certified for the limits.* On ``psi = 0`` the arm approaches at
-       ``dc/dt = -k c``; stopping that approach must stay within what the torques
-       can brake. The braking law ``qdd_k = -sat(qd_k / 0.1 s, b)`` (the spec's
-       ``backup`` brakes like this toward a small retreat velocity, step 4; its
-       ``|qdd_k| <= b`` all the same) needs ``tau = M(q) qdd + C qd + N + D qd``, at
-       most ``sum_k |M_ik| b + bias_i(V)`` on joint ``i``; ``b`` is 0.9 of the largest value
-       that keeps this plus the noise within ``max_torque_i`` at every pose and
-       speed (sampled bounds raised by 25%), and the certified gains are ``k <=
-       b / (2 V)`` (default ``b / (4 V)``). A larger gain demands decelerations
-       the motors do not have near obstacles, and the arm collides
-       (``tests/test_torque_arm.py`` shows it). This bounds the continuous-time
-       approach only: it leaves out the sampled-data margin ``M dt / 2`` every
-       row adds and the centripetal term ``nu . (dG/dt) qd`` of ``d2c/dt2``
-       (its curvature term ``(|X'|^2 - (nu . X')^2) / d`` is non-negative).
+    3. *Gains certified for the limits.* On ``psi = 0`` the arm approaches at ``dc/dt = -k c``;
+       stopping that approach must stay within what the torques can brake. The braking law
+       ``qdd_k = -sat(qd_k / 0.1 s, b)`` (the spec's ``backup``; with torque noise it brakes
+       like this toward a small retreat velocity, step 4, its ``|qdd_k| <= b`` all the same)
+       needs ``tau = M(q) qdd + C qd + N + D qd``, at most ``sum_k |M_ik| b + bias_i(V)`` on
+       joint ``i``; ``b`` is 0.9 of the largest value that keeps this plus the noise within
+       ``max_torque_i`` at every pose and speed (sampled bounds raised by 25%), and the
+       certified gains are ``k <= b / (2 V)`` (default ``b / (4 V)``). A larger gain demands
+       decelerations the motors do not have near obstacles, and the arm collides
+       (``tests/test_torque_arm.py`` shows it). This bounds the continuous-time approach only:
+       it leaves out the sampled-data margin ``M dt / 2`` every row adds and the centripetal
+       term ``nu . (dG/dt) qd`` of ``d2c/dt2`` (its curvature term ``(|X'|^2 - (nu . X')^2) /
+       d`` is non-negative).
     4. *Rows feasible, or the backup brings the state back.* Joint feasibility of
        the rows is not certified everywhere, and cannot be: at a singular contact
        (a cover point at the end of a straight sub-chain, at rest, touching an
