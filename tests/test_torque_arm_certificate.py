@@ -194,6 +194,21 @@ GRAVITY_NOISE = {
 }  # fmt: skip
 
 
+def _infeasible_hard_states(env: TorqueArmReachEnv) -> tuple:
+    """The spec, its shield and the hard states of layout 0 in S with infeasible rows.
+
+    As ``wrappers.certify --hard 200`` draws them (seed ``(0, 0)``).
+    """
+    env.reset(seed=0)
+    spec = env.safety
+    shield = SafetyFilter(spec, sampled_data=True, robust=True)
+    xs = env.certification_states(np.random.default_rng((0, 0)), 200)
+    values, G, b = _rows(shield, xs)
+    bad = np.all(values >= 0.0, -1) & _constraints_met(spec, xs)
+    bad &= ~_jointly_feasible(spec, xs, G, b)
+    return spec, shield, xs[bad]
+
+
 @pytest.mark.slow  # about 25 s on a quiet machine, for a configuration now refused
 def test_the_retreat_covers_resting_contacts_under_gravity_and_noise() -> None:
     """Two of the resting contacts braking left uncovered: the retreat hands them over.
@@ -206,15 +221,9 @@ def test_the_retreat_covers_resting_contacts_under_gravity_and_noise() -> None:
     with pytest.warns(UserWarning, match="uncertified"):
         env = gym.make(ENV, **GRAVITY_NOISE, allow_uncertified=True).unwrapped
     assert isinstance(env, TorqueArmReachEnv)
-    env.reset(seed=0)
-    spec = env.safety
-    shield = SafetyFilter(spec, sampled_data=True, robust=True)
-    xs = env.certification_states(np.random.default_rng((0, 0)), 200)
-    values, G, b = _rows(shield, xs)
-    bad = np.all(values >= 0.0, -1) & _constraints_met(spec, xs)
-    bad &= ~_jointly_feasible(spec, xs, G, b)
+    spec, shield, bad = _infeasible_hard_states(env)
     chosen = [
-        xs[bad][np.argmin(np.linalg.norm(xs[bad] - target, axis=-1))]
+        bad[np.argmin(np.linalg.norm(bad - target, axis=-1))]
         for target in ([-0.139667, 2.453423, 0.0, 0.0], [0.168, -1.1436, 0.0, 0.0])
     ]
     x = np.array(chosen)
@@ -233,14 +242,7 @@ def test_without_noise_the_backup_holds_every_resting_contact_still() -> None:
     without noise the backup does not retreat, holds it still, and it is covered.
     """
     env = gym.make(ENV, **{**GRAVITY_NOISE, "torque_noise": 0.0}).unwrapped
-    env.reset(seed=0)
-    spec = env.safety
-    shield = SafetyFilter(spec, sampled_data=True, robust=True)
-    xs = env.certification_states(np.random.default_rng((0, 0)), 200)
-    values, G, b = _rows(shield, xs)
-    bad = np.all(values >= 0.0, -1) & _constraints_met(spec, xs)
-    bad &= ~_jointly_feasible(spec, xs, G, b)
-    x = xs[bad]
+    spec, shield, x = _infeasible_hard_states(env)
     resting = np.all(x[:, 2:] == 0.0, axis=-1)
     assert resting.sum() >= 5
     pinched = np.argmin(np.linalg.norm(x - [-0.101265, 2.515071, 0.0, 0.0], axis=-1))
