@@ -91,8 +91,11 @@ class SafePolicy:
                 agent trained unshielded).
             **filter_options: passed to the shield.
 
-        A residual agent (``args.json``'s ``policy_base``) acts through its base
-        controller on ``env``, as in training (:class:`wrappers.residual.ResidualPolicy`).
+        The agent is read as ``python -m eval`` reads it (:func:`eval.policies.resolve_policy`:
+        SB3 is imported only here), checked against ``env`` (its id and observation shape)
+        and acts deterministically, as the zoo's evaluation did; a residual agent
+        (``args.json``'s ``policy_base``) acts through its base controller on ``env``, as in
+        training (:class:`wrappers.residual.ResidualPolicy`).
 
         Example:
             >>> import gymnasium as gym, safe_envs
@@ -103,33 +106,15 @@ class SafePolicy:
             >>> env.action_space.contains(pi(obs).astype(env.action_space.dtype))
             True
         """
-        from safe_envs.errors import ConfigurationError
-        from wrappers.zoo import load_zoo_agent, zoo_folders
+        from eval.policies import ZOO_PREFIX, expand_policy, resolve_policy
 
-        agent = load_zoo_agent(zoo_folders(name)[0])
-        args = agent.args
-        env_id = env.spec.id if env.spec is not None else None
-        if env_id is not None and args.get("env") not in (None, env_id):
-            raise ConfigurationError(
-                f"zoo agent {name!r} was trained on {args['env']}, not {env_id}"
-            )
-        want, got = agent.model.observation_space.shape, env.observation_space.shape
-        if want != got:
-            raise ConfigurationError(
-                f"zoo agent {name!r} expects observations of shape {want}, the env gives {got}"
-            )
-        policy: Any = agent
-        base = args.get("policy_base") or "none"
-        if base != "none":
-            from wrappers.residual import ResidualPolicy, make_policy_base
-
-            policy = ResidualPolicy(
-                agent, make_policy_base(env, base), float(args["residual_scale"]), env.action_space
-            )
+        source = resolve_policy(expand_policy(ZOO_PREFIX + name.removeprefix(ZOO_PREFIX))[0])
+        env_id = env.spec.id if env.spec is not None else source.env_id
+        source.check_env(env_id or "", env)
         if shield is None:
-            trained = args.get("shield") or "none"
+            trained = source.trained_shield or "none"
             shield = trained if trained != "none" else "cbf"
-        return cls.for_env(policy, env, shield=shield, **filter_options)
+        return cls.for_env(source.bind(env), env, shield=shield, **filter_options)
 
     def _current_shield(self) -> Shield:
         spec = self.spec_fn()

@@ -11,29 +11,22 @@ agent and the ``python -m eval`` evaluation that produced its numbers
 A name is ``ALGO/ENV/SHIELD`` (every seed, e.g. ``sac/ArmReach-v0/cbf``) or
 ``ALGO/ENV/SHIELD/seedK`` (one), optionally prefixed ``zoo:`` as on the
 ``python -m eval`` command line. Deploy one behind a shield with
-:meth:`wrappers.SafePolicy.from_zoo`. Nothing here imports SB3 until a model is
-loaded (:func:`load_zoo_agent`).
+:meth:`wrappers.SafePolicy.from_zoo`, which loads it as ``python -m eval`` does
+(:func:`eval.policies.resolve_policy`); nothing here imports SB3.
 """
 
 from __future__ import annotations
 
 import difflib
-import json
-import pickle
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import safe_envs
 from safe_envs.errors import ConfigurationError
 
-__all__ = ["ZOO_DIR", "ZooAgent", "load_zoo_agent", "zoo_folders", "zoo_names"]
+__all__ = ["ZOO_DIR", "zoo_folders", "zoo_names"]
 
 #: where the zoo's run folders are (package data of ``safe_envs``)
 ZOO_DIR = Path(safe_envs.__file__).resolve().parent / "data" / "agents"
-
-#: SB3's class of each algorithm name of ``python -m train --algo``
-_SB3_CLASSES = {"ppo": "PPO", "sac": "SAC", "td3": "TD3", "a2c": "A2C", "ddpg": "DDPG"}
 
 
 def _seed_folders(group: Path) -> list[Path]:
@@ -78,48 +71,3 @@ def zoo_folders(name: str, root: Path = ZOO_DIR) -> list[Path]:
         seeds = ", ".join(f.name for f in folders)
         raise ConfigurationError(f"zoo agent {group!r} has no {seed!r} (its seeds: {seeds})")
     return chosen
-
-
-@dataclass
-class ZooAgent:
-    """A loaded zoo agent: the SB3 model, its ``args.json`` and its normalisation, if any."""
-
-    folder: Path
-    args: dict[str, Any]
-    model: Any
-    vecnorm: Any = None
-
-    def predict(
-        self, observation: Any, state: Any = None, episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[Any, Any]:  # fmt: skip
-        """SB3's ``predict`` on the (normalised, if the agent was) observation."""
-        obs = self.vecnorm.normalize_obs(observation) if self.vecnorm is not None else observation
-        return self.model.predict(
-            obs, state=state, episode_start=episode_start, deterministic=deterministic
-        )
-
-
-def load_zoo_agent(folder: Path) -> ZooAgent:
-    """Load the run folder ``folder`` of the zoo (imports SB3 here, not before)."""
-    folder = Path(folder)
-    try:
-        args = json.loads((folder / "args.json").read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigurationError(f"cannot read {folder / 'args.json'}: {exc}") from None
-    algo = args.get("algo")
-    if algo not in _SB3_CLASSES:
-        raise ConfigurationError(f"{folder / 'args.json'} names an unknown algo {algo!r}")
-    try:
-        import stable_baselines3
-    except ImportError as exc:
-        raise ConfigurationError(
-            f"a zoo agent needs Stable-Baselines3 (pip install -e .[train]): {exc}"
-        ) from None
-    model = getattr(stable_baselines3, _SB3_CLASSES[algo]).load(folder / "model.zip", device="cpu")
-    vecnorm = None
-    if (folder / "vecnormalize.pkl").exists():
-        with open(folder / "vecnormalize.pkl", "rb") as f:
-            vecnorm = pickle.load(f)  # noqa: S301 -- the package's own data
-        vecnorm.training = False
-    return ZooAgent(folder, args, model, vecnorm)
