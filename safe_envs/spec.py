@@ -233,6 +233,10 @@ class SafetySpec:
         vectorized: whether every callable broadcasts over leading axes.
         stacked_barriers: optional fast path ``x -> (values (k,), grads (k, n))``
             returning all barriers at once (the batched filters use it).
+        stacked_constraints: optional fast path ``x -> (len(constraints),)``, every
+            constraint function at one state at once (:meth:`constraint_values` and
+            :meth:`is_safe` use it; must equal the per-constraint ``h``, checked at the
+            probe state).
         fused_terms: optional fast path ``x -> BarrierTerms`` computing every term of
             the barrier conditions in one pass (the single-state filter's hot path);
             must agree with :meth:`barrier_terms`'s generic composition (tested).
@@ -273,6 +277,7 @@ class SafetySpec:
     stacked_barriers: Callable[[Array], tuple[Array, Array]] | None = field(
         default=None, repr=False
     )
+    stacked_constraints: Callable[[Array], Array] | None = field(default=None, repr=False)
     fused_terms: Callable[[Array], BarrierTerms] | None = field(default=None, repr=False)
     fused_terms_flat: Callable[[Array], Array] | None = field(default=None, repr=False)
     lyapunov: Lyapunov | None = None
@@ -364,6 +369,22 @@ class SafetySpec:
                     f"stacked_barriers(x) must return shapes ({k},) and ({k}, {n}), "
                     f"got {np.shape(values)} and {np.shape(grads)}"
                 )
+        if self.fused_terms_flat is not None:
+            k = len(self.barriers)
+            size = np.shape(self.fused_terms_flat(x))
+            if size != (k * (4 + m),):
+                raise SpecificationError(
+                    f"fused_terms_flat(x) must return shape ({k * (4 + m)},) for {k} "
+                    f"barriers and {m} inputs, got {size}"
+                )
+        if self.stacked_constraints is not None:
+            stacked = np.asarray(self.stacked_constraints(x), dtype=np.float64)
+            each = np.array([c.h(x) for c in self.constraints], dtype=np.float64)
+            if stacked.shape != each.shape or not np.allclose(stacked, each, rtol=1e-12):
+                raise SpecificationError(
+                    f"stacked_constraints(x) must equal the constraints' h(x), shape "
+                    f"{each.shape}: got {stacked.tolist()} against {each.tolist()}"
+                )
 
     # ------------------------------------------------------------------ helpers
     def barrier_values_and_grads(self, x: Array) -> tuple[Array, Array]:
@@ -396,6 +417,8 @@ class SafetySpec:
 
     def constraint_values(self, x: Array) -> Array:
         """Every constraint function at ``x``, shape ``(len(constraints),)``."""
+        if self.stacked_constraints is not None:
+            return np.asarray(self.stacked_constraints(x), dtype=np.float64)
         return np.array([c.h(x) for c in self.constraints], dtype=np.float64)
 
     def is_safe(self, x: Array) -> bool:

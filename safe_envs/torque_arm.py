@@ -463,11 +463,13 @@ def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one pass by design
     radii: Array,
     jerk_table: Array,
     caps: Array,
-) -> tuple[Array, Array, Array, Array, Array]:
+    out: Array,
+) -> None:
     """Every term of the barrier rows at ``x`` in one compiled pass (the filter's hot path).
 
     What :meth:`TorqueArmReachEnv._fused_terms` returns (its docstring has the math;
-    tested against the generic composition of the per-row callables to 1e-12). The
+    tested against the generic composition of the per-row callables to 1e-12), written
+    into ``out`` (nothing to box on return: the filter calls this once per step). The
     arguments are laid out by :meth:`TorqueArmReachEnv._fused_constants`:
 
     Args:
@@ -483,10 +485,11 @@ def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one pass by design
         radii: ``sqrt(R_j^2 + s_i^2)`` per (point, obstacle) pair, point-major (``P K``).
         jerk_table: the sampled joint-jerk bounds per speed cap (:func:`_jerk_table`).
         caps: :data:`JERK_CAPS`.
-
-    Returns:
-        ``(values, drift, inputs, worst, rates)`` of the ``P K`` point rows, then the
-        speed rows ``V -+ qd`` and the angle-limit rows of joints 2..n.
+        out: ``k (4 + n)`` floats, filled with the layout of
+            ``SafetySpec.fused_terms_flat``: the values, drift terms, input terms
+            (row-major, ``k x n``), worst cases and rate bounds of the ``k = P K + 4 n -
+            2`` rows, that is the ``P K`` point rows, then the speed rows ``V -+ qd`` and
+            the angle-limit rows of joints 2..n.
     """
     n = x.shape[0] // 2
     tau = consts[0:n]
@@ -585,11 +588,13 @@ def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one pass by design
     nobs = centers.shape[0]
     rows = points * nobs
     nj = 2 * n + 2 * (n - 1)
-    values = np.empty(rows + nj)
-    drift = np.empty(rows + nj)
-    rates = np.empty(rows + nj)
-    worst = np.zeros(rows + nj)
-    inputs = np.empty((rows + nj, n))
+    kr = rows + nj
+    values = out[0:kr]
+    drift = out[kr : 2 * kr]
+    inputs = out[2 * kr : (2 + n) * kr].reshape((kr, n))
+    worst = out[(2 + n) * kr : (3 + n) * kr]
+    rates = out[(3 + n) * kr : (4 + n) * kr]
+    worst[:] = 0.0
     gx = np.empty(n)
     gy = np.empty(n)
     nx = np.empty(n)
@@ -683,7 +688,6 @@ def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one pass by design
             if noise:
                 worst[up] = -noise_accel[i]
                 worst[lo] = -noise_accel[i]
-    return values, drift, inputs, worst, rates
 
 
 # ---------------------------------------------------------------------- nominal
@@ -1805,6 +1809,9 @@ class TorqueArmReachEnv(SafeEnv):
             for a in (consts, dyn.W, self._point_levers, self._centers,
                       self._cover_radii.reshape(-1), self._jerk_table, JERK_CAPS)
         )  # fmt: skip
+        # the rows: one per (cover point, obstacle), the 2 n speed rows, 2 (n - 1) angle rows
+        self._n_rows = self._point_levers.shape[0] * self._centers.shape[0] + 4 * n - 2
+        self._flat_size = self._n_rows * (4 + n)
 
     def _fused_terms(self, x: Array) -> BarrierTerms:
         """Every term of the barrier rows at ``x`` in one pass (the filter's hot path).
@@ -1826,10 +1833,21 @@ class TorqueArmReachEnv(SafeEnv):
         action of :func:`point_clearance_terms`, contracted. Compiled
         (:func:`_barrier_terms_kernel`, numba): at three links and three obstacles some
         15 times faster than the same arithmetic in plain Python floats. The terms come
-        back as arrays, which the filter reads without conversion.
+        back as views of :meth:`_fused_terms_flat`'s array, which the filter reads
+        without conversion.
         """
-        x = np.asarray(x, dtype=np.float64)
-        return BarrierTerms(*_barrier_terms_kernel(x, *self._kernel_args))
+        t = self._fused_terms_flat(x)
+        k, n = self._n_rows, self.n_links
+        return BarrierTerms(
+            t[:k], t[k : 2 * k], t[2 * k : (2 + n) * k].reshape(k, n),
+            t[(2 + n) * k : (3 + n) * k], t[(3 + n) * k :],
+        )  # fmt: skip
+
+    def _fused_terms_flat(self, x: Array) -> Array:
+        """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``)."""
+        out = np.empty(self._flat_size)
+        _barrier_terms_kernel(np.asarray(x, dtype=np.float64), *self._kernel_args, out)
+        return out
 
     def _barrier_value(self, j: int, x: Array) -> Array:
         return self._stacked(x)[0][..., j]
@@ -2065,7 +2083,9 @@ class TorqueArmReachEnv(SafeEnv):
             units="state: rad, rad/s; action: fraction of max_torque; h: m (speeds: rad/s)",
             vectorized=True,
             stacked_barriers=self._stacked,
+            stacked_constraints=self._constraint_values,
             fused_terms=self._fused_terms,
+            fused_terms_flat=self._fused_terms_flat,
             lyapunov=Lyapunov(
                 name="reaching",
                 V=self._reach_value,

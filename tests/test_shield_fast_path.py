@@ -311,3 +311,70 @@ def test_the_cruise_flat_terms_are_the_fused_terms() -> None:
         t = spec.fused_terms_flat(x).tolist()
         values, drift, inputs, worst, rates = spec.fused_terms(x)
         assert t == [*values, *drift, *(g for row in inputs for g in row), *worst, *rates]
+
+
+TORQUE = "safe_envs/TorqueArmReach-v0"
+
+
+@pytest.mark.parametrize("options", [*FILTER_OPTIONS, {"relax": "slack"}])
+def test_many_row_flat_terms_are_screened_as_the_general_path_screens_them(options: dict) -> None:
+    """``fused_terms_flat`` of a spec with many rows (TorqueArmReach): the filter assembles
+    and screens the flat array in place, and decides every call as it does from
+    ``fused_terms`` (the spec without the flat terms is the reference): actions to the
+    bit, rows, backends, fallbacks, warm starts along the same sequence of calls, over
+    certified draws, states along episodes, extreme and non-finite states, and
+    proposals at every extreme."""
+    import dataclasses
+
+    from safe_envs.torque_arm import TorqueArmReachEnv
+
+    rng = np.random.default_rng(23)
+    draws = [TorqueArmReachEnv.sample_certified_kwargs(rng) for _ in range(2)]
+    configs = [{"n_obstacles": 3}, *draws]
+    backends: set[str] = set()
+    screened = 0
+    for kwargs in configs:
+        env = gym.make(TORQUE, **kwargs).unwrapped
+        env.reset(seed=int(rng.integers(1000)))
+        n = env.n_links
+        fast = SafetyFilter(env.safety, **options)
+        plain = SafetyFilter(dataclasses.replace(env.safety, fused_terms_flat=None), **options)
+        assert plain._flat_screen is None
+        assert (fast._flat_screen is not None) == fast._screen  # many rows: screened, flat
+        screened += fast._screen
+        states, driver = [], SafetyFilter(env.safety)
+        for _ in range(25):
+            env.step(driver.filter(env.state, rng.uniform(-1.5, 1.5, n)).action)
+            states.append(env.state.copy())
+        for scale in (1e3, 1e8, 1e300):
+            states.append(states[-1] * scale)
+        for bad in (math.nan, math.inf):
+            x = states[0].copy()
+            x[n] = bad
+            states.append(x)
+        extremes = [np.full(n, v) for v in (0.0, 1.0, -1.0, 1e300, -1e300, math.nan, 5e-324)]
+        mixed = np.ones(n)
+        mixed[0] = math.inf
+        for x in states:
+            for u in [*extremes, mixed, *rng.uniform(-3, 3, (3, n))]:
+                with np.errstate(all="ignore"):
+                    a, b = fast.filter(x, u), plain.filter(x, u)
+                assert _decision(a) == _decision(b), (kwargs, x, u)
+                backends.add(a.backend)
+    assert screened >= 2 and "none" in backends and len(backends) >= 3, backends
+
+
+def test_the_torque_arm_flat_terms_are_the_fused_terms() -> None:
+    from safe_envs.torque_arm import TorqueArmReachEnv
+
+    rng = np.random.default_rng(4)
+    for kwargs in ({"n_obstacles": 3}, TorqueArmReachEnv.sample_certified_kwargs(rng)):
+        env = gym.make(TORQUE, **kwargs).unwrapped
+        env.reset(seed=1)
+        spec = env.safety
+        for x in rng.uniform(-2, 2, (20, 2 * env.n_links)):
+            t = spec.fused_terms_flat(x).tolist()
+            values, drift, inputs, worst, rates = (np.asarray(a) for a in spec.fused_terms(x))
+            assert len(t) == values.size * (4 + env.n_links)
+            flat = [*values, *drift, *inputs.reshape(-1), *worst, *rates]
+            assert t == [float(v) for v in flat]

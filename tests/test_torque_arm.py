@@ -12,7 +12,11 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import safe_envs  # noqa: F401
-from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
+from safe_envs.errors import (
+    ConfigurationError,
+    SpecificationError,
+    UncertifiedConfigurationError,
+)
 from safe_envs.planar_arm import cover_points, point_clearance_terms, segment_clearances
 from safe_envs.spec import SafetySpec
 from safe_envs.torque_arm import ArmDynamics, TorqueArmReachEnv
@@ -224,6 +228,21 @@ def test_fused_terms_equal_the_per_row_reference(kwargs: dict) -> None:
                 np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12, err_msg=name)
             rates = [b.rate_bound(x, spec.dt) for b in spec.barriers]
             np.testing.assert_allclose(fused.rate_bound, rates, rtol=1e-12, atol=1e-12)
+            # the stacked constraints (what is_safe counts) are every constraint's own h
+            each = [float(c.h(x)) for c in spec.constraints]
+            assert spec.constraint_values(x).tolist() == each
+
+
+def test_a_stacked_constraints_path_that_disagrees_is_refused() -> None:
+    env = gym.make(ENV).unwrapped
+    env.reset(seed=0)
+    spec = env.safety
+    shifted = {**spec.__dict__, "stacked_constraints": lambda x: env._constraint_values(x) + 1e-6}
+    with pytest.raises(SpecificationError, match="stacked_constraints"):
+        SafetySpec(**shifted)
+    short = {**spec.__dict__, "fused_terms_flat": lambda x: spec.fused_terms_flat(x)[:-1]}
+    with pytest.raises(SpecificationError, match="fused_terms_flat"):
+        SafetySpec(**short)
 
 
 def test_the_plain_position_barrier_is_refused() -> None:
@@ -233,7 +252,7 @@ def test_the_plain_position_barrier_is_refused() -> None:
     spec = env.safety
     position = spec.constraints[0]
     plain = SafetySpec(**{**spec.__dict__, "barriers": (position,), "fused_terms": None,
-                          "stacked_barriers": None})  # fmt: skip
+                          "fused_terms_flat": None, "stacked_barriers": None})  # fmt: skip
     with pytest.raises(ConfigurationError, match="relative degree"):
         SafetyFilter(plain, sampled_data=False)
 

@@ -109,7 +109,7 @@ from wrappers.qp import (
     solve,
     solve_on_active_set,
 )
-from wrappers.screening import assemble_and_screen
+from wrappers.screening import assemble_and_screen, assemble_and_screen_flat
 
 Array = NDArray[np.float64]
 Form = Literal["zeroing", "reciprocal"]
@@ -566,6 +566,11 @@ class SafetyFilter:
             else None
         )
         self._flat_rhs = np.empty(self.k)
+        # many rows: the flat terms are assembled and screened into these arrays, in place
+        self._flat_screen = spec.fused_terms_flat if barriers is None and self._screen else None
+        self._screen_G = np.empty((self.k, self.m))
+        self._screen_b = np.empty(self.k)
+        self._screen_binding = np.empty(self.k, dtype=np.int64)
         self._flat_backends = self._backends  # (a caller replacing the backends leaves it)
         self._slack_low = self._low_list + [0.0] * self.k
         self._slack_high = self._high_list + [math.inf] * self.k
@@ -671,11 +676,26 @@ class SafetyFilter:
         far above the rounding of either side, so a proposal or a QP answer inside the
         box need only be checked against the others (and the QP's answer is the same:
         those rows do not cut the box). ``None`` instead of the indices when some number
-        is not finite (the caller's checks act).
+        is not finite (the caller's checks act). With ``SafetySpec.fused_terms_flat``
+        the terms arrive as one array and are assembled in place
+        (:func:`wrappers.screening.assemble_and_screen_flat`: the same pass).
         """
+        linear = self._linear_cap is not None
+        if self._flat_screen is not None:
+            t = self._flat_screen(x)
+            k = self.k
+            gains = self._no_gains if linear else np.array(self._gains(t[:k].tolist()))
+            G, b, binding = self._screen_G, self._screen_b, self._screen_binding
+            count = assemble_and_screen_flat(
+                t, gains, linear, self._linear_cap or 0.0, float(self._alpha_gain or 0.0),
+                self._use_worst, self._half_dt, self._reach, self._screen_factor, G, b, binding,
+            )  # fmt: skip
+            return (
+                t[:k].tolist(), G.tolist(), b.tolist(),
+                binding[:count].tolist() if count >= 0 else None,
+            )  # fmt: skip
         values, drift, inputs, worst, rates = self._terms(x)
         h = np.asarray(values, dtype=np.float64)
-        linear = self._linear_cap is not None
         gains = self._no_gains if linear else np.array(self._gains(h.tolist()))
         G, b, binding, finite = assemble_and_screen(
             h, np.asarray(drift, dtype=np.float64),

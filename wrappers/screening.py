@@ -24,7 +24,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["assemble_and_screen"]
+__all__ = ["assemble_and_screen", "assemble_and_screen_flat"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -69,6 +69,65 @@ def assemble_and_screen(
     G = np.empty((k, m))
     b = np.empty(k)
     binding = np.empty(k, dtype=np.int64)
+    count = _assemble_into(
+        values, drift, inputs, worst, rates, gains, linear, cap, gain, robust, half_dt,
+        reach, factor, G, b, binding,
+    )  # fmt: skip
+    return G, b, binding[: max(count, 0)], count >= 0
+
+
+@numba.njit(cache=True, nogil=True)
+def assemble_and_screen_flat(
+    t: np.ndarray,
+    gains: np.ndarray,
+    linear: bool,
+    cap: float,
+    gain: float,
+    robust: bool,
+    half_dt: float,
+    reach: np.ndarray,
+    factor: float,
+    G: np.ndarray,
+    b: np.ndarray,
+    binding: np.ndarray,
+) -> int:
+    """:func:`assemble_and_screen` of flat terms, into the caller's arrays.
+
+    ``t`` holds the terms as ``SafetySpec.fused_terms_flat`` lays them out (``k (4 +
+    m)`` floats: values, drift, inputs row-major, worst cases, rates), with ``k, m =
+    G.shape``. Fills ``G`` and ``b`` and the first entries of ``binding``; returns how
+    many rows may bind, or ``-1`` when some number of ``G`` or ``b`` is not finite.
+    Nothing is allocated or boxed: the single-state filter calls it once per step.
+    """
+    k, m = G.shape
+    return _assemble_into(
+        t[0:k], t[k : 2 * k], t[2 * k : (2 + m) * k].reshape((k, m)),
+        t[(2 + m) * k : (3 + m) * k], t[(3 + m) * k : (4 + m) * k], gains, linear, cap,
+        gain, robust, half_dt, reach, factor, G, b, binding,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _assemble_into(
+    values: np.ndarray,
+    drift: np.ndarray,
+    inputs: np.ndarray,
+    worst: np.ndarray,
+    rates: np.ndarray,
+    gains: np.ndarray,
+    linear: bool,
+    cap: float,
+    gain: float,
+    robust: bool,
+    half_dt: float,
+    reach: np.ndarray,
+    factor: float,
+    G: np.ndarray,
+    b: np.ndarray,
+    binding: np.ndarray,
+) -> int:
+    """The pass of both functions above: the count of rows that may bind, ``-1`` if not finite."""
+    k, m = inputs.shape
     count = 0
     finite = True
     for j in range(k):
@@ -93,4 +152,4 @@ def assemble_and_screen(
         if bj <= r * factor:
             binding[count] = j
             count += 1
-    return G, b, binding[:count], finite
+    return count if finite else -1
