@@ -378,6 +378,13 @@ def _barrier_terms_kernel(x: Array, consts: Array, out: Array) -> None:
     out[9] = big_b + big_a + big_b * big_b / b + big_a * big_a / a + (v_max / a + th) * dfr_a_m
 
 
+@numba.njit(cache=True, nogil=True)
+def _barrier_terms_batch_kernel(xs: Array, consts: Array, out: Array) -> None:
+    """:func:`_barrier_terms_kernel` at every row of ``xs`` ``(N, 3)`` into ``out`` ``(N, 10)``."""
+    for i in range(xs.shape[0]):
+        _barrier_terms_kernel(xs[i], consts, out[i])
+
+
 def _plant(params: Mapping[str, Any]) -> _Plant:
     return _Plant(
         mass=float(params["mass"]),
@@ -1059,9 +1066,18 @@ class AdaptiveCruiseEnv(SafeEnv):
         return BarrierTerms(t[0:2], t[2:4], [t[4:5], t[5:6]], t[6:8], t[8:10])
 
     def _fused_terms_flat(self, x: Array) -> Array:
-        """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``)."""
+        """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``).
+
+        ``x`` of shape ``(3,)`` gives ``(10,)``; a batch ``(N, 3)`` gives ``(N, 10)``, each
+        row the same numbers as the single state's (the same compiled pass per row).
+        """
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            out = np.empty((x.shape[0], 10))
+            _barrier_terms_batch_kernel(np.ascontiguousarray(x), self._kernel_consts, out)
+            return out
         out = np.empty(10)
-        _barrier_terms_kernel(np.asarray(x, dtype=np.float64), self._kernel_consts, out)
+        _barrier_terms_kernel(x, self._kernel_consts, out)
         return out
 
     def _fused_terms_python(self, x: Array) -> BarrierTerms:

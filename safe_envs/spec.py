@@ -244,8 +244,12 @@ class SafetySpec:
             numbers of ``fused_terms`` laid out flat: the values, ``L_f h``, ``L_g h``
             (row-major, ``k`` rows of ``m``), the worst cases and the rate bounds. The
             one-input filter then builds, checks and solves its rows in one compiled
-            pass (:func:`wrappers.filter._one_input_decision`); must hold exactly the
-            numbers ``fused_terms`` returns (tested).
+            pass (:func:`wrappers.filter._one_input_decision`), and a spec with many
+            rows assembles and screens them in place. A ``vectorized`` spec's takes a
+            batch ``(N, n)`` too and returns ``(N, k (4 + m))``, each row the single
+            state's numbers (the one-input ``filter_batch`` then decides every state
+            as ``filter`` does). Must hold exactly the numbers ``fused_terms``
+            returns (tested).
         lyapunov: optional task CLF, used by the CLF and CLF-CBF controllers.
         value_tables: HJ value tables known for this plant, by problem name (the
             first is the default of the ``hj`` shields); see :class:`ValueTableRef`.

@@ -690,6 +690,24 @@ def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one pass by design
                 worst[lo] = -noise_accel[i]
 
 
+@numba.njit(cache=True, nogil=True)
+def _barrier_terms_batch_kernel(
+    xs: Array,
+    consts: Array,
+    w_pairs: Array,
+    levers: Array,
+    centers: Array,
+    radii: Array,
+    jerk_table: Array,
+    caps: Array,
+    out: Array,
+) -> None:
+    """:func:`_barrier_terms_kernel` at every row of ``xs`` into the rows of ``out``."""
+    for i in range(xs.shape[0]):
+        _barrier_terms_kernel(xs[i], consts, w_pairs, levers, centers, radii, jerk_table,
+                              caps, out[i])  # fmt: skip
+
+
 # ---------------------------------------------------------------------- nominal
 class ComputedTorqueReaching:
     """Computed-torque reaching along a planned joint-space route (the nominal controller).
@@ -1844,9 +1862,17 @@ class TorqueArmReachEnv(SafeEnv):
         )  # fmt: skip
 
     def _fused_terms_flat(self, x: Array) -> Array:
-        """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``)."""
+        """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``).
+
+        A batch ``(N, 2 n)`` gives ``(N, k (4 + n))``, each row the single state's numbers.
+        """
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            out = np.empty((x.shape[0], self._flat_size))
+            _barrier_terms_batch_kernel(np.ascontiguousarray(x), *self._kernel_args, out)
+            return out
         out = np.empty(self._flat_size)
-        _barrier_terms_kernel(np.asarray(x, dtype=np.float64), *self._kernel_args, out)
+        _barrier_terms_kernel(x, *self._kernel_args, out)
         return out
 
     def _barrier_value(self, j: int, x: Array) -> Array:

@@ -378,3 +378,43 @@ def test_the_torque_arm_flat_terms_are_the_fused_terms() -> None:
             assert len(t) == values.size * (4 + env.n_links)
             flat = [*values, *drift, *inputs.reshape(-1), *worst, *rates]
             assert t == [float(v) for v in flat]
+
+
+BATCH_OPTIONS = [{}, {"robust": False}, {"sampled_data": False}, {"alpha": 3.0}]
+
+
+@pytest.mark.parametrize("options", BATCH_OPTIONS)
+def test_the_one_input_batch_decides_every_state_as_the_single_filter(options: dict) -> None:
+    """``filter_batch`` on flat terms (AdaptiveCruise): each state's action, flags,
+    correction and barrier values equal the single call's to the bit, over certified
+    draws of the cruise region, extreme and non-finite states and extreme proposals."""
+    from safe_envs.cruise import AdaptiveCruiseEnv
+    from wrappers.filter import BATCH_LOOP_MAX
+
+    rng = np.random.default_rng(31)
+    configs = [{}, *(AdaptiveCruiseEnv.sample_certified_kwargs(rng) for _ in range(3))]
+    undecided = 0
+    for kwargs in configs:
+        env = gym.make(ACC, **kwargs).unwrapped
+        env.reset(seed=int(rng.integers(1000)))
+        f = SafetyFilter(env.safety, **options)
+        assert f._flat_terms is not None
+        X = np.array(_acc_states(rng) + [list(v) for v in rng.uniform(-5, 40, (60, 3))])
+        X[::29, 1] = math.nan
+        X[5::31, 2] = math.inf
+        U = rng.uniform(-1.5, 1.5, (len(X), 1))
+        U[::7, 0] = rng.choice(PROPOSALS, len(U[::7]))
+        assert len(X) > BATCH_LOOP_MAX
+        with np.errstate(all="ignore"):
+            batch = f.filter_batch(X, U)
+            for i, (x, u) in enumerate(zip(X, U, strict=True)):
+                single = f.filter(x, u)
+                assert batch.actions[i].tobytes() == single.action.tobytes(), (x, u)
+                assert batch.intervened[i] == single.intervened
+                assert batch.feasible[i] == (single.feasible and single.fallback is None)
+                assert batch.fallback[i] == (single.fallback is not None)
+                assert repr(float(batch.correction_norm[i])) == repr(single.correction_norm)
+                if single.fallback is None:
+                    assert batch.barrier_values[i].tolist() == single.values
+        undecided += len(batch.details)
+    assert undecided > 0  # the non-finite states reached filter()

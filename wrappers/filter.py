@@ -330,14 +330,15 @@ def _one_input_batch(
 @numba.njit(cache=True, nogil=True)
 def _one_input_decision(
     t: Array, u: float, lo: float, hi: float, cap: float, gain: float, robust: bool,
-    half_dt: float, row_tol: float, rhs: Array,
+    half_dt: float, row_tol: float, rhs: Array, g: Array,
 ) -> tuple[int, float]:  # fmt: skip
     """One input, one state, from the flat terms ``t`` (``SafetySpec.fused_terms_flat``).
 
     The operations of :meth:`SafetyFilter._rows` (linear zeroing gain), of
     :func:`_satisfies_scalar` and of :func:`wrappers.qp.solve`'s inlined interval
     solve and check, in the same order: ``rhs`` receives ``b_j = L_f h_j + alpha_dt(h_j)
-    [+ worst_j] [- M_j dt / 2]`` (the rows are ``G_j = -L_g h_j``). Returns ``(0, u)``
+    [+ worst_j] [- M_j dt / 2]`` and ``g`` the rows ``G_j = -L_g h_j`` (both the
+    caller's: nothing is allocated). Returns ``(0, u)``
     when the proposal meets the box and every row, ``(1, v)`` for the checked interval
     answer ``v``, and ``(2, nan)`` for everything else (a non-finite number, an empty
     interval, a rejected answer), which the caller's general path decides.
@@ -352,10 +353,10 @@ def _one_input_decision(
         if half_dt != 0.0:
             bj -= half_dt * t[4 * k + j]
         rhs[j] = bj
+        g[j] = -t[2 * k + j]
         finite = finite and bj - bj == 0.0 and t[2 * k + j] - t[2 * k + j] == 0.0
     if not finite:
         return 2, np.nan
-    g = -t[2 * k : 3 * k]
     passes = lo <= u <= hi
     for j in range(k):
         passes = passes and not g[j] * u > rhs[j]
@@ -376,6 +377,29 @@ def _one_input_decision(
         if gj * v - bj > row_tol * (abs(bj) + abs(gj) * reach):
             return 2, np.nan
     return 1, v
+
+
+@numba.njit(cache=True, nogil=True)
+def _one_input_batch_decisions(
+    T: Array, u: Array, lo: float, hi: float, cap: float, gain: float, robust: bool,
+    half_dt: float, row_tol: float,
+) -> tuple[Array, NDArray[np.bool_]]:  # fmt: skip
+    """:func:`_one_input_decision` on every row of the flat terms ``T`` ``(N, 5 k)``.
+
+    Returns the actions (the proposal where it passes, the checked interval answer
+    where not; ``nan`` where undecided) and whether each row was decided.
+    """
+    n = T.shape[0]
+    rhs = np.empty(T.shape[1] // 5)
+    g = np.empty(rhs.shape[0])
+    act = np.empty(n)
+    decided = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        code, v = _one_input_decision(T[i], u[i], lo, hi, cap, gain, robust, half_dt, row_tol,
+                                      rhs, g)  # fmt: skip
+        act[i] = v
+        decided[i] = code != 2
+    return act, decided
 
 
 @numba.njit(cache=True, nogil=True)
@@ -566,6 +590,7 @@ class SafetyFilter:
             else None
         )
         self._flat_rhs = np.empty(self.k)
+        self._flat_g = np.empty(self.k)
         # many rows: the flat terms are assembled and screened into these arrays, in place
         self._flat_screen = spec.fused_terms_flat if barriers is None and self._screen else None
         self._screen_G = np.empty((self.k, self.m))
@@ -834,6 +859,7 @@ class SafetyFilter:
         code, v = _one_input_decision(
             t, u_arr[0], self._low_list[0], self._high_list[0], self._linear_cap,
             float(self._alpha_gain), self._use_worst, self._half_dt, ROW_TOL, rhs,
+            self._flat_g,
         )  # fmt: skip
         if code == 2:
             return None
@@ -999,6 +1025,8 @@ class SafetyFilter:
             return self._filter_batch(X, U, t0)
 
     def _filter_batch(self, X: Array, U: Array, t0: float) -> BatchFilterResult:
+        if self._flat_terms is not None and self._backends is self._flat_backends:
+            return self._filter_batch_flat(X, U, t0)
         values, G, b = self._terms_batch(X)
         low, high = self._low, self._high
         n_states, k, m = G.shape
@@ -1024,6 +1052,29 @@ class SafetyFilter:
             for j in range(k):
                 good &= G[:, j, :] * U @ np.ones(m) <= b[:, j]
             actions[good] = U[good]
+        return self._finish_batch(X, U, t0, values, actions, good)
+
+    def _filter_batch_flat(self, X: Array, U: Array, t0: float) -> BatchFilterResult:
+        """One input, the flat terms of the whole batch: each state decided as :meth:`filter`.
+
+        ``SafetySpec.fused_terms_flat`` gives every state's terms in one call, and
+        :func:`_one_input_batch_decisions` runs :meth:`_filter_flat`'s compiled decision
+        on each row (the same operations: every action, value and flag equal to the
+        single call's to the bit, tested); what it cannot decide goes to :meth:`filter`.
+        """
+        T = self._flat_terms(X)  # type: ignore[misc]
+        act, good = _one_input_batch_decisions(
+            T, np.ascontiguousarray(U[:, 0]), self._low_list[0], self._high_list[0],
+            self._linear_cap, float(self._alpha_gain), self._use_worst, self._half_dt, ROW_TOL,
+        )  # fmt: skip
+        good &= np.isfinite(X @ np.ones(X.shape[1]))  # as filter(): a non-finite state falls back
+        return self._finish_batch(X, U, t0, T[:, : self.k], act[:, None], good)
+
+    def _finish_batch(
+        self, X: Array, U: Array, t0: float, values: Array, actions: Array, good: Array
+    ) -> BatchFilterResult:
+        """The batch's result: the states not ``good`` are filtered one by one."""
+        n_states, m = U.shape
         feasible = good.copy()
         fallback = np.zeros(n_states, dtype=bool)
         details: dict[int, FilterResult] = {}
