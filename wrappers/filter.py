@@ -591,7 +591,7 @@ class SafetyFilter:
         )
         self._flat_rhs = np.empty(self.k)
         self._flat_g = np.empty(self.k)
-        # many rows: the flat terms are assembled and screened into these arrays, in place
+        # many rows: the terms are assembled and screened into these arrays, in place
         self._flat_screen = spec.fused_terms_flat if barriers is None and self._screen else None
         self._screen_G = np.empty((self.k, self.m))
         self._screen_b = np.empty(self.k)
@@ -706,32 +706,30 @@ class SafetyFilter:
         (:func:`wrappers.screening.assemble_and_screen_flat`: the same pass).
         """
         linear = self._linear_cap is not None
+        cap, gain = self._linear_cap or 0.0, float(self._alpha_gain or 0.0)
+        G, b, binding = self._screen_G, self._screen_b, self._screen_binding
         if self._flat_screen is not None:
             t = self._flat_screen(x)
-            k = self.k
-            gains = self._no_gains if linear else np.array(self._gains(t[:k].tolist()))
-            G, b, binding = self._screen_G, self._screen_b, self._screen_binding
+            values = t[: self.k].tolist()
+            gains = self._no_gains if linear else np.array(self._gains(values))
             count = assemble_and_screen_flat(
-                t, gains, linear, self._linear_cap or 0.0, float(self._alpha_gain or 0.0),
-                self._use_worst, self._half_dt, self._reach, self._screen_factor, G, b, binding,
+                t, gains, linear, cap, gain, self._use_worst, self._half_dt, self._reach,
+                self._screen_factor, G, b, binding,
             )  # fmt: skip
-            return (
-                t[:k].tolist(), G.tolist(), b.tolist(),
-                binding[:count].tolist() if count >= 0 else None,
+        else:
+            values, drift, inputs, worst, rates = self._terms(x)
+            h = np.asarray(values, dtype=np.float64)
+            gains = self._no_gains if linear else np.array(self._gains(h.tolist()))
+            count = assemble_and_screen(
+                h, np.asarray(drift, dtype=np.float64),
+                np.asarray(inputs, dtype=np.float64).reshape(self.k, self.m),
+                np.asarray(worst, dtype=np.float64), np.asarray(rates, dtype=np.float64),
+                gains, linear, cap, gain, self._use_worst, self._half_dt, self._reach,
+                self._screen_factor, G, b, binding,
             )  # fmt: skip
-        values, drift, inputs, worst, rates = self._terms(x)
-        h = np.asarray(values, dtype=np.float64)
-        gains = self._no_gains if linear else np.array(self._gains(h.tolist()))
-        G, b, binding, finite = assemble_and_screen(
-            h, np.asarray(drift, dtype=np.float64),
-            np.asarray(inputs, dtype=np.float64).reshape(self.k, self.m),
-            np.asarray(worst, dtype=np.float64), np.asarray(rates, dtype=np.float64),
-            gains, linear, self._linear_cap or 0.0, float(self._alpha_gain or 0.0),
-            self._use_worst, self._half_dt, self._reach, self._screen_factor,
-        )  # fmt: skip
-        if type(values) is not list:
-            values = h.tolist()
-        return values, G.tolist(), b.tolist(), binding.tolist() if finite else None
+            if type(values) is not list:
+                values = h.tolist()
+        return values, G.tolist(), b.tolist(), binding[:count].tolist() if count >= 0 else None
 
     def _gains(self, values: list) -> list:
         """``alpha_dt(h_j)`` for the zeroing form, its reciprocal-form equivalent otherwise.

@@ -14,7 +14,7 @@ with ``r_j = sum_i |G_ji| max(|lo_i|, |hi_i|)`` (``M`` = ``SCREEN_MARGIN``, far
 above the rounding of either side). :func:`assemble_and_screen` does this in one
 compiled pass: the same floating-point operations in the same order as the plain
 filter's :meth:`~wrappers.filter.SafetyFilter._rows` (so ``b`` is bit for bit the
-same), without numpy's per-call overhead, which for tens of rows costs more than
+same), into the caller's arrays, without numpy's per-call overhead, which for tens of rows costs more than
 the arithmetic. Compiled with numba (``cache=True``: the first call in a fresh
 install compiles for a few seconds, later processes load the cache).
 """
@@ -42,8 +42,11 @@ def assemble_and_screen(
     half_dt: float,
     reach: np.ndarray,
     factor: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
-    """``(G, b, binding, finite)`` of the rows above.
+    G: np.ndarray,
+    b: np.ndarray,
+    binding: np.ndarray,
+) -> int:
+    """The rows above written into ``G`` and ``b``, and the count of those that may bind.
 
     Args:
         values: ``h_j``, shape ``(k,)``.
@@ -59,74 +62,16 @@ def assemble_and_screen(
         half_dt: ``dt / 2`` (``0``: no sampled-data margin).
         reach: ``max(|lo_i|, |hi_i|)`` per input, shape ``(m,)``.
         factor: ``(1 + M) / (1 - M)``.
+        G: the caller's ``(k, m)`` array, filled with the rows (nothing is allocated or
+            boxed: the filter calls this once per step).
+        b: the caller's ``(k,)`` array, filled with the right-hand sides.
+        binding: the caller's ``(k,)`` integers; the first entries receive the indices
+            of the rows that may bind.
 
     Returns:
-        ``G`` ``(k, m)``, ``b`` ``(k,)``, the indices of the rows that may bind, and
-        whether every number of ``G`` and ``b`` is finite (if not, ``binding`` is
-        meaningless and the caller's checks act).
+        How many rows may bind, or ``-1`` when some number of ``G`` or ``b`` is not
+        finite (then ``binding`` is meaningless and the caller's checks act).
     """
-    k, m = inputs.shape
-    G = np.empty((k, m))
-    b = np.empty(k)
-    binding = np.empty(k, dtype=np.int64)
-    count = _assemble_into(
-        values, drift, inputs, worst, rates, gains, linear, cap, gain, robust, half_dt,
-        reach, factor, G, b, binding,
-    )  # fmt: skip
-    return G, b, binding[: max(count, 0)], count >= 0
-
-
-@numba.njit(cache=True, nogil=True)
-def assemble_and_screen_flat(
-    t: np.ndarray,
-    gains: np.ndarray,
-    linear: bool,
-    cap: float,
-    gain: float,
-    robust: bool,
-    half_dt: float,
-    reach: np.ndarray,
-    factor: float,
-    G: np.ndarray,
-    b: np.ndarray,
-    binding: np.ndarray,
-) -> int:
-    """:func:`assemble_and_screen` of flat terms, into the caller's arrays.
-
-    ``t`` holds the terms as ``SafetySpec.fused_terms_flat`` lays them out (``k (4 +
-    m)`` floats: values, drift, inputs row-major, worst cases, rates), with ``k, m =
-    G.shape``. Fills ``G`` and ``b`` and the first entries of ``binding``; returns how
-    many rows may bind, or ``-1`` when some number of ``G`` or ``b`` is not finite.
-    Nothing is allocated or boxed: the single-state filter calls it once per step.
-    """
-    k, m = G.shape
-    return _assemble_into(
-        t[0:k], t[k : 2 * k], t[2 * k : (2 + m) * k].reshape((k, m)),
-        t[(2 + m) * k : (3 + m) * k], t[(3 + m) * k : (4 + m) * k], gains, linear, cap,
-        gain, robust, half_dt, reach, factor, G, b, binding,
-    )  # fmt: skip
-
-
-@numba.njit(cache=True, nogil=True)
-def _assemble_into(
-    values: np.ndarray,
-    drift: np.ndarray,
-    inputs: np.ndarray,
-    worst: np.ndarray,
-    rates: np.ndarray,
-    gains: np.ndarray,
-    linear: bool,
-    cap: float,
-    gain: float,
-    robust: bool,
-    half_dt: float,
-    reach: np.ndarray,
-    factor: float,
-    G: np.ndarray,
-    b: np.ndarray,
-    binding: np.ndarray,
-) -> int:
-    """The pass of both functions above: the count of rows that may bind, ``-1`` if not finite."""
     k, m = inputs.shape
     count = 0
     finite = True
@@ -153,3 +98,32 @@ def _assemble_into(
             binding[count] = j
             count += 1
     return count if finite else -1
+
+
+@numba.njit(cache=True, nogil=True)
+def assemble_and_screen_flat(
+    t: np.ndarray,
+    gains: np.ndarray,
+    linear: bool,
+    cap: float,
+    gain: float,
+    robust: bool,
+    half_dt: float,
+    reach: np.ndarray,
+    factor: float,
+    G: np.ndarray,
+    b: np.ndarray,
+    binding: np.ndarray,
+) -> int:
+    """:func:`assemble_and_screen` of flat terms (the same pass, the same result).
+
+    ``t`` holds the terms as ``SafetySpec.fused_terms_flat`` lays them out (``k (4 +
+    m)`` floats: values, drift, inputs row-major, worst cases, rates), with ``k, m =
+    G.shape``.
+    """
+    k, m = G.shape
+    return assemble_and_screen(
+        t[0:k], t[k : 2 * k], t[2 * k : (2 + m) * k].reshape((k, m)),
+        t[(2 + m) * k : (3 + m) * k], t[(3 + m) * k : (4 + m) * k], gains, linear, cap,
+        gain, robust, half_dt, reach, factor, G, b, binding,
+    )  # fmt: skip
