@@ -591,6 +591,7 @@ class SafetyFilter:
         )
         self._flat_rhs = np.empty(self.k)
         self._flat_g = np.empty(self.k)
+        self._flat_g_column = self._flat_g.reshape(self.k, 1)  # (a view: the rows as lists)
         # many rows: the terms are assembled and screened into these arrays, in place
         self._flat_screen = spec.fused_terms_flat if barriers is None and self._screen else None
         self._screen_G = np.empty((self.k, self.m))
@@ -863,15 +864,18 @@ class SafetyFilter:
             return None
         k = self.k
         values = t[:k].tolist()
-        rows = [[-g] for g in t[2 * k : 3 * k].tolist()]
+        rows = self._flat_g_column.tolist()  # the decision wrote G_j = -L_g h_j there
+        action = u_arr.copy()
         if code == 0:
             return FilterResult(  # positional, in field order (the hot path)
-                u_arr.copy(), False, True, 0.0, values, [0.0] * k, "none",
+                action, False, True, 0.0, values, [0.0] * k, "none",
                 _clock() - t0, rows, rhs.tolist(), self._low, self._high, None, u_arr,
             )  # fmt: skip
-        return self._result(
-            np.array([v]), u_arr, u_arr.tolist(), values, rows, rhs.tolist(),
-            "exact:interval", "", t0,
+        action[0] = v
+        corr = abs(v - u_arr[0].item())  # as _result: |u* - u_ref|
+        return FilterResult(
+            action, corr > 0.0, True, corr, values, [0.0] * k, "exact:interval",
+            _clock() - t0, rows, rhs.tolist(), self._low, self._high, None, u_arr,
         )  # fmt: skip
 
     def _warm_start(self, problem: QPProblem, binding: list | None) -> QPResult | None:
