@@ -57,6 +57,11 @@ Array = NDArray[np.float64]
 
 __all__ = ["Array", "Barrier", "BarrierTerms", "Disturbance", "Lyapunov", "SafetySpec"]
 
+#: how closely a declared fast path must agree with the per-row callables at the probe
+#: state, relative to the largest magnitude of the compared numbers (the env's compiled
+#: passes agree to about 1e-15; a stale one is off by orders of magnitude)
+FAST_PATH_RTOL = 1e-9
+
 
 def _as_vector(name: str, value: Any, size: int | None = None) -> Array:
     arr = np.asarray(value, dtype=np.float64)
@@ -235,8 +240,14 @@ class SafetySpec:
             returning all barriers at once (the batched filters use it).
         stacked_constraints: optional fast path ``x -> (len(constraints),)``, every
             constraint function at one state at once (:meth:`constraint_values` and
-            :meth:`is_safe` use it; must equal the per-constraint ``h``, checked at the
-            probe state).
+            :meth:`is_safe` use it for one state; must equal the per-constraint ``h``).
+
+        Every fast path (``stacked_barriers``, ``stacked_constraints``, ``fused_terms``,
+        ``fused_terms_flat``) is checked at ``probe_state`` against the rows' own ``h``,
+        ``grad`` and ``rate_bound`` (to ``FAST_PATH_RTOL``): one left over from other
+        barriers, say after ``dataclasses.replace(spec, barriers=...)``, is refused
+        with a :class:`~safe_envs.errors.SpecificationError` naming it (replace or
+        clear it too).
         fused_terms: optional fast path ``x -> BarrierTerms`` computing every term of
             the barrier conditions in one pass (the single-state filter's hot path);
             must agree with :meth:`barrier_terms`'s generic composition (tested).
@@ -357,38 +368,93 @@ class SafetySpec:
         ub = np.asarray(self.backup(x))
         if ub.shape != (m,):
             raise SpecificationError(f"backup(x) must have shape ({m},), got {ub.shape}")
+        own_h, own_grads = [], []
         for b in self.barriers + self.constraints:
             gr = np.asarray(b.grad(x))
             if gr.shape != (n,):
                 raise SpecificationError(
                     f"barrier {b.name!r}: grad(x) must have shape ({n},), got {gr.shape}"
                 )
-            if np.ndim(b.h(x)) != 0:
+            hv = b.h(x)
+            if np.ndim(hv) != 0:
                 raise SpecificationError(f"barrier {b.name!r}: h(x) must be a scalar")
+            own_h.append(float(hv))
+            own_grads.append(gr.astype(np.float64))
+        self._check_fast_paths(x, fx, gx, own_h, own_grads)
+
+    def _check_fast_paths(
+        self, x: Array, fx: Array, gx: Array, own_h: list[float], own_grads: list[Array]
+    ) -> None:
+        """Each declared fast path against the per-row callables at the probe state.
+
+        A fast path states the same numbers as the barriers' and constraints' own ``h``,
+        ``grad`` and ``rate_bound`` (to ``FAST_PATH_RTOL`` of their scale): one that
+        does not, say left over from other barriers after ``dataclasses.replace(spec,
+        barriers=...)``, would have the filter enforce rows nobody declared.
+        """
+        k, m = len(self.barriers), self.action_dim
+        h = np.array(own_h[:k])
+        grads = np.array(own_grads[:k]).reshape(k, x.shape[0])
+        worst = self.disturbance.worst_case(grads) if self.disturbance is not None else np.zeros(k)
+        rates = np.array(
+            [
+                float(b.rate_bound(x, self.dt)) if b.rate_bound is not None else math.nan
+                for b in self.barriers
+            ]
+        )
+        own = {
+            "values": h, "L_f h": grads @ fx, "L_g h": (grads @ gx).reshape(-1),
+            "worst cases": np.asarray(worst, dtype=np.float64), "rate bounds": rates,
+        }  # fmt: skip
+        declared: list[tuple[str, dict[str, Array]]] = []
         if self.stacked_barriers is not None:
-            values, grads = self.stacked_barriers(x)
-            k = len(self.barriers)
-            if np.shape(values) != (k,) or np.shape(grads) != (k, n):
+            values, stacked_grads = self.stacked_barriers(x)
+            if np.shape(values) != (k,) or np.shape(stacked_grads) != (k, x.shape[0]):
                 raise SpecificationError(
-                    f"stacked_barriers(x) must return shapes ({k},) and ({k}, {n}), "
-                    f"got {np.shape(values)} and {np.shape(grads)}"
+                    f"stacked_barriers(x) must return shapes ({k},) and ({k}, {x.shape[0]}), "
+                    f"got {np.shape(values)} and {np.shape(stacked_grads)}"
                 )
+            declared.append(("stacked_barriers", {"values": values, "gradients": stacked_grads}))
+            own["gradients"] = grads
+        if self.fused_terms is not None:
+            terms = self.fused_terms(x)
+            parts = [np.asarray(t, dtype=np.float64).reshape(-1) for t in terms]
+            declared.append(("fused_terms", dict(zip(list(own)[:5], parts, strict=True))))
         if self.fused_terms_flat is not None:
-            k = len(self.barriers)
-            size = np.shape(self.fused_terms_flat(x))
-            if size != (k * (4 + m),):
+            flat = np.asarray(self.fused_terms_flat(x), dtype=np.float64)
+            if flat.shape != (k * (4 + m),):
                 raise SpecificationError(
                     f"fused_terms_flat(x) must return shape ({k * (4 + m)},) for {k} "
-                    f"barriers and {m} inputs, got {size}"
+                    f"barriers and {m} inputs, got {flat.shape}"
                 )
+            cuts = np.cumsum([k, k, k * m, k])
+            declared.append(
+                ("fused_terms_flat", dict(zip(list(own)[:5], np.split(flat, cuts), strict=True)))
+            )
         if self.stacked_constraints is not None:
+            each = np.array(own_h[k:])
             stacked = np.asarray(self.stacked_constraints(x), dtype=np.float64)
-            each = np.array([c.h(x) for c in self.constraints], dtype=np.float64)
-            if stacked.shape != each.shape or not np.allclose(stacked, each, rtol=1e-12):
-                raise SpecificationError(
-                    f"stacked_constraints(x) must equal the constraints' h(x), shape "
-                    f"{each.shape}: got {stacked.tolist()} against {each.tolist()}"
-                )
+            declared.append(("stacked_constraints", {"constraint values": stacked}))
+            own["constraint values"] = each
+        for name, parts in declared:
+            for part, got in parts.items():
+                want = np.asarray(own[part], dtype=np.float64)
+                got = np.asarray(got, dtype=np.float64)
+                if got.shape != want.shape:
+                    raise SpecificationError(
+                        f"SafetySpec.{name}(x): {part} of shape {got.shape}, the spec's rows "
+                        f"give {want.shape}"
+                    )
+                known = np.isfinite(want)  # (no rate_bound: nothing to compare)
+                scale = max(1.0, float(np.max(np.abs(want[known]), initial=0.0)))
+                if not np.all(np.abs(got[known] - want[known]) <= FAST_PATH_RTOL * scale):
+                    raise SpecificationError(
+                        f"SafetySpec.{name}(x) disagrees with the spec's own rows at the probe "
+                        f"state: {part} {np.round(got, 12).tolist()} against "
+                        f"{np.round(want, 12).tolist()} from each row's h, grad and rate_bound "
+                        f"(a fast path left over from other barriers? dataclasses.replace(spec, "
+                        f"barriers=...) must also replace or clear {name})"
+                    )
 
     # ------------------------------------------------------------------ helpers
     def barrier_values_and_grads(self, x: Array) -> tuple[Array, Array]:
@@ -421,7 +487,7 @@ class SafetySpec:
 
     def constraint_values(self, x: Array) -> Array:
         """Every constraint function at ``x``, shape ``(len(constraints),)``."""
-        if self.stacked_constraints is not None:
+        if self.stacked_constraints is not None and np.ndim(x) == 1:
             return np.asarray(self.stacked_constraints(x), dtype=np.float64)
         return np.array([c.h(x) for c in self.constraints], dtype=np.float64)
 

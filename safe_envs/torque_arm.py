@@ -1213,6 +1213,7 @@ class TorqueArmReachEnv(SafeEnv):
         self._trail: list[Array] = []
         self._last_tau = np.zeros(n)
         self._clearance_cache: tuple[Array, Array] | None = None
+        self._row_memo: dict[str, tuple[bytes, Any]] = {}  # see _at_state
         self._episode_uncertified: tuple[str, ...] = ()
 
     # ------------------------------------------------------------------ checks
@@ -1548,6 +1549,7 @@ class TorqueArmReachEnv(SafeEnv):
         return self._get_obs(), self._get_info(np.zeros(self.n_links), False)
 
     def _set_layout(self, arr: Array) -> None:
+        self._row_memo = {}  # (the rows depend on the layout)
         self._centers = arr[:, :2].copy()
         self._radii = arr[:, 2].copy()
         self._safe_radii = self._radii + self.clearance
@@ -1875,30 +1877,55 @@ class TorqueArmReachEnv(SafeEnv):
         _barrier_terms_kernel(x, *self._kernel_args, out)
         return out
 
+    def _at_state(self, what: str, x: Array, compute: Callable[[], Any]) -> Any:
+        """``compute()``, remembered for the last state ``x`` (and period) of each ``what``.
+
+        The per-row callables (``Barrier.h``, ``grad``, ``rate_bound`` of each of the
+        spec's rows) each need the whole stacked computation at ``x``; a caller that
+        walks the rows at one state (the spec's validation at every reset, the generic
+        composition) pays for it once instead of once per row. Keyed by the state's
+        bytes; forgotten when the layout changes (:meth:`_set_layout`). One entry per
+        ``what``, held in a tuple (a shallow copy of the env keeps its own).
+        """
+        key = x.tobytes()
+        memo = self._row_memo
+        hit = memo.get(what)
+        if hit is not None and hit[0] == key:
+            return hit[1]
+        value = compute()
+        self._row_memo = {**memo, what: (key, value)}  # (rebinds: copies never share a write)
+        return value
+
     def _barrier_value(self, j: int, x: Array) -> Array:
-        return self._stacked(x)[0][..., j]
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            return self._stacked(x)[0][..., j]
+        return self._at_state("stacked", x, lambda: self._stacked(x))[0][j]
 
     def _barrier_grad(self, j: int, x: Array) -> Array:
-        return self._stacked(x)[1][..., j, :]
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 2:
+            return self._stacked(x)[1][..., j, :]
+        return self._at_state("stacked", x, lambda: self._stacked(x))[1][j].copy()
 
     def _barrier_rate(self, j: int, x: Array, dt: float) -> Array:
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 2:
             return np.array([self._rate_bounds(row, dt)[j] for row in x])
-        return self._rate_bounds(x, dt)[j]
+        return self._at_state(f"rates@{dt!r}", x, lambda: self._rate_bounds(x, dt))[j]
 
     def _constraint_value(self, j: int, x: Array) -> Array:
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 2:
             return np.array([self._constraint_values(row)[j] for row in x])
-        return self._constraint_values(x)[j]
+        return self._at_state("constraints", x, lambda: self._constraint_values(x))[j]
 
     def _constraint_grad(self, j: int, x: Array) -> Array:
         n = self.n_links
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 2:
             return np.stack([self._constraint_grad(j, row) for row in x])
-        _, grad, _ = self._clearances(x[:n])
+        _, grad, _ = self._at_state("clearances", x, lambda: self._clearances(x[:n]))
         links, k = grad.shape[:2]
         out = np.zeros(2 * n)
         r = links * k

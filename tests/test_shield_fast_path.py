@@ -414,7 +414,35 @@ def test_the_one_input_batch_decides_every_state_as_the_single_filter(options: d
                 assert batch.feasible[i] == (single.feasible and single.fallback is None)
                 assert batch.fallback[i] == (single.fallback is not None)
                 assert repr(float(batch.correction_norm[i])) == repr(single.correction_norm)
-                if single.fallback is None:
-                    assert batch.barrier_values[i].tolist() == single.values
+                assert repr(batch.barrier_values[i].tolist()) == repr(list(single.values))
         undecided += len(batch.details)
     assert undecided > 0  # the non-finite states reached filter()
+
+
+def test_a_fast_path_left_over_from_other_barriers_is_refused() -> None:
+    """Replacing the barriers but keeping a fast path would filter with rows nobody
+    declared: the spec refuses it at construction, naming the fast path."""
+    import dataclasses
+
+    from safe_envs.errors import SpecificationError
+
+    env = gym.make(ACC).unwrapped
+    env.reset(seed=0)
+    spec = env.safety
+
+    def tenfold(rate):
+        return lambda x, dt: 10.0 * np.asarray(rate(x, dt))
+
+    tight = tuple(dataclasses.replace(b, rate_bound=tenfold(b.rate_bound)) for b in spec.barriers)
+    with pytest.raises(SpecificationError, match="fused_terms_flat.*rate bounds"):
+        dataclasses.replace(spec, barriers=tight, fused_terms=None, stacked_barriers=None)
+    with pytest.raises(SpecificationError, match="stacked_barriers.*values"):
+        dataclasses.replace(spec, barriers=spec.barriers[::-1])
+    cleared = dataclasses.replace(
+        spec, barriers=tight, fused_terms=None, fused_terms_flat=None, stacked_barriers=None
+    )
+    x, u = env.state, np.ones(1)
+    reference = SafetyFilter(cleared).filter(x, u)
+    batch = SafetyFilter(cleared).filter_batch(np.repeat(x[None], 12, 0), np.ones((12, 1)))
+    assert batch.actions[0].tolist() == reference.action.tolist()
+    assert reference.action[0] < SafetyFilter(spec).filter(x, u).action[0]  # the tighter rows act

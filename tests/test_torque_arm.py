@@ -422,3 +422,24 @@ def test_angle_limits_are_constraints_and_barriers() -> None:
         assert info["cost"] == 0.0
         worst = max(worst, float(np.abs(shielded.unwrapped.state[1:3]).max()))
     assert worst <= shielded.unwrapped.joint_limit
+
+
+def test_the_rows_remembered_at_a_state_follow_the_layout_and_batches_still_work() -> None:
+    """The per-row callables remember the last state's stacked terms (``_at_state``); a
+    new layout at the same joint state gives the new layout's rows, and batches of
+    states (the spec is vectorized) go through the rows as before."""
+    env = gym.make(ENV, n_obstacles=2).unwrapped
+    env.reset(seed=0)
+    x = env.state
+    first = [float(b.h(x)) for b in env.safety.barriers]
+    env.reset(seed=1)  # another layout
+    spec = env.safety
+    again = [float(b.h(x)) for b in spec.barriers]
+    assert again != first
+    assert again == spec.stacked_barriers(x)[0].tolist()
+    grad = spec.barriers[0].grad(x)
+    grad[:] = 1e9  # a caller's write does not reach the remembered terms
+    assert spec.barriers[0].grad(x).tolist() == spec.stacked_barriers(x)[1][0].tolist()
+    X = np.stack([x, x + 0.01])
+    assert spec.constraint_values(X).shape == (len(spec.constraints), 2)
+    assert spec.constraint_values(X)[:, 0].tolist() == spec.constraint_values(x).tolist()

@@ -1095,6 +1095,7 @@ class SafetyFilter:
         intervened = (corr > 0.0) | ~np.isfinite(corr)
         for i, res in details.items():  # exactly as the single call reports them
             corr[i], intervened[i] = res.correction_norm, res.intervened
+            values[i] = res.values  # (nan for a non-finite state, as filter() says)
         return BatchFilterResult(
             actions=actions, intervened=intervened, feasible=feasible, correction_norm=corr,
             barrier_values=values, fallback=fallback, solve_time=time.perf_counter() - t0,

@@ -15,8 +15,9 @@ above the rounding of either side). :func:`assemble_and_screen` does this in one
 compiled pass: the same floating-point operations in the same order as the plain
 filter's :meth:`~wrappers.filter.SafetyFilter._rows` (so ``b`` is bit for bit the
 same), into the caller's arrays, without numpy's per-call overhead, which for
-tens of rows costs more than the arithmetic. Compiled with numba (``cache=True``: the first call in a fresh
-install compiles for a few seconds, later processes load the cache).
+tens of rows costs more than the arithmetic. Compiled with numba (``cache=True``:
+the first call in a fresh install compiles for a few seconds, later processes load
+the cache).
 """
 
 from __future__ import annotations
