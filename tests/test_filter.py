@@ -193,6 +193,46 @@ def test_a_broken_backend_gives_the_flagged_fallback(mode: str) -> None:
         assert res.message
 
 
+def test_a_pulled_back_reference_that_fails_is_retried_from_the_clipped_proposal() -> None:
+    """A huge proposal's pulled-back reference makes an ill-conditioned QP (issue 12's
+    torque campaign met two, 1e15 proposals at infeasible rows, which the far reference
+    reported as solver failures): the filter then solves from the clipped proposal, which
+    answers (a checked, flagged projection) or proves infeasibility (the backup, with the
+    true reason)."""
+    from wrappers import CBFSafetyWrapper
+    from wrappers.qp import ExactQP
+
+    class FailsFarOut:
+        name = "exact"
+
+        def __call__(self, p, q, G, h, lo, hi):
+            if max(abs(v) for v in q) > 1e3:
+                return QPResult(None, "failed", "far", "ill-conditioned far out")
+            return ExactQP()(p, q, G, h, lo, hi)
+
+    env = CBFSafetyWrapper(gym.make("safe_envs/TorqueArmReach-v0", n_obstacles=2))
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    answered, sign = 0, np.ones(3)
+    for t in range(150):  # huge proposals in random directions press the arm on its rows
+        if t % 25 == 0:
+            sign = rng.choice([-1.0, 1.0], 3)
+        x, spec = env.unwrapped.state, env.unwrapped.safety
+        env.step(1e300 * sign)
+        if env.last_result.fallback != "rescaled_reference":
+            continue  # the box's projection met the rows, or no QP was needed
+        f = SafetyFilter(spec)
+        f._backends = f._screened_backends = (FailsFarOut(),)
+        res = f.filter(x, 1e300 * sign)
+        assert "ill-conditioned far out" in res.message and "the clipped one" in res.message
+        if res.fallback == "rescaled_reference":
+            answered += 1
+            assert res.satisfied()
+        else:
+            assert res.fallback == "infeasible" and res.backend == "backup"
+    assert answered > 0
+
+
 def _infeasible_acc_state():
     spec = gym.make(ACC).unwrapped.safety
     return spec, np.array([30.0, 0.0, 60.0])  # far too fast for the gap: outside the certified set

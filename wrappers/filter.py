@@ -825,6 +825,17 @@ class SafetyFilter:
             if binding is not None and self.m + len(binding) <= EXACT_MAX_SIZE:
                 backends = self._screened_backends
             res = solve(problem, backends)
+            if res.status == "failed" and rescaled:
+                # a reference far out makes the problem ill-conditioned (its multipliers are
+                # as large as it is); the clipped proposal's projection is well-conditioned,
+                # and it decides the same feasibility (clipped: the box's projection of u)
+                far = res.message
+                res = solve(
+                    QPProblem(self._ones_list, [-v for v in clipped], act_rows, act_rhs, low, high),
+                    backends,
+                )
+                why = f"the pulled-back reference: {far}; the clipped one: {res.message}"
+                res = QPResult(res.x, res.status, res.backend, why)
             if self._warm and res.status == "optimal":  # (a warm start keeps its guess)
                 self._remember(res.x, problem, binding)  # type: ignore[arg-type]
         if res.status == "optimal":
