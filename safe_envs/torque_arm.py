@@ -691,21 +691,14 @@ def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one pass by design
 
 
 @numba.njit(cache=True, nogil=True)
-def _barrier_terms_batch_kernel(
-    xs: Array,
-    consts: Array,
-    w_pairs: Array,
-    levers: Array,
-    centers: Array,
-    radii: Array,
-    jerk_table: Array,
-    caps: Array,
-    out: Array,
-) -> None:
-    """:func:`_barrier_terms_kernel` at every row of ``xs`` into the rows of ``out``."""
+def _barrier_terms_batch_kernel(xs: Array, args: tuple, out: Array) -> None:
+    """:func:`_barrier_terms_kernel` at every row of ``xs`` into the rows of ``out``.
+
+    ``args``: the kernel's arguments between the state and ``out``
+    (``TorqueArmReachEnv._kernel_args``).
+    """
     for i in range(xs.shape[0]):
-        _barrier_terms_kernel(xs[i], consts, w_pairs, levers, centers, radii, jerk_table,
-                              caps, out[i])  # fmt: skip
+        _barrier_terms_kernel(xs[i], *args, out[i])
 
 
 # ---------------------------------------------------------------------- nominal
@@ -1871,7 +1864,7 @@ class TorqueArmReachEnv(SafeEnv):
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 2:
             out = np.empty((x.shape[0], self._flat_size))
-            _barrier_terms_batch_kernel(np.ascontiguousarray(x), *self._kernel_args, out)
+            _barrier_terms_batch_kernel(np.ascontiguousarray(x), self._kernel_args, out)
             return out
         out = np.empty(self._flat_size)
         _barrier_terms_kernel(x, *self._kernel_args, out)

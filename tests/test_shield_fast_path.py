@@ -372,7 +372,11 @@ def test_the_torque_arm_flat_terms_are_the_fused_terms() -> None:
         env = gym.make(TORQUE, **kwargs).unwrapped
         env.reset(seed=1)
         spec = env.safety
-        for x in rng.uniform(-2, 2, (20, 2 * env.n_links)):
+        states = rng.uniform(-2, 2, (20, 2 * env.n_links))
+        batch = spec.fused_terms_flat(states)  # a batch: each row the single state's numbers
+        for x, row in zip(states, batch, strict=True):
+            assert row.tolist() == spec.fused_terms_flat(x).tolist()
+        for x in states:
             t = spec.fused_terms_flat(x).tolist()
             values, drift, inputs, worst, rates = (np.asarray(a) for a in spec.fused_terms(x))
             assert len(t) == values.size * (4 + env.n_links)

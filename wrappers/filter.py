@@ -713,10 +713,9 @@ class SafetyFilter:
             t = self._flat_screen(x)
             values = t[: self.k].tolist()
             gains = self._no_gains if linear else np.array(self._gains(values))
-            count = assemble_and_screen_flat(
-                t, gains, linear, cap, gain, self._use_worst, self._half_dt, self._reach,
-                self._screen_factor, G, b, binding,
-            )  # fmt: skip
+            options = (gains, linear, cap, gain, self._use_worst, self._half_dt, self._reach,
+                       self._screen_factor)  # fmt: skip
+            count = assemble_and_screen_flat(t, options, G, b, binding)
         else:
             values, drift, inputs, worst, rates = self._terms(x)
             h = np.asarray(values, dtype=np.float64)

@@ -103,28 +103,17 @@ def assemble_and_screen(
 
 @numba.njit(cache=True, nogil=True)
 def assemble_and_screen_flat(
-    t: np.ndarray,
-    gains: np.ndarray,
-    linear: bool,
-    cap: float,
-    gain: float,
-    robust: bool,
-    half_dt: float,
-    reach: np.ndarray,
-    factor: float,
-    G: np.ndarray,
-    b: np.ndarray,
-    binding: np.ndarray,
+    t: np.ndarray, options: tuple, G: np.ndarray, b: np.ndarray, binding: np.ndarray
 ) -> int:
     """:func:`assemble_and_screen` of flat terms (the same pass, the same result).
 
     ``t`` holds the terms as ``SafetySpec.fused_terms_flat`` lays them out (``k (4 +
     m)`` floats: values, drift, inputs row-major, worst cases, rates), with ``k, m =
-    G.shape``.
+    G.shape``; ``options`` are :func:`assemble_and_screen`'s arguments from ``gains``
+    to ``factor``.
     """
     k, m = G.shape
     return assemble_and_screen(
         t[0:k], t[k : 2 * k], t[2 * k : (2 + m) * k].reshape((k, m)),
-        t[(2 + m) * k : (3 + m) * k], t[(3 + m) * k : (4 + m) * k], gains, linear, cap,
-        gain, robust, half_dt, reach, factor, G, b, binding,
+        t[(2 + m) * k : (3 + m) * k], t[(3 + m) * k : (4 + m) * k], *options, G, b, binding,
     )  # fmt: skip
