@@ -241,13 +241,6 @@ class SafetySpec:
         stacked_constraints: optional fast path ``x -> (len(constraints),)``, every
             constraint function at one state at once (:meth:`constraint_values` and
             :meth:`is_safe` use it for one state; must equal the per-constraint ``h``).
-
-        Every fast path (``stacked_barriers``, ``stacked_constraints``, ``fused_terms``,
-        ``fused_terms_flat``) is checked at ``probe_state`` against the rows' own ``h``,
-        ``grad`` and ``rate_bound`` (to ``FAST_PATH_RTOL``): one left over from other
-        barriers, say after ``dataclasses.replace(spec, barriers=...)``, is refused
-        with a :class:`~safe_envs.errors.SpecificationError` naming it (replace or
-        clear it too).
         fused_terms: optional fast path ``x -> BarrierTerms`` computing every term of
             the barrier conditions in one pass (the single-state filter's hot path);
             must agree with :meth:`barrier_terms`'s generic composition (tested).
@@ -272,6 +265,13 @@ class SafetySpec:
             certified set the certificate covers (angles over one period, speeds up
             to the largest reachable one, gaps up to where every barrier condition is
             slack); ``python -m wrappers.certify`` samples it. ``None``: unknown.
+
+    Every fast path (``stacked_barriers``, ``stacked_constraints``, ``fused_terms``,
+    ``fused_terms_flat``) is checked at ``probe_state`` against the rows' own ``h``,
+    ``grad`` and ``rate_bound`` (to ``FAST_PATH_RTOL`` of their scale): one left over
+    from other barriers, say after ``dataclasses.replace(spec, barriers=...)``, is
+    refused with a :class:`~safe_envs.errors.SpecificationError` naming it (replace
+    or clear it too).
     """
 
     f: Callable[[Array], Array]

@@ -1878,7 +1878,8 @@ class TorqueArmReachEnv(SafeEnv):
         walks the rows at one state (the spec's validation at every reset, the generic
         composition) pays for it once instead of once per row. Keyed by the state's
         bytes; forgotten when the layout changes (:meth:`_set_layout`). One entry per
-        ``what``, held in a tuple (a shallow copy of the env keeps its own).
+        ``what`` (and period), in a dict that is replaced, never changed in place, so
+        that a shallow copy of the env (each native sub-environment) keeps its own.
         """
         key = x.tobytes()
         memo = self._row_memo
