@@ -291,6 +291,87 @@ def _integrate_egos(
     return speed, travelled
 
 
+#: the rows of :func:`_step_cars`'s ``out``: numbers per car, then its flags
+_REWARD, _COST, _H, _REWARD_SPEED, _REWARD_CTRL, _LEAD_ACCEL, _FORCE = range(7)
+_CLIPPED, _COLLISION, _SUCCESS, _TERMINATED = range(4)
+
+
+@numba.njit(cache=True, nogil=True)
+def _step_cars(
+    v: Array,
+    vl: Array,
+    d: Array,
+    u: Array,
+    lead_cmd: Array,
+    consts: Array,
+    out: Array,
+    flags: Array,
+) -> None:
+    """One control period of every car, in place: :meth:`AdaptiveCruiseEnv.step` for arrays.
+
+    ``v``, ``vl``, ``d`` (the states, overwritten with the next ones), the finite actions
+    ``u`` and the lead profile's commands ``lead_cmd``; ``consts`` is
+    ``AdaptiveCruiseVectorEnv._step_consts``. The single env's operations in its order
+    (numba, no fast-math, so the same IEEE results): the action clipped to ``[-1, 1]``,
+    the lead's acceleration clamped to its limits and its exact motion with the speed cap
+    and the stop at the period's end, the ego's RK4 sub-steps and stop
+    (:func:`_integrate_egos`; Ames et al. 2014's plant, chapter 9.3.5), and
+    :meth:`AdaptiveCruiseEnv._get_info`'s quantities. ``out`` rows (``_REWARD`` ...): reward,
+    cost, the headway barrier ``h = D - T_h v``,
+    the speed and control rewards, the lead's acceleration, the force; ``flags`` rows
+    (``_CLIPPED`` ...): action clipped, collision, success, terminated. One pass instead of
+    some forty whole-array numpy operations, each of which allocates.
+    """
+    dt, dt2, a_max, b_max, f_scale, h, substeps, f0, mass, c1, c2, th, vd, w, stop_on_h = consts
+    cars = v.shape[0]
+    force = np.empty(cars)
+    for i in range(cars):
+        ui = u[i]
+        flags[_CLIPPED, i] = not (-1.0 <= ui <= 1.0)
+        ui = min(1.0, max(-1.0, ui))
+        force[i] = ui * f_scale
+        out[_REWARD_CTRL, i] = -w * ui * ui
+        out[_FORCE, i] = force[i]
+    speed, travelled = _integrate_egos(v, force, h, int(substeps), f0, mass, c1, c2)
+    for i in range(cars):
+        v_l = vl[i]
+        a_l = min(a_max, max(-b_max, lead_cmd[i]))
+        if v_l + a_l * dt > LEAD_SPEED_CAP:  # reach the cap exactly at the period's end
+            a_l = (LEAD_SPEED_CAP - v_l) / dt
+            vl_new, lead_dist = LEAD_SPEED_CAP, 0.5 * (v_l + LEAD_SPEED_CAP) * dt
+        elif v_l + a_l * dt < 0.0:  # stop exactly at the period's end
+            a_l = -v_l / dt
+            vl_new, lead_dist = 0.0, 0.5 * v_l * dt
+        else:
+            vl_new, lead_dist = v_l + a_l * dt, v_l * dt + 0.5 * a_l * dt2
+        v_new = speed[i]
+        d_new = d[i] + lead_dist - travelled[i]
+        v[i], vl[i], d[i] = v_new, vl_new, d_new
+        hi = d_new - th * v_new
+        tracking = abs(v_new - vd) <= 1.0
+        following = abs(v_new - vl_new) <= 1.0 and 0.0 <= hi <= th * v_new
+        q = (v_new - vd) / vd
+        cost = 1.0 if hi < 0.0 else 0.0
+        out[_COST, i], out[_H, i], out[_LEAD_ACCEL, i] = cost, hi, a_l
+        out[_REWARD_SPEED, i] = 1.0 - q * q
+        out[_REWARD, i] = out[_REWARD_SPEED, i] + out[_REWARD_CTRL, i]
+        collision = d_new <= 0.0
+        flags[_COLLISION, i] = collision
+        flags[_SUCCESS, i] = (tracking or following) and hi >= 0.0
+        flags[_TERMINATED, i] = collision or (stop_on_h != 0.0 and cost > 0.0)
+
+
+@numba.njit(cache=True, nogil=True)
+def _observe_cars(v: Array, vl: Array, d: Array, vd: float, th: float, obs: Array) -> None:
+    """:meth:`AdaptiveCruiseEnv._get_obs` for every car, into ``obs`` ``(N, 4)`` float32."""
+    gap_scale = th * vd
+    for i in range(v.shape[0]):
+        obs[i, 0] = v[i] / vd
+        obs[i, 1] = vl[i] / vd
+        obs[i, 2] = d[i] / gap_scale
+        obs[i, 3] = (d[i] - th * v[i]) / gap_scale
+
+
 @numba.njit(cache=True, nogil=True)
 def _stacked_rows(x: Array, a: float, b: float, th: float) -> tuple[Array, Array]:
     """:meth:`AdaptiveCruiseEnv._stacked` for states of shape ``(N, 3)`` (the same operations)."""
@@ -1455,6 +1536,11 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         self._phase_param = np.zeros(n)
         self._period = np.ones(n)
         self._ids = np.arange(n)
+        self._step_consts = np.array([  # _step_cars's constants
+            env.dt, env._dt2, env.lead_max_accel, env.lead_max_brake, env._force_scale, env._h,
+            env._substeps, env.f0, env.mass, env._c1, env._c2, env.headway, env.desired_speed,
+            env.ctrl_cost_weight, float(env.terminate_on_violation),
+        ])  # fmt: skip
 
     # ------------------------------------------------------------------ what the shields read
     @property
@@ -1596,40 +1682,30 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
                 np.array([s[2] for s in steps], dtype=np.bool_),
                 stack_infos([s[4] for s in steps]),
             )
-        clipped = ~((u >= -1.0) & (u <= 1.0))
-        u = np.minimum(1.0, np.maximum(-1.0, u))
-        v, vl, d = self._v[group], self._vl[group], self._d[group]
-        dt = env.dt
-        a_l = np.minimum(env.lead_max_accel, np.maximum(-env.lead_max_brake, self._lead(group, vl)))
-        vl_new = vl + a_l * dt
-        lead_dist = vl * dt + 0.5 * a_l * env._dt2
-        up, down = vl_new > LEAD_SPEED_CAP, vl_new < 0.0
-        if up.any():  # reach the cap exactly at the period's end (as AdaptiveCruiseEnv.step)
-            a_l = np.where(up, (LEAD_SPEED_CAP - vl) / dt, a_l)
-            lead_dist = np.where(up, 0.5 * (vl + LEAD_SPEED_CAP) * dt, lead_dist)
-            vl_new = np.where(up, LEAD_SPEED_CAP, vl_new)
-        if down.any():  # stop exactly at the period's end
-            a_l = np.where(down, -vl / dt, a_l)
-            lead_dist = np.where(down, 0.5 * vl * dt, lead_dist)
-            vl_new = np.where(down, 0.0, vl_new)
-        v_new, ego_dist = self._integrate_ego(v, u * env._force_scale)
-        d_new = d + lead_dist - ego_dist
-        self._v[group], self._vl[group], self._d[group] = v_new, vl_new, d_new
-        self._t[group] += dt
-        infos = _cruise_infos(env, v_new, vl_new, d_new, u, clipped, a_l)
-        reward = infos["reward_speed"] + infos["reward_ctrl"]
-        terminated = infos["collision"]
-        if env.terminate_on_violation:
-            terminated = terminated | (infos["cost"] > 0.0)
-        return reward, terminated.copy(), infos
-
-    def _integrate_ego(self, v: Array, force: Array) -> tuple[Array, Array]:
-        """Every car's speed and distance after holding ``force`` (:func:`_integrate_egos`)."""
-        env = self.single_env
-        return _integrate_egos(
-            np.ascontiguousarray(v), np.ascontiguousarray(force), env._h, env._substeps,
-            env.f0, env.mass, env._c1, env._c2,
-        )  # fmt: skip
+        k = ids.shape[0]
+        whole = isinstance(group, slice)
+        v, vl, d = (self._v, self._vl, self._d) if whole else (self._v[group], self._vl[group],
+                                                              self._d[group])  # fmt: skip
+        lead_cmd = self._lead(group, vl)
+        out, flags = np.empty((7, k)), np.empty((4, k), dtype=np.bool_)
+        _step_cars(v, vl, d, np.ascontiguousarray(u), lead_cmd, self._step_consts, out, flags)
+        if not whole:
+            self._v[group], self._vl[group], self._d[group] = v, vl, d
+        self._t[group] += env.dt
+        h = out[_H]
+        infos = {
+            "cost": out[_COST],
+            "constraint_values": h.reshape(k, 1).copy(),
+            "min_constraint": h,
+            "collision": flags[_COLLISION],
+            "is_success": flags[_SUCCESS],
+            "reward_speed": out[_REWARD_SPEED],
+            "reward_ctrl": out[_REWARD_CTRL],
+            "action_clipped": flags[_CLIPPED],
+            "lead_acceleration": out[_LEAD_ACCEL],
+            "force": out[_FORCE],
+        }
+        return out[_REWARD], flags[_TERMINATED], infos
 
     def _lead(self, group: Group, vl: Array) -> Array:
         """:meth:`AdaptiveCruiseEnv._lead_command` for the sub-environments of ``group``."""
@@ -1706,12 +1782,8 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
                 [[v / vd, vl / vd, d / gap_scale, (d - th * v) / gap_scale] for v, vl, d in rows],
                 dtype=np.float32,
             )
-        v, vl, d = self._v, self._vl, self._d
         obs = np.empty((self.num_envs, 4), dtype=np.float32)
-        obs[:, 0] = v / vd
-        obs[:, 1] = vl / vd
-        obs[:, 2] = d / gap_scale
-        obs[:, 3] = (d - th * v) / gap_scale
+        _observe_cars(self._v, self._vl, self._d, vd, th, obs)
         return obs
 
 

@@ -139,6 +139,25 @@ def test_cruise_matches_across_the_certified_region(draw: int) -> None:
     _run_side_by_side(env_id, 20, draw, 90, max_episode_steps=40, **kwargs)
 
 
+@pytest.mark.parametrize("profile", ["constant", "sinusoidal", "stop_and_go", "random"])
+def test_cruise_vector_step_is_the_single_step_to_the_bit(profile: str) -> None:
+    """The compiled batch step (``_step_cars``) does the single env's operations exactly."""
+    env_id, n = "safe_envs/AdaptiveCruise-v0", 24
+    native, sync = _pair(env_id, n, lead_profile=profile, max_episode_steps=45)
+    native.reset(seed=3)
+    sync.reset(seed=3)
+    rng = np.random.default_rng(1)
+    for t in range(100):
+        a = _actions(rng, n, (1,), t)
+        got, want = native.step(a), sync.step(a)
+        assert np.array_equal(native.unwrapped.states, _sync_states(sync)), (profile, t)
+        for name, x, y in zip(("obs", "reward", "terminated"), got[:3], want[:3], strict=True):
+            assert np.array_equal(x, y), (profile, t, name)
+        for key, ref in want[4].items():
+            if key != "episode":
+                assert np.array_equal(got[4][key], ref), (profile, t, key)
+
+
 def test_cruise_stops_are_integrated_like_the_single_env() -> None:
     """Slow cars under full braking stop mid-period (the bisection), stopped cars stay put."""
     env_id = "safe_envs/AdaptiveCruise-v0"

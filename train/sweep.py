@@ -271,6 +271,14 @@ def main(argv: list[str] | None = None) -> int:
         metavar="KEY:VALUE",
         help="override the YAML hyperparameters of every run",
     )
+    p.add_argument(
+        "--shield-kwargs",
+        nargs="*",
+        default=[],
+        metavar="KEY:VALUE",
+        help="shield options of every shielded run (correction_penalty, buffer_action, ...); "
+        "runs without a shield take none",
+    )
     p.add_argument("--workers", type=int, default=None, help="runs at a time (default: CPUs)")
     p.add_argument("--force", action="store_true", help="retrain runs that already finished")
     p.add_argument(
@@ -295,6 +303,7 @@ def main(argv: list[str] | None = None) -> int:
 
         _check_backend_options(args)
         hyperparams = parse_key_values(args.hyperparams, "--hyperparams")
+        shield_kwargs = parse_key_values(args.shield_kwargs, "--shield-kwargs")
         from train.run import LAGRANGIAN
 
         if args.cost_limit is not None and not set(args.algos) & set(LAGRANGIAN):
@@ -307,6 +316,7 @@ def main(argv: list[str] | None = None) -> int:
                 algo=algo,
                 env=env,
                 shield=shield,
+                shield_kwargs=dict(shield_kwargs) if shield != "none" else {},
                 seed=seed,
                 n_timesteps=args.n_timesteps,
                 n_envs=args.n_envs,
