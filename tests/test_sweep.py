@@ -18,8 +18,9 @@ def test_shield_kwargs_reach_the_shielded_runs_only(tmp_path: Path) -> None:
     ]  # fmt: skip
     assert main(argv) == 0
     args = {
-        shield: json.loads((tmp_path / "sac" / f"AdaptiveCruise_{shield}_seed0" / "args.json")
-                           .read_text())  # fmt: skip
+        shield: json.loads(
+            (tmp_path / "sac" / f"AdaptiveCruise_{shield}_seed0" / "args.json").read_text()
+        )  # fmt: skip
         for shield in ("none", "cbf")
     }
     assert args["cbf"]["shield_kwargs"] == {"correction_penalty": 0.5}
