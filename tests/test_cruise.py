@@ -364,9 +364,11 @@ def test_compiled_integrators_are_their_plain_python_form_bit_for_bit() -> None:
     args = (env._h, env._substeps, env.f0, env.mass, env._c1, env._c2)
     plain = np.array([_integrate_ego.py_func(a, f, *args) for a, f in zip(v, force, strict=True)])
     one = np.array([_integrate_ego(a, f, *args) for a, f in zip(v, force, strict=True)])
-    speeds, distances = _integrate_egos(v, force, *args)
     assert np.array_equal(one, plain)
-    assert np.array_equal(speeds, plain[:, 0]) and np.array_equal(distances, plain[:, 1])
+    for cars in (v.size, v.size - 1, 1):  # the batch pairs cars i and i + N // 2; odd N
+        speeds, distances = _integrate_egos(v[-cars:], force[-cars:], *args)
+        assert np.array_equal(speeds, plain[-cars:, 0])
+        assert np.array_equal(distances, plain[-cars:, 1])
     assert (plain[300:400, 0] == 0.0).sum() > 50  # the stops (bisections) were exercised
 
 
