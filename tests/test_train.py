@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -13,6 +14,7 @@ import pytest
 import yaml
 
 from train.cli import main
+from train.config import load_hyperparams
 from train.run import ALGOS, RunConfig, finished, run_training
 
 ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
@@ -222,6 +224,17 @@ def test_a_finished_run_is_recognised_by_its_arguments(tmp_path: Path) -> None:
     assert finished(cfg) and finished(replace(cfg, command="other", progress=True))
     assert not finished(replace(cfg, n_timesteps=301))
     assert not finished(replace(cfg, hyperparams={"learning_starts": 65, "batch_size": 32}))
+    # an override equal to the YAML's value is the YAML's run (either way round)
+    same = {
+        "learning_starts": 64,
+        "batch_size": 32,
+        "gamma": load_hyperparams("sac", ENVS[1])["gamma"],
+    }
+    assert finished(replace(cfg, hyperparams=same))
+    assert not finished(replace(cfg, hyperparams={**same, "gamma": 0.5}))
+    moved = tmp_path / "moved"  # a run folder moved to another log folder is the same run
+    shutil.copytree(cfg.run_dir(), replace(cfg, log_folder=str(moved)).run_dir())
+    assert finished(replace(cfg, log_folder=str(moved)))
     # a run written before a field was added to RunConfig matches at the field's default
     args = json.loads((cfg.run_dir() / "args.json").read_text())
     del args["device"]

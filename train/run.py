@@ -336,7 +336,8 @@ def finished(cfg: RunConfig) -> bool:
     """Whether ``cfg.run_dir()`` is a finished run trained with exactly this configuration.
 
     Finished: ``summary.json`` (written last) exists, and ``args.json`` holds the same
-    arguments, the command and the progress display aside, with what the run resolved
+    arguments, the command, the progress display and the log folder aside (hyperparameter
+    overrides compared by what they resolve to), with what the run resolved
     from the YAML (:meth:`RunConfig.learning`: the base controller, residual scale and
     penalty, shaping weight) compared by value. ``python -m train.sweep`` and
     ``python -m eval.demo`` reuse such a run instead of training it again.
@@ -344,7 +345,7 @@ def finished(cfg: RunConfig) -> bool:
     folder = cfg.run_dir()
     if not (folder / "summary.json").exists() or not (folder / "args.json").exists():
         return False
-    ignore = {"command", "progress"}
+    ignore = {"command", "progress", "log_folder"}  # (a run folder moved is the same run)
     try:
         recorded = json.loads((folder / "args.json").read_text())
     except (OSError, json.JSONDecodeError):
@@ -354,6 +355,16 @@ def finished(cfg: RunConfig) -> bool:
     resolve = getattr(cfg, "learning", None)
     if callable(resolve):
         expected.update(resolve())
+    # an override equal to the YAML's own value changes nothing: compare what the runs
+    # trained with (a run trained with --hyperparams policy_base:clf_cbf is the default run
+    # once the YAML says clf_cbf, and the other way round)
+    yaml_params = _yaml_params(cfg)
+    for args in (old, expected):
+        if isinstance(args.get("hyperparams"), dict):
+            args["hyperparams"] = {
+                k: v for k, v in args["hyperparams"].items() if k not in yaml_params
+                or yaml_params[k] != v
+            }  # fmt: skip
     # a field added to RunConfig after the run was written matches at its default value
     for f in fields(cfg):
         if f.name not in recorded and f.name in expected:
@@ -361,6 +372,16 @@ def finished(cfg: RunConfig) -> bool:
             if expected[f.name] == default:
                 del expected[f.name]
     return old == {k: v for k, v in expected.items() if k not in ignore}
+
+
+def _yaml_params(cfg: Any) -> dict[str, Any]:
+    """The YAML hyperparameters of ``cfg``'s algorithm and env (``{}`` if it has none)."""
+    from train.config import load_hyperparams
+
+    algo, env = getattr(cfg, "algo", None), getattr(cfg, "env", None)
+    if algo not in ALGOS or not isinstance(env, str):
+        return {}
+    return load_hyperparams(algo, env)
 
 
 def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
