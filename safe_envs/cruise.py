@@ -315,6 +315,26 @@ def _integrate_egos(
     return speed, travelled
 
 
+@numba.njit(cache=True, nogil=True)
+def _lead_motion(
+    v_l: float, command: float, a_max: float, b_max: float, dt: float, dt2: float
+) -> tuple[float, float, float]:
+    """The lead over one period: ``(acceleration, speed, distance)`` from its ``command``.
+
+    The command is clamped to ``[-b_max, a_max]`` and held; a lead that would pass
+    ``LEAD_SPEED_CAP`` reaches it exactly at the period's end, one that would reverse
+    stops exactly there (the exact motion in both cases). :meth:`AdaptiveCruiseEnv.step`
+    runs the plain Python form (``_lead_motion.py_func``), :func:`_step_cars` the compiled
+    one: the same IEEE operations.
+    """
+    a_l = min(a_max, max(-b_max, command))
+    if v_l + a_l * dt > LEAD_SPEED_CAP:  # reach the cap exactly at the period's end
+        return (LEAD_SPEED_CAP - v_l) / dt, LEAD_SPEED_CAP, 0.5 * (v_l + LEAD_SPEED_CAP) * dt
+    if v_l + a_l * dt < 0.0:  # stop exactly at the period's end
+        return -v_l / dt, 0.0, 0.5 * v_l * dt
+    return a_l, v_l + a_l * dt, v_l * dt + 0.5 * a_l * dt2
+
+
 #: the rows of :func:`_step_cars`'s ``out``: numbers per car, then its flags
 _REWARD, _COST, _H, _REWARD_SPEED, _REWARD_CTRL, _LEAD_ACCEL, _FORCE = range(7)
 _CLIPPED, _COLLISION, _SUCCESS, _TERMINATED = range(4)
@@ -358,16 +378,7 @@ def _step_cars(
         out[_FORCE, i] = force[i]
     speed, travelled = _integrate_egos(v, force, h, int(substeps), f0, mass, c1, c2)
     for i in range(cars):
-        v_l = vl[i]
-        a_l = min(a_max, max(-b_max, lead_cmd[i]))
-        if v_l + a_l * dt > LEAD_SPEED_CAP:  # reach the cap exactly at the period's end
-            a_l = (LEAD_SPEED_CAP - v_l) / dt
-            vl_new, lead_dist = LEAD_SPEED_CAP, 0.5 * (v_l + LEAD_SPEED_CAP) * dt
-        elif v_l + a_l * dt < 0.0:  # stop exactly at the period's end
-            a_l = -v_l / dt
-            vl_new, lead_dist = 0.0, 0.5 * v_l * dt
-        else:
-            vl_new, lead_dist = v_l + a_l * dt, v_l * dt + 0.5 * a_l * dt2
+        a_l, vl_new, lead_dist = _lead_motion(vl[i], lead_cmd[i], a_max, b_max, dt, dt2)
         v_new = speed[i]
         d_new = d[i] + lead_dist - travelled[i]
         v[i], vl[i], d[i] = v_new, vl_new, d_new
@@ -1058,16 +1069,10 @@ class AdaptiveCruiseEnv(SafeEnv):
         clipped = not (-1.0 <= u <= 1.0)
         u = min(1.0, max(-1.0, u))
         v, v_l, d = self._xs
-        a_l = min(self.lead_max_accel, max(-self.lead_max_brake, self._lead_command()))
         dt = self.dt
-        if v_l + a_l * dt > LEAD_SPEED_CAP:  # reach the cap exactly at the period's end
-            a_l = (LEAD_SPEED_CAP - v_l) / dt
-            vl_new, lead_dist = LEAD_SPEED_CAP, 0.5 * (v_l + LEAD_SPEED_CAP) * dt
-        elif v_l + a_l * dt < 0.0:  # stop exactly at the period's end
-            a_l = -v_l / dt
-            vl_new, lead_dist = 0.0, 0.5 * v_l * dt
-        else:
-            vl_new, lead_dist = v_l + a_l * dt, v_l * dt + 0.5 * a_l * self._dt2
+        a_l, vl_new, lead_dist = _lead_motion.py_func(
+            v_l, self._lead_command(), self.lead_max_accel, self.lead_max_brake, dt, self._dt2
+        )
         self._lead_accel = a_l
         v_new, ego_dist = _integrate_ego(
             v, u * self._force_scale, self._h, self._substeps, self.f0, self.mass, self._c1,

@@ -80,12 +80,13 @@ def test_each_agent_evaluates_by_name(name: str, tmp_path: Path) -> None:
 
 
 def test_a_residual_zoo_agent_acts_through_its_base() -> None:
-    """The ArmReach agent is a residual on the nominal controller: its action is the base's plus
-    the scaled residual, as in training."""
+    """The ArmReach agent is a residual on the CLF-CBF QP: its action is the base's plus the
+    scaled residual, as in training."""
     from wrappers.residual import ResidualPolicy
 
     pi = SafePolicy.from_zoo("sac/ArmReach-v0/cbf", gym.make("safe_envs/ArmReach-v0"))
     assert isinstance(pi.policy, ResidualPolicy) and pi.policy.residual_scale == 0.5
+    assert type(pi.policy.base).__name__ == "ClfCbfBase"
 
 
 def test_bad_names_are_one_line_errors_listing_the_agents(capsys) -> None:
