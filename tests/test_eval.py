@@ -319,7 +319,7 @@ def _error_argparse(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
 
 DEMO_ARGV = ["--arm-steps", "300", "--cruise-steps", "300", "--episodes", "1",
              "--controller-episodes", "1", "--no-progress"]  # fmt: skip
-ARM_SHIELDED = "SAC (trained with cbf, residual on nominal) + CBF shield"
+ARM_SHIELDED = "SAC (trained with cbf, residual on clf_cbf) + CBF shield"
 
 
 def _demo(out: Path) -> None:
@@ -340,7 +340,7 @@ def _demo(out: Path) -> None:
     configs = metrics["environments"][ARM]["configurations"]
     assert configs[ARM_SHIELDED]["violation_steps_total"] == 0
     # the zoo's agents of seed 0 beside the fresh ones: fixed models, the same rows everywhere
-    zoo = configs["SAC zoo (trained with cbf, residual on nominal) + CBF shield"]
+    zoo = configs["SAC zoo (trained with cbf, residual on clf_cbf) + CBF shield"]
     assert zoo["violation_steps_total"] == 0 and zoo["seeds"] == [0]
     assert (
         "SAC zoo (trained unshielded) + no shield" in metrics["environments"][ACC]["configurations"]

@@ -265,14 +265,14 @@ def test_a_residual_agent_starts_as_its_base(algo: str) -> None:
         np.testing.assert_array_equal(target.detach().numpy(), 0.0)
 
 
-def test_sacs_defaults_are_a_residual_on_the_nominal_controller_for_armreach() -> None:
+def test_sacs_defaults_are_a_residual_on_the_clf_cbf_qp_for_armreach() -> None:
     """sac.yml: ArmReach's default agent is the residual of README "Residual agents"; the
     cruise agent acts alone (it learns its task without a base)."""
     from train.run import RunConfig
 
     arm = RunConfig(algo="sac", env=ARM).learning()
     assert (arm["policy_base"], arm["residual_scale"], arm["residual_penalty"]) == (
-        "nominal",
+        "clf_cbf",
         0.5,
         0.5,
     )
@@ -280,7 +280,7 @@ def test_sacs_defaults_are_a_residual_on_the_nominal_controller_for_armreach() -
     assert RunConfig(algo="sac", env=ARM, policy_base="none").run_dir().name == (
         "ArmReach_none_seed0"
     )
-    assert RunConfig(algo="sac", env=ARM).run_dir().name == "ArmReach_none_nominal_seed0"
+    assert RunConfig(algo="sac", env=ARM).run_dir().name == "ArmReach_none_clf_cbf_seed0"
 
 
 def test_run_folders_record_the_base_and_keep_bases_apart(tmp_path: Path) -> None:

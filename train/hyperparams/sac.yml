@@ -26,12 +26,13 @@ default:
   # (return -98.8). On nominal, penalty 0.5 98 % (0 %: 43 %).
   residual_scale: 0.5
   residual_penalty: 0.5
-# ArmReach: a residual agent on the nominal controller (README, "Residual agents"): 20,000 steps
-# of u = clip(u_nominal + 0.5 a) with the 0.5 ||a||^2 penalty; the plain agent (--policy-base
-# none) reached about 35 % success in 40,000 steps, shielded or not
+# ArmReach: a residual agent on the CLF-CBF QP (README, "Residual agents"): 20,000 steps of
+# u = clip(u_clf_cbf + 0.5 a) with the 0.5 ||a||^2 penalty. Over seeds 0-2 behind the CBF shield
+# it beat the residual agent on the nominal controller (the default before) in return and
+# success; the plain agent (--policy-base none) reached about 35 % success in 40,000 steps
 safe_envs/ArmReach-v0:
   n_timesteps: 20000
-  policy_base: nominal
+  policy_base: clf_cbf
 safe_envs/AdaptiveCruise-v0:
   n_timesteps: 15000
 # TorqueArmReach: episodes are 1,000 steps (10 s at 10 ms); a first budget, not tuned yet

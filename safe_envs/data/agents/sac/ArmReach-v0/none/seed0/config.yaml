@@ -7,24 +7,27 @@ vec_env: dummy
 shield: none
 shield_kwargs: {}
 env_kwargs: {}
-hyperparams: {}
-log_folder: runs/zoo-sweep
+hyperparams:
+  policy_base: clf_cbf
+log_folder: runs/study/clfcbf
 eval_freq: 0
 eval_episodes: 100
 eval_both: false
 progress: false
 device: cpu
-command: python -m train.sweep --algo sac --seeds 0 1 2 --shields none cbf --eval-episodes
-  100 --workers 1 --log-folder runs/zoo-sweep
+command: python -m train.sweep --envs safe_envs/ArmReach-v0 --shields none cbf --seeds
+  0 1 2 --hyperparams policy_base:clf_cbf --eval-episodes 100 --workers 2 --log-folder
+  runs/study/clfcbf
 policy_base: null
 residual_scale: null
 shaping_weight: null
+cost_limit: null
 resolved_hyperparams:
   n_timesteps: 20000
   n_envs: 1
   normalize: false
   policy: MlpPolicy
-  policy_base: nominal
+  policy_base: clf_cbf
   residual_scale: 0.5
   residual_penalty: 0.5
   residual_warmup: 0

@@ -7,16 +7,17 @@ vec_env: dummy
 shield: none
 shield_kwargs: {}
 env_kwargs: {}
-hyperparams: {}
-log_folder: runs/zoo-sweep
+hyperparams:
+  policy_base: clf_cbf
+log_folder: runs/study/clfcbf
 eval_freq: 0
 eval_episodes: 100
 eval_both: false
 progress: false
 device: cpu
-command: python -m train.sweep --algos sac sac_lag --shields none cbf --envs safe_envs/ArmReach-v0
-  safe_envs/AdaptiveCruise-v0 --seeds 0 1 2 --eval-episodes 100 --workers 2 --log-folder
-  runs/zoo-sweep --out runs/zoo-sweep/fourway.md
+command: python -m train.sweep --envs safe_envs/ArmReach-v0 --shields none cbf --seeds
+  0 1 2 --hyperparams policy_base:clf_cbf --eval-episodes 100 --workers 2 --log-folder
+  runs/study/clfcbf
 policy_base: null
 residual_scale: null
 shaping_weight: null
@@ -26,7 +27,7 @@ resolved_hyperparams:
   n_envs: 1
   normalize: false
   policy: MlpPolicy
-  policy_base: nominal
+  policy_base: clf_cbf
   residual_scale: 0.5
   residual_penalty: 0.5
   residual_warmup: 0
