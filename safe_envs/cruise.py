@@ -272,7 +272,7 @@ def _integrate_egos(
     # Each car's sub-step is one long chain of dependent operations, so the loop is bound
     # by their latency: it steps two cars, i and j = i + m, per iteration, their operations
     # interleaved (two independent chains, each vectorised; about 1.4x faster than one),
-    # then the middle car of an odd batch.
+    # then the last car of an odd batch.
     m = cars // 2
     for _ in range(n):
         for i in range(m):  # _rk4_step, written out so that the loop vectorises
@@ -361,12 +361,12 @@ def _step_cars(
     and the stop at the period's end, the ego's RK4 sub-steps and stop
     (:func:`_integrate_egos`; Ames et al. 2014's plant, chapter 9.3.5), and
     :meth:`AdaptiveCruiseEnv._get_info`'s quantities. ``out`` rows (``_REWARD`` ...): reward,
-    cost, the headway barrier ``h = D - T_h v``,
-    the speed and control rewards, the lead's acceleration, the force; ``flags`` rows
-    (``_CLIPPED`` ...): action clipped, collision, success, terminated. One pass instead of
-    some forty whole-array numpy operations, each of which allocates.
+    cost, the headway barrier ``h = D - T_h v``, the speed and control rewards, the lead's
+    acceleration, the force; ``flags`` rows (``_CLIPPED`` ...): action clipped, collision,
+    success, terminated. One pass instead of some forty whole-array numpy operations, each
+    of which allocates.
     """
-    dt, dt2, a_max, b_max, f_scale, h, substeps, f0, mass, c1, c2, th, vd, w, stop_on_h = consts
+    dt, dt2, a_max, b_max, f_scale, h, substeps, f0, mass, c1, c2, th, vd, w, halts = consts
     cars = v.shape[0]
     force = np.empty(cars)
     for i in range(cars):
@@ -393,7 +393,7 @@ def _step_cars(
         collision = d_new <= 0.0
         flags[_COLLISION, i] = collision
         flags[_SUCCESS, i] = (tracking or following) and hi >= 0.0
-        flags[_TERMINATED, i] = collision or (stop_on_h != 0.0 and cost > 0.0)
+        flags[_TERMINATED, i] = collision or (halts != 0.0 and cost > 0.0)  # terminate_on_violation
 
 
 @numba.njit(cache=True, nogil=True)
