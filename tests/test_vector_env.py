@@ -139,14 +139,19 @@ def test_cruise_matches_across_the_certified_region(draw: int) -> None:
     _run_side_by_side(env_id, 20, draw, 90, max_episode_steps=40, **kwargs)
 
 
-@pytest.mark.parametrize("profile", ["constant", "sinusoidal", "stop_and_go", "random"])
-def test_cruise_vector_step_is_the_single_step_to_the_bit(profile: str) -> None:
+@pytest.mark.parametrize(
+    ("profile", "halts"),
+    [("constant", False), ("sinusoidal", False), ("stop_and_go", False), ("random", True)],
+)
+def test_cruise_vector_step_is_the_single_step_to_the_bit(profile: str, halts: bool) -> None:
     """The compiled batch step (``_step_cars``) does the single env's operations exactly."""
     env_id, n = "safe_envs/AdaptiveCruise-v0", 24
-    native, sync = _pair(env_id, n, lead_profile=profile, max_episode_steps=45)
+    kwargs = {"lead_profile": profile, "max_episode_steps": 45, "terminate_on_violation": halts}
+    native, sync = _pair(env_id, n, **kwargs)
     native.reset(seed=3)
     sync.reset(seed=3)
     rng = np.random.default_rng(1)
+    ended = 0
     for t in range(100):
         a = _actions(rng, n, (1,), t)
         got, want = native.step(a), sync.step(a)
@@ -156,6 +161,8 @@ def test_cruise_vector_step_is_the_single_step_to_the_bit(profile: str) -> None:
         for key, ref in want[4].items():
             if key != "episode":
                 assert np.array_equal(got[4][key], ref), (profile, t, key)
+        ended += int(np.sum(want[2]))
+    assert ended > 0 or not halts  # violations did end episodes
 
 
 def test_cruise_stops_are_integrated_like_the_single_env() -> None:
