@@ -150,6 +150,11 @@ def test_cruise_vector_step_is_the_single_step_to_the_bit(profile: str, halts: b
     native, sync = _pair(env_id, n, **kwargs)
     native.reset(seed=3)
     sync.reset(seed=3)
+    if halts:  # start just outside the headway: violations end episodes
+        th = native.unwrapped.single_env.headway
+        state = [20.0, 15.0, 20.0 * th + 0.5]
+        native.reset(seed=3, options={"state": state})
+        sync.reset(seed=3, options={"state": state})
     rng = np.random.default_rng(1)
     ended = 0
     for t in range(100):
