@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -35,3 +39,50 @@ def test_an_unknown_shield_kwarg_is_refused_before_any_run(
     err = capsys.readouterr().err
     assert "corection" in err and "correction_penalty" in err
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.skipif(not Path("/proc").exists(), reason="reads the process table from /proc")
+def test_workers_exit_when_the_driver_is_killed(tmp_path: Path) -> None:
+    """``kill`` of the driver alone (no signal to its workers) stops the training too."""
+    script = (
+        "from train.run import RunConfig, train_many\n"
+        f"cfgs = [RunConfig(env='safe_envs/AdaptiveCruise-v0', seed=s, n_timesteps=10**7, "
+        f"log_folder={str(tmp_path)!r}) for s in (0, 1)]\n"
+        "train_many(cfgs, 2, status_every=0)\n"
+    )
+    driver = subprocess.Popen([sys.executable, "-c", script])
+    try:
+        deadline = time.monotonic() + 120
+        workers: list[int] = []
+        while time.monotonic() < deadline:  # both runs started: their folders exist
+            children = Path(f"/proc/{driver.pid}/task/{driver.pid}/children").read_text().split()
+            workers = [int(c) for c in children if _is_python(int(c))]
+            if len(workers) >= 2 and len(list(tmp_path.glob("sac/*"))) == 2:
+                break
+            time.sleep(0.5)
+        assert len(workers) >= 2, "the workers did not start"
+        driver.send_signal(signal.SIGKILL)
+        driver.wait()
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and any(_alive(w) for w in workers):
+            time.sleep(0.2)
+        assert not any(_alive(w) for w in workers), "a worker outlived its driver"
+    finally:
+        if driver.poll() is None:
+            driver.kill()
+    assert not list(tmp_path.glob("sac/*/summary.json"))  # unfinished: a re-run trains them
+
+
+def _is_python(pid: int) -> bool:
+    try:
+        return "python" in Path(f"/proc/{pid}/cmdline").read_bytes().decode(errors="replace")
+    except OSError:
+        return False
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"  # a zombie has exited

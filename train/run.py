@@ -566,5 +566,31 @@ def train_many(
     workers = workers or min(len(quiet), os.cpu_count() or 1)
     every = STATUS_EVERY_S if status_every is None else status_every
     spawn = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
+    with ProcessPoolExecutor(
+        max_workers=workers, mp_context=spawn, initializer=_exit_with_parent
+    ) as pool:
         return list(pool.map(functools.partial(run_training, status_every=every), quiet))
+
+
+def _exit_with_parent() -> None:
+    """In a worker of :func:`train_many`: exit as soon as the driver process is gone.
+
+    A driver killed by a signal that its workers do not receive (``kill PID``, a
+    scheduler ending the job) would otherwise leave them training on, writing into
+    run folders that a new sweep may be using. The watchdog waits on the parent's
+    sentinel; the run folder it leaves has no ``summary.json``, so a re-run trains it
+    again.
+    """
+    import multiprocessing
+    import os
+    import threading
+
+    parent = multiprocessing.parent_process()
+    if parent is None:
+        return
+
+    def watch() -> None:
+        parent.join()
+        os._exit(1)
+
+    threading.Thread(target=watch, name="exit-with-parent", daemon=True).start()
