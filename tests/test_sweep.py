@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 import signal
 import subprocess
 import sys
@@ -14,21 +13,33 @@ import pytest
 from train.sweep import main
 
 
-def test_shield_kwargs_reach_the_shielded_runs_only(tmp_path: Path) -> None:
+def test_shield_kwargs_reach_the_shielded_runs_only(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every run is validated (a run without a shield refuses shield options) and handed
+    to the pool with its options; the pool is replaced here, so nothing trains."""
+    import train.run
+
+    class Handed(Exception):
+        pass
+
+    handed: list = []
+
+    def pool(configs: list, workers: int | None = None) -> list:
+        handed.extend(configs)
+        raise Handed
+
+    monkeypatch.setattr(train.run, "train_many", pool)
     argv = [
         "--envs", "safe_envs/AdaptiveCruise-v0", "--shields", "none", "cbf", "--seeds", "0",
-        "-n", "64", "--eval-episodes", "1", "--workers", "1", "--log-folder", str(tmp_path),
-        "--shield-kwargs", "correction_penalty:0.5",
+        "--log-folder", str(tmp_path), "--shield-kwargs", "correction_penalty:0.5",
     ]  # fmt: skip
-    assert main(argv) == 0
-    args = {
-        shield: json.loads(
-            (tmp_path / "sac" / f"AdaptiveCruise_{shield}_seed0" / "args.json").read_text()
-        )  # fmt: skip
-        for shield in ("none", "cbf")
+    with pytest.raises(Handed):
+        main(argv)
+    assert {c.shield: c.shield_kwargs for c in handed} == {
+        "none": {},
+        "cbf": {"correction_penalty": 0.5},
     }
-    assert args["cbf"]["shield_kwargs"] == {"correction_penalty": 0.5}
-    assert args["none"]["shield_kwargs"] == {}
 
 
 def test_an_unknown_shield_kwarg_is_refused_before_any_run(
