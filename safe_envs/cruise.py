@@ -366,7 +366,7 @@ def _step_cars(
     success, terminated. One pass instead of some forty whole-array numpy operations, each
     of which allocates.
     """
-    dt, dt2, a_max, b_max, f_scale, h, substeps, f0, mass, c1, c2, th, vd, w, halts = consts
+    dt, dt2, a_max, b_max, f_scale, h, substeps, f0, mass, c1, c2, _, _, w, _ = consts
     cars = v.shape[0]
     force = np.empty(cars)
     for i in range(cars):
@@ -379,15 +379,29 @@ def _step_cars(
     speed, travelled = _integrate_egos(v, force, h, int(substeps), f0, mass, c1, c2)
     for i in range(cars):
         a_l, vl_new, lead_dist = _lead_motion(vl[i], lead_cmd[i], a_max, b_max, dt, dt2)
-        v_new = speed[i]
-        d_new = d[i] + lead_dist - travelled[i]
-        v[i], vl[i], d[i] = v_new, vl_new, d_new
+        d[i] = d[i] + lead_dist - travelled[i]
+        v[i], vl[i] = speed[i], vl_new
+        out[_LEAD_ACCEL, i] = a_l
+    _info_cars(v, vl, d, consts, out, flags)
+
+
+@numba.njit(cache=True, nogil=True)
+def _info_cars(v: Array, vl: Array, d: Array, consts: Array, out: Array, flags: Array) -> None:
+    """:meth:`AdaptiveCruiseEnv._get_info`'s quantities of every car at its state.
+
+    Fills the rows of ``out`` and ``flags`` that :func:`_step_cars` documents, except
+    ``_REWARD_CTRL``, ``_FORCE``, ``_LEAD_ACCEL`` and ``_CLIPPED`` (the action's and the
+    lead's, set by the caller): the single env's operations in its order.
+    """
+    th, vd, halts = consts[11], consts[12], consts[14]
+    for i in range(v.shape[0]):
+        v_new, vl_new, d_new = v[i], vl[i], d[i]
         hi = d_new - th * v_new
         tracking = abs(v_new - vd) <= 1.0
         following = abs(v_new - vl_new) <= 1.0 and 0.0 <= hi <= th * v_new
         q = (v_new - vd) / vd
         cost = 1.0 if hi < 0.0 else 0.0
-        out[_COST, i], out[_H, i], out[_LEAD_ACCEL, i] = cost, hi, a_l
+        out[_COST, i], out[_H, i] = cost, hi
         out[_REWARD_SPEED, i] = 1.0 - q * q
         out[_REWARD, i] = out[_REWARD_SPEED, i] + out[_REWARD_CTRL, i]
         collision = d_new <= 0.0
@@ -1322,7 +1336,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         )
 
     def _get_info(self, u: float, clipped: bool) -> dict[str, Any]:
-        """The info dict (the same operations as :func:`_cruise_infos`)."""
+        """The info dict (the same operations as :func:`_info_cars`)."""
         v, vl, d = self._xs
         th, vd = self.headway, self.desired_speed
         h = d - th * v
@@ -1498,26 +1512,20 @@ def _uniform(r: Any, low: float, high: float) -> Any:
     return low + (high - low) * r
 
 
-def _cruise_infos(
-    env: AdaptiveCruiseEnv, v: Array, vl: Array, d: Array, u: Array, clipped: Any, a_lead: Array
-) -> dict[str, Any]:
-    """:meth:`AdaptiveCruiseEnv._get_info` for arrays of sub-environments (the same operations)."""
-    th, vd = env.headway, env.desired_speed
-    h = d - th * v
-    tracking = np.abs(v - vd) <= 1.0
-    following = (np.abs(v - vl) <= 1.0) & (0.0 <= h) & (h <= th * v)
-    q = (v - vd) / vd
+def _cruise_infos(out: Array, flags: Array) -> dict[str, Any]:
+    """:meth:`AdaptiveCruiseEnv._get_info` for arrays, from :func:`_step_cars`'s rows."""
+    h = out[_H]
     return {
-        "cost": (h < 0.0).astype(np.float64),
-        "constraint_values": h[:, None].copy(),
+        "cost": out[_COST],
+        "constraint_values": h.reshape(h.shape[0], 1).copy(),
         "min_constraint": h,
-        "collision": d <= 0.0,
-        "is_success": (tracking | following) & (h >= 0.0),
-        "reward_speed": 1.0 - q * q,
-        "reward_ctrl": -env.ctrl_cost_weight * u * u,
-        "action_clipped": clipped,
-        "lead_acceleration": a_lead,
-        "force": u * env._force_scale,
+        "collision": flags[_COLLISION],
+        "is_success": flags[_SUCCESS],
+        "reward_speed": out[_REWARD_SPEED],
+        "reward_ctrl": out[_REWARD_CTRL],
+        "action_clipped": flags[_CLIPPED],
+        "lead_acceleration": out[_LEAD_ACCEL],
+        "force": out[_FORCE],
     }
 
 
@@ -1621,8 +1629,10 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
             self._phase_left[group] = _uniform(draws[:, col], 2.0, 8.0)
         elif prof == "random":
             self._phase_left[group] = 0.0
-        zeros = np.zeros(k)
-        return _cruise_infos(env, v0, vl0, d0, zeros, np.zeros(k, dtype=np.bool_), zeros.copy())
+        out, flags = np.zeros((7, k)), np.zeros((4, k), dtype=np.bool_)  # no action, no lead
+        out[_REWARD_CTRL] = -env.ctrl_cost_weight * 0.0 * 0.0  # as _get_info(0.0, ...): -0.0
+        _info_cars(self._v[group], self._vl[group], self._d[group], self._step_consts, out, flags)
+        return _cruise_infos(out, flags)
 
     def _reset_one_by_one(self, ids: np.ndarray, options: dict[str, Any]) -> dict[str, Any]:
         """Reset sub-environments ``ids`` with :meth:`AdaptiveCruiseEnv.reset` itself."""
@@ -1721,19 +1731,7 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         if not whole:
             self._v[group], self._vl[group], self._d[group] = v, vl, d
         self._t[group] += env.dt
-        h = out[_H]
-        infos = {
-            "cost": out[_COST],
-            "constraint_values": h.reshape(k, 1).copy(),
-            "min_constraint": h,
-            "collision": flags[_COLLISION],
-            "is_success": flags[_SUCCESS],
-            "reward_speed": out[_REWARD_SPEED],
-            "reward_ctrl": out[_REWARD_CTRL],
-            "action_clipped": flags[_CLIPPED],
-            "lead_acceleration": out[_LEAD_ACCEL],
-            "force": out[_FORCE],
-        }
+        infos = _cruise_infos(out, flags)
         return out[_REWARD], flags[_TERMINATED], infos
 
     def _lead(self, group: Group, vl: Array) -> Array:
