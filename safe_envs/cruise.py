@@ -475,18 +475,27 @@ def _rate_bound_rows(x: Array, dt: float, plant: tuple[float, ...], braking: boo
     return out
 
 
-@numba.njit(cache=True, nogil=True)
-def _barrier_terms_kernel(x: Array, consts: Array, out: Array) -> None:
-    """Every term of the two barrier rows at one state ``(v, v_lead, D)``, compiled.
+@numba.njit(cache=True, nogil=True, inline="always")
+def _consts_tuple(c: Array) -> tuple[float, ...]:
+    """The eleven constants of :func:`_barrier_terms_at` from their array."""
+    return (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _barrier_terms_at(
+    v: float, vl: float, d: float, consts: tuple[float, ...]
+) -> tuple[float, float, float, float, float, float, float, float, float, float]:
+    """Every term of the two barrier rows at the state ``(v, v_lead, D)``, compiled.
 
     The operations of :meth:`AdaptiveCruiseEnv._fused_terms_python` in the same order
     (the filter's hot path; tested equal to it and to the generic composition), with
     ``consts = (a, b, T_h, m, f0, f1, f2, -lead_max_brake, lead_max_accel, c m g / m,
-    dt)``. ``out`` (shape ``(10,)``, written in place: returning a new array from
-    compiled code costs more than this pass) receives the values, ``L_f h``, ``L_g h``,
-    the worst cases and the rate bounds, two each (headway, braking).
+    dt)`` (:func:`_consts_tuple`: plain numbers, which the compiler keeps in registers
+    across a batch, where an array's entries would be reloaded after every store).
+    Returns the values, ``L_f h``, ``L_g h``, the worst cases and the rate bounds, two
+    each (headway, braking): the layout of ``SafetySpec.fused_terms_flat``. Inlined into
+    both kernels below, so one state and a batch compute the same numbers.
     """
-    v, vl, d = x[0], x[1], x[2]
     a, b, th, m = consts[0], consts[1], consts[2], consts[3]
     f0, f1, f2 = consts[4], consts[5], consts[6]
     lo, hi, scale, dt = consts[7], consts[8], consts[9], consts[10]
@@ -500,19 +509,36 @@ def _barrier_terms_kernel(x: Array, consts: Array, out: Array) -> None:
     big_b = hi if hi > -lo else -lo
     dfr_a_m = (f1 + 2.0 * f2 * v_max) * big_a / m
     closing = vl - v
-    out[0], out[1] = h0, hb
-    out[2], out[3] = closing - th * vdot0, gbv * vdot0 + closing
-    out[4], out[5] = -th * scale, gbv * scale
-    out[6], out[7] = 0.0, gbl * lo if gbl * lo < gbl * hi else gbl * hi
-    out[8] = big_b + big_a + th * dfr_a_m
-    out[9] = big_b + big_a + big_b * big_b / b + big_a * big_a / a + (v_max / a + th) * dfr_a_m
+    return (
+        h0, hb, closing - th * vdot0, gbv * vdot0 + closing, -th * scale, gbv * scale, 0.0,
+        gbl * lo if gbl * lo < gbl * hi else gbl * hi, big_b + big_a + th * dfr_a_m,
+        big_b + big_a + big_b * big_b / b + big_a * big_a / a + (v_max / a + th) * dfr_a_m,
+    )  # fmt: skip
+
+
+@numba.njit(cache=True, nogil=True)
+def _barrier_terms_kernel(x: Array, consts: Array, out: Array) -> None:
+    """:func:`_barrier_terms_at` at one state ``x`` into ``out`` ``(10,)``, in place.
+
+    (Returning a new array from compiled code costs more than this pass.)
+    """
+    t = _barrier_terms_at(x[0], x[1], x[2], _consts_tuple(consts))
+    for c in range(10):
+        out[c] = t[c]
 
 
 @numba.njit(cache=True, nogil=True)
 def _barrier_terms_batch_kernel(xs: Array, consts: Array, out: Array) -> None:
-    """:func:`_barrier_terms_kernel` at every row of ``xs`` ``(N, 3)`` into ``out`` ``(N, 10)``."""
+    """:func:`_barrier_terms_at` at every row of ``xs`` ``(N, 3)`` into ``out`` ``(10, N)``.
+
+    Term-major (each term's numbers for all states contiguous) from column-major states
+    (``np.asfortranarray``): the loop over the states then vectorises, about 4x faster
+    than state-major rows (at N = 4096 on a 2-core EPYC: 32 against 147 us).
+    """
+    c = _consts_tuple(consts)
     for i in range(xs.shape[0]):
-        _barrier_terms_kernel(xs[i], consts, out[i])
+        (out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i], out[6, i], out[7, i],
+         out[8, i], out[9, i]) = _barrier_terms_at(xs[i, 0], xs[i, 1], xs[i, 2], c)  # fmt: skip
 
 
 def _plant(params: Mapping[str, Any]) -> _Plant:
@@ -1193,13 +1219,14 @@ class AdaptiveCruiseEnv(SafeEnv):
         """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``).
 
         ``x`` of shape ``(3,)`` gives ``(10,)``; a batch ``(N, 3)`` gives ``(N, 10)``, each
-        row the same numbers as the single state's (the same compiled pass per row).
+        row the same numbers as the single state's (the same compiled operations per row),
+        a column-major array (the transpose of the term-major one the kernel writes).
         """
         x = np.asarray(x, dtype=np.float64)
-        if x.ndim == 2:
-            out = np.empty((x.shape[0], 10))
-            _barrier_terms_batch_kernel(np.ascontiguousarray(x), self._kernel_consts, out)
-            return out
+        if x.ndim == 2:  # states and terms column-major: the kernel's loop vectorises
+            out = np.empty((10, x.shape[0]))
+            _barrier_terms_batch_kernel(np.asfortranarray(x), self._kernel_consts, out)
+            return out.T
         out = np.empty(10)
         _barrier_terms_kernel(x, self._kernel_consts, out)
         return out
@@ -1582,8 +1609,11 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
     # ------------------------------------------------------------------ what the shields read
     @property
     def states(self) -> Array:
-        """The true states ``(v, v_lead, D)``, shape ``(num_envs, 3)`` (a new array)."""
-        return np.stack([self._v, self._vl, self._d], axis=1)
+        """The true states ``(v, v_lead, D)``, shape ``(num_envs, 3)`` (a new array).
+
+        Column-major (each coordinate contiguous), as the barrier terms' batch kernel reads them.
+        """
+        return np.array([self._v, self._vl, self._d]).T
 
     @property
     def safety(self) -> SafetySpec:
@@ -1603,10 +1633,7 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
             return self._reset_one_by_one(ids, options)
         given = "state" in options
         n_draws = _PROFILE_DRAWS.get(env.lead_profile, 0) + (0 if given else 2)
-        draws = np.empty((k, n_draws))
-        if n_draws:
-            for p, i in enumerate(ids.tolist()):  # each sub-environment's own generator
-                draws[p] = self.generator(i).random(n_draws)
+        draws = self.random_draws(ids, n_draws)  # each sub-environment's own generator
         if given:
             v0, vl0, d0 = self._given_states(options["state"], ids)
             col = 0

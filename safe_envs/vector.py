@@ -43,9 +43,11 @@ that covers them all).
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import numba
 import numpy as np
 from gymnasium import spaces
 from gymnasium.utils import seeding
@@ -58,6 +60,8 @@ from safe_envs.spec import SafetySpec
 
 __all__ = ["Group", "NativeVectorEnv", "merge_infos", "stack_infos"]
 
+Array = NDArray[np.float64]
+
 #: a group of sub-environments: ``slice(None)`` (all) or an index array
 Group = slice | NDArray[np.intp]
 _ALL = slice(None)
@@ -67,6 +71,28 @@ def _check_count(name: str, value: Any, low: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
         raise ConfigurationError(f"{name}={value!r} must be an integer >= {low}")
     return int(value)
+
+
+@numba.njit(cache=True, nogil=True)
+def _next_doubles(next_double: Any, states: NDArray[np.uint64], count: int, out: Array) -> None:
+    """``out[p, c]``: the ``c``-th of ``count`` draws of bit generator ``states[p]``.
+
+    ``next_double`` and ``states`` are the bit generators' own C interface
+    (:attr:`numpy.random.BitGenerator.ctypes`: the function ``Generator.random`` calls
+    once per number, and each generator's state address; numpy's documented way to draw
+    from compiled code, see the numba example in numpy's "Extending" guide). Advances
+    each generator exactly as ``Generator.random(count)`` does.
+    """
+    for p in range(states.shape[0]):
+        if states[p] != 0:  # (0: not a PCG64 state; the caller draws that row itself)
+            for c in range(count):
+                out[p, c] = next_double(states[p])
+
+
+@functools.cache
+def _pcg64_next_double() -> Any:
+    """PCG64's ``next_double`` C function (one static function for every PCG64 instance)."""
+    return np.random.PCG64(0).ctypes.next_double
 
 
 def merge_infos(num_envs: int, parts: Sequence[tuple[Group, Mapping[str, Any]]]) -> dict[str, Any]:
@@ -172,6 +198,10 @@ class NativeVectorEnv(VectorEnv):
         n = self.num_envs
         self._generators: list[np.random.Generator | None] = [None] * n
         self._seeds: list[int | None] = [None] * n
+        # random_draws' C view of each generator: its state address and the generator it
+        # belongs to (a re-seeded sub-environment has a new one); never copied or pickled
+        self._draw_states = np.zeros(n, dtype=np.uint64)
+        self._draw_owners: list[np.random.Generator | None] = [None] * n
         self._elapsed = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=np.bool_)
         self._action_shape = (n, *(single_action_space.shape or ()))
@@ -206,6 +236,40 @@ class NativeVectorEnv(VectorEnv):
             rng, self._seeds[i] = seeding.np_random()
             self._generators[i] = rng
         return rng
+
+    def random_draws(self, ids: Sequence[int] | NDArray[np.intp], count: int) -> Array:
+        """``generator(i).random(count)`` for each sub-environment ``i`` of ``ids``.
+
+        Returns shape ``(len(ids), count)``: the numbers those calls return, each
+        generator advanced as they advance it (tested). For PCG64 generators (what
+        :func:`gymnasium.utils.seeding.np_random` makes) one compiled pass draws them
+        all (:func:`_next_doubles`): at 4096 sub-environments about 0.1 ms, where the
+        calls take about 9 ms; other bit generators get the calls.
+        """
+        ids = np.asarray(ids, dtype=np.intp).tolist()
+        out = np.empty((len(ids), count))
+        if not ids or count == 0:
+            return out
+        states, owners, slow = self._draw_states, self._draw_owners, []
+        for p, i in enumerate(ids):
+            rng = self.generator(i)
+            if owners[i] is not rng:  # first draw from this generator: find its C state
+                bits = rng.bit_generator
+                owners[i] = rng
+                states[i] = bits.ctypes.state_address if type(bits) is np.random.PCG64 else 0
+            if states[i] == 0:
+                slow.append(p)
+        _next_doubles(_pcg64_next_double(), states[ids], count, out)  # skips the slow rows
+        for p in slow:
+            out[p] = self.generator(ids[p]).random(count)
+        return out
+
+    def __getstate__(self) -> dict[str, Any]:
+        """Pickled and copied without :meth:`random_draws`' addresses (found again on use)."""
+        state = self.__dict__.copy()
+        state["_draw_states"] = np.zeros(self.num_envs, dtype=np.uint64)
+        state["_draw_owners"] = [None] * self.num_envs
+        return state
 
     @property  # type: ignore[misc]
     def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]

@@ -423,6 +423,40 @@ def test_the_one_input_batch_decides_every_state_as_the_single_filter(options: d
     assert undecided > 0  # the non-finite states reached filter()
 
 
+@pytest.mark.parametrize("k", [1, 2, 3])
+def test_the_batch_decision_kernel_is_the_single_decision_row_by_row(k: int) -> None:
+    """The vectorised :func:`_one_input_batch_decisions` (rows outer, states inner) gives
+    each state's action and verdict of :func:`_one_input_decision` to the bit, on terms
+    drawn to hit every branch: zero rows (of both signs) with negative and positive
+    bounds, signed zero bounds, huge, tiny and non-finite numbers, every option, both
+    memory layouts of the terms."""
+    from wrappers.filter import ROW_TOL, _one_input_batch_decisions, _one_input_decision
+
+    rng = np.random.default_rng(k)
+    n = 3000
+    special = np.array([0.0, -0.0, 1.0, -1.0, 1e300, -1e300, 5e-324, math.inf, -math.inf,
+                        math.nan, 1e-9, -1e-9, 3.0])  # fmt: skip
+    T = rng.normal(0, 2, (n, 5 * k))
+    mask = rng.random(T.shape) < 0.15
+    T[mask] = rng.choice(special, mask.sum())
+    u = rng.uniform(-1.5, 1.5, n)
+    u[::5] = rng.choice(np.array(PROPOSALS), len(u[::5]))
+    seen = set()
+    for lo, hi in ((-1.0, 1.0), (-3.0, 0.5), (-math.inf, math.inf)):
+        for cap, gain, robust, half_dt in ((2.0, 2.0, True, 0.05), (0.7, 5.0, False, 0.0)):
+            for layout in (np.ascontiguousarray(T), np.asfortranarray(T)):
+                args = (lo, hi, cap, gain, robust, half_dt, ROW_TOL)
+                with np.errstate(all="ignore"):
+                    act, decided = _one_input_batch_decisions(layout, u, *args)
+                rhs, g = np.empty(k), np.empty(k)
+                for i in range(n):
+                    code, v = _one_input_decision(T[i], u[i], *args, rhs, g)
+                    assert np.float64(v).tobytes() == act[i].tobytes(), (i, T[i], u[i], args)
+                    assert decided[i] == (code != 2)
+                    seen.add(code)
+    assert seen == {0, 1, 2}
+
+
 def test_a_fast_path_left_over_from_other_barriers_is_refused() -> None:
     """Replacing the barriers but keeping a fast path would filter with rows nobody
     declared: the spec refuses it at construction, naming the fast path."""

@@ -139,6 +139,38 @@ def test_cruise_matches_across_the_certified_region(draw: int) -> None:
     _run_side_by_side(env_id, 20, draw, 90, max_episode_steps=40, **kwargs)
 
 
+def test_random_draws_are_each_generators_own_numbers() -> None:
+    """``random_draws`` (one compiled pass through the PCG64 states) returns what each
+    sub-environment's ``generator(i).random(count)`` would, and leaves every generator
+    where those calls leave it: fresh, seeded and half-used generators, a re-seeded one
+    (a new generator, a new address), a non-PCG64 one (the Python calls), and copies and
+    pickles (whose addresses are found again, never reused)."""
+    import copy
+
+    envs = gym.make_vec("safe_envs/AdaptiveCruise-v0", 12).unwrapped
+    envs.reset(seed=3)
+    twins = [np.random.Generator(np.random.PCG64()) for _ in range(12)]
+    for i, t in enumerate(twins):
+        t.bit_generator.state = envs.generator(i).bit_generator.state
+    envs._generators[5] = np.random.Generator(np.random.MT19937(7))  # not PCG64
+    twins[5] = np.random.Generator(np.random.MT19937(7))
+    twins[2].random(4), envs.generator(2).random(4)  # half-used
+    for ids, count in (([0, 2, 5, 11], 3), (np.arange(12), 1), ([7, 2], 5), ([], 2), ([3], 0)):
+        got = envs.random_draws(ids, count)
+        want = np.array([twins[i].random(count) for i in ids]).reshape(len(ids), count)
+        assert got.tobytes() == want.tobytes()
+    envs.reset(seed=[None] * 6 + [99] + [None] * 5)  # sub-environment 6: a new generator
+    assert envs.generator(6).bit_generator.state != twins[6].bit_generator.state
+    for i, t in enumerate(twins):  # (the reset drew from every generator)
+        t.bit_generator.state = envs.generator(i).bit_generator.state
+    for clone in (copy.deepcopy(envs), pickle.loads(pickle.dumps(envs)), envs):
+        assert not clone._draw_owners[0] or clone is envs  # a copy keeps no address
+        got = clone.random_draws(np.arange(12), 2)
+        mirror = copy.deepcopy(twins) if clone is not envs else twins
+        assert got.tobytes() == np.array([t.random(2) for t in mirror]).tobytes()
+    assert all(envs.generator(i).random() == twins[i].random() for i in range(12))
+
+
 @pytest.mark.parametrize(
     ("profile", "halts"),
     [("constant", False), ("sinusoidal", False), ("stop_and_go", False), ("random", True)],

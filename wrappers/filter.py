@@ -379,7 +379,7 @@ def _one_input_decision(
     return 1, v
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, error_model="numpy")  # (b / 0 is inf, as numpy's)
 def _one_input_batch_decisions(
     T: Array, u: Array, lo: float, hi: float, cap: float, gain: float, robust: bool,
     half_dt: float, row_tol: float,
@@ -388,17 +388,65 @@ def _one_input_batch_decisions(
 
     Returns the actions (the proposal where it passes, the checked interval answer
     where not; ``nan`` where undecided) and whether each row was decided.
+
+    The same operations per state as :func:`_one_input_decision` (each row's numbers
+    equal to the single call's to the bit, tested), reordered so that every loop runs
+    over the states with the barrier rows outside: branches become selects and the
+    loops vectorise (a column-major ``T``, as the cruise spec gives, is read
+    contiguously). The interval's bounds are updated row after row in the same order,
+    so even the sign of a zero bound is the single call's.
     """
     n = T.shape[0]
-    rhs = np.empty(T.shape[1] // 5)
-    g = np.empty(rhs.shape[0])
-    act = np.empty(n)
-    decided = np.zeros(n, dtype=np.bool_)
+    k = T.shape[1] // 5
+    rhs = np.empty((k, n))
+    g = np.empty((k, n))
+    finite = np.empty(n, dtype=np.bool_)
+    passes = np.empty(n, dtype=np.bool_)
+    empty = np.zeros(n, dtype=np.bool_)  # a row 0 u <= b < 0
+    low = np.full(n, lo)
+    high = np.full(n, hi)
     for i in range(n):
-        code, v = _one_input_decision(T[i], u[i], lo, hi, cap, gain, robust, half_dt, row_tol,
-                                      rhs, g)  # fmt: skip
+        ui = u[i]
+        finite[i] = ui - ui == 0.0
+        passes[i] = (lo <= ui) & (ui <= hi)
+    for j in range(k):  # the rows b_j, G_j, their checks and the interval, state by state
+        for i in range(n):
+            v = T[i, j]
+            bj = T[i, k + j] + (cap * v if v >= 0.0 else gain * v)
+            if robust:
+                bj += T[i, 3 * k + j]
+            if half_dt != 0.0:
+                bj -= half_dt * T[i, 4 * k + j]
+            lg = T[i, 2 * k + j]
+            gj = -lg
+            rhs[j, i], g[j, i] = bj, gj
+            finite[i] = finite[i] & (bj - bj == 0.0) & (lg - lg == 0.0)
+            ui = u[i]
+            passes[i] = passes[i] & (not gj * ui > bj)
+            r = bj / gj  # (used only where g_j != 0, as _interval divides)
+            high[i] = r if (gj > 0.0) & (r < high[i]) else high[i]
+            low[i] = r if (gj < 0.0) & (r > low[i]) else low[i]
+            empty[i] = empty[i] | ((gj == 0.0) & (bj < 0.0))
+    reach = max(abs(lo), abs(hi))
+    act = np.empty(n)
+    reaches = np.empty(n)
+    for i in range(n):  # the interval answer: the proposal clipped to [low, high]
+        v = u[i]
+        v = low[i] if v < low[i] else (high[i] if v > high[i] else v)
         act[i] = v
-        decided[i] = code != 2
+        reaches[i] = abs(v) if reach == np.inf else reach
+    met = np.ones(n, dtype=np.bool_)
+    for j in range(k):  # every row met by the answer, within row_tol
+        for i in range(n):
+            a, bj = g[j, i], rhs[j, i]
+            met[i] = met[i] & (not a * act[i] - bj > row_tol * (abs(bj) + abs(a) * reaches[i]))
+    decided = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        v = act[i]
+        answer = (not empty[i]) & (low[i] <= high[i]) & (v - v == 0.0) & met[i]
+        ok = finite[i] & (passes[i] | answer)
+        decided[i] = ok
+        act[i] = (u[i] if passes[i] else v) if ok else np.nan
     return act, decided
 
 

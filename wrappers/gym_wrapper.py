@@ -244,7 +244,9 @@ class VectorCBFSafetyWrapper(VectorWrapper):
     rows and fallbacks with their reasons and backends), and a sub-environment
     that the step autoresets (its action is ignored) masked out (no
     ``"shield"`` key at all when every one of them resets).
-    ``solve_time_us`` is the batch's wall time shared equally by its rows.
+    ``solve_time_us`` is the batch's wall time shared equally by its rows. The string
+    columns that every row shares (``fallback`` when no row fell back, ``uncertified``)
+    are read-only arrays reused from step to step (their values are the step's).
 
     **SyncVectorEnv**: each sub-environment's action is filtered at its own
     true state and specification, one :class:`CBFSafetyWrapper` filter per
@@ -305,6 +307,7 @@ class VectorCBFSafetyWrapper(VectorWrapper):
             self._low = np.asarray(box.low, dtype=np.float64)
             self._high = np.asarray(box.high, dtype=np.float64)
             self._shields: dict[int, tuple[SafetySpec, Shield]] = {}
+            self._columns: dict[tuple[int, str], np.ndarray] = {}
             return
         sub_envs = getattr(base, "envs", None)
         if sub_envs is None:
@@ -360,7 +363,7 @@ class VectorCBFSafetyWrapper(VectorWrapper):
                 result = shield.filter_batch(X, U)
                 safe = result.actions
                 shield_infos = self._batch_infos(
-                    result, U, _object_array(n, "; ".join(spec.uncertified))
+                    result, U, self._constant_column(n, "; ".join(spec.uncertified))
                 )
             else:
                 results = [shield.filter(x, u) for x, u in zip(X, U, strict=True)]
@@ -375,10 +378,12 @@ class VectorCBFSafetyWrapper(VectorWrapper):
             if batched is not None and hasattr(layout_shield, "filter_batch"):
                 result = layout_shield.filter_batch(batched[1], U)  # type: ignore[union-attr]
                 safe = result.actions
-                reasons = _object_array(n, "")
-                for i, s in enumerate(specs):
-                    if s.uncertified:
-                        reasons[i] = "; ".join(s.uncertified)
+                reasons = self._constant_column(n, "")
+                if any(s.uncertified for s in specs):
+                    reasons = reasons.copy()
+                    for i, s in enumerate(specs):
+                        if s.uncertified:
+                            reasons[i] = "; ".join(s.uncertified)
                 shield_infos = self._batch_infos(result, U, reasons)
             else:
                 results = [
@@ -414,7 +419,9 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         for j in range(values.shape[1]):  # columns: a reduction along a short axis is slow
             np.minimum(min_barrier, values[:, j], out=min_barrier)
         feasible = result.feasible.copy()
-        fallback = _object_array(n, "")
+        fallback = self._constant_column(n, "")
+        if result.details:
+            fallback = fallback.copy()
         slack = np.zeros(n)
         for i, res in result.details.items():  # rows the single-state path answered
             feasible[i] = res.feasible
@@ -437,6 +444,23 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         if self.report_solve_time:
             out["solve_time_us"] = np.full(n, 1e6 * result.solve_time / n)
         return out
+
+    def _constant_column(self, n: int, value: str) -> np.ndarray:
+        """A read-only ``(n,)`` object array of ``value``, built once and shared by the steps.
+
+        The batch's string columns (``fallback``, ``uncertified``) are the same every step
+        unless a row says otherwise; building a new object array costs about 20 us at
+        N = 4096, a fifth of the batched shield's own time. Read-only, so a consumer that
+        keeps a step's infos keeps that step's values (a row that differs gets a copy).
+        """
+        key = (n, value)
+        column = self._columns.get(key)
+        if column is None:
+            if len(self._columns) > 8:  # (a few specs' reasons at most; never grows unbounded)
+                self._columns.clear()
+            column = self._columns[key] = _object_array(n, value)
+            column.flags.writeable = False
+        return column
 
     def _loop_infos(
         self, results: list[FilterResult], specs: list[SafetySpec]
@@ -476,5 +500,6 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         state = self.__dict__.copy()
         if self._native:
             state["_shields"] = {}  # rebuilt from the specs on the next step
+            state["_columns"] = {}
         state["last_result"] = None
         return state
