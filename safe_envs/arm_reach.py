@@ -317,10 +317,11 @@ def _end_effector_terms_kernel(
         lengths: the link lengths, shape ``(n,)``.
         obstacles: ``(c_x, c_y, (r + delta)^2)`` per obstacle, shape ``(k, 3)``.
         consts: ``(max_joint_speed, eps, 2 eps^2 L1^2, 2 w^2 L2, dt w L1)``.
-        out: filled with the values (``k``), ``L_g h`` (``k n``, row major), the worst
-            cases (``k``) and the rate bounds (``k``), shape ``(k (n + 3),)``; the drift
-            ``L_f h`` is zero. (Written in place: returning a new array from compiled
-            code costs more than this whole pass.)
+        out: filled with the values (``k``), the drift terms ``L_f h`` (``k`` zeros:
+            the arm has no drift), ``L_g h`` (``k n``, row major), the worst cases
+            (``k``) and the rate bounds (``k``), shape ``(k (n + 4),)``: the layout of
+            ``SafetySpec.fused_terms_flat``. (Written in place: returning a new array
+            from compiled code costs more than this whole pass.)
     """
     n = q.shape[0]
     k = obstacles.shape[0]
@@ -350,11 +351,12 @@ def _end_effector_terms_kernel(
         total = 0.0
         for i in range(n):
             g = two_dx * jx[i] + two_dy * jy[i]
-            out[k + j * n + i] = speed * g
+            out[2 * k + j * n + i] = speed * g
             total += abs(g)
         out[j] = d2 - obstacles[j, 2]
-        out[k * (n + 1) + j] = -eps * total if eps != 0.0 else 0.0
-        out[k * (n + 2) + j] = base_rate + rate_gain * (math.sqrt(d2) + rate_reach)
+        out[k + j] = 0.0
+        out[k * (n + 2) + j] = -eps * total if eps != 0.0 else 0.0
+        out[k * (n + 3) + j] = base_rate + rate_gain * (math.sqrt(d2) + rate_reach)
 
 
 class ArmReachEnv(SafeEnv):
@@ -1652,16 +1654,33 @@ class ArmReachEnv(SafeEnv):
     def _fused_terms_with(self, q: Array, obstacles: Array) -> BarrierTerms:
         """:meth:`_fused_terms` against obstacles given as rows ``(c_x, c_y, (r + delta)^2)``."""
         n, k = self.n_links, len(obstacles)
-        out = np.empty(k * (n + 3))
+        out = np.empty(k * (n + 4))
         _end_effector_terms_kernel(
             np.asarray(q, dtype=np.float64), self._a, obstacles, self._kernel_consts, out
         )
         flat = out.tolist()
-        base = k * (n + 1)
+        base = k * (n + 2)
         if k == 1:  # the default layout: no per-row slicing
-            return BarrierTerms(flat[:1], [0.0], [flat[1:base]], flat[base : base + 1], flat[-1:])
-        inputs = [flat[k + j * n : k + (j + 1) * n] for j in range(k)]
+            return BarrierTerms(flat[:1], [0.0], [flat[2:base]], flat[base : base + 1], flat[-1:])
+        inputs = [flat[2 * k + j * n : 2 * k + (j + 1) * n] for j in range(k)]
         return BarrierTerms(flat[:k], [0.0] * k, inputs, flat[base : base + k], flat[base + k :])
+
+    def _fused_terms_flat(self, q: Array) -> Array:
+        """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``).
+
+        ``q`` of shape ``(n,)`` gives ``(k (n + 4),)``: the compiled pass's own buffer.
+        A batch ``(N, n)`` gives ``(N, k (n + 4))``, each row the single state's numbers.
+        """
+        q = np.asarray(q, dtype=np.float64)
+        obstacles, size = self._obstacle_array, len(self._obstacle_array) * (self.n_links + 4)
+        if q.ndim == 2:
+            out = np.empty((q.shape[0], size))
+            for row, x in zip(out, q, strict=True):
+                _end_effector_terms_kernel(x, self._a, obstacles, self._kernel_consts, row)
+            return out
+        out = np.empty(size)
+        _end_effector_terms_kernel(q, self._a, obstacles, self._kernel_consts, out)
+        return out
 
     def _fused_terms_python(
         self, q: Array, obstacle_terms: Sequence[tuple[float, float, float]]
@@ -1757,9 +1776,10 @@ class ArmReachEnv(SafeEnv):
         constraints = barriers
         stacked: Callable[[Array], tuple[Array, Array]] = self._stacked
         fused: Callable[[Array], BarrierTerms] = self._fused_terms
+        flat: Callable[[Array], Array] | None = self._fused_terms_flat
         if self._links:
             barriers, constraints = self._link_barriers()
-            stacked, fused = self._link_stacked, self._link_fused_terms
+            stacked, fused, flat = self._link_stacked, self._link_fused_terms, None
         noise = self.joint_speed_noise
         disturbance = (
             Disturbance(
@@ -1792,6 +1812,7 @@ class ArmReachEnv(SafeEnv):
             value_tables=self._value_table_refs(),  # HJ tables of this layout, if fixed
             stacked_barriers=stacked,
             fused_terms=fused,
+            fused_terms_flat=flat,
             lyapunov=Lyapunov(
                 name="reaching",
                 V=self._reach_value,

@@ -71,7 +71,8 @@ def test_a_false_rate_bound_is_caught() -> None:
     spec = env.safety
     zero = [dataclasses.replace(b, rate_bound=lambda x, dt: np.zeros(np.shape(x)[:-1]))
             for b in spec.barriers]  # fmt: skip
-    bad = dataclasses.replace(spec, barriers=tuple(zero), constraints=tuple(zero), fused_terms=None)
+    bad = dataclasses.replace(spec, barriers=tuple(zero), constraints=tuple(zero),
+                              fused_terms=None, fused_terms_flat=None)  # fmt: skip
     report = certify(bad, 10_000)
     assert not report.passed
     assert any("rate_bound is false" in p for p in report.problems)

@@ -302,6 +302,53 @@ def test_one_input_compiled_decision_equals_the_general_path(options: dict) -> N
     assert engaged[0] > 100 and engaged[1] > 100  # both outcomes were drawn
 
 
+@pytest.mark.parametrize("options", [*FILTER_OPTIONS, {"relax": "slack"}, {"solver": "clarabel"}])
+def test_the_compiled_proposal_check_answers_as_the_general_path(options: dict) -> None:
+    """Specs with flat terms outside the one-input decision (ArmReach's several inputs;
+    a one-input spec on another solver): the compiled pass (:func:`_rows_met`) answers
+    the proposals that meet every row and the box, and every call, passing or not,
+    agrees field for field with the same filter without the flat terms, along the same
+    sequence of calls (warm starts included): certified ArmReach draws (links, obstacles,
+    noise, periods), states along episodes and at random, extreme and non-finite states,
+    proposals at every extreme in each coordinate."""
+    import dataclasses
+
+    from safe_envs.arm_reach import ArmReachEnv
+
+    rng = np.random.default_rng(41)
+    linear = not callable(options.get("alpha")) and options.get("form") != "reciprocal"
+    configs = [(ARM, {}), (ARM, {"n_obstacles": 3}), (ACC, {})]
+    configs += [(ARM, ArmReachEnv.sample_certified_kwargs(rng)) for _ in range(3)]
+    answered = 0
+    for env_id, kwargs in configs:
+        env = gym.make(env_id, **kwargs).unwrapped
+        env.reset(seed=int(rng.integers(1000)))
+        fast = SafetyFilter(env.safety, **options)
+        plain = SafetyFilter(dataclasses.replace(env.safety, fused_terms_flat=None), **options)
+        if env_id == ACC and fast._flat_terms is not None:
+            continue  # the one-input decision answers there (its own test)
+        assert (fast._flat_check is not None) == (linear and not fast._screen), options
+        m = env.action_space.shape[0]
+        states = []
+        for _ in range(30):
+            env.step(env.action_space.sample())
+            states.append(env.state)
+        states += list(rng.uniform(-4, 4, (20, env.state.shape[0])))
+        states += [np.full(env.state.shape, v) for v in (math.nan, math.inf, 1e300)]
+        for x in states:
+            proposals = list(rng.uniform(-1.2, 1.2, (6, m)))
+            for v in PROPOSALS:
+                u = rng.uniform(-1, 1, m)
+                u[int(rng.integers(m))] = v
+                proposals.append(u)
+            for u in proposals:
+                with np.errstate(all="ignore"):
+                    a, b = fast.filter(x, u), plain.filter(x, u)
+                assert _decision(a) == _decision(b), (env_id, kwargs, x, u)
+                answered += a.backend == "none"
+    assert answered > (300 if linear else 0)
+
+
 def test_the_cruise_flat_terms_are_the_fused_terms() -> None:
     rng = np.random.default_rng(5)
     env = gym.make(ACC, lead_profile="stop_and_go").unwrapped

@@ -451,6 +451,50 @@ def _one_input_batch_decisions(
 
 
 @numba.njit(cache=True, nogil=True)
+def _rows_met(
+    t: Array, u: Array, lo: Array, hi: Array, cap: float, gain: float, robust: bool,
+    half_dt: float, G: Array, b: Array,
+) -> bool:  # fmt: skip
+    """The rows from the flat terms ``t`` (``SafetySpec.fused_terms_flat``), and whether
+    ``u`` meets them and the box ``[lo, hi]`` with every number finite.
+
+    The operations of :meth:`SafetyFilter._rows` (linear zeroing gain) into ``G``
+    ``(k, m)`` and ``b`` ``(k,)`` (the caller's: nothing is allocated), then those of
+    :func:`_satisfies`: ``b_j = L_f h_j + alpha_dt(h_j) [+ worst_j] [- M_j dt / 2]``,
+    ``G_j = -L_g h_j``, each ``sum_i G_ji u_i`` accumulated from ``0.0`` in order.
+    """
+    k, m = b.shape[0], u.shape[0]
+    finite = True
+    for j in range(k):
+        v = t[j]
+        bj = t[k + j] + (cap * v if v >= 0.0 else gain * v)
+        if robust:
+            bj += t[(2 + m) * k + j]
+        if half_dt != 0.0:
+            bj -= half_dt * t[(3 + m) * k + j]
+        b[j] = bj
+        finite = finite and bj - bj == 0.0
+        for c in range(m):
+            g = -t[2 * k + j * m + c]
+            G[j, c] = g
+            finite = finite and g - g == 0.0
+    for c in range(m):
+        finite = finite and u[c] - u[c] == 0.0
+    if not finite:
+        return False
+    for c in range(m):
+        if u[c] < lo[c] or u[c] > hi[c]:
+            return False
+    for j in range(k):
+        s = 0.0
+        for c in range(m):
+            s += G[j, c] * u[c]
+        if s > b[j]:
+            return False
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
 def _lie_derivatives(grads: Array, fx: Array, gx: Array) -> tuple[Array, Array]:
     """``L_f h`` ``(N, k)`` and ``G = -L_g h`` ``(N, k, m)`` from ``grad h``, ``f`` and ``g``.
 
@@ -640,6 +684,19 @@ class SafetyFilter:
         self._flat_rhs = np.empty(self.k)
         self._flat_g = np.empty(self.k)
         self._flat_g_column = self._flat_g.reshape(self.k, 1)  # (a view: the rows as lists)
+        # the other specs with flat terms, the linear zeroing gain and no screen: the rows
+        # and the proposal's check in one compiled pass (_rows_met); a proposal that meets
+        # them is answered from it, any other goes the general way
+        self._flat_check = (
+            spec.fused_terms_flat
+            if barriers is None
+            and self._flat_terms is None
+            and self._linear_cap is not None
+            and not self._screen
+            else None
+        )
+        self._check_G = np.empty((self.k, self.m))
+        self._check_b = np.empty(self.k)
         # many rows: the terms are assembled and screened into these arrays, in place
         self._flat_screen = spec.fused_terms_flat if barriers is None and self._screen else None
         self._screen_G = np.empty((self.k, self.m))
@@ -718,8 +775,11 @@ class SafetyFilter:
         would dominate.
         """
         values, drift, inputs, worst, rates = self._terms(x)
-        if type(values) is not list:
-            values = list(values)
+        if type(values) is not list:  # arrays (e.g. views of a spec's flat terms): floats
+            values, drift, inputs, worst, rates = (
+                a.tolist() if isinstance(a, np.ndarray) else list(a)
+                for a in (values, drift, inputs, worst, rates)
+            )
         robust, half_dt = self._use_worst, self._half_dt
         linear = self._linear_cap is not None  # the common case, inlined: linear zeroing gain
         if linear:
@@ -819,6 +879,10 @@ class SafetyFilter:
         u_arr = u_in if u_in.dtype == np.float64 else u_in.astype(np.float64)
         if self._flat_terms is not None and self._backends is self._flat_backends:
             done = self._filter_flat(x, u_arr, t0)
+            if done is not None:
+                return done
+        elif self._flat_check is not None:
+            done = self._pass_flat(x, u_arr, t0)
             if done is not None:
                 return done
         u = u_arr.tolist()
@@ -934,6 +998,32 @@ class SafetyFilter:
         return FilterResult(
             action, corr > 0.0, True, corr, values, [0.0] * k, "exact:interval",
             _clock() - t0, rows, rhs.tolist(), self._low, self._high, None, u_arr,
+        )  # fmt: skip
+
+    def _pass_flat(self, x: Array, u_arr: Array, t0: float) -> FilterResult | None:
+        """:meth:`filter`'s answer when the proposal meets every row and the box, else ``None``.
+
+        For specs with ``fused_terms_flat`` outside :meth:`_filter_flat`'s (several
+        inputs; see ``__init__``): :func:`_rows_met` builds the rows as :meth:`_rows`
+        does and checks the proposal as :func:`_satisfies` does, in one compiled pass;
+        the proposal that passes is returned with the numbers the general path reports
+        (tested equal to the bit). Everything else (a proposal to correct, a non-finite
+        number) goes the general way, which computes its rows again.
+        """
+        if not _isfinite(sum(x.tolist())):
+            return None
+        t = self._flat_check(x)  # type: ignore[misc]
+        G, b = self._check_G, self._check_b
+        met = _rows_met(
+            t, u_arr, self._low, self._high, self._linear_cap, float(self._alpha_gain),
+            self._use_worst, self._half_dt, G, b,
+        )  # fmt: skip
+        if not met:
+            return None
+        k = self.k
+        return FilterResult(  # positional, in field order (the hot path)
+            u_arr.copy(), False, True, 0.0, t[:k].tolist(), [0.0] * k, "none", _clock() - t0,
+            G.tolist(), b.tolist(), self._low, self._high, None, u_arr,
         )  # fmt: skip
 
     def _warm_start(self, problem: QPProblem, binding: list | None) -> QPResult | None:
