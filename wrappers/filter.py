@@ -455,10 +455,10 @@ def _rows_met(
     t: Array, u: Array, lo: Array, hi: Array, cap: float, gain: float, robust: bool,
     half_dt: float, G: Array, b: Array,
 ) -> bool:  # fmt: skip
-    """The rows from the flat terms ``t`` (``SafetySpec.fused_terms_flat``), and whether
-    ``u`` meets them and the box ``[lo, hi]`` with every number finite.
+    """Whether ``u`` meets the box ``[lo, hi]`` and the rows of the flat terms ``t``.
 
-    The operations of :meth:`SafetyFilter._rows` (linear zeroing gain) into ``G``
+    The rows come from ``t`` (``SafetySpec.fused_terms_flat``), every number finite. The
+    operations of :meth:`SafetyFilter._rows` (linear zeroing gain) into ``G``
     ``(k, m)`` and ``b`` ``(k,)`` (the caller's: nothing is allocated), then those of
     :func:`_satisfies`: ``b_j = L_f h_j + alpha_dt(h_j) [+ worst_j] [- M_j dt / 2]``,
     ``G_j = -L_g h_j``, each ``sum_i G_ji u_i`` accumulated from ``0.0`` in order.
