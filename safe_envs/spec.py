@@ -248,8 +248,10 @@ class SafetySpec:
             numbers of ``fused_terms`` laid out flat: the values, ``L_f h``, ``L_g h``
             (row-major, ``k`` rows of ``m``), the worst cases and the rate bounds. The
             one-input filter then builds, checks and solves its rows in one compiled
-            pass (:func:`wrappers.filter._one_input_decision`), and a spec with many
-            rows assembles and screens them in place. A ``vectorized`` spec's takes a
+            pass (:func:`wrappers.filter._one_input_decision`), a spec with many
+            rows assembles and screens them in place, and any other builds its rows
+            and checks the proposal in one compiled pass
+            (:func:`wrappers.filter._rows_met`). A ``vectorized`` spec's takes a
             batch ``(N, n)`` too and returns ``(N, k (4 + m))``, each row the single
             state's numbers (the one-input ``filter_batch`` then decides every state
             as ``filter`` does). Must hold exactly the numbers ``fused_terms``

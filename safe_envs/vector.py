@@ -244,7 +244,9 @@ class NativeVectorEnv(VectorEnv):
         generator advanced as they advance it (tested). For PCG64 generators (what
         :func:`gymnasium.utils.seeding.np_random` makes) one compiled pass draws them
         all (:func:`_next_doubles`): at 4096 sub-environments about 0.1 ms, where the
-        calls take about 9 ms; other bit generators get the calls.
+        calls take about 9 ms; other bit generators get the calls. The compiled pass
+        does not take the generators' locks (``Generator.random`` does): like the env
+        itself, not for use from several threads at once.
         """
         ids = np.asarray(ids, dtype=np.intp).tolist()
         out = np.empty((len(ids), count))
@@ -270,6 +272,13 @@ class NativeVectorEnv(VectorEnv):
         state["_draw_states"] = np.zeros(self.num_envs, dtype=np.uint64)
         state["_draw_owners"] = [None] * self.num_envs
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Restore; a vector env pickled before :meth:`random_draws` existed gets its caches."""
+        self.__dict__.update(state)
+        if "_draw_states" not in state:
+            self._draw_states = np.zeros(self.num_envs, dtype=np.uint64)
+            self._draw_owners = [None] * self.num_envs
 
     @property  # type: ignore[misc]
     def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]

@@ -169,6 +169,12 @@ def test_random_draws_are_each_generators_own_numbers() -> None:
         mirror = copy.deepcopy(twins) if clone is not envs else twins
         assert got.tobytes() == np.array([t.random(2) for t in mirror]).tobytes()
     assert all(envs.generator(i).random() == twins[i].random() for i in range(12))
+    old = envs.__getstate__()  # a vector env pickled before random_draws existed
+    del old["_draw_states"], old["_draw_owners"]
+    restored = object.__new__(type(envs))
+    restored.__setstate__(old)
+    restored.reset(seed=5)
+    assert restored.random_draws([0, 1], 2).shape == (2, 2)
 
 
 @pytest.mark.parametrize(

@@ -457,11 +457,12 @@ def _rows_met(
 ) -> bool:  # fmt: skip
     """Whether ``u`` meets the box ``[lo, hi]`` and the rows of the flat terms ``t``.
 
-    The rows come from ``t`` (``SafetySpec.fused_terms_flat``), every number finite. The
-    operations of :meth:`SafetyFilter._rows` (linear zeroing gain) into ``G``
-    ``(k, m)`` and ``b`` ``(k,)`` (the caller's: nothing is allocated), then those of
-    :func:`_satisfies`: ``b_j = L_f h_j + alpha_dt(h_j) [+ worst_j] [- M_j dt / 2]``,
-    ``G_j = -L_g h_j``, each ``sum_i G_ji u_i`` accumulated from ``0.0`` in order.
+    ``False`` also when some number is not finite. The rows come from ``t``
+    (``SafetySpec.fused_terms_flat``) by the operations of :meth:`SafetyFilter._rows`
+    (linear zeroing gain) into ``G`` ``(k, m)`` and ``b`` ``(k,)`` (the caller's:
+    nothing is allocated), ``b_j = L_f h_j + alpha_dt(h_j) [+ worst_j] [- M_j dt / 2]``
+    and ``G_j = -L_g h_j``; the check is :func:`_satisfies`'s, each ``sum_i G_ji u_i``
+    accumulated from ``0.0`` in order.
     """
     k, m = b.shape[0], u.shape[0]
     finite = True
@@ -1004,11 +1005,12 @@ class SafetyFilter:
         """:meth:`filter`'s answer when the proposal meets every row and the box, else ``None``.
 
         For specs with ``fused_terms_flat`` outside :meth:`_filter_flat`'s (several
-        inputs; see ``__init__``): :func:`_rows_met` builds the rows as :meth:`_rows`
-        does and checks the proposal as :func:`_satisfies` does, in one compiled pass;
-        the proposal that passes is returned with the numbers the general path reports
-        (tested equal to the bit). Everything else (a proposal to correct, a non-finite
-        number) goes the general way, which computes its rows again.
+        inputs, or one input on another solver; see ``__init__``): :func:`_rows_met`
+        builds the rows as :meth:`_rows` does and checks the proposal as
+        :func:`_satisfies` does, in one compiled pass; the proposal that passes is
+        returned with the numbers the general path reports (tested equal to the bit).
+        Everything else (a proposal to correct, a non-finite number) goes the general
+        way, which computes its rows again.
         """
         if not _isfinite(sum(x.tolist())):
             return None

@@ -245,8 +245,9 @@ class VectorCBFSafetyWrapper(VectorWrapper):
     that the step autoresets (its action is ignored) masked out (no
     ``"shield"`` key at all when every one of them resets).
     ``solve_time_us`` is the batch's wall time shared equally by its rows. The string
-    columns that every row shares (``fallback`` when no row fell back, ``uncertified``)
-    are read-only arrays reused from step to step (their values are the step's).
+    columns that every row shares (``fallback`` when the batch answered every row
+    itself, ``uncertified``) are read-only arrays reused from step to step (their
+    values are the step's).
 
     **SyncVectorEnv**: each sub-environment's action is filtered at its own
     true state and specification, one :class:`CBFSafetyWrapper` filter per
@@ -503,3 +504,8 @@ class VectorCBFSafetyWrapper(VectorWrapper):
             state["_columns"] = {}
         state["last_result"] = None
         return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        if self._native:
+            self.__dict__.setdefault("_columns", {})  # (pickled before the columns existed)
