@@ -107,6 +107,35 @@ def test_exact_agrees_with_clarabel_on_10000_instances() -> None:
     _agrees_with_clarabel(10_400)
 
 
+def test_clarabel_answers_do_not_depend_on_the_workspace_history() -> None:
+    """A reused Clarabel workspace answers each instance as a fresh one does, to the bit:
+    one workspace forward through 400 instances of one shape (so every solve after the
+    first is a data update: the random, degenerate and tight kinds, scaled over six
+    decades), another backwards, and a new workspace for each agree exactly. (With
+    Clarabel's equilibration on, the first instance's scaling stays in the workspace and
+    nearly every answer differed in its last bits.)"""
+    rng = np.random.default_rng(3)
+    instances = []
+    for i in range(400):
+        p, q, G, h, lo, hi = _instance(rng, 4, 3, ("random", "degenerate", "tight")[i % 3])
+        instances.append((np.ones(4), q * 10.0 ** rng.uniform(-3, 3), G, h,
+                          -np.abs(lo) - 0.1, hi))  # fmt: skip
+
+    def answers(solver_for, order):
+        out = {}
+        for i in order:
+            res = solver_for(i)(*instances[i])
+            out[i] = (res.status, None if res.x is None else res.x.tobytes())
+        return out
+
+    forward, backward = ClarabelQP(), ClarabelQP()
+    a = answers(lambda i: forward, range(len(instances)))
+    b = answers(lambda i: backward, reversed(range(len(instances))))
+    c = answers(lambda i: ClarabelQP(), range(len(instances)))
+    assert a == b == c
+    assert sum(status == "optimal" for status, _ in a.values()) > 300
+
+
 def _cvxpy_model(n: int, k: int):
     x = cp.Variable(n)
     p, q = cp.Parameter(n, nonneg=True), cp.Parameter(n)
