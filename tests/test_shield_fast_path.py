@@ -431,7 +431,7 @@ def test_the_torque_arm_flat_terms_are_the_fused_terms() -> None:
             assert t == [float(v) for v in flat]
 
 
-BATCH_OPTIONS = [{}, {"robust": False}, {"sampled_data": False}, {"alpha": 3.0}]
+BATCH_OPTIONS = [{}, {"robust": False}, {"sampled_data": False}, {"alpha": 3.0}, {"relax": "slack"}]
 
 
 @pytest.mark.parametrize("options", BATCH_OPTIONS)
