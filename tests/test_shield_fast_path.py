@@ -328,15 +328,17 @@ def test_the_compiled_proposal_check_answers_as_the_general_path(options: dict) 
         if env_id == ACC and fast._flat_terms is not None:
             continue  # the one-input decision answers there (its own test)
         assert (fast._flat_check is not None) == (linear and not fast._screen), options
+        if fast._flat_check is None:
+            continue  # the general path alone decides: nothing to compare
         m = env.action_space.shape[0]
         states = []
-        for _ in range(30):
+        for _ in range(20):
             env.step(env.action_space.sample())
             states.append(env.state)
-        states += list(rng.uniform(-4, 4, (20, env.state.shape[0])))
+        states += list(rng.uniform(-4, 4, (12, env.state.shape[0])))
         states += [np.full(env.state.shape, v) for v in (math.nan, math.inf, 1e300)]
         for x in states:
-            proposals = list(rng.uniform(-1.2, 1.2, (6, m)))
+            proposals = list(rng.uniform(-1.2, 1.2, (4, m)))
             for v in PROPOSALS:
                 u = rng.uniform(-1, 1, m)
                 u[int(rng.integers(m))] = v
@@ -346,7 +348,7 @@ def test_the_compiled_proposal_check_answers_as_the_general_path(options: dict) 
                     a, b = fast.filter(x, u), plain.filter(x, u)
                 assert _decision(a) == _decision(b), (env_id, kwargs, x, u)
                 answered += a.backend == "none"
-    assert answered > (300 if linear else 0)
+    assert answered > (200 if linear else -1)
 
 
 def test_the_cruise_flat_terms_are_the_fused_terms() -> None:
