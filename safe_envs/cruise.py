@@ -532,8 +532,8 @@ def _barrier_terms_batch_kernel(xs: Array, consts: Array, out: Array) -> None:
     """:func:`_barrier_terms_at` at every row of ``xs`` ``(N, 3)`` into ``out`` ``(10, N)``.
 
     Term-major (each term's numbers for all states contiguous) from column-major states
-    (``np.asfortranarray``): the loop over the states then vectorises, about 4x faster
-    than state-major rows (at N = 4096 on a 2-core EPYC: 32 against 147 us).
+    (``np.asfortranarray``): the loop over the states then vectorises, which it does
+    not over state-major rows.
     """
     c = _consts_tuple(consts)
     for i in range(xs.shape[0]):

@@ -243,8 +243,8 @@ class NativeVectorEnv(VectorEnv):
         Returns shape ``(len(ids), count)``: the numbers those calls return, each
         generator advanced as they advance it (tested). For PCG64 generators (what
         :func:`gymnasium.utils.seeding.np_random` makes) one compiled pass draws them
-        all (:func:`_next_doubles`): at 4096 sub-environments about 0.1 ms, where the
-        calls take about 9 ms; other bit generators get the calls. The compiled pass
+        all (:func:`_next_doubles`) instead of one Python call per sub-environment;
+        other bit generators get the calls. The compiled pass
         does not take the generators' locks (``Generator.random`` does): like the env
         itself, not for use from several threads at once.
         """

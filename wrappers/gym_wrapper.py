@@ -450,9 +450,10 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         """A read-only ``(n,)`` object array of ``value``, built once and shared by the steps.
 
         The batch's string columns (``fallback``, ``uncertified``) are the same every step
-        unless a row says otherwise; building a new object array costs about 20 us at
-        N = 4096, a fifth of the batched shield's own time. Read-only, so a consumer that
-        keeps a step's infos keeps that step's values (a row that differs gets a copy).
+        unless a row says otherwise; building a new object array each step costs a
+        reference count per row, a large part of the batched shield's own time.
+        Read-only, so a consumer that keeps a step's infos keeps that step's values (a
+        row that differs gets a copy).
         """
         key = (n, value)
         column = self._columns.get(key)

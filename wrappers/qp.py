@@ -895,9 +895,9 @@ class ClarabelQP(QPSolver):
         settings.presolve_enable = False
         settings.input_sparse_dropzeros = False
         # no equilibration: an updated workspace keeps the scaling computed from the problem
-        # it was built with, so its answers would depend on which instance came first (in
-        # 299 of 300 random instances, measured); unscaled, every answer is a function of
-        # its own instance alone, to the bit, at the same speed (tests/test_qp.py)
+        # it was built with, so its answers would depend on which instance came first
+        # (tests/test_qp.py fails with it on); unscaled, every answer is a function of
+        # its own instance alone, to the bit
         settings.equilibrate_enable = False
         # tight enough that degenerate vertices (zero multipliers on active bounds, where an
         # interior-point method converges slowest) come out within 1e-6 (tests/test_qp.py)
