@@ -1339,6 +1339,7 @@ class AdaptiveCruiseEnv(SafeEnv):
             stacked_barriers=self._stacked,
             fused_terms=self._fused_terms,
             fused_terms_flat=self._fused_terms_flat,
+            fused_terms_kernel=(_barrier_terms_kernel, (self._kernel_consts,)),
             lyapunov=Lyapunov(
                 name="speed_tracking",
                 V=self._tracking_value,

@@ -256,6 +256,16 @@ class SafetySpec:
             state's numbers (the one-input ``filter_batch`` then decides every state
             as ``filter`` does). Must hold exactly the numbers ``fused_terms``
             returns (tested).
+        fused_terms_kernel: optional compiled form of ``fused_terms_flat`` at one
+            state, ``(kernel, args)``: ``kernel(x, *args, out)`` writes
+            ``fused_terms_flat(x)`` into ``out`` (a float64 array of ``k (4 + m)``)
+            and returns nothing. The single-state filter then calls it into a buffer
+            of its own (no allocation and no Python between the filter and the
+            compiled terms). ``args`` (arrays or numbers) must give the numbers the
+            spec's other callables give for as long as the spec is in use (the cruise
+            spec's: its constants, fixed for the env's life). Used and checked only
+            together with ``fused_terms_flat`` and ``probe_state``: there its numbers
+            must equal ``fused_terms_flat``'s to the bit.
         lyapunov: optional task CLF, used by the CLF and CLF-CBF controllers.
         value_tables: HJ value tables known for this plant, by problem name (the
             first is the default of the ``hj`` shields); see :class:`ValueTableRef`.
@@ -297,6 +307,9 @@ class SafetySpec:
     stacked_constraints: Callable[[Array], Array] | None = field(default=None, repr=False)
     fused_terms: Callable[[Array], BarrierTerms] | None = field(default=None, repr=False)
     fused_terms_flat: Callable[[Array], Array] | None = field(default=None, repr=False)
+    fused_terms_kernel: tuple[Callable[..., None], tuple[Any, ...]] | None = field(
+        default=None, repr=False
+    )
     lyapunov: Lyapunov | None = None
     value_tables: tuple[ValueTableRef, ...] = ()
     uncertified: tuple[str, ...] = ()
@@ -433,6 +446,8 @@ class SafetySpec:
             declared.append(
                 ("fused_terms_flat", dict(zip(list(own)[:5], np.split(flat, cuts), strict=True)))
             )
+            if self.fused_terms_kernel is not None:
+                self._check_kernel(x, flat)
         if self.stacked_constraints is not None:
             each = np.array(own_h[k:])
             stacked = np.asarray(self.stacked_constraints(x), dtype=np.float64)
@@ -457,6 +472,27 @@ class SafetySpec:
                         f"(a fast path left over from other barriers? dataclasses.replace(spec, "
                         f"barriers=...) must also replace or clear {name})"
                     )
+
+    def _check_kernel(self, x: Array, flat: Array) -> None:
+        """``fused_terms_kernel`` writes ``fused_terms_flat``'s numbers at ``x``, to the bit."""
+        try:
+            kernel, args = self.fused_terms_kernel  # type: ignore[misc]
+            args = tuple(args)
+        except (TypeError, ValueError):
+            raise SpecificationError(
+                "SafetySpec.fused_terms_kernel must be a pair (kernel, args), got "
+                f"{self.fused_terms_kernel!r}"
+            ) from None
+        if not callable(kernel):
+            raise SpecificationError(f"SafetySpec.fused_terms_kernel: {kernel!r} is not callable")
+        out = np.full(flat.shape, np.nan)
+        kernel(x, *args, out)
+        if out.tobytes() != flat.tobytes():
+            raise SpecificationError(
+                "SafetySpec.fused_terms_kernel disagrees with fused_terms_flat at the probe "
+                f"state: {out.tolist()} against {flat.tolist()} (they must be the same "
+                "numbers: replace or clear both)"
+            )
 
     # ------------------------------------------------------------------ helpers
     def barrier_values_and_grads(self, x: Array) -> tuple[Array, Array]:

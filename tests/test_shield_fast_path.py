@@ -279,7 +279,11 @@ def test_one_input_compiled_decision_equals_the_general_path(options: dict) -> N
         env.reset(seed=int(rng.integers(1000)))
         fast = SafetyFilter(env.safety, **options)
         plain = SafetyFilter(dataclasses.replace(env.safety, fused_terms_flat=None), **options)
-        assert plain._flat_terms is None
+        # the flat terms from fused_terms_flat instead of the compiled kernel's buffer
+        without = dataclasses.replace(env.safety, fused_terms_kernel=None)
+        no_kernel = SafetyFilter(without, **options)
+        assert plain._flat_terms is None and no_kernel._terms_kernel is None
+        assert fast._terms_kernel is not None
         linear = not callable(options.get("alpha")) and options.get("form") != "reciprocal"
         assert (fast._flat_terms is not None) == linear
         if not linear:
@@ -294,7 +298,9 @@ def test_one_input_compiled_decision_equals_the_general_path(options: dict) -> N
                 proposal = np.array([u])
                 with np.errstate(all="ignore"):
                     a, b = fast.filter(x, proposal), plain.filter(x, proposal)
-                assert _decision(a) == _decision(b), (x, u)
+                    c = no_kernel.filter(x, proposal)
+                    d = fast.filter(x.tolist(), [u])  # (converted on the way in)
+                assert _decision(a) == _decision(b) == _decision(c) == _decision(d), (x, u)
                 if a.backend == "none":
                     engaged[0] += 1
                 elif a.backend == "exact:interval":
@@ -325,6 +331,8 @@ def test_the_compiled_proposal_check_answers_as_the_general_path(options: dict) 
         env.reset(seed=int(rng.integers(1000)))
         fast = SafetyFilter(env.safety, **options)
         plain = SafetyFilter(dataclasses.replace(env.safety, fused_terms_flat=None), **options)
+        without = dataclasses.replace(env.safety, fused_terms_kernel=None)
+        no_kernel = SafetyFilter(without, **options)
         if env_id == ACC and fast._flat_terms is not None:
             continue  # the one-input decision answers there (its own test)
         assert (fast._flat_check is not None) == (linear and not fast._screen), options
@@ -345,8 +353,8 @@ def test_the_compiled_proposal_check_answers_as_the_general_path(options: dict) 
                 proposals.append(u)
             for u in proposals:
                 with np.errstate(all="ignore"):
-                    a, b = fast.filter(x, u), plain.filter(x, u)
-                assert _decision(a) == _decision(b), (env_id, kwargs, x, u)
+                    a, b, c = fast.filter(x, u), plain.filter(x, u), no_kernel.filter(x, u)
+                assert _decision(a) == _decision(b) == _decision(c), (env_id, kwargs, x, u)
                 answered += a.backend == "none"
     assert answered > (200 if linear else -1)
 
@@ -479,7 +487,12 @@ def test_the_batch_decision_kernel_is_the_single_decision_row_by_row(k: int) -> 
     drawn to hit every branch: zero rows (of both signs) with negative and positive
     bounds, signed zero bounds, huge, tiny and non-finite numbers, every option, both
     memory layouts of the terms."""
-    from wrappers.filter import ROW_TOL, _one_input_batch_decisions, _one_input_decision
+    from wrappers.filter import (
+        ROW_TOL,
+        _decision_constants,
+        _one_input_batch_decisions,
+        _one_input_decision,
+    )
 
     rng = np.random.default_rng(k)
     n = 3000
@@ -498,12 +511,43 @@ def test_the_batch_decision_kernel_is_the_single_decision_row_by_row(k: int) -> 
                 with np.errstate(all="ignore"):
                     act, decided = _one_input_batch_decisions(layout, u, *args)
                 rhs, g = np.empty(k), np.empty(k)
+                p = _decision_constants(lo, hi, cap, gain, robust, half_dt)
                 for i in range(n):
-                    code, v = _one_input_decision(T[i], u[i], *args, rhs, g)
+                    code, v = _one_input_decision(T[i], u[i : i + 1], p, rhs, g)
                     assert np.float64(v).tobytes() == act[i].tobytes(), (i, T[i], u[i], args)
                     assert decided[i] == (code != 2)
                     seen.add(code)
     assert seen == {0, 1, 2}
+
+
+def test_a_terms_kernel_must_write_the_flat_terms() -> None:
+    """``SafetySpec.fused_terms_kernel`` is checked against ``fused_terms_flat`` to the
+    bit at the probe state: a kernel that writes other numbers (here the right ones
+    but one, in the last bit), or a declaration that is not ``(kernel, args)``, is
+    refused at construction, naming the field."""
+    import dataclasses
+
+    from safe_envs.errors import SpecificationError
+
+    env = gym.make(ACC).unwrapped
+    env.reset(seed=0)
+    spec = env.safety
+    kernel, args = spec.fused_terms_kernel
+    assert spec.fused_terms_flat is not None
+
+    def off_by_one_ulp(x, *a):
+        kernel(x, *a)
+        a[-1][0] = np.nextafter(a[-1][0], np.inf)
+
+    with pytest.raises(SpecificationError, match="fused_terms_kernel disagrees"):
+        dataclasses.replace(spec, fused_terms_kernel=(off_by_one_ulp, args))
+    with pytest.raises(SpecificationError, match="fused_terms_kernel must be a pair"):
+        dataclasses.replace(spec, fused_terms_kernel=kernel)
+    with pytest.raises(SpecificationError, match="not callable"):
+        dataclasses.replace(spec, fused_terms_kernel=(None, args))
+    # without fused_terms_flat the kernel is not used, so not checked
+    inert = dataclasses.replace(spec, fused_terms_flat=None, fused_terms_kernel=(None, ()))
+    assert SafetyFilter(inert)._terms_kernel is None
 
 
 def test_a_fast_path_left_over_from_other_barriers_is_refused() -> None:

@@ -329,10 +329,14 @@ def _one_input_batch(
 
 @numba.njit(cache=True, nogil=True)
 def _one_input_decision(
-    t: Array, u: float, lo: float, hi: float, cap: float, gain: float, robust: bool,
-    half_dt: float, row_tol: float, rhs: Array, g: Array,
-) -> tuple[int, float]:  # fmt: skip
+    t: Array, proposal: Array, p: Array, rhs: Array, g: Array
+) -> tuple[int, float]:
     """One input, one state, from the flat terms ``t`` (``SafetySpec.fused_terms_flat``).
+
+    ``proposal`` holds ``u`` (shape ``(1,)``) and ``p`` the filter's constants
+    ``(lo, hi, cap, gain, robust, half_dt, row_tol)`` (:func:`_decision_constants`;
+    ``robust`` as 0 or 1): packed, because each argument of a compiled call costs
+    more to pass than the arithmetic it feeds.
 
     The operations of :meth:`SafetyFilter._rows` (linear zeroing gain), of
     :func:`_satisfies_scalar` and of :func:`wrappers.qp.solve`'s inlined interval
@@ -343,6 +347,8 @@ def _one_input_decision(
     answer ``v``, and ``(2, nan)`` for everything else (a non-finite number, an empty
     interval, a rejected answer), which the caller's general path decides.
     """
+    u, lo, hi, cap, gain = proposal[0], p[0], p[1], p[2], p[3]
+    robust, half_dt, row_tol = p[4] != 0.0, p[5], p[6]
     k = rhs.shape[0]
     finite = u - u == 0.0
     for j in range(k):
@@ -451,19 +457,19 @@ def _one_input_batch_decisions(
 
 
 @numba.njit(cache=True, nogil=True)
-def _rows_met(
-    t: Array, u: Array, lo: Array, hi: Array, cap: float, gain: float, robust: bool,
-    half_dt: float, G: Array, b: Array,
-) -> bool:  # fmt: skip
+def _rows_met(t: Array, u: Array, lo: Array, hi: Array, p: Array, G: Array, b: Array) -> bool:
     """Whether ``u`` meets the box ``[lo, hi]`` and the rows of the flat terms ``t``.
 
-    ``False`` also when some number is not finite. The rows come from ``t``
+    ``p``: the filter's constants (:func:`_decision_constants`, of which ``cap, gain,
+    robust, half_dt`` are read). ``False`` also when some number is not finite. The
+    rows come from ``t``
     (``SafetySpec.fused_terms_flat``) by the operations of :meth:`SafetyFilter._rows`
     (linear zeroing gain) into ``G`` ``(k, m)`` and ``b`` ``(k,)`` (the caller's:
     nothing is allocated), ``b_j = L_f h_j + alpha_dt(h_j) [+ worst_j] [- M_j dt / 2]``
     and ``G_j = -L_g h_j``; the check is :func:`_satisfies`'s, each ``sum_i G_ji u_i``
     accumulated from ``0.0`` in order.
     """
+    cap, gain, robust, half_dt = p[2], p[3], p[4] != 0.0, p[5]
     k, m = b.shape[0], u.shape[0]
     finite = True
     for j in range(k):
@@ -493,6 +499,13 @@ def _rows_met(
         if s > b[j]:
             return False
     return True
+
+
+def _decision_constants(
+    lo: float, hi: float, cap: float, gain: float, robust: bool, half_dt: float
+) -> Array:
+    """The packed constants ``p`` of :func:`_one_input_decision` and :func:`_rows_met`."""
+    return np.array([lo, hi, cap, gain, 1.0 if robust else 0.0, half_dt, ROW_TOL])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -698,6 +711,26 @@ class SafetyFilter:
         )
         self._check_G = np.empty((self.k, self.m))
         self._check_b = np.empty(self.k)
+        # both compiled passes: the terms from the spec's kernel into this buffer (or from
+        # fused_terms_flat), and the constants packed (_decision_constants); the kernel only
+        # where the spec checked it (at its probe state: a compiled kernel has no bounds checks)
+        checked = spec.fused_terms_flat is not None and spec.probe_state is not None
+        kernel = spec.fused_terms_kernel if checked else None
+        self._terms_kernel = None if kernel is None else kernel[0]
+        self._terms_kernel_args = () if kernel is None else tuple(kernel[1])
+        self._terms_out = np.empty(self.k * (4 + self.m))
+        self._constants = (
+            _decision_constants(
+                self._low_list[0],
+                self._high_list[0],
+                self._linear_cap,
+                float(self._alpha_gain),
+                self._use_worst,
+                self._half_dt,
+            )  # fmt: skip
+            if self._linear_cap is not None
+            else None
+        )
         # many rows: the terms are assembled and screened into these arrays, in place
         self._flat_screen = spec.fused_terms_flat if barriers is None and self._screen else None
         self._screen_G = np.empty((self.k, self.m))
@@ -870,14 +903,23 @@ class SafetyFilter:
             ValueError: only for a wrong shape of ``x`` or ``u_ref`` (a programming error).
         """
         t0 = _clock()
-        u_in = np.asarray(u_ref)
-        if u_in.shape != self._u_shape:
-            raise ValueError(f"u_ref must have shape ({self.m},), got {u_in.shape}")
-        x = np.asarray(x, dtype=np.float64)
-        if x.shape != self._x_shape and (self._x_shape is not None or x.ndim != 1):
-            want = f"({self._x_shape[0]},)" if self._x_shape is not None else "(n,)"
-            raise ValueError(f"x must be a state vector of shape {want}, got shape {x.shape}")
-        u_arr = u_in if u_in.dtype == np.float64 else u_in.astype(np.float64)
+        if (
+            type(x) is _ndarray
+            and type(u_ref) is _ndarray
+            and x.dtype == _float64
+            and x.shape == self._x_shape
+            and u_ref.shape == self._u_shape
+        ):  # what the conversions below would leave as it is (the wrapper's every call)
+            u_arr = u_ref if u_ref.dtype == _float64 else u_ref.astype(np.float64)
+        else:
+            u_in = np.asarray(u_ref)
+            if u_in.shape != self._u_shape:
+                raise ValueError(f"u_ref must have shape ({self.m},), got {u_in.shape}")
+            x = np.asarray(x, dtype=np.float64)
+            if x.shape != self._x_shape and (self._x_shape is not None or x.ndim != 1):
+                want = f"({self._x_shape[0]},)" if self._x_shape is not None else "(n,)"
+                raise ValueError(f"x must be a state vector of shape {want}, got shape {x.shape}")
+            u_arr = u_in if u_in.dtype == np.float64 else u_in.astype(np.float64)
         if self._flat_terms is not None and self._backends is self._flat_backends:
             done = self._filter_flat(x, u_arr, t0)
             if done is not None:
@@ -973,16 +1015,16 @@ class SafetyFilter:
         bit), which decides everything else (non-finite states, proposals and rows,
         infeasible rows, rejected answers, all rare).
         """
-        xs = x.tolist()
-        if not _isfinite(sum(xs)):
+        if not _isfinite(sum(x.tolist())):
             return None
-        t = self._flat_terms(x)  # type: ignore[misc]
+        kernel = self._terms_kernel
+        if kernel is None:
+            t = self._flat_terms(x)  # type: ignore[misc]
+        else:  # (the same numbers, into this filter's buffer: checked with the spec)
+            t = self._terms_out
+            kernel(x, *self._terms_kernel_args, t)
         rhs = self._flat_rhs
-        code, v = _one_input_decision(
-            t, u_arr[0], self._low_list[0], self._high_list[0], self._linear_cap,
-            float(self._alpha_gain), self._use_worst, self._half_dt, ROW_TOL, rhs,
-            self._flat_g,
-        )  # fmt: skip
+        code, v = _one_input_decision(t, u_arr, self._constants, rhs, self._flat_g)
         if code == 2:
             return None
         k = self.k
@@ -1014,13 +1056,14 @@ class SafetyFilter:
         """
         if not _isfinite(sum(x.tolist())):
             return None
-        t = self._flat_check(x)  # type: ignore[misc]
+        kernel = self._terms_kernel
+        if kernel is None:
+            t = self._flat_check(x)  # type: ignore[misc]
+        else:  # (the same numbers, into this filter's buffer: checked with the spec)
+            t = self._terms_out
+            kernel(x, *self._terms_kernel_args, t)
         G, b = self._check_G, self._check_b
-        met = _rows_met(
-            t, u_arr, self._low, self._high, self._linear_cap, float(self._alpha_gain),
-            self._use_worst, self._half_dt, G, b,
-        )  # fmt: skip
-        if not met:
+        if not _rows_met(t, u_arr, self._low, self._high, self._constants, G, b):
             return None
         k = self.k
         return FilterResult(  # positional, in field order (the hot path)
@@ -1301,6 +1344,8 @@ class SafetyFilter:
 
 _clock = time.perf_counter
 _isfinite = math.isfinite
+_ndarray = np.ndarray
+_float64 = np.dtype(np.float64)
 
 
 def _all_finite(values: list) -> bool:
