@@ -13,6 +13,17 @@ also counts the time the other jobs held the cores, the CPU time does not). The
 table gives, for each, the median of each side, the ratio of the medians and
 the median of the per-pair ratios.
 
+A second table attributes the difference: each run also sums the time spent
+inside the vector env's step (``DummyVecEnv.step_wait``: the env steps, with the
+shield's filter and ``info["shield"]`` when shielded, and SB3's copy of the
+infos) and inside the run's logging callback (``SafetyLogger._on_step``, which
+reads ``info["shield"]``), per env step. The shielded runs' extra time there is
+the shield's direct cost; divided by the unshielded run's time per env step it
+is the overhead the shield itself adds, which the run's total carries plus
+anything indirect (the shield's code and data evicting PPO's from the caches)
+and the machine's noise. On a machine whose speed drifts between runs the
+attribution is the steadier of the two measures.
+
 ``--profile`` trains one unshielded and one shielded run per env under
 ``cProfile`` (after a warm-up pair) and prints where the shielded run's extra
 time goes: the profiled seconds of the whole run, of ``CBFSafetyWrapper.step``
@@ -25,11 +36,14 @@ compiled code; compare the columns with each other.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import cProfile
 import inspect
 import pstats
 import tempfile
 import time
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +58,36 @@ PROFILED = (
     ("shield_info", "wrappers/gym_wrapper.py", "shield_info"),
     ("copy.deepcopy", "copy.py", "deepcopy"),
 )
+
+
+@contextlib.contextmanager
+def _time_inside_env_steps() -> Iterator[list[int]]:
+    """While active, ``spent[0]`` sums the ns inside ``DummyVecEnv.step_wait`` and the logger."""
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from train.callbacks import SafetyLogger
+
+    spent = [0]
+    originals = [(DummyVecEnv, "step_wait"), (SafetyLogger, "_on_step")]
+    saved = [getattr(cls, name) for cls, name in originals]
+
+    def timed(method: Callable[..., Any]) -> Callable[..., Any]:
+        def run(*args: Any, **kwargs: Any) -> Any:
+            t0 = time.perf_counter_ns()
+            try:
+                return method(*args, **kwargs)
+            finally:
+                spent[0] += time.perf_counter_ns() - t0
+
+        return run
+
+    for (cls, name), method in zip(originals, saved, strict=True):
+        setattr(cls, name, timed(method))
+    try:
+        yield spent
+    finally:
+        for (cls, name), method in zip(originals, saved, strict=True):
+            setattr(cls, name, method)
 
 
 def _config(env: str, steps: int, shield: str, folder: str) -> RunConfig:
@@ -112,20 +156,26 @@ def main() -> None:
         f"{'ratio':>7s} {'pair ratio':>11s} {'pair ratios (min-max)':>22s}"
     )
     print(header, flush=True)
-    with tempfile.TemporaryDirectory() as tmp:
+    inside: dict[str, dict[str, list[float]]] = {}
+    per_step: dict[str, float] = {}
+    with tempfile.TemporaryDirectory() as tmp, _time_inside_env_steps() as spent:
         for env in envs:
             times: dict[str, dict[str, list[float]]] = {
                 clock: {"none": [], "cbf": []} for clock in ("wall", "cpu")
             }
+            inside[env] = {"none": [], "cbf": []}
             for r in range(-1, args.repeats):  # r = -1: the warm-up pair
                 order = ("none", "cbf") if r % 2 == 0 else ("cbf", "none")
                 for shield in order:
                     cfg = _config(env, args.steps, shield, f"{tmp}/{r}")
+                    spent[0] = 0
                     t0, c0 = time.perf_counter(), time.process_time()
                     run_training(cfg)
                     if r >= 0:
                         times["wall"][shield].append(time.perf_counter() - t0)
                         times["cpu"][shield].append(time.process_time() - c0)
+                        inside[env][shield].append(spent[0] / 1e3 / args.steps)
+            per_step[env] = 1e6 * float(np.median(times["wall"]["none"])) / args.steps
             for clock, t in times.items():
                 a, b = np.median(t["none"]), np.median(t["cbf"])
                 pairs = np.array(t["cbf"]) / np.array(t["none"])
@@ -135,6 +185,18 @@ def main() -> None:
                     f"{np.median(pairs):11.3f} {spread:>22s}",
                     flush=True,
                 )
+    print(
+        "\nInside the env steps and the logger, us per env step (medians; shield = cbf - none;"
+        "\nshare = shield / the unshielded run's wall time per env step)\n"
+    )
+    print(f"{'env':30s} {'run, none':>10s} {'none':>8s} {'cbf':>8s} {'shield':>8s} {'share':>7s}")
+    for env, sides in inside.items():
+        a, b = float(np.median(sides["none"])), float(np.median(sides["cbf"]))
+        print(
+            f"{env:30s} {per_step[env]:10.1f} {a:8.2f} {b:8.2f} {b - a:8.2f} "
+            f"{(b - a) / per_step[env]:7.2%}",
+            flush=True,
+        )
 
 
 if __name__ == "__main__":
