@@ -1017,12 +1017,7 @@ class SafetyFilter:
         """
         if not _isfinite(sum(x.tolist())):
             return None
-        kernel = self._terms_kernel
-        if kernel is None:
-            t = self._flat_terms(x)  # type: ignore[misc]
-        else:  # (the same numbers, into this filter's buffer: checked with the spec)
-            t = self._terms_out
-            kernel(x, *self._terms_kernel_args, t)
+        t = self._flat_terms_at(x, self._flat_terms)  # type: ignore[arg-type]
         rhs = self._flat_rhs
         code, v = _one_input_decision(t, u_arr, self._constants, rhs, self._flat_g)
         if code == 2:
@@ -1043,6 +1038,18 @@ class SafetyFilter:
             _clock() - t0, rows, rhs.tolist(), self._low, self._high, None, u_arr,
         )  # fmt: skip
 
+    def _flat_terms_at(self, x: Array, flat: Callable[[Array], Array]) -> Array:
+        """``flat(x)``, or the same numbers from the spec's compiled kernel.
+
+        The kernel (checked with the spec) writes into this filter's buffer, which the
+        next call overwrites: callers copy what they keep (``tolist``).
+        """
+        kernel = self._terms_kernel
+        if kernel is None:
+            return flat(x)
+        kernel(x, *self._terms_kernel_args, self._terms_out)
+        return self._terms_out
+
     def _pass_flat(self, x: Array, u_arr: Array, t0: float) -> FilterResult | None:
         """:meth:`filter`'s answer when the proposal meets every row and the box, else ``None``.
 
@@ -1056,12 +1063,7 @@ class SafetyFilter:
         """
         if not _isfinite(sum(x.tolist())):
             return None
-        kernel = self._terms_kernel
-        if kernel is None:
-            t = self._flat_check(x)  # type: ignore[misc]
-        else:  # (the same numbers, into this filter's buffer: checked with the spec)
-            t = self._terms_out
-            kernel(x, *self._terms_kernel_args, t)
+        t = self._flat_terms_at(x, self._flat_check)  # type: ignore[arg-type]
         G, b = self._check_G, self._check_b
         if not _rows_met(t, u_arr, self._low, self._high, self._constants, G, b):
             return None
