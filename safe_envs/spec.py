@@ -215,6 +215,10 @@ class ValueTableRef:
     recompute: str
 
 
+#: the entry after ``out`` when ``fused_terms_kernel`` is checked: a write past the end changes it
+_KERNEL_GUARD = -3.0517578125e-300
+
+
 @dataclass(frozen=True)
 class SafetySpec:
     """The control-affine model and safe set of one episode (see the module docstring).
@@ -485,8 +489,21 @@ class SafetySpec:
             ) from None
         if not callable(kernel):
             raise SpecificationError(f"SafetySpec.fused_terms_kernel: {kernel!r} is not callable")
-        out = np.full(flat.shape, np.nan)
-        kernel(x, *args, out)
+        object.__setattr__(self, "fused_terms_kernel", (kernel, args))  # (args read once)
+        guarded = np.full(flat.size + 1, np.nan)
+        guarded[-1] = _KERNEL_GUARD  # past the end: a compiled kernel has no bounds checks
+        out = guarded[:-1]
+        try:
+            kernel(x, *args, out)
+        except Exception as error:  # noqa: BLE001 - any failure is the declaration's
+            raise SpecificationError(
+                f"SafetySpec.fused_terms_kernel(x, *args, out) failed at the probe state: "
+                f"{type(error).__name__}: {error}"
+            ) from error
+        if guarded[-1] != _KERNEL_GUARD:
+            raise SpecificationError(
+                f"SafetySpec.fused_terms_kernel wrote past the end of out ({flat.size} entries)"
+            )
         if out.tobytes() != flat.tobytes():
             raise SpecificationError(
                 "SafetySpec.fused_terms_kernel disagrees with fused_terms_flat at the probe "

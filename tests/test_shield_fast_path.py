@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 
 import gymnasium as gym
+import numba
 import numpy as np
 import pytest
 
@@ -545,9 +546,49 @@ def test_a_terms_kernel_must_write_the_flat_terms() -> None:
         dataclasses.replace(spec, fused_terms_kernel=kernel)
     with pytest.raises(SpecificationError, match="not callable"):
         dataclasses.replace(spec, fused_terms_kernel=(None, args))
+
+    def raises(x, *a):
+        raise FloatingPointError("boom")
+
+    with pytest.raises(SpecificationError, match="failed at the probe state.*boom"):
+        dataclasses.replace(spec, fused_terms_kernel=(raises, args))
+    with pytest.raises(SpecificationError, match="failed at the probe state"):
+        dataclasses.replace(spec, fused_terms_kernel=(kernel, ()))  # an argument short
+
+    @numba.njit
+    def past_the_end(x, consts, out):  # the right numbers, and one more (no bounds checks)
+        kernel(x, consts, out)
+        out[out.shape[0]] = 1.0
+
+    with pytest.raises(SpecificationError, match="wrote past the end"):
+        dataclasses.replace(spec, fused_terms_kernel=(past_the_end, args))
+    # the arguments are read once: an iterator is kept as the tuple it gave
+    once = dataclasses.replace(spec, fused_terms_kernel=(kernel, iter(args)))
+    x, u = env.state, np.array([0.3])
+    assert _decision(SafetyFilter(once).filter(x, u)) == _decision(SafetyFilter(spec).filter(x, u))
     # without fused_terms_flat the kernel is not used, so not checked
     inert = dataclasses.replace(spec, fused_terms_flat=None, fused_terms_kernel=(None, ()))
     assert SafetyFilter(inert)._terms_kernel is None
+
+
+@pytest.mark.parametrize("env_id", [ACC, ARM])
+def test_a_copied_filter_answers_as_the_original(env_id: str) -> None:
+    """Pickled, deep-copied: the same answers field for field (the one-input path reads
+    its rows through a view of the compiled decision's buffer, which a copy rebuilds)."""
+    import copy
+    import pickle
+
+    env = gym.make(env_id).unwrapped
+    env.reset(seed=3)
+    rng = np.random.default_rng(3)
+    original = SafetyFilter(env.safety)
+    copies = [pickle.loads(pickle.dumps(original)), copy.deepcopy(original)]
+    for _ in range(40):
+        env.step(env.action_space.sample())
+        x, u = env.state, rng.uniform(-1.3, 1.3, env.action_space.shape)
+        want = _decision(original.filter(x, u))
+        for other in copies:
+            assert _decision(other.filter(x, u)) == want, (x, u)
 
 
 def test_a_fast_path_left_over_from_other_barriers_is_refused() -> None:

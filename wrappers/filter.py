@@ -742,6 +742,15 @@ class SafetyFilter:
         self._slack_p = self._ones_list + [self.slack_penalty] * self.k
         self._check_relative_degree()
 
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickled (or deep-copied): the rows' column is a view of ``_flat_g`` again.
+
+        Pickling stores the view as an array of its own, which the compiled decision would
+        never write: the copy's one-input answers would report stale rows.
+        """
+        self.__dict__.update(state)
+        self._flat_g_column = self._flat_g.reshape(self.k, 1)
+
     # ------------------------------------------------------------------ configuration
     def _resolve_barriers(self, barriers: Sequence[str | Barrier] | None) -> tuple[Barrier, ...]:
         spec = self.spec
