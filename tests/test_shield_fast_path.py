@@ -583,6 +583,14 @@ def test_a_copied_filter_answers_as_the_original(env_id: str) -> None:
     rng = np.random.default_rng(3)
     original = SafetyFilter(env.safety)
     copies = [pickle.loads(pickle.dumps(original)), copy.deepcopy(original)]
+    # as pickled before the spec's kernel and the packed constants existed
+    older = copy.deepcopy(original)
+    state = dict(vars(older))
+    for name in ("_terms_kernel", "_terms_kernel_args", "_terms_out", "_constants"):
+        del state[name]
+    older.__dict__.clear()
+    older.__setstate__(state)
+    copies.append(older)
     for _ in range(40):
         env.step(env.action_space.sample())
         x, u = env.state, rng.uniform(-1.3, 1.3, env.action_space.shape)

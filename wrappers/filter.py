@@ -719,18 +719,7 @@ class SafetyFilter:
         self._terms_kernel = None if kernel is None else kernel[0]
         self._terms_kernel_args = () if kernel is None else tuple(kernel[1])
         self._terms_out = np.empty(self.k * (4 + self.m))
-        self._constants = (
-            _decision_constants(
-                self._low_list[0],
-                self._high_list[0],
-                self._linear_cap,
-                float(self._alpha_gain),
-                self._use_worst,
-                self._half_dt,
-            )  # fmt: skip
-            if self._linear_cap is not None
-            else None
-        )
+        self._constants = self._packed_constants()
         # many rows: the terms are assembled and screened into these arrays, in place
         self._flat_screen = spec.fused_terms_flat if barriers is None and self._screen else None
         self._screen_G = np.empty((self.k, self.m))
@@ -742,14 +731,29 @@ class SafetyFilter:
         self._slack_p = self._ones_list + [self.slack_penalty] * self.k
         self._check_relative_degree()
 
+    def _packed_constants(self) -> Array | None:
+        """The compiled passes' constants (:func:`_decision_constants`; linear gain only)."""
+        if self._linear_cap is None:
+            return None
+        return _decision_constants(
+            self._low_list[0], self._high_list[0], self._linear_cap, float(self._alpha_gain),
+            self._use_worst, self._half_dt,
+        )  # fmt: skip
+
     def __setstate__(self, state: dict[str, Any]) -> None:
         """Unpickled (or deep-copied): the rows' column is a view of ``_flat_g`` again.
 
         Pickling stores the view as an array of its own, which the compiled decision would
-        never write: the copy's one-input answers would report stale rows.
+        never write: the copy's one-input answers would report stale rows. A filter
+        pickled before the spec's kernel and the packed constants existed gets neither
+        kernel (its flat terms come from ``fused_terms_flat``) and its constants.
         """
         self.__dict__.update(state)
         self._flat_g_column = self._flat_g.reshape(self.k, 1)
+        if "_constants" not in state:
+            self._terms_kernel, self._terms_kernel_args = None, ()
+            self._terms_out = np.empty(self.k * (4 + self.m))
+            self._constants = self._packed_constants()
 
     # ------------------------------------------------------------------ configuration
     def _resolve_barriers(self, barriers: Sequence[str | Barrier] | None) -> tuple[Barrier, ...]:
