@@ -254,6 +254,18 @@ def _decision(result: object) -> tuple:
     return (*out, action.tobytes(), action.dtype, repr(result.correction_norm))  # type: ignore[attr-defined]
 
 
+def _fast_plain_and_no_kernel(spec, options: dict) -> tuple:
+    """The filter on ``spec``, on it without its flat terms (the general path), and on
+    it without its compiled kernel (the flat terms from ``fused_terms_flat``)."""
+    import dataclasses
+
+    return (
+        SafetyFilter(spec, **options),
+        SafetyFilter(dataclasses.replace(spec, fused_terms_flat=None), **options),
+        SafetyFilter(dataclasses.replace(spec, fused_terms_kernel=None), **options),
+    )
+
+
 PROPOSALS = [0.0, 1.0, -1.0, 0.5, -0.3, 1.0 + 1e-12, -1.0 - 1e-12, 2.0, -7.0, 1e300, -1e300,
              math.inf, -math.inf, math.nan, 5e-324, -0.0]  # fmt: skip
 
@@ -267,7 +279,6 @@ def test_one_input_compiled_decision_equals_the_general_path(options: dict) -> N
     agrees, over states across the cruise region (certified draws, extreme and
     non-finite states, states along episodes) and proposals at every extreme.
     """
-    import dataclasses
 
     rng = np.random.default_rng(11)
     from safe_envs.cruise import AdaptiveCruiseEnv
@@ -278,11 +289,7 @@ def test_one_input_compiled_decision_equals_the_general_path(options: dict) -> N
     for kwargs in configs:
         env = gym.make(ACC, **kwargs).unwrapped
         env.reset(seed=int(rng.integers(1000)))
-        fast = SafetyFilter(env.safety, **options)
-        plain = SafetyFilter(dataclasses.replace(env.safety, fused_terms_flat=None), **options)
-        # the flat terms from fused_terms_flat instead of the compiled kernel's buffer
-        without = dataclasses.replace(env.safety, fused_terms_kernel=None)
-        no_kernel = SafetyFilter(without, **options)
+        fast, plain, no_kernel = _fast_plain_and_no_kernel(env.safety, options)
         assert plain._flat_terms is None and no_kernel._terms_kernel is None
         assert fast._terms_kernel is not None
         linear = not callable(options.get("alpha")) and options.get("form") != "reciprocal"
@@ -318,7 +325,6 @@ def test_the_compiled_proposal_check_answers_as_the_general_path(options: dict) 
     sequence of calls (warm starts included): certified ArmReach draws (links, obstacles,
     noise, periods), states along episodes and at random, extreme and non-finite states,
     proposals at every extreme in each coordinate."""
-    import dataclasses
 
     from safe_envs.arm_reach import ArmReachEnv
 
@@ -330,10 +336,7 @@ def test_the_compiled_proposal_check_answers_as_the_general_path(options: dict) 
     for env_id, kwargs in configs:
         env = gym.make(env_id, **kwargs).unwrapped
         env.reset(seed=int(rng.integers(1000)))
-        fast = SafetyFilter(env.safety, **options)
-        plain = SafetyFilter(dataclasses.replace(env.safety, fused_terms_flat=None), **options)
-        without = dataclasses.replace(env.safety, fused_terms_kernel=None)
-        no_kernel = SafetyFilter(without, **options)
+        fast, plain, no_kernel = _fast_plain_and_no_kernel(env.safety, options)
         if env_id == ACC and fast._flat_terms is not None:
             continue  # the one-input decision answers there (its own test)
         assert (fast._flat_check is not None) == (linear and not fast._screen), options
