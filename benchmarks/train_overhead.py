@@ -1,15 +1,16 @@
 """Training time with the CBF shield against without it, same algorithm, seed and steps.
 
-    python benchmarks/train_overhead.py [--steps 20000] [--repeats 3] [--env ID ...]
+    python benchmarks/train_overhead.py [--steps 20000] [--repeats 3] [--env ID ...] [--shell]
     python benchmarks/train_overhead.py --profile [--steps 8192] [--env ID ...]
 
 For each env, PPO (the default hyperparameters) trains ``--steps`` steps
 unshielded and shielded, ``--repeats`` pairs in this one process after one
 discarded warm-up pair (the first runs of a process are slower: imports, JIT
 caches, page faults); the pairs alternate their order (none first, then cbf
-first) so drift cancels. Each run records its wall time and this process's CPU
-time (``time.process_time``: on a machine shared with other jobs the wall time
-also counts the time the other jobs held the cores, the CPU time does not). The
+first; with ``--shell`` each round of three runs reverses the last) so drift
+cancels. Each run records its wall time and this process's CPU time
+(``time.process_time``: on a machine shared with other jobs the wall time also
+counts the time the other jobs held the cores, the CPU time does not). The
 table gives, for each, the median of each side, the ratio of the medians and
 the median of the per-pair ratios.
 
@@ -23,6 +24,13 @@ is the overhead the shield itself adds, which the run's total carries plus
 anything indirect (the shield's code and data evicting PPO's from the caches)
 and the machine's noise. On a machine whose speed drifts between runs the
 attribution is the steadier of the two measures.
+
+``--shell`` adds a third run to each round, shielded by :class:`Unfiltered`: the same
+wrapper, ``info["shield"]`` and logging around a stand-in that returns the proposal
+without computing anything (registered as ``"unfiltered"`` in this process only;
+it is no safety filter). Its overhead is what the wrapper costs around any filter;
+the CBF run's overhead beyond it is the filter's own (its calls and its rebuilds
+at the resets that change the spec).
 
 ``--profile`` trains one unshielded and one shielded run per env under
 ``cProfile`` (after a warm-up pair) and prints where the shielded run's extra
@@ -48,7 +56,10 @@ from typing import Any
 import numpy as np
 
 from safe_envs.interface import env_class
+from safe_envs.spec import Array, SafetySpec
 from train.run import RunConfig, run_training
+from wrappers.filter import FilterResult
+from wrappers.registry import register_shield
 
 ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
 #: (label, file suffix, function name) of the profiled functions
@@ -58,6 +69,28 @@ PROFILED = (
     ("shield_info", "wrappers/gym_wrapper.py", "shield_info"),
     ("copy.deepcopy", "copy.py", "deepcopy"),
 )
+
+
+class Unfiltered:
+    """``--shell``'s stand-in shield: the proposal as the action, nothing computed. NOT SAFE.
+
+    It answers as the filter answers a proposal that meets every row (a copy of the
+    proposal, ``k`` barrier values, no slack, ``backend="none"``), with zeros for the
+    values and rows it does not compute, so the wrapper and the logger do their usual
+    work on it.
+    """
+
+    def __init__(self, spec: SafetySpec) -> None:
+        self._low, self._high = spec.action_low, spec.action_high
+        self._k = len(spec.barriers)
+
+    def filter(self, x: Array, u_ref: Array) -> FilterResult:
+        """``u_ref`` (a float64 array, as the wrapper passes it) unchanged."""
+        k = self._k
+        return FilterResult(
+            u_ref.copy(), False, True, 0.0, [0.0] * k, [0.0] * k, "none", 0.0,
+            [[0.0] * len(u_ref)] * k, [0.0] * k, self._low, self._high, None, u_ref,
+        )  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -145,14 +178,21 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--env", action="append", help="env id (repeatable; default: both)")
     parser.add_argument("--profile", action="store_true", help="where the shield's time goes")
+    parser.add_argument(
+        "--shell", action="store_true", help="also time the wrapper around a no-op shield"
+    )
     args = parser.parse_args()
     envs = args.env or ENVS
     if args.profile:
         profile(envs, args.steps)
         return
+    shields = ["none", "cbf"]
+    if args.shell:
+        register_shield("unfiltered", Unfiltered)
+        shields.append("unfiltered")
     print(f"PPO, {args.steps} steps per run, median of {args.repeats} pairs after a warm-up\n")
     header = (
-        f"{'env':30s} {'clock':>5s} {'no shield s':>12s} {'CBF shield s':>13s} "
+        f"{'env':30s} {'shield':>10s} {'clock':>5s} {'no shield s':>12s} {'shielded s':>11s} "
         f"{'ratio':>7s} {'pair ratio':>11s} {'pair ratios (min-max)':>22s}"
     )
     print(header, flush=True)
@@ -161,12 +201,11 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp, _time_inside_env_steps() as spent:
         for env in envs:
             times: dict[str, dict[str, list[float]]] = {
-                clock: {"none": [], "cbf": []} for clock in ("wall", "cpu")
+                clock: {shield: [] for shield in shields} for clock in ("wall", "cpu")
             }
-            inside[env] = {"none": [], "cbf": []}
+            inside[env] = {shield: [] for shield in shields}
             for r in range(-1, args.repeats):  # r = -1: the warm-up pair
-                order = ("none", "cbf") if r % 2 == 0 else ("cbf", "none")
-                for shield in order:
+                for shield in shields if r % 2 == 0 else shields[::-1]:
                     cfg = _config(env, args.steps, shield, f"{tmp}/{r}")
                     spent[0] = 0
                     t0, c0 = time.perf_counter(), time.process_time()
@@ -176,27 +215,33 @@ def main() -> None:
                         times["cpu"][shield].append(time.process_time() - c0)
                         inside[env][shield].append(spent[0] / 1e3 / args.steps)
             per_step[env] = 1e6 * float(np.median(times["wall"]["none"])) / args.steps
-            for clock, t in times.items():
-                a, b = np.median(t["none"]), np.median(t["cbf"])
-                pairs = np.array(t["cbf"]) / np.array(t["none"])
-                spread = f"{pairs.min():.3f}-{pairs.max():.3f}"
-                print(
-                    f"{env:30s} {clock:>5s} {a:12.1f} {b:13.1f} {b / a:7.3f} "
-                    f"{np.median(pairs):11.3f} {spread:>22s}",
-                    flush=True,
-                )
+            for shield in shields[1:]:
+                for clock, t in times.items():
+                    a, b = np.median(t["none"]), np.median(t[shield])
+                    pairs = np.array(t[shield]) / np.array(t["none"])
+                    spread = f"{pairs.min():.3f}-{pairs.max():.3f}"
+                    print(
+                        f"{env:30s} {shield:>10s} {clock:>5s} {a:12.1f} {b:11.1f} {b / a:7.3f} "
+                        f"{np.median(pairs):11.3f} {spread:>22s}",
+                        flush=True,
+                    )
     print(
-        "\nInside the env steps and the logger, us per env step (medians; shield = cbf - none;"
-        "\nshare = shield / the unshielded run's wall time per env step)\n"
+        "\nInside the env steps and the logger, us per env step (medians; extra = shielded -"
+        "\nnone; share = extra / the unshielded run's wall time per env step)\n"
     )
-    print(f"{'env':30s} {'run, none':>10s} {'none':>8s} {'cbf':>8s} {'shield':>8s} {'share':>7s}")
+    print(
+        f"{'env':30s} {'shield':>10s} {'run, none':>10s} {'none':>8s} {'shielded':>9s} "
+        f"{'extra':>8s} {'share':>7s}"
+    )
     for env, sides in inside.items():
-        a, b = float(np.median(sides["none"])), float(np.median(sides["cbf"]))
-        print(
-            f"{env:30s} {per_step[env]:10.1f} {a:8.2f} {b:8.2f} {b - a:8.2f} "
-            f"{(b - a) / per_step[env]:7.2%}",
-            flush=True,
-        )
+        a = float(np.median(sides["none"]))
+        for shield in shields[1:]:
+            b = float(np.median(sides[shield]))
+            print(
+                f"{env:30s} {shield:>10s} {per_step[env]:10.1f} {a:8.2f} {b:9.2f} "
+                f"{b - a:8.2f} {(b - a) / per_step[env]:7.2%}",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":
