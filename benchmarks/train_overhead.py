@@ -18,12 +18,15 @@ A second table attributes the difference: each run also sums the time spent
 inside the vector env's step (``DummyVecEnv.step_wait``: the env steps, with the
 shield's filter and ``info["shield"]`` when shielded, and SB3's copy of the
 infos) and inside the run's logging callback (``SafetyLogger._on_step``, which
-reads ``info["shield"]``), per env step. The shielded runs' extra time there is
-the shield's direct cost; divided by the unshielded run's time per env step it
-is the overhead the shield itself adds, which the run's total carries plus
-anything indirect (the shield's code and data evicting PPO's from the caches)
-and the machine's noise. On a machine whose speed drifts between runs the
-attribution is the steadier of the two measures.
+reads ``info["shield"]``), per env step: part "env steps". The shielded runs'
+extra time there is the shield's direct cost; divided by the unshielded run's
+time per env step it is the overhead the shield itself adds, which the run's
+total carries plus anything indirect and the machine's noise. On a machine
+whose speed drifts between runs the attribution is the steadier of the two
+measures. Part "forwards" sums PPO's forward passes while it collects rollouts
+(``ActorCriticPolicy.forward``), the same computation in both runs: their extra
+time in the shielded run is indirect cost, the shield's code and data evicting
+PPO's from the caches between one forward pass and the next.
 
 ``--shell`` adds a third run to each round, shielded by :class:`Unfiltered`: the same
 wrapper, ``info["shield"]`` and logging around a stand-in that returns the proposal
@@ -62,6 +65,8 @@ from wrappers.filter import FilterResult
 from wrappers.registry import register_shield
 
 ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+#: what the second table attributes (see _time_inside)
+PARTS = ("env steps", "forwards")
 #: (label, file suffix, function name) of the profiled functions
 PROFILED = (
     ("CBFSafetyWrapper.step", "wrappers/gym_wrapper.py", "step"),
@@ -86,40 +91,50 @@ class Unfiltered:
 
     def filter(self, x: Array, u_ref: Array) -> FilterResult:
         """``u_ref`` (a float64 array, as the wrapper passes it) unchanged."""
-        k = self._k
+        k, m = self._k, len(u_ref)
         return FilterResult(
             u_ref.copy(), False, True, 0.0, [0.0] * k, [0.0] * k, "none", 0.0,
-            [[0.0] * len(u_ref)] * k, [0.0] * k, self._low, self._high, None, u_ref,
+            [[0.0] * m for _ in range(k)], [0.0] * k, self._low, self._high, None, u_ref,
         )  # fmt: skip
 
 
 @contextlib.contextmanager
-def _time_inside_env_steps() -> Iterator[list[int]]:
-    """While active, ``spent[0]`` sums the ns inside ``DummyVecEnv.step_wait`` and the logger."""
+def _time_inside() -> Iterator[list[int]]:
+    """While active, ``spent`` sums ns: [0] in the env steps and the logger, [1] in the forwards.
+
+    [0]: ``DummyVecEnv.step_wait`` and ``SafetyLogger._on_step``; [1]:
+    ``ActorCriticPolicy.forward``, which PPO calls only while collecting rollouts (its
+    updates call ``evaluate_actions``).
+    """
+    from stable_baselines3.common.policies import ActorCriticPolicy
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from train.callbacks import SafetyLogger
 
-    spent = [0]
-    originals = [(DummyVecEnv, "step_wait"), (SafetyLogger, "_on_step")]
-    saved = [getattr(cls, name) for cls, name in originals]
+    spent = [0, 0]
+    originals = [
+        (DummyVecEnv, "step_wait", 0),
+        (SafetyLogger, "_on_step", 0),
+        (ActorCriticPolicy, "forward", 1),
+    ]
+    saved = [getattr(cls, name) for cls, name, _ in originals]
 
-    def timed(method: Callable[..., Any]) -> Callable[..., Any]:
+    def timed(method: Callable[..., Any], slot: int) -> Callable[..., Any]:
         def run(*args: Any, **kwargs: Any) -> Any:
             t0 = time.perf_counter_ns()
             try:
                 return method(*args, **kwargs)
             finally:
-                spent[0] += time.perf_counter_ns() - t0
+                spent[slot] += time.perf_counter_ns() - t0
 
         return run
 
-    for (cls, name), method in zip(originals, saved, strict=True):
-        setattr(cls, name, timed(method))
+    for (cls, name, slot), method in zip(originals, saved, strict=True):
+        setattr(cls, name, timed(method, slot))
     try:
         yield spent
     finally:
-        for (cls, name), method in zip(originals, saved, strict=True):
+        for (cls, name, _), method in zip(originals, saved, strict=True):
             setattr(cls, name, method)
 
 
@@ -196,24 +211,26 @@ def main() -> None:
         f"{'ratio':>7s} {'pair ratio':>11s} {'pair ratios (min-max)':>22s}"
     )
     print(header, flush=True)
-    inside: dict[str, dict[str, list[float]]] = {}
+    #: per env, shield, part ("env steps", "forwards"): us per env step of each run
+    inside: dict[str, dict[str, dict[str, list[float]]]] = {}
     per_step: dict[str, float] = {}
-    with tempfile.TemporaryDirectory() as tmp, _time_inside_env_steps() as spent:
+    with tempfile.TemporaryDirectory() as tmp, _time_inside() as spent:
         for env in envs:
             times: dict[str, dict[str, list[float]]] = {
                 clock: {shield: [] for shield in shields} for clock in ("wall", "cpu")
             }
-            inside[env] = {shield: [] for shield in shields}
+            inside[env] = {shield: {part: [] for part in PARTS} for shield in shields}
             for r in range(-1, args.repeats):  # r = -1: the warm-up pair
                 for shield in shields if r % 2 == 0 else shields[::-1]:
                     cfg = _config(env, args.steps, shield, f"{tmp}/{r}")
-                    spent[0] = 0
+                    spent[:] = [0, 0]
                     t0, c0 = time.perf_counter(), time.process_time()
                     run_training(cfg)
                     if r >= 0:
                         times["wall"][shield].append(time.perf_counter() - t0)
                         times["cpu"][shield].append(time.process_time() - c0)
-                        inside[env][shield].append(spent[0] / 1e3 / args.steps)
+                        for part, ns in zip(PARTS, spent, strict=True):
+                            inside[env][shield][part].append(ns / 1e3 / args.steps)
             per_step[env] = 1e6 * float(np.median(times["wall"]["none"])) / args.steps
             for shield in shields[1:]:
                 for clock, t in times.items():
@@ -226,22 +243,24 @@ def main() -> None:
                         flush=True,
                     )
     print(
-        "\nInside the env steps and the logger, us per env step (medians; extra = shielded -"
-        "\nnone; share = extra / the unshielded run's wall time per env step)\n"
+        "\nInside the env steps and the logger, and inside PPO's forward passes while"
+        "\ncollecting: us per env step (medians; extra = shielded - none; share = extra /"
+        "\nthe unshielded run's wall time per env step)\n"
     )
     print(
-        f"{'env':30s} {'shield':>10s} {'run, none':>10s} {'none':>8s} {'shielded':>9s} "
-        f"{'extra':>8s} {'share':>7s}"
+        f"{'env':30s} {'shield':>10s} {'run, none':>10s} {'part':>10s} {'none':>8s} "
+        f"{'shielded':>9s} {'extra':>8s} {'share':>7s}"
     )
     for env, sides in inside.items():
-        a = float(np.median(sides["none"]))
         for shield in shields[1:]:
-            b = float(np.median(sides[shield]))
-            print(
-                f"{env:30s} {shield:>10s} {per_step[env]:10.1f} {a:8.2f} {b:9.2f} "
-                f"{b - a:8.2f} {(b - a) / per_step[env]:7.2%}",
-                flush=True,
-            )
+            for part in PARTS:
+                a = float(np.median(sides["none"][part]))
+                b = float(np.median(sides[shield][part]))
+                print(
+                    f"{env:30s} {shield:>10s} {per_step[env]:10.1f} {part:>10s} {a:8.2f} "
+                    f"{b:9.2f} {b - a:8.2f} {(b - a) / per_step[env]:7.2%}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":
