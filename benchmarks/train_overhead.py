@@ -2,6 +2,7 @@
 
     python benchmarks/train_overhead.py [--steps 20000] [--repeats 3] [--env ID ...] [--shell]
     python benchmarks/train_overhead.py --profile [--steps 8192] [--env ID ...]
+    ... [--vec-env native] [--n-envs N] [--hyperparams KEY:VALUE ...]
 
 For each env, PPO (the default hyperparameters) trains ``--steps`` steps
 unshielded and shielded, ``--repeats`` pairs in this one process after one
@@ -35,6 +36,12 @@ it is no safety filter). Its overhead is what the wrapper costs around any filte
 the CBF run's overhead beyond it is the filter's own (its calls and its rebuilds
 at the resets that change the spec).
 
+``--vec-env native`` trains on the env's native vector env instead
+(:mod:`train.vec_env`: one batched shield call per step for all sub-environments),
+``--n-envs`` and ``--hyperparams`` set the run as ``python -m train``'s flags do,
+for example ``--vec-env native --n-envs 64 --hyperparams n_steps:256``. The
+stand-in has no batched form, so ``--shell`` goes with the single envs only.
+
 ``--profile`` trains one unshielded and one shielded run per env under
 ``cProfile`` (after a warm-up pair) and prints where the shielded run's extra
 time goes: the profiled seconds of the whole run, of ``CBFSafetyWrapper.step``
@@ -60,6 +67,7 @@ import numpy as np
 
 from safe_envs.interface import env_class
 from safe_envs.spec import Array, SafetySpec
+from train.config import parse_key_values
 from train.run import RunConfig, run_training
 from wrappers.filter import FilterResult
 from wrappers.registry import register_shield
@@ -102,7 +110,8 @@ class Unfiltered:
 def _time_inside() -> Iterator[list[int]]:
     """While active, ``spent`` sums ns: [0] in the env steps and the logger, [1] in the forwards.
 
-    [0]: ``DummyVecEnv.step_wait`` and ``SafetyLogger._on_step``; [1]:
+    [0]: ``DummyVecEnv.step_wait`` (``GymnasiumVecEnv.step_wait`` with ``--vec-env
+    native``) and ``SafetyLogger._on_step``; [1]:
     ``ActorCriticPolicy.forward``, which PPO calls only while collecting rollouts (its
     updates call ``evaluate_actions``).
     """
@@ -110,10 +119,12 @@ def _time_inside() -> Iterator[list[int]]:
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     from train.callbacks import SafetyLogger
+    from train.vec_env import GymnasiumVecEnv
 
     spent = [0, 0]
     originals = [
         (DummyVecEnv, "step_wait", 0),
+        (GymnasiumVecEnv, "step_wait", 0),
         (SafetyLogger, "_on_step", 0),
         (ActorCriticPolicy, "forward", 1),
     ]
@@ -138,7 +149,8 @@ def _time_inside() -> Iterator[list[int]]:
             setattr(cls, name, method)
 
 
-def _config(env: str, steps: int, shield: str, folder: str) -> RunConfig:
+def _config(env: str, steps: int, shield: str, folder: str, **setup: Any) -> RunConfig:
+    """PPO on ``env``; ``setup``: ``vec_env``, ``n_envs``, ``hyperparams`` (the flags)."""
     return RunConfig(
         algo="ppo",
         env=env,
@@ -147,6 +159,7 @@ def _config(env: str, steps: int, shield: str, folder: str) -> RunConfig:
         shield=shield,
         log_folder=folder,
         eval_episodes=1,
+        **setup,
     )
 
 
@@ -158,7 +171,7 @@ def _cumulative(stats: dict, suffix: str, name: str) -> float:
     )
 
 
-def profile(envs: list[str], steps: int) -> None:
+def profile(envs: list[str], steps: int, **setup: Any) -> None:
     """Where the shielded run's extra time goes (module docstring)."""
     print(f"PPO, {steps} steps per run under cProfile (profiled seconds)\n")
     header = f"{'env':30s} {'shield':>6s} {'run':>8s} " + " ".join(
@@ -168,11 +181,11 @@ def profile(envs: list[str], steps: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for env in envs:
             for shield in ("none", "cbf"):
-                run_training(_config(env, steps, shield, f"{tmp}/warm"))
+                run_training(_config(env, steps, shield, f"{tmp}/warm", **setup))
             for shield in ("none", "cbf"):
                 prof = cProfile.Profile()
                 prof.enable()
-                run_training(_config(env, steps, shield, f"{tmp}/{shield}"))
+                run_training(_config(env, steps, shield, f"{tmp}/{shield}", **setup))
                 prof.disable()
                 stats = pstats.Stats(prof).stats  # type: ignore[attr-defined]
                 total = max(v[3] for v in stats.values())
@@ -196,10 +209,27 @@ def main() -> None:
     parser.add_argument(
         "--shell", action="store_true", help="also time the wrapper around a no-op shield"
     )
+    parser.add_argument(
+        "--vec-env",
+        choices=("dummy", "native"),
+        default="dummy",
+        help="SB3's DummyVecEnv of single envs (the default) or the env's native vector env",
+    )
+    parser.add_argument("--n-envs", type=int, default=None, help="default: the YAML's")
+    parser.add_argument(
+        "--hyperparams", nargs="*", default=[], metavar="KEY:VALUE", help="as train's"
+    )
     args = parser.parse_args()
     envs = args.env or ENVS
+    if args.shell and args.vec_env == "native":
+        parser.error("--shell times the single-env wrapper: leave out --vec-env native")
+    setup = {
+        "vec_env": args.vec_env,
+        "n_envs": args.n_envs,
+        "hyperparams": parse_key_values(args.hyperparams, "--hyperparams"),
+    }
     if args.profile:
-        profile(envs, args.steps)
+        profile(envs, args.steps, **setup)
         return
     shields = ["none", "cbf"]
     if args.shell:
@@ -222,7 +252,7 @@ def main() -> None:
             inside[env] = {shield: {part: [] for part in PARTS} for shield in shields}
             for r in range(-1, args.repeats):  # r = -1: the warm-up pair
                 for shield in shields if r % 2 == 0 else shields[::-1]:
-                    cfg = _config(env, args.steps, shield, f"{tmp}/{r}")
+                    cfg = _config(env, args.steps, shield, f"{tmp}/{r}", **setup)
                     spent[:] = [0, 0]
                     t0, c0 = time.perf_counter(), time.process_time()
                     run_training(cfg)
