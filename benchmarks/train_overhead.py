@@ -48,7 +48,8 @@ time goes: the profiled seconds of the whole run, of ``CBFSafetyWrapper.step``
 (the env step under it, ``SafetyFilter.filter``, ``shield_info``, and the rest:
 the wrapper's own Python) and of ``copy.deepcopy`` (SB3's ``DummyVecEnv``
 deep-copies every step's infos). Profiled seconds inflate Python against
-compiled code; compare the columns with each other.
+compiled code; compare the columns with each other. With ``--vec-env native`` only
+the whole run's column applies (the others name the single-env path's functions).
 """
 
 from __future__ import annotations
