@@ -96,11 +96,11 @@ class Unfiltered:
 
     def __init__(self, spec: SafetySpec) -> None:
         self._low, self._high = spec.action_low, spec.action_high
-        self._k = len(spec.barriers)
+        self._barriers = len(spec.barriers)
 
     def filter(self, x: Array, u_ref: Array) -> FilterResult:
         """``u_ref`` (a float64 array, as the wrapper passes it) unchanged."""
-        k, m = self._k, len(u_ref)
+        k, m = self._barriers, len(u_ref)
         return FilterResult(
             u_ref.copy(), False, True, 0.0, [0.0] * k, [0.0] * k, "none", 0.0,
             [[0.0] * m for _ in range(k)], [0.0] * k, self._low, self._high, None, u_ref,
