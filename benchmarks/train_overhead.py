@@ -7,13 +7,16 @@
 For each env, PPO (the default hyperparameters) trains ``--steps`` steps
 unshielded and shielded, ``--repeats`` pairs in this one process after one
 discarded warm-up pair (the first runs of a process are slower: imports, JIT
-caches, page faults); the pairs alternate their order (none first, then cbf
-first; with ``--shell`` each round of three runs reverses the last) so drift
-cancels. Each run records its wall time and this process's CPU time
-(``time.process_time``: on a machine shared with other jobs the wall time also
-counts the time the other jobs held the cores, the CPU time does not). The
-table gives, for each, the median of each side, the ratio of the medians and
-the median of the per-pair ratios.
+caches, page faults); each round rotates the order of the last (none first,
+then cbf first; with ``--shell``'s three runs each takes each place once in
+three rounds) so drift cancels. Each run records its wall time (the whole
+run: its setup, the training, the one-episode evaluation and writing its
+folder) and this process's CPU time (``time.process_time``: on a machine shared
+with other jobs the wall time also counts the time the other jobs held the
+cores, the CPU time does not). The table gives, for each, the median of each
+side, the ratio of the medians and the median of the per-round ratios. PPO
+runs whole rollouts, so a run takes ``--steps`` rounded up to a multiple of
+``n_envs * n_steps``; the figures per env step divide by the steps it took.
 
 A second table attributes the difference: each run also sums the time spent
 inside the vector env's step (``DummyVecEnv.step_wait``: the env steps, with the
@@ -26,8 +29,9 @@ total carries plus anything indirect and the machine's noise. On a machine
 whose speed drifts between runs the attribution is the steadier of the two
 measures. Part "forwards" sums PPO's forward passes while it collects rollouts
 (``ActorCriticPolicy.forward``), the same computation in both runs: their extra
-time in the shielded run is indirect cost, the shield's code and data evicting
-PPO's from the caches between one forward pass and the next.
+time in the shielded run bounds the indirect cost (the shield's code and data
+evicting PPO's from the caches between one forward pass and the next), within
+the run-to-run noise.
 
 ``--shell`` adds a third run to each round, shielded by :class:`Unfiltered`: the same
 wrapper, ``info["shield"]`` and logging around a stand-in that returns the proposal
@@ -66,10 +70,11 @@ from typing import Any
 
 import numpy as np
 
+from safe_envs.errors import ConfigurationError
 from safe_envs.interface import env_class
 from safe_envs.spec import Array, SafetySpec
 from train.config import parse_key_values
-from train.run import RunConfig, run_training
+from train.run import RunConfig, run_training, validate
 from wrappers.filter import FilterResult
 from wrappers.registry import register_shield
 
@@ -91,7 +96,8 @@ class Unfiltered:
     It answers as the filter answers a proposal that meets every row (a copy of the
     proposal, ``k`` barrier values, no slack, ``backend="none"``), with zeros for the
     values and rows it does not compute, so the wrapper and the logger do their usual
-    work on it.
+    work on it. It keeps the proposal's dtype (SB3 passes float32 actions; the filter
+    converts them to float64, part of the filter's cost).
     """
 
     def __init__(self, spec: SafetySpec) -> None:
@@ -99,7 +105,7 @@ class Unfiltered:
         self._barriers = len(spec.barriers)
 
     def filter(self, x: Array, u_ref: Array) -> FilterResult:
-        """``u_ref`` (a float64 array, as the wrapper passes it) unchanged."""
+        """``u_ref`` (an array, as the wrapper passes it) unchanged."""
         k, m = self._barriers, len(u_ref)
         return FilterResult(
             u_ref.copy(), False, True, 0.0, [0.0] * k, [0.0] * k, "none", 0.0,
@@ -224,11 +230,16 @@ def main() -> None:
     envs = args.env or ENVS
     if args.shell and args.vec_env == "native":
         parser.error("--shell times the single-env wrapper: leave out --vec-env native")
-    setup = {
-        "vec_env": args.vec_env,
-        "n_envs": args.n_envs,
-        "hyperparams": parse_key_values(args.hyperparams, "--hyperparams"),
-    }
+    try:
+        setup = {
+            "vec_env": args.vec_env,
+            "n_envs": args.n_envs,
+            "hyperparams": parse_key_values(args.hyperparams, "--hyperparams"),
+        }
+        for env in envs:  # the errors python -m train gives, before any run
+            validate(_config(env, args.steps, "cbf", "runs", **setup))
+    except ConfigurationError as err:
+        parser.error(str(err))
     if args.profile:
         profile(envs, args.steps, **setup)
         return
@@ -236,7 +247,8 @@ def main() -> None:
     if args.shell:
         register_shield("unfiltered", Unfiltered)
         shields.append("unfiltered")
-    print(f"PPO, {args.steps} steps per run, median of {args.repeats} pairs after a warm-up\n")
+    rounds = "rounds of three" if args.shell else "pairs"
+    print(f"PPO, {args.steps} steps per run, median of {args.repeats} {rounds} after a warm-up\n")
     header = (
         f"{'env':30s} {'shield':>10s} {'clock':>5s} {'no shield s':>12s} {'shielded s':>11s} "
         f"{'ratio':>7s} {'pair ratio':>11s} {'pair ratios (min-max)':>22s}"
@@ -252,17 +264,18 @@ def main() -> None:
             }
             inside[env] = {shield: {part: [] for part in PARTS} for shield in shields}
             for r in range(-1, args.repeats):  # r = -1: the warm-up pair
-                for shield in shields if r % 2 == 0 else shields[::-1]:
+                turn = r % len(shields)
+                for shield in shields[turn:] + shields[:turn]:
                     cfg = _config(env, args.steps, shield, f"{tmp}/{r}", **setup)
                     spent[:] = [0, 0]
                     t0, c0 = time.perf_counter(), time.process_time()
-                    run_training(cfg)
+                    steps = run_training(cfg)["training"]["steps"]  # whole rollouts
                     if r >= 0:
                         times["wall"][shield].append(time.perf_counter() - t0)
                         times["cpu"][shield].append(time.process_time() - c0)
                         for part, ns in zip(PARTS, spent, strict=True):
-                            inside[env][shield][part].append(ns / 1e3 / args.steps)
-            per_step[env] = 1e6 * float(np.median(times["wall"]["none"])) / args.steps
+                            inside[env][shield][part].append(ns / 1e3 / steps)
+            per_step[env] = 1e6 * float(np.median(times["wall"]["none"])) / steps
             for shield in shields[1:]:
                 for clock, t in times.items():
                     a, b = np.median(t["none"]), np.median(t[shield])
