@@ -18,8 +18,8 @@ side, the ratio of the medians and the median of the per-round ratios. PPO
 runs whole rollouts, so a run takes ``--steps`` rounded up to a multiple of
 ``n_envs * n_steps``; the figures per env step divide by the steps it took.
 
-A second table attributes the difference: each run also sums the time spent
-inside the vector env's step (``DummyVecEnv.step_wait``: the env steps, with the
+A second table attributes the difference (:func:`train.timing.time_parts`):
+each run also sums the time spent inside the vector env's step (``DummyVecEnv.step_wait``: the env steps, with the
 shield's filter and ``info["shield"]`` when shielded, and SB3's copy of the
 infos) and inside the run's logging callback (``SafetyLogger._on_step``, which
 reads ``info["shield"]``), per env step: part "env steps". The shielded runs'
@@ -59,13 +59,11 @@ the whole run's column applies (the others name the single-env path's functions)
 from __future__ import annotations
 
 import argparse
-import contextlib
 import cProfile
 import inspect
 import pstats
 import tempfile
 import time
-from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -75,12 +73,11 @@ from safe_envs.interface import env_class
 from safe_envs.spec import Array, SafetySpec
 from train.config import parse_key_values
 from train.run import RunConfig, run_training, validate
+from train.timing import PARTS, time_parts
 from wrappers.filter import FilterResult
 from wrappers.registry import register_shield
 
 ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
-#: what the second table attributes (see _time_inside)
-PARTS = ("env steps", "forwards")
 #: (label, file suffix, function name) of the profiled functions
 PROFILED = (
     ("CBFSafetyWrapper.step", "wrappers/gym_wrapper.py", "step"),
@@ -111,49 +108,6 @@ class Unfiltered:
             u_ref.copy(), False, True, 0.0, [0.0] * k, [0.0] * k, "none", 0.0,
             [[0.0] * m for _ in range(k)], [0.0] * k, self._low, self._high, None, u_ref,
         )  # fmt: skip
-
-
-@contextlib.contextmanager
-def _time_inside() -> Iterator[list[int]]:
-    """While active, ``spent`` sums ns: [0] in the env steps and the logger, [1] in the forwards.
-
-    [0]: ``DummyVecEnv.step_wait`` (``GymnasiumVecEnv.step_wait`` with ``--vec-env
-    native``) and ``SafetyLogger._on_step``; [1]:
-    ``ActorCriticPolicy.forward``, which PPO calls only while collecting rollouts (its
-    updates call ``evaluate_actions``).
-    """
-    from stable_baselines3.common.policies import ActorCriticPolicy
-    from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from train.callbacks import SafetyLogger
-    from train.vec_env import GymnasiumVecEnv
-
-    spent = [0, 0]
-    originals = [
-        (DummyVecEnv, "step_wait", 0),
-        (GymnasiumVecEnv, "step_wait", 0),
-        (SafetyLogger, "_on_step", 0),
-        (ActorCriticPolicy, "forward", 1),
-    ]
-    saved = [getattr(cls, name) for cls, name, _ in originals]
-
-    def timed(method: Callable[..., Any], slot: int) -> Callable[..., Any]:
-        def run(*args: Any, **kwargs: Any) -> Any:
-            t0 = time.perf_counter_ns()
-            try:
-                return method(*args, **kwargs)
-            finally:
-                spent[slot] += time.perf_counter_ns() - t0
-
-        return run
-
-    for (cls, name, slot), method in zip(originals, saved, strict=True):
-        setattr(cls, name, timed(method, slot))
-    try:
-        yield spent
-    finally:
-        for (cls, name, _), method in zip(originals, saved, strict=True):
-            setattr(cls, name, method)
 
 
 def _config(env: str, steps: int, shield: str, folder: str, **setup: Any) -> RunConfig:
@@ -257,7 +211,7 @@ def main() -> None:
     #: per env, shield, part ("env steps", "forwards"): us per env step of each run
     inside: dict[str, dict[str, dict[str, list[float]]]] = {}
     per_step: dict[str, float] = {}
-    with tempfile.TemporaryDirectory() as tmp, _time_inside() as spent:
+    with tempfile.TemporaryDirectory() as tmp, time_parts() as spent:
         for env in envs:
             times: dict[str, dict[str, list[float]]] = {
                 clock: {shield: [] for shield in shields} for clock in ("wall", "cpu")
@@ -267,7 +221,7 @@ def main() -> None:
                 turn = r % len(shields)
                 for shield in shields[turn:] + shields[:turn]:
                     cfg = _config(env, args.steps, shield, f"{tmp}/{r}", **setup)
-                    spent[:] = [0, 0]
+                    spent[:] = [0] * len(PARTS)
                     t0, c0 = time.perf_counter(), time.process_time()
                     steps = run_training(cfg)["training"]["steps"]  # whole rollouts
                     if r >= 0:

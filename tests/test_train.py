@@ -242,3 +242,45 @@ def test_a_finished_run_is_recognised_by_its_arguments(tmp_path: Path) -> None:
     assert finished(cfg) and not finished(replace(cfg, device="cuda"))
     (cfg.run_dir() / "summary.json").unlink()  # summary.json is written last
     assert not finished(cfg)
+
+
+@pytest.mark.parametrize("vec_env", ["dummy", "native"])
+def test_time_parts_sums_the_env_steps_and_the_forwards_and_restores(
+    tmp_path: Path, vec_env: str
+) -> None:
+    """``train.timing.time_parts`` (what ``benchmarks/train_overhead.py`` attributes
+    with) counts time in both parts of a shielded PPO run on either vector env, only
+    while active, and puts the patched methods back."""
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from train.callbacks import SafetyLogger
+    from train.timing import PARTS, time_parts
+    from train.vec_env import GymnasiumVecEnv
+
+    methods = [
+        (DummyVecEnv, "step_wait"),
+        (GymnasiumVecEnv, "step_wait"),
+        (SafetyLogger, "_on_step"),
+        (ActorCriticPolicy, "forward"),
+    ]
+    before = [cls.__dict__[name] for cls, name in methods]
+    cfg = RunConfig(
+        algo="ppo",
+        env=ENVS[1],
+        n_timesteps=128,
+        n_envs=2,
+        vec_env=vec_env,
+        shield="cbf",
+        log_folder=str(tmp_path),
+        eval_episodes=1,
+        hyperparams={"n_steps": 64, "batch_size": 64, "n_epochs": 1},
+    )
+    with time_parts() as spent:
+        assert len(spent) == len(PARTS) and not any(spent)
+        run_training(cfg)
+        counted = list(spent)
+    assert all(ns > 0 for ns in counted), counted
+    assert [cls.__dict__[name] for cls, name in methods] == before
+    run_training(replace(cfg, log_folder=str(tmp_path / "again")))
+    assert spent == counted  # nothing counts once the block is left
