@@ -19,15 +19,16 @@ runs whole rollouts, so a run takes ``--steps`` rounded up to a multiple of
 ``n_envs * n_steps``; the figures per env step divide by the steps it took.
 
 A second table attributes the difference (:func:`train.timing.time_parts`):
-each run also sums the time spent inside the vector env's step (``DummyVecEnv.step_wait``: the env steps, with the
-shield's filter and ``info["shield"]`` when shielded, and SB3's copy of the
-infos) and inside the run's logging callback (``SafetyLogger._on_step``, which
-reads ``info["shield"]``), per env step: part "env steps". The shielded runs'
-extra time there is the shield's direct cost; divided by the unshielded run's
-time per env step it is the overhead the shield itself adds, which the run's
-total carries plus anything indirect and the machine's noise. On a machine
-whose speed drifts between runs the attribution is the steadier of the two
-measures. Part "forwards" sums PPO's forward passes while it collects rollouts
+each run also sums the time spent inside the vector env's step
+(``DummyVecEnv.step_wait``: the env steps, with the shield's filter and
+``info["shield"]`` when shielded, and SB3's copy of the infos) and inside the
+run's logging callback (``SafetyLogger._on_step``, which reads
+``info["shield"]``), per env step: part "env steps". The shielded runs' extra
+time there is the shield's direct cost; divided by the unshielded run's time
+per env step it is the overhead the shield itself adds, which the run's total
+carries plus anything indirect and the machine's noise. On a machine whose
+speed drifts between runs the attribution is the steadier of the two measures.
+Part "forwards" sums PPO's forward passes while it collects rollouts
 (``ActorCriticPolicy.forward``), the same computation in both runs: their extra
 time in the shielded run bounds the indirect cost (the shield's code and data
 evicting PPO's from the caches between one forward pass and the next), within
