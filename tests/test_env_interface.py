@@ -1,6 +1,6 @@
 """Every registered env declares the SafeEnv interface, and generic code reaches it only that way.
 
-Issue 12, part 3 ("a third env is one module"): an env is its module (plus its
+An env is its package (plus its
 registration in ``safe_envs.ENV_IDS`` and its tests). These tests run over every
 id in ``safe_envs.ENV_IDS``, so a new env is checked as soon as it is registered:
 
@@ -8,13 +8,14 @@ id in ``safe_envs.ENV_IDS``, so a new env is checked as soon as it is registered
     on a reset env: the nominal controller, the trace signals the declared
     figures read, the report figures (drawn by ``eval.report``), the
     reachability problems and the shipped tables;
-(b) no module outside the env's own module (every ``.py`` under ``safe_envs/``,
-    ``wrappers/``, ``train/``, ``eval/`` and ``benchmarks/`` except that module
-    and the registration in ``safe_envs/__init__.py``) imports the env's module
-    or names what it defines, and no generic module (those, less every env
-    module: a module defining a ``SafeEnv`` subclass, which has its own physics
-    and vocabulary) reads an attribute only that env has (checked on the syntax
-    tree);
+(b) no module outside the env's own package (every ``.py`` under ``safe_envs/``,
+    ``wrappers/``, ``train/``, ``eval/`` and ``benchmarks/`` except that package's
+    files and the registration in ``safe_envs/__init__.py``) imports the env's
+    package, and no generic module (those, less every env package, the shared
+    wings such as ``safe_envs/arms/`` and any module defining a ``SafeEnv``
+    subclass, which have their own physics and vocabulary) names what the
+    package defines or reads an attribute only that env has (checked on the
+    syntax tree);
 (c) generic code does not dispatch on the env's id (comparisons, ``startswith``,
     dictionary keys); ids as defaults, in docstrings and in example lists are fine.
 """
@@ -52,13 +53,18 @@ ALLOWED_ATTRIBUTES: frozenset[str] = frozenset({"_backup", "collision"})
 
 
 # ---------------------------------------------------------------------- facts about each env
+#: Shared wings: packages of env code that several env packages import (never generic code)
+WINGS = (ROOT / "safe_envs" / "arms",)
+
+
 @dataclass(frozen=True)
 class EnvFacts:
     env_id: str
     cls: type
     module: str  # e.g. "safe_envs.arm_reach"
-    path: Path
-    public_names: frozenset[str]  # public top-level names the module defines
+    path: Path  # the module's file (a package's ``__init__.py``)
+    files: frozenset[Path]  # the module's file, or every file of its package
+    public_names: frozenset[str]  # public top-level names the module's files define
     attributes: frozenset[str]  # instance and class attribute names (below SafeEnv)
 
 
@@ -103,14 +109,22 @@ def _facts() -> dict[str, EnvFacts]:
     out = {}
     for env_id in ENV_IDS:
         module, _ = _module_of(env_id)
-        path = ROOT / Path(*module.split(".")).with_suffix(".py")
-        tree = ast.parse(path.read_text())
-        public = {n for n in _top_level_names(tree) if not n.startswith("_")}
+        package = ROOT / Path(*module.split("."))
+        if package.is_dir():
+            path, files = package / "__init__.py", set(package.rglob("*.py"))
+        else:
+            path = package.with_suffix(".py")
+            files = {path}
+        public = {
+            n for f in files for n in _top_level_names(ast.parse(f.read_text()))
+            if not n.startswith("_")
+        }  # fmt: skip
         out[env_id] = EnvFacts(
             env_id,
             env_class(env_id),
             module,
             path,
+            frozenset(files),
             frozenset(public),
             frozenset(_instance_attributes(env_id)),
         )
@@ -125,9 +139,9 @@ def _specific_attributes(env_id: str) -> frozenset[str]:
 
 
 def _generic_files(env_id: str) -> list[Path]:
-    own = _facts()[env_id].path
+    own = _facts()[env_id].files
     files = {p for d in GENERIC_DIRS for p in (ROOT / d).rglob("*.py")}
-    return sorted(files - {own, REGISTRATION})
+    return sorted(files - own - {REGISTRATION})
 
 
 def _defines_a_safe_env(tree: ast.Module) -> bool:
@@ -142,8 +156,9 @@ def _defines_a_safe_env(tree: ast.Module) -> bool:
 
 @functools.cache
 def _env_modules() -> frozenset[Path]:
-    """Every env module: the registered ones and any module defining a SafeEnv subclass."""
-    found = {f.path for f in _facts().values()}
+    """Every env file: the registered packages', the wings' and any defining a SafeEnv subclass."""
+    found = {p for f in _facts().values() for p in f.files}
+    found |= {p for wing in WINGS for p in wing.rglob("*.py")}
     for d in GENERIC_DIRS:
         for path in (ROOT / d).rglob("*.py"):
             if _defines_a_safe_env(ast.parse(path.read_text())):
@@ -287,9 +302,10 @@ def _naming_violations(env_id: str, path: Path, source: str | None = None) -> li
     facts = _facts()[env_id]
     module = facts.module
     tree = ast.parse(path.read_text() if source is None else source)
-    names = facts.public_names - _top_level_names(tree)
-    # another env's module has its own physics (gravity, masses, ...): names only there
+    # another env's package (or a wing) has its own physics and vocabulary (gravity, masses,
+    # a design, its region's reasons): there only importing the env's package is a violation
     generic = path not in _env_modules() and not _defines_a_safe_env(tree)
+    names = facts.public_names - _top_level_names(tree) if generic else frozenset()
     attributes = _specific_attributes(env_id) if generic else frozenset()
     out = []
 
@@ -469,3 +485,4 @@ def test_ids_as_defaults_and_examples_are_fine() -> None:
 def test_env_modules_resolve_through_their_entry_points() -> None:
     for env_id, facts in _facts().items():
         assert importlib.import_module(facts.module).__file__ == str(facts.path), env_id
+        assert facts.path in facts.files, env_id
