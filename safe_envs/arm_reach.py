@@ -24,6 +24,14 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.arms.kinematics import (
+    _angles,
+    cover_points,
+    forward_kinematics,
+    jacobian,
+    joint_positions,
+    segment_clearances,
+)
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
@@ -34,14 +42,6 @@ from safe_envs.errors import (
     check_reset_options,
 )
 from safe_envs.interface import Figure, SafeEnv, WorkspaceFigure
-from safe_envs.planar_arm import (
-    _angles,
-    cover_points,
-    forward_kinematics,
-    jacobian,
-    joint_positions,
-    segment_clearances,
-)
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 from safe_envs.vector import Group, NativeVectorEnv, stack_infos
@@ -428,11 +428,11 @@ class ArmReachEnv(SafeEnv):
     **Whole-arm collision** (``collision="links"``). The constraints are the
     exact segment-to-disk clearances ``c_ij(q) = dist(link_i(q), c_j) - (r_j +
     delta) >= 0`` per link ``i`` and obstacle ``j`` (in m,
-    :func:`safe_envs.planar_arm.segment_clearances`; ``info["constraint_values"]``
+    :func:`safe_envs.arms.kinematics.segment_clearances`; ``info["constraint_values"]``
     lists them link by link). The segment distance is only once differentiable,
     so the barriers live on a *cover*: each link carries ``points_per_link``
     points ``X_p`` at fractions ``t = 1/m, .., 1`` of its length
-    (:func:`safe_envs.planar_arm.cover_points`), and per point and obstacle
+    (:func:`safe_envs.arms.kinematics.cover_points`), and per point and obstacle
 
         h_pj(q) = ||X_p(q) - c_j||^2 - (R_j^2 + s_i^2),   R_j = r_j + delta,
 
@@ -1560,7 +1560,7 @@ class ArmReachEnv(SafeEnv):
         """The link barriers ``h_pj = ||X_p - c_j||^2 - (R_j^2 + s_i^2)`` and their gradients.
 
         ``grad_k h_pj = 2 (X_p - c_j) . perp(X_p - J_k)`` (``perp(x, y) = (-y, x)``), i.e.
-        ``2 d grad d`` of :func:`safe_envs.planar_arm.point_clearance_terms`. Rows are point
+        ``2 d grad d`` of :func:`safe_envs.arms.kinematics.point_clearance_terms`. Rows are point
         major: row ``p k_obs + j``. Broadcasts over leading axes.
         """
         x, y, rx, ry = self._cover_positions(q)
@@ -2025,7 +2025,8 @@ class ArmReachEnv(SafeEnv):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode= to gym.make")
             return None
-        from safe_envs.rendering import Canvas, draw_planar_arm
+        from safe_envs.arms.render import draw_planar_arm
+        from safe_envs.rendering import Canvas
 
         if self._canvas is None:
             self._canvas = Canvas(

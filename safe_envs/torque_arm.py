@@ -22,7 +22,15 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.arm_planning import RouteFollower
+from safe_envs.arms.kinematics import (
+    cover_points,
+    forward_kinematics,
+    jacobian,
+    joint_positions,
+    point_clearance_terms,
+    segment_clearances,
+)
+from safe_envs.arms.planning import RouteFollower
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
@@ -33,14 +41,6 @@ from safe_envs.errors import (
     check_reset_options,
 )
 from safe_envs.interface import Line, Panel, Reference, SafeEnv, SignalFigure, WorkspaceFigure
-from safe_envs.planar_arm import (
-    cover_points,
-    forward_kinematics,
-    jacobian,
-    joint_positions,
-    point_clearance_terms,
-    segment_clearances,
-)
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 from safe_envs.vector import Group, NativeVectorEnv, stack_infos
 
@@ -710,7 +710,7 @@ class ComputedTorqueReaching:
     normalized by ``max_torque`` and clipped to the box. The reference:
 
     - with ``route=True`` (the default), towards the next waypoint of a
-      joint-space route from :class:`safe_envs.arm_planning.RouteFollower` (a
+      joint-space route from :class:`safe_envs.arms.planning.RouteFollower` (a
       wavefront planner over the joint grid, replanned each episode), at
       ``speed_fraction`` of the joint-speed limit. The planner reads the obstacle
       disks from the observation and keeps ``route_margin`` (default: the
@@ -885,7 +885,7 @@ class TorqueArmReachEnv(SafeEnv):
     ## Safety
     Constraints (what ``info["cost"]`` charges): ``c_ij(q) = dist(link_i(q),
     C_j) - (r_j + delta) >= 0``, the exact segment-to-disk distance
-    (:func:`safe_envs.planar_arm.segment_clearances`; only the tip with
+    (:func:`safe_envs.arms.kinematics.segment_clearances`; only the tip with
     ``"end_effector"``), the joint-speed limits ``V_k -+ qd_k >= 0`` and the
     joint-angle limits ``joint_limit -+ q_i >= 0`` of the relative joints
     ``i >= 2`` (a folded arm's links would lie on each other, and there no
@@ -2280,7 +2280,8 @@ class TorqueArmReachEnv(SafeEnv):
 
             gym.logger.warn("render() called without a render_mode; pass render_mode= to gym.make")
             return None
-        from safe_envs.rendering import Canvas, draw_planar_arm
+        from safe_envs.arms.render import draw_planar_arm
+        from safe_envs.rendering import Canvas
 
         if self._canvas is None:
             self._canvas = Canvas(

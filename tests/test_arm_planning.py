@@ -1,4 +1,4 @@
-"""The joint-space wavefront planner and its route follower (safe_envs.arm_planning)."""
+"""The joint-space wavefront planner and its route follower (safe_envs.arms.planning)."""
 
 from __future__ import annotations
 
@@ -8,13 +8,13 @@ import math
 import numpy as np
 import pytest
 
-from safe_envs.arm_planning import (
+from safe_envs.arms.kinematics import forward_kinematics, segment_clearances
+from safe_envs.arms.planning import (
     RouteFollower,
     _wavefront,
     link_clearance_many,
     plan_joint_route,
 )
-from safe_envs.planar_arm import forward_kinematics, segment_clearances
 
 
 @pytest.mark.parametrize("n", [2, 3, 4])

@@ -12,12 +12,12 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import safe_envs  # noqa: F401
+from safe_envs.arms.kinematics import cover_points, point_clearance_terms, segment_clearances
 from safe_envs.errors import (
     ConfigurationError,
     SpecificationError,
     UncertifiedConfigurationError,
 )
-from safe_envs.planar_arm import cover_points, point_clearance_terms, segment_clearances
 from safe_envs.spec import SafetySpec
 from safe_envs.torque_arm import ArmDynamics, TorqueArmReachEnv
 from tests.arm_testing import finite_differences as _fd

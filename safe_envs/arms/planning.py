@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from safe_envs.planar_arm import forward_kinematics, jacobian, joint_positions
+from safe_envs.arms.kinematics import forward_kinematics, jacobian, joint_positions
 from safe_envs.spec import Array
 
 __all__ = ["link_clearance_many", "plan_joint_route"]
@@ -46,7 +46,7 @@ def link_clearance_many(
 
     ``min_ij (min_{t in [0, 1]} ||A_i + t (B_i - A_i) - C_j|| - R_j)`` for each
     row of ``q`` (shape ``(N, n)``); the same distance as
-    :func:`safe_envs.planar_arm.segment_clearances`, batched over poses.
+    :func:`safe_envs.arms.kinematics.segment_clearances`, batched over poses.
 
     Returns:
         ``(N,)`` clearances (m); ``+inf`` when there are no disks.
