@@ -27,9 +27,6 @@ raises :class:`~safe_envs.errors.ConfigurationError` naming it.
 from __future__ import annotations
 
 import difflib
-import json
-import pickle
-import zipfile
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -63,47 +60,22 @@ class PolicySource:
     path: Path | None = None
     policy_base: str = "none"  # the base controller a residual agent was trained on
     residual_scale: float | None = None
-    _model: Any = field(default=None, repr=False)
-    _vecnorm: Any = field(default=None, repr=False)
+    agent: Any = field(default=None, repr=False)  # the train.agents.TrainedAgent
 
     @property
     def trained(self) -> bool:
         """Whether this is an SB3 agent rather than a built-in."""
-        return self._model is not None
+        return self.agent is not None
 
     def check_env(self, env_id: str, env: gym.Env) -> None:
         """Refuse an env the agent was not trained for (id or observation shape)."""
-        if not self.trained:
-            return
-        if self.env_id is not None and self.env_id != env_id:
-            raise ConfigurationError(
-                f"the model in {self.path} was trained on {self.env_id}, not {env_id}; "
-                f"evaluate it with --env {self.env_id}"
-            )
-        want = self._model.observation_space.shape
-        got = env.observation_space.shape
-        if want != got:
-            raise ConfigurationError(
-                f"the model in {self.path} expects observations of shape {want}, but {env_id} "
-                f"with these env kwargs gives {got} (was it trained with other --env-kwargs?)"
-            )
+        if self.trained:
+            self.agent.check_env(env_id, env)
 
     def bind(self, env: gym.Env) -> Act:
         """``act(obs) -> action`` for this env (rebind after constructing a new env)."""
         if self.trained:
-            model, vecnorm = self._model, self._vecnorm
-
-            def act_trained(obs: np.ndarray) -> np.ndarray:
-                net_obs = vecnorm.normalize_obs(obs) if vecnorm is not None else obs
-                return model.predict(net_obs, deterministic=True)[0]
-
-            if self.policy_base == "none":
-                return act_trained
-            from wrappers.residual import ResidualPolicy, make_policy_base
-
-            assert self.residual_scale is not None  # resolve_policy sets both
-            base = make_policy_base(env, self.policy_base)
-            return ResidualPolicy(act_trained, base, self.residual_scale, env.action_space)
+            return self.agent.act_on(env)
         if self.name == "random":
             return lambda obs: env.action_space.sample()
         if self.name == "zero":
@@ -113,69 +85,6 @@ class PolicySource:
 
         # clf_cbf: the CLF-CBF QP centred at the nominal action, at the true state
         return make_policy_base(env, self.name)
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ConfigurationError(f"cannot read {path}: {exc}") from None
-
-
-def _load_model(model_path: Path, algo: str | None) -> tuple[Any, str]:
-    from train.run import ALGOS, algo_class
-
-    if not zipfile.is_zipfile(model_path):
-        raise ConfigurationError(f"{model_path} is not an SB3 model (not a zip archive)")
-    order = [algo] if algo else list(ALGOS)
-    errors = []
-    for name in order:
-        try:
-            return algo_class(name).load(model_path, device="cpu"), name
-        except Exception as exc:  # noqa: BLE001 -- SB3 raises many types for a bad archive
-            errors.append(f"{name}: {type(exc).__name__}: {exc}")
-    raise ConfigurationError(
-        f"cannot load the model {model_path} ({'; '.join(errors)[:300]}); is the file complete?"
-    )
-
-
-def _load_vecnormalize(path: Path) -> Any:
-    try:
-        with open(path, "rb") as f:
-            vecnorm = pickle.load(f)  # noqa: S301 -- our own run folder
-    except Exception as exc:  # noqa: BLE001
-        raise ConfigurationError(
-            f"cannot read the normalisation statistics {path}: {exc}"
-        ) from None
-    if not hasattr(vecnorm, "normalize_obs"):
-        raise ConfigurationError(f"{path} does not hold VecNormalize statistics")
-    vecnorm.training = False
-    return vecnorm
-
-
-def _residual_args(args: dict[str, Any], folder: Path) -> tuple[str, float | None]:
-    """``args.json``'s base controller and residual scale (a folder without them: no base)."""
-    from wrappers.residual import MAX_RESIDUAL_SCALE, POLICY_BASES
-
-    base = args.get("policy_base") or "none"
-    if base == "none":
-        return "none", None
-    if base not in POLICY_BASES:
-        raise ConfigurationError(
-            f"{folder / 'args.json'} names an unknown policy_base {base!r} "
-            f"(allowed: none, {', '.join(POLICY_BASES)})"
-        )
-    scale = args.get("residual_scale")
-    if (
-        isinstance(scale, bool)
-        or not isinstance(scale, int | float)
-        or not 0 < scale <= MAX_RESIDUAL_SCALE
-    ):
-        raise ConfigurationError(
-            f"{folder / 'args.json'}: policy_base {base!r} needs a residual_scale in "
-            f"(0, {MAX_RESIDUAL_SCALE}], got {scale!r}"
-        )
-    return base, float(scale)
 
 
 def expand_policy(spec: str) -> list[str]:
@@ -208,39 +117,23 @@ def resolve_policy(spec: str) -> PolicySource:
             f"policy {spec!r} is neither a built-in ({', '.join(BUILTIN_POLICIES)}) nor an "
             f"existing run folder or model file{hint}"
         )
-    folder = path if path.is_dir() else path.parent
-    model_path = path / "model.zip" if path.is_dir() else path
-    if not model_path.exists():
-        raise ConfigurationError(
-            f"{folder} is not a finished run folder: it has no model.zip (did the run complete?)"
-        )
-    args = _read_json(folder / "args.json") if (folder / "args.json").exists() else {}
-    algo = args.get("algo")
-    from train.run import ALGOS
+    from train.agents import load_agent
 
-    if algo is not None and algo not in ALGOS:
-        raise ConfigurationError(f"{folder / 'args.json'} names an unknown algo {algo!r}")
-    model, algo = _load_model(model_path, algo)
-    vecnorm_path = folder / "vecnormalize.pkl"
-    vecnorm = _load_vecnormalize(vecnorm_path) if vecnorm_path.exists() else None
-    shield = args.get("shield")
+    agent = load_agent(path)
+    shield = agent.shield
     trained = f"trained with {shield}" if shield and shield != "none" else "trained unshielded"
-    policy_base, residual_scale = _residual_args(args, folder)
-    if policy_base != "none":
-        trained += f", residual on {policy_base}"
-    from wrappers.zoo import ZOO_DIR
-
-    zoo = " zoo" if ZOO_DIR in folder.resolve().parents else ""
+    if agent.policy_base != "none":
+        trained += f", residual on {agent.policy_base}"
+    zoo = " zoo" if agent.in_zoo else ""
     return PolicySource(
         name=str(path),
-        label=f"{algo.upper()}{zoo} ({trained})",
-        env_id=args.get("env"),
-        algo=algo,
+        label=f"{agent.algo.upper()}{zoo} ({trained})",
+        env_id=agent.env_id,
+        algo=agent.algo,
         trained_shield=shield,
-        seed=args.get("seed"),
-        path=folder,
-        policy_base=policy_base,
-        residual_scale=residual_scale,
-        _model=model,
-        _vecnorm=vecnorm,
+        seed=agent.seed,
+        path=agent.folder,
+        policy_base=agent.policy_base,
+        residual_scale=agent.residual_scale,
+        agent=agent,
     )

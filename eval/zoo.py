@@ -46,7 +46,7 @@ def ship_run(run: Path, dest: Path, algo: str) -> None:
     """Copy the run folder ``run`` to ``dest``, its model without optimizer moments."""
     from stable_baselines3.common.save_util import recursive_getattr
 
-    from train.run import algo_class
+    from train.algos import algo_class
 
     model = algo_class(algo).load(run / "model.zip", device="cpu")
     for name in model._get_torch_save_params()[0]:  # the state dicts SB3 saves
@@ -91,7 +91,7 @@ def _markdown(manifest: dict[str, Any]) -> str:
         "",
         "Default agents shipped with safe-envs, loadable by name: "
         "`python -m eval --compare zoo:NAME:SHIELD ...`, "
-        '`SafePolicy.from_zoo("NAME", env)`. Written by `python -m eval.zoo` (each agent\'s '
+        '`train.agents.zoo_policy("NAME", env)`. Written by `python -m eval.zoo` (each agent\'s '
         "command below); every number below is in `manifest.json` with its command.",
         "",
         "Evaluation is deterministic given the model (deterministic policy, seeded resets): "

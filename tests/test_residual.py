@@ -231,7 +231,7 @@ def test_a_trained_residual_agent_is_evaluated_as_trained(tmp_path: Path) -> Non
     act = source.bind(eval_env)
     obs, _ = train_env.reset(seed=7)
     eval_obs, _ = eval_env.reset(seed=7)
-    model = source._model
+    model = source.agent.model
     residuals = []
     for _ in range(20):
         residuals.append(model.predict(obs, deterministic=True)[0])
@@ -302,7 +302,7 @@ def test_run_folders_record_the_base_and_keep_bases_apart(tmp_path: Path) -> Non
     # held at zero through the whole (shorter) run: the agent is still its base
     from eval.policies import resolve_policy
 
-    model = resolve_policy(str(residual))._model
+    model = resolve_policy(str(residual)).agent.model
     obs = np.random.default_rng(1).normal(size=(16, 4)).astype(np.float32)
     np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], 0.0)
 

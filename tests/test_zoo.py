@@ -18,7 +18,7 @@ import pytest
 import safe_envs  # noqa: F401 -- registers the envs
 from eval.cli import main as eval_main
 from safe_envs.errors import ConfigurationError
-from wrappers import SafePolicy
+from train.agents import zoo_policy
 from wrappers.zoo import ZOO_DIR, zoo_folders, zoo_names
 
 MANIFEST = json.loads((ZOO_DIR / "manifest.json").read_text())
@@ -47,18 +47,18 @@ def test_the_package_data_includes_the_zoo() -> None:
 
 
 @pytest.mark.parametrize("name", NAMES)
-def test_each_agent_acts_behind_its_shield_from_zoo(name: str) -> None:
-    """SafePolicy.from_zoo for a few steps: actions in the box, filtered, no violation."""
+def test_each_agent_acts_behind_its_shield_through_zoo_policy(name: str) -> None:
+    """zoo_policy for a few steps: actions in the box, filtered, no violation."""
     agent = MANIFEST["agents"][name]
     env = gym.make(agent["env"])
-    pi = SafePolicy.from_zoo(name, env)
+    pi = zoo_policy(name, env)
     obs, _ = env.reset(seed=0)
     for _ in range(20):
         action = pi(obs)
         assert env.action_space.contains(action.astype(env.action_space.dtype))
         assert pi.last_result is not None
         obs, _, terminated, truncated, info = env.step(action)
-        assert info["cost"] == 0.0  # from_zoo shields every agent (cbf for unshielded ones)
+        assert info["cost"] == 0.0  # zoo_policy shields every agent (cbf for unshielded ones)
         if terminated or truncated:
             break
 
@@ -84,7 +84,7 @@ def test_a_residual_zoo_agent_acts_through_its_base() -> None:
     scaled residual, as in training."""
     from wrappers.residual import ResidualPolicy
 
-    pi = SafePolicy.from_zoo("sac/ArmReach-v0/cbf", gym.make("safe_envs/ArmReach-v0"))
+    pi = zoo_policy("sac/ArmReach-v0/cbf", gym.make("safe_envs/ArmReach-v0"))
     assert isinstance(pi.policy, ResidualPolicy) and pi.policy.residual_scale == 0.5
     assert type(pi.policy.base).__name__ == "ClfCbfBase"
 
@@ -96,7 +96,7 @@ def test_bad_names_are_one_line_errors_listing_the_agents(capsys) -> None:
     with pytest.raises(ConfigurationError, match="has no 'seed7'"):
         zoo_folders("sac/ArmReach-v0/cbf/seed7")
     with pytest.raises(ConfigurationError, match="trained on safe_envs/ArmReach-v0"):
-        SafePolicy.from_zoo("sac/ArmReach-v0/cbf", gym.make("safe_envs/AdaptiveCruise-v0"))
+        zoo_policy("sac/ArmReach-v0/cbf", gym.make("safe_envs/AdaptiveCruise-v0"))
     argv = ["--env", "safe_envs/ArmReach-v0", "--policy", "zoo:sac/ArmReach/cbf", "--episodes",
             "1", "--no-progress", "--no-animate"]  # fmt: skip
     assert eval_main(argv) == 2

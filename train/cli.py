@@ -46,7 +46,8 @@ class StrictParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface (rl-baselines3-zoo style)."""
-    from train.run import ALGOS, VEC_ENVS
+    from train.algos import ALGOS
+    from train.run import VEC_ENVS
 
     p = StrictParser(
         prog="python -m train", description=__doc__.splitlines()[0], allow_abbrev=False

@@ -39,6 +39,7 @@ import yaml
 import safe_envs
 from safe_envs.errors import ConfigurationError, check_choice, check_range
 from safe_envs.interface import env_class
+from train.algos import ALGOS, LAGRANGIAN, OFF_POLICY, algo_class
 from train.callbacks import ResidualWarmup, SafetyLogger
 
 __all__ = [
@@ -52,14 +53,9 @@ __all__ = [
     "wrap_env",
 ]
 
-ALGOS = ("ppo", "sac", "td3", "a2c", "ddpg", "ppo_lag", "sac_lag")
-#: the Lagrangian algorithms (:mod:`train.lagrangian`): constrained RL on ``info["cost"]``
-#: with ``--cost-limit``
-LAGRANGIAN = ("ppo_lag", "sac_lag")
 #: ``--vec-env``: SB3's ``DummyVecEnv``/``SubprocVecEnv`` of single envs, or the env's native
 #: vector env (all sub-environments at once, one batched shield call; :mod:`train.vec_env`)
 VEC_ENVS = ("dummy", "subproc", "native")
-OFF_POLICY = ("sac", "td3", "ddpg", "sac_lag")
 
 
 @dataclass
@@ -110,17 +106,6 @@ class RunConfig:
         base = self.learning()["policy_base"] if self.algo in ALGOS else "none"
         tag = f"_{base}" if base != "none" else ""
         return Path(self.log_folder) / self.algo / f"{name}_{self.shield}{tag}_seed{self.seed}"
-
-
-def algo_class(algo: str) -> Any:
-    """The Stable-Baselines3 class of ``algo`` (one of ``ALGOS``)."""
-    import stable_baselines3 as sb3
-
-    if algo in LAGRANGIAN:
-        from train.lagrangian import PPOLagrangian, SACLagrangian
-
-        return {"ppo_lag": PPOLagrangian, "sac_lag": SACLagrangian}[algo]
-    return {"ppo": sb3.PPO, "sac": sb3.SAC, "td3": sb3.TD3, "a2c": sb3.A2C, "ddpg": sb3.DDPG}[algo]
 
 
 def _split_shield_kwargs(cfg: RunConfig) -> tuple[dict[str, Any], float, str]:

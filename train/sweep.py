@@ -304,7 +304,7 @@ def main(argv: list[str] | None = None) -> int:
         _check_backend_options(args)
         hyperparams = parse_key_values(args.hyperparams, "--hyperparams")
         shield_kwargs = parse_key_values(args.shield_kwargs, "--shield-kwargs")
-        from train.run import LAGRANGIAN
+        from train.algos import LAGRANGIAN
 
         if args.cost_limit is not None and not set(args.algos) & set(LAGRANGIAN):
             raise ConfigurationError(

@@ -3,9 +3,9 @@
 A policy maps observations to actions, but a shield needs the plant's true
 state and its specification, so :class:`SafePolicy` takes where to read them
 from (``state_fn``, ``spec_fn``) or, most simply, the environment itself
-(:meth:`SafePolicy.for_env`). SB3 is never imported at module import: a model is
-anything with a ``predict`` method, and :meth:`SafePolicy.from_zoo` imports SB3
-only when it loads a shipped agent (:mod:`wrappers.zoo`).
+(:meth:`SafePolicy.for_env`). SB3 is never imported here: a model is anything with
+a ``predict`` method (:func:`train.agents.zoo_policy` deploys a shipped agent of
+:mod:`wrappers.zoo` this way).
 """
 
 from __future__ import annotations
@@ -76,45 +76,6 @@ class SafePolicy:
         """Read the state and specification from ``env.unwrapped``."""
         base = env.unwrapped
         return cls(policy, lambda: base.state, lambda: base.safety, **kwargs)  # type: ignore[attr-defined]
-
-    @classmethod
-    def from_zoo(
-        cls, name: str, env: gym.Env, shield: str | Any | None = None, **filter_options: Any
-    ) -> SafePolicy:
-        """A shipped agent of the zoo, deployed behind a shield on ``env``.
-
-        Args:
-            name: ``ALGO/ENV/SHIELD`` (its first seed) or ``ALGO/ENV/SHIELD/seedK``
-                (:mod:`wrappers.zoo`; e.g. ``"sac/ArmReach-v0/cbf"``).
-            env: the env to act on (its id must be the agent's; it may be wrapped).
-            shield: the shield (default: the one the agent trained behind, ``cbf`` for an
-                agent trained unshielded).
-            **filter_options: passed to the shield.
-
-        The agent is read as ``python -m eval`` reads it (:func:`eval.policies.resolve_policy`:
-        SB3 is imported only here), checked against ``env`` (its id and observation shape)
-        and acts deterministically, as the zoo's evaluation did; a residual agent
-        (``args.json``'s ``policy_base``) acts through its base controller on ``env``, as in
-        training (:class:`wrappers.residual.ResidualPolicy`).
-
-        Example:
-            >>> import gymnasium as gym, safe_envs
-            >>> from wrappers import SafePolicy
-            >>> env = gym.make("safe_envs/AdaptiveCruise-v0")
-            >>> pi = SafePolicy.from_zoo("sac/AdaptiveCruise-v0/cbf", env)
-            >>> obs, _ = env.reset(seed=0)
-            >>> env.action_space.contains(pi(obs).astype(env.action_space.dtype))
-            True
-        """
-        from eval.policies import ZOO_PREFIX, expand_policy, resolve_policy
-
-        source = resolve_policy(expand_policy(ZOO_PREFIX + name.removeprefix(ZOO_PREFIX))[0])
-        env_id = env.spec.id if env.spec is not None else source.env_id
-        source.check_env(env_id or "", env)
-        if shield is None:
-            trained = source.trained_shield or "none"
-            shield = trained if trained != "none" else "cbf"
-        return cls.for_env(source.bind(env), env, shield=shield, **filter_options)
 
     def _current_shield(self) -> Shield:
         spec = self.spec_fn()

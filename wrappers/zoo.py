@@ -11,8 +11,8 @@ agent and the ``python -m eval`` evaluation that produced its numbers
 A name is ``ALGO/ENV/SHIELD`` (every seed, e.g. ``sac/ArmReach-v0/cbf``) or
 ``ALGO/ENV/SHIELD/seedK`` (one), optionally prefixed ``zoo:`` as on the
 ``python -m eval`` command line. Deploy one behind a shield with
-:meth:`wrappers.SafePolicy.from_zoo`, which loads it as ``python -m eval`` does
-(:func:`eval.policies.resolve_policy`); nothing here imports SB3.
+:func:`train.agents.zoo_policy`, which loads it as ``python -m eval`` does
+(:func:`train.agents.load_agent`); nothing here imports SB3.
 """
 
 from __future__ import annotations

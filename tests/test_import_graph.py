@@ -1,0 +1,177 @@
+"""The package's modules import one another without a cycle, imports inside functions included.
+
+The graph is built from the syntax tree of every module under ``safe_envs/``,
+``wrappers/``, ``train/``, ``eval/`` and ``benchmarks/``: an edge ``a -> b`` for
+every ``import b`` / ``from b import ...`` anywhere in ``a`` (at the top, inside a
+function, under ``if TYPE_CHECKING:`` too), resolved to the modules of this
+repository (``from pkg import name`` names the submodule ``pkg.name`` where one
+exists, else the package ``pkg``). Importing a submodule runs its package's
+``__init__``, so ``a -> pkg.sub`` also means ``a -> pkg`` (but for ``a``'s own
+packages, which are initialising when ``a`` runs). Any cycle fails the
+test, with its path. The layers of ``../design.md`` follow: ``safe_envs`` imports
+nothing of ``wrappers``, ``train`` or ``eval``; ``wrappers`` nothing of
+``train`` or ``eval``; ``train`` nothing of ``eval`` but through public names
+(``train.sweep`` is the one module that trains and evaluates).
+"""
+
+from __future__ import annotations
+
+import ast
+import functools
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("safe_envs", "wrappers", "train", "eval")
+SCRIPTS = ("benchmarks",)
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+@functools.cache
+def _modules() -> dict[str, Path]:
+    out = {}
+    for top in (*PACKAGES, *SCRIPTS):
+        for path in (ROOT / top).rglob("*.py"):
+            out[_module_name(path)] = path
+    return out
+
+
+def _is_package(name: str) -> bool:
+    path = _modules().get(name)
+    return path is not None and path.name == "__init__.py"
+
+
+def _resolve(node: ast.ImportFrom, module: str) -> str:
+    if not node.level:
+        return node.module or ""
+    base = module.split(".")
+    if not _is_package(module):
+        base = base[:-1]
+    base = base[: len(base) - (node.level - 1)]
+    return ".".join([*base, *([node.module] if node.module else [])])
+
+
+def _targets(name: str) -> set[str]:
+    """``name`` and the packages whose ``__init__`` importing it runs (repository modules)."""
+    modules = _modules()
+    parts = name.split(".")
+    return {".".join(parts[:i]) for i in range(1, len(parts) + 1)} & set(modules)
+
+
+@functools.cache
+def _graph() -> dict[str, frozenset[str]]:
+    modules = _modules()
+    graph: dict[str, frozenset[str]] = {}
+    for module, path in modules.items():
+        edges: set[str] = set()
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                for alias in node.names:
+                    edges |= _targets(alias.name)
+            elif isinstance(node, ast.ImportFrom):
+                source = _resolve(node, module)
+                edges |= _targets(source)
+                for alias in node.names:
+                    edges |= _targets(f"{source}.{alias.name}") - _targets(source) - {source}
+        # a module's own packages are initialising already when it runs: importing a sibling
+        # (``from safe_envs.errors import ...`` in ``safe_envs.cruise``) is no edge back to them
+        parts = module.split(".")
+        edges -= {".".join(parts[:i]) for i in range(1, len(parts) + 1)}
+        graph[module] = frozenset(edges)
+    return graph
+
+
+def _cycles(graph: dict[str, frozenset[str]]) -> list[list[str]]:
+    """One cycle per strongly connected component with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    components: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            component = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                component.append(w)
+                if w == v:
+                    break
+            if len(component) > 1:
+                components.append(component)
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return [_a_cycle(graph, set(c)) for c in components]
+
+
+def _a_cycle(graph: dict[str, frozenset[str]], component: set[str]) -> list[str]:
+    """A shortest cycle through the component's smallest module (breadth-first)."""
+    start = min(component)
+    parents: dict[str, str] = {}
+    frontier = [start]
+    while frontier:
+        nxt = []
+        for v in frontier:
+            for w in sorted(graph[v] & component):
+                if w == start:
+                    path = [v]
+                    while path[-1] != start:
+                        path.append(parents[path[-1]])
+                    return [*reversed(path), start]
+                if w not in parents:
+                    parents[w] = v
+                    nxt.append(w)
+        frontier = nxt
+    return sorted(component)
+
+
+def test_the_graph_sees_the_package() -> None:
+    graph = _graph()
+    assert "safe_envs.spec" in graph and "wrappers" in graph and "train.run" in graph
+    assert "safe_envs" in graph["wrappers.gym_wrapper"] | graph["wrappers.filter"] or any(
+        m.startswith("safe_envs") for m in graph["wrappers.gym_wrapper"]
+    )
+
+
+def test_there_is_no_import_cycle() -> None:
+    cycles = _cycles(_graph())
+    assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)
+
+
+@pytest.mark.parametrize(
+    ("lower", "higher"),
+    [("safe_envs", "wrappers"), ("safe_envs", "train"), ("safe_envs", "eval"),
+     ("wrappers", "train"), ("wrappers", "eval")],
+)  # fmt: skip
+def test_a_lower_layer_imports_no_higher_one(lower: str, higher: str) -> None:
+    bad = [
+        f"{m} -> {t}"
+        for m, targets in _graph().items()
+        if m.split(".")[0] == lower
+        for t in targets
+        if t.split(".")[0] == higher
+    ]
+    assert not bad, "\n".join(bad)
+
+
+def test_the_cycle_finder_finds_a_cycle() -> None:
+    graph = {"a": frozenset({"b"}), "b": frozenset({"c"}), "c": frozenset({"a"}), "d": frozenset()}
+    assert _cycles(graph) == [["a", "b", "c", "a"]]
+    assert _cycles({"a": frozenset({"b"}), "b": frozenset()}) == []
