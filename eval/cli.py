@@ -25,14 +25,12 @@ import shlex
 import sys
 from typing import Any
 
-from eval.policies import ZOO_PREFIX, PolicySource, expand_policy, resolve_policy
+from eval.policies import ZOO_PREFIX, configuration_label, expand_policy, resolve_policy
 from eval.runner import Configuration
 from safe_envs.errors import ConfigurationError, SafeEnvsError, check_choice
 from train.cli import StrictParser
 
 __all__ = ["build_configurations", "build_parser", "main"]
-
-SHIELD_LABELS = {"none": "no shield", "cbf": "CBF shield", "clf_cbf": "CLF-CBF shield"}
 
 
 def build_parser() -> StrictParser:
@@ -61,12 +59,6 @@ def build_parser() -> StrictParser:
     p.add_argument("--progress", action="store_true", default=True, help="show a progress bar")
     p.add_argument("--no-progress", dest="progress", action="store_false")
     return p
-
-
-def _label(source: PolicySource, shield: str) -> str:
-    if source.name == "clf_cbf" and shield == "none":
-        return source.label
-    return f"{source.label} + {SHIELD_LABELS.get(shield, shield)}"
 
 
 def _check_shield(name: str) -> str:
@@ -128,7 +120,7 @@ def build_configurations(
             cfg = configs.get((env_id, *key))
             if cfg is None:
                 configs[(env_id, *key)] = Configuration(
-                    label=_label(source, shield),
+                    label=configuration_label(source, shield),
                     env_id=env_id,
                     policies=[source],
                     shield=shield,

@@ -37,12 +37,22 @@ import numpy as np
 
 from safe_envs.errors import ConfigurationError
 
-__all__ = ["BUILTIN_POLICIES", "ZOO_PREFIX", "PolicySource", "expand_policy", "resolve_policy"]
+__all__ = [
+    "BUILTIN_POLICIES",
+    "SHIELD_LABELS",
+    "ZOO_PREFIX",
+    "PolicySource",
+    "configuration_label",
+    "expand_policy",
+    "resolve_policy",
+]
 
 #: the prefix of a zoo agent's name on the command line (``zoo:sac/ArmReach-v0/cbf``)
 ZOO_PREFIX = "zoo:"
 
 BUILTIN_POLICIES = ("random", "zero", "nominal", "clf_cbf")
+#: how reports name a shield (other shields by their registered name)
+SHIELD_LABELS = {"none": "no shield", "cbf": "CBF shield", "clf_cbf": "CLF-CBF shield"}
 
 Act = Callable[[np.ndarray], np.ndarray]
 
@@ -137,3 +147,10 @@ def resolve_policy(spec: str) -> PolicySource:
         residual_scale=agent.residual_scale,
         agent=agent,
     )
+
+
+def configuration_label(source: PolicySource, shield: str) -> str:
+    """A report's name for ``source`` behind ``shield`` (``"nominal + CBF shield"``)."""
+    if source.name == "clf_cbf" and shield == "none":
+        return source.label
+    return f"{source.label} + {SHIELD_LABELS.get(shield, shield)}"

@@ -22,12 +22,20 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from eval.metrics import Episode
-from eval.policies import PolicySource
+from eval.metrics import Episode, summarize
+from eval.policies import PolicySource, configuration_label, resolve_policy
 from safe_envs.errors import ConfigurationError
 from safe_envs.interface import safe_env
 
-__all__ = ["Configuration", "Result", "Trace", "episode_seed", "make_env", "run_configuration"]
+__all__ = [
+    "Configuration",
+    "Result",
+    "Trace",
+    "episode_seed",
+    "evaluate_run_folders",
+    "make_env",
+    "run_configuration",
+]
 
 
 def episode_seed(run_seed: int, k: int) -> int:
@@ -181,3 +189,18 @@ def _snapshot(
     executed = shield["safe_action"] if shield is not None else action
     trace.actions.append(np.atleast_1d(np.asarray(executed, dtype=float)))
     trace.intervened.append(bool(shield["intervened"]) if shield is not None else False)
+
+
+def evaluate_run_folders(
+    env_id: str, folders: list[str], shield: str, episodes: int
+) -> dict[str, Any]:
+    """The run folders of one configuration (one per training seed) evaluated behind ``shield``.
+
+    As ``python -m eval --compare FOLDER:SHIELD ...`` evaluates them: ``episodes``
+    per folder, episode ``k`` of the folder with training seed ``s`` reset with
+    :func:`episode_seed` ``(s, k)``; returns :func:`eval.metrics.summarize`'s summary.
+    """
+    sources = [resolve_policy(folder) for folder in folders]
+    config = Configuration(configuration_label(sources[0], shield), env_id, sources, shield)
+    result = run_configuration(config, [], episodes, traces_per_run=0)
+    return summarize(result.episodes)

@@ -175,3 +175,38 @@ def test_the_cycle_finder_finds_a_cycle() -> None:
     graph = {"a": frozenset({"b"}), "b": frozenset({"c"}), "c": frozenset({"a"}), "d": frozenset()}
     assert _cycles(graph) == [["a", "b", "c", "a"]]
     assert _cycles({"a": frozenset({"b"}), "b": frozenset()}) == []
+
+
+def _imported_names(path: Path) -> list[tuple[str, str, int]]:
+    """``(module, name, line)`` of every ``from module import name`` in ``path``."""
+    module = _module_name(path)
+    return [
+        (_resolve(node, module), alias.name, node.lineno)
+        for node in ast.walk(ast.parse(path.read_text()))
+        if isinstance(node, ast.ImportFrom)
+        for alias in node.names
+    ]
+
+
+def test_no_module_imports_another_package_s_private_names() -> None:
+    bad = [
+        f"{_module_name(path)}:{line}: {source}.{name}"
+        for module, path in _modules().items()
+        for source, name, line in _imported_names(path)
+        if name.startswith("_")
+        and source.split(".")[0] in PACKAGES
+        and source.split(".")[0] != module.split(".")[0]
+    ]
+    assert not bad, "\n".join(bad)
+
+
+def test_only_the_sweep_reaches_up_from_train_to_eval() -> None:
+    """``train.sweep`` trains and then evaluates (through eval's public functions); no other."""
+    bad = [
+        f"{m} -> {t}"
+        for m, targets in _graph().items()
+        if m.startswith("train") and m != "train.sweep"
+        for t in targets
+        if t.split(".")[0] == "eval"
+    ]
+    assert not bad, "\n".join(bad)

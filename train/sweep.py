@@ -208,20 +208,15 @@ def evaluate(configs: list[Any], episodes: int) -> dict[Key, dict[str, Any]]:
     One :class:`eval.runner.Configuration` per (env, algorithm, shield) holding its
     seeds' run folders, behind the shield they trained with; ``episodes`` per seed.
     """
-    from eval.cli import _label
-    from eval.metrics import summarize
-    from eval.policies import resolve_policy
-    from eval.runner import Configuration, run_configuration
+    from eval.runner import evaluate_run_folders
 
     groups: dict[Key, list[Any]] = {}
     for cfg in configs:
         groups.setdefault((cfg.env, cfg.algo, cfg.shield), []).append(cfg)
     out = {}
     for (env, algo, shield), group in groups.items():
-        sources = [resolve_policy(str(c.run_dir())) for c in sorted(group, key=lambda c: c.seed)]
-        config = Configuration(_label(sources[0], shield), env, sources, shield)
-        result = run_configuration(config, [], episodes, traces_per_run=0)
-        out[(env, algo, shield)] = summarize(result.episodes)
+        folders = [str(c.run_dir()) for c in sorted(group, key=lambda c: c.seed)]
+        out[(env, algo, shield)] = evaluate_run_folders(env, folders, shield, episodes)
     return out
 
 
