@@ -69,6 +69,7 @@ from typing import Any
 
 import numpy as np
 
+import safe_envs
 from safe_envs.errors import ConfigurationError
 from safe_envs.interface import env_class
 from safe_envs.spec import Array, SafetySpec
@@ -78,7 +79,8 @@ from train.timing import PARTS, time_parts
 from wrappers.filter import FilterResult
 from wrappers.registry import register_shield
 
-ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+#: the envs the package trains agents on (its one list)
+ENVS = list(safe_envs.TRAINED_ENVS)
 #: (label, file suffix, function name) of the profiled functions
 PROFILED = (
     ("CBFSafetyWrapper.step", "wrappers/gym_wrapper.py", "step"),

@@ -3,12 +3,12 @@
     python -m eval.demo --out reports/demo
 
 1. trains the default agent (SAC, ``train/hyperparams/sac.yml``: on ArmReach a
-   residual agent on the nominal controller) on ArmReach and AdaptiveCruise,
-   unshielded and behind the CBF shield, on a small budget (``--arm-steps``,
-   ``--cruise-steps``; two processes, each printing a status line at least
-   every 10 s). A run folder under ``--out/runs`` that finished with the same
-   arguments (:func:`train.run.finished`) is reused, so a second demo trains
-   nothing;
+   residual agent on the CLF-CBF QP) on each env of :data:`safe_envs.TRAINED_ENVS`
+   (ArmReach and AdaptiveCruise), unshielded and behind the CBF shield, on the
+   small budget declared there (``--steps N``: N steps on every env; two
+   processes, each printing a status line at least every 10 s). A run folder
+   under ``--out/runs`` that finished with the same arguments
+   (:func:`train.run.finished`) is reused, so a second demo trains nothing;
 2. evaluates, per env: the unshielded agent alone and behind the shield, the
    agent trained with the shield, the zoo's default agents of the same seed
    (:mod:`wrappers.zoo`: full budget, shipped with the package, so their rows
@@ -36,10 +36,12 @@ import sys
 import time
 from pathlib import Path
 
-#: the demo's envs and the option that sets each one's training budget
-ENVS = (("safe_envs/ArmReach-v0", "arm_steps"), ("safe_envs/AdaptiveCruise-v0", "cruise_steps"))
-#: envs the demo evaluates with built-in controllers only (one row per shield)
-CONTROLLER_ENVS = ("safe_envs/TorqueArmReach-v0", "safe_envs/SteppingStones-v0")
+import safe_envs
+
+#: the demo's training envs and their budgets (steps): the package's one list
+ENVS = safe_envs.TRAINED_ENVS
+#: envs the demo evaluates with built-in controllers only (one row per shield): every other one
+CONTROLLER_ENVS = tuple(e for e in safe_envs.ENV_IDS if e not in safe_envs.TRAINED_ENVS)
 #: seconds between the training workers' status lines
 STATUS_EVERY_S = 10.0
 
@@ -52,8 +54,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", type=Path, default=Path("reports/demo"), help="report folder")
     parser.add_argument("--algo", default="sac", help="RL algorithm")
-    parser.add_argument("--arm-steps", type=int, default=15_000, help="ArmReach training steps")
-    parser.add_argument("--cruise-steps", type=int, default=10_000, help="ACC training steps")
+    parser.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="training steps on every env (default: each env's budget in safe_envs.TRAINED_ENVS)",
+    )
     parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
     parser.add_argument(
         "--controller-episodes",
@@ -75,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
         help="no progress bars and no training status lines",
     )
     args = parser.parse_args(argv)
+    if args.steps is not None and args.steps <= 0:
+        parser.error(f"--steps must be a positive number of steps, got {args.steps}")
+    budgets = {env: args.steps or steps for env, steps in ENVS.items()}
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     command = shlex.join(["python", "-m", "eval.demo", *argv])
     from eval.cli import build_configurations, evaluate_all, print_summary
@@ -89,12 +98,12 @@ def main(argv: list[str] | None = None) -> int:
             env=env,
             shield=shield,
             seed=args.seed,
-            n_timesteps=getattr(args, steps),
+            n_timesteps=steps,
             log_folder=str(runs),
             eval_episodes=5,
             command=command,
         )
-        for env, steps in ENVS
+        for env, steps in budgets.items()
         for shield in ("none", "cbf")
     ]
     from train.run import finished, train_many
@@ -124,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     zoo = _zoo_entries(args.algo, args.seed) if args.zoo else []
     entries += zoo
     entries += [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")]
-    evaluation = build_configurations([env for env, _ in ENVS], entries, {}, {})
+    evaluation = build_configurations(list(ENVS), entries, {}, {})
     results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
     if CONTROLLER_ENVS:
         controllers = build_configurations(
@@ -148,10 +157,11 @@ def main(argv: list[str] | None = None) -> int:
         title="safe-envs demo: CBF vs HJ reachability",
     )
     print("[4/4] writing the report", flush=True)
-    controller_names = " and ".join(e.split("/")[-1].split("-")[0] for e in CONTROLLER_ENVS)
+    controller_names = " and ".join(_short(e) for e in CONTROLLER_ENVS)
+    trained_for = " and ".join(f"{n:,} ({_short(e)})" for e, n in budgets.items())
     preamble = (
-        f"The demo: {args.algo.upper()} trained for {args.arm_steps:,} (ArmReach) and "
-        f"{args.cruise_steps:,} (AdaptiveCruise) steps, seed {args.seed}, unshielded and behind "
+        f"The demo: {args.algo.upper()} trained for {trained_for} "
+        f"steps, seed {args.seed}, unshielded and behind "
         "the CBF shield, evaluated beside "
         + ("the zoo's default agents of the same seed (`zoo`), " if zoo else "")
         + "the nominal controllers and the CLF-CBF QP (eq. 9.34); "
@@ -184,13 +194,18 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _short(env_id: str) -> str:
+    """``"safe_envs/ArmReach-v0"`` -> ``"ArmReach"``."""
+    return env_id.split("/")[-1].split("-")[0]
+
+
 def _zoo_entries(algo: str, seed: int) -> list[tuple[str, str]]:
     """The zoo's agents of ``algo`` and ``seed`` on the demo's envs: each behind its shield."""
     from wrappers.zoo import zoo_folders, zoo_names
 
     names = set(zoo_names())
     entries = []
-    for env, _ in ENVS:
+    for env in ENVS:
         for shield in ("none", "cbf"):
             group = f"{algo}/{env.split('/')[-1]}/{shield}"
             if group in names and any(f.name == f"seed{seed}" for f in zoo_folders(group)):

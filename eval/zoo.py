@@ -34,11 +34,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import safe_envs
 from safe_envs.errors import ConfigurationError, SafeEnvsError
 
 __all__ = ["evaluate_group", "main", "ship_run"]
 
-ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+#: the envs the package trains agents on (its one list)
+ENVS = list(safe_envs.TRAINED_ENVS)
 COPIED = ("args.json", "config.yaml", "command.txt", "summary.json", "vecnormalize.pkl")
 
 

@@ -31,6 +31,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "ENV_IDS",
+    "TRAINED_ENVS",
     "LEAD_PROFILES",
     "AdaptiveCruiseEnv",
     "ArmReachEnv",
@@ -68,6 +69,15 @@ ENV_IDS: dict[str, tuple[str, int, str | None]] = {
         600,
         "safe_envs.stepping_stones:SteppingStonesVectorEnv",
     ),
+}
+
+#: The envs the package trains RL agents on (its learning benchmarks), each with the short
+#: training budget (steps) of ``make demo``: the default envs of ``python -m train.sweep``,
+#: of the zoo (``python -m eval.zoo``), of the demo and of the training benchmarks. The other
+#: envs of :data:`ENV_IDS` are evaluated with their built-in controllers.
+TRAINED_ENVS: dict[str, int] = {
+    "safe_envs/ArmReach-v0": 15_000,
+    "safe_envs/AdaptiveCruise-v0": 10_000,
 }
 
 for _env_id, (_entry_point, _steps, _vector_entry_point) in ENV_IDS.items():

@@ -486,3 +486,49 @@ def test_env_modules_resolve_through_their_entry_points() -> None:
     for env_id, facts in _facts().items():
         assert importlib.import_module(facts.module).__file__ == str(facts.path), env_id
         assert facts.path in facts.files, env_id
+
+
+# ---------------------------------------------------------------------- one list of the trained envs
+def _id_lists(path: Path, source: str | None = None) -> list[str]:
+    """Where ``path`` (or ``source``) writes out a collection of two or more registered env ids.
+
+    Unpacking (``a, b = "id1", "id2"``: two names, not a list) is not a collection.
+    """
+    tree = ast.parse(path.read_text() if source is None else source)
+    unpacked = {
+        id(node.value)
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Assign) and isinstance(node.targets[0], ast.Tuple)
+    }
+    out = []
+    for node in ast.walk(tree):
+        if not isinstance(node, ast.Tuple | ast.List | ast.Set | ast.Dict) or id(node) in unpacked:
+            continue
+        elements = node.keys if isinstance(node, ast.Dict) else node.elts
+        # the ids themselves, or each at the head of a pair (``(("id", steps), ...)``)
+        heads = [e.elts[0] if isinstance(e, ast.Tuple) and e.elts else e for e in elements]
+        ids = [e.value for e in heads if isinstance(e, ast.Constant) and e.value in ENV_IDS]
+        if len(ids) >= 2:
+            out.append(f"{path.relative_to(ROOT)}:{node.lineno}: {ids}")
+    return out
+
+
+def test_the_trained_envs_are_listed_once() -> None:
+    """The registry's ``TRAINED_ENVS`` is the one list: no other module spells out env ids."""
+    files = {p for d in GENERIC_DIRS for p in (ROOT / d).rglob("*.py")} - {REGISTRATION}
+    found = [hit for p in sorted(files) for hit in _id_lists(p)]
+    assert not found, "\n".join(found)
+    assert set(safe_envs.TRAINED_ENVS) <= set(ENV_IDS)
+    assert all(isinstance(n, int) and n > 0 for n in safe_envs.TRAINED_ENVS.values())
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        'ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]\n',
+        'ENVS = (("safe_envs/ArmReach-v0", 1), ("safe_envs/AdaptiveCruise-v0", 2))\n',
+        'STEPS = {"safe_envs/ArmReach-v0": 1, "safe_envs/AdaptiveCruise-v0": 2}\n',
+    ],
+)
+def test_the_id_list_check_catches(source: str) -> None:
+    assert _id_lists(PROBE, source), source

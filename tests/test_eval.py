@@ -317,7 +317,7 @@ def _error_argparse(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
     return capsys.readouterr().err
 
 
-DEMO_ARGV = ["--arm-steps", "300", "--cruise-steps", "300", "--episodes", "1",
+DEMO_ARGV = ["--steps", "300", "--episodes", "1",
              "--controller-episodes", "1", "--no-progress"]  # fmt: skip
 ARM_SHIELDED = "SAC (trained with cbf, residual on clf_cbf) + CBF shield"
 

@@ -47,12 +47,14 @@ from typing import Any
 
 import numpy as np
 
+import safe_envs
 from safe_envs.errors import ConfigurationError, SafeEnvsError, check_range
 from train.cli import StrictParser
 
 __all__ = ["main", "table"]
 
-ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+#: the envs the package trains agents on (its one list)
+ENVS = list(safe_envs.TRAINED_ENVS)
 
 #: a configuration of the table: (env id, algorithm, shield)
 Key = tuple[str, str, str]
