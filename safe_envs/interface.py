@@ -29,7 +29,9 @@ answer):
 Everything here is plain data and plain methods: drawing lives in ``eval``,
 solving in ``wrappers``. :func:`env_class` resolves a registered id to its
 class (without making an env) and :func:`safe_env` unwraps an env and checks
-that it declares this interface.
+that it declares this interface; :func:`plant_with_spec` unwraps any env (a
+package env or a user's own) and checks that it exposes what a shield reads,
+its true ``state`` and its ``safety`` spec.
 """
 
 from __future__ import annotations
@@ -42,6 +44,8 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
+from safe_envs.errors import ConfigurationError
+
 __all__ = [
     "Figure",
     "Line",
@@ -51,6 +55,7 @@ __all__ = [
     "SignalFigure",
     "WorkspaceFigure",
     "env_class",
+    "plant_with_spec",
     "safe_env",
 ]
 
@@ -287,4 +292,23 @@ def safe_env(env: Any) -> SafeEnv:
             "controller, reachability problems or report extras (subclass SafeEnv and implement "
             "them, or pass what you need explicitly)"
         )
+    return base
+
+
+def plant_with_spec(env: Any, reads: str) -> Any:
+    """``env.unwrapped``, checked to expose a true ``state`` and a ``safety`` spec.
+
+    What every shield and wrapper that works from the model reads (any env, not only a
+    :class:`SafeEnv`: a user's own env with a :class:`~safe_envs.spec.SafetySpec` works
+    too). The attributes are looked up on the class (properties) or the instance
+    without being evaluated (a spec is built at the first reset). ``reads`` completes
+    the error: what the caller needs them for.
+
+    Raises:
+        ConfigurationError: one attribute is missing, naming it.
+    """
+    base = getattr(env, "unwrapped", env)
+    for attr in ("state", "safety"):
+        if not (hasattr(type(base), attr) or attr in vars(base)):
+            raise ConfigurationError(f"{type(base).__name__} has no `{attr}` attribute: {reads}")
     return base

@@ -488,7 +488,7 @@ def test_env_modules_resolve_through_their_entry_points() -> None:
         assert facts.path in facts.files, env_id
 
 
-# ---------------------------------------------------------------------- one list of the trained envs
+# ------------------------------------------------------------------ one list of the trained envs
 def _id_lists(path: Path, source: str | None = None) -> list[str]:
     """Where ``path`` (or ``source``) writes out a collection of two or more registered env ids.
 

@@ -16,6 +16,7 @@ from gymnasium import spaces
 from gymnasium.vector import VectorActionWrapper, VectorEnv, VectorWrapper
 
 from safe_envs.errors import ConfigurationError, check_bool, check_range
+from safe_envs.interface import plant_with_spec
 from safe_envs.spec import SafetySpec
 from safe_envs.vector import NativeVectorEnv, stack_infos
 from wrappers.filter import BatchFilterResult, FilterResult
@@ -38,13 +39,9 @@ def _check_plant(env: gym.Env) -> None:
                 "the filtered action; apply action wrappers outside the shield"
             )
         inner = inner.env
-    base = env.unwrapped
-    for attr in ("state", "safety"):
-        if not (hasattr(type(base), attr) or attr in vars(base)):
-            raise ConfigurationError(
-                f"{type(base).__name__} has no `{attr}` attribute: a shielded env must expose its "
-                "true state and a SafetySpec (see safe_envs.spec)"
-            )
+    plant_with_spec(
+        env, "a shielded env must expose its true state and a SafetySpec (see safe_envs.spec)"
+    )
 
 
 class ShieldInfo(dict):

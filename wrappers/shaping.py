@@ -26,6 +26,7 @@ from typing import Any
 import gymnasium as gym
 
 from safe_envs.errors import ConfigurationError, check_range
+from safe_envs.interface import plant_with_spec
 
 __all__ = ["PotentialShapingWrapper"]
 
@@ -60,13 +61,10 @@ class PotentialShapingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         self.weight = check_range(
             "weight", weight, 0.0, float("inf"), low_inclusive=False, high_inclusive=False
         )
-        self._plant: Any = env.unwrapped
-        for attr in ("state", "safety"):
-            if not (hasattr(type(self._plant), attr) or attr in vars(self._plant)):
-                raise ConfigurationError(
-                    f"{type(self._plant).__name__} has no `{attr}` attribute: potential shaping "
-                    "reads the true state and the SafetySpec's task Lyapunov function"
-                )
+        self._plant: Any = plant_with_spec(
+            env,
+            "potential shaping reads the true state and the SafetySpec's task Lyapunov function",
+        )
         self._phi: float | None = None
 
     def potential(self) -> float:
