@@ -7,7 +7,9 @@ envs) is rolled out again and compared with the recording, bit for bit on the
 processor that recorded it. numpy's vectorised ``sin``/``exp`` differ in the
 last bit between instruction sets, so on another processor the numbers must
 agree to 1e-9 (relative) instead, and every text (info strings, shapes, frame
-digests but for the rendered frames) exactly.
+digests but for the rendered frames) exactly; the cases of
+:data:`~tests.golden.trajectories.PROCESSOR_SENSITIVE` compare only their texts
+there.
 
 A deliberate change of behaviour re-records the file:
 ``python -m tests.golden.trajectories``.
@@ -43,7 +45,7 @@ def test_trajectory_matches_the_recording(name: str) -> None:
         got_texts = [t for t in got_texts if not t.startswith("frame=")]
     assert got_texts == want_texts, "the recorded keys, shapes or strings changed"
     assert numbers.shape == want_numbers.shape
-    if _SAME_MACHINE:
+    if _SAME_MACHINE:  # bit for bit
         differ = np.flatnonzero(
             (numbers != want_numbers) & ~(np.isnan(numbers) & np.isnan(want_numbers))
         )
@@ -51,5 +53,5 @@ def test_trajectory_matches_the_recording(name: str) -> None:
             f"{differ.size} numbers differ, the first at {differ[0]}: "
             f"{numbers[differ[0]]!r} != {want_numbers[differ[0]]!r}"
         )
-    else:
+    elif not name.startswith(golden.PROCESSOR_SENSITIVE):
         np.testing.assert_allclose(numbers, want_numbers, rtol=1e-9, atol=1e-12)

@@ -39,6 +39,11 @@ GOLDEN = Path(__file__).with_name("trajectories.npz")
 
 #: steps per episode (episodes end earlier when the env says so)
 STEPS = 40
+#: cases compared only by their texts off the recording processor: the damped
+#: least-squares controller solves with LAPACK, whose kernels OpenBLAS picks per
+#: processor, and a last-bit difference that flips the float32 action by an ulp grows
+#: along the episode (measured: 1e-5 relative after 30 steps from Zen 2 to Zen 3)
+PROCESSOR_SENSITIVE = ("ArmReach-v0/default/nominal/",)
 #: wall-clock entries of ``info`` (not deterministic)
 _TIMING_KEYS = ("solve_time", "time_us", "wall")
 
@@ -221,13 +226,25 @@ def record() -> dict[str, np.ndarray]:
 
 
 def machine() -> str:
-    """The recording machine's processor and library versions (bitwise claims hold on it)."""
-    cpu = platform.processor() or platform.machine()
+    """The recording processor and library versions (bitwise claims hold on it).
+
+    The model name alone is not enough ("AMD EPYC" names several generations whose
+    OpenBLAS kernels differ): the family, model, stepping and a digest of the feature
+    flags pin the processor.
+    """
+    cpu: dict[str, str] = {"model name": platform.processor() or platform.machine()}
     try:
         with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
+            for line in f:
+                key, _, value = (part.strip() for part in line.partition(":"))
+                if not key:  # the first processor's block ends
+                    break
+                if key in ("model name", "cpu family", "model", "stepping", "flags"):
+                    cpu[key] = value
+    except OSError:
         pass
+    if "flags" in cpu:
+        cpu["flags"] = hashlib.sha256(cpu["flags"].encode()).hexdigest()[:12]
     import numba
 
     return json.dumps({"cpu": cpu, "numpy": np.__version__, "numba": numba.__version__})
