@@ -3,15 +3,18 @@
 The graph is built from the syntax tree of every module under ``safe_envs/``,
 ``wrappers/``, ``train/``, ``eval/`` and ``benchmarks/``: an edge ``a -> b`` for
 every ``import b`` / ``from b import ...`` anywhere in ``a`` (at the top, inside a
-function, under ``if TYPE_CHECKING:`` too), resolved to the modules of this
+function), resolved to the modules of this
 repository (``from pkg import name`` names the submodule ``pkg.name`` where one
 exists, else the package ``pkg``). Importing a submodule runs its package's
 ``__init__``, so ``a -> pkg.sub`` also means ``a -> pkg`` (but for ``a``'s own
-packages, which are initialising when ``a`` runs). Any cycle fails the
-test, with its path. The layers of ``../design.md`` follow: ``safe_envs`` imports
-nothing of ``wrappers``, ``train`` or ``eval``; ``wrappers`` nothing of
-``train`` or ``eval``; ``train`` nothing of ``eval`` but through public names
-(``train.sweep`` is the one module that trains and evaluates).
+packages, which are initialising when ``a`` runs). Any cycle among the imports
+that run fails the test, with its path; an import under ``if TYPE_CHECKING:``
+never runs, so it may point back (how a controller module sees its env only as
+a type), but it is held to the layers like any other. The layers of
+``../design.md`` follow: ``safe_envs`` imports nothing of ``wrappers``,
+``train`` or ``eval``; ``wrappers`` nothing of ``train`` or ``eval``;
+``train`` nothing of ``eval`` but through public names (``train.sweep`` is the
+one module that trains and evaluates).
 """
 
 from __future__ import annotations
@@ -63,13 +66,31 @@ def _targets(name: str) -> set[str]:
     return {".".join(parts[:i]) for i in range(1, len(parts) + 1)} & set(modules)
 
 
+def _type_checking_imports(tree: ast.Module) -> set[ast.AST]:
+    """The import nodes under ``if TYPE_CHECKING:`` (they run only for a type checker)."""
+    out: set[ast.AST] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.If) and ast.unparse(node.test) in (
+            "TYPE_CHECKING",
+            "typing.TYPE_CHECKING",
+        ):
+            for stmt in node.body:
+                out |= {n for n in ast.walk(stmt) if isinstance(n, (ast.Import, ast.ImportFrom))}
+    return out
+
+
 @functools.cache
-def _graph() -> dict[str, frozenset[str]]:
+def _graph(runtime: bool = False) -> dict[str, frozenset[str]]:
+    """``module -> the modules it imports``; ``runtime``: only the imports that run."""
     modules = _modules()
     graph: dict[str, frozenset[str]] = {}
     for module, path in modules.items():
         edges: set[str] = set()
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        tree = ast.parse(path.read_text(), str(path))
+        skip = _type_checking_imports(tree) if runtime else set()
+        for node in ast.walk(tree):
+            if node in skip:
+                continue
             if isinstance(node, ast.Import):
                 for alias in node.names:
                     edges |= _targets(alias.name)
@@ -151,7 +172,7 @@ def test_the_graph_sees_the_package() -> None:
 
 
 def test_there_is_no_import_cycle() -> None:
-    cycles = _cycles(_graph())
+    cycles = _cycles(_graph(runtime=True))
     assert not cycles, "import cycles:\n" + "\n".join(" -> ".join(c) for c in cycles)
 
 
@@ -169,6 +190,15 @@ def test_a_lower_layer_imports_no_higher_one(lower: str, higher: str) -> None:
         if t.split(".")[0] == higher
     ]
     assert not bad, "\n".join(bad)
+
+
+def test_type_only_imports_are_no_runtime_edges() -> None:
+    tree = ast.parse(
+        "from typing import TYPE_CHECKING\nimport a\nif TYPE_CHECKING:\n    from b import c\n"
+    )
+    skipped = _type_checking_imports(tree)
+    assert [type(n).__name__ for n in skipped] == ["ImportFrom"]
+    assert next(iter(skipped)).module == "b"  # type: ignore[attr-defined]
 
 
 def test_the_cycle_finder_finds_a_cycle() -> None:
