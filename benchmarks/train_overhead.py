@@ -82,7 +82,7 @@ ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
 #: (label, file suffix, function name) of the profiled functions
 PROFILED = (
     ("CBFSafetyWrapper.step", "wrappers/gym_wrapper.py", "step"),
-    ("SafetyFilter.filter", "wrappers/filter.py", "filter"),
+    ("SafetyFilter.filter", "wrappers/filter/scalar.py", "filter"),
     ("shield_info", "wrappers/gym_wrapper.py", "shield_info"),
     ("copy.deepcopy", "copy.py", "deepcopy"),
 )

@@ -10,7 +10,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
 import safe_envs  # noqa: F401
-import wrappers.filter
+import wrappers.filter.scalar
 import wrappers.gym_wrapper
 import wrappers.policy
 from tests.toy import EchoEnv
@@ -199,7 +199,7 @@ def test_safe_policy_with_a_callable_and_with_an_sb3_model() -> None:
         SafePolicy(42, lambda: None, lambda: spec)
 
 
-@pytest.mark.parametrize("module", [wrappers.filter, wrappers.gym_wrapper, wrappers.policy])
+@pytest.mark.parametrize("module", [wrappers.filter.scalar, wrappers.gym_wrapper, wrappers.policy])
 def test_docstring_examples_run(module) -> None:
     failures, tested = doctest.testmod(module, optionflags=doctest.ELLIPSIS)
     assert tested > 0 and failures == 0
