@@ -174,7 +174,8 @@ def _one_input_batch_decisions(
     over the states with the barrier rows outside: branches become selects and the
     loops vectorise (a column-major ``T``, as the cruise spec gives, is read
     contiguously). The interval's bounds are updated row after row in the same order,
-    so even the sign of a zero bound is the single call's.
+    so even the sign of a zero bound is the single call's. One compiled pass, whose
+    loops share the per-state arrays.
     """
     n = T.shape[0]
     k = T.shape[1] // 5

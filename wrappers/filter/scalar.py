@@ -416,8 +416,9 @@ class SafetyFilter:
         screen left); the result reports all of ``rows`` and ``rhs``.
         """
         low, high = self._low_list, self._high_list
+        retry: list | None = None  # for a pulled-back reference: the clipped proposal
         if self._scalar_exact:  # one input: the interval solution is a clip, exact at any size
-            ref, rescaled = u, False
+            ref = u
             problem = QPProblem(self._ones_list, [-u[0]], act_rows, act_rhs, low, high)
         else:
             clipped = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in zip(u, low, high)]
@@ -426,6 +427,8 @@ class SafetyFilter:
                 # polytope inside the box, exact for a proposal of any magnitude
                 return self._result(np.array(clipped), u_arr, u, values, rows, rhs, "clip", "", t0)
             ref, rescaled = bounded_reference(u, low, high)
+            if rescaled:
+                retry = clipped
             problem = QPProblem(self._ones_list, [-v for v in ref], act_rows, act_rhs, low, high)
         res = None
         if self._guess is not None and all(
@@ -433,27 +436,11 @@ class SafetyFilter:
         ):  # (near the box: the warm and the cold answer then agree to ~1e-15)
             res = self._warm_start(problem, binding)
         if res is None:
-            backends = self._backends
-            if binding is not None and self.m + len(binding) <= EXACT_MAX_SIZE:
-                backends = self._screened_backends
-            res = solve(problem, backends)
-            if res.status == "failed" and rescaled:
-                # a reference far out makes the problem ill-conditioned (its multipliers are
-                # as large as it is); the clipped proposal's projection is well-conditioned,
-                # and it decides the same feasibility (clipped: the box's projection of u)
-                far = res.message
-                res = solve(
-                    QPProblem(self._ones_list, [-v for v in clipped], act_rows, act_rhs, low, high),
-                    backends,
-                )
-                why = f"the pulled-back reference: {far}; the clipped one: {res.message}"
-                res = QPResult(res.x, res.status, res.backend, why)
-            if self._warm and res.status == "optimal":  # (a warm start keeps its guess)
-                self._remember(res.x, problem, binding)  # type: ignore[arg-type]
+            res = self._solve_cold(problem, retry, binding)
         if res.status == "optimal":
             return self._result(
                 res.x, u_arr, u, values, rows, rhs, res.backend, res.message, t0,  # type: ignore[arg-type]
-                fallback="rescaled_reference" if rescaled else None,
+                fallback="rescaled_reference" if retry is not None else None,
             )  # fmt: skip
         if res.status == "failed":
             return self._backup(
@@ -464,6 +451,34 @@ class SafetyFilter:
         return self._backup(
             x, u_arr, t0, "infeasible", values, rows, rhs, feasible=False, message=res.message
         )
+
+    def _solve_cold(
+        self, problem: QPProblem, clipped: list | None, binding: list | None
+    ) -> QPResult:
+        """``problem`` solved from scratch (no warm start), and its answer remembered.
+
+        ``clipped``: ``None``, or the box's projection of a proposal whose reference was
+        pulled back (:func:`wrappers.qp.bounded_reference`), whose QP decides when the
+        pulled-back one fails.
+        """
+        backends = self._backends
+        if binding is not None and self.m + len(binding) <= EXACT_MAX_SIZE:
+            backends = self._screened_backends
+        res = solve(problem, backends)
+        if res.status == "failed" and clipped is not None:
+            # a reference far out makes the problem ill-conditioned (its multipliers are
+            # as large as it is); the clipped proposal's projection is well-conditioned,
+            # and it decides the same feasibility (clipped: the box's projection of u)
+            far = res.message
+            _, _, rows, rhs, low, high = problem
+            res = solve(
+                QPProblem(self._ones_list, [-v for v in clipped], rows, rhs, low, high), backends
+            )
+            why = f"the pulled-back reference: {far}; the clipped one: {res.message}"
+            res = QPResult(res.x, res.status, res.backend, why)
+        if self._warm and res.status == "optimal":  # (a warm start keeps its guess)
+            self._remember(res.x, problem, binding)  # type: ignore[arg-type]
+        return res
 
     def _filter_flat(self, x: Array, u_arr: Array, t0: float) -> FilterResult | None:
         """:meth:`filter`'s answer in one compiled pass, or ``None`` for its general path.

@@ -93,25 +93,7 @@ class QPProblem(NamedTuple):
         if len(xs) != len(self.q):
             return None, f"the answer has {len(xs)} entries, the problem {len(self.q)} variables"
         if len(xs) == 1:  # the one-input hot path, unrolled
-            v0 = v = xs[0]
-            lo, hi = self.lo[0], self.hi[0]
-            if not lo <= v <= hi:
-                if v < lo and lo - v <= BOX_TOL * (1.0 + abs(lo)):
-                    v = lo
-                elif v > hi and v - hi <= BOX_TOL * (1.0 + abs(hi)):
-                    v = hi
-                else:  # outside by more than the tolerance, or nan
-                    return None, _why_box(xs, self.lo, self.hi)
-            elif v - v != 0.0:  # +-inf inside an infinite box
-                return None, _why_box(xs, self.lo, self.hi)
-            reach = max(abs(lo), abs(hi))
-            if reach == math.inf:
-                reach = abs(v)
-            for row, bj in zip(self.G, self.h):
-                t = row[0] * v
-                if t - bj > ROW_TOL * (abs(bj) + abs(row[0]) * reach):
-                    return None, f"a row is violated by {t - bj:.3g} (row . x {t!r} > {bj!r})"
-            return (x if v == v0 else np.array([v])), ""
+            return _accept_one(self, x, xs[0])
         out = []
         clipped = False
         isfinite = math.isfinite
@@ -139,6 +121,29 @@ class QPProblem(NamedTuple):
             if s - bj > ROW_TOL * ((bj if bj >= 0.0 else -bj) + mag):
                 return None, f"a row is violated by {s - bj:.3g} (row . x = {s!r}, {bj!r})"
         return (np.array(out) if clipped else x), ""
+
+
+def _accept_one(problem: QPProblem, x: Array, v: float) -> tuple[Array | None, str]:
+    """:meth:`QPProblem.accept` for one variable ``v`` (``x`` as a float64 array)."""
+    v0 = v
+    lo, hi = problem.lo[0], problem.hi[0]
+    if not lo <= v <= hi:
+        if v < lo and lo - v <= BOX_TOL * (1.0 + abs(lo)):
+            v = lo
+        elif v > hi and v - hi <= BOX_TOL * (1.0 + abs(hi)):
+            v = hi
+        else:  # outside by more than the tolerance, or nan
+            return None, _why_box([v0], problem.lo, problem.hi)
+    elif v - v != 0.0:  # +-inf inside an infinite box
+        return None, _why_box([v0], problem.lo, problem.hi)
+    reach = max(abs(lo), abs(hi))
+    if reach == math.inf:
+        reach = abs(v)
+    for row, bj in zip(problem.G, problem.h):
+        t = row[0] * v
+        if t - bj > ROW_TOL * (abs(bj) + abs(row[0]) * reach):
+            return None, f"a row is violated by {t - bj:.3g} (row . x {t!r} > {bj!r})"
+    return (x if v == v0 else np.array([v])), ""
 
 
 def _why_box(xs: list, lo: list, hi: list) -> str:
