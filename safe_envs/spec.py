@@ -250,12 +250,11 @@ class SafetySpec:
             must agree with :meth:`barrier_terms`'s generic composition (tested).
         fused_terms_flat: optional fast path ``x -> (k (4 + m),) float64 array``, the
             numbers of ``fused_terms`` laid out flat: the values, ``L_f h``, ``L_g h``
-            (row-major, ``k`` rows of ``m``), the worst cases and the rate bounds. The
-            one-input filter then builds, checks and solves its rows in one compiled
-            pass (:func:`wrappers.filter._one_input_decision`), a spec with many
-            rows assembles and screens them in place, and any other builds its rows
-            and checks the proposal in one compiled pass
-            (:func:`wrappers.filter._rows_met`). A ``vectorized`` spec's takes a
+            (row-major, ``k`` rows of ``m``), the worst cases and the rate bounds: one
+            array that compiled code reads as it is, so a shield can build its rows,
+            check the proposal against them and (with one input) solve them in one
+            compiled pass, or, with many rows, assemble and screen them in place,
+            without a conversion in between. A ``vectorized`` spec's takes a
             batch ``(N, n)`` too and returns ``(N, k (4 + m))``, each row the single
             state's numbers (the one-input ``filter_batch`` then decides every state
             as ``filter`` does). Must hold exactly the numbers ``fused_terms``
