@@ -231,13 +231,44 @@ def eval_command(configs: list[Any], episodes: int, out: str = "reports/sweep") 
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point."""
+    """Entry point: parse, build and validate the grid, train what is missing, write the table."""
     argv = sys.argv[1:] if argv is None else argv
+    args = _parser().parse_args(argv)
+    command = shlex.join(["python", "-m", "train.sweep", *argv])
+    try:
+        configs = _configs(args, command)
+        failed = _train(configs, args)
+    except SafeEnvsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    lost = {f.run_dir for f in failed}
+    done = [c for c in configs if c.run_dir() not in lost]
+    out = Path(args.out) if args.out else Path(args.log_folder) / "table.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if done:
+        try:
+            _write_table(out, done, configs, failed, args, command)
+        except SafeEnvsError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+    if failed:
+        print(
+            f"error: {len(failed)} of {len(configs)} runs failed twice (a retry each):\n"
+            + "".join(f"  {f.describe()}\n" for f in failed)
+            + ("the table has the other runs" if done else "no run finished: no table written"),
+            file=sys.stderr,
+        )
+        return 1
+    return 0
+
+
+def _parser() -> StrictParser:
+    """The command line of ``python -m train.sweep``."""
+    from train.run import ALGOS
+
     p = StrictParser(
         prog="python -m train.sweep", description=__doc__.splitlines()[0], allow_abbrev=False
     )
-    from train.run import ALGOS, RunConfig
-
     p.add_argument(
         "--algo",
         "--algos",
@@ -278,6 +309,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     p.add_argument("--workers", type=int, default=None, help="runs at a time (default: CPUs)")
     p.add_argument("--force", action="store_true", help="retrain runs that already finished")
+    _add_backend_options(p)
+    return p
+
+
+def _add_backend_options(p: StrictParser) -> None:
+    """``--backend`` and the options of the Ray backend."""
     p.add_argument(
         "--backend",
         default="local",
@@ -292,105 +329,108 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--ray-num-cpus", type=int, default=None, help="ray: CPUs of the local Ray (default: all)"
     )
-    args = p.parse_args(argv)
-    command = shlex.join(["python", "-m", "train.sweep", *argv])
-    try:
-        from train.config import parse_key_values
-        from train.run import validate
 
-        _check_backend_options(args)
-        hyperparams = parse_key_values(args.hyperparams, "--hyperparams")
-        shield_kwargs = parse_key_values(args.shield_kwargs, "--shield-kwargs")
-        from train.algos import LAGRANGIAN
 
-        if args.cost_limit is not None and not set(args.algos) & set(LAGRANGIAN):
-            raise ConfigurationError(
-                f"--cost-limit {args.cost_limit} needs a Lagrangian algorithm among --algos "
-                f"({', '.join(LAGRANGIAN)})"
-            )
-        configs = [
-            RunConfig(
-                algo=algo,
-                env=env,
-                shield=shield,
-                shield_kwargs=dict(shield_kwargs) if shield != "none" else {},
-                seed=seed,
-                n_timesteps=args.n_timesteps,
-                n_envs=args.n_envs,
-                hyperparams=dict(hyperparams),
-                log_folder=args.log_folder,
-                eval_episodes=args.eval_episodes,
-                command=command,
-                cost_limit=args.cost_limit if algo in LAGRANGIAN else None,
-            )
-            for env in args.envs
-            for seed in args.seeds
-            for algo in dict.fromkeys(args.algos)
-            for shield in args.shields
-        ]
-        for cfg in configs:
-            validate(cfg)
-        todo = [c for c in configs if args.force or not _finished(c)]
-        print(f"{len(configs)} runs, {len(configs) - len(todo)} reused, {len(todo)} to train")
-        failed: list[Any] = []
-        if todo and args.backend == "ray":
-            from train.ray_backend import run_on_ray
+def _configs(args: Any, command: str) -> list[Any]:
+    """Every run of the grid (env, seed, algorithm, shield, in that order), each validated.
 
-            failed = run_on_ray(
-                todo,
-                address=args.address,
-                num_cpus=args.ray_num_cpus,
-                max_in_flight=args.workers,
-                log=lambda line: print(line, flush=True),
-            )
-        elif todo:
-            from train.run import train_many
+    Raises:
+        SafeEnvsError: an option or a run's configuration is invalid.
+    """
+    from train.algos import LAGRANGIAN
+    from train.config import parse_key_values
+    from train.run import RunConfig, validate
 
-            for cfg, s in zip(todo, train_many(todo, args.workers), strict=True):
-                print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s", flush=True)
-    except SafeEnvsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    lost = {f.run_dir for f in failed}
-    done = [c for c in configs if c.run_dir() not in lost]
-    out = Path(args.out) if args.out else Path(args.log_folder) / "table.md"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    if done:
-        summaries = [json.loads((c.run_dir() / "summary.json").read_text()) for c in done]
-        print(f"evaluating {len(done)} runs, {args.eval_episodes} episodes each", flush=True)
-        try:
-            evaluations = evaluate(done, args.eval_episodes)
-        except SafeEnvsError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        text, data = table(summaries, evaluations)
-        again = eval_command(done, args.eval_episodes)
-        text += (
-            "\nThe evaluation columns: the run folders through `python -m eval`'s runner, "
-            f"{args.eval_episodes} episodes per seed (episode k of seed s reset with "
-            "1,000,000 + 1,000 s + k), each agent behind the shield it trained with; "
-            f"the same numbers as the report of\n\n    {again}\n"
+    _check_backend_options(args)
+    hyperparams = parse_key_values(args.hyperparams, "--hyperparams")
+    shield_kwargs = parse_key_values(args.shield_kwargs, "--shield-kwargs")
+    if args.cost_limit is not None and not set(args.algos) & set(LAGRANGIAN):
+        raise ConfigurationError(
+            f"--cost-limit {args.cost_limit} needs a Lagrangian algorithm among --algos "
+            f"({', '.join(LAGRANGIAN)})"
         )
-        report: dict[str, Any] = {"command": command, "eval_command": again, "table": data}
-        if failed:
-            text += (
-                f"\n{len(failed)} of {len(configs)} runs failed twice and are not in this table:\n"
-                + "".join(f"- {f.describe()}\n" for f in failed)
-            )
-            report["failed"] = {str(f.run_dir): list(f.errors) for f in failed}
-        out.write_text(f"Produced by `{command}`.\n\n" + text)
-        out.with_suffix(".json").write_text(json.dumps(report, indent=2))
-        print(text)
-        print(f"-> {out}")
+    configs = [
+        RunConfig(
+            algo=algo,
+            env=env,
+            shield=shield,
+            shield_kwargs=dict(shield_kwargs) if shield != "none" else {},
+            seed=seed,
+            n_timesteps=args.n_timesteps,
+            n_envs=args.n_envs,
+            hyperparams=dict(hyperparams),
+            log_folder=args.log_folder,
+            eval_episodes=args.eval_episodes,
+            command=command,
+            cost_limit=args.cost_limit if algo in LAGRANGIAN else None,
+        )
+        for env in args.envs
+        for seed in args.seeds
+        for algo in dict.fromkeys(args.algos)
+        for shield in args.shields
+    ]
+    for cfg in configs:
+        validate(cfg)
+    return configs
+
+
+def _train(configs: list[Any], args: Any) -> list[Any]:
+    """Train the runs not finished yet (all with ``--force``) on the chosen backend.
+
+    Returns:
+        The runs that failed on both attempts (:func:`train.ray_backend.run_on_ray`'s
+        failures; always empty with the local backend, where a failing run raises).
+    """
+    todo = [c for c in configs if args.force or not _finished(c)]
+    print(f"{len(configs)} runs, {len(configs) - len(todo)} reused, {len(todo)} to train")
+    if todo and args.backend == "ray":
+        from train.ray_backend import run_on_ray
+
+        return run_on_ray(
+            todo,
+            address=args.address,
+            num_cpus=args.ray_num_cpus,
+            max_in_flight=args.workers,
+            log=lambda line: print(line, flush=True),
+        )
+    if todo:
+        from train.run import train_many
+
+        for cfg, s in zip(todo, train_many(todo, args.workers), strict=True):
+            print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s", flush=True)
+    return []
+
+
+def _write_table(
+    out: Path, done: list[Any], configs: list[Any], failed: list[Any], args: Any, command: str
+) -> None:
+    """Evaluate the finished runs and write ``out`` (Markdown) and its ``.json``, then print it.
+
+    Raises:
+        SafeEnvsError: the evaluation failed.
+    """
+    summaries = [json.loads((c.run_dir() / "summary.json").read_text()) for c in done]
+    print(f"evaluating {len(done)} runs, {args.eval_episodes} episodes each", flush=True)
+    evaluations = evaluate(done, args.eval_episodes)
+    text, data = table(summaries, evaluations)
+    again = eval_command(done, args.eval_episodes)
+    text += (
+        "\nThe evaluation columns: the run folders through `python -m eval`'s runner, "
+        f"{args.eval_episodes} episodes per seed (episode k of seed s reset with "
+        "1,000,000 + 1,000 s + k), each agent behind the shield it trained with; "
+        f"the same numbers as the report of\n\n    {again}\n"
+    )
+    report: dict[str, Any] = {"command": command, "eval_command": again, "table": data}
     if failed:
-        print(
-            f"error: {len(failed)} of {len(configs)} runs failed twice (a retry each):\n"
-            + "".join(f"  {f.describe()}\n" for f in failed)
-            + ("the table has the other runs" if done else "no run finished: no table written"),
-            file=sys.stderr,
+        text += (
+            f"\n{len(failed)} of {len(configs)} runs failed twice and are not in this table:\n"
+            + "".join(f"- {f.describe()}\n" for f in failed)
         )
-        return 1
-    return 0
+        report["failed"] = {str(f.run_dir): list(f.errors) for f in failed}
+    out.write_text(f"Produced by `{command}`.\n\n" + text)
+    out.with_suffix(".json").write_text(json.dumps(report, indent=2))
+    print(text)
+    print(f"-> {out}")
 
 
 def _check_backend_options(args: Any) -> None:
