@@ -35,6 +35,7 @@ import shlex
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import safe_envs
 
@@ -47,8 +48,51 @@ STATUS_EVERY_S = 10.0
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point."""
+    """Entry point: parse, train, evaluate, compare with HJ, write the report."""
     argv = sys.argv[1:] if argv is None else argv
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.steps is not None and args.steps <= 0:
+        parser.error(f"--steps must be a positive number of steps, got {args.steps}")
+    budgets = {env: args.steps or steps for env, steps in ENVS.items()}
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    command = shlex.join(["python", "-m", "eval.demo", *argv])
+    from eval.cli import print_summary
+    from eval.report import write_report
+
+    start = time.perf_counter()
+    configs = _run_configs(args, budgets, command)
+    _train(configs, args)
+    print("[2/4] evaluating", flush=True)
+    results, zoo = _evaluate(configs, args)
+    print("[3/4] CBF vs HJ reachability (hard-braking lead)", flush=True)
+    from eval.hj_comparison import run_comparison
+
+    _, section = run_comparison(
+        args.out / "hj",
+        command,
+        [args.seed],
+        args.episodes,
+        progress=args.progress,
+        title="safe-envs demo: CBF vs HJ reachability",
+    )
+    print("[4/4] writing the report", flush=True)
+    write_report(
+        results,
+        args.out,
+        command,
+        [args.seed],
+        args.episodes,
+        title="safe-envs demo report",
+        preamble=_preamble(args, budgets, bool(zoo), section),
+    )
+    print_summary(results)
+    print(f"\nreport: {args.out / 'report.md'} ({time.perf_counter() - start:.0f} s)")
+    return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m eval.demo``."""
     parser = argparse.ArgumentParser(
         prog="python -m eval.demo", description=__doc__.splitlines()[0]
     )
@@ -80,19 +124,15 @@ def main(argv: list[str] | None = None) -> int:
         action="store_false",
         help="no progress bars and no training status lines",
     )
-    args = parser.parse_args(argv)
-    if args.steps is not None and args.steps <= 0:
-        parser.error(f"--steps must be a positive number of steps, got {args.steps}")
-    budgets = {env: args.steps or steps for env, steps in ENVS.items()}
-    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    command = shlex.join(["python", "-m", "eval.demo", *argv])
-    from eval.cli import build_configurations, evaluate_all, print_summary
-    from eval.report import write_report
+    return parser
+
+
+def _run_configs(args: argparse.Namespace, budgets: dict[str, int], command: str) -> list[Any]:
+    """The demo's runs: every training env on its budget, unshielded and behind the CBF shield."""
     from train.run import RunConfig
 
-    start = time.perf_counter()
     runs = args.out / "runs"
-    configs = [
+    return [
         RunConfig(
             algo=args.algo,
             env=env,
@@ -106,11 +146,15 @@ def main(argv: list[str] | None = None) -> int:
         for env, steps in budgets.items()
         for shield in ("none", "cbf")
     ]
+
+
+def _train(configs: list[Any], args: argparse.Namespace) -> None:
+    """Stage 1: train the runs not finished with the same arguments, a line per trained run."""
     from train.run import finished, train_many
 
     todo = [cfg for cfg in configs if not finished(cfg)]
     print(
-        f"[1/4] training {len(todo)} {args.algo.upper()} agents -> {runs} "
+        f"[1/4] training {len(todo)} {args.algo.upper()} agents -> {args.out / 'runs'} "
         f"({len(configs) - len(todo)} finished runs with the same arguments reused)",
         flush=True,
     )
@@ -122,7 +166,20 @@ def main(argv: list[str] | None = None) -> int:
             f"{s['wall_time_s']:.0f} s, {t['violation_steps']} violation steps in training",
             flush=True,
         )
-    print("[2/4] evaluating", flush=True)
+
+
+def _evaluate(
+    configs: list[Any], args: argparse.Namespace
+) -> tuple[list[Any], list[tuple[str, str]]]:
+    """Stage 2: the trained agents, the zoo's and the controllers; the results and zoo entries.
+
+    On the training envs: each unshielded agent alone and behind the shield, each
+    shielded agent behind its shield, the zoo's agents (unless ``--no-zoo``), the
+    nominal controller alone and shielded and the CLF-CBF QP; on
+    :data:`CONTROLLER_ENVS`, the controllers only.
+    """
+    from eval.cli import build_configurations, evaluate_all
+
     entries = []
     for cfg in configs:
         folder = str(cfg.run_dir())
@@ -145,18 +202,11 @@ def main(argv: list[str] | None = None) -> int:
         results += evaluate_all(
             controllers, [args.seed], args.controller_episodes, 1, args.progress
         )
-    print("[3/4] CBF vs HJ reachability (hard-braking lead)", flush=True)
-    from eval.hj_comparison import run_comparison
+    return results, zoo
 
-    _, section = run_comparison(
-        args.out / "hj",
-        command,
-        [args.seed],
-        args.episodes,
-        progress=args.progress,
-        title="safe-envs demo: CBF vs HJ reachability",
-    )
-    print("[4/4] writing the report", flush=True)
+
+def _preamble(args: argparse.Namespace, budgets: dict[str, int], zoo: bool, section: str) -> str:
+    """The report's opening: what was trained and evaluated, then the CBF-vs-HJ ``section``."""
     controller_names = " and ".join(_short(e) for e in CONTROLLER_ENVS)
     trained_for = " and ".join(f"{n:,} ({_short(e)})" for e, n in budgets.items())
     preamble = (
@@ -175,23 +225,11 @@ def main(argv: list[str] | None = None) -> int:
         "deterministic, and the zoo's agents (rows with `zoo`, shipped with the package, see "
         "`safe_envs/data/agents/ZOO.md`) are fixed models evaluated on seeded episodes."
     )
-    preamble += (
+    return preamble + (
         "\n\n"
         + section
         + ("Full CBF-vs-HJ report (figures, per-shield tables): [hj/report.md](hj/report.md).")
     )
-    write_report(
-        results,
-        args.out,
-        command,
-        [args.seed],
-        args.episodes,
-        title="safe-envs demo report",
-        preamble=preamble,
-    )
-    print_summary(results)
-    print(f"\nreport: {args.out / 'report.md'} ({time.perf_counter() - start:.0f} s)")
-    return 0
 
 
 def _short(env_id: str) -> str:
