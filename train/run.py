@@ -369,19 +369,57 @@ def _yaml_params(cfg: Any) -> dict[str, Any]:
     return load_hyperparams(algo, env)
 
 
+@dataclass(frozen=True)
+class _Resolved:
+    """A run's resolved hyperparameters (:func:`validate`'s), split by who takes them."""
+
+    n_timesteps: int
+    n_envs: int
+    normalize: bool
+    policy: str
+    #: the ``LEARNING_DEFAULTS`` keys: base controller, residual, shaping (the wrappers')
+    learning: dict[str, Any]
+    #: the rest: the SB3 algorithm's keyword arguments
+    algo: dict[str, Any]
+
+    @classmethod
+    def split(cls, params: dict[str, Any], buffer_action: str) -> _Resolved:
+        """Take the run's own keys and the learning keys out of ``params``.
+
+        ``buffer_action="executed"`` adds the replay buffer that stores the shield's
+        action (:class:`train.buffers.ExecutedActionReplayBuffer`) to the algorithm's
+        arguments.
+        """
+        from train.buffers import ExecutedActionReplayBuffer
+        from train.config import LEARNING_DEFAULTS
+
+        n_timesteps = int(params.pop("n_timesteps"))
+        n_envs = int(params.pop("n_envs"))
+        normalize = bool(params.pop("normalize", False))
+        policy = params.pop("policy", "MlpPolicy")
+        learning = {key: params.pop(key) for key in LEARNING_DEFAULTS}
+        if buffer_action == "executed":
+            params["replay_buffer_class"] = ExecutedActionReplayBuffer
+        return cls(n_timesteps, n_envs, normalize, policy, learning, dict(params))
+
+    def record(self) -> dict[str, Any]:
+        """Everything resolved, in the order of ``config.yaml``'s ``resolved_hyperparams``."""
+        return {
+            "n_timesteps": self.n_timesteps,
+            "n_envs": self.n_envs,
+            "normalize": self.normalize,
+            "policy": self.policy,
+            **self.learning,
+            **self.algo,
+        }
+
+
 def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
     """Train one agent; return the summary (also written to ``summary.json``).
 
     ``status_every > 0``: print a status line (run, steps, return, violations) at least
     every ``status_every`` seconds while training (:class:`train.callbacks.SafetyLogger`).
     """
-    from stable_baselines3.common.callbacks import CallbackList
-    from stable_baselines3.common.env_util import make_vec_env
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
-
-    from train.buffers import ExecutedActionReplayBuffer
-    from train.config import LEARNING_DEFAULTS
-
     params = validate(cfg)
     if cfg.device == "cpu":
         import torch
@@ -391,52 +429,9 @@ def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     shielded = cfg.shield != "none"
     filter_opts, penalty, buffer_action = _split_shield_kwargs(cfg) if shielded else ({}, 0.0, "")
-    n_timesteps = int(params.pop("n_timesteps"))
-    n_envs = int(params.pop("n_envs"))
-    normalize = bool(params.pop("normalize", False))
-    policy = params.pop("policy", "MlpPolicy")
-    learning = {key: params.pop(key) for key in LEARNING_DEFAULTS}
-    if cfg.vec_env == "native":
-        from train.vec_env import make_native_vec_env
-
-        venv = make_native_vec_env(
-            cfg.env, n_envs, cfg.seed, cfg.env_kwargs, cfg.shield, filter_opts, penalty
-        )
-    else:
-        venv = make_vec_env(
-            cfg.env,
-            n_envs=n_envs,
-            seed=cfg.seed,
-            env_kwargs=cfg.env_kwargs,
-            vec_env_cls=SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv,
-            wrapper_class=wrap_env,
-            wrapper_kwargs={
-                "shield": cfg.shield,
-                "shield_options": filter_opts,
-                "correction_penalty": penalty,
-                "gamma": params.get("gamma", 0.99),
-                **{k: v for k, v in learning.items() if k != "residual_warmup"},
-            },
-        )
-    if normalize:
-        venv = VecNormalize(venv, gamma=params.get("gamma", 0.99))
-    if buffer_action == "executed":
-        params["replay_buffer_class"] = ExecutedActionReplayBuffer
-    tensorboard = None
-    try:
-        import tensorboard as _tb  # noqa: F401
-
-        tensorboard = str(out / "tensorboard")
-    except ImportError:
-        pass
-    model = algo_class(cfg.algo)(
-        policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=tensorboard, **params
-    )
-    callbacks: list[Any] = []
-    if learning["policy_base"] != "none":
-        output = start_residual_at_zero(model)
-        if learning["residual_warmup"] > 0:
-            callbacks.append(ResidualWarmup(output, learning["residual_warmup"]))
+    run = _Resolved.split(params, buffer_action)
+    venv = _make_vec_env(cfg, run, filter_opts, penalty)
+    model, callbacks = _make_model(cfg, run, venv, out)
 
     def evaluate(m: Any) -> list[dict[str, Any]]:
         modes = [False, True] if cfg.eval_both and shielded else [shielded]
@@ -448,37 +443,118 @@ def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
         cfg.eval_freq,
         status_every=status_every,
         name=f"{cfg.algo}/{out.name}",
-        total_steps=n_timesteps,
+        total_steps=run.n_timesteps,
     )
     if cfg.algo in LAGRANGIAN:
         from train.lagrangian import LagrangeLog
 
         callbacks.append(LagrangeLog(out))
-    callback = CallbackList([logger, *callbacks]) if callbacks else logger
-    resolved = {
-        "n_timesteps": n_timesteps,
-        "n_envs": n_envs,
-        "normalize": normalize,
-        "policy": policy,
-        **learning,
-        **params,
-    }
-    if buffer_action == "executed":
-        resolved["replay_buffer_class"] = "ExecutedActionReplayBuffer"
-    config = {**asdict(cfg), "resolved_hyperparams": resolved}
-    (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
-    (out / "args.json").write_text(json.dumps({**asdict(cfg), **learning}, indent=2))
-    (out / "command.txt").write_text((cfg.command or shlex.join(sys.argv)) + "\n")
-    start = time.perf_counter()
-    model.learn(total_timesteps=n_timesteps, callback=callback, progress_bar=cfg.progress)
-    wall = time.perf_counter() - start
+    _write_arguments(cfg, run, buffer_action, out)
+    wall = _learn(model, logger, callbacks, run.n_timesteps, cfg.progress)
     model.save(out / "model.zip")
-    if normalize:
+    if run.normalize:
         venv.save(str(out / "vecnormalize.pkl"))
     if status_every > 0:
         logger.status(f"evaluating {cfg.eval_episodes} episodes")
     final = evaluate(model)
     venv.close()
+    summary = _summary(cfg, model, run.n_timesteps, wall, logger.totals, final)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2))
+    if status_every > 0:
+        logger.status(f"done: {_final_line(summary['final_evaluation'])}, {wall:.0f} s training")
+    return summary
+
+
+def _make_vec_env(
+    cfg: RunConfig, run: _Resolved, filter_opts: dict[str, Any], penalty: float
+) -> Any:
+    """The training envs: native, or SB3's vector env of wrapped single envs; then normalised."""
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecNormalize
+
+    if cfg.vec_env == "native":
+        from train.vec_env import make_native_vec_env
+
+        venv = make_native_vec_env(
+            cfg.env, run.n_envs, cfg.seed, cfg.env_kwargs, cfg.shield, filter_opts, penalty
+        )
+    else:
+        venv = make_vec_env(
+            cfg.env,
+            n_envs=run.n_envs,
+            seed=cfg.seed,
+            env_kwargs=cfg.env_kwargs,
+            vec_env_cls=SubprocVecEnv if cfg.vec_env == "subproc" else DummyVecEnv,
+            wrapper_class=wrap_env,
+            wrapper_kwargs={
+                "shield": cfg.shield,
+                "shield_options": filter_opts,
+                "correction_penalty": penalty,
+                "gamma": run.algo.get("gamma", 0.99),
+                **{k: v for k, v in run.learning.items() if k != "residual_warmup"},
+            },
+        )
+    if run.normalize:
+        venv = VecNormalize(venv, gamma=run.algo.get("gamma", 0.99))
+    return venv
+
+
+def _make_model(cfg: RunConfig, run: _Resolved, venv: Any, out: Path) -> tuple[Any, list[Any]]:
+    """The SB3 agent (TensorBoard logs under ``out`` when installed) and its own callbacks.
+
+    A residual agent starts at its base controller (:func:`start_residual_at_zero`), its
+    output layer held still for ``residual_warmup`` steps (:class:`ResidualWarmup`).
+    """
+    tensorboard = None
+    try:
+        import tensorboard as _tb  # noqa: F401
+
+        tensorboard = str(out / "tensorboard")
+    except ImportError:
+        pass
+    model = algo_class(cfg.algo)(
+        run.policy, venv, seed=cfg.seed, device=cfg.device, tensorboard_log=tensorboard, **run.algo
+    )
+    callbacks: list[Any] = []
+    if run.learning["policy_base"] != "none":
+        output = start_residual_at_zero(model)
+        if run.learning["residual_warmup"] > 0:
+            callbacks.append(ResidualWarmup(output, run.learning["residual_warmup"]))
+    return model, callbacks
+
+
+def _write_arguments(cfg: RunConfig, run: _Resolved, buffer_action: str, out: Path) -> None:
+    """``config.yaml`` (the resolved configuration), ``args.json`` and ``command.txt``."""
+    resolved = run.record()
+    if buffer_action == "executed":
+        resolved["replay_buffer_class"] = "ExecutedActionReplayBuffer"
+    config = {**asdict(cfg), "resolved_hyperparams": resolved}
+    (out / "config.yaml").write_text(yaml.safe_dump(config, sort_keys=False))
+    (out / "args.json").write_text(json.dumps({**asdict(cfg), **run.learning}, indent=2))
+    (out / "command.txt").write_text((cfg.command or shlex.join(sys.argv)) + "\n")
+
+
+def _learn(
+    model: Any, logger: Any, callbacks: list[Any], n_timesteps: int, progress: bool
+) -> float:
+    """Train ``model`` for ``n_timesteps``, the logger first among the callbacks; the seconds."""
+    from stable_baselines3.common.callbacks import CallbackList
+
+    callback = CallbackList([logger, *callbacks]) if callbacks else logger
+    start = time.perf_counter()
+    model.learn(total_timesteps=n_timesteps, callback=callback, progress_bar=progress)
+    return time.perf_counter() - start
+
+
+def _summary(
+    cfg: RunConfig,
+    model: Any,
+    n_timesteps: int,
+    wall: float,
+    training: dict[str, Any],
+    final: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """``summary.json``: the run, its throughput, its training totals and final evaluation."""
     summary = {
         "algo": cfg.algo,
         "env": cfg.env,
@@ -487,15 +563,12 @@ def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
         "n_timesteps": n_timesteps,
         "wall_time_s": wall,
         "steps_per_s": n_timesteps / wall,
-        "training": logger.totals,
+        "training": training,
         "final_evaluation": _aggregate(final),
     }
     if cfg.algo in LAGRANGIAN:
         summary["cost_limit"] = float(model.cost_limit)
         summary["lagrange_multiplier"] = float(model.lagrange_multiplier)
-    (out / "summary.json").write_text(json.dumps(summary, indent=2))
-    if status_every > 0:
-        logger.status(f"done: {_final_line(summary['final_evaluation'])}, {wall:.0f} s training")
     return summary
 
 
