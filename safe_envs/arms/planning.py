@@ -163,9 +163,32 @@ def plan_joint_route(
     if not goal.any():
         return None
     dist = _wavefront(free, goal)
-
-    # the start cell: the nearest reached cell around the start pose
     q0 = (q_start[0] + math.pi) % (2 * math.pi) - math.pi
+    best = _start_cell(dist, q_start, q0, steps, joint_limit)
+    if best is None:
+        return None
+    path = _descend(dist, best, axes, steps, q_start[0] - q0, q0)
+    if path is None:  # pragma: no cover - see _descend
+        return None
+    # the goal cell reaches the target only to the grid's resolution: refine it by
+    # damped least squares, kept if the refined pose is in sight and keeps the margin
+    goal_q = _refine_goal(path[-1], target, a)
+    inside = bool(np.all(np.abs(goal_q[1:]) <= joint_limit))
+    fine = float(steps.min()) / 4
+    if inside and _segment_clear(path[-1], goal_q, a, centers, radii, margin, fine):
+        path.append(goal_q)
+    return _shortcut([q_start, *path], a, centers, radii, margin, fine)
+
+
+def _start_cell(
+    dist: Array, q_start: Array, q0: float, steps: Array, joint_limit: float
+) -> tuple[int, ...] | None:
+    """The nearest cell the wave reached among the start pose's cell and its neighbours.
+
+    ``q0``: ``q_start[0]`` wrapped to ``[-pi, pi)``; ``None`` if none of them was reached.
+    """
+    shape = dist.shape
+    n = len(shape)
     idx = [int(np.floor((q0 + math.pi) / steps[0])) % shape[0]]
     idx += [
         int(np.clip(np.round((q_start[i] + joint_limit) / steps[i]), 0, shape[i] - 1))
@@ -180,13 +203,21 @@ def plan_joint_route(
         c = tuple(cand)
         if dist[c] >= 0 and (best is None or dist[c] < dist[best]):
             best = c
-    if best is None:
-        return None
+    return best
 
-    # descend the wave, keeping q_1 continuous
-    here = best
+
+def _descend(
+    dist: Array, here: tuple[int, ...], axes: list[Array], steps: Array, unwrap: float, q0: float
+) -> list[Array] | None:
+    """The poses down the wave from cell ``here`` to a goal cell, ``q_1`` kept continuous.
+
+    The first pose's ``q_1`` is shifted by ``unwrap`` (``q_start[0] - q0``) and the turns
+    that bring it nearest ``q0``; ``None`` if a cell has no neighbour one step closer.
+    """
+    shape = dist.shape
+    n = len(shape)
     path = [np.array([axes[i][here[i]] for i in range(n)])]
-    path[0][0] += q_start[0] - q0 + round((q0 - path[0][0]) / (2 * math.pi)) * 2 * math.pi
+    path[0][0] += unwrap + round((q0 - path[0][0]) / (2 * math.pi)) * 2 * math.pi
     moves = [np.array(m) - 1 for m in np.ndindex(*(3,) * n) if any(v != 1 for v in m)]
     while dist[here] > 0:
         for move in moves:
@@ -200,22 +231,25 @@ def plan_joint_route(
                 break
         else:  # pragma: no cover - every cell the wave reached has a neighbour one closer
             return None
-    # the goal cell reaches the target only to the grid's resolution: refine it by
-    # damped least squares, kept if the refined pose is in sight and keeps the margin
-    goal_q = path[-1].copy()
+    return path
+
+
+def _refine_goal(q: Array, target: Array, a: Array) -> Array:
+    """``q`` moved by damped least squares until its end effector is within 1e-6 m of ``target``."""
+    goal_q = q.copy()
     for _ in range(100):
         err = np.asarray(target) - forward_kinematics(goal_q, a)
         if math.hypot(*err) < 1e-6:
             break
         jac = jacobian(goal_q, a)
         goal_q = goal_q + jac.T @ np.linalg.solve(jac @ jac.T + 1e-4 * np.eye(2), err)
-    inside = bool(np.all(np.abs(goal_q[1:]) <= joint_limit))
-    fine = float(steps.min()) / 4
-    if inside and _segment_clear(path[-1], goal_q, a, centers, radii, margin, fine):
-        path.append(goal_q)
-    route = [q_start, *path]
+    return goal_q
 
-    # greedy shortcuts: from each kept waypoint, jump to the farthest one in sight
+
+def _shortcut(
+    route: list[Array], a: Array, centers: Array, radii: Array, margin: float, fine: float
+) -> Array:
+    """Greedy shortcuts: from each kept waypoint, jump to the farthest one in sight."""
     kept = [route[0]]
     i = 0
     while i < len(route) - 1:
