@@ -165,24 +165,8 @@ def profile(envs: list[str], steps: int, **setup: Any) -> None:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--steps", type=int, default=20_000)
-    parser.add_argument("--repeats", type=int, default=3)
-    parser.add_argument("--env", action="append", help="env id (repeatable; default: both)")
-    parser.add_argument("--profile", action="store_true", help="where the shield's time goes")
-    parser.add_argument(
-        "--shell", action="store_true", help="also time the wrapper around a no-op shield"
-    )
-    parser.add_argument(
-        "--vec-env",
-        choices=("dummy", "native"),
-        default="dummy",
-        help="SB3's DummyVecEnv of single envs (the default) or the env's native vector env",
-    )
-    parser.add_argument("--n-envs", type=int, default=None, help="default: the YAML's")
-    parser.add_argument(
-        "--hyperparams", nargs="*", default=[], metavar="KEY:VALUE", help="as train's"
-    )
+    """Entry point: parse and validate, then profile or time the runs and print both tables."""
+    parser = _parser()
     args = parser.parse_args()
     envs = args.env or ENVS
     if args.shell and args.vec_env == "native":
@@ -216,33 +200,91 @@ def main() -> None:
     per_step: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp, time_parts() as spent:
         for env in envs:
-            times: dict[str, dict[str, list[float]]] = {
-                clock: {shield: [] for shield in shields} for clock in ("wall", "cpu")
-            }
-            inside[env] = {shield: {part: [] for part in PARTS} for shield in shields}
-            for r in range(-1, args.repeats):  # r = -1: the warm-up pair
-                turn = r % len(shields)
-                for shield in shields[turn:] + shields[:turn]:
-                    cfg = _config(env, args.steps, shield, f"{tmp}/{r}", **setup)
-                    spent[:] = [0] * len(PARTS)
-                    t0, c0 = time.perf_counter(), time.process_time()
-                    steps = run_training(cfg)["training"]["steps"]  # whole rollouts
-                    if r >= 0:
-                        times["wall"][shield].append(time.perf_counter() - t0)
-                        times["cpu"][shield].append(time.process_time() - c0)
-                        for part, ns in zip(PARTS, spent, strict=True):
-                            inside[env][shield][part].append(ns / 1e3 / steps)
+            times, inside[env], steps = _time_env(env, shields, args, setup, tmp, spent)
             per_step[env] = 1e6 * float(np.median(times["wall"]["none"])) / steps
-            for shield in shields[1:]:
-                for clock, t in times.items():
-                    a, b = np.median(t["none"]), np.median(t[shield])
-                    pairs = np.array(t[shield]) / np.array(t["none"])
-                    spread = f"{pairs.min():.3f}-{pairs.max():.3f}"
-                    print(
-                        f"{env:30s} {shield:>10s} {clock:>5s} {a:12.1f} {b:11.1f} {b / a:7.3f} "
-                        f"{np.median(pairs):11.3f} {spread:>22s}",
-                        flush=True,
-                    )
+            _print_ratios(env, shields, times)
+    _print_parts(inside, per_step, shields)
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The benchmark's command line."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=20_000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--env", action="append", help="env id (repeatable; default: both)")
+    parser.add_argument("--profile", action="store_true", help="where the shield's time goes")
+    parser.add_argument(
+        "--shell", action="store_true", help="also time the wrapper around a no-op shield"
+    )
+    parser.add_argument(
+        "--vec-env",
+        choices=("dummy", "native"),
+        default="dummy",
+        help="SB3's DummyVecEnv of single envs (the default) or the env's native vector env",
+    )
+    parser.add_argument("--n-envs", type=int, default=None, help="default: the YAML's")
+    parser.add_argument(
+        "--hyperparams", nargs="*", default=[], metavar="KEY:VALUE", help="as train's"
+    )
+    return parser
+
+
+def _time_env(
+    env: str,
+    shields: list[str],
+    args: argparse.Namespace,
+    setup: dict[str, Any],
+    tmp: str,
+    spent: list[int],
+) -> tuple[dict[str, dict[str, list[float]]], dict[str, dict[str, list[float]]], int]:
+    """One env's warm-up round and ``--repeats`` timed rounds, each rotating the shields' order.
+
+    Returns:
+        Per clock ("wall", "cpu") and shield, the seconds of each timed run; per shield and
+        part, its us per env step in each timed run; the env steps of the last run.
+    """
+    times: dict[str, dict[str, list[float]]] = {
+        clock: {shield: [] for shield in shields} for clock in ("wall", "cpu")
+    }
+    inside: dict[str, dict[str, list[float]]] = {
+        shield: {part: [] for part in PARTS} for shield in shields
+    }
+    steps = 0
+    for r in range(-1, args.repeats):  # r = -1: the warm-up pair
+        turn = r % len(shields)
+        for shield in shields[turn:] + shields[:turn]:
+            cfg = _config(env, args.steps, shield, f"{tmp}/{r}", **setup)
+            spent[:] = [0] * len(PARTS)
+            t0, c0 = time.perf_counter(), time.process_time()
+            steps = run_training(cfg)["training"]["steps"]  # whole rollouts
+            if r >= 0:
+                times["wall"][shield].append(time.perf_counter() - t0)
+                times["cpu"][shield].append(time.process_time() - c0)
+                for part, ns in zip(PARTS, spent, strict=True):
+                    inside[shield][part].append(ns / 1e3 / steps)
+    return times, inside, steps
+
+
+def _print_ratios(env: str, shields: list[str], times: dict[str, dict[str, list[float]]]) -> None:
+    """The first table's rows of ``env``: each shield's medians and ratios against none."""
+    for shield in shields[1:]:
+        for clock, t in times.items():
+            a, b = np.median(t["none"]), np.median(t[shield])
+            pairs = np.array(t[shield]) / np.array(t["none"])
+            spread = f"{pairs.min():.3f}-{pairs.max():.3f}"
+            print(
+                f"{env:30s} {shield:>10s} {clock:>5s} {a:12.1f} {b:11.1f} {b / a:7.3f} "
+                f"{np.median(pairs):11.3f} {spread:>22s}",
+                flush=True,
+            )
+
+
+def _print_parts(
+    inside: dict[str, dict[str, dict[str, list[float]]]],
+    per_step: dict[str, float],
+    shields: list[str],
+) -> None:
+    """The second table: the time inside the env steps and the forward passes, per env step."""
     print(
         "\nInside the env steps and the logger, and inside PPO's forward passes while"
         "\ncollecting: us per env step (medians; extra = shielded - none; share = extra /"
