@@ -125,19 +125,10 @@ def _markdown(manifest: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point."""
+    """Entry point: parse, ship and evaluate every group, write the manifest and ``ZOO.md``."""
     argv = sys.argv[1:] if argv is None else argv
-    p = argparse.ArgumentParser(prog="python -m eval.zoo", description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=Path, required=True, help="the sweep's --log-folder")
-    p.add_argument("--algo", default="sac")
-    p.add_argument("--envs", nargs="+", default=ENVS)
-    p.add_argument("--shields", nargs="+", default=["none", "cbf"])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
-    p.add_argument("--eval-episodes", type=int, default=100, help="the sweep's --eval-episodes")
-    args = p.parse_args(argv)
+    args = _parser().parse_args(argv)
     command = shlex.join(["python", "-m", "eval.zoo", *argv])
-    from train.run import RunConfig, finished
     from wrappers.zoo import ZOO_DIR
 
     old = ZOO_DIR / "manifest.json"
@@ -147,54 +138,8 @@ def main(argv: list[str] | None = None) -> int:
         for env_id in args.envs:
             for shield in args.shields:
                 group = f"{args.algo}/{env_id.split('/')[-1]}/{shield}"
-                summaries, commands = [], set()
-                for seed in args.seeds:
-                    cfg = RunConfig(
-                        algo=args.algo,
-                        env=env_id,
-                        shield=shield,
-                        seed=seed,
-                        log_folder=str(args.runs),
-                        eval_episodes=args.eval_episodes,
-                    )
-                    run = cfg.run_dir()
-                    if not finished(cfg):
-                        raise ConfigurationError(
-                            f"{run} is not a finished run of the current defaults (train it with "
-                            f"python -m train.sweep --algo {args.algo} --log-folder {args.runs} "
-                            f"--eval-episodes {args.eval_episodes})"
-                        )
-                    dest = ZOO_DIR / group / f"seed{seed}"
-                    if dest.exists():
-                        shutil.rmtree(dest)
-                    ship_run(run, dest, args.algo)
-                    summaries.append(json.loads((run / "summary.json").read_text()))
-                    commands.add((run / "command.txt").read_text().strip())
-                    print(f"{run} -> {dest}", flush=True)
-                learning = cfg.learning()
-                evaluation = evaluate_group(group, env_id, shield, args.episodes)
-                evaluation["shield"] = shield
-                evaluation["command"] = shlex.join(
-                    eval_command(group, env_id, shield, args.episodes)
-                )
-                manifest["agents"][group] = {
-                    "zoo_command": command,
-                    "env": env_id,
-                    "algo": args.algo,
-                    "shield": shield,
-                    "policy_base": learning["policy_base"],
-                    "seeds": list(args.seeds),
-                    "n_timesteps": summaries[0]["n_timesteps"],
-                    "train_command": " / ".join(sorted(commands)),
-                    "training_violation_steps": sum(
-                        s["training"]["violation_steps"] for s in summaries
-                    ),
-                    "training_episodes_with_violation": sum(
-                        s["training"]["episodes_with_violation"] for s in summaries
-                    ),
-                    "evaluation": evaluation,
-                }
-                e = evaluation
+                manifest["agents"][group] = _ship_group(args, group, env_id, shield, command)
+                e = manifest["agents"][group]["evaluation"]
                 print(
                     f"{group}: success {e['success_rate']:.0%}, return {e['return_mean']:.2f}, "
                     f"{e['violation_steps_total']} violation steps",
@@ -207,6 +152,75 @@ def main(argv: list[str] | None = None) -> int:
     (ZOO_DIR / "ZOO.md").write_text(_markdown(manifest))
     print(f"-> {ZOO_DIR / 'manifest.json'}, {ZOO_DIR / 'ZOO.md'}")
     return 0
+
+
+def _parser() -> argparse.ArgumentParser:
+    """The command line of ``python -m eval.zoo``."""
+    p = argparse.ArgumentParser(prog="python -m eval.zoo", description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=Path, required=True, help="the sweep's --log-folder")
+    p.add_argument("--algo", default="sac")
+    p.add_argument("--envs", nargs="+", default=ENVS)
+    p.add_argument("--shields", nargs="+", default=["none", "cbf"])
+    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
+    p.add_argument("--eval-episodes", type=int, default=100, help="the sweep's --eval-episodes")
+    return p
+
+
+def _ship_group(
+    args: argparse.Namespace, group: str, env_id: str, shield: str, command: str
+) -> dict[str, Any]:
+    """Ship every seed's run of ``group`` into the zoo and evaluate it: its manifest entry.
+
+    Raises:
+        ConfigurationError: a seed's run folder is not a finished run of the current defaults.
+    """
+    from train.run import RunConfig, finished
+    from wrappers.zoo import ZOO_DIR
+
+    summaries, commands = [], set()
+    for seed in args.seeds:
+        cfg = RunConfig(
+            algo=args.algo,
+            env=env_id,
+            shield=shield,
+            seed=seed,
+            log_folder=str(args.runs),
+            eval_episodes=args.eval_episodes,
+        )
+        run = cfg.run_dir()
+        if not finished(cfg):
+            raise ConfigurationError(
+                f"{run} is not a finished run of the current defaults (train it with "
+                f"python -m train.sweep --algo {args.algo} --log-folder {args.runs} "
+                f"--eval-episodes {args.eval_episodes})"
+            )
+        dest = ZOO_DIR / group / f"seed{seed}"
+        if dest.exists():
+            shutil.rmtree(dest)
+        ship_run(run, dest, args.algo)
+        summaries.append(json.loads((run / "summary.json").read_text()))
+        commands.add((run / "command.txt").read_text().strip())
+        print(f"{run} -> {dest}", flush=True)
+    learning = cfg.learning()
+    evaluation = evaluate_group(group, env_id, shield, args.episodes)
+    evaluation["shield"] = shield
+    evaluation["command"] = shlex.join(eval_command(group, env_id, shield, args.episodes))
+    return {
+        "zoo_command": command,
+        "env": env_id,
+        "algo": args.algo,
+        "shield": shield,
+        "policy_base": learning["policy_base"],
+        "seeds": list(args.seeds),
+        "n_timesteps": summaries[0]["n_timesteps"],
+        "train_command": " / ".join(sorted(commands)),
+        "training_violation_steps": sum(s["training"]["violation_steps"] for s in summaries),
+        "training_episodes_with_violation": sum(
+            s["training"]["episodes_with_violation"] for s in summaries
+        ),
+        "evaluation": evaluation,
+    }
 
 
 if __name__ == "__main__":

@@ -46,12 +46,21 @@ class StrictParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The command-line interface (rl-baselines3-zoo style)."""
-    from train.algos import ALGOS
-    from train.run import VEC_ENVS
-
     p = StrictParser(
         prog="python -m train", description=__doc__.splitlines()[0], allow_abbrev=False
     )
+    _add_run_options(p)
+    _add_shield_options(p)
+    _add_learning_options(p)
+    _add_output_options(p)
+    return p
+
+
+def _add_run_options(p: argparse.ArgumentParser) -> None:
+    """What trains where: algorithm, env, budget, seeds, vector env."""
+    from train.algos import ALGOS
+    from train.run import VEC_ENVS
+
     p.add_argument("--algo", default="sac", choices=ALGOS, help="RL algorithm (default: SAC)")
     p.add_argument("--env", default="safe_envs/AdaptiveCruise-v0", help="environment id")
     p.add_argument(
@@ -73,6 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="dummy/subproc: SB3 vector envs of single envs; native: the env's own vector env "
         "(numpy over all sub-envs, one batched shield call per step)",
     )
+
+
+def _add_shield_options(p: argparse.ArgumentParser) -> None:
+    """The shield and its options, and the env's."""
     p.add_argument("--shield", default="none", help="none, cbf, clf_cbf, ...")
     p.add_argument(
         "--shield-kwargs",
@@ -82,6 +95,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="shield options, plus correction_penalty and buffer_action",
     )
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
+
+
+def _add_learning_options(p: argparse.ArgumentParser) -> None:
+    """The residual policy, shaping, Lagrangian cost limit and hyperparameter overrides."""
     p.add_argument(
         "--policy-base",
         default=None,
@@ -114,6 +131,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="KEY:VALUE",
         help="override the YAML hyperparameters",
     )
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    """Where runs go, evaluation during training, progress, device and processes."""
     p.add_argument("--log-folder", default="runs", help="where run folders go")
     p.add_argument("--eval-freq", type=int, default=0, help="evaluate every N steps (0: never)")
     p.add_argument("--eval-episodes", type=int, default=5)
@@ -131,7 +152,6 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--device", default="cpu", help="torch device")
     p.add_argument("--workers", type=int, default=None, help="processes for --seeds")
-    return p
 
 
 def config_from_args(args: argparse.Namespace, command: str) -> Any:
