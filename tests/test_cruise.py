@@ -353,7 +353,7 @@ def test_the_spec_pickles_and_gives_the_same_values() -> None:
 
 def test_compiled_integrators_are_their_plain_python_form_bit_for_bit() -> None:
     """numba without fast-math runs the same IEEE operations as the Python source."""
-    from safe_envs.cruise import _integrate_ego, _integrate_egos
+    from safe_envs.cruise.env import _integrate_ego, _integrate_egos
 
     env = AdaptiveCruiseEnv()
     rng = np.random.default_rng(0)

@@ -22,9 +22,8 @@ from safe_envs.cruise import (
     LEAD_SPEED_CAP,
     PARAMETER_RANGES,
     AdaptiveCruiseEnv,
-    _defaults,
-    _plant,
 )
+from safe_envs.cruise.env import _defaults, _plant
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from tests.test_certification import _condition_rows
 

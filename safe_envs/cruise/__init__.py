@@ -1,0 +1,35 @@
+"""AdaptiveCruise: an ego car follows a lead car (Ames et al., CDC 2014; chapter 9.3.5)."""
+
+from safe_envs.cruise.env import (
+    CERTIFICATE_CELLS,
+    CERTIFIED_ALPHA,
+    EGO_SPEED_CAP,
+    GAP_CAP,
+    LEAD_PROFILES,
+    LEAD_SPEED_CAP,
+    PARAMETER_RANGES,
+    RK4_MAX_SUBSTEP,
+    RK4_SUBSTEPS,
+    AdaptiveCruiseEnv,
+    AdaptiveCruiseVectorEnv,
+    CruiseSpeedTracking,
+    cruise_parameters,
+    cruise_problem,
+)
+
+__all__ = [
+    "CERTIFICATE_CELLS",
+    "CERTIFIED_ALPHA",
+    "EGO_SPEED_CAP",
+    "GAP_CAP",
+    "LEAD_PROFILES",
+    "LEAD_SPEED_CAP",
+    "PARAMETER_RANGES",
+    "RK4_MAX_SUBSTEP",
+    "RK4_SUBSTEPS",
+    "AdaptiveCruiseEnv",
+    "AdaptiveCruiseVectorEnv",
+    "CruiseSpeedTracking",
+    "cruise_parameters",
+    "cruise_problem",
+]
