@@ -353,7 +353,7 @@ def test_the_spec_pickles_and_gives_the_same_values() -> None:
 
 def test_compiled_integrators_are_their_plain_python_form_bit_for_bit() -> None:
     """numba without fast-math runs the same IEEE operations as the Python source."""
-    from safe_envs.cruise.env import _integrate_ego, _integrate_egos
+    from safe_envs.cruise.dynamics import _integrate_ego, _integrate_egos
 
     env = AdaptiveCruiseEnv()
     rng = np.random.default_rng(0)
@@ -361,7 +361,8 @@ def test_compiled_integrators_are_their_plain_python_form_bit_for_bit() -> None:
     force = rng.uniform(-1, 1, v.size) * env.force_coefficient * env.mass * env.gravity
     force[300:400] = -env.force_coefficient * env.mass * env.gravity  # slow cars brake: stops
     force[-10:] = env.f0  # stopped and held at exactly F = f0
-    args = (env._h, env._substeps, env.f0, env.mass, env._c1, env._c2)
+    d = env._design
+    args = (d.h, d.substeps, env.f0, env.mass, d.c1, d.c2)
     plain = np.array([_integrate_ego.py_func(a, f, *args) for a, f in zip(v, force, strict=True)])
     one = np.array([_integrate_ego(a, f, *args) for a, f in zip(v, force, strict=True)])
     assert np.array_equal(one, plain)

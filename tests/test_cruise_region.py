@@ -23,7 +23,8 @@ from safe_envs.cruise import (
     PARAMETER_RANGES,
     AdaptiveCruiseEnv,
 )
-from safe_envs.cruise.env import _defaults, _plant
+from safe_envs.cruise.env import _defaults
+from safe_envs.cruise.params import _plant
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from tests.test_certification import _condition_rows
 

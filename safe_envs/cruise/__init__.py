@@ -1,6 +1,13 @@
 """AdaptiveCruise: an ego car follows a lead car (Ames et al., CDC 2014; chapter 9.3.5)."""
 
 from safe_envs.cruise.env import (
+    AdaptiveCruiseEnv,
+    AdaptiveCruiseVectorEnv,
+    CruiseSpeedTracking,
+    cruise_parameters,
+    cruise_problem,
+)
+from safe_envs.cruise.params import (
     CERTIFICATE_CELLS,
     CERTIFIED_ALPHA,
     EGO_SPEED_CAP,
@@ -10,11 +17,7 @@ from safe_envs.cruise.env import (
     PARAMETER_RANGES,
     RK4_MAX_SUBSTEP,
     RK4_SUBSTEPS,
-    AdaptiveCruiseEnv,
-    AdaptiveCruiseVectorEnv,
-    CruiseSpeedTracking,
-    cruise_parameters,
-    cruise_problem,
+    CruiseDesign,
 )
 
 __all__ = [
@@ -29,6 +32,7 @@ __all__ = [
     "RK4_SUBSTEPS",
     "AdaptiveCruiseEnv",
     "AdaptiveCruiseVectorEnv",
+    "CruiseDesign",
     "CruiseSpeedTracking",
     "cruise_parameters",
     "cruise_problem",

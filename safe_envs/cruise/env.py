@@ -16,20 +16,50 @@ import functools
 import inspect
 import math
 from collections.abc import Callable, Mapping
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numba
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.cruise.dynamics import (
+    _integrate_egos,
+    _lead_motion,
+    advance_cars,
+    cruise_drift,
+    cruise_input_matrix,
+    integrate_ego,
+    integrate_lead,
+)
+from safe_envs.cruise.lead import (
+    _CRUISE,
+    _PHASE_NAMES,
+    _PROFILE_DRAWS,
+    LeadState,
+    _uniform,
+    lead_command,
+    lead_commands,
+    start_lead_profile,
+)
+from safe_envs.cruise.params import (
+    _COMPILED_MIN,
+    CERTIFIED_ALPHA,
+    ENV_ID,
+    GAP_CAP,
+    LEAD_PROFILES,
+    LEAD_SPEED_CAP,
+    PARAMETER_RANGES,
+    _check_parameter,
+    _plant,
+    cruise_design,
+)
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
     check_certified,
     check_choice,
     check_finite,
-    check_range,
     check_reset_options,
 )
 from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
@@ -38,8 +68,6 @@ from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, 
 from safe_envs.vector import Group, NativeVectorEnv, stack_infos
 
 __all__ = [
-    "LEAD_PROFILES",
-    "PARAMETER_RANGES",
     "AdaptiveCruiseEnv",
     "AdaptiveCruiseVectorEnv",
     "CruiseSpeedTracking",
@@ -47,32 +75,6 @@ __all__ = [
     "cruise_problem",
 ]
 
-LEAD_PROFILES = ("constant", "sinusoidal", "stop_and_go", "hard_braking", "random")
-LEAD_SPEED_CAP = 40.0  # m/s; the lead never accelerates past it
-EGO_SPEED_CAP = 150.0  # m/s; the certificate covers ego speeds up to min(v_term, this), >= 40
-GAP_CAP = 1.0e6  # m; the largest gap a reset state may have
-RK4_SUBSTEPS = 10  # the fewest RK4 sub-steps per control period
-RK4_MAX_SUBSTEP = 0.01  # s; longer periods get more sub-steps
-CERTIFIED_ALPHA = 1.0  # the spec's linear class-K gain
-CERTIFICATE_CELLS = 2048  # speed cells of the construction-time check
-_COMPILED_MIN = 64  # batches of more states than this go through the compiled spec callables
-
-# name: (low, high, low_inclusive, unit); every range is closed unless low_inclusive is False
-PARAMETER_RANGES: dict[str, tuple[float, float, bool, str]] = {
-    "mass": (500.0, 50_000.0, True, "kg"),
-    "f0": (0.0, 1000.0, True, "N"),
-    "f1": (0.0, 100.0, True, "N s/m"),
-    "f2": (0.0, 5.0, True, "N s^2/m^2"),
-    "gravity": (1.0, 30.0, True, "m/s^2"),
-    "force_coefficient": (0.05, 1.0, True, ""),
-    "desired_speed": (0.0, LEAD_SPEED_CAP, False, "m/s"),
-    "headway": (0.5, 5.0, True, "s"),
-    "lead_speed": (0.0, LEAD_SPEED_CAP, True, "m/s"),
-    "lead_max_brake": (0.5, 10.0, True, "m/s^2"),
-    "lead_max_accel": (0.0, 5.0, True, "m/s^2"),
-    "dt": (0.01, 0.5, True, "s"),
-    "ctrl_cost_weight": (0.0, math.inf, True, ""),
-}
 # the parameters the certificate depends on, in the order the reasons name them
 _CERTIFICATE_PARAMETERS = (
     "headway",
@@ -85,254 +87,6 @@ _CERTIFICATE_PARAMETERS = (
     "f1",
     "f2",
 )
-
-
-class _Plant(NamedTuple):
-    """The parameters the certificate depends on (``a = c g``)."""
-
-    mass: float
-    f0: float
-    f1: float
-    f2: float
-    a: float
-    headway: float
-    lead_max_brake: float
-    lead_max_accel: float
-
-    @property
-    def b(self) -> float:
-        """The lead's braking bound of the braking barrier, ``max(lead_max_brake, a)``."""
-        return max(self.lead_max_brake, self.a)
-
-    def resistance(self, v: Any) -> Any:
-        return self.f0 + self.f1 * v + self.f2 * v * v
-
-    def terminal_speed(self) -> float:
-        """``v_term``, where ``F_r(v) = c m g`` (``0``: the car cannot move; ``inf``: no drag)."""
-        spare = self.a * self.mass - self.f0
-        if spare <= 0.0:
-            return 0.0
-        denom = self.f1 + math.sqrt(self.f1 * self.f1 + 4.0 * self.f2 * spare)
-        return math.inf if denom == 0.0 else 2.0 * spare / denom
-
-    def speed_cap(self) -> float:
-        """``V = max(40, min(v_term, 150))`` m/s: the ego speeds the certificate covers."""
-        return max(LEAD_SPEED_CAP, min(self.terminal_speed(), EGO_SPEED_CAP))
-
-    def rate_bounds(self, v: Any, dt: float) -> tuple[Any, Any]:
-        """``(M_0, M_b)``: the barriers' ``rate_bound`` at speed(s) ``v`` (they use ``v`` only)."""
-        a, b, th, m = self.a, self.b, self.headway, self.mass
-        v_max = v + a * dt
-        big_a = a + self.resistance(v_max) / m
-        big_b = max(self.lead_max_brake, self.lead_max_accel)
-        dfr = self.f1 + 2 * self.f2 * v_max
-        m0 = big_b + big_a + th * dfr * big_a / m
-        mb = (
-            big_b
-            + big_a
-            + big_b * big_b / b
-            + big_a * big_a / a
-            + (v_max / a + th) * dfr * big_a / m
-        )
-        return m0, mb
-
-    def slack(self, dt: float) -> tuple[float, float, float, float]:
-        """Lower bounds on conditions (H) and (B) over ``[0, V]`` and the speeds where they bind.
-
-        ``(min_H, v_H, min_B, v_B)``; the configuration is certified iff both minima are
-        ``>= 0``. Rigorous per cell ``[v_i, v_{i+1}]``: the nondecreasing left-hand terms at
-        ``v_i``, the nondecreasing rate bounds at ``v_{i+1}``, the convex quadratic at its
-        minimum over the cell (see the class docstring).
-        """
-        a, th, m = self.a, self.headway, self.mass
-        alpha = min(CERTIFIED_ALPHA, 1.0 / dt)
-        v = np.linspace(0.0, self.speed_cap(), CERTIFICATE_CELLS + 1)
-        lo, hi = v[:-1], v[1:]
-        m0, mb = self.rate_bounds(hi, dt)
-        fr = self.resistance(lo) / m
-        vs = np.clip(a / alpha, lo, hi)
-        dip = np.minimum(0.0, alpha * vs * vs / (2 * a) - vs)
-        s_h = th * a + th * fr + dip - 0.5 * dt * m0
-        s_b = th * a + (th + lo / a) * fr - 0.5 * dt * mb
-        i, j = int(np.argmin(s_h)), int(np.argmin(s_b))
-        return float(s_h[i]), float(v[i]), float(s_b[j]), float(v[j])
-
-    def certified(self, dt: float) -> bool:
-        s_h, _, s_b, _ = self.slack(dt)
-        return s_h >= 0.0 and s_b >= 0.0
-
-    def max_certified_dt(self) -> float | None:
-        """The largest certified ``dt`` in the accepted range (4 decimals, rounded down), or None.
-
-        The conditions only tighten as ``dt`` grows (``min(alpha, 1/dt) = alpha`` on the range and
-        the rate bounds grow with ``dt``), so bisection finds it.
-        """
-        low, high = PARAMETER_RANGES["dt"][:2]
-        if not self.certified(low):
-            return None
-        if self.certified(high):
-            return high
-        for _ in range(40):
-            mid = 0.5 * (low + high)
-            low, high = (mid, high) if self.certified(mid) else (low, mid)
-        return max(PARAMETER_RANGES["dt"][0], math.floor(low * 1e4) / 1e4)
-
-    def min_certified_headway(self, dt: float) -> float | None:
-        """The shortest certified headway (0.01 s grid, up to 5 s), the rest fixed, or None."""
-        high = PARAMETER_RANGES["headway"][1]
-        for k in range(math.ceil(round(self.headway * 100, 6)), round(high * 100) + 1):
-            if self._replace(headway=k / 100).certified(dt):
-                return k / 100
-        return None
-
-    def state_box_gap(self, dt: float) -> float:
-        """``D_box``: above it both barrier conditions hold for every action (every ``v <= V``)."""
-        a, th = self.a, self.headway
-        big_v = self.speed_cap()
-        alpha = min(CERTIFIED_ALPHA, 1.0 / dt)
-        m0, mb = self.rate_bounds(big_v, dt)
-        return (
-            th * big_v + big_v**2 / (2 * a) + (th * a + 2 * big_v + 0.5 * dt * max(m0, mb)) / alpha
-        )
-
-
-@numba.njit(cache=True, nogil=True)
-def _rk4_step(v: float, h: float, c0: float, c1: float, c2: float) -> tuple[float, float]:
-    """One RK4 step of ``vdot = c0 + c1 v + c2 v^2``, ``sdot = v``: ``(v(h), s(h))``.
-
-    ``c0 = (F - f0) / m``, ``c1 = -f1 / m``, ``c2 = -f2 / m`` (``m vdot = F - F_r(v)``).
-    The distance is RK4's for ``sdot = v``: ``h (v + 2 v_2 + 2 v_3 + v_4) / 6`` with the
-    stage speeds ``v_2 = v + h k_1 / 2``, ... is ``h v + h^2 (k_1 + k_2 + k_3) / 6``.
-    """
-    half = 0.5 * h
-    k1 = c0 + v * (c1 + c2 * v)
-    y = v + half * k1
-    k2 = c0 + y * (c1 + c2 * y)
-    y = v + half * k2
-    k3 = c0 + y * (c1 + c2 * y)
-    y = v + h * k3
-    k4 = c0 + y * (c1 + c2 * y)
-    k23 = k2 + k3
-    return v + h / 6.0 * (k1 + 2.0 * k23 + k4), h * v + h * h / 6.0 * (k1 + k23)
-
-
-@numba.njit(cache=True, nogil=True)
-def _integrate_ego(
-    v: float, force: float, h: float, n: int, f0: float, mass: float, c1: float, c2: float
-) -> tuple[float, float]:
-    """``n`` RK4 sub-steps of ``h`` from speed ``v`` under ``force``: ``(speed, distance)``.
-
-    A sub-step that would end below zero speed is replaced by the stop (located by
-    bisection of the sub-step's length); a stopped car stays stopped while ``F <= f0``.
-    Compiled (numba, no fast-math: the IEEE operations of the plain Python function,
-    ``_integrate_ego.py_func``, bit for bit; a test checks it).
-    """
-    c0 = (force - f0) / mass
-    held = force <= f0  # a stopped car cannot move
-    travelled = 0.0
-    for _ in range(n):
-        if v <= 0.0 and held:
-            return 0.0, travelled
-        v_new, ds = _rk4_step(v, h, c0, c1, c2)
-        if v_new < 0.0:
-            lo, hi = 0.0, h  # locate the stop: v(lo) > 0 >= v(hi)
-            for _ in range(50):
-                mid = 0.5 * (lo + hi)
-                if _rk4_step(v, mid, c0, c1, c2)[0] > 0.0:
-                    lo = mid
-                else:
-                    hi = mid
-            travelled += _rk4_step(v, hi, c0, c1, c2)[1]
-            v = 0.0
-            continue
-        v, travelled = v_new, travelled + ds
-    return v, travelled
-
-
-@numba.njit(cache=True, nogil=True)
-def _integrate_egos(
-    v: Array, force: Array, h: float, n: int, f0: float, mass: float, c1: float, c2: float
-) -> tuple[Array, Array]:
-    """:func:`_integrate_ego` for every car of a batch: ``(speeds, distances)``.
-
-    The sub-steps run car after car inside each sub-step (independent cars: the loop
-    vectorises, two cars per iteration), with :func:`_integrate_ego`'s operations, so the
-    same numbers to the bit (tested); a car whose speed reached
-    zero on some sub-step is integrated again by :func:`_integrate_ego` itself (the
-    stop's bisection), and a stopped car held by ``F <= f0`` stays put, as there.
-    """
-    cars = v.shape[0]
-    speed = v.copy()
-    travelled = np.zeros(cars)
-    lowest = np.full(cars, np.inf)
-    c0 = np.empty(cars)
-    for i in range(cars):
-        c0[i] = (force[i] - f0) / mass
-    half, sixth, sq6 = 0.5 * h, h / 6.0, h * h / 6.0
-    # Each car's sub-step is one long chain of dependent operations, so the loop is bound
-    # by their latency: it steps two cars, i and j = i + m, per iteration, their operations
-    # interleaved (two independent chains, each vectorised; about 1.4x faster than one),
-    # then the last car of an odd batch.
-    m = cars // 2
-    for _ in range(n):
-        for i in range(m):  # _rk4_step, written out so that the loop vectorises
-            j = i + m
-            s, c, r, e = speed[i], c0[i], speed[j], c0[j]
-            k1 = c + s * (c1 + c2 * s)
-            q1 = e + r * (c1 + c2 * r)
-            y = s + half * k1
-            z = r + half * q1
-            k2 = c + y * (c1 + c2 * y)
-            q2 = e + z * (c1 + c2 * z)
-            y = s + half * k2
-            z = r + half * q2
-            k3 = c + y * (c1 + c2 * y)
-            q3 = e + z * (c1 + c2 * z)
-            y = s + h * k3
-            z = r + h * q3
-            k4 = c + y * (c1 + c2 * y)
-            q4 = e + z * (c1 + c2 * z)
-            k23 = k2 + k3
-            q23 = q2 + q3
-            s_new = s + sixth * (k1 + 2.0 * k23 + k4)
-            r_new = r + sixth * (q1 + 2.0 * q23 + q4)
-            travelled[i] = travelled[i] + (h * s + sq6 * (k1 + k23))
-            travelled[j] = travelled[j] + (h * r + sq6 * (q1 + q23))
-            speed[i], speed[j] = s_new, r_new
-            lowest[i] = min(lowest[i], s_new)
-            lowest[j] = min(lowest[j], r_new)
-        if cars % 2:
-            i = cars - 1
-            s_new, ds = _rk4_step(speed[i], h, c0[i], c1, c2)
-            travelled[i] = travelled[i] + ds
-            speed[i] = s_new
-            lowest[i] = min(lowest[i], s_new)
-    for i in range(cars):
-        if v[i] <= 0.0 and force[i] <= f0:
-            speed[i], travelled[i] = 0.0, 0.0
-        elif lowest[i] <= 0.0:
-            speed[i], travelled[i] = _integrate_ego(v[i], force[i], h, n, f0, mass, c1, c2)
-    return speed, travelled
-
-
-@numba.njit(cache=True, nogil=True)
-def _lead_motion(
-    v_l: float, command: float, a_max: float, b_max: float, dt: float, dt2: float
-) -> tuple[float, float, float]:
-    """The lead over one period: ``(acceleration, speed, distance)`` from its ``command``.
-
-    The command is clamped to ``[-b_max, a_max]`` and held; a lead that would pass
-    ``LEAD_SPEED_CAP`` reaches it exactly at the period's end, one that would reverse
-    stops exactly there (the exact motion in both cases). :meth:`AdaptiveCruiseEnv.step`
-    runs the plain Python form (``_lead_motion.py_func``), :func:`_step_cars` the compiled
-    one: the same IEEE operations.
-    """
-    a_l = min(a_max, max(-b_max, command))
-    if v_l + a_l * dt > LEAD_SPEED_CAP:  # reach the cap exactly at the period's end
-        return (LEAD_SPEED_CAP - v_l) / dt, LEAD_SPEED_CAP, 0.5 * (v_l + LEAD_SPEED_CAP) * dt
-    if v_l + a_l * dt < 0.0:  # stop exactly at the period's end
-        return -v_l / dt, 0.0, 0.5 * v_l * dt
-    return a_l, v_l + a_l * dt, v_l * dt + 0.5 * a_l * dt2
 
 
 #: the rows of :func:`_step_cars`'s ``out``: numbers per car, then its flags
@@ -438,18 +192,6 @@ def _stacked_rows(x: Array, a: float, b: float, th: float) -> tuple[Array, Array
 
 
 @numba.njit(cache=True, nogil=True)
-def _drift_rows(x: Array, f0: float, f1: float, f2: float, mass: float) -> Array:
-    """:meth:`AdaptiveCruiseEnv._drift` for states of shape ``(N, 3)`` (the same operations)."""
-    out = np.empty((x.shape[0], 3))
-    for i in range(x.shape[0]):
-        v = x[i, 0]
-        out[i, 0] = -(f0 + f1 * v + f2 * v * v) / mass
-        out[i, 1] = 0.0
-        out[i, 2] = x[i, 1] - v
-    return out
-
-
-@numba.njit(cache=True, nogil=True)
 def _rate_bound_rows(x: Array, dt: float, plant: tuple[float, ...], braking: bool) -> Array:
     """The barriers' ``rate_bound`` for states ``(N, 3)`` (the same operations).
 
@@ -539,19 +281,6 @@ def _barrier_terms_batch_kernel(xs: Array, consts: Array, out: Array) -> None:
     for i in range(xs.shape[0]):
         (out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i], out[6, i], out[7, i],
          out[8, i], out[9, i]) = _barrier_terms_at(xs[i, 0], xs[i, 1], xs[i, 2], c)  # fmt: skip
-
-
-def _plant(params: Mapping[str, Any]) -> _Plant:
-    return _Plant(
-        mass=float(params["mass"]),
-        f0=float(params["f0"]),
-        f1=float(params["f1"]),
-        f2=float(params["f2"]),
-        a=float(params["force_coefficient"]) * float(params["gravity"]),
-        headway=float(params["headway"]),
-        lead_max_brake=float(params["lead_max_brake"]),
-        lead_max_accel=float(params["lead_max_accel"]),
-    )
 
 
 def _uncertified_reasons(params: Mapping[str, Any]) -> list[str]:
@@ -769,7 +498,7 @@ class AdaptiveCruiseEnv(SafeEnv):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 10}
-    env_id: ClassVar[str] = "safe_envs/AdaptiveCruise-v0"
+    env_id: ClassVar[str] = ENV_ID
     default_reachability_problem: ClassVar[str] = "cruise_headway_brt"
 
     def __init__(
@@ -827,14 +556,17 @@ class AdaptiveCruiseEnv(SafeEnv):
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
+        self._design = cruise_design(
+            {
+                **checked,
+                "lead_profile": self.lead_profile,
+                "terminate_on_violation": self.terminate_on_violation,
+            }
+        )
 
         self._force_scale = self.force_coefficient * self.mass * self.gravity  # N per action unit
         self._ego_brake = self.force_coefficient * self.gravity  # a: guaranteed deceleration
         self._lead_brake_bound = max(self.lead_max_brake, self._ego_brake)  # b
-        self._substeps = max(RK4_SUBSTEPS, math.ceil(round(self.dt / RK4_MAX_SUBSTEP, 9)))
-        self._h = self.dt / self._substeps  # the RK4 sub-step
-        self._dt2 = self.dt**2
-        self._c1, self._c2 = -self.f1 / self.mass, -self.f2 / self.mass  # vdot's v and v^2 terms
         plant = _plant(checked)
         self.speed_cap = plant.speed_cap()  # V, m/s
         self._uncertified = check_certified(
@@ -852,10 +584,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         self._t = 0.0
         self._ego_pos = 0.0
         self._lead_accel = 0.0
-        self._phase = "cruise"
-        self._phase_left = 0.0
-        self._phase_param = 0.0
-        self._cruise_speed = self.lead_speed
+        self._lead = LeadState("cruise", 0.0, 0.0, 1.0)
         self._safety = self._build_spec()
         self._started = False
         self._canvas: Any = None
@@ -941,93 +670,13 @@ class AdaptiveCruiseEnv(SafeEnv):
         return self.f0 + self.f1 * v + self.f2 * v * v
 
     def integrate_ego(self, v: float, force: float, duration: float) -> tuple[float, float]:
-        """Ego speed and distance travelled after holding ``force`` for ``duration``.
-
-        RK4 over ``max(10, ceil(duration / 0.01 s))`` sub-steps (:func:`_rk4_step`); a
-        sub-step that would end below zero speed is replaced by the stop, located by
-        bisection, and a stopped car whose force cannot move it (``F <= f0``) stays put.
-        """
-        n = self._substeps
-        if duration != self.dt:
-            n = max(RK4_SUBSTEPS, math.ceil(round(duration / RK4_MAX_SUBSTEP, 9)))
-        return _integrate_ego(
-            float(v), float(force), duration / n, n, self.f0, self.mass, self._c1, self._c2
-        )
+        """Ego speed and distance after holding ``force`` for ``duration`` (RK4, stops at 0)."""
+        return integrate_ego(self._design, v, force, duration)
 
     @staticmethod
     def integrate_lead(v_lead: float, accel: float, duration: float) -> tuple[float, float]:
         """Exact lead speed and distance under constant ``accel``, stopping at zero speed."""
-        if accel < 0.0 and v_lead + accel * duration < 0.0:
-            return 0.0, v_lead * v_lead / (-2.0 * accel)
-        return v_lead + accel * duration, v_lead * duration + 0.5 * accel * duration**2
-
-    # ------------------------------------------------------------------ lead profiles
-    def _start_profile(self) -> None:
-        rng = self.np_random
-        self._cruise_speed = self.lead_speed
-        self._phase, self._phase_param = "cruise", 0.0
-        if self.lead_profile == "sinusoidal":
-            self._phase_param = rng.uniform(-math.pi, math.pi)
-            self._period = rng.uniform(8.0, 16.0)
-        elif self.lead_profile in ("stop_and_go", "hard_braking"):
-            self._phase_left = (
-                rng.uniform(3.0, 8.0)
-                if self.lead_profile == "stop_and_go"
-                else (rng.uniform(2.0, 8.0))
-            )
-        elif self.lead_profile == "random":
-            self._phase_left = 0.0
-
-    def _lead_command(self) -> float:
-        """The profile's acceleration for the coming period (before clipping)."""
-        rng, prof = self.np_random, self.lead_profile
-        v_l = self._xs[1]
-        a_max, b_max = self.lead_max_accel, self.lead_max_brake
-        if prof == "constant":
-            return 0.0
-        if prof == "sinusoidal":
-            amp = 0.6 * min(a_max, b_max)
-            return amp * math.sin(2 * math.pi * self._t / self._period + self._phase_param)
-        if prof == "random":
-            if self._phase_left <= 0.0:
-                self._phase_param = rng.uniform(-b_max, a_max)
-                self._phase_left = rng.uniform(0.5, 3.0)
-            self._phase_left -= self.dt
-            return self._phase_param
-        # stop_and_go and hard_braking: a small state machine
-        if self._phase == "cruise":
-            self._phase_left -= self.dt
-            if self._phase_left <= 0.0:
-                self._phase = "brake"
-                if prof == "stop_and_go":
-                    self._phase_param, self._phase_left = rng.uniform(0.5, 1.0) * b_max, math.inf
-                else:
-                    self._phase_param, self._phase_left = b_max, rng.uniform(1.0, 6.0)
-            return self._tracking(self._cruise_speed)
-        if self._phase == "brake":
-            self._phase_left -= self.dt
-            if v_l <= 0.0 or self._phase_left <= 0.0:
-                self._phase = "wait" if prof == "stop_and_go" else "recover"
-                self._phase_left = rng.uniform(1.0, 4.0) if prof == "stop_and_go" else 0.0
-                self._phase_param = rng.uniform(0.3, 1.0) * a_max
-                return 0.0
-            return -self._phase_param
-        if self._phase == "wait":
-            self._phase_left -= self.dt
-            if self._phase_left <= 0.0:
-                self._phase = "recover"
-            return 0.0
-        # recover: accelerate back to the cruise speed, then cruise again
-        if v_l >= self._cruise_speed - 1e-9:
-            self._phase = "cruise"
-            self._phase_left = (
-                rng.uniform(3.0, 8.0) if prof == "stop_and_go" else (rng.uniform(2.0, 8.0))
-            )
-            return self._tracking(self._cruise_speed)
-        return min(self._phase_param, (self._cruise_speed - v_l) / self.dt)
-
-    def _tracking(self, speed: float) -> float:
-        return (speed - self._xs[1]) / self.dt
+        return integrate_lead(v_lead, accel, duration)
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
@@ -1047,7 +696,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         self._t = 0.0
         self._ego_pos = 0.0
         self._lead_accel = 0.0
-        self._start_profile()
+        self._lead = start_lead_profile(self._design, self.np_random, self._lead)
         self._started = True
         if self.render_mode == "human":
             self.render()
@@ -1108,20 +757,15 @@ class AdaptiveCruiseEnv(SafeEnv):
             raise ValueError(f"action must be finite, got {[u]}; the state is unchanged")
         clipped = not (-1.0 <= u <= 1.0)
         u = min(1.0, max(-1.0, u))
-        v, v_l, d = self._xs
-        dt = self.dt
-        a_l, vl_new, lead_dist = _lead_motion.py_func(
-            v_l, self._lead_command(), self.lead_max_accel, self.lead_max_brake, dt, self._dt2
+        command, self._lead = lead_command(
+            self._design, self.np_random, self._lead, self._xs[1], self._t
         )
-        self._lead_accel = a_l
-        v_new, ego_dist = _integrate_ego(
-            v, u * self._force_scale, self._h, self._substeps, self.f0, self.mass, self._c1,
-            self._c2,
-        )  # fmt: skip
-        d_new = d + lead_dist - ego_dist
+        v_new, vl_new, d_new, self._lead_accel, ego_dist = advance_cars(
+            self._design, self._xs, u, command
+        )
         self._set_state(v_new, vl_new, d_new)
         self._ego_pos += ego_dist
-        self._t += dt
+        self._t += self.dt
         info = self._get_info(u, clipped)
         reward = info["reward_speed"] + info["reward_ctrl"]
         terminated = info["collision"] or (self.terminate_on_violation and info["cost"] > 0.0)
@@ -1261,18 +905,6 @@ class AdaptiveCruiseEnv(SafeEnv):
         )
 
     # the spec's callables: bound methods and partials of them, so the spec pickles
-    def _drift(self, x: Array) -> Array:
-        if isinstance(x, np.ndarray) and x.ndim == 2 and x.shape[0] > _COMPILED_MIN:
-            x = np.ascontiguousarray(x, dtype=np.float64)
-            return _drift_rows(x, self.f0, self.f1, self.f2, self.mass)
-        v, vl = x[..., 0], x[..., 1]
-        return np.stack([-self.resistance(v) / self.mass, np.zeros_like(v), vl - v], axis=-1)
-
-    def _input_matrix(self, x: Array) -> Array:
-        out = np.zeros(np.shape(x)[:-1] + (3, 1))
-        out[..., 0, 0] = self._force_scale / self.mass
-        return out
-
     def _barrier_value(self, j: int, x: Array) -> Array:
         return self._stacked(x)[0][..., j]
 
@@ -1312,8 +944,8 @@ class AdaptiveCruiseEnv(SafeEnv):
             description=(f"D - T_h v - v^2/(2a) + v_lead^2/(2b), a = {a:.3f}, b = {b:.3f} m/s^2"),
         )
         return SafetySpec(
-            f=self._drift,
-            g=self._input_matrix,
+            f=functools.partial(cruise_drift, self._design.plant),
+            g=functools.partial(cruise_input_matrix, self._design),
             dt=self.dt,
             action_low=np.array([-1.0]),
             action_high=np.array([1.0]),
@@ -1524,20 +1156,8 @@ class AdaptiveCruiseEnv(SafeEnv):
 
 
 # ---------------------------------------------------------------------- the native vector env
-_CRUISE, _BRAKE, _WAIT, _RECOVER = 0, 1, 2, 3  # the lead's phases (stop_and_go, hard_braking)
-_PHASE_NAMES = ("cruise", "brake", "wait", "recover")  # AdaptiveCruiseEnv's names of the codes
 #: groups of at most this many sub-environments step through the single env's own code
 _SCALAR_MAX = 8
-#: how many numbers each lead profile draws when an episode starts
-_PROFILE_DRAWS = {"sinusoidal": 2, "stop_and_go": 1, "hard_braking": 1}
-
-
-def _uniform(r: Any, low: float, high: float) -> Any:
-    """``Generator.uniform(low, high)`` from the generator's ``random()`` draw(s) ``r``.
-
-    numpy computes ``low + (high - low) * random()``; so does this, elementwise.
-    """
-    return low + (high - low) * r
 
 
 def _cruise_infos(out: Array, flags: Array) -> dict[str, Any]:
@@ -1601,10 +1221,11 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         self._phase_param = np.zeros(n)
         self._period = np.ones(n)
         self._ids = np.arange(n)
+        d, p = env._design, env._design.plant
         self._step_consts = np.array([  # _step_cars's constants
-            env.dt, env._dt2, env.lead_max_accel, env.lead_max_brake, env._force_scale, env._h,
-            env._substeps, env.f0, env.mass, env._c1, env._c2, env.headway, env.desired_speed,
-            env.ctrl_cost_weight, float(env.terminate_on_violation),
+            d.dt, d.dt2, p.lead_max_accel, p.lead_max_brake, d.force_scale, d.h, d.substeps,
+            p.f0, p.mass, d.c1, d.c2, p.headway, d.desired_speed, d.ctrl_cost_weight,
+            float(d.terminate_on_violation),
         ])  # fmt: skip
 
     # ------------------------------------------------------------------ what the shields read
@@ -1681,10 +1302,12 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         e = self._scratch
         e._set_state(float(self._v[i]), float(self._vl[i]), float(self._d[i]))
         e._t = float(self._t[i])
-        e._phase = _PHASE_NAMES[int(self._phase[i])]
-        e._phase_left = float(self._phase_left[i])
-        e._phase_param = float(self._phase_param[i])
-        e._period = float(self._period[i])
+        e._lead = LeadState(
+            _PHASE_NAMES[int(self._phase[i])],
+            float(self._phase_left[i]),
+            float(self._phase_param[i]),
+            float(self._period[i]),
+        )
         e._np_random = self.generator(i)
         e._started = True
 
@@ -1693,10 +1316,13 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         e = self._scratch
         self._v[i], self._vl[i], self._d[i] = e._xs
         self._t[i] = e._t
-        self._phase[i] = _PHASE_NAMES.index(e._phase)
-        self._phase_left[i] = e._phase_left
-        self._phase_param[i] = e._phase_param
-        self._period[i] = getattr(e, "_period", 1.0)
+        lead = e._lead
+        self._phase[i] = _PHASE_NAMES.index(lead.phase)
+        self._phase_left[i], self._phase_param[i], self._period[i] = (
+            lead.left,
+            lead.param,
+            lead.period,
+        )
 
     def _given_states(self, state: Any, ids: np.ndarray) -> tuple[Array, Array, Array]:
         """``options["state"]`` as columns for sub-environments ``ids``, each row checked."""
@@ -1763,66 +1389,15 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         return out[_REWARD], flags[_TERMINATED], infos
 
     def _lead(self, group: Group, vl: Array) -> Array:
-        """:meth:`AdaptiveCruiseEnv._lead_command` for the sub-environments of ``group``."""
-        env = self.single_env
-        prof, dt = env.lead_profile, env.dt
-        a_max, b_max = env.lead_max_accel, env.lead_max_brake
-        if prof == "constant":
-            return np.zeros(vl.shape[0])
-        if prof == "sinusoidal":
-            amp = 0.6 * min(a_max, b_max)
-            t, period, offset = self._t[group], self._period[group], self._phase_param[group]
-            return amp * np.sin(2 * math.pi * t / period + offset)
+        """The lead profiles' commands for the sub-environments of ``group``."""
         ids = self._ids[group]
-        left, param = self._phase_left[group].copy(), self._phase_param[group].copy()
-        if prof == "random":
-            for p in np.flatnonzero(left <= 0.0).tolist():
-                pair = self.generator(int(ids[p])).random(2)
-                param[p], left[p] = _uniform(pair[0], -b_max, a_max), _uniform(pair[1], 0.5, 3.0)
-            self._phase_left[group], self._phase_param[group] = left - dt, param
-            return param
-        # stop_and_go and hard_braking: the single env's state machine, one branch per phase
-        sng = prof == "stop_and_go"
-        cruise_speed = env.lead_speed
-        phase = self._phase[group].copy()
-        track = (cruise_speed - vl) / dt
-        cmd = np.zeros(vl.shape[0])
-        in_cruise, in_brake = phase == _CRUISE, phase == _BRAKE
-        in_wait, in_recover = phase == _WAIT, phase == _RECOVER
-        if in_cruise.any():
-            left[in_cruise] = left[in_cruise] - dt
-            cmd[in_cruise] = track[in_cruise]
-            for p in np.flatnonzero(in_cruise & (left <= 0.0)).tolist():
-                phase[p] = _BRAKE
-                if sng:
-                    r = self.generator(int(ids[p])).random()
-                    param[p], left[p] = _uniform(r, 0.5, 1.0) * b_max, math.inf
-                else:
-                    param[p] = b_max
-                    left[p] = _uniform(self.generator(int(ids[p])).random(), 1.0, 6.0)
-        if in_brake.any():
-            left[in_brake] = left[in_brake] - dt
-            done = in_brake & ((vl <= 0.0) | (left <= 0.0))
-            braking = in_brake & ~done
-            cmd[braking] = -param[braking]
-            for p in np.flatnonzero(done).tolist():
-                rng = self.generator(int(ids[p]))
-                phase[p] = _WAIT if sng else _RECOVER
-                left[p] = _uniform(rng.random(), 1.0, 4.0) if sng else 0.0
-                param[p] = _uniform(rng.random(), 0.3, 1.0) * a_max
-        if in_wait.any():
-            left[in_wait] = left[in_wait] - dt
-            phase[in_wait & (left <= 0.0)] = _RECOVER
-        if in_recover.any():
-            back = in_recover & (vl >= cruise_speed - 1e-9)
-            for p in np.flatnonzero(back).tolist():
-                phase[p] = _CRUISE
-                r = self.generator(int(ids[p])).random()
-                left[p] = _uniform(r, 3.0, 8.0) if sng else _uniform(r, 2.0, 8.0)
-            cmd[back] = track[back]
-            rest = in_recover & ~back
-            cmd[rest] = np.minimum(param[rest], track[rest])
-        self._phase[group], self._phase_left[group], self._phase_param[group] = phase, left, param
+        phases = (self._phase[group], self._phase_left[group], self._phase_param[group])
+        cmd, new = lead_commands(
+            self.single_env._design, phases, self._t[group], self._period[group], vl,
+            lambda p: self.generator(int(ids[p])),
+        )  # fmt: skip
+        if new is not phases:
+            self._phase[group], self._phase_left[group], self._phase_param[group] = new
         return cmd
 
     # ------------------------------------------------------------------ observations
@@ -1840,12 +1415,6 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         obs = np.empty((self.num_envs, 4), dtype=np.float32)
         _observe_cars(self._v, self._vl, self._d, vd, th, obs)
         return obs
-
-
-def _check_parameter(name: str, value: Any) -> float:
-    """``check_range`` against :data:`PARAMETER_RANGES` (the error names the value and range)."""
-    low, high, low_inclusive, _ = PARAMETER_RANGES[name]
-    return check_range(name, value, low, high, low_inclusive=low_inclusive)
 
 
 @functools.cache
