@@ -36,7 +36,7 @@ def _hard_states(env: AdaptiveCruiseEnv, rng: np.random.Generator, n: int) -> np
     """States of ``S`` in the state box, concentrated where the conditions bind."""
     low, high = env.safety.state_box
     big_v = high[0]
-    a, b, th = env._ego_brake, env._lead_brake_bound, env.headway
+    a, b, th = env._design.plant.a, env._design.plant.b, env.headway
     # uniform over the box (mostly slack)
     box = rng.uniform(low, high, size=(n, 3))
     # on and just above the boundary of S, at random (v, v_lead)

@@ -23,12 +23,16 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.cruise.barriers import (
+    barrier_terms_reference,
+    cruise_spec,
+    minimum_safe_gap,
+    minimum_safe_gaps,
+)
 from safe_envs.cruise.dynamics import (
     _integrate_egos,
     _lead_motion,
     advance_cars,
-    cruise_drift,
-    cruise_input_matrix,
     integrate_ego,
     integrate_lead,
 )
@@ -43,8 +47,6 @@ from safe_envs.cruise.lead import (
     start_lead_profile,
 )
 from safe_envs.cruise.params import (
-    _COMPILED_MIN,
-    CERTIFIED_ALPHA,
     ENV_ID,
     GAP_CAP,
     LEAD_PROFILES,
@@ -64,7 +66,7 @@ from safe_envs.errors import (
 )
 from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
-from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
+from safe_envs.spec import Array, BarrierTerms, SafetySpec
 from safe_envs.vector import Group, NativeVectorEnv, stack_infos
 
 __all__ = [
@@ -173,114 +175,6 @@ def _observe_cars(v: Array, vl: Array, d: Array, vd: float, th: float, obs: Arra
         obs[i, 1] = vl[i] / vd
         obs[i, 2] = d[i] / gap_scale
         obs[i, 3] = (d[i] - th * v[i]) / gap_scale
-
-
-@numba.njit(cache=True, nogil=True)
-def _stacked_rows(x: Array, a: float, b: float, th: float) -> tuple[Array, Array]:
-    """:meth:`AdaptiveCruiseEnv._stacked` for states of shape ``(N, 3)`` (the same operations)."""
-    cars = x.shape[0]
-    values = np.empty((cars, 2))
-    grads = np.empty((cars, 2, 3))
-    for i in range(cars):
-        v, vl, d = x[i, 0], x[i, 1], x[i, 2]
-        h0 = d - th * v
-        values[i, 0] = h0
-        values[i, 1] = h0 - v * v / (2 * a) + vl * vl / (2 * b)
-        grads[i, 0, 0], grads[i, 0, 1], grads[i, 0, 2] = -th, 0.0, 1.0
-        grads[i, 1, 0], grads[i, 1, 1], grads[i, 1, 2] = -th - v / a, vl / b, 1.0
-    return values, grads
-
-
-@numba.njit(cache=True, nogil=True)
-def _rate_bound_rows(x: Array, dt: float, plant: tuple[float, ...], braking: bool) -> Array:
-    """The barriers' ``rate_bound`` for states ``(N, 3)`` (the same operations).
-
-    Those of :meth:`AdaptiveCruiseEnv._rate_bound_headway` (``braking=False``) or of
-    ``_rate_bound_braking``; ``plant = (c g, f0, f1, f2, m, B, T_h, a, b)``.
-    """
-    c_g, f0, f1, f2, mass, big_b, th, a, b = plant
-    out = np.empty(x.shape[0])
-    for i in range(x.shape[0]):
-        v_max = x[i, 0] + c_g * dt
-        big_a = c_g + (f0 + f1 * v_max + f2 * v_max * v_max) / mass
-        dfr = f1 + 2 * f2 * v_max
-        if braking:
-            out[i] = (
-                big_b
-                + big_a
-                + big_b * big_b / b
-                + big_a * big_a / a
-                + (v_max / a + th) * dfr * big_a / mass
-            )
-        else:
-            out[i] = big_b + big_a + th * dfr * big_a / mass
-    return out
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _consts_tuple(c: Array) -> tuple[float, ...]:
-    """The eleven constants of :func:`_barrier_terms_at` from their array."""
-    return (c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], c[8], c[9], c[10])
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _barrier_terms_at(
-    v: float, vl: float, d: float, consts: tuple[float, ...]
-) -> tuple[float, float, float, float, float, float, float, float, float, float]:
-    """Every term of the two barrier rows at the state ``(v, v_lead, D)``, compiled.
-
-    The operations of :meth:`AdaptiveCruiseEnv._fused_terms_python` in the same order
-    (the filter's hot path; tested equal to it and to the generic composition), with
-    ``consts = (a, b, T_h, m, f0, f1, f2, -lead_max_brake, lead_max_accel, c m g / m,
-    dt)`` (:func:`_consts_tuple`: plain numbers, which the compiler keeps in registers
-    across a batch, where an array's entries would be reloaded after every store).
-    Returns the values, ``L_f h``, ``L_g h``, the worst cases and the rate bounds, two
-    each (headway, braking): the layout of ``SafetySpec.fused_terms_flat``. Inlined into
-    both kernels below, so one state and a batch compute the same numbers.
-    """
-    a, b, th, m = consts[0], consts[1], consts[2], consts[3]
-    f0, f1, f2 = consts[4], consts[5], consts[6]
-    lo, hi, scale, dt = consts[7], consts[8], consts[9], consts[10]
-    vdot0 = -(f0 + f1 * v + f2 * v * v) / m
-    h0 = d - th * v
-    hb = h0 - v * v / (2.0 * a) + vl * vl / (2.0 * b)
-    gbv = -th - v / a
-    gbl = vl / b
-    v_max = v + a * dt
-    big_a = a + (f0 + f1 * v_max + f2 * v_max * v_max) / m
-    big_b = hi if hi > -lo else -lo
-    dfr_a_m = (f1 + 2.0 * f2 * v_max) * big_a / m
-    closing = vl - v
-    return (
-        h0, hb, closing - th * vdot0, gbv * vdot0 + closing, -th * scale, gbv * scale, 0.0,
-        gbl * lo if gbl * lo < gbl * hi else gbl * hi, big_b + big_a + th * dfr_a_m,
-        big_b + big_a + big_b * big_b / b + big_a * big_a / a + (v_max / a + th) * dfr_a_m,
-    )  # fmt: skip
-
-
-@numba.njit(cache=True, nogil=True)
-def _barrier_terms_kernel(x: Array, consts: Array, out: Array) -> None:
-    """:func:`_barrier_terms_at` at one state ``x`` into ``out`` ``(10,)``, in place.
-
-    (Returning a new array from compiled code costs more than this pass.)
-    """
-    t = _barrier_terms_at(x[0], x[1], x[2], _consts_tuple(consts))
-    for c in range(10):
-        out[c] = t[c]
-
-
-@numba.njit(cache=True, nogil=True)
-def _barrier_terms_batch_kernel(xs: Array, consts: Array, out: Array) -> None:
-    """:func:`_barrier_terms_at` at every row of ``xs`` ``(N, 3)`` into ``out`` ``(10, N)``.
-
-    Term-major (each term's numbers for all states contiguous) from column-major states
-    (``np.asfortranarray``): the loop over the states then vectorises, which it does
-    not over state-major rows.
-    """
-    c = _consts_tuple(consts)
-    for i in range(xs.shape[0]):
-        (out[0, i], out[1, i], out[2, i], out[3, i], out[4, i], out[5, i], out[6, i], out[7, i],
-         out[8, i], out[9, i]) = _barrier_terms_at(xs[i, 0], xs[i, 1], xs[i, 2], c)  # fmt: skip
 
 
 def _uncertified_reasons(params: Mapping[str, Any]) -> list[str]:
@@ -564,9 +458,6 @@ class AdaptiveCruiseEnv(SafeEnv):
             }
         )
 
-        self._force_scale = self.force_coefficient * self.mass * self.gravity  # N per action unit
-        self._ego_brake = self.force_coefficient * self.gravity  # a: guaranteed deceleration
-        self._lead_brake_bound = max(self.lead_max_brake, self._ego_brake)  # b
         plant = _plant(checked)
         self.speed_cap = plant.speed_cap()  # V, m/s
         self._uncertified = check_certified(
@@ -733,14 +624,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         Rounded up where floating point needs it: the barriers evaluated at the
         returned gap are ``>= 0`` exactly as the spec computes them.
         """
-        a, b, th = self._ego_brake, self._lead_brake_bound, self.headway
-        d = max(th * v, th * v + v * v / (2 * a) - v_lead * v_lead / (2 * b))
-        x = np.array([v, v_lead, d])
-        for _ in range(64):  # a few ulps at most
-            if np.all(self._stacked(x)[0] >= 0.0):
-                break
-            x[2] = np.nextafter(x[2], math.inf)
-        return float(x[2])
+        return minimum_safe_gap(self._design.plant, v, v_lead)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Hold the force for ``dt`` while the lead follows its profile."""
@@ -784,202 +668,19 @@ class AdaptiveCruiseEnv(SafeEnv):
         """The :class:`~safe_envs.spec.SafetySpec` (the same for every episode)."""
         return self._safety
 
-    def _stacked(self, x: Array) -> tuple[Array, Array]:
-        """Values and gradients of ``(headway, braking)``: shapes ``(..., 2)``, ``(..., 2, 3)``."""
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim == 2 and x.shape[1] == 3 and x.shape[0] > _COMPILED_MIN:  # a batch: compiled
-            return _stacked_rows(
-                np.ascontiguousarray(x), self._ego_brake, self._lead_brake_bound, self.headway
-            )
-        v, vl, d = x[..., 0], x[..., 1], x[..., 2]
-        a, b, th = self._ego_brake, self._lead_brake_bound, self.headway
-        values = np.empty(x.shape[:-1] + (2,))
-        grads = np.empty(x.shape[:-1] + (2, 3))
-        h0 = values[..., 0]
-        np.subtract(d, th * v, out=h0)
-        values[..., 1] = h0 - v * v / (2 * a) + vl * vl / (2 * b)
-        grads[..., 0, :] = (-th, 0.0, 1.0)  # d(D - T_h v)/dx
-        grads[..., 1, 0] = -th - v / a
-        grads[..., 1, 1] = vl / b
-        grads[..., 1, 2] = 1.0
-        return values, grads
-
-    def _motion_bounds(self, x: Array, dt: float) -> tuple[Array, Array, float, Array]:
-        """Bounds over a period: ``A >= |vdot|``, ``v_max``, ``B >= |a_lead|``, ``F_r'(v_max)``."""
-        c_g = self._ego_brake
-        v_max = x[..., 0] + c_g * dt  # the ego accelerates at most c g
-        big_a = c_g + self.resistance(v_max) / self.mass
-        big_b = max(self.lead_max_brake, self.lead_max_accel)
-        dfr = self.f1 + 2 * self.f2 * v_max
-        return big_a, v_max, big_b, dfr
-
-    def _rate_rows(self, x: Any, dt: float, braking: bool) -> Array | None:
-        """The compiled rate bounds of a batch of states ``(N, 3)``, else ``None``."""
-        if not (isinstance(x, np.ndarray) and x.ndim == 2 and x.shape[0] > _COMPILED_MIN):
-            return None
-        plant = (
-            self._ego_brake, self.f0, self.f1, self.f2, self.mass,
-            max(self.lead_max_brake, self.lead_max_accel), self.headway, self._ego_brake,
-            self._lead_brake_bound,
-        )  # fmt: skip
-        x = np.ascontiguousarray(x, dtype=np.float64)
-        return _rate_bound_rows(x, float(dt), plant, braking)
-
-    def _rate_bound_headway(self, x: Array, dt: float) -> Array:
-        r"""``|d/ds [(v_l - v) - T_h vdot(u)]| <= B + A + T_h F_r'(v_max) A / m``."""
-        rows = self._rate_rows(x, dt, False)
-        if rows is not None:
-            return rows
-        big_a, _, big_b, dfr = self._motion_bounds(x, dt)
-        return big_b + big_a + self.headway * dfr * big_a / self.mass
-
-    def _rate_bound_braking(self, x: Array, dt: float) -> Array:
-        r"""Bound for ``h_brake``: ``B + A + B^2/b + A^2/a + (v_max/a + T_h) F_r'(v_max) A / m``."""
-        rows = self._rate_rows(x, dt, True)
-        if rows is not None:
-            return rows
-        big_a, v_max, big_b, dfr = self._motion_bounds(x, dt)
-        a, b = self._ego_brake, self._lead_brake_bound
-        return (
-            big_b
-            + big_a
-            + big_b * big_b / b
-            + big_a * big_a / a
-            + (v_max / a + self.headway) * dfr * big_a / self.mass
-        )
-
-    def _fused_terms(self, x: Array) -> BarrierTerms:
-        """All barrier-condition terms at one state in one compiled pass (the filter's hot path).
-
-        The same quantities as the generic composition of ``_stacked``, ``f``,
-        ``g``, the disturbance and the rate bounds, computed by
-        :func:`_barrier_terms_kernel` with the constants of the spec (tested equal to
-        the plain-float :meth:`_fused_terms_python` and to the generic composition).
-        """
-        t = self._fused_terms_flat(x).tolist()
-        return BarrierTerms(t[0:2], t[2:4], [t[4:5], t[5:6]], t[6:8], t[8:10])
-
-    def _fused_terms_flat(self, x: Array) -> Array:
-        """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``).
-
-        ``x`` of shape ``(3,)`` gives ``(10,)``; a batch ``(N, 3)`` gives ``(N, 10)``, each
-        row the same numbers as the single state's (the same compiled operations per row),
-        a column-major array (the transpose of the term-major one the kernel writes).
-        """
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim == 2:  # states and terms column-major: the kernel's loop vectorises
-            out = np.empty((10, x.shape[0]))
-            _barrier_terms_batch_kernel(np.asfortranarray(x), self._kernel_consts, out)
-            return out.T
-        out = np.empty(10)
-        _barrier_terms_kernel(x, self._kernel_consts, out)
-        return out
-
     def _fused_terms_python(self, x: Array) -> BarrierTerms:
-        """:meth:`_fused_terms` in plain Python floats (the reference of the compiled pass)."""
-        v, vl, d = x.tolist()
-        # constants of the episode, bound once per call (attribute lookups dominate here)
-        a, b, th, m = self._ego_brake, self._lead_brake_bound, self.headway, self.mass
-        f0, f1, f2 = self.f0, self.f1, self.f2
-        lo, hi = -self.lead_max_brake, self.lead_max_accel
-        scale = self._force_scale / m
-        vdot0 = -(f0 + f1 * v + f2 * v * v) / m
-        h0 = d - th * v
-        hb = h0 - v * v / (2 * a) + vl * vl / (2 * b)
-        gbv = -th - v / a  # d h_brake / d v
-        gbl = vl / b  # d h_brake / d v_lead
-        # rate bounds, as _rate_bound_headway / _rate_bound_braking
-        v_max = v + a * self.dt
-        big_a = a + (f0 + f1 * v_max + f2 * v_max * v_max) / m
-        big_b = hi if hi > -lo else -lo
-        dfr_a_m = (f1 + 2 * f2 * v_max) * big_a / m
-        m0 = big_b + big_a + th * dfr_a_m
-        mb = big_b + big_a + big_b * big_b / b + big_a * big_a / a + (v_max / a + th) * dfr_a_m
-        closing = vl - v
-        return BarrierTerms(
-            [h0, hb],
-            [closing - th * vdot0, gbv * vdot0 + closing],
-            [[-th * scale], [gbv * scale]],
-            [0.0, gbl * lo if gbl * lo < gbl * hi else gbl * hi],
-            [m0, mb],
-        )
-
-    # the spec's callables: bound methods and partials of them, so the spec pickles
-    def _barrier_value(self, j: int, x: Array) -> Array:
-        return self._stacked(x)[0][..., j]
-
-    def _barrier_grad(self, j: int, x: Array) -> Array:
-        return self._stacked(x)[1][..., j, :]
-
-    def _full_braking(self, x: Array) -> Array:
-        return -np.ones(np.shape(x)[:-1] + (1,))
-
-    def _tracking_value(self, x: Array) -> Array:
-        return (x[..., 0] - self.desired_speed) ** 2
-
-    def _tracking_grad(self, x: Array) -> Array:
-        return np.stack(
-            [2.0 * (x[..., 0] - self.desired_speed), 0.0 * x[..., 1], 0.0 * x[..., 2]], axis=-1
-        )
+        """The spec's fused terms in plain Python floats (:func:`barrier_terms_reference`)."""
+        return barrier_terms_reference(self._design, x)
 
     def _build_spec(self) -> SafetySpec:
-        th = self.headway
-        a, b = self._ego_brake, self._lead_brake_bound
-        self._kernel_consts = np.array(  # of _barrier_terms_kernel, fixed with the spec
-            [a, b, th, self.mass, self.f0, self.f1, self.f2, -self.lead_max_brake,
-             self.lead_max_accel, self._force_scale / self.mass, self.dt]
-        )  # fmt: skip
-        headway = Barrier(
-            name="headway",
-            h=functools.partial(self._barrier_value, 0),
-            grad=functools.partial(self._barrier_grad, 0),
-            rate_bound=self._rate_bound_headway,
-            description=f"D - T_h v, T_h = {th} s (Ames 2014)",
+        refs = value_table_refs(
+            self.env_id, cruise_parameters(self), [("cruise_headway_brt", "cruise_headway_brt")]
         )
-        braking = Barrier(
-            name="braking",
-            h=functools.partial(self._barrier_value, 1),
-            grad=functools.partial(self._barrier_grad, 1),
-            rate_bound=self._rate_bound_braking,
-            description=(f"D - T_h v - v^2/(2a) + v_lead^2/(2b), a = {a:.3f}, b = {b:.3f} m/s^2"),
-        )
-        return SafetySpec(
-            f=functools.partial(cruise_drift, self._design.plant),
-            g=functools.partial(cruise_input_matrix, self._design),
-            dt=self.dt,
-            action_low=np.array([-1.0]),
-            action_high=np.array([1.0]),
-            constraints=(headway,),
-            barriers=(headway, braking),
-            backup=self._full_braking,
-            disturbance=Disturbance(
-                matrix=np.array([[0.0], [1.0], [0.0]]),
-                low=np.array([-self.lead_max_brake]),
-                high=np.array([self.lead_max_accel]),
-                names=("lead_acceleration",),
-                units="m/s^2",
-            ),
-            alpha=CERTIFIED_ALPHA,
-            probe_state=np.array([self.desired_speed, self.lead_speed, 150.0]),
-            state_names=("v", "v_lead", "D"),
-            action_names=("F / (c m g)",),
-            units="state: m/s, m/s, m; action: fraction of c m g; h: m",
-            vectorized=True,
-            value_tables=value_table_refs(
-                self.env_id, cruise_parameters(self), [("cruise_headway_brt", "cruise_headway_brt")]
-            ),
-            stacked_barriers=self._stacked,
-            fused_terms=self._fused_terms,
-            fused_terms_flat=self._fused_terms_flat,
-            fused_terms_kernel=(_barrier_terms_kernel, (self._kernel_consts,)),
-            lyapunov=Lyapunov(
-                name="speed_tracking",
-                V=self._tracking_value,
-                grad=self._tracking_grad,
-                description=f"(v - v_d)^2, v_d = {self.desired_speed} m/s (Ames 2014)",
-            ),
+        return cruise_spec(
+            self._design,
             uncertified=self._uncertified,
             state_box=self._state_box,
+            value_tables=refs,
         )
 
     # ------------------------------------------------------------------ obs / info
@@ -1013,7 +714,7 @@ class AdaptiveCruiseEnv(SafeEnv):
             "reward_ctrl": -self.ctrl_cost_weight * u * u,
             "action_clipped": clipped,
             "lead_acceleration": self._lead_accel,
-            "force": u * self._force_scale,
+            "force": u * self._design.force_scale,
         }
 
     # ------------------------------------------------------------------ interface
@@ -1262,7 +963,7 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         else:  # as AdaptiveCruiseEnv.reset: v_0, then the margin over the minimum gap
             v0 = _uniform(draws[:, 0], 0.6, 1.0) * env.desired_speed
             vl0 = np.full(k, env.lead_speed)
-            d0 = self._minimum_safe_gap(v0, vl0) + _uniform(draws[:, 1], 20.0, 80.0)
+            d0 = minimum_safe_gaps(env._design.plant, v0, vl0) + _uniform(draws[:, 1], 20.0, 80.0)
             col = 2
         self._v[group], self._vl[group], self._d[group] = v0, vl0, d0
         self._t[group] = 0.0
@@ -1336,19 +1037,6 @@ class AdaptiveCruiseVectorEnv(NativeVectorEnv):
         else:
             rows = np.array([self.single_env._check_state(x[i]) for i in ids.tolist()])
         return rows[:, 0].copy(), rows[:, 1].copy(), rows[:, 2].copy()
-
-    def _minimum_safe_gap(self, v: Array, v_lead: Array) -> Array:
-        """:meth:`AdaptiveCruiseEnv.minimum_safe_gap` for arrays (the same operations)."""
-        env = self.single_env
-        a, b, th = env._ego_brake, env._lead_brake_bound, env.headway
-        x = np.stack([v, v_lead, np.maximum(th * v, th * v + v * v / (2 * a) - v_lead * v_lead /
-                                            (2 * b))], axis=1)  # fmt: skip
-        for _ in range(64):  # a few ulps at most
-            short = ~np.all(env._stacked(x)[0] >= 0.0, axis=1)
-            if not short.any():
-                break
-            x[short, 2] = np.nextafter(x[short, 2], math.inf)
-        return x[:, 2].copy()
 
     # ------------------------------------------------------------------ steps
     def _step_group(
