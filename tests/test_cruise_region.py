@@ -23,8 +23,10 @@ from safe_envs.cruise import (
     PARAMETER_RANGES,
     AdaptiveCruiseEnv,
 )
+from safe_envs.cruise.barriers import cruise_rate_bounds
 from safe_envs.cruise.env import _defaults
 from safe_envs.cruise.params import _plant
+from safe_envs.cruise.region import max_certified_dt
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from tests.test_certification import _condition_rows
 
@@ -83,7 +85,7 @@ def test_random_certified_draws_hold_on_dense_samples(seed: int) -> None:
 def test_just_outside_the_region_a_state_has_no_feasible_action(kwargs: dict) -> None:
     """The conditions are necessary too: 3% past the certified ``dt`` some state of ``S`` has
     no admissible action (full braking is the best action for both rows)."""
-    dt_max = _plant({**_defaults(), **kwargs}).max_certified_dt()
+    dt_max = max_certified_dt(_plant({**_defaults(), **kwargs}))
     assert dt_max is not None
     if dt_max * 1.03 > PARAMETER_RANGES["dt"][1]:
         pytest.skip("certified up to the largest accepted dt")
@@ -186,7 +188,7 @@ def test_the_certificate_uses_the_specs_rate_bounds() -> None:
         spec = env.safety
         plant = _plant({**_defaults(), **kwargs})
         xs = np.random.default_rng(0).uniform([0, 0, 0], [env.speed_cap, 40, 500], (500, 3))
-        m0, mb = plant.rate_bounds(xs[:, 0], spec.dt)
+        m0, mb = cruise_rate_bounds(plant, xs[:, 0], spec.dt)
         np.testing.assert_allclose(spec.barriers[0].rate_bound(xs, spec.dt), m0, rtol=1e-12)
         np.testing.assert_allclose(spec.barriers[1].rate_bound(xs, spec.dt), mb, rtol=1e-12)
 

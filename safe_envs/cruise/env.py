@@ -48,20 +48,23 @@ from safe_envs.cruise.lead import (
 )
 from safe_envs.cruise.params import (
     ENV_ID,
-    GAP_CAP,
     LEAD_PROFILES,
     LEAD_SPEED_CAP,
-    PARAMETER_RANGES,
     _check_parameter,
-    _plant,
     cruise_design,
+)
+from safe_envs.cruise.region import (
+    certified_state_box,
+    check_reset_state,
+    draw_certified_kwargs,
+    edge_configurations,
+    uncertified_reasons,
 )
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
     check_certified,
     check_choice,
-    check_finite,
     check_reset_options,
 )
 from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
@@ -76,20 +79,6 @@ __all__ = [
     "cruise_parameters",
     "cruise_problem",
 ]
-
-# the parameters the certificate depends on, in the order the reasons name them
-_CERTIFICATE_PARAMETERS = (
-    "headway",
-    "force_coefficient",
-    "gravity",
-    "lead_max_brake",
-    "lead_max_accel",
-    "mass",
-    "f0",
-    "f1",
-    "f2",
-)
-
 
 #: the rows of :func:`_step_cars`'s ``out``: numbers per car, then its flags
 _REWARD, _COST, _H, _REWARD_SPEED, _REWARD_CTRL, _LEAD_ACCEL, _FORCE = range(7)
@@ -175,37 +164,6 @@ def _observe_cars(v: Array, vl: Array, d: Array, vd: float, th: float, obs: Arra
         obs[i, 1] = vl[i] / vd
         obs[i, 2] = d[i] / gap_scale
         obs[i, 3] = (d[i] - th * v[i]) / gap_scale
-
-
-def _uncertified_reasons(params: Mapping[str, Any]) -> list[str]:
-    """One line per violated certificate condition, naming the parameters and the limit."""
-    plant, dt = _plant(params), float(params["dt"])
-    s_h, v_h, s_b, v_b = plant.slack(dt)
-    if s_h >= 0.0 and s_b >= 0.0:
-        return []
-    units = {k: PARAMETER_RANGES[k][3] for k in _CERTIFICATE_PARAMETERS}
-    named = ", ".join(
-        f"{k}={float(params[k])!r}" + (f" {units[k]}" if units[k] else "")
-        for k in _CERTIFICATE_PARAMETERS
-    )
-    dt_max = plant.max_certified_dt()
-    if dt_max is not None:
-        limit = f"dt={dt!r} s exceeds the certified {dt_max!r} s for {named}"
-    else:
-        th_min = plant.min_certified_headway(dt)
-        limit = f"no dt >= {PARAMETER_RANGES['dt'][0]} s certifies {named}; " + (
-            f"a headway of at least {th_min} s is certified with dt={dt!r} s"
-            if th_min is not None
-            else "a longer headway, stronger brakes (force_coefficient, gravity) or a gentler "
-            "lead (lead_max_brake, lead_max_accel) is needed"
-        )
-    shortfalls = ", ".join(
-        f"the {name} condition by {-s:.3g} m/s at v={v:.3g} m/s"
-        for name, s, v in (("headway", s_h, v_h), ("braking", s_b, v_b))
-        if s < 0.0
-    )
-    reasons = [f"{limit} (full braking misses {shortfalls})"]
-    return reasons
 
 
 class AdaptiveCruiseEnv(SafeEnv):
@@ -458,15 +416,12 @@ class AdaptiveCruiseEnv(SafeEnv):
             }
         )
 
-        plant = _plant(checked)
+        plant = self._design.plant
         self.speed_cap = plant.speed_cap()  # V, m/s
         self._uncertified = check_certified(
-            type(self).__name__, _uncertified_reasons(checked), self.allow_uncertified
+            type(self).__name__, uncertified_reasons(checked), self.allow_uncertified
         )
-        self._state_box = (
-            np.array([0.0, 0.0, 0.0]),
-            np.array([self.speed_cap, LEAD_SPEED_CAP, plant.state_box_gap(self.dt)]),
-        )
+        self._state_box = certified_state_box(plant, self.dt)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(4,), dtype=np.float32)
@@ -491,32 +446,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         Plants that no ``dt`` certifies are drawn again. The result constructs without
         ``allow_uncertified``; ``lead_profile`` is drawn too.
         """
-        while True:
-            kwargs: dict[str, Any] = {}
-            for name, (low, high, _, _) in PARAMETER_RANGES.items():
-                if name in ("dt", "ctrl_cost_weight"):
-                    continue
-                if name == "desired_speed":
-                    low = 0.5  # the open end: 0 is not accepted
-                r = rng.random()
-                if r < 0.1:
-                    value = low
-                elif r < 0.2:
-                    value = high
-                elif name == "mass":
-                    value = math.exp(rng.uniform(math.log(low), math.log(high)))
-                else:
-                    value = rng.uniform(low, high)
-                kwargs[name] = float(value)
-            dt_max = _plant(kwargs).max_certified_dt()
-            if dt_max is None:
-                continue
-            low = PARAMETER_RANGES["dt"][0]
-            r = rng.random()
-            dt = dt_max if r < 0.25 else low if r < 0.35 else rng.uniform(low, dt_max)
-            kwargs["dt"] = float(dt)
-            kwargs["lead_profile"] = str(rng.choice(LEAD_PROFILES))
-            return kwargs
+        return draw_certified_kwargs(rng)
 
     @classmethod
     def certified_edges(cls) -> list[dict[str, Any]]:
@@ -529,31 +459,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         the most drag; a heavy drag-free truck with the strongest brakes; a fast drag-free
         car; and a corner of a short headway, a harsh lead and weak brakes on a light car.
         """
-        harsh = {"lead_max_brake": 10.0, "lead_max_accel": 5.0}
-        longest_dt: list[dict[str, Any]] = [
-            {},
-            {"force_coefficient": 0.05, "gravity": 1.0, "lead_max_brake": 0.5},
-            {"force_coefficient": 0.05, "gravity": 9.81, **harsh},
-            dict(harsh),
-            {"mass": 500.0, "f0": 1000.0, "f1": 100.0, "f2": 5.0, **harsh},
-            {"mass": 50_000.0, "f0": 0.0, "f1": 0.0, "f2": 0.0, "force_coefficient": 1.0}
-            | {"gravity": 30.0, **harsh},
-            {"desired_speed": 40.0, "lead_speed": 40.0, "f0": 0.0, "f1": 0.0, "f2": 0.0},
-            {"headway": 1.0, "force_coefficient": 0.1, "mass": 500.0, **harsh},
-        ]
-        defaults = _defaults()
-        edges = []
-        for base in longest_dt:
-            kwargs = {**defaults, **base}
-            dt_max = _plant(kwargs).max_certified_dt()
-            if dt_max is None:  # no dt certifies this plant: lengthen the headway until one does
-                base = {**base, "headway": _plant(kwargs).min_certified_headway(0.01)}
-                dt_max = _plant({**kwargs, **base}).max_certified_dt()
-            edges.append({**base, "dt": dt_max})
-        shortest = _plant(defaults)._replace(headway=PARAMETER_RANGES["headway"][0])
-        for dt in (0.1, PARAMETER_RANGES["dt"][0]):  # the shortest certified headway
-            edges.insert(1, {"headway": shortest.min_certified_headway(dt), "dt": dt})
-        return edges
+        return edge_configurations(_defaults())
 
     # ------------------------------------------------------------------ physics
     def resistance(self, v: Any) -> Any:
@@ -595,28 +501,7 @@ class AdaptiveCruiseEnv(SafeEnv):
 
     def _check_state(self, state: Any) -> Array:
         """A reset state as an array, refused unless it lies in the documented box."""
-        check_finite("state", state)
-        x0 = np.asarray(state, dtype=np.float64)
-        box = f"[0, {self.speed_cap:g}] x [0, {LEAD_SPEED_CAP:g}] x (0, {GAP_CAP:g}] (m/s, m/s, m)"
-        if x0.shape != (3,):
-            raise ConfigurationError(
-                f"state must be (v, v_lead, D) in {box}, got shape {x0.shape}: {state!r}"
-            )
-        v, v_l, d = x0.tolist()
-        bad = [
-            f"{name}={value!r} not in {allowed}"
-            for name, value, ok, allowed in (
-                ("v", v, 0.0 <= v <= self.speed_cap, f"[0, {self.speed_cap:g}]"),
-                ("v_lead", v_l, 0.0 <= v_l <= LEAD_SPEED_CAP, f"[0, {LEAD_SPEED_CAP:g}]"),
-                ("D", d, 0.0 < d <= GAP_CAP, f"(0, {GAP_CAP:g}]"),
-            )
-            if not ok
-        ]
-        if bad:
-            raise ConfigurationError(
-                f"state must be (v, v_lead, D) in {box}, got {state!r}: " + "; ".join(bad)
-            )
-        return x0
+        return check_reset_state(self.speed_cap, state)
 
     def minimum_safe_gap(self, v: float, v_lead: float) -> float:
         """The smallest gap ``D`` with ``(v, v_lead, D)`` in the certified set (m).

@@ -12,8 +12,6 @@ import math
 from collections.abc import Mapping
 from typing import Any, NamedTuple
 
-import numpy as np
-
 from safe_envs.errors import check_range
 
 __all__ = [
@@ -104,82 +102,6 @@ class _Plant(NamedTuple):
     def speed_cap(self) -> float:
         """``V = max(40, min(v_term, 150))`` m/s: the ego speeds the certificate covers."""
         return max(LEAD_SPEED_CAP, min(self.terminal_speed(), EGO_SPEED_CAP))
-
-    def rate_bounds(self, v: Any, dt: float) -> tuple[Any, Any]:
-        """``(M_0, M_b)``: the barriers' ``rate_bound`` at speed(s) ``v`` (they use ``v`` only)."""
-        a, b, th, m = self.a, self.b, self.headway, self.mass
-        v_max = v + a * dt
-        big_a = a + self.resistance(v_max) / m
-        big_b = max(self.lead_max_brake, self.lead_max_accel)
-        dfr = self.f1 + 2 * self.f2 * v_max
-        m0 = big_b + big_a + th * dfr * big_a / m
-        mb = (
-            big_b
-            + big_a
-            + big_b * big_b / b
-            + big_a * big_a / a
-            + (v_max / a + th) * dfr * big_a / m
-        )
-        return m0, mb
-
-    def slack(self, dt: float) -> tuple[float, float, float, float]:
-        """Lower bounds on conditions (H) and (B) over ``[0, V]`` and the speeds where they bind.
-
-        ``(min_H, v_H, min_B, v_B)``; the configuration is certified iff both minima are
-        ``>= 0``. Rigorous per cell ``[v_i, v_{i+1}]``: the nondecreasing left-hand terms at
-        ``v_i``, the nondecreasing rate bounds at ``v_{i+1}``, the convex quadratic at its
-        minimum over the cell (see the class docstring).
-        """
-        a, th, m = self.a, self.headway, self.mass
-        alpha = min(CERTIFIED_ALPHA, 1.0 / dt)
-        v = np.linspace(0.0, self.speed_cap(), CERTIFICATE_CELLS + 1)
-        lo, hi = v[:-1], v[1:]
-        m0, mb = self.rate_bounds(hi, dt)
-        fr = self.resistance(lo) / m
-        vs = np.clip(a / alpha, lo, hi)
-        dip = np.minimum(0.0, alpha * vs * vs / (2 * a) - vs)
-        s_h = th * a + th * fr + dip - 0.5 * dt * m0
-        s_b = th * a + (th + lo / a) * fr - 0.5 * dt * mb
-        i, j = int(np.argmin(s_h)), int(np.argmin(s_b))
-        return float(s_h[i]), float(v[i]), float(s_b[j]), float(v[j])
-
-    def certified(self, dt: float) -> bool:
-        s_h, _, s_b, _ = self.slack(dt)
-        return s_h >= 0.0 and s_b >= 0.0
-
-    def max_certified_dt(self) -> float | None:
-        """The largest certified ``dt`` in the accepted range (4 decimals, rounded down), or None.
-
-        The conditions only tighten as ``dt`` grows (``min(alpha, 1/dt) = alpha`` on the range and
-        the rate bounds grow with ``dt``), so bisection finds it.
-        """
-        low, high = PARAMETER_RANGES["dt"][:2]
-        if not self.certified(low):
-            return None
-        if self.certified(high):
-            return high
-        for _ in range(40):
-            mid = 0.5 * (low + high)
-            low, high = (mid, high) if self.certified(mid) else (low, mid)
-        return max(PARAMETER_RANGES["dt"][0], math.floor(low * 1e4) / 1e4)
-
-    def min_certified_headway(self, dt: float) -> float | None:
-        """The shortest certified headway (0.01 s grid, up to 5 s), the rest fixed, or None."""
-        high = PARAMETER_RANGES["headway"][1]
-        for k in range(math.ceil(round(self.headway * 100, 6)), round(high * 100) + 1):
-            if self._replace(headway=k / 100).certified(dt):
-                return k / 100
-        return None
-
-    def state_box_gap(self, dt: float) -> float:
-        """``D_box``: above it both barrier conditions hold for every action (every ``v <= V``)."""
-        a, th = self.a, self.headway
-        big_v = self.speed_cap()
-        alpha = min(CERTIFIED_ALPHA, 1.0 / dt)
-        m0, mb = self.rate_bounds(big_v, dt)
-        return (
-            th * big_v + big_v**2 / (2 * a) + (th * a + 2 * big_v + 0.5 * dt * max(m0, mb)) / alpha
-        )
 
 
 def _plant(params: Mapping[str, Any]) -> _Plant:
