@@ -2,7 +2,6 @@
 
 from safe_envs.cruise.env import (
     AdaptiveCruiseEnv,
-    AdaptiveCruiseVectorEnv,
     CruiseSpeedTracking,
     cruise_parameters,
     cruise_problem,
@@ -19,6 +18,7 @@ from safe_envs.cruise.params import (
     RK4_SUBSTEPS,
     CruiseDesign,
 )
+from safe_envs.cruise.vector import AdaptiveCruiseVectorEnv
 
 __all__ = [
     "CERTIFICATE_CELLS",
