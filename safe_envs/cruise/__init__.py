@@ -1,11 +1,7 @@
 """AdaptiveCruise: an ego car follows a lead car (Ames et al., CDC 2014; chapter 9.3.5)."""
 
-from safe_envs.cruise.env import (
-    AdaptiveCruiseEnv,
-    CruiseSpeedTracking,
-    cruise_parameters,
-    cruise_problem,
-)
+from safe_envs.cruise.env import AdaptiveCruiseEnv
+from safe_envs.cruise.nominal import CruiseSpeedTracking
 from safe_envs.cruise.params import (
     CERTIFICATE_CELLS,
     CERTIFIED_ALPHA,
@@ -18,6 +14,7 @@ from safe_envs.cruise.params import (
     RK4_SUBSTEPS,
     CruiseDesign,
 )
+from safe_envs.cruise.reachability import cruise_parameters, cruise_problem
 from safe_envs.cruise.vector import AdaptiveCruiseVectorEnv
 
 __all__ = [

@@ -36,13 +36,14 @@ from safe_envs.cruise.lead import (
     lead_command,
     start_lead_profile,
 )
+from safe_envs.cruise.nominal import CruiseSpeedTracking
 from safe_envs.cruise.params import (
     ENV_ID,
     LEAD_PROFILES,
-    LEAD_SPEED_CAP,
     _check_parameter,
     cruise_design,
 )
+from safe_envs.cruise.reachability import cruise_parameters, cruise_problem
 from safe_envs.cruise.region import (
     certified_state_box,
     check_reset_state,
@@ -62,12 +63,7 @@ from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalF
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
 from safe_envs.spec import Array, BarrierTerms, SafetySpec
 
-__all__ = [
-    "AdaptiveCruiseEnv",
-    "CruiseSpeedTracking",
-    "cruise_parameters",
-    "cruise_problem",
-]
+__all__ = ["AdaptiveCruiseEnv"]
 
 
 class AdaptiveCruiseEnv(SafeEnv):
@@ -584,121 +580,3 @@ def _defaults_cached() -> tuple[tuple[str, Any], ...]:
 def _defaults() -> dict[str, Any]:
     """The constructor's defaults, by name."""
     return dict(_defaults_cached())
-
-
-# ---------------------------------------------------------------------- nominal controller
-class CruiseSpeedTracking:
-    """Proportional speed tracking with drag compensation, blind to the lead car.
-
-    ``F = F_r(v) + m k (v_d - v)``, expressed as a fraction of ``c m g`` and
-    clipped. The env's :meth:`~AdaptiveCruiseEnv.nominal_policy`.
-    """
-
-    def __init__(self, env: AdaptiveCruiseEnv, gain: float = 1.0) -> None:
-        self.env, self.gain = env, gain
-
-    def __call__(self, obs: Array) -> Array:
-        """Action for one observation (the layout of :class:`AdaptiveCruiseEnv`)."""
-        env = self.env
-        v = float(obs[0]) * env.desired_speed
-        force = env.resistance(v) + env.mass * self.gain * (env.desired_speed - v)
-        u = force / (env.force_coefficient * env.mass * env.gravity)
-        return np.array([np.clip(u, -1.0, 1.0)], dtype=np.float32)
-
-
-# ---------------------------------------------------------------------- HJ reachability
-def cruise_parameters(env: Any) -> dict[str, Any]:
-    """The parameters a cruise table depends on, from an :class:`AdaptiveCruiseEnv`."""
-    base = getattr(env, "unwrapped", env)
-    return {
-        "mass": base.mass,
-        "f0": base.f0,
-        "f1": base.f1,
-        "f2": base.f2,
-        "force_coefficient": base.force_coefficient,
-        "gravity": base.gravity,
-        "headway": base.headway,
-        "lead_max_brake": base.lead_max_brake,
-        "lead_max_accel": base.lead_max_accel,
-        "dt": base.dt,  # the control period the table's filters are certified for (at most)
-    }
-
-
-def cruise_problem(
-    env: Any,
-    shape: tuple[int, int, int] = (41, 41, 81),
-    horizon: float = 15.0,
-    v_max: float = 40.0,
-    d_max: float = 250.0,
-) -> ReachabilityProblem:
-    """The headway BRT of AdaptiveCruise on ``[0, v_max]^2 x [0, d_max]`` (eq. 9.47).
-
-    State ``(v, v_lead, D)``; the control is the ego force ``u in [-1, 1]``,
-    the disturbance the lead's acceleration in ``[-lead_max_brake,
-    lead_max_accel]``; target (unsafe) set ``D - T_h v < 0`` with ``l(x) = D -
-    T_h v``; ``V = min(V, l)`` each step, so ``V(x) = max_u min_d min_t
-    l(x(t))``, and ``{V >= 0}`` is the maximal robust control-invariant subset
-    of the headway constraint (over the horizon). The dynamics keep the env's
-    physics: speeds never go negative (a car that brakes stops) and the lead
-    never exceeds its speed cap. JAX is imported by the problem's ``builder`` only.
-    """
-    p = cruise_parameters(env)
-
-    def build() -> tuple[Any, Any, Any]:
-        import jax.numpy as jnp
-        from hj_reachability import dynamics, sets
-
-        m, f0, f1, f2 = p["mass"], p["f0"], p["f1"], p["f2"]
-        force = p["force_coefficient"] * p["mass"] * p["gravity"]
-        brake, accel = p["lead_max_brake"], p["lead_max_accel"]
-
-        class CruiseDynamics(dynamics.Dynamics):
-            """``(v, v_lead, D)`` with stops at zero speed and the lead's speed cap."""
-
-            def __init__(self) -> None:
-                super().__init__(
-                    "max",
-                    "min",
-                    sets.Box(jnp.array([-1.0]), jnp.array([1.0])),
-                    sets.Box(jnp.array([-brake]), jnp.array([accel])),
-                )
-
-            def __call__(self, state: Any, control: Any, disturbance: Any, time: Any) -> Any:
-                v, vl, d = state
-                vdot = (control[0] * force - (f0 + f1 * v + f2 * v * v)) / m
-                vdot = jnp.where((v <= 0.0) & (vdot < 0.0), 0.0, vdot)  # a car stops
-                a = disturbance[0]
-                a = jnp.where((vl <= 0.0) & (a < 0.0), 0.0, a)
-                a = jnp.where((vl >= LEAD_SPEED_CAP) & (a > 0.0), 0.0, a)
-                return jnp.array([vdot, a, vl - v])
-
-            def optimal_control_and_disturbance(self, state: Any, time: Any, grad: Any) -> Any:
-                # vdot increases with u, vdot_lead with a: the extremes are exact (eq. 9.46)
-                u = jnp.where(grad[0] >= 0.0, 1.0, -1.0)
-                a = jnp.where(grad[1] >= 0.0, -brake, accel)
-                return jnp.array([u]), jnp.array([a])
-
-            def partial_max_magnitudes(self, state: Any, time: Any, value: Any, box: Any) -> Any:
-                v, vl, _ = state
-                vmax = (force + f0 + f1 * jnp.abs(v) + f2 * v * v) / m
-                return jnp.array([vmax, max(brake, accel), jnp.abs(vl - v)])
-
-        def headway(states: Any) -> Any:
-            return states[..., 2] - p["headway"] * states[..., 0]
-
-        return CruiseDynamics(), headway, None
-
-    return ReachabilityProblem(
-        name="cruise_headway_brt",
-        env_id=AdaptiveCruiseEnv.env_id,
-        params=p,
-        lo=(0.0, 0.0, 0.0),
-        hi=(v_max, v_max, d_max),
-        shape=tuple(shape),
-        periodic=(False, False, False),
-        monotone=(-1, +1, +1),  # slower ego, faster lead, larger gap: never less safe
-        state_names=("v", "v_lead", "D"),
-        mode="brt",
-        horizon=horizon,
-        builder=build,
-    )
