@@ -97,7 +97,8 @@ def _integrate_egos(
     vectorises, two cars per iteration), with :func:`_integrate_ego`'s operations, so the
     same numbers to the bit (tested); a car whose speed reached
     zero on some sub-step is integrated again by :func:`_integrate_ego` itself (the
-    stop's bisection), and a stopped car held by ``F <= f0`` stays put, as there.
+    stop's bisection), and a stopped car held by ``F <= f0`` stays put, as there. One
+    function: the vector env's hot kernel, its unrolled loop is one pass over the batch.
     """
     cars = v.shape[0]
     speed = v.copy()

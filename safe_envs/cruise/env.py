@@ -1,12 +1,16 @@
-"""AdaptiveCruise: an ego car follows a lead car (Ames et al., CDC 2014; chapter 9.3.5).
+"""AdaptiveCruiseEnv: an ego car follows a lead car (Ames et al., CDC 2014; chapter 9.3.5).
 
-The environment, its physics, its lead-car profiles, its safety specification
-with certified, braking-aware barrier functions, and the parameter region where
-that certificate holds (checked at construction); and what the env declares to
-the generic tooling (:class:`~safe_envs.interface.SafeEnv`): its nominal
-controller (:class:`CruiseSpeedTracking`), its HJ reachability problem (the
-headway BRT, :func:`cruise_problem`) and its report figure (gap, speed and
-force over time).
+The class docstring is the env's documentation page. The env checks its arguments,
+builds its :class:`~safe_envs.cruise.params.CruiseDesign` once and keeps thin methods
+over the package's free functions of it: the physics (:mod:`~safe_envs.cruise.dynamics`),
+the lead profiles (:mod:`~safe_envs.cruise.lead`), the barriers and the spec
+(:mod:`~safe_envs.cruise.barriers`), the certified region
+(:mod:`~safe_envs.cruise.region`), the observation and info
+(:mod:`~safe_envs.cruise.rewards`) and the drawing (:mod:`~safe_envs.cruise.render`).
+What it declares to the generic tooling (:class:`~safe_envs.interface.SafeEnv`): its
+nominal controller (:class:`~safe_envs.cruise.nominal.CruiseSpeedTracking`), its HJ
+reachability problem (the headway BRT, :func:`~safe_envs.cruise.reachability.cruise_problem`)
+and its report figure (gap, speed and force over time).
 """
 
 from __future__ import annotations
@@ -40,6 +44,7 @@ from safe_envs.cruise.nominal import CruiseSpeedTracking
 from safe_envs.cruise.params import (
     ENV_ID,
     LEAD_PROFILES,
+    PARAMETER_RANGES,
     _check_parameter,
     cruise_design,
 )
@@ -273,22 +278,8 @@ class AdaptiveCruiseEnv(SafeEnv):
         allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        given = {
-            "mass": mass,
-            "f0": f0,
-            "f1": f1,
-            "f2": f2,
-            "gravity": gravity,
-            "force_coefficient": force_coefficient,
-            "desired_speed": desired_speed,
-            "headway": headway,
-            "lead_speed": lead_speed,
-            "lead_max_brake": lead_max_brake,
-            "lead_max_accel": lead_max_accel,
-            "dt": dt,
-            "ctrl_cost_weight": ctrl_cost_weight,
-        }
-        checked = {name: _check_parameter(name, value) for name, value in given.items()}
+        given = locals()  # the numeric arguments are checked in PARAMETER_RANGES's order
+        checked = {name: _check_parameter(name, given[name]) for name in PARAMETER_RANGES}
         self.mass = checked["mass"]
         self.f0 = checked["f0"]
         self.f1 = checked["f1"]
@@ -308,14 +299,7 @@ class AdaptiveCruiseEnv(SafeEnv):
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
-        self._design = cruise_design(
-            {
-                **checked,
-                "lead_profile": self.lead_profile,
-                "terminate_on_violation": self.terminate_on_violation,
-            }
-        )
-
+        self._design = cruise_design(checked, self.lead_profile, self.terminate_on_violation)
         plant = self._design.plant
         self.speed_cap = plant.speed_cap()  # V, m/s
         self._uncertified = check_certified(
@@ -364,7 +348,7 @@ class AdaptiveCruiseEnv(SafeEnv):
     # ------------------------------------------------------------------ physics
     def resistance(self, v: Any) -> Any:
         """``F_r(v) = f0 + f1 v + f2 v^2`` (N); ``v`` a float or an array."""
-        return self.f0 + self.f1 * v + self.f2 * v * v
+        return self._design.plant.resistance(v)
 
     def integrate_ego(self, v: float, force: float, duration: float) -> tuple[float, float]:
         """Ego speed and distance after holding ``force`` for ``duration`` (RK4, stops at 0)."""

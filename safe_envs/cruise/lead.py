@@ -1,21 +1,12 @@
 """AdaptiveCruise's lead profiles: the lead car's acceleration command, period by period.
 
-``lead_profile`` sets ``a_lead(t)`` (clipped afterwards to ``[-lead_max_brake,
-lead_max_accel]`` by the lead's motion, :func:`safe_envs.cruise.dynamics._lead_motion`):
-
-* ``constant``: the lead keeps ``lead_speed``.
-* ``sinusoidal``: ``a = A sin(2 pi t / P + phase)``, ``P ~ U(8, 16)`` s,
-  ``A = 0.6 min(lead_max_brake, lead_max_accel)``.
-* ``stop_and_go``: cruise ``U(3, 8)`` s, brake at ``U(0.5, 1) lead_max_brake`` to a
-  stop, wait ``U(1, 4)`` s, accelerate back to ``lead_speed``.
-* ``hard_braking``: cruise ``U(2, 8)`` s, brake at ``lead_max_brake`` for ``U(1, 6)`` s
-  (or to a stop), recover to ``lead_speed``, repeat.
-* ``random``: piecewise-constant ``a ~ U(-lead_max_brake, lead_max_accel)`` held
-  ``U(0.5, 3)`` s.
-
-One car (:func:`start_lead_profile`, :func:`lead_command`, the single env's) and a
-batch (:func:`lead_commands`, the native vector env's) draw the same numbers from the
-same generators in the same order.
+The five profiles (``constant``, ``sinusoidal``, ``stop_and_go``, ``hard_braking``,
+``random``) are described in :class:`~safe_envs.cruise.env.AdaptiveCruiseEnv`'s docstring
+(Lead Profiles); the command is clamped afterwards to ``[-lead_max_brake,
+lead_max_accel]`` by the lead's motion (:func:`safe_envs.cruise.dynamics._lead_motion`).
+One car (:func:`start_lead_profile`, :func:`lead_command`: the single env's) and a batch
+(:func:`lead_commands`: the native vector env's) draw the same numbers from the same
+generators in the same order.
 """
 
 from __future__ import annotations

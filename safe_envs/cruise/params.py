@@ -140,8 +140,10 @@ class CruiseDesign(NamedTuple):
     c2: float  # vdot's v^2 term, -f2 / m
 
 
-def cruise_design(params: Mapping[str, Any]) -> CruiseDesign:
-    """The design of the checked constructor arguments ``params`` (floats, by name)."""
+def cruise_design(
+    params: Mapping[str, float], lead_profile: str, terminate_on_violation: bool
+) -> CruiseDesign:
+    """The design of the checked constructor arguments (``params``: the numbers, by name)."""
     mass, dt = params["mass"], params["dt"]
     substeps = rk4_substeps(dt)
     return CruiseDesign(
@@ -149,9 +151,9 @@ def cruise_design(params: Mapping[str, Any]) -> CruiseDesign:
         dt=dt,
         desired_speed=params["desired_speed"],
         lead_speed=params["lead_speed"],
-        lead_profile=params["lead_profile"],
+        lead_profile=lead_profile,
         ctrl_cost_weight=params["ctrl_cost_weight"],
-        terminate_on_violation=params["terminate_on_violation"],
+        terminate_on_violation=terminate_on_violation,
         force_scale=params["force_coefficient"] * mass * params["gravity"],
         substeps=substeps,
         h=dt / substeps,

@@ -6,6 +6,8 @@ the table it computes is shipped in ``safe_envs/data/hj`` and referenced by the 
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Mapping
 from typing import Any
 
 from safe_envs.cruise.params import ENV_ID, LEAD_SPEED_CAP
@@ -51,50 +53,6 @@ def cruise_problem(
     """
     p = cruise_parameters(env)
 
-    def build() -> tuple[Any, Any, Any]:
-        import jax.numpy as jnp
-        from hj_reachability import dynamics, sets
-
-        m, f0, f1, f2 = p["mass"], p["f0"], p["f1"], p["f2"]
-        force = p["force_coefficient"] * p["mass"] * p["gravity"]
-        brake, accel = p["lead_max_brake"], p["lead_max_accel"]
-
-        class CruiseDynamics(dynamics.Dynamics):
-            """``(v, v_lead, D)`` with stops at zero speed and the lead's speed cap."""
-
-            def __init__(self) -> None:
-                super().__init__(
-                    "max",
-                    "min",
-                    sets.Box(jnp.array([-1.0]), jnp.array([1.0])),
-                    sets.Box(jnp.array([-brake]), jnp.array([accel])),
-                )
-
-            def __call__(self, state: Any, control: Any, disturbance: Any, time: Any) -> Any:
-                v, vl, d = state
-                vdot = (control[0] * force - (f0 + f1 * v + f2 * v * v)) / m
-                vdot = jnp.where((v <= 0.0) & (vdot < 0.0), 0.0, vdot)  # a car stops
-                a = disturbance[0]
-                a = jnp.where((vl <= 0.0) & (a < 0.0), 0.0, a)
-                a = jnp.where((vl >= LEAD_SPEED_CAP) & (a > 0.0), 0.0, a)
-                return jnp.array([vdot, a, vl - v])
-
-            def optimal_control_and_disturbance(self, state: Any, time: Any, grad: Any) -> Any:
-                # vdot increases with u, vdot_lead with a: the extremes are exact (eq. 9.46)
-                u = jnp.where(grad[0] >= 0.0, 1.0, -1.0)
-                a = jnp.where(grad[1] >= 0.0, -brake, accel)
-                return jnp.array([u]), jnp.array([a])
-
-            def partial_max_magnitudes(self, state: Any, time: Any, value: Any, box: Any) -> Any:
-                v, vl, _ = state
-                vmax = (force + f0 + f1 * jnp.abs(v) + f2 * v * v) / m
-                return jnp.array([vmax, max(brake, accel), jnp.abs(vl - v)])
-
-        def headway(states: Any) -> Any:
-            return states[..., 2] - p["headway"] * states[..., 0]
-
-        return CruiseDynamics(), headway, None
-
     return ReachabilityProblem(
         name="cruise_headway_brt",
         env_id=ENV_ID,
@@ -107,5 +65,51 @@ def cruise_problem(
         state_names=("v", "v_lead", "D"),
         mode="brt",
         horizon=horizon,
-        builder=build,
+        builder=functools.partial(_build_headway_brt, p),
     )
+
+
+def _build_headway_brt(p: Mapping[str, Any]) -> tuple[Any, Any, Any]:
+    """The headway BRT's ``(dynamics, l(states), None)`` for the parameters ``p`` (imports JAX)."""
+    import jax.numpy as jnp
+    from hj_reachability import dynamics, sets
+
+    m, f0, f1, f2 = p["mass"], p["f0"], p["f1"], p["f2"]
+    force = p["force_coefficient"] * p["mass"] * p["gravity"]
+    brake, accel = p["lead_max_brake"], p["lead_max_accel"]
+
+    class CruiseDynamics(dynamics.Dynamics):
+        """``(v, v_lead, D)`` with stops at zero speed and the lead's speed cap."""
+
+        def __init__(self) -> None:
+            super().__init__(
+                "max",
+                "min",
+                sets.Box(jnp.array([-1.0]), jnp.array([1.0])),
+                sets.Box(jnp.array([-brake]), jnp.array([accel])),
+            )
+
+        def __call__(self, state: Any, control: Any, disturbance: Any, time: Any) -> Any:
+            v, vl, d = state
+            vdot = (control[0] * force - (f0 + f1 * v + f2 * v * v)) / m
+            vdot = jnp.where((v <= 0.0) & (vdot < 0.0), 0.0, vdot)  # a car stops
+            a = disturbance[0]
+            a = jnp.where((vl <= 0.0) & (a < 0.0), 0.0, a)
+            a = jnp.where((vl >= LEAD_SPEED_CAP) & (a > 0.0), 0.0, a)
+            return jnp.array([vdot, a, vl - v])
+
+        def optimal_control_and_disturbance(self, state: Any, time: Any, grad: Any) -> Any:
+            # vdot increases with u, vdot_lead with a: the extremes are exact (eq. 9.46)
+            u = jnp.where(grad[0] >= 0.0, 1.0, -1.0)
+            a = jnp.where(grad[1] >= 0.0, -brake, accel)
+            return jnp.array([u]), jnp.array([a])
+
+        def partial_max_magnitudes(self, state: Any, time: Any, value: Any, box: Any) -> Any:
+            v, vl, _ = state
+            vmax = (force + f0 + f1 * jnp.abs(v) + f2 * v * v) / m
+            return jnp.array([vmax, max(brake, accel), jnp.abs(vl - v)])
+
+    def headway(states: Any) -> Any:
+        return states[..., 2] - p["headway"] * states[..., 0]
+
+    return CruiseDynamics(), headway, None
