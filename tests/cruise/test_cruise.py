@@ -256,7 +256,7 @@ def test_integrator_is_monotone_and_stable_at_the_region_extremes(name: str) -> 
     assert v == 0.0
 
 
-# ---------------------------------------------------------------------- smaller bugs of issue 11
+# ------------------------------------ lead speed limits, reset checks, pickling, compiled kernels
 def test_lead_speed_never_exceeds_the_cap_and_stops_exactly_at_zero() -> None:
     env = gym.make(ID, lead_profile="random", max_episode_steps=2000)
     uw = env.unwrapped
