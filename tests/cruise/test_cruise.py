@@ -256,7 +256,7 @@ def test_integrator_is_monotone_and_stable_at_the_region_extremes(name: str) -> 
     assert v == 0.0
 
 
-# ---------------------------------------------------------------------- smaller bugs of issue 11
+# ------------------------------------ lead speed limits, reset checks, pickling, compiled kernels
 def test_lead_speed_never_exceeds_the_cap_and_stops_exactly_at_zero() -> None:
     env = gym.make(ID, lead_profile="random", max_episode_steps=2000)
     uw = env.unwrapped
@@ -353,7 +353,7 @@ def test_the_spec_pickles_and_gives_the_same_values() -> None:
 
 def test_compiled_integrators_are_their_plain_python_form_bit_for_bit() -> None:
     """numba without fast-math runs the same IEEE operations as the Python source."""
-    from safe_envs.cruise import _integrate_ego, _integrate_egos
+    from safe_envs.cruise.dynamics import _integrate_ego, _integrate_egos
 
     env = AdaptiveCruiseEnv()
     rng = np.random.default_rng(0)
@@ -361,7 +361,8 @@ def test_compiled_integrators_are_their_plain_python_form_bit_for_bit() -> None:
     force = rng.uniform(-1, 1, v.size) * env.force_coefficient * env.mass * env.gravity
     force[300:400] = -env.force_coefficient * env.mass * env.gravity  # slow cars brake: stops
     force[-10:] = env.f0  # stopped and held at exactly F = f0
-    args = (env._h, env._substeps, env.f0, env.mass, env._c1, env._c2)
+    d = env._design
+    args = (d.h, d.substeps, env.f0, env.mass, d.c1, d.c2)
     plain = np.array([_integrate_ego.py_func(a, f, *args) for a, f in zip(v, force, strict=True)])
     one = np.array([_integrate_ego(a, f, *args) for a, f in zip(v, force, strict=True)])
     assert np.array_equal(one, plain)
