@@ -122,7 +122,7 @@ class WalkerDesign:
         return 0.5 * (b + self.rear), -self.outer_depth, np.sqrt(half * half + self.outer_depth**2)
 
     def floor(self, x: Any) -> Any:
-        """``psi(x)``, concave and once differentiable (the class docstring, "Safety").
+        """``psi(x)``, concave and once differentiable (the env's docstring, "Safe Set").
 
         ``k_f (x - x_k) + k_f delta / 2`` up to ``x_k - delta``, ``-k_f (x - x_k)^2 / (2 delta)``
         up to ``x_k``, ``0`` up to the stance foot and ``-beta x^2`` ahead of it.
@@ -186,7 +186,8 @@ def walker_design(params: Mapping[str, Any]) -> WalkerDesign:
 def _largest_overshoot(d: WalkerDesign, c_min: float, c_max: float) -> float:
     """The largest ``xi_hi`` with which every touch-down starts the next step in the set.
 
-    The impact condition of the class docstring, whatever the next stone.
+    The impact condition of :class:`~safe_envs.stepping_stones.SteppingStonesEnv` ("Safe Set"),
+    whatever the next stone.
 
     With the trailing foot held for the rest of the impact period, a touch-down at ``x_l =
     b - u`` (``0 <= u <= b - a``) with ``xi <= E(x_l)`` must give ``(E(x_l) - x_l) e^{omega dt}

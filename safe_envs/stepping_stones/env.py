@@ -40,18 +40,22 @@ from safe_envs.errors import (
     check_reset_options,
 )
 from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
-from safe_envs.spec import Array, Barrier, BarrierTerms, Lyapunov, SafetySpec
+from safe_envs.spec import Array, SafetySpec
+from safe_envs.stepping_stones.barriers import (
+    _barrier_values_and_grads,
+    _constraint_values_and_grads,
+    _outside_the_set,
+    _u0_interval,
+    _walker_spec,
+)
 from safe_envs.stepping_stones.design import WalkerDesign, lip_flow, walker_design
 from safe_envs.stepping_stones.params import (
-    BARRIER_NAMES,
-    CONSTRAINT_NAMES,
     DOMAIN_SLOPE,
     DOMAIN_SMOOTHING,
     NUM_STONES_RANGE,
     PARAMETER_RANGES,
     RATE_FLOOR,
     SLOPE_FRACTION,
-    STATE_NAMES,
     _check_pair,
     _check_parameter,
 )
@@ -64,225 +68,6 @@ __all__ = [
     "Terrain",
     "first_contact",
 ]
-
-
-# ---------------------------------------------------------------------- barriers and constraints
-def _barrier_values_and_grads(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
-    """The five barriers at ``x`` ``(..., 8)``: values ``(..., 5)``, gradients ``(..., 5, 8)``.
-
-    In :data:`BARRIER_NAMES` order, with ``s = (sx, sz)``, ``b = a + w`` and ``xi = y + v /
-    omega``: ``r_1 - ||s - c_1||``, ``||s - c_2|| - r_2``, ``sz - psi(sx)``, ``E(sx) - xi``,
-    ``xi - xi_lo - sx``.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    y, v, sx, sz, a, w = (x[..., i] for i in range(6))
-    b = a + w
-    om = d.omega
-    values = np.empty(x.shape[:-1] + (5,))
-    grads = np.zeros(x.shape[:-1] + (5, 8))
-    # outer circle: inside C_1
-    half = 0.5 * (b - d.rear)
-    r1 = np.sqrt(half * half + d.outer_depth**2)
-    dx1, dz1 = sx - 0.5 * (b + d.rear), sz + d.outer_depth
-    rho1 = np.hypot(dx1, dz1)
-    values[..., 0] = r1 - rho1
-    grads[..., 0, 2] = -dx1 / rho1
-    grads[..., 0, 3] = -dz1 / rho1
-    db1 = 0.5 * half / r1 + 0.5 * dx1 / rho1
-    grads[..., 0, 4] = db1
-    grads[..., 0, 5] = db1
-    # inner circle: outside C_2
-    k = d.inner_ratio
-    q2 = math.sqrt(0.25 + k * k)
-    dx2, dz2 = sx - 0.5 * a, sz + k * a
-    rho2 = np.hypot(dx2, dz2)
-    values[..., 1] = rho2 - q2 * a
-    grads[..., 1, 2] = dx2 / rho2
-    grads[..., 1, 3] = dz2 / rho2
-    grads[..., 1, 4] = (-0.5 * dx2 + k * dz2) / rho2 - q2
-    # floor
-    values[..., 2] = sz - d.floor(sx)
-    grads[..., 2, 2] = -d.floor_slope_at(sx)
-    grads[..., 2, 3] = 1.0
-    # capture: late and early
-    xi = y + v / om
-    growth = np.exp(-om * (b - sx) / d.progress)
-    e = (b + d.xi_hi) * growth
-    values[..., 3] = e - xi
-    grads[..., 3, 0] = -1.0
-    grads[..., 3, 1] = -1.0 / om
-    grads[..., 3, 2] = om / d.progress * e
-    grads[..., 3, 4] = growth - om / d.progress * e
-    grads[..., 3, 5] = grads[..., 3, 4]
-    values[..., 4] = xi - d.xi_lo - sx
-    grads[..., 4, 0] = 1.0
-    grads[..., 4, 1] = 1.0 / om
-    grads[..., 4, 2] = -1.0
-    return values, grads
-
-
-def _barrier_rate_bounds(d: WalkerDesign, x: Array, dt: float) -> Array:
-    """``M_j(x, dt)`` of the five barriers, shape ``(..., 5)`` (see the class docstring, Safety).
-
-    The outer circle's rate ``-n . u`` has ``d/ds = -|u_perp|^2 / rho >= -V_max^2 / (rho -
-    V_max dt)``; the inner circle and the floor are convex in the foot's position (``M = 0``);
-    the late barrier's ``E'' u_x^2 - omega^2 xi(s) >= -omega^2 xi e^{omega dt}``; the early
-    barrier's ``omega^2 xi(s) >= -omega^2 max(-xi, 0) e^{omega dt}``; each plus
-    :data:`RATE_FLOOR`.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    sx, sz, b = x[..., 2], x[..., 3], x[..., 4] + x[..., 5]
-    vmax = math.hypot(d.vx, d.vz)
-    rho1 = np.hypot(sx - 0.5 * (b + d.rear), sz + d.outer_depth)
-    xi = x[..., 0] + x[..., 1] / d.omega
-    grow = d.omega * d.omega * math.exp(d.omega * dt)
-    out = np.full(x.shape[:-1] + (5,), RATE_FLOOR)
-    out[..., 0] += vmax * vmax / np.maximum(rho1 - vmax * dt, 1e-9)
-    out[..., 3] += grow * np.maximum(xi, 0.0)
-    out[..., 4] += grow * np.maximum(-xi, 0.0)
-    return out
-
-
-def _constraint_values_and_grads(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
-    """The five constraints (:data:`CONSTRAINT_NAMES`): values and gradients, like the barriers.
-
-    ``-sigma_lo`` and ``sigma_hi`` (the stance foot on its stone), ``reach - xi`` and ``xi -
-    xi_lo`` (the capture point within the capture region), and the landing domain ``sz +
-    K sp(x_c - sx)`` (``sp`` a smoothed ``max(., 0)``: negative only below the landing plane
-    ahead of ``x_c``, where the impact has already happened).
-    """
-    x = np.asarray(x, dtype=np.float64)
-    xi = x[..., 0] + x[..., 1] / d.omega
-    values = np.empty(x.shape[:-1] + (5,))
-    grads = np.zeros(x.shape[:-1] + (5, 8))
-    values[..., 0] = -x[..., 6]
-    grads[..., 0, 6] = -1.0
-    values[..., 1] = x[..., 7]
-    grads[..., 1, 7] = 1.0
-    values[..., 2] = d.reach - xi
-    grads[..., 2, 0] = -1.0
-    grads[..., 2, 1] = -1.0 / d.omega
-    values[..., 3] = xi - d.xi_lo
-    grads[..., 3, 0] = 1.0
-    grads[..., 3, 1] = 1.0 / d.omega
-    t = d.domain_x - x[..., 2]
-    root = np.sqrt(t * t + DOMAIN_SMOOTHING**2)
-    values[..., 4] = x[..., 3] + DOMAIN_SLOPE * 0.5 * (t + root)
-    grads[..., 4, 2] = -DOMAIN_SLOPE * 0.5 * (1.0 + t / root)
-    grads[..., 4, 3] = 1.0
-    return values, grads
-
-
-def _lip_drift(d: WalkerDesign, x: Array) -> Array:
-    """``f(x)``: ``ydot = v``, ``vdot = omega^2 y`` (the LIP), nothing else moves by itself."""
-    x = np.asarray(x, dtype=np.float64)
-    out = np.zeros_like(x)
-    out[..., 0] = x[..., 1]
-    out[..., 1] = d.omega * d.omega * x[..., 0]
-    return out
-
-
-def _swing_input(d: WalkerDesign, x: Array) -> Array:
-    """``g(x)``: the swing foot's velocity ``(V_x u_0, V_z u_1)``, shape ``(..., 8, 2)``."""
-    out = np.zeros(np.shape(x)[:-1] + (8, 2))
-    out[..., 2, 0] = d.vx
-    out[..., 3, 1] = d.vz
-    return out
-
-
-def _rows(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
-    """The filter's rows at the spec's gain, ``L_g h_j u >= c_j``: ``(Lg (..., 5, 2), c (..., 5))``.
-
-    ``c_j = -L_f h_j - min(alpha, 1/dt) h_j + M_j dt / 2`` (robust and sampled-data, as
-    :class:`~wrappers.filter.SafetyFilter` builds them with the spec's ``alpha``).
-    """
-    values, grads = _barrier_values_and_grads(d, x)
-    lf = grads[..., 0] * x[..., 1, None] + grads[..., 1] * (d.omega**2 * x[..., 0, None])
-    lg = np.stack([grads[..., 2] * d.vx, grads[..., 3] * d.vz], axis=-1)
-    gain = min(d.alpha, 1.0 / d.dt)
-    alpha_h = np.where(values >= 0.0, gain * values, d.alpha * values)
-    c = -lf - alpha_h + 0.5 * d.dt * _barrier_rate_bounds(d, x, d.dt)
-    return lg, c
-
-
-def _u0_interval(lg: Array, c: Array) -> tuple[Array, Array]:
-    """The ``u_0`` for which some ``u_1`` in ``[-1, 1]`` meets rows ``j`` of ``lg u >= c``.
-
-    Fourier-Motzkin on the rows ``j`` given (``lg (..., k, 2)``, ``c (..., k)``) and the box
-    ``|u_1| <= 1``: each row bounds ``u_1`` from one side by an affine function of ``u_0``
-    (or bounds ``u_0`` itself); a lower and an upper bound together, or one of them and the box,
-    give a half-line for ``u_0``. Returns ``(lo, hi)`` (``lo > hi``: none), before ``[0, 1]``.
-    """
-    shape = c.shape[:-1]
-    lo, hi = np.full(shape, -math.inf), np.full(shape, math.inf)
-
-    def half_line(p: Array, q: Array) -> None:  # p u0 >= q
-        nonlocal lo, hi
-        with np.errstate(divide="ignore", invalid="ignore"):
-            r = q / p
-        lo = np.where(p > 0, np.maximum(lo, r), lo)
-        hi = np.where(p < 0, np.minimum(hi, r), hi)
-        lo = np.where((p == 0) & (q > 0), math.inf, lo)
-
-    k = c.shape[-1]
-    # row j: g0 u0 + g1 u1 >= c: with g1 > 0, u1 >= (c - g0 u0) / g1; with g1 < 0, u1 <= same
-    for j in range(k):
-        g0, g1, cj = lg[..., j, 0], lg[..., j, 1], c[..., j]
-        # against the box: a lower bound <= 1 (g1 > 0): g0 u0 >= c - g1; an upper >= -1 (g1 < 0):
-        # (c - g0 u0) / g1 >= -1  <=>  g0 u0 >= c + g1 (g1 < 0 flips it); g1 = 0: g0 u0 >= c
-        half_line(g0, np.where(g1 > 0, cj - g1, np.where(g1 < 0, cj + g1, cj)))
-        for i in range(k):
-            h0, h1, ci = lg[..., i, 0], lg[..., i, 1], c[..., i]
-            # lower bound from j (g1 > 0) <= upper bound from i (h1 < 0):
-            # (cj - g0 u0) / g1 <= (ci - h0 u0) / h1, times g1 (-h1) > 0:
-            # -(cj - g0 u0) h1 <= -(ci - h0 u0) g1  <=>  (g0 h1 - h0 g1)... rearranged below
-            pair = (g1 > 0) & (h1 < 0)
-            p = -(g0 * h1) + h0 * g1  # coefficient of u0 in: p u0 >= q
-            q = -(cj * h1) + ci * g1
-            half_line(np.where(pair, p, 0.0), np.where(pair, q, -1.0))
-    return lo, hi
-
-
-def _backup_action(d: WalkerDesign, x: Array) -> Array:
-    """The certificate's constructive action (the spec's ``backup``), shape ``(..., 2)``.
-
-    The timing barriers involve ``u_0`` alone: the late barrier bounds it from below, the early
-    barrier from above. The circles' and the floor's rows, with ``|u_1| <= 1``, admit an interval
-    of ``u_0`` (:func:`_u0_interval`). The midpoint of the intersection of both with ``[0, 1]``
-    is taken, then the midpoint of the interval of ``u_1`` the geometric rows leave at that
-    ``u_0``. On the certified set both intervals meet (the class docstring's argument, checked
-    at construction and by ``python -m wrappers.certify``).
-    """
-    x = np.asarray(x, dtype=np.float64)
-    lg, c = _rows(d, x)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        g_lo, g_hi = _u0_interval(lg[..., :3, :], c[..., :3])
-        lo0 = np.maximum.reduce([np.zeros(c.shape[:-1]), c[..., 3] / lg[..., 3, 0], g_lo])
-        hi0 = np.minimum.reduce([np.ones(c.shape[:-1]), c[..., 4] / lg[..., 4, 0], g_hi])
-        u0 = np.clip(0.5 * (lo0 + np.maximum(lo0, hi0)), 0.0, 1.0)
-        lo1 = np.full(u0.shape, -1.0)
-        hi1 = np.full(u0.shape, 1.0)
-        for j in (0, 1, 2):
-            g1 = lg[..., j, 1]
-            bound = (c[..., j] - lg[..., j, 0] * u0) / g1
-            lo1 = np.where(g1 > 0, np.maximum(lo1, bound), lo1)
-            hi1 = np.where(g1 < 0, np.minimum(hi1, bound), hi1)
-        u1 = np.clip(0.5 * (lo1 + np.maximum(lo1, hi1)), -1.0, 1.0)
-    out = np.stack([u0, u1], axis=-1)
-    return np.where(np.isfinite(out), out, 0.0)
-
-
-def _footstep_clf(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
-    """``V = ((sx - (a + w/2))^2 + sz^2) / 2``: the swing foot on the safe interval's centre."""
-    x = np.asarray(x, dtype=np.float64)
-    e = x[..., 2] - x[..., 4] - 0.5 * x[..., 5]
-    value = 0.5 * (e * e + x[..., 3] ** 2)
-    grad = np.zeros_like(x)
-    grad[..., 2] = e
-    grad[..., 3] = x[..., 3]
-    grad[..., 4] = -e
-    grad[..., 5] = -0.5 * e
-    return value, grad
 
 
 # ---------------------------------------------------------------------- the certified region
@@ -1062,11 +847,7 @@ class SteppingStonesEnv(SafeEnv):
 
     def _check_start(self, x0: Array) -> None:
         """Refuse a start outside the certified set (no shield could promise anything there)."""
-        d = self.design
-        values, _ = _barrier_values_and_grads(d, x0)
-        cons, _ = _constraint_values_and_grads(d, x0)
-        bad = [f"{n} = {v:.4g}" for n, v in zip(BARRIER_NAMES, values, strict=True) if v < 0]
-        bad += [f"{n} = {v:.4g}" for n, v in zip(CONSTRAINT_NAMES, cons, strict=True) if v < 0]
+        bad = _outside_the_set(self.design, x0)
         if bad:
             raise ConfigurationError(
                 f"state {tuple(float(v) for v in x0[:4])} (y, v, sx, sz) is outside the certified "
@@ -1148,180 +929,10 @@ class SteppingStonesEnv(SafeEnv):
         assert self._safety is not None
         return self._safety
 
-    def _stacked(self, x: Array) -> tuple[Array, Array]:
-        """Every barrier's value and gradient: shapes ``(..., 5)`` and ``(..., 5, 8)``."""
-        return _barrier_values_and_grads(self.design, x)
-
-    def _barrier_value(self, j: int, x: Array) -> Array:
-        return _barrier_values_and_grads(self.design, x)[0][..., j]
-
-    def _barrier_grad(self, j: int, x: Array) -> Array:
-        return _barrier_values_and_grads(self.design, x)[1][..., j, :]
-
-    def _barrier_rate(self, j: int, x: Array, dt: float) -> Array:
-        return _barrier_rate_bounds(self.design, x, dt)[..., j]
-
-    def _constraint_value(self, j: int, x: Array) -> Array:
-        return _constraint_values_and_grads(self.design, x)[0][..., j]
-
-    def _constraint_grad(self, j: int, x: Array) -> Array:
-        return _constraint_values_and_grads(self.design, x)[1][..., j, :]
-
-    def _drift(self, x: Array) -> Array:
-        return _lip_drift(self.design, x)
-
-    def _input_matrix(self, x: Array) -> Array:
-        return _swing_input(self.design, x)
-
-    def _backup(self, x: Array) -> Array:
-        return _backup_action(self.design, x)
-
-    def _clf_value(self, x: Array) -> Array:
-        return _footstep_clf(self.design, x)[0]
-
-    def _clf_grad(self, x: Array) -> Array:
-        return _footstep_clf(self.design, x)[1]
-
-    def _fused_terms(self, x: Array) -> BarrierTerms:
-        """Every term of the barrier conditions at one state in one scalar pass (the hot path).
-
-        The same numbers as the generic composition of ``_stacked``, ``f``, ``g`` and the rate
-        bounds (a test checks they agree).
-        """
-        d = self.design
-        y, v, sx, sz, a, w = x.tolist()[:6]
-        b = a + w
-        om = d.omega
-        # outer circle
-        half = 0.5 * (b - d.rear)
-        r1 = math.sqrt(half * half + d.outer_depth * d.outer_depth)
-        dx1, dz1 = sx - 0.5 * (b + d.rear), sz + d.outer_depth
-        rho1 = math.hypot(dx1, dz1)
-        # inner circle
-        k = d.inner_ratio
-        dx2, dz2 = sx - 0.5 * a, sz + k * a
-        rho2 = math.hypot(dx2, dz2)
-        # floor
-        t = min(max(sx - d.floor_knee, -d.floor_blend), 0.0)
-        ahead = max(sx, 0.0)
-        psi = (
-            d.floor_slope * min(sx - d.floor_knee + d.floor_blend, 0.0)
-            - d.floor_slope * t * t / (2.0 * d.floor_blend)
-            - d.floor_drop * ahead * ahead
-        )
-        dpsi = -d.floor_slope * t / d.floor_blend - 2.0 * d.floor_drop * ahead
-        # capture
-        xi = y + v / om
-        xidot = v + om * y
-        e = (b + d.xi_hi) * math.exp(-om * (b - sx) / d.progress)
-        vmax = math.hypot(d.vx, d.vz)
-        grow = om * om * math.exp(om * self.dt)
-        vx, vz = d.vx, d.vz
-        return BarrierTerms(
-            [r1 - rho1, rho2 - a * math.sqrt(0.25 + k * k), sz - psi, e - xi,
-             xi - d.xi_lo - sx],
-            [0.0, 0.0, 0.0, -xidot, xidot],
-            [[-dx1 / rho1 * vx, -dz1 / rho1 * vz], [dx2 / rho2 * vx, dz2 / rho2 * vz],
-             [-dpsi * vx, vz], [om / d.progress * e * vx, 0.0], [-vx, 0.0]],
-            [0.0, 0.0, 0.0, 0.0, 0.0],
-            [RATE_FLOOR + vmax * vmax / max(rho1 - vmax * self.dt, 1e-9), RATE_FLOOR, RATE_FLOOR,
-             RATE_FLOOR + grow * max(xi, 0.0), RATE_FLOOR + grow * max(-xi, 0.0)],
-        )  # fmt: skip
-
     def _build_spec(self) -> SafetySpec:
-        d = self.design
-        descriptions = (
-            f"inside C_1 through (l_1, 0) = ({d.rear:.3g}, 0) and (b, 0), centre depth "
-            f"d_1 = {d.outer_depth:.3g} m",
-            f"outside C_2 through (0, 0) and (a, 0), centre depth kappa a, kappa = "
-            f"{d.inner_ratio:.3g}",
-            f"sz above the floor psi(sx) (concave; rising at {d.floor_slope:.3g} behind the stance "
-            "foot, falling away ahead)",
-            f"xi below E(sx) = (b + {d.xi_hi:.3g}) exp(-omega (b - sx) / {d.progress:.3g})",
-            f"xi - sx at least xi_lo = {d.xi_lo:g} m",
+        return _walker_spec(
+            self.design, self.first_stone_width, self._uncertified + self._episode_reasons
         )
-        barriers = tuple(
-            Barrier(
-                name=name,
-                h=functools.partial(self._barrier_value, j),
-                grad=functools.partial(self._barrier_grad, j),
-                rate_bound=functools.partial(self._barrier_rate, j),
-                description=descriptions[j],
-            )
-            for j, name in enumerate(BARRIER_NAMES)
-        )
-        constraint_text = (
-            "the stance foot is not behind its stone's near end (-sigma_lo)",
-            "the stance foot is not beyond its stone's far end (sigma_hi)",
-            f"the capture point within leg_reach = {d.reach:g} m (a fall forward)",
-            f"the capture point at least xi_lo = {d.xi_lo:g} m ahead (a fall backward)",
-            "not below the landing plane ahead of the stance foot (the touch-down guard)",
-        )
-        constraints = tuple(
-            Barrier(
-                name=name,
-                h=functools.partial(self._constraint_value, j),
-                grad=functools.partial(self._constraint_grad, j),
-                description=constraint_text[j],
-            )
-            for j, name in enumerate(CONSTRAINT_NAMES)
-        )
-        low, high = self._state_box()
-        return SafetySpec(
-            f=self._drift,
-            g=self._input_matrix,
-            dt=self.dt,
-            action_low=-np.ones(2),
-            action_high=np.ones(2),
-            constraints=constraints,
-            barriers=barriers,
-            backup=self._backup,
-            alpha=d.alpha,
-            probe_state=self._probe_state(),
-            state_names=STATE_NAMES,
-            action_names=("sxdot / swing_speed", "szdot / lift_speed"),
-            units="state: m, m/s, m, m, m, m, m, m; action: fractions of (swing_speed, "
-            "lift_speed); h: m",
-            vectorized=True,
-            stacked_barriers=self._stacked,
-            fused_terms=self._fused_terms,
-            lyapunov=Lyapunov(
-                name="footstep_target",
-                V=self._clf_value,
-                grad=self._clf_grad,
-                description="((sx - (a + w/2))^2 + sz^2) / 2: the swing foot on the safe "
-                "interval's centre (Nguyen and Sreenath 2015)",
-            ),
-            uncertified=self._uncertified + self._episode_reasons,
-            state_box=(low, high),
-        )
-
-    def _probe_state(self) -> Array:
-        """A state of the certified set: a trailing foot one short step behind, xi mid-window."""
-        d = self.design
-        a, w = d.a_min, d.w_lo
-        sx = -d.a_min
-        xi = 0.5 * (max(d.xi_lo, d.xi_lo + sx) + float(d.deadline(sx, a + w)))
-        return np.array([0.0, self.omega * xi, sx, 0.0, a, w, -d.margin, d.margin])
-
-    def _state_box(self) -> tuple[Array, Array]:
-        """The states ``python -m wrappers.certify`` samples: every state of the continuous phase.
-
-        ``y`` within the longest step, ``v`` up to the capture region's speed, the swing foot
-        over the outer circle's span down to the floor, targets and stance stones in range.
-        """
-        d = self.design
-        c1x, c1z, r1 = d.outer_circle(d.b_max)
-        reach = d.b_max + 0.2
-        low = np.array([
-            -reach, -0.5, c1x - r1, float(d.floor(c1x - r1)), d.a_min, d.w_lo,
-            -max(d.width_max, self.first_stone_width), 0.0,
-        ])  # fmt: skip
-        high = np.array([
-            reach, self.omega * (d.reach + reach), d.b_max, float(c1z + r1), d.a_max, d.w_hi,
-            0.0, max(d.width_max, self.first_stone_width),
-        ])  # fmt: skip
-        return low, high
 
     # ------------------------------------------------------------------ obs / info
     def _get_obs(self) -> np.ndarray:
