@@ -349,7 +349,7 @@ def test_stepping_stones_matches_across_the_certified_region() -> None:
 
 def test_vector_touch_down_guard_is_first_contact() -> None:
     """``_first_contacts`` (arrays) against ``first_contact`` (scalars), edge cases included."""
-    from safe_envs.stepping_stones.env import _first_contacts, first_contact
+    from safe_envs.stepping_stones.terrain import _first_contacts, first_contact
 
     rng = np.random.default_rng(0)
     edges = [0.0, -0.0, 1e-3, -1e-3, 0.02, -0.02, 5.0, -5.0]

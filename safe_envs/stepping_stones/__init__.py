@@ -21,14 +21,9 @@ The package, one concept per module (imports run down this list, never up):
 """
 
 from safe_envs.stepping_stones.design import WalkerDesign, lip_flow, walker_design
-from safe_envs.stepping_stones.env import (
-    FixedStepGait,
-    SteppingStonesEnv,
-    SteppingStonesVectorEnv,
-    Terrain,
-    first_contact,
-)
+from safe_envs.stepping_stones.env import FixedStepGait, SteppingStonesEnv, SteppingStonesVectorEnv
 from safe_envs.stepping_stones.params import BARRIER_NAMES, CONSTRAINT_NAMES, PARAMETER_RANGES
+from safe_envs.stepping_stones.terrain import Terrain, first_contact
 
 __all__ = [
     "BARRIER_NAMES",

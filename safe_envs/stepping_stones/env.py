@@ -23,7 +23,6 @@ import functools
 import inspect
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import gymnasium as gym
@@ -59,15 +58,23 @@ from safe_envs.stepping_stones.params import (
     _check_pair,
     _check_parameter,
 )
+from safe_envs.stepping_stones.terrain import (
+    Terrain,
+    _draw_stance,
+    _draw_start,
+    _extend,
+    _first_contacts,
+    _impact,
+    _relative_terrain,
+    _sample_terrain,
+    _swing_world,
+    _terrain_from,
+    _world_circles,
+    first_contact,
+)
 from safe_envs.vector import Group, NativeVectorEnv, stack_infos
 
-__all__ = [
-    "FixedStepGait",
-    "SteppingStonesEnv",
-    "SteppingStonesVectorEnv",
-    "Terrain",
-    "first_contact",
-]
+__all__ = ["FixedStepGait", "SteppingStonesEnv", "SteppingStonesVectorEnv"]
 
 
 # ---------------------------------------------------------------------- the certified region
@@ -270,85 +277,6 @@ def _region_reasons(params: Mapping[str, Any]) -> list[str]:
     )  # fmt: skip
     key = tuple((k, tuple(params[k]) if k in ("stone_width", "gap") else params[k]) for k in keys)
     return list(_region_reasons_cached(key))
-
-
-# ---------------------------------------------------------------------- the hybrid step
-def first_contact(sx: float, sz: float, ux: float, uz: float, duration: float) -> float | None:
-    """When the swing foot's straight path ``s + u t`` first enters ``{x > 0, z <= 0}``.
-
-    The guard of the hybrid model: the foot touches the landing plane ahead of the stance foot
-    (through its top, ``z = 0`` while descending, or through its side ``x = 0`` below it: a
-    stumble). Returns the time in ``[0, duration]``, or ``None`` if the path stays out.
-    """
-    # t in I_x = {x(t) > 0} and I_z = {z(t) <= 0}, both intervals of [0, duration]
-    if sx > 0.0:
-        x_lo, x_hi = 0.0, (-sx / ux if ux < 0.0 else math.inf)
-    elif ux > 0.0:
-        x_lo, x_hi = -sx / ux, math.inf
-    else:
-        return None
-    if sz <= 0.0:
-        z_lo, z_hi = 0.0, (-sz / uz if uz > 0.0 else math.inf)
-    elif uz < 0.0:
-        z_lo, z_hi = sz / -uz, math.inf
-    else:
-        return None
-    t = max(x_lo, z_lo)
-    if t > duration or t > min(x_hi, z_hi) or (t == x_hi and sx > 0.0):
-        return None
-    return t
-
-
-@dataclass(frozen=True)
-class Terrain:
-    """A row of stepping stones (m, world frame; stone 0 is where the walker starts).
-
-    Stone ``i`` spans ``[starts[i], ends[i]]`` with its top at ``heights[i]``.
-    """
-
-    starts: Array
-    ends: Array
-    heights: Array
-
-    def __len__(self) -> int:
-        return len(self.starts)
-
-    def rows(self) -> list[tuple[float, float, float]]:
-        """``[(start, end, height), ...]``."""
-        return [
-            (float(a), float(b), float(h))
-            for a, b, h in zip(self.starts, self.ends, self.heights, strict=True)
-        ]
-
-
-def _terrain_from(stones: Any) -> Terrain:
-    """A :class:`Terrain` from rows ``(start, end, height)``, refused unless well formed."""
-    check_finite("stones", stones)
-    arr = np.asarray(stones, dtype=np.float64)
-    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < NUM_STONES_RANGE[0]:
-        raise ConfigurationError(
-            f"stones must be rows (start, end, height) of at least {NUM_STONES_RANGE[0]} stones "
-            f"(the first is where the walker starts), got shape {arr.shape}"
-        )
-    if arr.shape[0] > NUM_STONES_RANGE[1]:
-        raise ConfigurationError(
-            f"stones has {arr.shape[0]} rows; at most {NUM_STONES_RANGE[1]} are accepted"
-        )
-    bad = np.flatnonzero(arr[:, 1] <= arr[:, 0])
-    if bad.size:
-        i = int(bad[0])
-        raise ConfigurationError(
-            f"stones[{i}] = {tuple(arr[i])}: its end must lie beyond its start"
-        )
-    gaps = arr[1:, 0] - arr[:-1, 1]
-    bad = np.flatnonzero(gaps <= 0)
-    if bad.size:
-        i = int(bad[0])
-        raise ConfigurationError(
-            f"stones[{i + 1}] starts at {arr[i + 1, 0]!r}, not beyond the end {arr[i, 1]!r} of "
-            f"stones[{i}]: stones must be ordered and separated by gaps"
-        )
-    return Terrain(arr[:, 0].copy(), arr[:, 1].copy(), arr[:, 2].copy())
 
 
 # ---------------------------------------------------------------------- the environment
@@ -753,37 +681,6 @@ class SteppingStonesEnv(SafeEnv):
             {"com_height": 2.0, "leg_reach": 1.5},
         ]
 
-    # ------------------------------------------------------------------ terrain
-    def _sample_terrain(self) -> Terrain:
-        rng = self.np_random
-        n = self.num_stones + 1  # one more: the target of the final stance (never stepped on)
-        starts, ends, heights = np.empty(n), np.empty(n), np.empty(n)
-        starts[0], ends[0], heights[0] = -self.first_stone_width, 0.0, 0.0
-        (w_lo, w_hi), (g_lo, g_hi), h = self.stone_width, self.gap, self.stone_height
-        for i in range(1, n):
-            starts[i] = ends[i - 1] + rng.uniform(g_lo, g_hi)
-            ends[i] = starts[i] + rng.uniform(w_lo, w_hi)
-            heights[i] = rng.uniform(-h, h)
-        return Terrain(starts, ends, heights)
-
-    def _extend(self, terrain: Terrain) -> Terrain:
-        """A fixed layout plus a virtual stone after its last (the final stance's target)."""
-        (w_lo, _), (g_lo, _) = self.stone_width, self.gap
-        start = terrain.ends[-1] + g_lo
-        return Terrain(
-            np.append(terrain.starts, start),
-            np.append(terrain.ends, start + w_lo),
-            np.append(terrain.heights, 0.0),
-        )
-
-    def _relative_terrain(self, k: int, p: float) -> tuple[float, float, float, float]:
-        """``(a, w, sigma_lo, sigma_hi)`` for the stance foot at ``p`` on stone ``k``."""
-        tr, m = self._terrain, self.foot_margin
-        assert tr is not None
-        a = tr.starts[k + 1] + m - p
-        w = tr.ends[k + 1] - tr.starts[k + 1] - 2.0 * m
-        return float(a), float(w), float(tr.starts[k] - p), float(tr.ends[k] - p)
-
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -797,28 +694,22 @@ class SteppingStonesEnv(SafeEnv):
             reasons = check_certified(
                 type(self).__name__, self._terrain_reasons(given), self.allow_uncertified
             )
-            self._terrain = self._extend(given)
-            n_real = len(given)
+            self._terrain, self._n_real = _extend(given, self._params), len(given)
         elif self._fixed is not None:
-            self._terrain = self._extend(self._fixed)
-            n_real = len(self._fixed)
+            self._terrain, self._n_real = _extend(self._fixed, self._params), len(self._fixed)
         else:
-            self._terrain = self._sample_terrain()
-            n_real = self.num_stones
-        self._n_real = n_real
+            self._terrain = _sample_terrain(self._params, self.num_stones, self.np_random)
+            self._n_real = self.num_stones
         if reasons != self._episode_reasons:
             self._episode_reasons = reasons
             self._safety = self._build_spec()
-        tr, d, m, rng = self._terrain, self.design, self.foot_margin, self.np_random
+        tr, m, rng = self._terrain, self.foot_margin, self.np_random
         if "stance" in options:
             p = check_range("stance", options["stance"], tr.starts[0] + m, tr.ends[0] - m)
         else:
-            p = float(
-                tr.ends[0]
-                - rng.uniform(m, max(m, min(self.stone_width[1], tr.ends[0] - tr.starts[0]) - m))
-            )
+            p = _draw_stance(tr, m, self.stone_width[1], rng)
         self._k, self._p = 0, p
-        a, w, s_lo, s_hi = self._relative_terrain(0, p)
+        target = _relative_terrain(tr, 0, p, m)
         if "state" in options:
             check_finite("state", options["state"])
             given_state = np.asarray(options["state"], dtype=np.float64)
@@ -826,15 +717,10 @@ class SteppingStonesEnv(SafeEnv):
                 raise ConfigurationError(
                     f"state must be (y, v, sx, sz) (m, m/s, m, m), got shape {given_state.shape}"
                 )
-            x0 = np.array([*given_state, a, w, s_lo, s_hi])
+            x0 = np.array([*given_state, *target])
             self._check_start(x0)
         else:
-            back = rng.uniform(d.a_min, min(d.b_max, p - tr.starts[0]))
-            sx = -back
-            sz = float(tr.heights[0] - tr.heights[1])
-            xi = d.xi_lo + rng.uniform(0.3, 0.8) * (float(d.deadline(sx, a + w)) - d.xi_lo)
-            y = rng.uniform(-0.1, 0.05)
-            x0 = np.array([y, self.omega * (xi - y), sx, sz, a, w, s_lo, s_hi])
+            x0 = _draw_start(self.design, tr, p, target, rng)
         self._x = x0
         self._t = 0.0
         self._landings = 0
@@ -890,32 +776,14 @@ class SteppingStonesEnv(SafeEnv):
         return self._get_obs(), float(reward), terminated, False, info
 
     def _touch_down(self, y: float, v: float, x_land: float, events: dict[str, Any]) -> None:
-        """The impact map: the landing point becomes the stance foot (see the docstring)."""
-        tr = self._terrain
-        assert tr is not None
-        k_old, p_old = self._k, self._p
-        target = k_old + 1
-        p_new = p_old + x_land
-        on_stone = bool(tr.starts[target] <= p_new <= tr.ends[target]) and x_land > 0.0
-        self._k, self._p = target, p_new
-        self._landings += 1
-        if target + 1 < len(tr):
-            a, w, s_lo, s_hi = self._relative_terrain(target, p_new)
-            next_height = tr.heights[target + 1]
-        else:  # (a miss onto the virtual stone: the episode ends anyway)
-            a, w, s_lo, s_hi = (
-                self._x[4],
-                self._x[5],
-                tr.starts[target] - p_new,
-                tr.ends[target] - p_new,
-            )
-            next_height = tr.heights[target]
-        # the trailing foot: the old stance foot, on its stone, relative to the new target's top
-        self._x = np.array(
-            [y - x_land, v, -x_land, tr.heights[k_old] - next_height, a, w, s_lo, s_hi]
+        """The impact map (:func:`_impact`): the landing point becomes the stance foot."""
+        assert self._terrain is not None
+        self._x, self._p, landing = _impact(
+            self._terrain, self._k, self._p, self._x, y, v, x_land, self.foot_margin
         )
-        events.update(landed=True, landing=float(p_new), missed=not on_stone,
-                      stumbled=bool(x_land <= 0.0))  # fmt: skip
+        self._k += 1
+        self._landings += 1
+        events.update(landing)
 
     # ------------------------------------------------------------------ safety spec
     @property
@@ -969,10 +837,8 @@ class SteppingStonesEnv(SafeEnv):
 
     def _swing_world(self) -> tuple[float, float]:
         """The swing foot in the world frame (x, height)."""
-        tr = self._terrain
-        assert tr is not None
-        top = tr.heights[min(self._k + 1, len(tr) - 1)]
-        return float(self._p + self._x[2]), float(top + self._x[3])
+        assert self._terrain is not None
+        return _swing_world(self._terrain, self._k, self._p, self._x)
 
     def current_circles(self) -> dict[str, Any]:
         """This step's Figure 9.5 geometry in the world frame (m): both circles, the interval.
@@ -981,21 +847,8 @@ class SteppingStonesEnv(SafeEnv):
         "stance": (p, height), "floor": [(x, z), ...]}`` (the floor from the outer circle's
         rear to the safe interval's far end).
         """
-        d, tr = self.design, self._terrain
-        assert tr is not None
-        a, w = self._x[4], self._x[5]
-        top = float(tr.heights[min(self._k + 1, len(tr) - 1)])
-        c1x, c1z, r1 = d.outer_circle(a + w)
-        c2x, c2z, r2 = d.inner_circle(a)
-        p = self._p
-        xs = np.linspace(d.rear, a + w, 200)
-        return {
-            "outer": (float(p + c1x), float(top + c1z), float(r1)),
-            "inner": (float(p + c2x), float(top + c2z), float(r2)),
-            "safe_interval": (float(p + a), float(p + a + w), top),
-            "stance": (float(p), float(tr.heights[self._k])),
-            "floor": [(float(p + x), float(top + z)) for x, z in zip(xs, d.floor(xs), strict=True)],
-        }
+        assert self._terrain is not None
+        return _world_circles(self.design, self._terrain, self._k, self._p, self._x)
 
     # ------------------------------------------------------------------ interface
     def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:
@@ -1388,21 +1241,3 @@ class SteppingStonesVectorEnv(NativeVectorEnv):
         obs[:, 6] = x[:, 4] + x[:, 5]
         obs[:, 7:] = x[:, 6:]
         return obs
-
-
-def _first_contacts(sx: Array, sz: Array, ux: Array, uz: Array, duration: float) -> Array:
-    """:func:`first_contact` for arrays: the touch-down times, ``NaN`` where the path stays out.
-
-    The same comparisons and divisions, row by row (a test compares them on random and edge
-    cases: a foot on the plane, zero speeds, the side face).
-    """
-    with np.errstate(divide="ignore", invalid="ignore"):
-        ahead, down = sx > 0.0, sz <= 0.0
-        x_lo = np.where(ahead, 0.0, -sx / ux)
-        x_hi = np.where(ahead & (ux < 0.0), -sx / ux, math.inf)
-        z_lo = np.where(down, 0.0, sz / -uz)
-        z_hi = np.where(down & (uz > 0.0), -sz / uz, math.inf)
-        t = np.where(z_lo > x_lo, z_lo, x_lo)  # max(x_lo, z_lo), as Python's max picks
-        enters = (ahead | (ux > 0.0)) & (down | (uz < 0.0))
-        out = ~((t > duration) | (t > np.minimum(x_hi, z_hi)) | ((t == x_hi) & ahead))
-        return np.where(enters & out, t, math.nan)
