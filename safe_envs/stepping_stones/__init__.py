@@ -10,20 +10,31 @@ a linear inverted pendulum (LIP) over the stance foot and a kinematic swing foot
 whose velocity is the action, with hybrid steps. See :class:`SteppingStonesEnv`
 for the model and the certificate.
 
-The package, one concept per module (imports run down this list, never up):
+The package, one concept per module (each imports only from those above it; the gait sees
+the env only as a type):
 
 - :mod:`~safe_envs.stepping_stones.params`: the certificate's constants, the names of the
   barriers, constraints and state, the parameters' ranges;
 - :mod:`~safe_envs.stepping_stones.design`: the LIP (:func:`lip_flow`) and
   :class:`WalkerDesign`, the safe set's constants derived by :func:`walker_design`;
-- :mod:`~safe_envs.stepping_stones.env`: :class:`SteppingStonesEnv`, the nominal gait
-  :class:`FixedStepGait` and the native vector env :class:`SteppingStonesVectorEnv`.
+- :mod:`~safe_envs.stepping_stones.barriers`: the barriers and constraints, their rate
+  bounds, the filter's rows, the backup action, the footstep CLF and the spec;
+- :mod:`~safe_envs.stepping_stones.terrain`: :class:`Terrain`, the walker on the stones, the
+  touch-down guard (:func:`first_contact`) and the impact map;
+- :mod:`~safe_envs.stepping_stones.region`: the certified region (its reasons, samples and
+  edges);
+- :mod:`~safe_envs.stepping_stones.nominal`: the fixed-step gait :class:`FixedStepGait`;
+- :mod:`~safe_envs.stepping_stones.env`: :class:`SteppingStonesEnv`;
+- :mod:`~safe_envs.stepping_stones.vector`: the native vector env
+  :class:`SteppingStonesVectorEnv`.
 """
 
 from safe_envs.stepping_stones.design import WalkerDesign, lip_flow, walker_design
-from safe_envs.stepping_stones.env import FixedStepGait, SteppingStonesEnv, SteppingStonesVectorEnv
+from safe_envs.stepping_stones.env import SteppingStonesEnv
+from safe_envs.stepping_stones.nominal import FixedStepGait
 from safe_envs.stepping_stones.params import BARRIER_NAMES, CONSTRAINT_NAMES, PARAMETER_RANGES
 from safe_envs.stepping_stones.terrain import Terrain, first_contact
+from safe_envs.stepping_stones.vector import SteppingStonesVectorEnv
 
 __all__ = [
     "BARRIER_NAMES",

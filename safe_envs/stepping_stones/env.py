@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import functools
 import inspect
-import math
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -47,6 +46,7 @@ from safe_envs.stepping_stones.barriers import (
     _walker_spec,
 )
 from safe_envs.stepping_stones.design import lip_flow, walker_design
+from safe_envs.stepping_stones.nominal import FixedStepGait
 from safe_envs.stepping_stones.params import (
     NUM_STONES_RANGE,
     _check_pair,
@@ -63,7 +63,6 @@ from safe_envs.stepping_stones.terrain import (
     _draw_stance,
     _draw_start,
     _extend,
-    _first_contacts,
     _impact,
     _relative_terrain,
     _sample_terrain,
@@ -72,9 +71,8 @@ from safe_envs.stepping_stones.terrain import (
     _world_circles,
     first_contact,
 )
-from safe_envs.vector import Group, NativeVectorEnv, stack_infos
 
-__all__ = ["FixedStepGait", "SteppingStonesEnv", "SteppingStonesVectorEnv"]
+__all__ = ["SteppingStonesEnv"]
 
 
 # ---------------------------------------------------------------------- the environment
@@ -735,238 +733,3 @@ def _defaults_cached() -> tuple[tuple[str, Any], ...]:
 def _defaults() -> dict[str, Any]:
     """The constructor's defaults, by name."""
     return dict(_defaults_cached())
-
-
-# ---------------------------------------------------------------------- nominal controller
-class FixedStepGait:
-    """A fixed-step-length gait, blind to the stones (:meth:`SteppingStonesEnv.nominal_policy`).
-
-    Each step lands ``step_length`` ahead of the stance foot when the capture point is
-    ``capture_offset`` beyond it (so the next step starts with ``xi' = capture_offset``: a
-    steady gait on flat ground): the horizontal speed brings the foot there in the time
-    ``T = ln((L + xi_off) / xi) / omega`` the capture point needs, and the foot follows the arc
-    ``z_ref(sx) = apex (1 - (sx / L)^2)`` over the landing plane. Where the stones are not
-    ``step_length`` apart it lands in a gap; behind the shield it is corrected.
-    """
-
-    def __init__(
-        self,
-        env: SteppingStonesEnv,
-        step_length: float = 0.55,
-        capture_offset: float = 0.2,
-        apex: float = 0.1,
-        height_gain: float = 15.0,
-    ) -> None:
-        self.env = env
-        self.step_length = check_range("step_length", step_length, 0.0, 5.0, low_inclusive=False)
-        self.capture_offset = check_range("capture_offset", capture_offset, 0.0, 5.0)
-        self.apex = check_range("apex", apex, 0.0, 2.0)
-        self.height_gain = check_range("height_gain", height_gain, 0.0, 1e3)
-
-    def __call__(self, obs: Array) -> Array:
-        """Action for one observation (the layout of :class:`SteppingStonesEnv`)."""
-        env = self.env
-        d = env.design
-        xi, sx, sz = float(obs[2]), float(obs[3]), float(obs[4])
-        length = self.step_length
-        goal = length + self.capture_offset
-        t_go = math.log(goal / xi) / d.omega if 0.0 < xi < goal else 0.0
-        t_go = max(t_go, env.dt)
-        ux = (length - sx) / t_go
-        ratio = sx / length
-        z_ref = self.apex * max(0.0, 1.0 - ratio * ratio)
-        slope = -2.0 * self.apex * ratio / length if abs(ratio) < 1.0 else 0.0
-        uz = self.height_gain * (z_ref - sz) + slope * ux
-        if sx > length - 0.02 or t_go <= env.dt:  # at the step: put the foot down
-            uz = min(uz, -sz / env.dt - 0.1)
-        return np.array(
-            [np.clip(ux / d.vx, -1.0, 1.0), np.clip(uz / d.vz, -1.0, 1.0)], dtype=np.float32
-        )
-
-
-# ---------------------------------------------------------------------- the native vector env
-class SteppingStonesVectorEnv(NativeVectorEnv):
-    """``num_envs`` SteppingStones sub-environments stepped at once with numpy (issue 13).
-
-    ``gym.make_vec("safe_envs/SteppingStones-v0", num_envs=N, **kwargs)`` builds it (the
-    default ``vectorization_mode`` for this id). Sub-environment ``i`` is a
-    :class:`SteppingStonesEnv` built with ``kwargs`` and reset with seed ``seed + i``
-    (:class:`~safe_envs.vector.NativeVectorEnv` seeds, autoresets and masks infos as
-    ``SyncVectorEnv`` does): every reset runs :meth:`SteppingStonesEnv.reset` itself on
-    that sub-environment's own env object (its terrain, stance and start), every step
-    checks the touch-down guard (:func:`first_contact`) and flows the LIP for all
-    sub-environments at once, and the sub-environments whose swing foot touches down
-    this period take the impact map (:meth:`SteppingStonesEnv._touch_down`: the stance
-    switch, the next stone of their own terrain, the trailing foot) on their own env
-    object, then flow for the rest of the period; rewards, costs, infos and observations
-    are the single env's, as arrays. A test compares whole trajectories with
-    ``SyncVectorEnv`` to 1e-12.
-
-    The spec depends on the walker's design only (the terrain enters through the state's
-    ``a, w, sigma_lo, sigma_hi``), so every sub-environment shares one (:attr:`safety`)
-    and a shield filters the whole batch in one call; an episode reset with
-    ``options={"stones": ...}`` outside the certified region has a spec of its own (its
-    reasons), then :meth:`sub_safety` gives each one's.
-
-    Args:
-        num_envs: the number of sub-environments.
-        max_episode_steps: the time limit (``make_vec`` passes the registration's 600).
-        **kwargs: :class:`SteppingStonesEnv`'s arguments (``render_mode`` must be ``None``).
-    """
-
-    def __init__(
-        self, num_envs: int = 1, max_episode_steps: int | None = None, **kwargs: Any
-    ) -> None:
-        env = self._init_around(SteppingStonesEnv, num_envs, max_episode_steps, kwargs)
-        n = self.num_envs
-        #: one env object per sub-environment: its terrain, stance stone and impacts (sharing
-        #: the single env's spec: ``copy.copy`` would build one per copy)
-        self._episodes = [self._share(env) for _ in range(n)]
-        self._x = np.zeros((n, 8))
-        # each episode's stance stone, stance x, landings and last stone (its env object's,
-        # kept as arrays: they change only at resets and impacts)
-        self._k = np.zeros(n, dtype=np.int64)
-        self._p = np.zeros(n)
-        self._landings = np.zeros(n, dtype=np.int64)
-        self._last = np.zeros(n, dtype=np.int64)
-        self._ids = np.arange(n)
-        self._shared: SafetySpec | None = env.safety
-
-    @staticmethod
-    def _share(env: SteppingStonesEnv) -> SteppingStonesEnv:
-        """A shallow copy of ``env`` (its attributes shared; a reset replaces the episode's)."""
-        out = object.__new__(type(env))
-        out.__dict__.update(env.__dict__)
-        return out
-
-    # ------------------------------------------------------------------ what the shields read
-    @property
-    def states(self) -> Array:
-        """The true states ``(y, v, sx, sz, a, w, sigma_lo, sigma_hi)``, ``(num_envs, 8)``."""
-        return self._x.copy()
-
-    @property
-    def safety(self) -> SafetySpec | None:
-        """The spec every sub-environment shares (``None`` where an episode has its own)."""
-        return self._shared
-
-    def sub_safety(self, i: int) -> SafetySpec:
-        """Sub-environment ``i``'s spec (its episode's)."""
-        return self._episodes[i].safety
-
-    def _sub_env_attributes(self, i: int) -> SteppingStonesEnv:
-        return self._episodes[i]
-
-    # ------------------------------------------------------------------ resets and steps
-    def _reset_group(self, group: Group, options: dict[str, Any]) -> dict[str, Any]:
-        infos = []
-        shared = self._shared
-        for i in self._ids[group].tolist():
-            e = self._episodes[i]
-            e._np_random = self.generator(i)
-            infos.append(e.reset(options=options or None)[1])
-            self._x[i] = e._x
-            self._sync_episode(i)
-            shared = shared if e._safety is shared else None
-        if shared is None:  # some episode has a spec of its own (or had): look at all of them
-            self._find_shared()
-        return stack_infos(infos)
-
-    def _sync_episode(self, i: int) -> None:
-        e = self._episodes[i]
-        self._k[i], self._p[i], self._landings[i] = e._k, e._p, e._landings
-        self._last[i] = e._n_real - 1
-
-    def _find_shared(self) -> None:
-        first = self._episodes[0].safety
-        self._shared = first if all(e.safety is first for e in self._episodes) else None
-
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        """Unpickled episodes rebuild their specs: those of equal reasons share one again."""
-        self.__dict__.update(state)
-        first = self._episodes[0]
-        for e in self._episodes:
-            if e._episode_reasons == first._episode_reasons:
-                e._safety = first._safety
-        self._find_shared()
-
-    def _step_group(
-        self, group: Group, actions: np.ndarray
-    ) -> tuple[Array, np.ndarray, dict[str, Any]]:
-        env = self.single_env
-        d, dt, omega = env.design, env.dt, env.omega
-        u = np.asarray(actions, dtype=np.float64)
-        ids = self._ids[group]
-        finite = np.isfinite(u).all(axis=1)
-        if not finite.all():
-            bad = np.flatnonzero(~finite)
-            raise ValueError(
-                f"actions must be finite; sub-environment(s) {ids[bad].tolist()} got "
-                f"{u[bad].tolist()}; no state changed"
-            )
-        clipped = (np.abs(u[:, 0]) > 1.0) | (np.abs(u[:, 1]) > 1.0)
-        u = np.clip(u, -1.0, 1.0)
-        ux, uz = d.vx * u[:, 0], d.vz * u[:, 1]
-        x = self._x[group].copy()  # self._x keeps the states before the step until the end
-        y, v, sx, sz = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
-        t_hit = _first_contacts(sx, sz, ux, uz, dt)
-        hit = ~np.isnan(t_hit)
-        y_new, v_new = lip_flow(y, v, omega, dt)
-        x[:, 0], x[:, 1] = y_new, v_new
-        x[:, 2] = sx + ux * dt
-        x[:, 3] = sz + uz * dt
-        landed = np.zeros(ids.shape[0], dtype=np.bool_)
-        missed, stumbled = landed.copy(), landed.copy()
-        for r in np.flatnonzero(hit).tolist():  # impacts: on the sub-environment's own object
-            i = int(ids[r])
-            e = self._episodes[i]
-            old = self._x[i]
-            t = float(t_hit[r])
-            y1, v1 = lip_flow(old[0], old[1], omega, t)
-            events: dict[str, Any] = {}
-            e._x = old.copy()  # (the impact map reads the stance's terrain coordinates)
-            e._touch_down(float(y1), float(v1), float(old[2] + float(ux[r]) * t), events)
-            e._x[0], e._x[1] = lip_flow(e._x[0], e._x[1], omega, dt - t)
-            x[r] = e._x
-            self._sync_episode(i)
-            landed[r], missed[r], stumbled[r] = True, events["missed"], events["stumbled"]
-        self._x[group] = x
-        stance, stone = self._p[group].copy(), self._k[group].copy()  # (infos own their arrays)
-        taken, last = self._landings[group].copy(), self._last[group]
-        cons, _ = _constraint_values_and_grads(d, x)
-        lowest = cons[:, 0].copy()
-        for j in range(1, cons.shape[1]):  # columns: a reduction along a short axis is slow
-            np.minimum(lowest, cons[:, j], out=lowest)
-        fell = (cons[:, 2] < 0.0) | (cons[:, 3] < 0.0)
-        rel = (x[:, 1] - env.desired_speed) / env.desired_speed
-        infos = {
-            "cost": (lowest < 0.0).astype(np.float64),
-            "constraint_values": cons,
-            "min_constraint": lowest,
-            "is_success": ~missed & ~fell & (stone >= last),
-            "landed": landed,
-            "missed_stone": missed,
-            "stumbled": stumbled,
-            "fell": fell,
-            "stance_x": stance,
-            "stance_stone": stone,
-            "steps_taken": taken,
-            "capture_point": x[:, 0] + x[:, 1] / omega,
-            "reward_speed": 1.0 - np.minimum(rel * rel, 2.0),
-            "reward_ctrl": -env.ctrl_cost_weight * (u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1]),
-            "action_clipped": clipped,
-            "swing_velocity": np.stack([d.vx * u[:, 0], d.vz * u[:, 1]], axis=1),
-        }
-        reward = infos["reward_speed"] + infos["reward_ctrl"]
-        return reward, (lowest < 0.0) | infos["is_success"], infos
-
-    def _observations(self) -> np.ndarray:
-        """:meth:`SteppingStonesEnv._get_obs` for every sub-environment."""
-        x = self._x
-        obs = np.empty((self.num_envs, 9), dtype=np.float32)
-        obs[:, :2] = x[:, :2]
-        obs[:, 2] = x[:, 0] + x[:, 1] / self.single_env.omega
-        obs[:, 3:6] = x[:, 2:5]
-        obs[:, 6] = x[:, 4] + x[:, 5]
-        obs[:, 7:] = x[:, 6:]
-        return obs
