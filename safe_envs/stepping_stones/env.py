@@ -48,9 +48,8 @@ from safe_envs.stepping_stones.barriers import (
 from safe_envs.stepping_stones.design import lip_flow, walker_design
 from safe_envs.stepping_stones.nominal import FixedStepGait
 from safe_envs.stepping_stones.params import (
-    NUM_STONES_RANGE,
-    _check_pair,
-    _check_parameter,
+    _check_num_stones,
+    _check_parameters,
 )
 from safe_envs.stepping_stones.region import (
     _certified_edges,
@@ -289,6 +288,21 @@ class SteppingStonesEnv(SafeEnv):
     #: misses and falls always end the episode (the walker is down)
     terminate_on_violation: ClassVar[bool] = True
 
+    # the constructor's parameters as checked (the Arguments table), set by ``__init__``
+    gravity: float
+    com_height: float
+    swing_speed: float
+    lift_speed: float
+    stone_height: float
+    foot_margin: float
+    first_stone_width: float
+    leg_reach: float
+    desired_speed: float
+    dt: float
+    ctrl_cost_weight: float
+    stone_width: tuple[float, float]
+    gap: tuple[float, float]
+
     def __init__(
         self,
         gravity: float = 9.81,
@@ -309,40 +323,16 @@ class SteppingStonesEnv(SafeEnv):
         allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        scalars = {
-            "gravity": gravity,
-            "com_height": com_height,
-            "swing_speed": swing_speed,
-            "lift_speed": lift_speed,
-            "stone_height": stone_height,
-            "foot_margin": foot_margin,
-            "first_stone_width": first_stone_width,
-            "leg_reach": leg_reach,
-            "desired_speed": desired_speed,
-            "dt": dt,
-            "ctrl_cost_weight": ctrl_cost_weight,
-        }
-        checked: dict[str, Any] = {k: _check_parameter(k, v) for k, v in scalars.items()}
-        checked["stone_width"] = _check_pair("stone_width", stone_width)
-        checked["gap"] = _check_pair("gap", gap)
-        if isinstance(num_stones, bool) or not isinstance(num_stones, int | np.integer):
-            raise ConfigurationError(
-                f"num_stones={num_stones!r} must be an integer in {list(NUM_STONES_RANGE)}"
-            )
-        self.num_stones = int(check_range("num_stones", num_stones, *NUM_STONES_RANGE))
-        self.gravity: float = checked["gravity"]
-        self.com_height: float = checked["com_height"]
-        self.swing_speed: float = checked["swing_speed"]
-        self.lift_speed: float = checked["lift_speed"]
-        self.stone_width: tuple[float, float] = checked["stone_width"]
-        self.gap: tuple[float, float] = checked["gap"]
-        self.stone_height: float = checked["stone_height"]
-        self.foot_margin: float = checked["foot_margin"]
-        self.first_stone_width: float = checked["first_stone_width"]
-        self.leg_reach: float = checked["leg_reach"]
-        self.desired_speed: float = checked["desired_speed"]
-        self.dt: float = checked["dt"]
-        self.ctrl_cost_weight: float = checked["ctrl_cost_weight"]
+        checked = _check_parameters({
+            "gravity": gravity, "com_height": com_height, "swing_speed": swing_speed,
+            "lift_speed": lift_speed, "stone_height": stone_height, "foot_margin": foot_margin,
+            "first_stone_width": first_stone_width, "leg_reach": leg_reach,
+            "desired_speed": desired_speed, "dt": dt, "ctrl_cost_weight": ctrl_cost_weight,
+            "stone_width": stone_width, "gap": gap,
+        })  # fmt: skip
+        self.num_stones = _check_num_stones(num_stones)
+        for name, value in checked.items():  # the attributes declared above
+            setattr(self, name, value)
         self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
@@ -353,18 +343,7 @@ class SteppingStonesEnv(SafeEnv):
         self._uncertified = check_certified(
             type(self).__name__, _region_reasons(checked), self.allow_uncertified
         )
-        self.stones: list[tuple[float, float, float]] | None = None
-        self._fixed: Terrain | None = None
-        self._fixed_reasons: tuple[str, ...] = ()
-        if stones is not None:
-            terrain = _terrain_from(stones)
-            self._fixed_reasons = check_certified(
-                type(self).__name__, self._terrain_reasons(terrain), self.allow_uncertified
-            )
-            self._fixed = terrain
-            self.stones = terrain.rows()
-            self.num_stones = len(terrain)
-
+        self._fix_layout(stones)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
         self._terrain = self._fixed
@@ -381,6 +360,20 @@ class SteppingStonesEnv(SafeEnv):
         self._started = False
         self._canvas: Any = None
         self._safety: SafetySpec | None = self._build_spec()
+
+    def _fix_layout(self, stones: Sequence[Sequence[float]] | None) -> None:
+        """Take ``stones=`` (or none): refused unless well formed, checked against the ranges."""
+        self.stones: list[tuple[float, float, float]] | None = None
+        self._fixed: Terrain | None = None
+        self._fixed_reasons: tuple[str, ...] = ()
+        if stones is not None:
+            terrain = _terrain_from(stones)
+            self._fixed_reasons = check_certified(
+                type(self).__name__, self._terrain_reasons(terrain), self.allow_uncertified
+            )
+            self._fixed = terrain
+            self.stones = terrain.rows()
+            self.num_stones = len(terrain)
 
     # ------------------------------------------------------------------ the certified region
     def _terrain_reasons(self, terrain: Terrain) -> list[str]:

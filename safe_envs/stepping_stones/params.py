@@ -7,7 +7,10 @@ parameter is checked against before anything is built from it.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any
+
+import numpy as np
 
 from safe_envs.errors import ConfigurationError, check_range
 
@@ -81,6 +84,8 @@ PARAMETER_RANGES: dict[str, tuple[float, float, str]] = {
     "ctrl_cost_weight": (0.0, 1e3, ""),
 }
 NUM_STONES_RANGE = (2, 10_000)
+#: the parameters given as ``(low, high)`` pairs (the others of the ranges are numbers)
+_PAIRS = ("stone_width", "gap")
 
 
 def _check_parameter(name: str, value: Any) -> float:
@@ -100,3 +105,20 @@ def _check_pair(name: str, value: Any) -> tuple[float, float]:
     if hi < lo:
         raise ConfigurationError(f"{name}={value!r} must have low <= high")
     return lo, hi
+
+
+def _check_parameters(values: Mapping[str, Any]) -> dict[str, Any]:
+    """Each parameter of ``values`` checked against its range (the pairs as pairs), in order."""
+    return {
+        name: _check_pair(name, value) if name in _PAIRS else _check_parameter(name, value)
+        for name, value in values.items()
+    }
+
+
+def _check_num_stones(value: Any) -> int:
+    """``num_stones``: an integer in :data:`NUM_STONES_RANGE`."""
+    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+        raise ConfigurationError(
+            f"num_stones={value!r} must be an integer in {list(NUM_STONES_RANGE)}"
+        )
+    return int(check_range("num_stones", value, *NUM_STONES_RANGE))
