@@ -57,6 +57,7 @@ from safe_envs.stepping_stones.region import (
     _sample_certified_kwargs,
     _terrain_reasons,
 )
+from safe_envs.stepping_stones.render import _draw_walker
 from safe_envs.stepping_stones.terrain import (
     Terrain,
     _draw_stance,
@@ -665,56 +666,15 @@ class SteppingStonesEnv(SafeEnv):
             return None
         from safe_envs.rendering import Canvas
 
-        width, height = 800, 360
         if self._canvas is None:
             self._canvas = Canvas(
-                width, height, self.render_mode, self.metadata["render_fps"], "SteppingStones"
+                800, 360, self.render_mode, self.metadata["render_fps"], "SteppingStones"
             )
-        cv = self._canvas
-        pg = cv.pygame
-        tr = self._terrain
-        assert tr is not None
-        scale = 220.0  # pixels per metre
-        origin_x = self._p - 1.2
-        ground = 250
-
-        def px(x: float, z: float) -> tuple[int, int]:
-            return int((x - origin_x) * scale), int(ground - z * scale)
-
-        cv.surface.fill((236, 242, 250))
-        pg.draw.rect(cv.surface, (60, 70, 90), (0, ground + 60, width, height - ground - 60))
-        for i, (s, e, h) in enumerate(tr.rows()[: self._n_real]):
-            left, top = px(s, h)
-            right, _ = px(e, h)
-            if right < 0 or left > width:
-                continue
-            color = (150, 130, 110) if i != self._k + 1 else (170, 140, 100)
-            pg.draw.rect(cv.surface, color, (left, top, max(1, right - left), ground + 60 - top))
-        circles = self.current_circles()
-        xa, xb, top = circles["safe_interval"]
-        pg.draw.line(cv.surface, (210, 30, 30), px(xa, top), px(xb, top), 5)
-        for key, color in (("outer", (40, 110, 220)), ("inner", (220, 120, 30))):
-            cx, cz, r = circles[key]
-            pg.draw.circle(cv.surface, color, px(cx, cz), max(1, int(r * scale)), 2)
-        if len(self._trail) > 1:
-            pg.draw.lines(cv.surface, (60, 160, 90), False, [px(*p) for p in self._trail[-200:]], 2)
-        y, v = self._x[0], self._x[1]
-        stance = (self._p, float(tr.heights[self._k]))
-        torso = (self._p + y, stance[1] + self.com_height)
-        swing = self._swing_world()
-        pg.draw.line(cv.surface, (30, 30, 30), px(*torso), px(*stance), 4)
-        pg.draw.line(cv.surface, (90, 90, 90), px(*torso), px(*swing), 3)
-        pg.draw.circle(cv.surface, (20, 20, 20), px(*torso), 10)
-        pg.draw.circle(cv.surface, (20, 60, 200), px(*swing), 6)
-        xi = self._p + y + v / self.omega
-        pg.draw.circle(cv.surface, (200, 30, 160), px(xi, stance[1]), 5)
-        cv.text(
-            f"step {self._landings}  stone {self._k}/{self._n_real - 1}  v = {v:4.2f} m/s  "
-            f"capture point {xi - self._p:+.2f} m",
-            (10, 10),
-            (20, 20, 20),
-        )
-        return cv.present()
+        assert self._terrain is not None
+        return _draw_walker(
+            self._canvas, self.design, self._terrain, self._n_real, self._k, self._p, self._x,
+            self._trail, self._landings, self.com_height,
+        )  # fmt: skip
 
 
 @functools.cache
