@@ -145,26 +145,11 @@ class SteppingStonesVectorEnv(NativeVectorEnv):
         x = self._x[group].copy()  # self._x keeps the states before the step until the end
         y, v, sx, sz = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
         t_hit = _first_contacts(sx, sz, ux, uz, dt)
-        hit = ~np.isnan(t_hit)
         y_new, v_new = lip_flow(y, v, omega, dt)
         x[:, 0], x[:, 1] = y_new, v_new
         x[:, 2] = sx + ux * dt
         x[:, 3] = sz + uz * dt
-        landed = np.zeros(ids.shape[0], dtype=np.bool_)
-        missed, stumbled = landed.copy(), landed.copy()
-        for r in np.flatnonzero(hit).tolist():  # impacts: on the sub-environment's own object
-            i = int(ids[r])
-            e = self._episodes[i]
-            old = self._x[i]
-            t = float(t_hit[r])
-            y1, v1 = lip_flow(old[0], old[1], omega, t)
-            events: dict[str, Any] = {}
-            e._x = old.copy()  # (the impact map reads the stance's terrain coordinates)
-            e._touch_down(float(y1), float(v1), float(old[2] + float(ux[r]) * t), events)
-            e._x[0], e._x[1] = lip_flow(e._x[0], e._x[1], omega, dt - t)
-            x[r] = e._x
-            self._sync_episode(i)
-            landed[r], missed[r], stumbled[r] = True, events["missed"], events["stumbled"]
+        landed, missed, stumbled = self._touch_downs(ids, x, t_hit, ux)
         self._x[group] = x
         stance, stone = self._p[group].copy(), self._k[group].copy()  # (infos own their arrays)
         taken, last = self._landings[group].copy(), self._last[group]
@@ -194,6 +179,34 @@ class SteppingStonesVectorEnv(NativeVectorEnv):
         }
         reward = infos["reward_speed"] + infos["reward_ctrl"]
         return reward, (lowest < 0.0) | infos["is_success"], infos
+
+    def _touch_downs(
+        self, ids: Array, x: Array, t_hit: Array, ux: Array
+    ) -> tuple[Array, Array, Array]:
+        """The impacts of a step: rows ``r`` of ``x`` whose foot touched down at ``t_hit[r]``.
+
+        Each runs the impact map on its sub-environment's own object (``ids[r]``: its terrain
+        and stance), from the state before the step (``self._x``), then flows for the rest of
+        the period into ``x[r]``. Returns the rows' ``landed``, ``missed`` and ``stumbled``.
+        """
+        env = self.single_env
+        dt, omega = env.dt, env.omega
+        landed = np.zeros(ids.shape[0], dtype=np.bool_)
+        missed, stumbled = landed.copy(), landed.copy()
+        for r in np.flatnonzero(~np.isnan(t_hit)).tolist():
+            i = int(ids[r])
+            e = self._episodes[i]
+            old = self._x[i]
+            t = float(t_hit[r])
+            y1, v1 = lip_flow(old[0], old[1], omega, t)
+            events: dict[str, Any] = {}
+            e._x = old.copy()  # (the impact map reads the stance's terrain coordinates)
+            e._touch_down(float(y1), float(v1), float(old[2] + float(ux[r]) * t), events)
+            e._x[0], e._x[1] = lip_flow(e._x[0], e._x[1], omega, dt - t)
+            x[r] = e._x
+            self._sync_episode(i)
+            landed[r], missed[r], stumbled[r] = True, events["missed"], events["stumbled"]
+        return landed, missed, stumbled
 
     def _observations(self) -> np.ndarray:
         """:meth:`SteppingStonesEnv._get_obs` for every sub-environment."""
