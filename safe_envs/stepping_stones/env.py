@@ -1,20 +1,13 @@
-"""SteppingStones: a walker places each footstep on a stone (chapter 9.3.5, Figures 9.4 and 9.5).
+"""The SteppingStones env: the walker, its hybrid steps and what it declares to the tooling.
 
-The chapter's third application of the CLF-CBF QP (eq. 9.34), after Nguyen and
-Sreenath ("Safety-critical control for dynamical bipedal walking with precise
-footstep placement", 2015): a biped crosses discontinuous terrain, and per step
-two circles through the ends of the next stone's safe interval, with the floor,
-bound the region the swing foot may occupy, so that it can only touch down on
-the stone (Figure 9.5). The walker is reduced to what footstep placement needs:
-a linear inverted pendulum (LIP) over the stance foot and a kinematic swing foot
-whose velocity is the action, with hybrid steps. This module holds the env, its
-terrain, its physics and impact map, its safety specification (the two circles,
-the floor and two capture barriers, certified for the swing foot's speed limits
-and the control period) and the region of parameters where that certificate
-holds (checked at construction), and what it declares to the generic tooling
-(:class:`~safe_envs.interface.SafeEnv`): its nominal controller (the blind
-fixed-step gait :class:`FixedStepGait`), the signals its report records and its
-figure. See :class:`SteppingStonesEnv` for the model and the certificate.
+:class:`SteppingStonesEnv` holds an episode (the terrain, the stance, the state), steps it
+(the LIP's flow, the touch-down guard and the impact map of
+:mod:`~safe_envs.stepping_stones.terrain`) and builds its safety specification from
+:mod:`~safe_envs.stepping_stones.barriers`, refused or marked uncertified by
+:mod:`~safe_envs.stepping_stones.region`. Beside the Gymnasium API it declares to the generic
+tooling (:class:`~safe_envs.interface.SafeEnv`) its nominal controller (the blind fixed-step
+gait :class:`~safe_envs.stepping_stones.nominal.FixedStepGait`), the signals its report
+records and its figure. The class docstring is the model's and the certificate's page.
 """
 
 from __future__ import annotations
@@ -47,10 +40,7 @@ from safe_envs.stepping_stones.barriers import (
 )
 from safe_envs.stepping_stones.design import lip_flow, walker_design
 from safe_envs.stepping_stones.nominal import FixedStepGait
-from safe_envs.stepping_stones.params import (
-    _check_num_stones,
-    _check_parameters,
-)
+from safe_envs.stepping_stones.params import _check_num_stones, _check_parameters
 from safe_envs.stepping_stones.region import (
     _certified_edges,
     _region_reasons,
@@ -281,7 +271,10 @@ class SteppingStonesEnv(SafeEnv):
     ``stones`` are rows ``(start, end, height)`` (m), stone 0 first.
 
     ## Version History
-    * v0: initial version (issue 15).
+    * v0: the LIP walker with hybrid steps over stepping stones; the two circles, the floor
+      and the two capture barriers certified for the swing foot's speed limits and the
+      control period, the footstep CLF, the certified region checked at construction, and a
+      native vector env.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
