@@ -24,6 +24,7 @@ the env only as a type):
 - :mod:`~safe_envs.stepping_stones.region`: the certified region (its reasons, samples and
   edges);
 - :mod:`~safe_envs.stepping_stones.nominal`: the fixed-step gait :class:`FixedStepGait`;
+- :mod:`~safe_envs.stepping_stones.render`: the picture ``render()`` draws;
 - :mod:`~safe_envs.stepping_stones.env`: :class:`SteppingStonesEnv`;
 - :mod:`~safe_envs.stepping_stones.vector`: the native vector env
   :class:`SteppingStonesVectorEnv`.
