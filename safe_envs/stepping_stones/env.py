@@ -65,7 +65,6 @@ from safe_envs.stepping_stones.terrain import (
 __all__ = ["SteppingStonesEnv"]
 
 
-# ---------------------------------------------------------------------- the environment
 class SteppingStonesEnv(SafeEnv):
     r"""A walker crosses stepping stones: every footstep must land on the next stone.
 

@@ -1,8 +1,9 @@
 """The walker's certificate: its constants, the names of its barriers and state, its ranges.
 
-The constants fix the safe set's shape (see :class:`~safe_envs.stepping_stones.SteppingStonesEnv`,
-"Safety"); :data:`PARAMETER_RANGES` are the constructor's documented ranges, which every
-parameter is checked against before anything is built from it.
+The constants fix the safe set's shape (see
+:class:`~safe_envs.stepping_stones.SteppingStonesEnv`, "Safe Set"); :data:`PARAMETER_RANGES`
+are the constructor's documented ranges (every range closed), which every parameter is checked
+against before anything is built from it.
 """
 
 from __future__ import annotations

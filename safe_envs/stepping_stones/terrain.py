@@ -80,10 +80,10 @@ def _terrain_from(stones: Any) -> Terrain:
 def _sample_terrain(
     params: Mapping[str, Any], num_stones: int, rng: np.random.Generator
 ) -> Terrain:
-    """A layout drawn in the declared ranges, stone 0 first, plus one stone after the last.
+    """``num_stones`` stones drawn in the declared ranges (stone 0 first), plus one more.
 
-    The extra stone is the target of the final stance (never stepped on). ``params`` are the
-    checked parameters (``first_stone_width``, ``stone_width``, ``gap``, ``stone_height``).
+    ``params`` are the checked parameters (``first_stone_width``, ``stone_width``, ``gap``,
+    ``stone_height``).
     """
     n = num_stones + 1  # one more: the target of the final stance (never stepped on)
     starts, ends, heights = np.empty(n), np.empty(n), np.empty(n)
