@@ -390,7 +390,7 @@ def test_torque_arm_sub_envs_are_the_single_envs_of_their_seeds(name: str) -> No
 @pytest.mark.filterwarnings("ignore:TorqueArmReachEnv runs an uncertified configuration")
 def test_torque_arm_batched_hold_is_the_single_hold() -> None:
     """``_hold_batch_kernel`` row by row is ``ArmDynamics.step`` (the compiled single hold)."""
-    from safe_envs.torque_arm import _hold_batch_kernel
+    from safe_envs.torque_arm.vector import _hold_batch_kernel
 
     env = gym.make("safe_envs/TorqueArmReach-v0", gravity=9.81, n_links=4,
                    allow_uncertified=True).unwrapped  # fmt: skip

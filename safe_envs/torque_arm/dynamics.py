@@ -1,0 +1,381 @@
+"""Eq. 9.2 of a planar serial chain: the dynamics, their compiled kernels and sampled bounds.
+
+:class:`ArmDynamics` is the model ``M(q) qdd + C(q, qd) qd + N(q) + D qd = tau``; the
+compiled kernels (numba) give one state's mass matrix, bias, acceleration and held step
+with the same arithmetic; :func:`_dynamic_bounds` and :func:`_jerk_table` are the sampled
+bounds the certificate reads (inverse mass matrix, accelerations, jerk).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import Any
+
+import numba
+import numpy as np
+
+from safe_envs.spec import Array
+from safe_envs.torque_arm.params import JERK_CAPS, MAX_SUBSTEP, SAMPLED_BOUND_SAFETY
+
+__all__ = ["ArmDynamics"]
+
+
+class ArmDynamics:
+    r"""Euler-Lagrange dynamics of a planar serial chain of rods or point masses (eq. 9.2).
+
+    With absolute link angles ``theta = S q`` (``S`` lower triangular ones) the
+    kinetic energy is ``T = 1/2 sum_kl W_kl cos(theta_k - theta_l) thetad_k
+    thetad_l + 1/2 sum_k I_k thetad_k^2`` with ``W_kl = sum_{i >= max(k, l)} m_i
+    L_ik L_il``, ``L_ik = a_k`` for ``k < i`` and ``L_ii`` the distance from
+    joint ``i`` to the centre of mass of link ``i`` (``a_i / 2`` for a rod,
+    ``a_i`` for a point mass at the tip), ``I_k`` the link's inertia about its
+    centre (``m a^2 / 12`` for a rod, ``0`` for a point). Lagrange's equations in
+    ``theta``:
+
+        sum_l M^theta_kl thetadd_l + sum_l W_kl sin(theta_k - theta_l) thetad_l^2
+            + g cos(theta_k) sum_i m_i L_ik = (S^{-T} tau)_k,
+
+    and in joint coordinates ``M(q) = S^T M^theta S + diag(armature)`` (the
+    motors' reflected rotor inertia, MuJoCo's ``armature``), ``C(q, qd) qd + N(q) =
+    S^T (coriolis + gravity) + D qd`` with viscous friction ``D = diag(d_i)``.
+    Gravity ``g`` acts along ``-y`` in the arm's plane (``0``: a horizontal arm).
+    Tested against an independent energy balance and a tight scipy integration.
+    """
+
+    def __init__(
+        self,
+        link_lengths: Array,
+        link_masses: Array,
+        mass_model: str = "rod",
+        friction: Array | float = 0.0,
+        gravity: float = 0.0,
+        armature: Array | float = 0.0,
+    ) -> None:
+        a = np.asarray(link_lengths, dtype=np.float64)
+        m = np.asarray(link_masses, dtype=np.float64)
+        n = a.shape[0]
+        self.n = n
+        self.lengths, self.masses = a, m
+        self.mass_model = mass_model
+        com = a / 2 if mass_model == "rod" else a.copy()
+        self.inertia = m * a * a / 12 if mass_model == "rod" else np.zeros(n)
+        lever = np.zeros((n, n))  # L[i, k]
+        for i in range(n):
+            lever[i, :i] = a[:i]
+            lever[i, i] = com[i]
+        self.lever = lever
+        self.W = np.einsum("i,ik,il->kl", m, lever, lever)
+        self.gravity_moment = gravity * (m @ lever)  # g sum_i m_i L_ik
+        self.gravity = float(gravity)
+        self.friction = np.broadcast_to(np.asarray(friction, dtype=np.float64), (n,)).copy()
+        self._tri = np.tril(np.ones((n, n)))
+        self.armature = np.broadcast_to(np.asarray(armature, dtype=np.float64), (n,)).copy()
+        self._armature = np.diag(self.armature)
+        self._inertia = np.diag(self.inertia)
+        #: the model's constants as the compiled kernels read them
+        self._kernel_model = tuple(
+            np.ascontiguousarray(v, dtype=np.float64)
+            for v in (self.W, self.gravity_moment, self.friction, self.armature,
+                      np.diag(self.W) + self.inertia)
+        )  # fmt: skip
+
+    def mass_matrix(self, q: Array) -> Array:
+        """``M(q)``, shape ``(..., n, n)``, symmetric positive definite."""
+        theta = np.cumsum(q, axis=-1)
+        diff = theta[..., :, None] - theta[..., None, :]
+        m_theta = self.W * np.cos(diff) + self._inertia
+        return self._tri.T @ m_theta @ self._tri + self._armature
+
+    def bias(self, q: Array, qd: Array) -> Array:
+        """``C(q, qd) qd + N(q) + D qd``: Coriolis, centrifugal, gravity, friction; ``(..., n)``."""
+        theta = np.cumsum(q, axis=-1)
+        thetad = np.cumsum(qd, axis=-1)
+        diff = theta[..., :, None] - theta[..., None, :]
+        coriolis = ((self.W * np.sin(diff)) @ (thetad * thetad)[..., None])[..., 0]
+        total = coriolis + self.gravity_moment * np.cos(theta)
+        return total @ self._tri + self.friction * qd  # S^T v as a row product
+
+    def mass_and_bias(self, q: Array, qd: Array) -> tuple[Array, Array]:
+        """``M(q)`` and the bias of one state, sharing the trigonometry (the hot path)."""
+        theta = np.cumsum(q)
+        thetad = np.cumsum(qd)
+        diff = theta[:, None] - theta[None, :]
+        mass = self._tri.T @ (self.W * np.cos(diff) + self._inertia) @ self._tri + self._armature
+        total = (self.W * np.sin(diff)) @ (thetad * thetad) + self.gravity_moment * np.cos(theta)
+        return mass, total @ self._tri + self.friction * qd
+
+    def acceleration(self, q: Array, qd: Array, tau: Array) -> Array:
+        """``qdd = M(q)^{-1} (tau - C qd - N - D qd)``."""
+        if np.ndim(q) == 1:
+            mass, bias = self.mass_and_bias(q, qd)
+            out: Array = np.asarray(
+                np.linalg.solve(mass, np.asarray(tau, dtype=np.float64) - bias), dtype=np.float64
+            )
+            return out
+        rhs = np.asarray(tau, dtype=np.float64) - self.bias(q, qd)
+        batch: Array = np.asarray(
+            np.linalg.solve(self.mass_matrix(q), rhs[..., None])[..., 0], dtype=np.float64
+        )
+        return batch
+
+    def energy(self, q: Array, qd: Array) -> float:
+        """Kinetic plus potential energy (J), for tests of the equations."""
+        theta = np.cumsum(q)
+        potential = float(self.gravity_moment @ np.sin(theta))
+        return float(0.5 * qd @ self.mass_matrix(q) @ qd) + potential
+
+    def step(self, q: Array, qd: Array, tau: Array, dt: float) -> tuple[Array, Array]:
+        """Hold ``tau`` for ``dt``: classical RK4 with sub-steps of at most 5 ms.
+
+        One state goes through the compiled :func:`_hold_kernel` (the same arithmetic;
+        tested against this numpy form and a tight scipy integration), a batch through
+        numpy.
+        """
+        steps = max(1, math.ceil(dt / MAX_SUBSTEP - 1e-9))
+        if np.ndim(q) == 1:
+            return _hold_kernel(
+                np.asarray(q, dtype=np.float64), np.asarray(qd, dtype=np.float64),
+                np.asarray(tau, dtype=np.float64), float(dt), steps, *self._kernel_model,
+            )  # fmt: skip
+        return self._step_numpy(q, qd, tau, dt, steps)
+
+    def _step_numpy(
+        self, q: Array, qd: Array, tau: Array, dt: float, steps: int
+    ) -> tuple[Array, Array]:
+        h = dt / steps
+        for _ in range(steps):
+            k1q, k1v = qd, self.acceleration(q, qd, tau)
+            k2q = qd + 0.5 * h * k1v
+            k2v = self.acceleration(q + 0.5 * h * k1q, k2q, tau)
+            k3q = qd + 0.5 * h * k2v
+            k3v = self.acceleration(q + 0.5 * h * k2q, k3q, tau)
+            k4q = qd + h * k3v
+            k4v = self.acceleration(q + h * k3q, k4q, tau)
+            q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
+            qd = qd + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
+        return q, qd
+
+
+# ---------------------------------------------------------------------- compiled model
+@numba.njit(cache=True, nogil=True)
+def _mass_and_bias_kernel(
+    q: Array,
+    qd: Array,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+) -> tuple[Array, Array]:
+    """``M(q)`` and ``C(q, qd) qd + N(q) + D qd`` of one state (:class:`ArmDynamics`).
+
+    ``M = S^T M^theta S + diag(armature)`` as suffix sums of ``M^theta_kl = W_kl
+    cos(theta_k - theta_l)`` (``W_kk + I_k`` on the diagonal, ``diag``), the bias as
+    suffix sums of the Coriolis and gravity moments ``sum_l W_kl sin(theta_k -
+    theta_l) thetad_l^2 + g_k cos(theta_k)``, plus friction. Tested against
+    :meth:`ArmDynamics.mass_and_bias`.
+    """
+    n = q.shape[0]
+    theta = np.empty(n)
+    sq = np.empty(n)
+    t = 0.0
+    w = 0.0
+    for i in range(n):
+        t += q[i]
+        w += qd[i]
+        theta[i] = t
+        sq[i] = w * w
+    mt = np.zeros((n, n))
+    total = np.empty(n)
+    for i in range(n):
+        mt[i, i] = diag[i]
+        total[i] = moment[i] * math.cos(theta[i])
+    for a in range(n):
+        for b in range(a + 1, n):
+            dab = theta[a] - theta[b]
+            c = w_pairs[a, b] * math.cos(dab)
+            s = w_pairs[a, b] * math.sin(dab)
+            mt[a, b] = c
+            mt[b, a] = c
+            total[a] += s * sq[b]
+            total[b] -= s * sq[a]
+    for i in range(n):  # M^theta S: suffix sums along each row
+        for j in range(n - 2, -1, -1):
+            mt[i, j] += mt[i, j + 1]
+    for i in range(n - 2, -1, -1):  # S^T (M^theta S): suffix sums down each column
+        for j in range(n):
+            mt[i, j] += mt[i + 1, j]
+    for i in range(n):
+        mt[i, i] += armature[i]
+    bias = np.empty(n)
+    acc_sum = 0.0
+    for j in range(n - 1, -1, -1):
+        acc_sum += total[j]
+        bias[j] = acc_sum + friction[j] * qd[j]
+    return mt, bias
+
+
+@numba.njit(cache=True, nogil=True)
+def _acceleration_kernel(
+    q: Array,
+    qd: Array,
+    tau: Array,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+) -> Array:
+    """``qdd = M(q)^{-1} (tau - bias)`` by a Cholesky factorization (``M`` is SPD)."""
+    n = q.shape[0]
+    mass, bias = _mass_and_bias_kernel(q, qd, w_pairs, moment, friction, armature, diag)
+    low = np.zeros((n, n))
+    for i in range(n):
+        for j in range(i + 1):
+            s = mass[i, j]
+            for p in range(j):
+                s -= low[i, p] * low[j, p]
+            if i == j:
+                low[i, i] = math.sqrt(s)
+            else:
+                low[i, j] = s / low[j, j]
+    y = np.empty(n)
+    for i in range(n):
+        s = tau[i] - bias[i]
+        for p in range(i):
+            s -= low[i, p] * y[p]
+        y[i] = s / low[i, i]
+    out = np.empty(n)
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for p in range(i + 1, n):
+            s -= low[p, i] * out[p]
+        out[i] = s / low[i, i]
+    return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _hold_kernel(
+    q: Array,
+    qd: Array,
+    tau: Array,
+    dt: float,
+    steps: int,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+) -> tuple[Array, Array]:
+    """:meth:`ArmDynamics.step` of one state: classical RK4, ``steps`` sub-steps."""
+    h = dt / steps
+    args = (w_pairs, moment, friction, armature, diag)
+    for _ in range(steps):
+        k1q = qd
+        k1v = _acceleration_kernel(q, qd, tau, *args)
+        k2q = qd + 0.5 * h * k1v
+        k2v = _acceleration_kernel(q + 0.5 * h * k1q, k2q, tau, *args)
+        k3q = qd + 0.5 * h * k2v
+        k3v = _acceleration_kernel(q + 0.5 * h * k2q, k3q, tau, *args)
+        k4q = qd + h * k3v
+        k4v = _acceleration_kernel(q + h * k3q, k4q, tau, *args)
+        q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
+        qd = qd + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
+    return q, qd
+
+
+def _inverse_mass_bound(
+    lengths: tuple[float, ...], masses: tuple[float, ...], model: str, armature: tuple[float, ...]
+) -> Array:
+    """``max_q |M(q)^{-1}|`` elementwise on a dense grid of the relative angles.
+
+    ``M`` depends on ``q_2 .. q_n`` only; the grid has 721 (2 links), 121^2 (3)
+    or 41^3 (4) points over a full turn per angle.
+    """
+    dyn = ArmDynamics(np.array(lengths), np.array(masses), model, armature=np.array(armature))
+    n = dyn.n
+    points = {2: 721, 3: 121, 4: 41}.get(n, 21)
+    axes = [np.linspace(-math.pi, math.pi, points)] * (n - 1)
+    rel = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, n - 1)
+    q = np.concatenate([np.zeros((rel.shape[0], 1)), rel], axis=1)
+    out = np.zeros((n, n))
+    for chunk in np.array_split(q, max(1, q.shape[0] // 20_000)):
+        inv = np.linalg.inv(dyn.mass_matrix(chunk))
+        out = np.maximum(out, np.abs(inv).max(axis=0))
+    return out
+
+
+@functools.lru_cache(maxsize=64)
+def _dynamic_bounds(
+    lengths: tuple[float, ...],
+    masses: tuple[float, ...],
+    model: str,
+    friction: float,
+    gravity: float,
+    speed: tuple[float, ...],
+    torque: tuple[float, ...],
+    noise: float,
+    armature: tuple[float, ...],
+) -> tuple[Array, Array, Array, Array]:
+    """Sampled bounds over every pose and ``|qd_k| <= 1.5 speed_k``, raised by 25%.
+
+    Returns ``(bias, mass_rows, inv_mass, accel)``: ``max |C qd + N + D qd|_i`` (for
+    ``|qd| <= V``),
+    ``max_q sum_k |M_ik|``, ``max_q |M^{-1}|_ki`` elementwise and ``max |qdd_k|``
+    over every torque in the box plus noise (the torque box's corners, which
+    attain the maximum of ``|M^{-1} (tau - bias)|_k`` for fixed ``q, qd``).
+    Poses: 20,000 draws of every joint angle from a fixed seed plus, for the
+    mass matrix, the dense grid of :func:`_inverse_mass_bound`.
+    """
+    dyn = ArmDynamics(
+        np.array(lengths), np.array(masses), model, friction, gravity, np.array(armature)
+    )
+    n = dyn.n
+    rng = np.random.default_rng(12345)
+    q = rng.uniform(-math.pi, math.pi, (20_000, n))
+    vmax = 1.5 * np.array(speed)
+    qd = rng.choice([-1.0, 1.0], (20_000, n)) * vmax
+    qd[::2] *= rng.uniform(0.0, 1.0, (10_000, n))
+    bias = np.abs(dyn.bias(q, qd))  # up to 1.5 V: the speeds within one period
+    brake_bias = np.abs(dyn.bias(q, qd / 1.5))  # up to V: the certified set, where braking acts
+    mass = dyn.mass_matrix(q)
+    inv = np.linalg.inv(mass)
+    rows = np.abs(mass).sum(axis=2).max(axis=0)
+    drive = np.abs(inv) @ (np.array(torque) + noise)  # (N, n): the best torque corner per joint
+    accel = (drive + np.abs(np.einsum("nki,ni->nk", inv, bias))).max(axis=0)
+    inv_max = np.maximum(
+        np.abs(inv).max(axis=0), _inverse_mass_bound(lengths, masses, model, armature)
+    )
+    s = SAMPLED_BOUND_SAFETY
+    return brake_bias.max(axis=0) * s, rows * s, inv_max * s, accel * s
+
+
+@functools.lru_cache(maxsize=64)
+def _jerk_table(dyn_key: tuple[Any, ...], speed: Any, torque: Any, noise: float) -> Array:
+    """``max |qddd_k|`` per speed cap of :data:`JERK_CAPS` (rows), sampled and raised by 25%.
+
+    For each cap ``s``: 4,000 poses, joint speeds uniform in ``[-s V, s V]`` (a
+    quarter of them at the corners) and torque corners ``+-(max_torque +
+    noise)``; ``qddd`` is the derivative of ``qdd`` along the flow, by central
+    differences (step 1e-6 s).
+    """
+    lengths, masses, model, friction, gravity, armature = dyn_key
+    dyn = ArmDynamics(np.array(lengths), np.array(masses), model, friction, gravity, armature)
+    speed, torque = np.array(speed), np.array(torque)
+    n = dyn.n
+    rng = np.random.default_rng(2024)
+    rows = []
+    for cap in JERK_CAPS:
+        q = rng.uniform(-math.pi, math.pi, (4000, n))
+        qd = rng.uniform(-1.0, 1.0, (4000, n))
+        qd[:1000] = np.sign(qd[:1000])
+        qd = qd * cap * speed
+        tau = rng.choice([-1.0, 1.0], (4000, n)) * (torque + noise)
+        a = dyn.acceleration(q, qd, tau)
+        h = 1e-6
+        ap = dyn.acceleration(q + h * qd, qd + h * a, tau)
+        am = dyn.acceleration(q - h * qd, qd - h * a, tau)
+        rows.append(np.abs((ap - am) / (2 * h)).max(axis=0))
+    table = np.maximum.accumulate(np.array(rows), axis=0)
+    return table * SAMPLED_BOUND_SAFETY
