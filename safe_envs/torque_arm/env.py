@@ -167,10 +167,10 @@ class TorqueArmReachEnv(SafeEnv):
        ``max_torque_i`` at every pose and speed (sampled bounds raised by 25%), and the
        certified gains are ``k <= b / (2 V)`` (default ``b / (4 V)``). A larger gain demands
        decelerations the motors do not have near obstacles, and the arm collides
-       (``tests/test_torque_arm.py`` shows it). This bounds the continuous-time approach only:
-       it leaves out the sampled-data margin ``M dt / 2`` every row adds and the centripetal
-       term ``nu . (dG/dt) qd`` of ``d2c/dt2`` (its curvature term ``(|X'|^2 - (nu . X')^2) /
-       d`` is non-negative).
+       (``tests/torque_arm/test_torque_arm.py`` shows it). This bounds the continuous-time
+       approach only: it leaves out the sampled-data margin ``M dt / 2`` every row adds and
+       the centripetal term ``nu . (dG/dt) qd`` of ``d2c/dt2`` (its curvature term
+       ``(|X'|^2 - (nu . X')^2) / d`` is non-negative).
     4. *Rows feasible, or the backup brings the state back.* Joint feasibility of
        the rows is not certified everywhere, and cannot be: at a singular contact
        (a cover point at the end of a straight sub-chain, at rest, touching an
@@ -210,7 +210,7 @@ class TorqueArmReachEnv(SafeEnv):
        singular contact included: covered. (Retreating there too lost that: a
        2-link draw with gravity kept a resting contact pinched between an obstacle
        and an angle limit retreating for the whole 5 s without handing over, a
-       state braking holds still; ``tests/test_torque_arm_certificate.py``.) With
+       state braking holds still; ``tests/torque_arm/test_torque_arm_certificate.py``.) With
        noise it retreats until the rows take over, with and without the
        adversary. *Not* proved for all of
        ``S``: the retreat is a heuristic direction (two close obstacles on
@@ -221,7 +221,7 @@ class TorqueArmReachEnv(SafeEnv):
        disturbance (a box of joint accelerations ``max_q |M^-1| torque_noise``,
        far wider than the set of ``M(q)^-1 w``) some noisy states are not
        covered; on the true plant the sampled ones are.
-       ``tests/test_torque_arm_certificate.py`` pins the covered singular
+       ``tests/torque_arm/test_torque_arm_certificate.py`` pins the covered singular
        contact, a covered noisy state, the resting contacts under gravity and
        noise that braking alone left uncovered (issue 12; gravity with noise is
        refused all the same, Certified Region) and the refused tip-only mode.
@@ -238,7 +238,7 @@ class TorqueArmReachEnv(SafeEnv):
     are feasible: a 3-link draw with the noise at its bound kept a contact pinched
     between an obstacle and an angle limit in ``S`` with infeasible rows for the whole
     5 s horizon, issue 12; the 2-link draws the retreat hands over are pinned in
-    ``tests/test_torque_arm_certificate.py``, with ``allow_uncertified=True``);
+    ``tests/torque_arm/test_torque_arm_certificate.py``, with ``allow_uncertified=True``);
     ``collision="end_effector"`` (the links may then cross obstacles, and with an
     obstacle whose inflated circle meets the reach circle from inside, the
     stretched arm with its tip on it and joint rates ``(V, -V, -V)`` (absolute
@@ -246,7 +246,7 @@ class TorqueArmReachEnv(SafeEnv):
     ``d2c/dt2 = nu . X'' = -2 V^2`` whatever the torque: every column of the tip's
     Jacobian is normal to the arm, so no torque reaches the tip's radial
     acceleration, and the tip enters the disk (the backup: 11 mm);
-    ``tests/test_torque_arm_certificate.py``); a
+    ``tests/torque_arm/test_torque_arm_certificate.py``); a
     torque noise above 10% of the smallest ``max_torque``, or one that can change
     a joint acceleration by more than half the braking deceleration ``b`` (the
     backup must out-brake it); a torque budget too
