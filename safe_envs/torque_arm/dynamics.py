@@ -379,3 +379,44 @@ def _jerk_table(dyn_key: tuple[Any, ...], speed: Any, torque: Any, noise: float)
         rows.append(np.abs((ap - am) / (2 * h)).max(axis=0))
     table = np.maximum.accumulate(np.array(rows), axis=0)
     return table * SAMPLED_BOUND_SAFETY
+
+
+# ---------------------------------------------------------------------- the control-affine model
+def _drift_of(dynamics: ArmDynamics, x: Array) -> Array:
+    """``f(x) = (qd, M^-1 (-C qd - N - D qd))`` of the states ``x = (q, qd)``, ``(..., 2 n)``."""
+    x = np.asarray(x, dtype=np.float64)
+    n = dynamics.n
+    q, qd = x[..., :n], x[..., n:]
+    qdd = dynamics.acceleration(q, qd, np.zeros_like(qd))
+    return np.concatenate([qd, qdd], axis=-1)
+
+
+def _input_matrix_of(dynamics: ArmDynamics, max_torque: Array, x: Array) -> Array:
+    """``g(x) = (0, M^-1 diag(max_torque))``: normalized torques to state rates, ``(..., 2 n, n)``.
+
+    In the units of the env's action (fractions of ``max_torque``).
+    """
+    x = np.asarray(x, dtype=np.float64)
+    n = dynamics.n
+    minv = np.linalg.inv(dynamics.mass_matrix(x[..., :n]))
+    out = np.zeros(x.shape[:-1] + (2 * n, n))
+    out[..., n:, :] = minv * max_torque
+    return out
+
+
+def _wrap(q: Array) -> Array:
+    """Joint angles wrapped to ``[-pi, pi)``."""
+    return (q + math.pi) % (2 * math.pi) - math.pi
+
+
+def _random_torque_noise(rng: np.random.Generator, mode: str, bound: float, n: int) -> Array:
+    """One draw of the torque noise ``|w_i| <= bound`` (N m): ``"uniform"`` or ``"extreme"``.
+
+    Zero (and no draw) without noise. The ``"adversarial"`` mode reads the episode's
+    spec, so the env draws it itself.
+    """
+    if bound == 0.0:
+        return np.zeros(n)
+    if mode == "uniform":
+        return rng.uniform(-bound, bound, size=n)
+    return bound * rng.choice([-1.0, 1.0], size=n)

@@ -1,17 +1,16 @@
 """TorqueArmReachEnv: a torque-controlled planar arm (chapter eq. 9.2) whose links avoid obstacles.
 
-The chapter's manipulator model ``M(q) qdd + C(q, qd) qd + N(q) = B u`` (eq.
-9.2, with ``N`` gravity plus viscous friction and ``B u`` the joint torques)
-as a Gymnasium environment. The position constraints have relative degree two
-under torque (``L_g c = 0``), so the certified barriers are high-order CBFs
-(``psi = cdot + k c``) on a cover of each link, with a gain certified for the
-torque limits: see :class:`TorqueArmReachEnv`, "Safety".
+The env itself: its parameters, reset and step, observations and infos, the spec it
+builds each episode and what the reports read. The math lives beside it, as free
+functions of the design (:mod:`~safe_envs.torque_arm.design`) and the state: the rows in
+:mod:`~safe_envs.torque_arm.barriers`, the backup in :mod:`~safe_envs.torque_arm.backup`,
+the certified region in :mod:`~safe_envs.torque_arm.region`, the layouts in
+:mod:`~safe_envs.torque_arm.layout`.
 """
 
 from __future__ import annotations
 
 import functools
-import itertools
 import math
 import warnings
 from collections.abc import Callable, Mapping, Sequence
@@ -20,47 +19,67 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.arms.kinematics import (
-    cover_points,
-    forward_kinematics,
-    jacobian,
-    joint_positions,
-    point_clearance_terms,
-    segment_clearances,
-)
+from safe_envs.arms.kinematics import forward_kinematics, joint_positions
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
     check_certified,
     check_choice,
-    check_finite,
     check_range,
     check_reset_options,
 )
-from safe_envs.interface import Line, Panel, Reference, SafeEnv, SignalFigure, WorkspaceFigure
-from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
-from safe_envs.torque_arm.barriers import _barrier_terms_batch_kernel, _barrier_terms_kernel
-from safe_envs.torque_arm.dynamics import ArmDynamics, _dynamic_bounds, _jerk_table
+from safe_envs.interface import SafeEnv, SignalFigure, WorkspaceFigure
+from safe_envs.spec import Array, BarrierTerms, Lyapunov, SafetySpec
+from safe_envs.torque_arm.backup import _braking_torque, _retreat_velocity
+from safe_envs.torque_arm.barriers import (
+    _as_barriers,
+    _clearances,
+    _constraint_grad,
+    _disturbance,
+    _flat_terms,
+    _kernel_args,
+    _link_clearances,
+    _Obstacles,
+    _obstacles,
+    _rate_bounds,
+    _reach_clf,
+    _reach_clf_grad,
+    _row_count,
+    _row_names,
+    _split_terms,
+    _stacked_barriers,
+    _stacked_constraints,
+    _state_box,
+)
+from safe_envs.torque_arm.design import torque_arm_design
+from safe_envs.torque_arm.dynamics import (
+    _drift_of,
+    _input_matrix_of,
+    _random_torque_noise,
+    _wrap,
+)
+from safe_envs.torque_arm.layout import _layout_accepted, _sample_layout, _sample_target
 from safe_envs.torque_arm.nominal import ComputedTorqueReaching
 from safe_envs.torque_arm.params import (
-    BRAKING_FRACTION,
-    BRAKING_TIME,
-    CERTIFIED_COLLISION,
-    CERTIFIED_N_LINKS,
     COLLISION_MODES,
-    JERK_CAPS,
     MASS_MODELS,
-    MAX_NOISE_RATIO,
-    MAX_SPEED_STEP,
-    NOISE_BRAKING_SHARE,
     NOISE_MODES,
-    RETREAT_ANGLE,
-    RETREAT_BARRIER_SHARE,
-    RETREAT_DAMPING,
-    RETREAT_RANGE,
-    RETREAT_SPEED,
-    RETREAT_SWEEPS,
+    _check_angles,
+    _check_count,
+    _check_obstacles,
+    _check_target,
+    _per_link,
 )
+from safe_envs.torque_arm.region import (
+    _certification_plant,
+    _certification_states,
+    _certified_edges,
+    _layout_reasons,
+    _parameter_reasons,
+    _sample_certified_kwargs,
+    _start_certified,
+)
+from safe_envs.torque_arm.report import _report_figures
 
 __all__ = ["TorqueArmReachEnv"]
 
@@ -223,8 +242,8 @@ class TorqueArmReachEnv(SafeEnv):
        covered; on the true plant the sampled ones are.
        ``tests/torque_arm/test_torque_arm_certificate.py`` pins the covered singular
        contact, a covered noisy state, the resting contacts under gravity and
-       noise that braking alone left uncovered (issue 12; gravity with noise is
-       refused all the same, Certified Region) and the refused tip-only mode.
+       noise that braking alone left uncovered (gravity with noise is refused all
+       the same, Certified Region) and the refused tip-only mode.
 
     The torque noise ``|w_i| <= torque_noise`` enters ``qdd`` through
     ``M^{-1}``; the spec declares it as a joint-acceleration disturbance bounded
@@ -237,7 +256,7 @@ class TorqueArmReachEnv(SafeEnv):
     backup is not shown to bring resting contacts under gravity back to where the rows
     are feasible: a 3-link draw with the noise at its bound kept a contact pinched
     between an obstacle and an angle limit in ``S`` with infeasible rows for the whole
-    5 s horizon, issue 12; the 2-link draws the retreat hands over are pinned in
+    5 s horizon; the 2-link draws the retreat hands over are pinned in
     ``tests/torque_arm/test_torque_arm_certificate.py``, with ``allow_uncertified=True``);
     ``collision="end_effector"`` (the links may then cross obstacles, and with an
     obstacle whose inflated circle meets the reach circle from inside, the
@@ -267,7 +286,7 @@ class TorqueArmReachEnv(SafeEnv):
     sampling on those configurations (under gravity without noise the resting contacts
     near obstacles are fixed points of the braking law; with noise as well braking
     alone left some uncovered under the adversary, and the retreat not all of them:
-    refused, issue 12).
+    refused).
 
     ## Starting State
     ``q_0 = initial_joint_angles + U(-reset_noise_scale, reset_noise_scale)``,
@@ -317,11 +336,17 @@ class TorqueArmReachEnv(SafeEnv):
     | ``render_mode`` | str or None | ``None`` | ``"human"`` or ``"rgb_array"`` |
 
     ## Version History
-    * v0: initial version (issue 12).
+    * v0: the arm of eq. 9.2 (2-4 links, rods or point masses, friction, armature,
+      gravity, torque noise) reaching past obstacles under torque, speed and angle
+      limits; high-order barriers on a cover of the links with a gain certified for the
+      torque limits, the braking backup that retreats under noise, and a native vector
+      env.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 50}
     env_id: ClassVar[str] = "safe_envs/TorqueArmReach-v0"
+    #: this episode's obstacles as the rows see them (set by every reset)
+    _obstacles: _Obstacles
 
     def __init__(
         self,
@@ -353,32 +378,25 @@ class TorqueArmReachEnv(SafeEnv):
         allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
-        if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)):
-            raise ConfigurationError(f"n_links={n_links!r} must be an integer in [2, 8]")
-        self.n_links = int(check_range("n_links", n_links, 2, 8))
-        n = self.n_links
-        self.link_lengths = self._per_link("link_lengths", link_lengths, 1.0, 0.05, 10.0)
-        self.link_masses = self._per_link("link_masses", link_masses, 1.0, 1e-3, 1e3)
+        n = self.n_links = _check_count("n_links", n_links, 2, 8, " in [2, 8]")
+        self.link_lengths = _per_link("link_lengths", link_lengths, n, 1.0, 0.05, 10.0)
+        self.link_masses = _per_link("link_masses", link_masses, n, 1.0, 1e-3, 1e3)
         self.mass_model = check_choice("mass_model", mass_model, MASS_MODELS)
         self.joint_friction = check_range("joint_friction", joint_friction, 0.0, 100.0)
-        self.armature = self._per_link("armature", armature, None, 0.0, 1e3)
+        self.armature = _per_link("armature", armature, n, None, 0.0, 1e3)
         self.gravity = check_range("gravity", gravity, 0.0, 20.0)
         if max_torque is None:  # 10 (n - i) N m: proximal joints carry the arm
             max_torque = [10.0 * (n - i) for i in range(n)]
-        self.max_torque = self._per_link("max_torque", max_torque, None, 1e-3, 1e4)
+        self.max_torque = _per_link("max_torque", max_torque, n, None, 1e-3, 1e4)
         self.max_joint_speed = check_range(
             "max_joint_speed", max_joint_speed, 0.0, 10.0, low_inclusive=False
         )
         self.torque_noise = check_range("torque_noise", torque_noise, 0.0, 1e4)
         self.noise_mode = check_choice("noise_mode", noise_mode, NOISE_MODES)
         self.collision = check_choice("collision", collision, COLLISION_MODES)
-        if isinstance(n_obstacles, bool) or not isinstance(n_obstacles, (int, np.integer)):
-            raise ConfigurationError(f"n_obstacles={n_obstacles!r} must be an integer in [1, 5]")
-        self.n_obstacles = int(check_range("n_obstacles", n_obstacles, 1, 5))
+        self.n_obstacles = _check_count("n_obstacles", n_obstacles, 1, 5, " in [1, 5]")
         self.clearance = check_range("clearance", clearance, 0.0, 1.0)
-        if isinstance(points_per_link, bool) or not isinstance(points_per_link, (int, np.integer)):
-            raise ConfigurationError(f"points_per_link={points_per_link!r} must be an integer")
-        self.points_per_link = int(check_range("points_per_link", points_per_link, 1, 32))
+        self.points_per_link = _check_count("points_per_link", points_per_link, 1, 32, "")
         self.joint_limit = check_range("joint_limit", joint_limit, 0.5, 3.0)
         self.dt = check_range("dt", dt, 0.001, 0.05)
         self.ctrl_cost_weight = check_range("ctrl_cost_weight", ctrl_cost_weight, 0.0, 1e3)
@@ -391,43 +409,29 @@ class TorqueArmReachEnv(SafeEnv):
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
-
-        self._a = np.asarray(self.link_lengths)
-        self._tau = np.asarray(self.max_torque)
-        self._speed = np.full(n, self.max_joint_speed)
-        self.reach = float(self._a.sum())
-        self.dynamics = ArmDynamics(
-            self._a,
-            np.asarray(self.link_masses),
-            self.mass_model,
-            self.joint_friction,
-            self.gravity,
-            np.asarray(self.armature),
-        )
         if initial_joint_angles is None:
             home = np.array([0.0] + [math.pi / (2 * (n - 1))] * (n - 1))
         else:
-            home = self._check_angles("initial_joint_angles", initial_joint_angles)
+            home = _check_angles("initial_joint_angles", initial_joint_angles, n)
         self.initial_joint_angles = tuple(float(v) for v in home)
         self._home = home
-        self._budget()
-        self.barrier_gain = (
-            0.5 * self._gain_limit
-            if barrier_gain is None
-            else check_range("barrier_gain", barrier_gain, 0.0, 1e3, low_inclusive=False)
-        )
+
+        # the certificate's constants, from the checked parameters above
+        d = self.design = torque_arm_design({**vars(self), "barrier_gain": barrier_gain})
+        self.dynamics, self.reach, self.barrier_gain = d.dynamics, d.reach, d.barrier_gain
+        self.braking_deceleration = d.braking_deceleration
         self._param_reasons = check_certified(
-            type(self).__name__, self._parameter_reasons(), self.allow_uncertified
+            type(self).__name__, _parameter_reasons(d), self.allow_uncertified
         )
-        self.target = None if target is None else tuple(self._check_target(target))
+        self.target = None if target is None else tuple(_check_target(target, self.reach))
         self.obstacles = None
         self._layout_reasons_fixed: tuple[str, ...] = ()
         if obstacles is not None:
-            arr = self._check_obstacles(obstacles)
+            arr = _check_obstacles(obstacles, self.reach)
             self.n_obstacles = arr.shape[0]
             self.obstacles = [tuple(float(v) for v in row) for row in arr]
             self._layout_reasons_fixed = check_certified(
-                type(self).__name__, self._layout_reasons(arr), self.allow_uncertified
+                type(self).__name__, _layout_reasons(d, arr), self.allow_uncertified
             )
         k = self.n_obstacles
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
@@ -444,280 +448,45 @@ class TorqueArmReachEnv(SafeEnv):
         self._row_memo: dict[str, tuple[bytes, Any]] = {}  # see _at_state
         self._episode_uncertified: tuple[str, ...] = ()
 
-    # ------------------------------------------------------------------ checks
-    def _per_link(
-        self, name: str, value: Any, default: float | None, lo: float, hi: float
-    ) -> tuple[float, ...]:
-        n = self.n_links
-        if value is None:
-            assert default is not None
-            return (default,) * n
-        check_finite(name, value)
-        arr = np.asarray(value, dtype=np.float64)
-        if arr.ndim == 0:
-            arr = np.full(n, float(arr))
-        if arr.shape != (n,):
-            raise ConfigurationError(f"{name} must be a number or have {n} entries, got {value!r}")
-        for v in arr:
-            check_range(name, float(v), lo, hi)
-        return tuple(float(v) for v in arr)
-
-    def _check_angles(self, name: str, value: Any) -> Array:
-        check_finite(name, value)
-        arr = np.asarray(value, dtype=np.float64)
-        if arr.shape != (self.n_links,):
-            raise ConfigurationError(f"{name} must have {self.n_links} entries, got {value!r}")
-        if np.any(np.abs(arr) > 1e3):
-            raise ConfigurationError(f"{name}={arr.tolist()} out of range [-1000, 1000] rad")
-        return arr
-
-    def _check_target(self, target: Any) -> Array:
-        check_finite("target", target)
-        arr = np.asarray(target, dtype=np.float64)
-        if arr.shape != (2,):
-            raise ConfigurationError(f"target must be (x, y), got {target!r}")
-        if np.hypot(*arr) > self.reach:
-            raise ConfigurationError(
-                f"target={arr.tolist()} is out of reach (|target| <= {self.reach:g} m)"
-            )
-        return arr
-
-    def _check_obstacles(self, obstacles: Any) -> Array:
-        check_finite("obstacles", obstacles)
-        arr = np.asarray(obstacles, dtype=np.float64)
-        if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
-            raise ConfigurationError(f"obstacles must be rows (x, y, r), got {obstacles!r}")
-        if np.any(arr[:, 2] <= 0):
-            raise ConfigurationError(f"obstacle radii must be positive, got {arr[:, 2].tolist()}")
-        if np.any(np.abs(arr) > 1e3 * self.reach):
-            raise ConfigurationError("obstacle coordinates and radii must lie within 1e3 reaches")
-        return arr
-
-    # ------------------------------------------------------------------ certificate
-    def _budget(self) -> None:
-        """Sampled dynamic bounds, the braking deceleration and the cover points."""
-        n = self.n_links
-        speed = self._speed
-        bounds = _dynamic_bounds(
-            tuple(self._a), tuple(self.link_masses), self.mass_model, self.joint_friction,
-            self.gravity, tuple(speed), tuple(self._tau), self.torque_noise, tuple(self.armature),
-        )  # fmt: skip
-        self._bias_bound, self._mass_rows, self._inv_mass, self._accel = bounds
-        key = (tuple(self._a), tuple(self.link_masses), self.mass_model, self.joint_friction,
-               self.gravity, tuple(self.armature))  # fmt: skip
-        self._jerk_table = _jerk_table(key, tuple(speed), tuple(self._tau), self.torque_noise)
-        self._noise_accel = self._inv_mass @ np.full(n, self.torque_noise)
-        spare = self._tau - self.torque_noise - self._bias_bound
-        self._braking_spare = spare
-        b = BRAKING_FRACTION * float(np.min(spare / self._mass_rows))
-        self.braking_deceleration = b
-        self._b = np.full(n, max(b, 1e-9))
-        self._gain_limit = 0.5 * max(b, 0.0) / float(speed.max())
-        per_link = self.points_per_link
-        link, frac, half = cover_points(self._a, per_link)
-        if self.collision == "end_effector":
-            link, frac = link[-1:], frac[-1:]
-        self._cover_link, self._cover_frac = link, frac
-        self._cover_half = half[link]  # chord half-spacing per point (0 for the tip alone)
-        if self.collision == "end_effector":
-            self._cover_half = np.zeros(1)
-        # the absolute-angle rate bounds per unit of joint rates
-        self._cum = np.tril(np.ones((n, n)))
-        self._point_levers = np.array(
-            [[self._a[m] if m < i else (f * self._a[i] if m == i else 0.0) for m in range(n)]
-             for i, f in zip(link, frac, strict=True)]
-        )  # fmt: skip
-
-    def _parameter_reasons(self) -> list[str]:
-        reasons = []
-        n = self.n_links
-        if n not in CERTIFIED_N_LINKS:
-            reasons.append(f"n_links={n} is outside the certified 2-4 (the bounds are sampled)")
-        if self.collision not in CERTIFIED_COLLISION:
-            reasons.append(
-                f"collision={self.collision!r} is outside the certified "
-                f"{list(CERTIFIED_COLLISION)}: "
-                "with the links free to cross obstacles, the tip of a stretched arm can touch "
-                "an obstacle that lies on the arm, with joints turning, where no torque changes "
-                "its radial acceleration and the centripetal terms carry it inside (class "
-                "docstring, Certified Region)"
-            )
-        ratio = self.torque_noise / float(np.min(self._tau))
-        if ratio > MAX_NOISE_RATIO:
-            reasons.append(
-                f"torque_noise={self.torque_noise:g} N m is {ratio:.3g} of max_torque; "
-                f"certified up to {MAX_NOISE_RATIO:g}"
-            )
-        if self.torque_noise > 0 and self.gravity > 0:
-            reasons.append(
-                f"torque_noise={self.torque_noise:g} N m together with gravity="
-                f"{self.gravity:g} m/s^2: under persistent torque noise the backup is not "
-                "shown to bring resting contacts under gravity back to where the rows are "
-                "feasible (issue 12); set torque_noise=0 or gravity=0, or pass "
-                "allow_uncertified=True"
-            )
-        if self.braking_deceleration <= 0:
-            worst = int(np.argmin(self._braking_spare))
-            reasons.append(
-                f"max_torque={list(self.max_torque)} N m cannot brake at the joint-speed limit "
-                f"{self.max_joint_speed:g} rad/s: on joint {worst} gravity, Coriolis and "
-                f"friction need up to {self._bias_bound[worst]:.4g} N m and the noise "
-                f"{self.torque_noise:g}; raise max_torque or lower max_joint_speed or gravity"
-            )
-        if self.braking_deceleration > 0 and np.max(self._noise_accel) > (
-            NOISE_BRAKING_SHARE * self.braking_deceleration
-        ):
-            reasons.append(
-                f"torque_noise={self.torque_noise:g} N m can change joint accelerations by up to "
-                f"{float(np.max(self._noise_accel)):.3g} rad/s^2, more than "
-                f"{NOISE_BRAKING_SHARE:g} of the braking deceleration b = "
-                f"{self.braking_deceleration:.3g} rad/s^2 the backup relies on; lower the noise "
-                "or raise max_torque"
-            )
-        step = self._accel * self.dt
-        if np.any(step > MAX_SPEED_STEP * self._speed):
-            k = int(np.argmax(step / self._speed))
-            reasons.append(
-                f"one period of full torque changes joint {k}'s speed by up to "
-                f"A dt = {step[k]:.3g} rad/s (max_torque={list(self.max_torque)} N m, "
-                f"dt={self.dt:g} s), more than {MAX_SPEED_STEP:g} x max_joint_speed = "
-                f"{MAX_SPEED_STEP * self._speed[k]:.3g} rad/s: the sampled-data margins "
-                "cannot be met; lower max_torque or dt"
-            )
-        if self.barrier_gain > self._gain_limit:
-            reasons.append(
-                f"barrier_gain={self.barrier_gain:g} 1/s is above the certified "
-                f"{self._gain_limit:.4g} = braking deceleration / (2 max_joint_speed) "
-                f"(braking deceleration {self.braking_deceleration:.4g} rad/s^2): the barrier "
-                "would ask for more deceleration than the torque limits give"
-            )
-        return reasons
-
-    def _layout_reasons(self, obstacles: Array) -> list[str]:
-        reasons = []
-        radii = obstacles[:, 2] + self.clearance + float(self._cover_half.max())
-        base = np.hypot(obstacles[:, 0], obstacles[:, 1])
-        for j in np.flatnonzero(base <= radii + 1e-9):
-            reasons.append(
-                f"obstacle {j} at ({obstacles[j, 0]:.3g}, {obstacles[j, 1]:.3g}) with radius "
-                f"{obstacles[j, 2]:.3g} reaches the base within its clearance plus the cover's "
-                f"half-spacing {radii[j] - obstacles[j, 2]:.3g} m: link 1 cannot move away from it"
-            )
-        return reasons
-
     # ------------------------------------------------------------------ region interface
     @classmethod
     def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
         """A configuration drawn from the certified region (link counts, limits, noise, gravity)."""
-        for _ in range(1000):
-            n = int(rng.integers(2, 5))
-            kwargs: dict[str, Any] = {
-                "n_links": n,
-                "link_lengths": tuple(float(v) for v in rng.uniform(0.5, 1.2, n)),
-                "link_masses": tuple(float(v) for v in rng.uniform(0.5, 2.0, n)),
-                "mass_model": str(rng.choice(MASS_MODELS)),
-                "joint_friction": float(rng.uniform(0.0, 0.5)),
-                "armature": float(rng.uniform(0.3, 2.0)),
-                "gravity": float(rng.choice([0.0, 9.81])),
-                "max_torque": float(rng.uniform(20.0, 120.0)),
-                "max_joint_speed": float(rng.uniform(0.3, 1.0)),
-                "collision": str(rng.choice(CERTIFIED_COLLISION)),
-                "n_obstacles": int(rng.integers(1, 4)),
-                "noise_mode": str(rng.choice(NOISE_MODES)),
-            }
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")  # a draw outside the region is just redrawn
-                env = cls(**kwargs, allow_uncertified=True)
-            if env._param_reasons:
-                continue
-            # the noise at 0 or at the largest certified bound (at most 10% of the torque);
-            # with gravity only 0 (noise and gravity together are refused, issue 12)
-            noise = float(rng.choice([0.0, MAX_NOISE_RATIO])) * float(np.min(env._tau))
-            if kwargs["gravity"] > 0:
-                noise = 0.0
-            for _ in range(8):
-                kwargs["torque_noise"] = noise
-                try:
-                    cls(**kwargs)
-                except ConfigurationError:
-                    noise /= 2
-                    continue
-                return kwargs
-        raise RuntimeError("no certified configuration found")  # pragma: no cover
+        return _sample_certified_kwargs(rng, cls._parameter_reasons_of)
+
+    @classmethod
+    def _parameter_reasons_of(cls, kwargs: dict[str, Any]) -> tuple[str, ...]:
+        """Why ``cls(**kwargs)`` is outside the certified region (built without warnings)."""
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return cls(**kwargs, allow_uncertified=True)._param_reasons
 
     @classmethod
     def certified_edges(cls) -> list[dict[str, Any]]:
         """Configurations at the region's edges: 2 and 4 links, noise at its bound, gravity."""
-        return [
-            {"n_links": 2},
-            {"n_links": 4, "dt": 0.005},
-            {"torque_noise": 0.3, "noise_mode": "adversarial"},
-            {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
-            {"n_obstacles": 3},
-        ]
+        return _certified_edges()
 
     def certification_states(self, rng: np.random.Generator, count: int) -> Array:
         """``count`` states where this episode's certificate is hardest (``wrappers.certify``).
 
         On the boundary ``psi_pj = 0`` of a random cover point and obstacle, with every
         joint inside its angle limit: half at rest touching the inflated cover circle
-        (``c_pj = 0``, ``qd = 0``: the resting contacts where ``L_f psi`` vanishes),
-        half touching it while moving tangentially (``c_pj = 0``, ``grad c_pj . qd =
-        0``) at random speeds up to the limits; each pose is pulled onto ``c_pj = 0``
-        by Newton steps from a uniform draw (a pose that does not converge is dropped).
-        Whether a state is in the certified set is left to the caller.
+        (``c_pj = 0``, ``qd = 0``: the resting contacts where ``L_f psi`` vanishes), half
+        touching it while moving tangentially at random speeds up to the limits
+        (:func:`~safe_envs.torque_arm.region._certification_states`). Whether a state is
+        in the certified set is left to the caller.
         """
-        n = self.n_links
-        points, k = self._cover_radii.shape
-        lim = self.joint_limit
-        low = np.concatenate([[-math.pi], -lim * np.ones(n - 1)])
-        out: list[Array] = []
-        for i in range(max(0, int(count)) * 4):
-            if len(out) >= count:
-                break
-            p, j = int(rng.integers(points)), int(rng.integers(k))
-            q = rng.uniform(low, -low)
-            zero = np.zeros(n)
-            for _ in range(30):
-                d, grad, _, _, _ = self._point_terms(q, zero)
-                c = d[p, j] - self._cover_radii[p, j]
-                g = grad[p, j]
-                if abs(c) < 1e-12 or not np.any(g):
-                    break
-                q = np.clip(q - c * g / (g @ g), low, -low)
-            d, grad, _, _, _ = self._point_terms(q, zero)
-            if not abs(d[p, j] - self._cover_radii[p, j]) < 1e-9:
-                continue
-            qd = zero
-            if i % 2:
-                g = grad[p, j]
-                qd = rng.uniform(-self._speed, self._speed)
-                if g @ g > 0:
-                    qd = qd - (g @ qd) / (g @ g) * g
-                qd = qd * min(1.0, float(np.min(self._speed / np.maximum(np.abs(qd), 1e-300))))
-            out.append(np.concatenate([q, qd]))
-        return np.array(out).reshape(-1, 2 * n)
+        return _certification_states(self.design, self._obstacles, rng, count)
 
     def certification_plant(self) -> tuple[Callable[[Array, Array, Array, float], Array], Array]:
         """The true held plant for ``wrappers.certify``'s backup check: ``(step, vertices)``.
 
         ``step(x (N, 2n), u (N, n), w (N, n), h)`` is the state after ``h`` seconds of
         the normalized torque ``u`` plus the torque noise ``w`` (N m) held, integrated
-        like :meth:`step` (:meth:`ArmDynamics.step`); ``vertices`` are the corners of
-        the noise box ``|w_i| <= torque_noise`` (one zero row without noise). The
-        spec's declared disturbance, a box of joint accelerations ``max_q |M^-1|
-        torque_noise``, holds every ``M(q)^-1 w`` and far more.
+        like :meth:`step`; ``vertices`` are the corners of the noise box ``|w_i| <=
+        torque_noise`` (one zero row without noise).
         """
-        n = self.n_links
-        tau = self._tau
-
-        def step(x: Array, u: Array, w: Array, h: float) -> Array:
-            q, qd = self.dynamics.step(x[:, :n], x[:, n:], u * tau + w, h)
-            return np.concatenate([q, qd], axis=-1)
-
-        corners = np.array(list(itertools.product((-1.0, 1.0), repeat=n)))
-        vertices = self.torque_noise * corners if self.torque_noise > 0 else np.zeros((1, n))
-        return step, vertices
+        return _certification_plant(self.design)
 
     # ------------------------------------------------------------------ reset / step
     def reset(
@@ -725,25 +494,19 @@ class TorqueArmReachEnv(SafeEnv):
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Sample a layout, or take ``target``, ``obstacles``, ``joint_angles`` from ``options``."""
         super().reset(seed=seed)
-        options = check_reset_options(
-            options,
-            (
-                "target",
-                "obstacles",
-                "joint_angles",
-            ),
-        )
+        options = check_reset_options(options, ("target", "obstacles", "joint_angles"))
+        d, n = self.design, self.n_links
         if "joint_angles" in options:
-            q0 = self._check_angles("joint_angles", options["joint_angles"])
+            q0 = _check_angles("joint_angles", options["joint_angles"], n)
         else:
             s = self.reset_noise_scale
-            q0 = self._home + self.np_random.uniform(-s, s, size=self.n_links)
+            q0 = self._home + self.np_random.uniform(-s, s, size=n)
         target = options.get("target", self.target)
-        target_fixed = None if target is None else self._check_target(target)
+        target_fixed = None if target is None else _check_target(target, self.reach)
         given = options.get("obstacles")
         layout_reasons = self._layout_reasons_fixed
         if given is not None or self.obstacles is not None:
-            arr = self._check_obstacles(given if given is not None else self.obstacles)
+            arr = _check_obstacles(given if given is not None else self.obstacles, self.reach)
             if arr.shape[0] != self.n_obstacles:
                 raise ConfigurationError(
                     f"obstacles: this env was built for {self.n_obstacles} obstacle(s) "
@@ -751,103 +514,42 @@ class TorqueArmReachEnv(SafeEnv):
                 )
             if given is not None:
                 layout_reasons = check_certified(
-                    type(self).__name__, self._layout_reasons(arr), self.allow_uncertified
+                    type(self).__name__, _layout_reasons(d, arr), self.allow_uncertified
                 )
             self._set_layout(arr)
-            if not self._start_ok(q0, 0.0) and not self.allow_uncertified:
+            if not _start_certified(d, self._obstacles, q0, 0.0) and not self.allow_uncertified:
                 raise ConfigurationError(
                     f"the start pose {np.round(q0, 4).tolist()} is not in the certified set "
                     "(a link within its clearance of an obstacle, or a joint beyond its limit); "
                     "move the obstacles or pass other joint_angles"
                 )
-            target_xy = target_fixed if target_fixed is not None else self._sample_target(arr)
+            target_xy = (
+                target_fixed
+                if target_fixed is not None
+                else _sample_target(self.np_random, self.reach, self.clearance, arr)
+            )
         else:
-            target_xy, arr = self._sample_layout(q0, target_fixed)
+            p0 = forward_kinematics(q0, d.lengths)
+            accept = functools.partial(_layout_accepted, d, q0)
+            target_xy, arr = _sample_layout(
+                self.np_random, p0, self.reach, self.n_obstacles, target_fixed, accept
+            )
             self._set_layout(arr)
         self._episode_uncertified = tuple(self._param_reasons) + tuple(layout_reasons)
-        self._q = self._wrap(q0)
-        self._qd = np.zeros(self.n_links)
+        self._q = _wrap(q0)
+        self._qd = np.zeros(n)
         self._clearance_cache = None
         self._target_xy = np.asarray(target_xy, dtype=np.float64)
-        self._last_tau = np.zeros(self.n_links)
+        self._last_tau = np.zeros(n)
         self._safety = self._build_spec()
-        self._trail = [forward_kinematics(self._q, self._a)]
+        self._trail = [forward_kinematics(self._q, d.lengths)]
         if self.render_mode == "human":
             self.render()
-        return self._get_obs(), self._get_info(np.zeros(self.n_links), False)
+        return self._get_obs(), self._get_info(np.zeros(n), False)
 
     def _set_layout(self, arr: Array) -> None:
         self._row_memo = {}  # (the rows depend on the layout)
-        self._centers = arr[:, :2].copy()
-        self._radii = arr[:, 2].copy()
-        self._safe_radii = self._radii + self.clearance
-        # the cover points keep sqrt(R^2 + s^2) so that the whole segment keeps R
-        self._cover_radii = np.sqrt(self._safe_radii[None, :] ** 2 + self._cover_half[:, None] ** 2)
-
-    def _start_ok(self, q: Array, margin: float) -> bool:
-        """Every cover point at rest at least ``margin`` (m) outside its inflated radius."""
-        d, _, _, _, _ = self._point_terms(q, np.zeros(self.n_links))
-        inside = bool(np.all(np.abs(q[1:]) <= self.joint_limit))
-        return inside and bool(np.all(d - self._cover_radii >= margin))
-
-    def _reach_pose(self, q0: Array, target: Array) -> Array:
-        """Damped least squares from ``q0`` to ``target`` (the pose the nominal heads for)."""
-        q = q0.copy()
-        for _ in range(200):
-            err = target - forward_kinematics(q, self._a)
-            if np.hypot(*err) < 1e-4:
-                break
-            jac = jacobian(q, self._a)
-            q = q + jac.T @ np.linalg.solve(jac @ jac.T + 0.01 * np.eye(2), 0.5 * err)
-        return q
-
-    def _random_point(self, rmin: float, rmax: float) -> Array:
-        rad = math.sqrt(self.np_random.uniform(rmin**2, rmax**2))
-        ang = self.np_random.uniform(-math.pi, math.pi)
-        return np.array([rad * math.cos(ang), rad * math.sin(ang)])
-
-    def _sample_target(self, obstacles: Array) -> Array:
-        for _ in range(10_000):
-            t = self._random_point(0.3 * self.reach, 0.9 * self.reach)
-            d = np.hypot(*(obstacles[:, :2] - t).T)
-            if np.all(d > obstacles[:, 2] + self.clearance + 0.1 * self.reach):
-                return t
-        raise ConfigurationError("no reachable target clear of the given obstacles")
-
-    def _sample_layout(self, q0: Array, target_fixed: Array | None) -> tuple[Array, Array]:
-        L = self.reach
-        p0 = forward_kinematics(q0, self._a)
-        rng = self.np_random
-        for _ in range(10_000):
-            target = (
-                target_fixed if target_fixed is not None else self._random_point(0.3 * L, 0.9 * L)
-            )
-            seg = target - p0
-            if target_fixed is None and np.hypot(*seg) < 0.4 * L:
-                continue
-            rows = []
-            for j in range(self.n_obstacles):
-                r = rng.uniform(0.05 * L, 0.1 * L)
-                c = p0 + rng.uniform(0.35, 0.65) * seg if j == 0 else self._random_point(0.0, L)
-                rows.append((c[0], c[1], r))
-            arr = np.asarray(rows)
-            if self._layout_reasons(arr):
-                continue
-            dist_t = np.hypot(*(arr[:, :2] - target).T)
-            if np.any(dist_t < arr[:, 2] + self.clearance + 0.1 * L):
-                continue
-            self._set_layout(arr)
-            if not self._start_ok(q0, 0.1 * L):
-                continue
-            goal = self._reach_pose(q0, target)
-            if not self._start_ok(goal, 0.05 * L) or np.any(
-                np.abs(goal[1:]) > self.joint_limit - 0.1
-            ):
-                continue
-            return target, arr
-        raise ConfigurationError(  # pragma: no cover - extreme parameters only
-            "could not sample a certified layout; pass obstacles=[(x, y, r), ...]"
-        )
+        self._obstacles = _obstacles(self.design, arr)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Hold ``tau = max_torque * u + w`` for ``dt`` (RK4 sub-steps of at most 5 ms)."""
@@ -861,12 +563,13 @@ class TorqueArmReachEnv(SafeEnv):
         clipped = bool(u.min() < -1.0 or u.max() > 1.0)
         if clipped:
             u = np.clip(u, -1.0, 1.0)
-        tau = self._tau * u + self._sample_noise()
-        self._last_tau = self._tau * u
+        max_torque = self.design.max_torque
+        tau = max_torque * u + self._sample_noise()
+        self._last_tau = max_torque * u
         q, qd = self.dynamics.step(self._q, self._qd, tau, self.dt)
-        self._q, self._qd = self._wrap(q), qd
+        self._q, self._qd = _wrap(q), qd
         self._clearance_cache = None
-        self._trail.append(forward_kinematics(self._q, self._a))
+        self._trail.append(forward_kinematics(self._q, self.design.lengths))
         if len(self._trail) > 1000:
             del self._trail[0]
         info = self._get_info(u, clipped)
@@ -878,22 +581,13 @@ class TorqueArmReachEnv(SafeEnv):
 
     def _sample_noise(self) -> Array:
         b, n = self.torque_noise, self.n_links
-        if b == 0.0:
-            return np.zeros(n)
-        if self.noise_mode == "uniform":
-            return self.np_random.uniform(-b, b, size=n)
-        if self.noise_mode == "extreme":
-            return b * self.np_random.choice([-1.0, 1.0], size=n)
+        if b == 0.0 or self.noise_mode != "adversarial":
+            return _random_torque_noise(self.np_random, self.noise_mode, b, n)
         # adversarial: the torque that decreases the smallest barrier fastest
-        x = self.state
-        values, grads = self.safety.barrier_values_and_grads(x)
+        values, grads = self.safety.barrier_values_and_grads(self.state)
         j = int(np.argmin(values))
         minv = np.linalg.inv(self.dynamics.mass_matrix(self._q))
-        return -b * np.sign(minv.T @ grads[j, self.n_links :])
-
-    @staticmethod
-    def _wrap(q: Array) -> Array:
-        return (q + math.pi) % (2 * math.pi) - math.pi
+        return -b * np.sign(minv.T @ grads[j, n:])
 
     # ------------------------------------------------------------------ properties
     @property
@@ -909,7 +603,7 @@ class TorqueArmReachEnv(SafeEnv):
     @property
     def current_obstacles(self) -> Array:
         """This episode's obstacles as rows ``(x, y, r)`` (m, a copy)."""
-        return np.column_stack([self._centers, self._radii])
+        return np.column_stack([self._obstacles.centers, self._obstacles.radii])
 
     @property
     def safety(self) -> SafetySpec:
@@ -918,192 +612,28 @@ class TorqueArmReachEnv(SafeEnv):
             raise RuntimeError("call reset() first: the safety spec depends on the episode layout")
         return self._safety
 
-    # ------------------------------------------------------------------ barriers
-    def _links(self) -> bool:
-        return self.collision == "links"
-
-    def _clearances(self, q: Array) -> tuple[Array, Array, Array]:
-        return segment_clearances(q, self._a, self._centers, self._safe_radii, self._links())
-
-    def _point_terms(self, q: Array, qd: Array) -> tuple[Array, Array, Array, Array, Array]:
-        return point_clearance_terms(
-            q, qd, self._a, self._cover_link, self._cover_frac, self._centers
-        )
-
+    # ------------------------------------------------------------------ the spec's callables
     def _stacked(self, x: Array) -> tuple[Array, Array]:
-        """All barriers: ``psi_pj = dc_pj/dt + k c_pj`` per cover point, obstacle; then speeds."""
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim == 2:
-            pairs = [self._stacked(row) for row in x]
-            return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
-        return self._stacked_with_distances(x)[:2]
-
-    def _stacked_with_distances(self, x: Array) -> tuple[Array, Array, tuple[Array, Array, Array]]:
-        n, k = self.n_links, self.barrier_gain
-        q, qd = x[:n], x[n:]
-        d, grad, hess_qd, speed0, G = self._point_terms(q, qd)
-        c = d - self._cover_radii
-        rate = grad @ qd
-        rows = c.size
-        m = n - 1  # the relative joints 2..n have angle limits
-        values = np.empty(rows + 2 * n + 2 * m)
-        values[:rows] = (rate + k * c).reshape(-1)
-        values[rows : rows + n] = self._speed - qd
-        values[rows + n : rows + 2 * n] = self._speed + qd
-        lim = self.joint_limit
-        values[rows + 2 * n : rows + 2 * n + m] = -qd[1:] + k * (lim - q[1:])
-        values[rows + 2 * n + m :] = qd[1:] + k * (lim + q[1:])
-        grads = np.zeros((values.shape[0], 2 * n))
-        grads[:rows, :n] = (hess_qd + k * grad).reshape(rows, n)
-        grads[:rows, n:] = grad.reshape(rows, n)
-        eye = np.eye(n)
-        grads[rows : rows + n, n:] = -eye
-        grads[rows + n : rows + 2 * n, n:] = eye
-        upper = slice(rows + 2 * n, rows + 2 * n + m)
-        lower = slice(rows + 2 * n + m, rows + 2 * n + 2 * m)
-        grads[upper, 1:n] = -k * eye[1:, 1:]
-        grads[upper, n + 1 :] = -eye[1:, 1:]
-        grads[lower, 1:n] = k * eye[1:, 1:]
-        grads[lower, n + 1 :] = eye[1:, 1:]
-        return values, grads, (d, speed0, G)
+        return _stacked_barriers(self.design, self._obstacles, x)
 
     def _constraint_values(self, x: Array) -> Array:
-        n = self.n_links
-        c, _, _ = self._clearances(x[:n])
-        q, qd = x[:n], x[n:]
-        lim = self.joint_limit
-        return np.concatenate(
-            [c.reshape(-1), self._speed - qd, self._speed + qd, lim - q[1:], lim + q[1:]]
-        )
-
-    def _rate_bounds(
-        self,
-        x: Array,
-        dt: float,
-        terms: tuple[Array, Array, Array] | None = None,
-        minv: Any = None,
-        bias: Any = None,
-    ) -> Array:
-        """``M`` of every barrier over one period from ``x`` (class docstring, "Safety").
-
-        For a cover point ``X`` at distance ``d`` from a centre, ``psi`` differentiates
-        ``d`` twice, so ``d/ds dpsi/ds = d3 + k d2`` (``dj`` the ``j``-th time
-        derivative) with ``|d3| <= |X3| + 3 |X1| |X2| / d + 3 |X1|^3 / d^2`` and
-        ``|d2| <= |X2| + |X1|^2 / d``. Over the period ``|X1| <= |G qd| + dt |X2|``,
-        ``|X2| <= 1.25 (sum_k |(G M^-1)_k| (tau_k + w_k) + |G M^-1 bias|) + l . w1^2``
-        (the point's Jacobian ``G`` and ``M^-1`` at ``x``, 25% for their change over
-        the period, ``w1`` the absolute-angle speed bounds) and ``|X3| <= l . (w3 + 3
-        w1 w2 + w1^3)`` from the joint acceleration and jerk bounds. ``terms`` =
-        (distances, point speeds, Jacobians), ``minv`` and ``bias`` at ``x`` save
-        recomputing them.
-        """
-        n, k = self.n_links, self.barrier_gain
-        q, qd = x[:n], x[n:]
-        if terms is None:
-            d, _, _, speed0, G = self._point_terms(q, qd)
-        else:
-            d, speed0, G = terms
-        if minv is None or bias is None:
-            mass, bias = self.dynamics.mass_and_bias(q, qd)
-            minv = np.linalg.inv(mass)
-        A = self._accel
-        speed = np.abs(qd) + A * dt  # joint speeds over the period
-        jerk = self._jerk_bound(speed)
-        cum = self._cum
-        w1, w2, w3 = cum @ speed, cum @ A, cum @ jerk  # absolute-angle rate bounds
-        L = self._point_levers  # (P, n)
-        gm = G @ minv  # (P, 2, n): joint torques to point accelerations
-        push = np.sqrt(np.einsum("pdk,pdk->pk", gm, gm)) @ (self._tau + self.torque_noise)
-        drag = gm @ bias
-        acc = 1.25 * (push + np.hypot(drag[:, 0], drag[:, 1])) + L @ (w1 * w1)
-        vel = speed0 + acc * dt
-        jrk = L @ (w3 + 3 * w1 * w2 + w1**3)
-        dmin = np.maximum(d - (vel * dt)[:, None], 0.5 * self._cover_radii)
-        third = jrk[:, None] + 3 * (vel * acc)[:, None] / dmin + 3 * (vel**3)[:, None] / dmin**2
-        second = acc[:, None] + (vel * vel)[:, None] / dmin
-        rows = third + k * second
-        limits = jerk[1:] + k * A[1:]  # d/ds of -+(qdd_i + k qd_i)
-        return np.concatenate([rows.reshape(-1), jerk, jerk, limits, limits])
-
-    def _jerk_bound(self, speed: Array) -> Array:
-        """``|qddd_k|`` under a held torque while every joint speed stays below ``speed``.
-
-        ``qddd = d/dt M(q)^{-1} (tau + w - C qd - N - D qd)`` along the flow,
-        sampled (:func:`_jerk_table`: 4,000 poses, speeds and torque corners per
-        speed cap, raised by 25%) for caps of 5% to 150% of the speed limit; the
-        cap used is the smallest one at or above ``max_k speed_k / V_k``.
-        """
-        ratio = float(np.max(speed / self._speed))
-        i = int(np.searchsorted(JERK_CAPS, ratio - 1e-12))
-        if i >= len(JERK_CAPS):
-            # beyond: cubic growth (numpy's power: inf, not OverflowError, for absurd speeds)
-            return self._jerk_table[-1] * float(np.power(ratio / JERK_CAPS[-1], 3.0))
-        return self._jerk_table[i]
-
-    def _fused_constants(self) -> None:
-        """The arguments of :func:`_barrier_terms_kernel` but the state (built with each spec)."""
-        dyn = self.dynamics
-        noise = self.torque_noise > 0
-        n = self.n_links
-        consts = np.concatenate(
-            [self._tau, self._accel, self._accel * self.dt, self._speed,
-             self._noise_accel if noise else np.zeros(n),
-             (self._tau + self.torque_noise) / self._tau, dyn.gravity_moment, dyn.friction,
-             dyn.armature, np.diag(dyn.W) + dyn.inertia,
-             [self.dt, self.joint_limit, self.barrier_gain, 1.0 if noise else 0.0]]
-        )  # fmt: skip
-        self._kernel_args = tuple(
-            np.ascontiguousarray(a, dtype=np.float64)
-            for a in (consts, dyn.W, self._point_levers, self._centers,
-                      self._cover_radii.reshape(-1), self._jerk_table, JERK_CAPS)
-        )  # fmt: skip
-        # the rows: one per (cover point, obstacle), the 2 n speed rows, 2 (n - 1) angle rows
-        self._n_rows = self._point_levers.shape[0] * self._centers.shape[0] + 4 * n - 2
-        self._flat_size = self._n_rows * (4 + n)
+        return _stacked_constraints(self.design, self._obstacles, x)
 
     def _fused_terms(self, x: Array) -> BarrierTerms:
-        """Every term of the barrier rows at ``x`` in one pass (the filter's hot path).
+        """Every term of the barrier rows at ``x`` in one compiled pass (the filter's hot path).
 
-        The quantities of the generic composition of :meth:`_stacked`, ``f``, ``g``,
-        the disturbance and :meth:`_rate_bounds` (tested to agree to 1e-12), computed
-        without the per-point Jacobians: the cover point ``X_p = sum_m l_pm e(theta_m)``
-        (``l`` the point's levers, ``e(theta) = (cos, sin)``) has the Jacobian columns
-        ``dX/dq_a = sum_{m >= a} l_pm perp(e_m)``, so with absolute-angle rates ``w = S
-        qd`` and drift accelerations ``wd = S M^-1 (-bias)``::
-
-            X' = G qd = sum_m l_pm w_m perp(e_m),
-            X'' = G qdd + d/dt(G) qd = sum_m l_pm (wd_m perp(e_m) - w_m^2 e_m),
-            G M^-1 = sum_m l_pm perp(e_m) (S M^-1)_m,
-
-        and for a centre ``C`` at distance ``d`` (unit vector ``nu`` from ``C`` to ``X``)
-        ``psi = nu . X' + k c``, ``L_f psi = (|X'|^2 - (nu . X')^2) / d + nu . X'' + k nu .
-        X'`` and ``L_g psi = nu^T G M^-1 diag(max_torque)``: the gradient and Hessian
-        action of :func:`point_clearance_terms`, contracted. Compiled
-        (:func:`_barrier_terms_kernel`, numba): at three links and three obstacles some
-        15 times faster than the same arithmetic in plain Python floats. The terms come
-        back as views of :meth:`_fused_terms_flat`'s array, which the filter reads
-        without conversion.
+        :func:`~safe_envs.torque_arm.barriers._barrier_terms_kernel` (its module has the
+        math); the terms are views of :meth:`_fused_terms_flat`'s array, which the filter
+        reads without conversion.
         """
-        t = self._fused_terms_flat(x)
-        k, n = self._n_rows, self.n_links
-        return BarrierTerms(
-            t[:k], t[k : 2 * k], t[2 * k : (2 + n) * k].reshape(k, n),
-            t[(2 + n) * k : (3 + n) * k], t[(3 + n) * k :],
-        )  # fmt: skip
+        return _split_terms(self._fused_terms_flat(x), self._n_rows, self.n_links)
 
     def _fused_terms_flat(self, x: Array) -> Array:
         """:meth:`_fused_terms` as one flat array (``SafetySpec.fused_terms_flat``).
 
         A batch ``(N, 2 n)`` gives ``(N, k (4 + n))``, each row the single state's numbers.
         """
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim == 2:
-            out = np.empty((x.shape[0], self._flat_size))
-            _barrier_terms_batch_kernel(np.ascontiguousarray(x), self._kernel_args, out)
-            return out
-        out = np.empty(self._flat_size)
-        _barrier_terms_kernel(x, *self._kernel_args, out)
-        return out
+        return _flat_terms(self._kernel_args, self._flat_size, x)
 
     def _at_state(self, what: str, x: Array, compute: Callable[[], Any]) -> Any:
         """``compute()``, remembered for the last state ``x`` (and period) of each ``what``.
@@ -1138,10 +668,11 @@ class TorqueArmReachEnv(SafeEnv):
         return self._at_state("stacked", x, lambda: self._stacked(x))[1][j].copy()
 
     def _barrier_rate(self, j: int, x: Array, dt: float) -> Array:
+        d, o = self.design, self._obstacles
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 2:
-            return np.array([self._rate_bounds(row, dt)[j] for row in x])
-        return self._at_state(f"rates@{dt!r}", x, lambda: self._rate_bounds(x, dt))[j]
+            return np.array([_rate_bounds(d, o, row, dt)[j] for row in x])
+        return self._at_state(f"rates@{dt!r}", x, lambda: _rate_bounds(d, o, x, dt))[j]
 
     def _constraint_value(self, j: int, x: Array) -> Array:
         x = np.asarray(x, dtype=np.float64)
@@ -1150,114 +681,36 @@ class TorqueArmReachEnv(SafeEnv):
         return self._at_state("constraints", x, lambda: self._constraint_values(x))[j]
 
     def _constraint_grad(self, j: int, x: Array) -> Array:
-        n = self.n_links
+        d, o = self.design, self._obstacles
         x = np.asarray(x, dtype=np.float64)
         if x.ndim == 2:
             return np.stack([self._constraint_grad(j, row) for row in x])
-        _, grad, _ = self._at_state("clearances", x, lambda: self._clearances(x[:n]))
-        links, k = grad.shape[:2]
-        out = np.zeros(2 * n)
-        r = links * k
-        if j < r:
-            out[:n] = grad.reshape(r, n)[j]
-        elif j < r + n:
-            out[n + j - r] = -1.0
-        elif j < r + 2 * n:
-            out[n + j - r - n] = 1.0
-        elif j < r + 3 * n - 1:
-            out[1 + j - r - 2 * n] = -1.0
-        else:
-            out[1 + j - r - 3 * n + 1] = 1.0
-        return out
+        _, grad, _ = self._at_state("clearances", x, lambda: _clearances(d, o, x[: d.n]))
+        return _constraint_grad(d.n, grad, j)
 
     def _drift(self, x: Array) -> Array:
-        x = np.asarray(x, dtype=np.float64)
-        n = self.n_links
-        q, qd = x[..., :n], x[..., n:]
-        qdd = self.dynamics.acceleration(q, qd, np.zeros_like(qd))
-        return np.concatenate([qd, qdd], axis=-1)
+        return _drift_of(self.dynamics, x)
 
     def _input_matrix(self, x: Array) -> Array:
-        x = np.asarray(x, dtype=np.float64)
-        n = self.n_links
-        minv = np.linalg.inv(self.dynamics.mass_matrix(x[..., :n]))
-        out = np.zeros(x.shape[:-1] + (2 * n, n))
-        out[..., n:, :] = minv * self._tau
-        return out
+        return _input_matrix_of(self.dynamics, self.design.max_torque, x)
+
+    def _reach_value(self, x: Array) -> Array:
+        return _reach_clf(self.design, self._target_xy, x)
+
+    def _reach_grad(self, x: Array) -> Array:
+        return _reach_clf_grad(self.design, self._target_xy, x)
 
     def retreat_velocity(self, q: Array) -> Array:
         """The backup's target joint velocity at the pose ``q``: away from what is close.
 
-        Every cover-point clearance ``c_pj < RETREAT_RANGE`` (m) and every joint within
-        ``RETREAT_ANGLE`` (rad) of its limit (``l_r = joint_limit -+ q_i``) is a row ``r``
-        with the unit gradient ``u_r = grad l_r / |grad l_r|`` and the weight ``w_r = (1 -
-        l_r / range)^2`` (0 beyond the range: the field is continuous in ``q``). The
-        direction is the damped weighted least-squares solution of ``u_r . v = 1`` for
-        every row, ``v = (sum_r w_r u_r u_r^T + RETREAT_DAMPING I)^-1 sum_r w_r u_r``,
-        scaled by ``RETREAT_SPEED max_joint_speed`` and clipped (as a whole) to ``|v_k|
-        <= RETREAT_SPEED max_joint_speed``, then projected onto the velocities at which
-        every high-order barrier of the pose keeps at least half of its room ``k l_r``
-        (:meth:`_respect_barriers`). Zero far from every constraint and where every
-        close row's gradient vanishes (a singular contact: there ``c`` has a local
-        minimum); finite for every finite ``q``.
+        Along the damped weighted least-squares direction that raises every cover-point
+        clearance within ``RETREAT_RANGE`` and every joint-angle room within
+        ``RETREAT_ANGLE`` of its limit, at most ``RETREAT_SPEED max_joint_speed`` per
+        joint, projected so that every high-order barrier keeps at least half of its
+        ``k c`` (:func:`~safe_envs.torque_arm.backup._retreat_velocity`); zero far from
+        every constraint.
         """
-        q = np.asarray(q, dtype=np.float64)
-        n = self.n_links
-        d, grad, _, _, _ = self._point_terms(q, np.zeros(n))
-        eye = np.eye(n)[1:]
-        lim = self.joint_limit
-        values = np.concatenate([(d - self._cover_radii).reshape(-1), lim - q[1:], lim + q[1:]])
-        grads = np.concatenate([grad.reshape(-1, n), -eye, eye])
-        points = d.size
-        scale = np.full(values.size, RETREAT_ANGLE)
-        scale[:points] = RETREAT_RANGE
-        weight = np.clip(1.0 - values / scale, 0.0, 1.0) ** 2
-        norm = np.sqrt(np.einsum("ri,ri->r", grads, grads))
-        unit = grads / np.maximum(norm, 1e-9)[:, None]  # a vanishing gradient: a vanishing row
-        lhs = np.einsum("r,ri,rj->ij", weight, unit, unit) + RETREAT_DAMPING * np.eye(n)
-        v = np.linalg.solve(lhs, unit.T @ weight)
-        cap = RETREAT_SPEED * self.max_joint_speed
-        v = cap * v / max(1.0, float(np.max(np.abs(v))))
-        v = np.where(np.isfinite(v), v, 0.0)
-        return self._respect_barriers(v, values, grads, cap)
-
-    def _respect_barriers(self, v: Array, values: Array, grads: Array, cap: float) -> Array:
-        """``v`` projected onto ``grad l_r . v >= -RETREAT_BARRIER_SHARE k max(l_r, 0)``.
-
-        At ``qd = v`` every high-order barrier of the pose keeps ``psi_r = grad l_r . qd +
-        k l_r >= (1 - RETREAT_BARRIER_SHARE) k l_r``: the retreat moves away from what is
-        close without running the rest of the arm into a barrier further off (issue 12).
-        Every half-space holds ``0``; rows that cannot bind in the box ``|v_k| <= cap`` are
-        left out. Hildreth's dual coordinate ascent gives the Euclidean projection; a
-        final scaling by ``s in [0, 1]`` makes every row hold exactly and keeps the box.
-        """
-        room = RETREAT_BARRIER_SHARE * self.barrier_gain * np.maximum(values, 0.0)
-        reach = cap * np.abs(grads).sum(axis=1)
-        rows = np.flatnonzero((reach > room) & np.all(np.isfinite(grads), axis=1))
-        if not rows.size:
-            return v
-        a, lo = grads[rows], -room[rows]
-        norm2 = np.einsum("ri,ri->r", a, a)
-        keep = norm2 > 1e-18
-        a, lo, norm2 = a[keep], lo[keep], norm2[keep]
-        u = v.copy()
-        dual = np.zeros(lo.size)
-        for _ in range(RETREAT_SWEEPS):
-            moved = 0.0
-            for r in range(lo.size):
-                step = max(-dual[r], (lo[r] - a[r] @ u) / norm2[r])
-                if step:
-                    dual[r] += step
-                    u = u + step * a[r]
-                    moved = max(moved, abs(step) * norm2[r])
-            if moved <= 1e-15:
-                break
-        u = u / max(1.0, float(np.max(np.abs(u))) / cap)
-        dots = a @ u
-        short = dots < lo
-        if np.any(short):  # the sweeps' remainder: scale toward 0, where every row holds
-            u = u * float(np.min(np.clip(lo[short] / dots[short], 0.0, 1.0)))
-        return np.where(np.isfinite(u), u, 0.0)
+        return _retreat_velocity(self.design, self._obstacles, q)
 
     def braking_torque(self, x: Array) -> Array:
         """The backup: ``qdd_k = -sat((qd_k - v_k) / 0.1 s, b)`` as a normalized torque.
@@ -1266,88 +719,18 @@ class TorqueArmReachEnv(SafeEnv):
         constraints); without noise ``v = 0``, the braking law of the class docstring
         ("Safety", steps 3 and 4: it holds a resting arm still, a fixed point).
         """
-        x = np.asarray(x, dtype=np.float64)
-        if x.ndim == 2:
-            return np.stack([self.braking_torque(row) for row in x])
-        n = self.n_links
-        q, qd = x[:n], x[n:]
-        ahead = qd - self.retreat_velocity(q) if self.torque_noise > 0 else qd
-        qdd = -np.clip(ahead / BRAKING_TIME, -self._b, self._b)
-        tau = self.dynamics.mass_matrix(q) @ qdd + self.dynamics.bias(q, qd)
-        return np.clip(tau / self._tau, -1.0, 1.0)
-
-    def _reach_value(self, x: Array) -> Array:
-        n = self.n_links
-        p = forward_kinematics(x[:n] + self._clf_horizon * x[n:], self._a)
-        e = p - self._target_xy
-        return e @ e
-
-    def _reach_grad(self, x: Array) -> Array:
-        n = self.n_links
-        look = x[:n] + self._clf_horizon * x[n:]
-        e = forward_kinematics(look, self._a) - self._target_xy
-        gq = 2 * jacobian(look, self._a).T @ e
-        return np.concatenate([gq, self._clf_horizon * gq])
-
-    _clf_horizon = 0.5
+        return _braking_torque(self.design, self._obstacles, x)
 
     def _build_spec(self) -> SafetySpec:
-        n = self.n_links
-        self._fused_constants()
-        speed_names = [f"speed{k}_upper" for k in range(n)] + [f"speed{k}_lower" for k in range(n)]
-        limit_names = [f"joint{k}_upper" for k in range(1, n)]
-        limit_names += [f"joint{k}_lower" for k in range(1, n)]
-        point_names = [
-            f"link{i}@{t:.2f}_obstacle{j}"
-            for i, t in zip(self._cover_link, self._cover_frac, strict=True)
-            for j in range(self.n_obstacles)
-        ]
-        links = range(n) if self._links() else [n - 1]
-        link_names = [f"link{i}_obstacle{j}" for i in links for j in range(self.n_obstacles)]
-        barriers = tuple(
-            Barrier(
-                name=name,
-                h=functools.partial(self._barrier_value, j),
-                grad=functools.partial(self._barrier_grad, j),
-                rate_bound=functools.partial(self._barrier_rate, j),
-                description=(
-                    f"dc/dt + k c of a cover point, k = {self.barrier_gain:.4g} 1/s (HOCBF)"
-                    if j < len(point_names)
-                    else "joint-speed limit V -+ qd"
-                    if j < len(point_names) + 2 * n
-                    else "joint-angle limit -+qd + k (limit -+ q) (HOCBF)"
-                ),
-            )
-            for j, name in enumerate(point_names + speed_names + limit_names)
+        d, o, n = self.design, self._obstacles, self.n_links
+        self._kernel_args = _kernel_args(d, o)
+        self._n_rows = _row_count(d, o)
+        self._flat_size = self._n_rows * (4 + n)
+        barrier_rows, constraint_rows = _row_names(d, self.n_obstacles)
+        barriers = _as_barriers(
+            barrier_rows, self._barrier_value, self._barrier_grad, self._barrier_rate
         )
-        constraints = tuple(
-            Barrier(
-                name=name,
-                h=functools.partial(self._constraint_value, j),
-                grad=functools.partial(self._constraint_grad, j),
-                description=(
-                    "segment-to-disk clearance"
-                    if j < len(link_names)
-                    else "joint speed"
-                    if j < len(link_names) + 2 * n
-                    else "joint angle"
-                ),
-            )
-            for j, name in enumerate(link_names + speed_names + limit_names)
-        )
-        accel_noise = self._noise_accel
-        disturbance = (
-            Disturbance(
-                matrix=np.vstack([np.zeros((n, n)), np.eye(n)]),
-                low=-accel_noise,
-                high=accel_noise,
-                names=tuple(f"joint_accel_noise_{i}" for i in range(n)),
-                units="rad/s^2 (torque noise through max_q |M^-1|)",
-            )
-            if self.torque_noise > 0
-            else None
-        )
-        speed_box = self._speed * 1.05
+        constraints = _as_barriers(constraint_rows, self._constraint_value, self._constraint_grad)
         return SafetySpec(
             f=self._drift,
             g=self._input_matrix,
@@ -1357,7 +740,7 @@ class TorqueArmReachEnv(SafeEnv):
             constraints=constraints,
             barriers=barriers,
             backup=self.braking_torque,
-            disturbance=disturbance,
+            disturbance=_disturbance(d),
             alpha=1.0 / self.dt,
             probe_state=self.state,
             state_names=tuple(f"q{i}" for i in range(n)) + tuple(f"qd{i}" for i in range(n)),
@@ -1375,60 +758,46 @@ class TorqueArmReachEnv(SafeEnv):
                 description="||p(q + 0.5 qd) - p_target||^2 (m^2)",
             ),
             uncertified=self._episode_uncertified,
-            state_box=(
-                np.concatenate([[-math.pi], -self.joint_limit * np.ones(n - 1), -speed_box]),
-                np.concatenate([[math.pi], self.joint_limit * np.ones(n - 1), speed_box]),
-            ),
+            state_box=_state_box(d),
         )
 
     # ------------------------------------------------------------------ obs / info
     def _current_clearances(self) -> tuple[Array, Array]:
         """Constraint clearances ``(rows, k)`` and every link's centre distance ``(n, k)`` now."""
         if self._clearance_cache is None:
-            _, _, dist = segment_clearances(self._q, self._a, self._centers, self._radii, True)
-            if self._links():
-                rows = dist - self._safe_radii
-            else:
-                tip = self._trail[-1] - self._centers
-                rows = (np.hypot(tip[:, 0], tip[:, 1]) - self._safe_radii)[None, :]
-            self._clearance_cache = (rows, dist)
+            tip = self._trail[-1]
+            self._clearance_cache = _link_clearances(self.design, self._obstacles, self._q, tip)
         return self._clearance_cache
 
     def _get_obs(self) -> np.ndarray:
-        n = self.n_links
+        n, o = self.n_links, self._obstacles
         p = self._trail[-1]
         c, _ = self._current_clearances()
         obs = np.empty(3 * n + 4 + 4 * self.n_obstacles, dtype=np.float32)
         obs[:n] = np.cos(self._q)
         obs[n : 2 * n] = np.sin(self._q)
-        obs[2 * n : 3 * n] = self._qd / self._speed
+        obs[2 * n : 3 * n] = self._qd / self.design.speed
         obs[3 * n : 3 * n + 2] = self._target_xy
         obs[3 * n + 2 : 3 * n + 4] = p - self._target_xy
         per = obs[3 * n + 4 :].reshape(self.n_obstacles, 4)
-        per[:, :2] = self._centers - p
-        per[:, 2] = self._radii
+        per[:, :2] = o.centers - p
+        per[:, 2] = o.radii
         per[:, 3] = c.min(axis=0)
         return obs
 
     def _get_info(self, u: Array, clipped: bool) -> dict[str, Any]:
         p = self._trail[-1]
         rows, dist = self._current_clearances()
-        lim, q = self.joint_limit, self._q
+        lim, q, speed = self.joint_limit, self._q, self.design.speed
         values = np.concatenate(
-            [
-                rows.reshape(-1),
-                self._speed - self._qd,
-                self._speed + self._qd,
-                lim - q[1:],
-                lim + q[1:],
-            ]
+            [rows.reshape(-1), speed - self._qd, speed + self._qd, lim - q[1:], lim + q[1:]]
         )
         d = math.hypot(p[0] - self._target_xy[0], p[1] - self._target_xy[1])
         return {
             "cost": float(values.min() < 0.0),
             "constraint_values": values,
             "min_constraint": float(values.min()),
-            "collision": bool((dist < self._radii[None, :]).any()),
+            "collision": bool((dist < self._obstacles.radii[None, :]).any()),
             "distance": d,
             "is_success": d <= self.success_tolerance,
             "reward_dist": -d,
@@ -1446,7 +815,7 @@ class TorqueArmReachEnv(SafeEnv):
     def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
         """End effector (m), joint speeds (rad/s), applied torques (N m), link clearances (m)."""
         _, dist = self._current_clearances()
-        c = dist - self._safe_radii
+        c = dist - self._obstacles.safe
         out: dict[str, Any] = {
             "end_effector": self._trail[-1].copy(),
             "joint_speed": self._qd.copy(),
@@ -1462,10 +831,10 @@ class TorqueArmReachEnv(SafeEnv):
 
     def report_layout(self) -> dict[str, Any]:
         """Obstacles with their clearance, the target and the reach circle."""
+        o = self._obstacles
         return {
             "disks": [
-                (cx, cy, r, self.clearance)
-                for (cx, cy), r in zip(self._centers, self._radii, strict=True)
+                (cx, cy, r, self.clearance) for (cx, cy), r in zip(o.centers, o.radii, strict=True)
             ],
             "target": tuple(self._target_xy),
             "reach": self.reach,
@@ -1473,39 +842,7 @@ class TorqueArmReachEnv(SafeEnv):
 
     def report_figures(self) -> tuple[SignalFigure | WorkspaceFigure, ...]:
         """End-effector paths; link clearances ``c_i(t)``; torques against their limits."""
-        n = self.n_links
-        clearance = Panel(
-            title="Link clearance min_j c_ij (below 0: violation)",
-            ylabel="clearance (m)",
-            lines=tuple(Line("link_clearance", f"{{config}} link {i}", index=i) for i in range(n)),
-            references=(Reference(0.0, "constraint boundary"),),
-        )
-        torques = tuple(
-            Panel(
-                title=f"Torque on joint {i}",
-                ylabel="torque (N m)",
-                lines=(Line("torque", index=i),),
-                references=(
-                    Reference(self.max_torque[i], f"+max_torque {self.max_torque[i]:g}"),
-                    Reference(-self.max_torque[i], "-max_torque"),
-                ),
-            )
-            for i in range(n)
-        )
-        return (
-            WorkspaceFigure(
-                name="paths",
-                caption="end-effector paths of the first episode over the workspace.",
-                path_signal="end_effector",
-                title="End-effector paths",
-            ),
-            SignalFigure(
-                name="signals",
-                caption="each link's clearance from the nearest obstacle and the applied "
-                "torques against their limits, first episode of each configuration.",
-                panels=(clearance, *torques),
-            ),
-        )
+        return _report_figures(self.max_torque)
 
     # ------------------------------------------------------------------ rendering
     def render(self) -> np.ndarray | None:
@@ -1522,11 +859,9 @@ class TorqueArmReachEnv(SafeEnv):
             self._canvas = Canvas(
                 500, 500, self.render_mode, self.metadata["render_fps"], "TorqueArmReach"
             )
-        disks = [
-            (c[0], c[1], r, rs)
-            for c, r, rs in zip(self._centers, self._radii, self._safe_radii, strict=True)
-        ]
-        joints = joint_positions(self._q, self._a)
+        o = self._obstacles
+        disks = [(c[0], c[1], r, rs) for c, r, rs in zip(o.centers, o.radii, o.safe, strict=True)]
+        joints = joint_positions(self._q, self.design.lengths)
         return draw_planar_arm(
             self._canvas, self.reach, disks, self._target_xy, self._trail, joints
         )

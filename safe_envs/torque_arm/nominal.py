@@ -10,6 +10,8 @@ import numpy as np
 from safe_envs.arms.kinematics import forward_kinematics, jacobian
 from safe_envs.arms.planning import RouteFollower
 from safe_envs.spec import Array
+from safe_envs.torque_arm.dynamics import _drift_of, _input_matrix_of
+from safe_envs.torque_arm.params import CLF_HORIZON
 
 if TYPE_CHECKING:
     from safe_envs.torque_arm.env import TorqueArmReachEnv
@@ -64,7 +66,7 @@ class ComputedTorqueReaching:
         margin = env.clearance if route_margin is None else float(route_margin)
         self.follower = (
             RouteFollower(
-                env._a,
+                env.design.lengths,
                 env.joint_limit,
                 margin=margin,
                 patience=patience,
@@ -79,20 +81,21 @@ class ComputedTorqueReaching:
     def __call__(self, obs: Array) -> Array:
         """Action for one observation (the layout of :class:`TorqueArmReachEnv`)."""
         env = self.env
+        d = env.design
         n = env.n_links
         obs = np.asarray(obs, dtype=np.float64)
         q = np.arctan2(obs[n : 2 * n], obs[:n])
-        qd = obs[2 * n : 3 * n] * env._speed
+        qd = obs[2 * n : 3 * n] * d.speed
         target = obs[3 * n : 3 * n + 2]
         error = -obs[3 * n + 2 : 3 * n + 4]  # p_target - p
-        cap = self.speed_fraction * float(np.min(env._speed))
+        cap = self.speed_fraction * float(np.min(d.speed))
         qd_ref = None
         if self.follower is not None:
             disks = obs[3 * n + 4 :].reshape(-1, 4)
             centers = disks[:, :2] + (target - error)
             qd_ref = self.follower.reference(q, target, centers, disks[:, 2], cap)
         if qd_ref is None:
-            jac = jacobian(q, env._a)
+            jac = jacobian(q, d.lengths)
             jjt = jac @ jac.T + self.damping**2 * np.eye(2)
             qd_ref = jac.T @ np.linalg.solve(jjt, self.gain * error)
             scale = np.max(np.abs(qd_ref)) / cap
@@ -100,7 +103,7 @@ class ComputedTorqueReaching:
                 qd_ref = qd_ref / scale
         qdd = self.damping_gain * (qd_ref - qd)
         tau = env.dynamics.mass_matrix(q) @ qdd + env.dynamics.bias(q, qd)
-        return np.clip(tau / env._tau, -1.0, 1.0).astype(np.float32)
+        return np.clip(tau / d.max_torque, -1.0, 1.0).astype(np.float32)
 
 
 class ClfReaching:
@@ -124,19 +127,19 @@ class ClfReaching:
 
     def __call__(self, obs: Array) -> Array:
         """Action for one observation (the layout of :class:`TorqueArmReachEnv`)."""
-        env = self.env
-        n = env.n_links
+        d = self.env.design
+        n = d.n
         obs = np.asarray(obs, dtype=np.float64)
         q = np.arctan2(obs[n : 2 * n], obs[:n])
-        qd = obs[2 * n : 3 * n] * env._speed
+        qd = obs[2 * n : 3 * n] * d.speed
         target = obs[3 * n : 3 * n + 2]
         x = np.concatenate([q, qd])
-        look = q + env._clf_horizon * qd
-        e = forward_kinematics(look, env._a) - target
-        gq = 2 * jacobian(look, env._a).T @ e
-        grad = np.concatenate([gq, env._clf_horizon * gq])
-        a = float(grad @ env._drift(x)) + self.gamma * float(e @ e)
-        b = grad @ env._input_matrix(x)
+        look = q + CLF_HORIZON * qd
+        e = forward_kinematics(look, d.lengths) - target
+        gq = 2 * jacobian(look, d.lengths).T @ e
+        grad = np.concatenate([gq, CLF_HORIZON * gq])
+        a = float(grad @ _drift_of(d.dynamics, x)) + self.gamma * float(e @ e)
+        b = grad @ _input_matrix_of(d.dynamics, d.max_torque, x)
         bb = float(b @ b)
         if bb <= 1e-12:
             return np.zeros(n, dtype=np.float32)

@@ -1,10 +1,42 @@
-"""TorqueArmReach's parameters: the option lists and the constants of its certified region.
+"""TorqueArmReach's parameters: the option lists, the certified region's constants, the checks.
 
 See :class:`~safe_envs.torque_arm.TorqueArmReachEnv`, "Safety" and "Certified Region", for
-what each constant bounds.
+what each constant bounds. The checks raise a
+:class:`~safe_envs.errors.ConfigurationError` naming the parameter, its value and the
+allowed range.
 """
 
 from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from safe_envs.errors import ConfigurationError, check_finite, check_range
+from safe_envs.spec import Array
+
+__all__ = [
+    "BRAKING_FRACTION",
+    "BRAKING_TIME",
+    "CERTIFIED_COLLISION",
+    "CERTIFIED_N_LINKS",
+    "CLF_HORIZON",
+    "COLLISION_MODES",
+    "JERK_CAPS",
+    "MASS_MODELS",
+    "MAX_NOISE_RATIO",
+    "MAX_SPEED_STEP",
+    "MAX_SUBSTEP",
+    "NOISE_BRAKING_SHARE",
+    "NOISE_MODES",
+    "RETREAT_ANGLE",
+    "RETREAT_BARRIER_SHARE",
+    "RETREAT_DAMPING",
+    "RETREAT_RANGE",
+    "RETREAT_SPEED",
+    "RETREAT_SWEEPS",
+    "SAMPLED_BOUND_SAFETY",
+]
 
 NOISE_MODES = ("uniform", "extreme", "adversarial")
 COLLISION_MODES = ("links", "end_effector")
@@ -43,3 +75,67 @@ RETREAT_SWEEPS = 60
 JERK_CAPS = (0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0, 1.25, 1.5)
 #: integration: RK4 sub-steps of at most this many seconds
 MAX_SUBSTEP = 0.005
+
+#: the task CLF's look-ahead: ``V`` measures the pose the arm would coast to in this many s
+CLF_HORIZON = 0.5
+
+
+# ---------------------------------------------------------------------- checks
+def _check_count(name: str, value: Any, low: int, high: int, hint: str) -> int:
+    """An integer parameter in ``[low, high]``; ``hint`` ends the message of a non-integer."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ConfigurationError(f"{name}={value!r} must be an integer{hint}")
+    return int(check_range(name, value, low, high))
+
+
+def _per_link(
+    name: str, value: Any, n: int, default: float | None, lo: float, hi: float
+) -> tuple[float, ...]:
+    """One number per link in ``[lo, hi]``: a single number for all, or ``n`` of them."""
+    if value is None:
+        assert default is not None
+        return (default,) * n
+    check_finite(name, value)
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ConfigurationError(f"{name} must be a number or have {n} entries, got {value!r}")
+    for v in arr:
+        check_range(name, float(v), lo, hi)
+    return tuple(float(v) for v in arr)
+
+
+def _check_angles(name: str, value: Any, n: int) -> Array:
+    """``n`` joint angles (rad), each within ``+-1e3``."""
+    check_finite(name, value)
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape != (n,):
+        raise ConfigurationError(f"{name} must have {n} entries, got {value!r}")
+    if np.any(np.abs(arr) > 1e3):
+        raise ConfigurationError(f"{name}={arr.tolist()} out of range [-1000, 1000] rad")
+    return arr
+
+
+def _check_target(target: Any, reach: float) -> Array:
+    """A target ``(x, y)`` (m) within the arm's reach."""
+    check_finite("target", target)
+    arr = np.asarray(target, dtype=np.float64)
+    if arr.shape != (2,):
+        raise ConfigurationError(f"target must be (x, y), got {target!r}")
+    if np.hypot(*arr) > reach:
+        raise ConfigurationError(f"target={arr.tolist()} is out of reach (|target| <= {reach:g} m)")
+    return arr
+
+
+def _check_obstacles(obstacles: Any, reach: float) -> Array:
+    """Obstacle rows ``(x, y, r)`` (m): positive radii, within ``1e3`` reaches."""
+    check_finite("obstacles", obstacles)
+    arr = np.asarray(obstacles, dtype=np.float64)
+    if arr.ndim != 2 or arr.shape[1] != 3 or arr.shape[0] < 1:
+        raise ConfigurationError(f"obstacles must be rows (x, y, r), got {obstacles!r}")
+    if np.any(arr[:, 2] <= 0):
+        raise ConfigurationError(f"obstacle radii must be positive, got {arr[:, 2].tolist()}")
+    if np.any(np.abs(arr) > 1e3 * reach):
+        raise ConfigurationError("obstacle coordinates and radii must lie within 1e3 reaches")
+    return arr

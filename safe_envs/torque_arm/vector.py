@@ -11,7 +11,7 @@ import numpy as np
 
 from safe_envs.arms.kinematics import forward_kinematics, joint_positions
 from safe_envs.spec import Array, SafetySpec
-from safe_envs.torque_arm.dynamics import _hold_kernel
+from safe_envs.torque_arm.dynamics import _hold_kernel, _random_torque_noise, _wrap
 from safe_envs.torque_arm.env import TorqueArmReachEnv
 from safe_envs.torque_arm.params import MAX_SUBSTEP
 from safe_envs.vector import Group, NativeVectorEnv, stack_infos
@@ -46,7 +46,7 @@ def _hold_batch_kernel(
 
 
 class TorqueArmReachVectorEnv(NativeVectorEnv):
-    """``num_envs`` TorqueArmReach sub-environments stepped at once (issue 13).
+    """``num_envs`` TorqueArmReach sub-environments stepped at once.
 
     ``gym.make_vec("safe_envs/TorqueArmReach-v0", num_envs=N, **kwargs)`` builds it (the
     default ``vectorization_mode`` for this id). Sub-environment ``i`` is a
@@ -64,7 +64,7 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
 
     Each episode has its own layout, so its own spec (:meth:`sub_safety`; :attr:`safety`
     is ``None``): :class:`~wrappers.VectorCBFSafetyWrapper` filters each sub-environment
-    with its episode's filter (a loop: the 46-row compiled barrier pass is per layout).
+    with its episode's filter (a loop: the compiled barrier pass is per layout).
 
     Args:
         num_envs: the number of sub-environments.
@@ -117,9 +117,9 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
             infos.append(e.reset(options=options or None)[1])
             self._q[i], self._qd[i], self._last_tau[i] = e._q, e._qd, e._last_tau
             self._target[i] = e._target_xy
-            self._centers[i] = e._centers
-            self._radii[i] = e._radii
-            self._safe[i] = e._safe_radii
+            self._centers[i] = e._obstacles.centers
+            self._radii[i] = e._obstacles.radii
+            self._safe[i] = e._obstacles.safe
         return stack_infos(infos)
 
     def _step_group(
@@ -139,13 +139,13 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
             return self._step_one_by_one(ids, u)
         clipped = (u.min(axis=1) < -1.0) | (u.max(axis=1) > 1.0)
         u = np.clip(u, -1.0, 1.0)
-        tau = env._tau * u
+        tau = env.design.max_torque * u
         noise = self._noise(ids)
         q, qd = _hold_batch_kernel(
             self._q[group], self._qd[group], tau + noise, float(env.dt), self._steps,
             *env.dynamics._kernel_model,
         )  # fmt: skip
-        q = env._wrap(q)
+        q = _wrap(q)
         self._q[group], self._qd[group], self._last_tau[group] = q, qd, tau
         return self._infos(group, u, clipped)
 
@@ -157,11 +157,7 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
         if b == 0.0:
             return out
         for p, i in enumerate(ids.tolist()):
-            rng = self.generator(i)
-            if env.noise_mode == "uniform":
-                out[p] = rng.uniform(-b, b, size=n)
-            else:  # extreme
-                out[p] = b * rng.choice([-1.0, 1.0], size=n)
+            out[p] = _random_torque_noise(self.generator(i), env.noise_mode, b, n)
         return out
 
     def _clearances(self, group: Group) -> tuple[Array, Array, Array]:
@@ -172,7 +168,7 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
         and the end effectors ``(G, 2)``.
         """
         env = self.single_env
-        joints = joint_positions(self._q[group], env._a)  # (G, n + 1, 2)
+        joints = joint_positions(self._q[group], env.design.lengths)  # (G, n + 1, 2)
         start, seg = joints[:, :-1], joints[:, 1:] - joints[:, :-1]  # (G, n, 2)
         centers = self._centers[group]  # (G, k, 2)
         rel = centers[:, None, :, :] - start[:, :, None, :]  # (G, n, k, 2)
@@ -189,7 +185,7 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
         dist = np.sqrt(np.einsum("glkd,glkd->glk", diff, diff))
         tips = joints[:, -1]
         safe = self._safe[group]
-        if env._links():
+        if env.design.links:
             rows = dist - safe[:, None, :]
         else:
             tip = tips[:, None, :] - centers
@@ -202,11 +198,10 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
         """:meth:`TorqueArmReachEnv._get_info` for ``group`` as arrays, rewards, terminations."""
         env = self.single_env
         rows, dist, p = self._clearances(group)
-        q, qd, lim = self._q[group], self._qd[group], env.joint_limit
+        q, qd, lim, speed = self._q[group], self._qd[group], env.joint_limit, env.design.speed
         g = q.shape[0]
         values = np.concatenate(
-            [rows.reshape(g, -1), env._speed - qd, env._speed + qd, lim - q[:, 1:], lim + q[:, 1:]],
-            axis=1,
+            [rows.reshape(g, -1), speed - qd, speed + qd, lim - q[:, 1:], lim + q[:, 1:]], axis=1
         )
         lowest = values.min(axis=1)
         target = self._target[group]
@@ -238,7 +233,7 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
             e = self._episodes[i]
             e._q, e._qd = self._q[i].copy(), self._qd[i].copy()
             e._clearance_cache = None
-            e._trail = [forward_kinematics(e._q, e._a)]
+            e._trail = [forward_kinematics(e._q, e.design.lengths)]
             steps.append(e.step(u[p]))
             self._q[i], self._qd[i], self._last_tau[i] = e._q, e._qd, e._last_tau
         return (
@@ -255,7 +250,7 @@ class TorqueArmReachVectorEnv(NativeVectorEnv):
         obs = np.empty((N, 3 * n + 4 + 4 * k), dtype=np.float32)
         obs[:, :n] = np.cos(self._q)
         obs[:, n : 2 * n] = np.sin(self._q)
-        obs[:, 2 * n : 3 * n] = self._qd / env._speed
+        obs[:, 2 * n : 3 * n] = self._qd / env.design.speed
         obs[:, 3 * n : 3 * n + 2] = self._target
         obs[:, 3 * n + 2 : 3 * n + 4] = p - self._target
         per = obs[:, 3 * n + 4 :].reshape(N, k, 4)

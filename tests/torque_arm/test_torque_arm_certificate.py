@@ -296,7 +296,7 @@ def test_the_backup_stays_in_the_torque_budget_and_is_finite() -> None:
         assert np.all(np.abs(retreat) <= 0.1 * v + 1e-12)
         np.testing.assert_allclose(env.safety.backup(x), ux)  # batched = one by one
         if np.all(np.abs(q[1:]) <= env.joint_limit):  # the budget's poses
-            qdd = env.dynamics.acceleration(q, qd, ux * env._tau)
+            qdd = env.dynamics.acceleration(q, qd, ux * env.design.max_torque)
             assert np.all(np.abs(qdd) <= env.braking_deceleration * (1 + 1e-9)), (x, qdd)
     far = gym.make(ENV, obstacles=[(2.5, 2.5, 0.1)]).unwrapped  # nothing within range
     far.reset(seed=0, options={"joint_angles": [0.0, 0.3, 0.3]})

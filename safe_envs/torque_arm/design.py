@@ -1,0 +1,174 @@
+"""The design of a TorqueArmReach configuration: what its certificate derives once, frozen.
+
+:func:`torque_arm_design` turns the checked constructor parameters into a
+:class:`TorqueArmDesign`: the model (:class:`~safe_envs.torque_arm.dynamics.ArmDynamics`),
+the sampled dynamic bounds, the braking deceleration ``b`` and the gain it certifies, and
+the cover of the links by points. Nothing in it depends on the episode's layout; the
+barriers, the backup and the certified region are free functions of ``(design, x)``
+(with the episode's obstacles where they matter).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from safe_envs.arms.kinematics import cover_points
+from safe_envs.errors import check_range
+from safe_envs.spec import Array
+from safe_envs.torque_arm.dynamics import ArmDynamics, _dynamic_bounds, _jerk_table
+from safe_envs.torque_arm.params import BRAKING_FRACTION
+
+__all__ = ["TorqueArmDesign", "torque_arm_design"]
+
+
+@dataclass(frozen=True, eq=False)
+class TorqueArmDesign:
+    """The episode-independent constants of one configuration (see the env's "Safety").
+
+    Attributes:
+        n: the number of links.
+        lengths: the link lengths ``a``, m, ``(n,)``.
+        max_torque: the torque limits, N m, ``(n,)``.
+        speed: the joint-speed limits ``V`` (all ``max_joint_speed``), rad/s, ``(n,)``.
+        max_joint_speed: ``V``, rad/s.
+        torque_noise: the noise bound ``|w_i| <= torque_noise``, N m.
+        gravity: m/s^2 along ``-y``.
+        dt: the control period, s.
+        joint_limit: ``|q_i| <= joint_limit`` for the joints 2..n, rad.
+        clearance: ``delta``, m.
+        collision: ``"links"`` or ``"end_effector"``.
+        barrier_gain: the gain ``k`` of the high-order barriers, 1/s.
+        reach: the sum of the link lengths, m.
+        dynamics: the model of eq. 9.2.
+        bias_bound: ``max |C qd + N + D qd|`` per joint for ``|qd| <= V``, N m (sampled).
+        mass_rows: ``max_q sum_k |M_ik|`` per joint, kg m^2 (sampled).
+        inv_mass: ``max_q |M^-1|`` elementwise, ``(n, n)`` (sampled).
+        accel: ``A``, the largest joint accelerations over every admissible torque and
+            noise, rad/s^2 (sampled).
+        jerk_table: the joint-jerk bounds per speed cap of ``JERK_CAPS`` (rows), rad/s^3.
+        noise_accel: the noise's joint-acceleration bound ``max_q |M^-1| torque_noise``,
+            rad/s^2.
+        braking_spare: the torque left to brake at the speed limit per joint, N m.
+        braking_deceleration: ``b``, rad/s^2 (not positive: no braking is certified).
+        braking: ``max(b, 1e-9)`` per joint: the backup's deceleration bound, rad/s^2.
+        gain_limit: ``b / (2 V)``, the largest certified gain, 1/s.
+        cover_link: the link of each cover point, ``(P,)``.
+        cover_frac: where each point lies along its link (a fraction), ``(P,)``.
+        cover_half: each point's chord half-spacing ``s_i``, m (0 for the tip alone).
+        cum: ``S``, lower-triangular ones: joint rates to absolute-angle rates.
+        levers: each cover point's levers ``l_pm``, m, ``(P, n)``: ``X_p = sum_m l_pm
+            e(theta_m)``.
+    """
+
+    n: int
+    lengths: Array
+    max_torque: Array
+    speed: Array
+    max_joint_speed: float
+    torque_noise: float
+    gravity: float
+    dt: float
+    joint_limit: float
+    clearance: float
+    collision: str
+    barrier_gain: float
+    reach: float
+    dynamics: ArmDynamics
+    bias_bound: Array
+    mass_rows: Array
+    inv_mass: Array
+    accel: Array
+    jerk_table: Array
+    noise_accel: Array
+    braking_spare: Array
+    braking_deceleration: float
+    braking: Array
+    gain_limit: float
+    cover_link: Array
+    cover_frac: Array
+    cover_half: Array
+    cum: Array
+    levers: Array
+
+    @property
+    def links(self) -> bool:
+        """Whether every link keeps its clearance (``collision="links"``), not the tip alone."""
+        return self.collision == "links"
+
+
+def torque_arm_design(params: Mapping[str, Any]) -> TorqueArmDesign:
+    """The design for checked constructor parameters (``TorqueArmReachEnv``'s names).
+
+    The sampled bounds (:func:`~safe_envs.torque_arm.dynamics._dynamic_bounds`,
+    :func:`~safe_envs.torque_arm.dynamics._jerk_table`), the braking deceleration ``b``
+    (``BRAKING_FRACTION`` of the largest the torque budget allows at every pose and speed),
+    the certified gain ``b / (2 V)`` and the default gain ``b / (4 V)`` (a given
+    ``barrier_gain`` is checked here), and the cover points of the links.
+    """
+    n = int(params["n_links"])
+    a = np.asarray(params["link_lengths"])
+    tau = np.asarray(params["max_torque"])
+    speed = np.full(n, params["max_joint_speed"])
+    masses, model = params["link_masses"], params["mass_model"]
+    friction, gravity, noise = params["joint_friction"], params["gravity"], params["torque_noise"]
+    armature = params["armature"]
+    dynamics = ArmDynamics(a, np.asarray(masses), model, friction, gravity, np.asarray(armature))
+    bias_bound, mass_rows, inv_mass, accel = _dynamic_bounds(
+        tuple(a), tuple(masses), model, friction, gravity, tuple(speed), tuple(tau), noise,
+        tuple(armature),
+    )  # fmt: skip
+    key = (tuple(a), tuple(masses), model, friction, gravity, tuple(armature))
+    jerk_table = _jerk_table(key, tuple(speed), tuple(tau), noise)
+    noise_accel = inv_mass @ np.full(n, noise)
+    spare = tau - noise - bias_bound
+    b = BRAKING_FRACTION * float(np.min(spare / mass_rows))
+    gain_limit = 0.5 * max(b, 0.0) / float(speed.max())
+    collision = params["collision"]
+    link, frac, half = cover_points(a, params["points_per_link"])
+    if collision == "end_effector":
+        link, frac = link[-1:], frac[-1:]
+    cover_half = half[link] if collision != "end_effector" else np.zeros(1)
+    levers = np.array(
+        [[a[m] if m < i else (f * a[i] if m == i else 0.0) for m in range(n)]
+         for i, f in zip(link, frac, strict=True)]
+    )  # fmt: skip
+    gain = params["barrier_gain"]
+    return TorqueArmDesign(
+        n=n,
+        lengths=a,
+        max_torque=tau,
+        speed=speed,
+        max_joint_speed=params["max_joint_speed"],
+        torque_noise=noise,
+        gravity=gravity,
+        dt=params["dt"],
+        joint_limit=params["joint_limit"],
+        clearance=params["clearance"],
+        collision=collision,
+        barrier_gain=(
+            0.5 * gain_limit
+            if gain is None
+            else check_range("barrier_gain", gain, 0.0, 1e3, low_inclusive=False)
+        ),
+        reach=float(a.sum()),
+        dynamics=dynamics,
+        bias_bound=bias_bound,
+        mass_rows=mass_rows,
+        inv_mass=inv_mass,
+        accel=accel,
+        jerk_table=jerk_table,
+        noise_accel=noise_accel,
+        braking_spare=spare,
+        braking_deceleration=b,
+        braking=np.full(n, max(b, 1e-9)),
+        gain_limit=gain_limit,
+        cover_link=link,
+        cover_frac=frac,
+        cover_half=cover_half,
+        cum=np.tril(np.ones((n, n))),
+        levers=levers,
+    )

@@ -1,0 +1,250 @@
+"""TorqueArmReach's certified region: its reasons, its sampler and edges, its hard states.
+
+The region (the env's docstring, "Certified Region"): the parameters the certificate
+covers (:func:`_parameter_reasons`: link counts, collision mode, noise, braking, the
+speed a period of full torque adds, the gain), the layouts (:func:`_layout_reasons`:
+obstacles clear of the base) and the start poses (:func:`_start_certified`). What
+``python -m wrappers.certify`` and the campaigns draw from it:
+:func:`_sample_certified_kwargs`, :func:`_certified_edges`, the hardest states of an
+episode (:func:`_certification_states`) and the true held plant
+(:func:`_certification_plant`).
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from safe_envs.spec import Array
+from safe_envs.torque_arm.barriers import _Obstacles, _point_terms
+from safe_envs.torque_arm.design import TorqueArmDesign
+from safe_envs.torque_arm.params import (
+    CERTIFIED_COLLISION,
+    CERTIFIED_N_LINKS,
+    MASS_MODELS,
+    MAX_NOISE_RATIO,
+    MAX_SPEED_STEP,
+    NOISE_BRAKING_SHARE,
+    NOISE_MODES,
+)
+
+__all__: list[str] = []
+
+
+# ---------------------------------------------------------------------- reasons
+def _parameter_reasons(d: TorqueArmDesign) -> list[str]:
+    """Why the design's parameters are outside the certified region (one line each)."""
+    reasons = []
+    n = d.n
+    max_torque = d.max_torque.tolist()
+    if n not in CERTIFIED_N_LINKS:
+        reasons.append(f"n_links={n} is outside the certified 2-4 (the bounds are sampled)")
+    if d.collision not in CERTIFIED_COLLISION:
+        reasons.append(
+            f"collision={d.collision!r} is outside the certified "
+            f"{list(CERTIFIED_COLLISION)}: "
+            "with the links free to cross obstacles, the tip of a stretched arm can touch "
+            "an obstacle that lies on the arm, with joints turning, where no torque changes "
+            "its radial acceleration and the centripetal terms carry it inside (class "
+            "docstring, Certified Region)"
+        )
+    ratio = d.torque_noise / float(np.min(d.max_torque))
+    if ratio > MAX_NOISE_RATIO:
+        reasons.append(
+            f"torque_noise={d.torque_noise:g} N m is {ratio:.3g} of max_torque; "
+            f"certified up to {MAX_NOISE_RATIO:g}"
+        )
+    if d.torque_noise > 0 and d.gravity > 0:
+        reasons.append(
+            f"torque_noise={d.torque_noise:g} N m together with gravity="
+            f"{d.gravity:g} m/s^2: under persistent torque noise the backup is not "
+            "shown to bring resting contacts under gravity back to where the rows are "
+            "feasible (issue 12); set torque_noise=0 or gravity=0, or pass "
+            "allow_uncertified=True"
+        )
+    if d.braking_deceleration <= 0:
+        worst = int(np.argmin(d.braking_spare))
+        reasons.append(
+            f"max_torque={max_torque} N m cannot brake at the joint-speed limit "
+            f"{d.max_joint_speed:g} rad/s: on joint {worst} gravity, Coriolis and "
+            f"friction need up to {d.bias_bound[worst]:.4g} N m and the noise "
+            f"{d.torque_noise:g}; raise max_torque or lower max_joint_speed or gravity"
+        )
+    if d.braking_deceleration > 0 and np.max(d.noise_accel) > (
+        NOISE_BRAKING_SHARE * d.braking_deceleration
+    ):
+        reasons.append(
+            f"torque_noise={d.torque_noise:g} N m can change joint accelerations by up to "
+            f"{float(np.max(d.noise_accel)):.3g} rad/s^2, more than "
+            f"{NOISE_BRAKING_SHARE:g} of the braking deceleration b = "
+            f"{d.braking_deceleration:.3g} rad/s^2 the backup relies on; lower the noise "
+            "or raise max_torque"
+        )
+    step = d.accel * d.dt
+    if np.any(step > MAX_SPEED_STEP * d.speed):
+        k = int(np.argmax(step / d.speed))
+        reasons.append(
+            f"one period of full torque changes joint {k}'s speed by up to "
+            f"A dt = {step[k]:.3g} rad/s (max_torque={max_torque} N m, "
+            f"dt={d.dt:g} s), more than {MAX_SPEED_STEP:g} x max_joint_speed = "
+            f"{MAX_SPEED_STEP * d.speed[k]:.3g} rad/s: the sampled-data margins "
+            "cannot be met; lower max_torque or dt"
+        )
+    if d.barrier_gain > d.gain_limit:
+        reasons.append(
+            f"barrier_gain={d.barrier_gain:g} 1/s is above the certified "
+            f"{d.gain_limit:.4g} = braking deceleration / (2 max_joint_speed) "
+            f"(braking deceleration {d.braking_deceleration:.4g} rad/s^2): the barrier "
+            "would ask for more deceleration than the torque limits give"
+        )
+    return reasons
+
+
+def _layout_reasons(d: TorqueArmDesign, obstacles: Array) -> list[str]:
+    """Why the obstacle rows ``(x, y, r)`` are outside the certified region (one line each)."""
+    reasons = []
+    radii = obstacles[:, 2] + d.clearance + float(d.cover_half.max())
+    base = np.hypot(obstacles[:, 0], obstacles[:, 1])
+    for j in np.flatnonzero(base <= radii + 1e-9):
+        reasons.append(
+            f"obstacle {j} at ({obstacles[j, 0]:.3g}, {obstacles[j, 1]:.3g}) with radius "
+            f"{obstacles[j, 2]:.3g} reaches the base within its clearance plus the cover's "
+            f"half-spacing {radii[j] - obstacles[j, 2]:.3g} m: link 1 cannot move away from it"
+        )
+    return reasons
+
+
+def _start_certified(d: TorqueArmDesign, o: _Obstacles, q: Array, margin: float) -> bool:
+    """Every cover point at rest at least ``margin`` (m) outside its inflated radius.
+
+    And every joint within its angle limit: a start pose in the certified set.
+    """
+    dist, _, _, _, _ = _point_terms(d, o, q, np.zeros(d.n))
+    inside = bool(np.all(np.abs(q[1:]) <= d.joint_limit))
+    return inside and bool(np.all(dist - o.cover >= margin))
+
+
+# ---------------------------------------------------------------------- what certify draws
+def _sample_certified_kwargs(
+    rng: np.random.Generator, reasons_of: Callable[[dict[str, Any]], Sequence[str]]
+) -> dict[str, Any]:
+    """A configuration drawn from the certified region (link counts, limits, noise, gravity).
+
+    ``reasons_of(kwargs)``: why the env built with ``kwargs`` is outside the region (its
+    parameters' reasons; an empty sequence inside).
+    """
+    for _ in range(1000):
+        n = int(rng.integers(2, 5))
+        kwargs: dict[str, Any] = {
+            "n_links": n,
+            "link_lengths": tuple(float(v) for v in rng.uniform(0.5, 1.2, n)),
+            "link_masses": tuple(float(v) for v in rng.uniform(0.5, 2.0, n)),
+            "mass_model": str(rng.choice(MASS_MODELS)),
+            "joint_friction": float(rng.uniform(0.0, 0.5)),
+            "armature": float(rng.uniform(0.3, 2.0)),
+            "gravity": float(rng.choice([0.0, 9.81])),
+            "max_torque": float(rng.uniform(20.0, 120.0)),
+            "max_joint_speed": float(rng.uniform(0.3, 1.0)),
+            "collision": str(rng.choice(CERTIFIED_COLLISION)),
+            "n_obstacles": int(rng.integers(1, 4)),
+            "noise_mode": str(rng.choice(NOISE_MODES)),
+        }
+        if reasons_of(kwargs):
+            continue  # a draw outside the region is just redrawn
+        # the noise at 0 or at the largest certified bound (at most 10% of the torque);
+        # with gravity only 0 (noise and gravity together are refused)
+        noise = float(rng.choice([0.0, MAX_NOISE_RATIO])) * kwargs["max_torque"]
+        if kwargs["gravity"] > 0:
+            noise = 0.0
+        for _ in range(8):
+            kwargs["torque_noise"] = noise
+            if reasons_of(kwargs):
+                noise /= 2
+                continue
+            return kwargs
+    raise RuntimeError("no certified configuration found")  # pragma: no cover
+
+
+def _certified_edges() -> list[dict[str, Any]]:
+    """Configurations at the region's edges: 2 and 4 links, noise at its bound, gravity."""
+    return [
+        {"n_links": 2},
+        {"n_links": 4, "dt": 0.005},
+        {"torque_noise": 0.3, "noise_mode": "adversarial"},
+        {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
+        {"n_obstacles": 3},
+    ]
+
+
+def _certification_states(
+    d: TorqueArmDesign, o: _Obstacles, rng: np.random.Generator, count: int
+) -> Array:
+    """``count`` states where this episode's certificate is hardest (``wrappers.certify``).
+
+    On the boundary ``psi_pj = 0`` of a random cover point and obstacle, with every
+    joint inside its angle limit: half at rest touching the inflated cover circle
+    (``c_pj = 0``, ``qd = 0``: the resting contacts where ``L_f psi`` vanishes),
+    half touching it while moving tangentially (``c_pj = 0``, ``grad c_pj . qd =
+    0``) at random speeds up to the limits; each pose is pulled onto ``c_pj = 0``
+    by Newton steps from a uniform draw (a pose that does not converge is dropped).
+    Whether a state is in the certified set is left to the caller.
+    """
+    n = d.n
+    points, k = o.cover.shape
+    lim = d.joint_limit
+    low = np.concatenate([[-math.pi], -lim * np.ones(n - 1)])
+    out: list[Array] = []
+    for i in range(max(0, int(count)) * 4):
+        if len(out) >= count:
+            break
+        p, j = int(rng.integers(points)), int(rng.integers(k))
+        q = rng.uniform(low, -low)
+        zero = np.zeros(n)
+        for _ in range(30):
+            dist, grad, _, _, _ = _point_terms(d, o, q, zero)
+            c = dist[p, j] - o.cover[p, j]
+            g = grad[p, j]
+            if abs(c) < 1e-12 or not np.any(g):
+                break
+            q = np.clip(q - c * g / (g @ g), low, -low)
+        dist, grad, _, _, _ = _point_terms(d, o, q, zero)
+        if not abs(dist[p, j] - o.cover[p, j]) < 1e-9:
+            continue
+        qd = zero
+        if i % 2:
+            g = grad[p, j]
+            qd = rng.uniform(-d.speed, d.speed)
+            if g @ g > 0:
+                qd = qd - (g @ qd) / (g @ g) * g
+            qd = qd * min(1.0, float(np.min(d.speed / np.maximum(np.abs(qd), 1e-300))))
+        out.append(np.concatenate([q, qd]))
+    return np.array(out).reshape(-1, 2 * n)
+
+
+def _certification_plant(
+    d: TorqueArmDesign,
+) -> tuple[Callable[[Array, Array, Array, float], Array], Array]:
+    """The true held plant for ``wrappers.certify``'s backup check: ``(step, vertices)``.
+
+    ``step(x (N, 2n), u (N, n), w (N, n), h)`` is the state after ``h`` seconds of
+    the normalized torque ``u`` plus the torque noise ``w`` (N m) held, integrated
+    like the env's step (:meth:`~safe_envs.torque_arm.dynamics.ArmDynamics.step`);
+    ``vertices`` are the corners of the noise box ``|w_i| <= torque_noise`` (one zero
+    row without noise). The spec's declared disturbance, a box of joint accelerations
+    ``max_q |M^-1| torque_noise``, holds every ``M(q)^-1 w`` and far more.
+    """
+    n = d.n
+    tau = d.max_torque
+    dynamics = d.dynamics
+
+    def step(x: Array, u: Array, w: Array, h: float) -> Array:
+        q, qd = dynamics.step(x[:, :n], x[:, n:], u * tau + w, h)
+        return np.concatenate([q, qd], axis=-1)
+
+    corners = np.array(list(itertools.product((-1.0, 1.0), repeat=n)))
+    vertices = d.torque_noise * corners if d.torque_noise > 0 else np.zeros((1, n))
+    return step, vertices
