@@ -32,7 +32,7 @@ from __future__ import annotations
 import functools
 import math
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numba
 import numpy as np
@@ -341,23 +341,6 @@ def _clearances(d: TorqueArmDesign, o: _Obstacles, q: Array) -> tuple[Array, Arr
     return segment_clearances(q, d.lengths, o.centers, o.safe, d.links)
 
 
-def _link_clearances(
-    d: TorqueArmDesign, o: _Obstacles, q: Array, tip: Array
-) -> tuple[Array, Array]:
-    """Constraint clearances ``(rows, K)`` and every link's centre distance ``(n, K)`` at ``q``.
-
-    The rows are the links' (``collision="links"``) or the tip's alone (``tip``, its
-    position at ``q``).
-    """
-    _, _, dist = segment_clearances(q, d.lengths, o.centers, o.radii, True)
-    if d.links:
-        rows = dist - o.safe
-    else:
-        rel = tip - o.centers
-        rows = (np.hypot(rel[:, 0], rel[:, 1]) - o.safe)[None, :]
-    return rows, dist
-
-
 # ---------------------------------------------------------------------- the rows, one by one
 def _stacked_barriers(d: TorqueArmDesign, o: _Obstacles, x: Array) -> tuple[Array, Array]:
     """All barriers: ``psi_pj = dc_pj/dt + k c_pj`` per cover point, obstacle; then speeds.
@@ -424,6 +407,27 @@ def _constraint_grad(n: int, grad: Array, j: int) -> Array:
     else:
         out[1 + j - r - 3 * n + 1] = 1.0
     return out
+
+
+def _remembered(
+    memo: dict[str, tuple[bytes, Any]], what: str, x: Array, compute: Callable[[], Any]
+) -> tuple[Any, dict[str, tuple[bytes, Any]]]:
+    """``compute()`` unless ``memo`` holds ``what`` at the state ``x``; and the memo after.
+
+    The per-row callables (``Barrier.h``, ``grad``, ``rate_bound`` of each of the
+    spec's rows) each need the whole stacked computation at ``x``; a caller that walks
+    the rows at one state (the spec's validation at every reset, the generic
+    composition) pays for it once instead of once per row. Keyed by the state's bytes,
+    one entry per ``what`` (and period). The memo is never changed in place: a new one
+    comes back, so that a shallow copy of the env (each native sub-environment) keeps
+    its own.
+    """
+    key = x.tobytes()
+    hit = memo.get(what)
+    if hit is not None and hit[0] == key:
+        return hit[1], memo
+    value = compute()
+    return value, {**memo, what: (key, value)}
 
 
 def _jerk_bound(d: TorqueArmDesign, speed: Array) -> Array:

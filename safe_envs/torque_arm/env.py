@@ -38,12 +38,12 @@ from safe_envs.torque_arm.barriers import (
     _disturbance,
     _flat_terms,
     _kernel_args,
-    _link_clearances,
     _Obstacles,
     _obstacles,
     _rate_bounds,
     _reach_clf,
     _reach_clf_grad,
+    _remembered,
     _row_count,
     _row_names,
     _split_terms,
@@ -60,6 +60,12 @@ from safe_envs.torque_arm.dynamics import (
 )
 from safe_envs.torque_arm.layout import _layout_accepted, _sample_layout, _sample_target
 from safe_envs.torque_arm.nominal import ComputedTorqueReaching
+from safe_envs.torque_arm.observe import (
+    _constraint_margins,
+    _link_clearances,
+    _observation,
+    _report_figures,
+)
 from safe_envs.torque_arm.params import (
     COLLISION_MODES,
     MASS_MODELS,
@@ -79,7 +85,6 @@ from safe_envs.torque_arm.region import (
     _sample_certified_kwargs,
     _start_certified,
 )
-from safe_envs.torque_arm.report import _report_figures
 
 __all__ = ["TorqueArmReachEnv"]
 
@@ -469,22 +474,16 @@ class TorqueArmReachEnv(SafeEnv):
     def certification_states(self, rng: np.random.Generator, count: int) -> Array:
         """``count`` states where this episode's certificate is hardest (``wrappers.certify``).
 
-        On the boundary ``psi_pj = 0`` of a random cover point and obstacle, with every
-        joint inside its angle limit: half at rest touching the inflated cover circle
-        (``c_pj = 0``, ``qd = 0``: the resting contacts where ``L_f psi`` vanishes), half
-        touching it while moving tangentially at random speeds up to the limits
-        (:func:`~safe_envs.torque_arm.region._certification_states`). Whether a state is
-        in the certified set is left to the caller.
+        On ``psi_pj = 0``, at rest or moving tangentially
+        (:func:`~safe_envs.torque_arm.region._certification_states`).
         """
         return _certification_states(self.design, self._obstacles, rng, count)
 
     def certification_plant(self) -> tuple[Callable[[Array, Array, Array, float], Array], Array]:
         """The true held plant for ``wrappers.certify``'s backup check: ``(step, vertices)``.
 
-        ``step(x (N, 2n), u (N, n), w (N, n), h)`` is the state after ``h`` seconds of
-        the normalized torque ``u`` plus the torque noise ``w`` (N m) held, integrated
-        like :meth:`step`; ``vertices`` are the corners of the noise box ``|w_i| <=
-        torque_noise`` (one zero row without noise).
+        Integrated like :meth:`step`, with the corners of the noise box
+        (:func:`~safe_envs.torque_arm.region._certification_plant`).
         """
         return _certification_plant(self.design)
 
@@ -622,9 +621,8 @@ class TorqueArmReachEnv(SafeEnv):
     def _fused_terms(self, x: Array) -> BarrierTerms:
         """Every term of the barrier rows at ``x`` in one compiled pass (the filter's hot path).
 
-        :func:`~safe_envs.torque_arm.barriers._barrier_terms_kernel` (its module has the
-        math); the terms are views of :meth:`_fused_terms_flat`'s array, which the filter
-        reads without conversion.
+        Views of :meth:`_fused_terms_flat`'s array, which the filter reads as it is
+        (:func:`~safe_envs.torque_arm.barriers._barrier_terms_kernel` has the math).
         """
         return _split_terms(self._fused_terms_flat(x), self._n_rows, self.n_links)
 
@@ -636,23 +634,12 @@ class TorqueArmReachEnv(SafeEnv):
         return _flat_terms(self._kernel_args, self._flat_size, x)
 
     def _at_state(self, what: str, x: Array, compute: Callable[[], Any]) -> Any:
-        """``compute()``, remembered for the last state ``x`` (and period) of each ``what``.
+        """``compute()``, remembered for the last state ``x`` of each ``what``.
 
-        The per-row callables (``Barrier.h``, ``grad``, ``rate_bound`` of each of the
-        spec's rows) each need the whole stacked computation at ``x``; a caller that
-        walks the rows at one state (the spec's validation at every reset, the generic
-        composition) pays for it once instead of once per row. Keyed by the state's
-        bytes; forgotten when the layout changes (:meth:`_set_layout`). One entry per
-        ``what`` (and period), in a dict that is replaced, never changed in place, so
-        that a shallow copy of the env (each native sub-environment) keeps its own.
+        :func:`~safe_envs.torque_arm.barriers._remembered`; forgotten when the layout
+        changes (:meth:`_set_layout`).
         """
-        key = x.tobytes()
-        memo = self._row_memo
-        hit = memo.get(what)
-        if hit is not None and hit[0] == key:
-            return hit[1]
-        value = compute()
-        self._row_memo = {**memo, what: (key, value)}  # (rebinds: copies never share a write)
+        value, self._row_memo = _remembered(self._row_memo, what, x, compute)
         return value
 
     def _barrier_value(self, j: int, x: Array) -> Array:
@@ -703,12 +690,9 @@ class TorqueArmReachEnv(SafeEnv):
     def retreat_velocity(self, q: Array) -> Array:
         """The backup's target joint velocity at the pose ``q``: away from what is close.
 
-        Along the damped weighted least-squares direction that raises every cover-point
-        clearance within ``RETREAT_RANGE`` and every joint-angle room within
-        ``RETREAT_ANGLE`` of its limit, at most ``RETREAT_SPEED max_joint_speed`` per
-        joint, projected so that every high-order barrier keeps at least half of its
-        ``k c`` (:func:`~safe_envs.torque_arm.backup._retreat_velocity`); zero far from
-        every constraint.
+        At most ``0.1 max_joint_speed`` per joint, every high-order barrier keeping half
+        its ``k c``, zero far from every constraint
+        (:func:`~safe_envs.torque_arm.backup._retreat_velocity`).
         """
         return _retreat_velocity(self.design, self._obstacles, q)
 
@@ -770,28 +754,15 @@ class TorqueArmReachEnv(SafeEnv):
         return self._clearance_cache
 
     def _get_obs(self) -> np.ndarray:
-        n, o = self.n_links, self._obstacles
-        p = self._trail[-1]
-        c, _ = self._current_clearances()
-        obs = np.empty(3 * n + 4 + 4 * self.n_obstacles, dtype=np.float32)
-        obs[:n] = np.cos(self._q)
-        obs[n : 2 * n] = np.sin(self._q)
-        obs[2 * n : 3 * n] = self._qd / self.design.speed
-        obs[3 * n : 3 * n + 2] = self._target_xy
-        obs[3 * n + 2 : 3 * n + 4] = p - self._target_xy
-        per = obs[3 * n + 4 :].reshape(self.n_obstacles, 4)
-        per[:, :2] = o.centers - p
-        per[:, 2] = o.radii
-        per[:, 3] = c.min(axis=0)
-        return obs
+        rows, _ = self._current_clearances()
+        return _observation(
+            self.design, self._obstacles, self._q, self._qd, self._target_xy, self._trail[-1], rows
+        )
 
     def _get_info(self, u: Array, clipped: bool) -> dict[str, Any]:
         p = self._trail[-1]
         rows, dist = self._current_clearances()
-        lim, q, speed = self.joint_limit, self._q, self.design.speed
-        values = np.concatenate(
-            [rows.reshape(-1), speed - self._qd, speed + self._qd, lim - q[1:], lim + q[1:]]
-        )
+        values = _constraint_margins(self.design, rows, self._q, self._qd)
         d = math.hypot(p[0] - self._target_xy[0], p[1] - self._target_xy[1])
         return {
             "cost": float(values.min() < 0.0),

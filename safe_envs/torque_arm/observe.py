@@ -1,0 +1,106 @@
+"""What TorqueArmReach shows: the observation, the constraint margins of its infos, the figures.
+
+Free functions of the design, the episode's obstacles and the state; the native vector
+env computes the same numbers for every sub-environment at once
+(:mod:`~safe_envs.torque_arm.vector`).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from safe_envs.arms.kinematics import segment_clearances
+from safe_envs.interface import Line, Panel, Reference, SignalFigure, WorkspaceFigure
+from safe_envs.spec import Array
+from safe_envs.torque_arm.barriers import _Obstacles
+from safe_envs.torque_arm.design import TorqueArmDesign
+
+__all__: list[str] = []
+
+
+def _link_clearances(
+    d: TorqueArmDesign, o: _Obstacles, q: Array, tip: Array
+) -> tuple[Array, Array]:
+    """Constraint clearances ``(rows, K)`` and every link's centre distance ``(n, K)`` at ``q``.
+
+    The rows are the links' (``collision="links"``) or the tip's alone (``tip``, its
+    position at ``q``).
+    """
+    _, _, dist = segment_clearances(q, d.lengths, o.centers, o.radii, True)
+    if d.links:
+        rows = dist - o.safe
+    else:
+        rel = tip - o.centers
+        rows = (np.hypot(rel[:, 0], rel[:, 1]) - o.safe)[None, :]
+    return rows, dist
+
+
+def _observation(
+    d: TorqueArmDesign, o: _Obstacles, q: Array, qd: Array, target: Array, p: Array, rows: Array
+) -> np.ndarray:
+    """The observation (the env's docstring, "Observation Space") at ``(q, qd)``.
+
+    ``p`` is the end effector, ``rows`` the constraint clearances of
+    :func:`_link_clearances`.
+    """
+    n, k = d.n, o.centers.shape[0]
+    obs = np.empty(3 * n + 4 + 4 * k, dtype=np.float32)
+    obs[:n] = np.cos(q)
+    obs[n : 2 * n] = np.sin(q)
+    obs[2 * n : 3 * n] = qd / d.speed
+    obs[3 * n : 3 * n + 2] = target
+    obs[3 * n + 2 : 3 * n + 4] = p - target
+    per = obs[3 * n + 4 :].reshape(k, 4)
+    per[:, :2] = o.centers - p
+    per[:, 2] = o.radii
+    per[:, 3] = rows.min(axis=0)
+    return obs
+
+
+def _constraint_margins(d: TorqueArmDesign, rows: Array, q: Array, qd: Array) -> Array:
+    """``info["constraint_values"]``: the clearance rows, the speed and angle margins."""
+    lim, speed = d.joint_limit, d.speed
+    return np.concatenate([rows.reshape(-1), speed - qd, speed + qd, lim - q[1:], lim + q[1:]])
+
+
+def _report_figures(max_torque: Sequence[float]) -> tuple[SignalFigure | WorkspaceFigure, ...]:
+    """End-effector paths; link clearances ``c_i(t)``; torques against ``max_torque``.
+
+    The signals are the env's ``trace_signals``: ``end_effector``, ``link_clearance``
+    (one per link) and ``torque`` (one per joint).
+    """
+    n = len(max_torque)
+    clearance = Panel(
+        title="Link clearance min_j c_ij (below 0: violation)",
+        ylabel="clearance (m)",
+        lines=tuple(Line("link_clearance", f"{{config}} link {i}", index=i) for i in range(n)),
+        references=(Reference(0.0, "constraint boundary"),),
+    )
+    torques = tuple(
+        Panel(
+            title=f"Torque on joint {i}",
+            ylabel="torque (N m)",
+            lines=(Line("torque", index=i),),
+            references=(
+                Reference(max_torque[i], f"+max_torque {max_torque[i]:g}"),
+                Reference(-max_torque[i], "-max_torque"),
+            ),
+        )
+        for i in range(n)
+    )
+    return (
+        WorkspaceFigure(
+            name="paths",
+            caption="end-effector paths of the first episode over the workspace.",
+            path_signal="end_effector",
+            title="End-effector paths",
+        ),
+        SignalFigure(
+            name="signals",
+            caption="each link's clearance from the nearest obstacle and the applied "
+            "torques against their limits, first episode of each configuration.",
+            panels=(clearance, *torques),
+        ),
+    )
