@@ -128,15 +128,10 @@ def torque_arm_design(params: Mapping[str, Any]) -> TorqueArmDesign:
     b = BRAKING_FRACTION * float(np.min(spare / mass_rows))
     gain_limit = 0.5 * max(b, 0.0) / float(speed.max())
     collision = params["collision"]
-    link, frac, half = cover_points(a, params["points_per_link"])
-    if collision == "end_effector":
-        link, frac = link[-1:], frac[-1:]
-    cover_half = half[link] if collision != "end_effector" else np.zeros(1)
-    levers = np.array(
-        [[a[m] if m < i else (f * a[i] if m == i else 0.0) for m in range(n)]
-         for i, f in zip(link, frac, strict=True)]
-    )  # fmt: skip
+    link, frac, cover_half, levers = _cover(a, params["points_per_link"], collision)
     gain = params["barrier_gain"]
+    if gain is not None:
+        gain = check_range("barrier_gain", gain, 0.0, 1e3, low_inclusive=False)
     return TorqueArmDesign(
         n=n,
         lengths=a,
@@ -149,11 +144,7 @@ def torque_arm_design(params: Mapping[str, Any]) -> TorqueArmDesign:
         joint_limit=params["joint_limit"],
         clearance=params["clearance"],
         collision=collision,
-        barrier_gain=(
-            0.5 * gain_limit
-            if gain is None
-            else check_range("barrier_gain", gain, 0.0, 1e3, low_inclusive=False)
-        ),
+        barrier_gain=0.5 * gain_limit if gain is None else gain,
         reach=float(a.sum()),
         dynamics=dynamics,
         bias_bound=bias_bound,
@@ -172,3 +163,22 @@ def torque_arm_design(params: Mapping[str, Any]) -> TorqueArmDesign:
         cum=np.tril(np.ones((n, n))),
         levers=levers,
     )
+
+
+def _cover(a: Array, per_link: int, collision: str) -> tuple[Array, Array, Array, Array]:
+    """The cover points: their links, fractions, chord half-spacings ``s_i`` and levers.
+
+    ``per_link`` points on every link, or the tip alone (``collision="end_effector"``,
+    half-spacing 0). The levers ``l_pm`` give ``X_p = sum_m l_pm e(theta_m)``: ``a_m``
+    for the links before the point's, the point's fraction of its own link, 0 after.
+    """
+    n = a.shape[0]
+    link, frac, half = cover_points(a, per_link)
+    if collision == "end_effector":
+        link, frac = link[-1:], frac[-1:]
+    cover_half = half[link] if collision != "end_effector" else np.zeros(1)
+    levers = np.array(
+        [[a[m] if m < i else (f * a[i] if m == i else 0.0) for m in range(n)]
+         for i, f in zip(link, frac, strict=True)]
+    )  # fmt: skip
+    return link, frac, cover_half, levers

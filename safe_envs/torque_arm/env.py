@@ -1,11 +1,12 @@
 """TorqueArmReachEnv: a torque-controlled planar arm (chapter eq. 9.2) whose links avoid obstacles.
 
-The env itself: its parameters, reset and step, observations and infos, the spec it
-builds each episode and what the reports read. The math lives beside it, as free
-functions of the design (:mod:`~safe_envs.torque_arm.design`) and the state: the rows in
+The env itself: its parameters, reset and step, the spec it builds each episode and the
+hooks the reports read. The math lives beside it as free functions of the design
+(:mod:`~safe_envs.torque_arm.design`) and the state: the rows in
 :mod:`~safe_envs.torque_arm.barriers`, the backup in :mod:`~safe_envs.torque_arm.backup`,
 the certified region in :mod:`~safe_envs.torque_arm.region`, the layouts in
-:mod:`~safe_envs.torque_arm.layout`.
+:mod:`~safe_envs.torque_arm.layout`, the observation and infos in
+:mod:`~safe_envs.torque_arm.observe`.
 """
 
 from __future__ import annotations
@@ -383,6 +384,13 @@ class TorqueArmReachEnv(SafeEnv):
         allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
+        """Check the parameters, derive the design, judge the certified region.
+
+        One pass over the 27 parameters, each checked in the signature's order (the
+        first bad one is the one named), then the design
+        (:func:`~safe_envs.torque_arm.design.torque_arm_design`), the region's reasons and
+        the fixed target and obstacles: the body is a list of one-line checks.
+        """
         n = self.n_links = _check_count("n_links", n_links, 2, 8, " in [2, 8]")
         self.link_lengths = _per_link("link_lengths", link_lengths, n, 1.0, 0.05, 10.0)
         self.link_masses = _per_link("link_masses", link_masses, n, 1.0, 1e-3, 1e3)

@@ -1,12 +1,12 @@
 """TorqueArmReach's certified region: its reasons, its sampler and edges, its hard states.
 
 The region (the env's docstring, "Certified Region"): the parameters the certificate
-covers (:func:`_parameter_reasons`: link counts, collision mode, noise, braking, the
-speed a period of full torque adds, the gain), the layouts (:func:`_layout_reasons`:
-obstacles clear of the base) and the start poses (:func:`_start_certified`). What
-``python -m wrappers.certify`` and the campaigns draw from it:
-:func:`_sample_certified_kwargs`, :func:`_certified_edges`, the hardest states of an
-episode (:func:`_certification_states`) and the true held plant
+covers (:func:`_parameter_reasons`: link counts, collision mode, noise; and
+:func:`_budget_reasons`: braking, the speed a period of full torque adds, the gain), the
+layouts (:func:`_layout_reasons`: obstacles clear of the base) and the start poses
+(:func:`_start_certified`). What ``python -m wrappers.certify`` and the campaigns draw
+from it: :func:`_sample_certified_kwargs`, :func:`_certified_edges`, the hardest states
+of an episode (:func:`_certification_states`) and the true held plant
 (:func:`_certification_plant`).
 """
 
@@ -37,10 +37,13 @@ __all__: list[str] = []
 
 # ---------------------------------------------------------------------- reasons
 def _parameter_reasons(d: TorqueArmDesign) -> list[str]:
-    """Why the design's parameters are outside the certified region (one line each)."""
+    """Why the design's parameters are outside the certified region (one line each).
+
+    The model's (link count, collision mode, noise), then the torque budget's
+    (:func:`_budget_reasons`).
+    """
     reasons = []
     n = d.n
-    max_torque = d.max_torque.tolist()
     if n not in CERTIFIED_N_LINKS:
         reasons.append(f"n_links={n} is outside the certified 2-4 (the bounds are sampled)")
     if d.collision not in CERTIFIED_COLLISION:
@@ -66,6 +69,13 @@ def _parameter_reasons(d: TorqueArmDesign) -> list[str]:
             "feasible (issue 12); set torque_noise=0 or gravity=0, or pass "
             "allow_uncertified=True"
         )
+    return reasons + _budget_reasons(d)
+
+
+def _budget_reasons(d: TorqueArmDesign) -> list[str]:
+    """Why the torque budget does not certify the design (braking, noise, period, gain)."""
+    reasons = []
+    max_torque = d.max_torque.tolist()
     if d.braking_deceleration <= 0:
         worst = int(np.argmin(d.braking_spare))
         reasons.append(
