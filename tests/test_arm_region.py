@@ -25,11 +25,9 @@ from safe_envs.arm_reach import (
     MAX_STEP_ANGLE,
     RADIAL_SAFETY,
     ArmReachEnv,
-    _crevice_gap,
-    _push_speed_table,
-    _radial_ratios,
     forward_kinematics,
 )
+from safe_envs.arm_reach.env import _crevice_gap, _push_speed_table, _radial_ratios
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from safe_envs.spec import SafetySpec
 from tests.test_certification import _condition_rows
