@@ -536,7 +536,7 @@ class ArmReachEnv(SafeEnv):
     about the joints is tangent to the inflated disk (for link 0, the point on
     the line from the base through ``c_j``: ``L_g h = 0`` at ``h = 0``, so the
     sampled-data row ``0 >= M dt / 2`` has no solution;
-    ``tests/test_arm_collision.py`` builds that state); these *sub-arm singular
+    ``tests/arm_reach/test_arm_collision.py`` builds that state); these *sub-arm singular
     radii* ``|a_0 +- .. +- t a_i|`` fill the workspace. Several cover points of
     one obstacle also bind together (a link sliding along a disk, a disk in the
     crook between two links), which a per-obstacle crevice gap does not cover.
