@@ -3,7 +3,9 @@
 The package re-exports what users import from ``safe_envs.arm_reach``.
 """
 
-from safe_envs.arm_reach.env import (
+from safe_envs.arm_reach.env import ArmReachEnv, ArmReachVectorEnv
+from safe_envs.arm_reach.nominal import ArmReachInverseKinematics, ArmReachReaching, two_link_ik
+from safe_envs.arm_reach.params import (
     CERTIFIED_N_LINKS,
     COLLISION_MODES,
     CREVICE_SAFETY,
@@ -17,19 +19,14 @@ from safe_envs.arm_reach.env import (
     RADIAL_SAFETY,
     SAMPLING_HITS,
     SAMPLING_TRIALS,
+)
+from safe_envs.arm_reach.reachability import (
     SHIPPED_ARM_LAYOUTS,
-    ArmReachEnv,
-    ArmReachInverseKinematics,
-    ArmReachReaching,
-    ArmReachVectorEnv,
     arm_parameters,
     arm_problem,
     arm_table_name,
-    forward_kinematics,
-    jacobian,
-    joint_positions,
-    two_link_ik,
 )
+from safe_envs.arms.kinematics import forward_kinematics, jacobian, joint_positions
 
 __all__ = [
     "CERTIFIED_N_LINKS",

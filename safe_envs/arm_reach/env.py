@@ -24,6 +24,28 @@ import numba
 import numpy as np
 from gymnasium import spaces
 
+from safe_envs.arm_reach.nominal import ArmReachReaching
+from safe_envs.arm_reach.params import (
+    CERTIFIED_N_LINKS,
+    COLLISION_MODES,
+    CREVICE_SAFETY,
+    ENV_ID,
+    LINKS_UNCERTIFIED,
+    MAX_ABS_ANGLE,
+    MAX_NOISE_RATIO,
+    MAX_OBSTACLE_EXTENT,
+    MAX_POINTS_PER_LINK,
+    MAX_STEP_ANGLE,
+    NOISE_MODES,
+    RADIAL_SAFETY,
+    SAMPLING_HITS,
+    SAMPLING_TRIALS,
+)
+from safe_envs.arm_reach.reachability import (
+    arm_reachability_problems,
+    arm_shipped_tables,
+    arm_value_table_refs,
+)
 from safe_envs.arms.kinematics import (
     _angles,
     cover_points,
@@ -42,59 +64,11 @@ from safe_envs.errors import (
     check_reset_options,
 )
 from safe_envs.interface import Figure, SafeEnv, WorkspaceFigure
-from safe_envs.reachability import ReachabilityProblem, value_table_refs
+from safe_envs.reachability import ReachabilityProblem
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, Lyapunov, SafetySpec
 from safe_envs.vector import Group, NativeVectorEnv, stack_infos
 
-__all__ = [
-    "SHIPPED_ARM_LAYOUTS",
-    "ArmReachEnv",
-    "ArmReachInverseKinematics",
-    "ArmReachReaching",
-    "ArmReachVectorEnv",
-    "arm_parameters",
-    "arm_problem",
-    "arm_table_name",
-    "forward_kinematics",
-    "jacobian",
-    "joint_positions",
-    "two_link_ik",
-]
-
-NOISE_MODES = ("uniform", "extreme", "adversarial")
-#: what must keep clear of the obstacles: the end effector (the default) or every link
-COLLISION_MODES = ("end_effector", "links")
-#: cover points per link allowed with ``collision="links"``
-MAX_POINTS_PER_LINK = 32
-#: why ``collision="links"`` lies outside the certified region (see ArmReachEnv, "Certified Region")
-LINKS_UNCERTIFIED = (
-    "collision='links' is outside the certified region: each link barrier (a cover point's "
-    "||X_p - c_j||^2 - (r_j + delta)^2 - s_i^2) is sound, robust and sampled-data safe while "
-    "the filter's rows are feasible, but no condition is derived under which every row can "
-    "be met at once: several cover points of one obstacle bind together (a link sliding "
-    "along a disk, a disk in the crook between two links), and a point's push vanishes where "
-    "its circle about the joints is tangent to the inflated disk; where the rows are "
-    "infeasible the shield applies the backup action (zero joint velocity, which keeps every "
-    "link clear without noise)"
-)
-
-# The certified region (see ArmReachEnv, "Certified Region").
-#: link counts the certificate covers
-CERTIFIED_N_LINKS = (2, 3)
-#: largest certified joint_speed_noise / max_joint_speed
-MAX_NOISE_RATIO = 0.2
-#: largest certified joint angle per step, max_joint_speed * dt (rad)
-MAX_STEP_ANGLE = 0.1
-#: the radial test must hold with the sampled-data margin raised by this factor
-RADIAL_SAFETY = 1.1
-#: the gap between two inflated disks must be this many times the crevice estimate
-CREVICE_SAFETY = 2.0
-#: sampled layouts: at least this many of that many trial draws must be certified
-SAMPLING_TRIALS, SAMPLING_HITS = 300, 3
-#: reset options: joint angles beyond this (rad) are refused (wrapping loses all precision)
-MAX_ABS_ANGLE = 1e3
-#: obstacle coordinates and radii beyond this many reaches are refused
-MAX_OBSTACLE_EXTENT = 1e3
+__all__ = ["ArmReachEnv", "ArmReachVectorEnv"]
 
 # The push-speed table v(r, beta) of the radial certificate.
 _PUSH_R_BINS = 256  # end-effector radius bins over [0, reach]
@@ -622,7 +596,7 @@ class ArmReachEnv(SafeEnv):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 20}
-    env_id: ClassVar[str] = "safe_envs/ArmReach-v0"
+    env_id: ClassVar[str] = ENV_ID
     default_reachability_problem: ClassVar[str] = "arm_obstacle_brt"
 
     def __init__(
@@ -1809,7 +1783,7 @@ class ArmReachEnv(SafeEnv):
             units="state: rad; action: fraction of max_joint_speed; h: m^2"
             + ("; link constraints: m" if self._links else ""),
             vectorized=True,
-            value_tables=self._value_table_refs(),  # HJ tables of this layout, if fixed
+            value_tables=arm_value_table_refs(self),  # HJ tables of this layout, if fixed
             stacked_barriers=stacked,
             fused_terms=fused,
             fused_terms_flat=flat,
@@ -1956,34 +1930,12 @@ class ArmReachEnv(SafeEnv):
     @classmethod
     def reachability_problems(cls) -> Mapping[str, Callable[..., ReachabilityProblem]]:
         """``arm_obstacle_brt`` and ``arm_reach_avoid`` (:func:`arm_problem`; fixed layouts)."""
-        return {
-            name: functools.partial(arm_problem, mode=mode) for mode, name in _ARM_PROBLEMS.items()
-        }
+        return arm_reachability_problems()
 
     @classmethod
     def shipped_tables(cls) -> list[tuple[str, str, dict[str, Any]]]:
         """Both problems for each layout of :data:`SHIPPED_ARM_LAYOUTS` (2 and 3 links)."""
-        return [
-            (arm_table_name(problem, n), problem, dict(layout))
-            for n, layout in SHIPPED_ARM_LAYOUTS.items()
-            for problem in _ARM_PROBLEMS.values()
-        ]
-
-    def _value_table_refs(self) -> tuple[Any, ...]:
-        """The spec's HJ tables: both problems, for a fixed layout and 2 or 3 links; else none.
-
-        Each points at the shipped table of that problem (``safe_envs/data/hj``);
-        the shields check its parameters against this episode's when they load it.
-        """
-        if self.target is None or self.obstacles is None or self.n_links not in (2, 3):
-            return ()
-        if self._links:  # the tables model the end-effector constraint only
-            return ()
-        return value_table_refs(
-            self.env_id,
-            arm_parameters(self, episode=True),
-            [(name, arm_table_name(name, self.n_links)) for name in _ARM_PROBLEMS.values()],
-        )
+        return arm_shipped_tables()
 
     def trace_signals(self, info: Mapping[str, Any] | None) -> dict[str, Any]:
         """``end_effector``: the position ``p(q)`` (m), at the reset and every step."""
@@ -2042,7 +1994,6 @@ class ArmReachEnv(SafeEnv):
         )
 
 
-# ---------------------------------------------------------------------- nominal controllers
 # ---------------------------------------------------------------------- the native vector env
 #: groups of at most this many sub-environments step through the single env's own step
 _SCALAR_MAX = 8
@@ -2380,232 +2331,3 @@ class ArmReachVectorEnv(NativeVectorEnv):
         centres, safe = flat[n : n + 2 * k], flat[n + 2 * k :]
         terms = [(centres[2 * j], centres[2 * j + 1], safe[j] * safe[j]) for j in range(k)]
         return env._fused_terms_with(np.asarray(flat[:n]), np.array(terms).reshape(k, 3))
-
-
-def two_link_ik(target: Array, a1: float, a2: float) -> Array:
-    """Joint angles that put a 2-link end effector on ``target`` (chapter eq. 61).
-
-    ``theta_2 = -arccos((r^2 - a1^2 - a2^2) / (2 a1 a2))`` and
-    ``theta_1 = arccos((a1^2 + r^2 - a2^2) / (2 a1 r)) + atan2(y, x)`` with
-    ``r = ||target||``: the chapter's branch (the elbow on the side of
-    increasing ``theta_1``). Eq. 61 prints ``theta_2`` with the opposite sign,
-    which does not satisfy eq. 65 together with its ``theta_1``; this pair does
-    (tested). Targets outside the workspace are projected onto its boundary.
-    """
-    x, y = float(target[0]), float(target[1])
-    r = float(np.clip(np.hypot(x, y), abs(a1 - a2) + 1e-9, a1 + a2 - 1e-9))
-    c2 = np.clip((r * r - a1 * a1 - a2 * a2) / (2 * a1 * a2), -1.0, 1.0)
-    c1 = np.clip((a1 * a1 + r * r - a2 * a2) / (2 * a1 * r), -1.0, 1.0)
-    return np.array([np.arccos(c1) + np.arctan2(y, x), -np.arccos(c2)])
-
-
-class ArmReachInverseKinematics:
-    """Practice Problem 3: inverse kinematics plus a proportional joint controller (2 links).
-
-    ``e = theta_des - theta`` (eq. 62, wrapped to ``[-pi, pi)``) and
-    ``qdot = K e`` with ``K = diag(k_1, k_2) > 0``: ``edot = -K e``, so the error
-    decays exponentially. (Eq. 63 writes ``edot = +u``; with the chapter's
-    ``u = -K e`` that would diverge, so the sign is the stabilising one here.)
-    Scaled to action units and clipped to the box.
-    """
-
-    def __init__(self, env: ArmReachEnv, gains: tuple[float, float] = (2.0, 2.0)) -> None:
-        if env.n_links != 2:
-            raise ValueError(
-                f"ArmReachInverseKinematics is the 2-link controller of Problem 3; this arm has "
-                f"{env.n_links} links (use ArmReachReaching for n links)"
-            )
-        self.a1, self.a2 = env.link_lengths
-        self.speed = env.max_joint_speed
-        self.gains = np.asarray(gains, dtype=np.float64)
-
-    def __call__(self, obs: Array) -> Array:
-        """Action for one observation (the layout of :class:`ArmReachEnv`)."""
-        q = np.arctan2(obs[2:4], obs[:2])
-        target = np.asarray(obs[4:6], dtype=np.float64)
-        error = two_link_ik(target, self.a1, self.a2) - q
-        error = (error + np.pi) % (2 * np.pi) - np.pi
-        return np.clip(self.gains * error / self.speed, -1.0, 1.0).astype(np.float32)
-
-
-class ArmReachReaching:
-    """Damped least-squares task-space controller: drive ``p`` straight to the target.
-
-    ``qdot = J^T (J J^T + lambda^2 I)^{-1} k_p (p_target - p)``, scaled to the
-    action units and clipped to the box. A greedy controller: with the default
-    layout its straight path runs through the obstacle (Figure 9.8). The env's
-    :meth:`~ArmReachEnv.nominal_policy`.
-    """
-
-    def __init__(self, env: ArmReachEnv, gain: float = 2.0, damping: float = 0.1) -> None:
-        self.n = env.n_links
-        self.lengths = np.asarray(env.link_lengths)
-        self.speed = env.max_joint_speed
-        self.gain, self.damping = gain, damping
-
-    def __call__(self, obs: Array) -> Array:
-        """Action for one observation (the layout of :class:`ArmReachEnv`)."""
-        n = self.n
-        q = np.arctan2(obs[n : 2 * n], obs[:n])
-        error = -np.asarray(obs[2 * n + 2 : 2 * n + 4], dtype=np.float64)  # p_target - p
-        jac = jacobian(q, self.lengths)
-        jjt = jac @ jac.T + self.damping**2 * np.eye(2)
-        qdot = jac.T @ np.linalg.solve(jjt, self.gain * error)
-        return np.clip(qdot / self.speed, -1.0, 1.0).astype(np.float32)
-
-
-# ---------------------------------------------------------------------- HJ reachability
-#: mode -> problem name (the ``--problem`` of ``python -m wrappers.hj compute``)
-_ARM_PROBLEMS = {"brt": "arm_obstacle_brt", "reach_avoid": "arm_reach_avoid"}
-#: problem name -> the table name's suffix (after ``arm<n_links>_``)
-_ARM_TABLE_SUFFIX = {"arm_obstacle_brt": "obstacle_brt", "arm_reach_avoid": "reach_avoid"}
-
-#: the fixed ArmReach layouts whose tables ship with the package (``--env-kwargs`` of the env)
-SHIPPED_ARM_LAYOUTS: dict[int, dict[str, Any]] = {
-    2: {
-        "n_links": 2,
-        "target": (-0.6, 1.2),
-        "obstacles": [(0.2, 1.1, 0.2)],
-        "joint_speed_noise": 0.1,
-    },
-    3: {
-        "n_links": 3,
-        "target": (-1.2, 1.5),
-        "obstacles": [(0.3, 1.65, 0.3)],
-        "joint_speed_noise": 0.1,
-    },  # Figure 9.8's layout
-}
-
-
-def arm_table_name(problem: str, n_links: int) -> str:
-    """The table name of problem ``problem`` for ``n_links`` links, e.g. ``arm3_obstacle_brt``."""
-    return f"arm{n_links}_{_ARM_TABLE_SUFFIX[problem]}"
-
-
-def arm_parameters(env: Any, episode: bool = False) -> dict[str, Any]:
-    """The parameters an arm table depends on (a fixed layout: ``target=``, ``obstacles=``).
-
-    ``episode=True`` reads the current episode's layout (which
-    ``reset(options=...)`` may have changed) instead of the constructor's.
-    """
-    base = getattr(env, "unwrapped", env)
-    if base.target is None or base.obstacles is None:
-        raise ValueError(
-            "an ArmReach value table needs a fixed layout: make the env with target=(x, y) and "
-            "obstacles=[(x, y, r), ...] (the default samples a new layout every episode)"
-        )
-    target = base.current_target if episode else base.target
-    obstacles = base.current_obstacles if episode else base.obstacles
-    return {
-        "n_links": base.n_links,
-        "link_lengths": list(base.link_lengths),
-        "max_joint_speed": base.max_joint_speed,
-        "joint_speed_noise": base.joint_speed_noise,
-        "clearance": base.clearance,
-        "target": [float(t) for t in target],
-        "obstacles": [[float(v) for v in o] for o in obstacles],
-        "success_tolerance": base.success_tolerance,
-        "dt": base.dt,  # the control period the table's filters are certified for (at most)
-    }
-
-
-def arm_problem(
-    env: Any, mode: str = "brt", shape: tuple[int, ...] | None = None, horizon: float | None = None
-) -> ReachabilityProblem:
-    """The obstacle BRT (``mode="brt"``) or the reach-avoid tube (``"reach_avoid"``) of ArmReach.
-
-    - **Obstacle BRT**: joint space ``q`` (periodic), ``qdot = s u + w`` with
-      ``|w_i| <= joint_speed_noise``; ``l(q) = min_j (||p(q) - c_j|| - (r_j +
-      delta))``, the end effector's clearance in metres; ``V = min(V, l)``.
-    - **Reach-avoid** (eq. 9.48-9.50): target ``{l <= 0}`` with ``l(q) =
-      ||p(q) - p_target|| - tolerance``, unsafe set ``{g >= 0}`` with ``g(q) =
-      max_j (r_j + delta - ||p(q) - c_j||)``; the solver keeps ``G~ =
-      max(min(G~, l), g)`` with the control minimising ``G~`` (eq. 9.49, 9.51),
-      and the table stores ``V = -G~`` so that ``V >= 0`` is the tube.
-
-    Needs a fixed layout and 2 or 3 links (grids grow as ``N^n``). JAX is
-    imported by the problem's ``builder`` only.
-    """
-    if mode not in _ARM_PROBLEMS:
-        raise ValueError(f"mode must be 'brt' or 'reach_avoid', got {mode!r}")
-    p = arm_parameters(env)
-    if getattr(getattr(env, "unwrapped", env), "collision", "end_effector") != "end_effector":
-        raise ValueError(
-            "the ArmReach HJ problems model the end-effector constraint only; this env has "
-            "collision='links' (make it with collision='end_effector')"
-        )
-    n = p["n_links"]
-    if n not in (2, 3):
-        raise ValueError(f"HJ tables are for 2 or 3 links (grids grow as N^n), got {n}")
-    shape = tuple(shape) if shape is not None else ((101, 101) if n == 2 else (51, 51, 51))
-    if horizon is None:
-        horizon = 4.0 if mode == "brt" else 6.0
-    if len(shape) != n:
-        raise ValueError(f"shape must have {n} entries for {n} links, got {shape}")
-
-    def build() -> tuple[Any, Any, Any]:
-        import jax.numpy as jnp
-        from hj_reachability import dynamics, sets
-
-        speed, noise = p["max_joint_speed"], p["joint_speed_noise"]
-        lengths = jnp.asarray(p["link_lengths"])
-        obstacles = jnp.asarray(p["obstacles"])
-        target = jnp.asarray(p["target"])
-        delta = p["clearance"]
-        eye = jnp.eye(n)
-
-        class JointSpeedDynamics(dynamics.ControlAndDisturbanceAffineDynamics):
-            """``qdot = s u + w``: joint-speed commands with a bounded joint-speed error."""
-
-            def __init__(self, control_mode: str, disturbance_mode: str) -> None:
-                super().__init__(
-                    control_mode,
-                    disturbance_mode,
-                    sets.Box(-jnp.ones(n), jnp.ones(n)),
-                    sets.Box(-noise * jnp.ones(n), noise * jnp.ones(n)),
-                )
-
-            def open_loop_dynamics(self, state: Any, time: Any) -> Any:
-                return jnp.zeros(n)
-
-            def control_jacobian(self, state: Any, time: Any) -> Any:
-                return speed * eye
-
-            def disturbance_jacobian(self, state: Any, time: Any) -> Any:
-                return eye
-
-        def end_effector(states: Any) -> Any:
-            angles = jnp.cumsum(states, axis=-1)
-            return jnp.stack([jnp.cos(angles) @ lengths, jnp.sin(angles) @ lengths], axis=-1)
-
-        def clearance(states: Any) -> Any:
-            ee = end_effector(states)
-            dist = jnp.linalg.norm(ee[..., None, :] - obstacles[:, :2], axis=-1)
-            return jnp.min(dist - (obstacles[:, 2] + delta), axis=-1)
-
-        if mode == "brt":
-            return JointSpeedDynamics("max", "min"), clearance, None
-
-        def to_target(states: Any) -> Any:
-            return jnp.linalg.norm(end_effector(states) - target, axis=-1) - p["success_tolerance"]
-
-        def obstacle(states: Any) -> Any:
-            return -clearance(states)
-
-        # eq. 9.49-9.51: the control minimises G~, the disturbance maximises it
-        return JointSpeedDynamics("min", "max"), to_target, obstacle
-
-    return ReachabilityProblem(
-        name=arm_table_name(_ARM_PROBLEMS[mode], n),
-        env_id=ArmReachEnv.env_id,
-        params=p,
-        lo=(-math.pi,) * n,
-        hi=(math.pi,) * n,
-        shape=shape,
-        periodic=(True,) * n,
-        monotone=(0,) * n,
-        state_names=tuple(f"q{i + 1}" for i in range(n)),
-        mode=mode,
-        horizon=horizon,
-        builder=build,
-    )
