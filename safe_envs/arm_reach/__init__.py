@@ -3,7 +3,7 @@
 The package re-exports what users import from ``safe_envs.arm_reach``.
 """
 
-from safe_envs.arm_reach.env import ArmReachEnv, ArmReachVectorEnv
+from safe_envs.arm_reach.env import ArmReachEnv
 from safe_envs.arm_reach.nominal import ArmReachInverseKinematics, ArmReachReaching, two_link_ik
 from safe_envs.arm_reach.params import (
     CERTIFIED_N_LINKS,
@@ -26,6 +26,7 @@ from safe_envs.arm_reach.reachability import (
     arm_problem,
     arm_table_name,
 )
+from safe_envs.arm_reach.vector import ArmReachVectorEnv
 from safe_envs.arms.kinematics import forward_kinematics, jacobian, joint_positions
 
 __all__ = [
