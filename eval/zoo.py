@@ -34,11 +34,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import safe_envs
 from safe_envs.errors import ConfigurationError, SafeEnvsError
 
 __all__ = ["evaluate_group", "main", "ship_run"]
 
-ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+#: the envs the package trains agents on (its one list)
+ENVS = list(safe_envs.TRAINED_ENVS)
 COPIED = ("args.json", "config.yaml", "command.txt", "summary.json", "vecnormalize.pkl")
 
 
@@ -46,7 +48,7 @@ def ship_run(run: Path, dest: Path, algo: str) -> None:
     """Copy the run folder ``run`` to ``dest``, its model without optimizer moments."""
     from stable_baselines3.common.save_util import recursive_getattr
 
-    from train.run import algo_class
+    from train.algos import algo_class
 
     model = algo_class(algo).load(run / "model.zip", device="cpu")
     for name in model._get_torch_save_params()[0]:  # the state dicts SB3 saves
@@ -91,7 +93,7 @@ def _markdown(manifest: dict[str, Any]) -> str:
         "",
         "Default agents shipped with safe-envs, loadable by name: "
         "`python -m eval --compare zoo:NAME:SHIELD ...`, "
-        '`SafePolicy.from_zoo("NAME", env)`. Written by `python -m eval.zoo` (each agent\'s '
+        '`train.agents.zoo_policy("NAME", env)`. Written by `python -m eval.zoo` (each agent\'s '
         "command below); every number below is in `manifest.json` with its command.",
         "",
         "Evaluation is deterministic given the model (deterministic policy, seeded resets): "

@@ -47,12 +47,14 @@ from typing import Any
 
 import numpy as np
 
+import safe_envs
 from safe_envs.errors import ConfigurationError, SafeEnvsError, check_range
 from train.cli import StrictParser
 
 __all__ = ["main", "table"]
 
-ENVS = ["safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"]
+#: the envs the package trains agents on (its one list)
+ENVS = list(safe_envs.TRAINED_ENVS)
 
 #: a configuration of the table: (env id, algorithm, shield)
 Key = tuple[str, str, str]
@@ -208,20 +210,15 @@ def evaluate(configs: list[Any], episodes: int) -> dict[Key, dict[str, Any]]:
     One :class:`eval.runner.Configuration` per (env, algorithm, shield) holding its
     seeds' run folders, behind the shield they trained with; ``episodes`` per seed.
     """
-    from eval.cli import _label
-    from eval.metrics import summarize
-    from eval.policies import resolve_policy
-    from eval.runner import Configuration, run_configuration
+    from eval.runner import evaluate_run_folders
 
     groups: dict[Key, list[Any]] = {}
     for cfg in configs:
         groups.setdefault((cfg.env, cfg.algo, cfg.shield), []).append(cfg)
     out = {}
     for (env, algo, shield), group in groups.items():
-        sources = [resolve_policy(str(c.run_dir())) for c in sorted(group, key=lambda c: c.seed)]
-        config = Configuration(_label(sources[0], shield), env, sources, shield)
-        result = run_configuration(config, [], episodes, traces_per_run=0)
-        out[(env, algo, shield)] = summarize(result.episodes)
+        folders = [str(c.run_dir()) for c in sorted(group, key=lambda c: c.seed)]
+        out[(env, algo, shield)] = evaluate_run_folders(env, folders, shield, episodes)
     return out
 
 
@@ -304,7 +301,7 @@ def main(argv: list[str] | None = None) -> int:
         _check_backend_options(args)
         hyperparams = parse_key_values(args.hyperparams, "--hyperparams")
         shield_kwargs = parse_key_values(args.shield_kwargs, "--shield-kwargs")
-        from train.run import LAGRANGIAN
+        from train.algos import LAGRANGIAN
 
         if args.cost_limit is not None and not set(args.algos) & set(LAGRANGIAN):
             raise ConfigurationError(
