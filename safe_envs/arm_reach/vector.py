@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from safe_envs.arm_reach.barriers import fused_terms_with, rate_bound_at
 from safe_envs.arm_reach.env import ArmReachEnv
 from safe_envs.arms.kinematics import forward_kinematics, jacobian
 from safe_envs.spec import Array, Barrier, BarrierTerms, Disturbance, SafetySpec
@@ -145,7 +146,7 @@ class ArmReachVectorEnv(NativeVectorEnv):
             u = np.clip(u, -1.0, 1.0)
         q = env._wrap(self._q[group] + env.dt * (env.max_joint_speed * u + self._noise(ids)))
         self._q[group] = q
-        p = forward_kinematics(q, env._a)
+        p = forward_kinematics(q, env.design.lengths)
         target, centers = self._target[group], self._centers[group]
         radii, safe = self._radii[group], self._safe[group]
         diff = p[:, None, :] - centers
@@ -199,8 +200,7 @@ class ArmReachVectorEnv(NativeVectorEnv):
         for p, i in enumerate(ids.tolist()):
             e = self._episodes[i]
             e._q = self._q[i].copy()
-            e._trail = [forward_kinematics(e._q, e._a)]
-            e._link_cache = None
+            e._trail = [forward_kinematics(e._q, e.design.lengths)]
             steps.append(e.step(u[p]))
             self._q[i] = e._q
         return (
@@ -216,7 +216,7 @@ class ArmReachVectorEnv(NativeVectorEnv):
             return np.stack([self._observe_one(i) for i in range(self.num_envs)])
         n, k = self._n, self._k
         q = self._q
-        p = forward_kinematics(q, env._a)
+        p = forward_kinematics(q, env.design.lengths)
         rel = self._centers - p[:, None, :]
         clear = np.sqrt(np.einsum("nkd,nkd->nk", rel, rel)) - self._safe
         obs = np.empty((self.num_envs, 2 * n + 4 + 4 * k), dtype=np.float32)
@@ -233,8 +233,7 @@ class ArmReachVectorEnv(NativeVectorEnv):
     def _observe_one(self, i: int) -> np.ndarray:
         e = self._episodes[i]
         e._q = self._q[i].copy()
-        e._trail = [forward_kinematics(e._q, e._a)]
-        e._link_cache = None
+        e._trail = [forward_kinematics(e._q, e.design.lengths)]
         return e._get_obs()
 
     # ------------------------------------------------------------------ the layout spec
@@ -296,12 +295,12 @@ class ArmReachVectorEnv(NativeVectorEnv):
         return q, centres, x[..., n + 2 * k :]
 
     def _layout_stacked(self, x: Array) -> tuple[Array, Array]:
-        """:meth:`ArmReachEnv._stacked` with the layout read from the state, and its gradient."""
+        """The end-effector barriers and their gradients with the layout read from the state."""
         env = self.single_env
         n, k = self._n, self._k
         q, centres, safe = self._split(x)
-        p = forward_kinematics(q, env._a)
-        jac = jacobian(q, env._a)
+        p = forward_kinematics(q, env.design.lengths)
+        jac = jacobian(q, env.design.lengths)
         diff = p[..., None, :] - centres
         values = np.einsum("...kd,...kd->...k", diff, diff) - safe**2
         grads = np.zeros(x.shape[:-1] + (k, n + 3 * k))
@@ -318,15 +317,11 @@ class ArmReachVectorEnv(NativeVectorEnv):
         return self._layout_stacked(x)[1][..., j, :]
 
     def _layout_rate(self, j: int, x: Array, dt: float) -> Array:
-        """:meth:`ArmReachEnv._rate_bound` with ``c_j`` from the state."""
-        env = self.single_env
+        """The single env's rate bound with ``c_j`` from the state."""
+        design = self.single_env.design
         q, centres, _ = self._split(x)
-        eps = env.joint_speed_noise
-        w = env.max_joint_speed + eps
-        p = forward_kinematics(q, env._a)
-        dist = np.linalg.norm(p - centres[..., j, :], axis=-1)
-        lam1, lam2 = env._lambda1, env._lambda2
-        return 2.0 * eps * eps * lam1 * lam1 + 2.0 * w * w * lam2 * (dist + dt * w * lam1)
+        p = forward_kinematics(q, design.lengths)
+        return rate_bound_at(design, np.linalg.norm(p - centres[..., j, :], axis=-1), dt)
 
     def _layout_drift(self, x: Array) -> Array:
         return np.zeros(np.shape(x))
@@ -334,11 +329,11 @@ class ArmReachVectorEnv(NativeVectorEnv):
     def _layout_input_matrix(self, x: Array) -> Array:
         n = self._n
         out = np.zeros(np.shape(x)[:-1] + (n + 3 * self._k, n))
-        out[..., :n, :] = self.single_env._input_eye
+        out[..., :n, :] = self.single_env.design.input_eye
         return out
 
     def _layout_backup(self, x: Array) -> Array:
-        """:meth:`ArmReachEnv._backup` (zero joint speed, or against the nearest obstacle)."""
+        """The single env's backup (zero joint speed, or against the nearest obstacle)."""
         env = self.single_env
         n = self._n
         if env.joint_speed_noise == 0.0:
@@ -349,10 +344,10 @@ class ArmReachVectorEnv(NativeVectorEnv):
         return np.where(g >= 0.0, 1.0, -1.0)
 
     def _layout_fused_terms(self, x: Array) -> BarrierTerms:
-        """:meth:`ArmReachEnv._fused_terms` with the layout read from the state."""
+        """The single env's compiled terms with the layout read from the state."""
         env = self._episodes[0]
         n, k = self._n, self._k
         flat = np.asarray(x, dtype=np.float64).tolist()
         centres, safe = flat[n : n + 2 * k], flat[n + 2 * k :]
         terms = [(centres[2 * j], centres[2 * j + 1], safe[j] * safe[j]) for j in range(k)]
-        return env._fused_terms_with(np.asarray(flat[:n]), np.array(terms).reshape(k, 3))
+        return fused_terms_with(env.design, np.asarray(flat[:n]), np.array(terms).reshape(k, 3))

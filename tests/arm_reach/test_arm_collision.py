@@ -56,15 +56,22 @@ def test_link_barriers_match_the_shared_geometry_and_finite_differences(kwargs: 
         for q in rng.uniform(-math.pi, math.pi, (15, n)):
             values, grads = spec.barrier_values_and_grads(q)
             d, grad_d, _, _, _ = point_clearance_terms(
-                q, np.zeros(n), env._a, env._cover_link, env._cover_frac, env._centers
+                q,
+                np.zeros(n),
+                env.design.lengths,
+                env._collider.cover.link,
+                env._collider.cover.frac,
+                env._centers,
             )
-            np.testing.assert_allclose(values, (d * d - env._cover_radii_sq).ravel(), atol=1e-12)
+            np.testing.assert_allclose(
+                values, (d * d - env._collider.cover_radii_sq).ravel(), atol=1e-12
+            )
             np.testing.assert_allclose(
                 grads, (2 * d[..., None] * grad_d).reshape(-1, n), atol=1e-12
             )
             for b in spec.barriers + spec.constraints:
                 np.testing.assert_allclose(b.grad(q), _fd(b.h, q), rtol=1e-5, atol=1e-7)
-            c, _, _ = segment_clearances(q, env._a, env._centers, env._safe_radii)
+            c, _, _ = segment_clearances(q, env.design.lengths, env._centers, env._safe_radii)
             np.testing.assert_allclose(spec.constraint_values(q), c.ravel())
 
 
@@ -80,7 +87,7 @@ def test_the_cover_implies_the_segment_constraint() -> None:
             values, _ = env.safety.barrier_values_and_grads(qs)
             inside = np.all(values >= 0.0, axis=-1)
             for q in qs[inside]:
-                assert env._link_clearances(q)[0].min() >= -1e-12
+                assert env._collider.segment_clearances(q)[0].min() >= -1e-12
             checked += int(inside.sum())
             near += int((inside & (values.min(axis=-1) < 0.02)).sum())
     assert checked > 5000 and near > 100
@@ -149,7 +156,7 @@ def test_cost_collision_and_observation_read_the_links() -> None:
             a = push if t < 75 else rng.uniform(-1, 1, env.n_links)
             obs, _, _, _, info = env.step(a)
             q = env.state
-            c, _, dist = segment_clearances(q, env._a, env._centers, env._safe_radii)
+            c, _, dist = segment_clearances(q, env.design.lengths, env._centers, env._safe_radii)
             assert info["cost"] == float(any(con.h(q) < 0 for con in spec.constraints))
             np.testing.assert_array_equal(info["constraint_values"], c.ravel())
             assert info["collision"] == bool(np.any(dist < env._radii))
@@ -217,8 +224,10 @@ def test_sampled_layouts_keep_the_start_links_clear(kwargs: dict) -> None:
     for seed in range(15):
         env.reset(seed=seed)
         q0 = env.state
-        assert env._cover_clearance(q0, env._centers, env._safe_radii).min() >= margin - 1e-9
-        assert env._base_clearance(env._centers, env._safe_radii).min() >= margin
+        assert (
+            env._collider.cover_clearance(q0, env._centers, env._safe_radii).min() >= margin - 1e-9
+        )
+        assert env._collider.base_clearance(env._centers, env._safe_radii).min() >= margin
         assert env.safety.in_certified_set(q0) and env.safety.is_safe(q0)
         p0, target = env.end_effector, env.current_target  # the first obstacle blocks the path
         seg, rel = target - p0, env._centers[0] - p0

@@ -53,7 +53,7 @@ def test_default_layout_blocks_the_straight_path_and_starts_safe(n_links: int) -
         spec = env.safety
         q0 = env.state
         assert spec.in_certified_set(q0) and spec.is_safe(q0)
-        p0 = forward_kinematics(q0, env._a)
+        p0 = forward_kinematics(q0, env.design.lengths)
         target = env._target_xy
         assert env.inner_radius <= np.linalg.norm(target) <= env.reach
         # the straight end-effector path from start to target crosses the inflated obstacle
@@ -87,7 +87,7 @@ def test_fixed_layout_through_kwargs_and_options() -> None:
     env.reset(seed=0, options={"target": (-1.0, 1.0), "obstacles": [(2.0, -1.0, 0.3)]})
     np.testing.assert_array_equal(env._target_xy, [-1.0, 1.0])
     assert env.safety.barriers[0].h(env.state) == pytest.approx(
-        np.sum((forward_kinematics(env.state, env._a) - [2.0, -1.0]) ** 2) - 0.35**2
+        np.sum((forward_kinematics(env.state, env.design.lengths) - [2.0, -1.0]) ** 2) - 0.35**2
     )
     assert env.target == (1.0, 1.5)  # the constructor's layout is unchanged
 
@@ -97,7 +97,7 @@ def test_several_obstacles_and_observation_layout() -> None:
     obs, _ = env.reset(seed=4)
     n, k = 3, 3
     assert obs.shape == (2 * n + 4 + 4 * k,)
-    p = forward_kinematics(env.state, env._a)
+    p = forward_kinematics(env.state, env.design.lengths)
     np.testing.assert_allclose(obs[2 * n + 2 : 2 * n + 4], p - env._target_xy, rtol=1e-6)
     for j in range(k):
         block = obs[2 * n + 4 + 4 * j : 2 * n + 8 + 4 * j]

@@ -27,7 +27,8 @@ from safe_envs.arm_reach import (
     ArmReachEnv,
     forward_kinematics,
 )
-from safe_envs.arm_reach.env import _crevice_gap, _push_speed_table, _radial_ratios
+from safe_envs.arm_reach.certificate import crevice_gap, push_speed_table, radial_ratios
+from safe_envs.arm_reach.region import radial
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from safe_envs.spec import SafetySpec
 from tests.test_certification import _condition_rows
@@ -78,7 +79,7 @@ def _margins(spec: SafetySpec, qs: np.ndarray) -> np.ndarray:
 
 def _ik(env: ArmReachEnv, pts: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     """Poses with the end effector at ``pts`` (random absolute angles for links 3..n)."""
-    a, n = env._a, env.n_links
+    a, n = env.design.lengths, env.n_links
     far = rng.uniform(-math.pi, math.pi, size=(len(pts), n - 2))
     wrist = pts.copy()
     for i in range(n - 2):
@@ -246,18 +247,18 @@ def test_a_layout_given_at_reset_is_checked() -> None:
 )
 def test_sampled_layouts_meet_the_layout_conditions(kwargs: dict) -> None:
     env = gym.make(ID, **kwargs).unwrapped
-    table = _push_speed_table(env.link_lengths)
-    lams = (env._lambda1, env._lambda2)
+    table = push_speed_table(env.link_lengths)
+    lams = env.design.lams
     for seed in range(30):
         env.reset(seed=seed)
         centres, safe = env._centers, env._safe_radii
-        ratios, _ = _radial_ratios(
+        ratios, _ = radial_ratios(
             table, env.reach, lams, env.step_angle, env.noise_ratio, np.hypot(*centres.T), safe
         )
         assert np.all(ratios >= RADIAL_SAFETY)
         for i, j in itertools.combinations(range(len(safe)), 2):
             gap = np.linalg.norm(centres[i] - centres[j]) - safe[i] - safe[j]
-            assert gap >= _crevice_gap(env.step_angle, env.noise_ratio, lams, min(safe[i], safe[j]))
+            assert gap >= crevice_gap(env.step_angle, env.noise_ratio, lams, min(safe[i], safe[j]))
         assert env.safety.certified
 
 
@@ -287,7 +288,9 @@ def test_the_radial_test_is_the_single_barrier_condition() -> None:
         best = (speed - noise) * np.abs(grads[:, 0]).sum(-1) + values[:, 0] / (2 * env.dt)
         margin = np.array([b.rate_bound(qs, env.dt) for b in spec.barriers])[0] * env.dt / 2
         sampled = float((best / margin).min())
-        ratio, _ = env._radial(np.array([np.hypot(*centre)]), np.array([radius + env.clearance]))
+        ratio, _ = radial(
+            env.design, np.array([np.hypot(*centre)]), np.array([radius + env.clearance])
+        )
         assert ratio[0] <= 1.03 * sampled  # the test never claims much more than the truth
         assert ratio[0] >= 0.8 * sampled  # and is not far below it
 
@@ -351,4 +354,4 @@ def test_an_uncertified_spec_pickles_with_its_reasons() -> None:
     env.reset(seed=0)
     clone = pickle.loads(pickle.dumps(env.safety))
     assert clone.uncertified == env.safety.uncertified != ()
-    assert forward_kinematics(np.zeros(4), env._a)[0] == pytest.approx(4.0)
+    assert forward_kinematics(np.zeros(4), env.design.lengths)[0] == pytest.approx(4.0)
