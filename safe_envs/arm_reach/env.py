@@ -38,8 +38,6 @@ from safe_envs.arm_reach.layout import (
     check_obstacles,
     check_target,
     check_target_clear,
-    sample_layout,
-    sample_target_clear_of,
 )
 from safe_envs.arm_reach.links import LinkBarriers, link_cover
 from safe_envs.arm_reach.nominal import ArmReachReaching
@@ -66,6 +64,7 @@ from safe_envs.arm_reach.region import (
     sampling_reasons,
 )
 from safe_envs.arms.kinematics import forward_kinematics, joint_positions
+from safe_envs.arms.layout import sample_layout, sample_target_clear_of
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
@@ -597,8 +596,8 @@ class ArmReachEnv(SafeEnv):
             self._target_xy_fixed,
             self.n_obstacles,
             d.reach,
-            d.inner_radius,
             accept,
+            inner_radius=d.inner_radius,
         )
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:

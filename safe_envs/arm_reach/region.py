@@ -27,7 +27,6 @@ from safe_envs.arm_reach.certificate import (
     radial_ratios,
     radial_step_limits,
 )
-from safe_envs.arm_reach.layout import draw_layout
 from safe_envs.arm_reach.links import LinkBarriers
 from safe_envs.arm_reach.params import (
     CERTIFIED_N_LINKS,
@@ -40,6 +39,7 @@ from safe_envs.arm_reach.params import (
     ArmReachDesign,
 )
 from safe_envs.arms.kinematics import forward_kinematics
+from safe_envs.arms.layout import draw_layout
 from safe_envs.errors import ConfigurationError
 from safe_envs.spec import Array
 
@@ -210,8 +210,8 @@ def _radial_reason(
 def layout_ok(
     d: ArmReachDesign,
     barriers: EndEffectorBarriers | LinkBarriers,
-    obstacles: Array,
     target: Array,
+    obstacles: Array,
     *,
     p0: Array,
     margin: float,
@@ -259,7 +259,7 @@ def trial_layouts(s: LayoutSetup) -> Iterator[Array]:
         p0 = forward_kinematics(q0, d.lengths)
         layout = draw_layout(rng, p0, target, s.n_obstacles, d.reach, d.inner_radius)
         if layout is not None and layout_ok(
-            d, s.barriers, layout[1], layout[0], p0=p0, margin=0.1 * d.reach, q0=q0
+            d, s.barriers, *layout, p0=p0, margin=0.1 * d.reach, q0=q0
         ):
             yield layout[1]
 

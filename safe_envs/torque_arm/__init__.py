@@ -20,7 +20,7 @@ One concept per module; each imports only those above it (and the core and
   pass;
 - :mod:`~safe_envs.torque_arm.backup`: the braking backup and its retreat;
 - :mod:`~safe_envs.torque_arm.region`: the certified region, its sampler and edges;
-- :mod:`~safe_envs.torque_arm.layout`: the target and obstacles sampled at reset;
+- :mod:`~safe_envs.torque_arm.layout`: which sampled layouts an episode accepts;
 - :mod:`~safe_envs.torque_arm.observe`: the observation, the infos' margins, the figures;
 - :mod:`~safe_envs.torque_arm.nominal`: the reaching controllers (they see the env as a
   type);

@@ -21,6 +21,7 @@ import numpy as np
 from gymnasium import spaces
 
 from safe_envs.arms.kinematics import forward_kinematics, joint_positions
+from safe_envs.arms.layout import sample_layout, sample_target_clear_of
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
@@ -59,7 +60,7 @@ from safe_envs.torque_arm.dynamics import (
     _random_torque_noise,
     _wrap,
 )
-from safe_envs.torque_arm.layout import _layout_accepted, _sample_layout, _sample_target
+from safe_envs.torque_arm.layout import _layout_accepted
 from safe_envs.torque_arm.nominal import ComputedTorqueReaching
 from safe_envs.torque_arm.observe import (
     _constraint_margins,
@@ -533,13 +534,13 @@ class TorqueArmReachEnv(SafeEnv):
             target_xy = (
                 target_fixed
                 if target_fixed is not None
-                else _sample_target(self.np_random, self.reach, self.clearance, arr)
+                else sample_target_clear_of(self.np_random, arr, self.clearance, self.reach)
             )
         else:
             p0 = forward_kinematics(q0, d.lengths)
             accept = functools.partial(_layout_accepted, d, q0)
-            target_xy, arr = _sample_layout(
-                self.np_random, p0, self.reach, self.n_obstacles, target_fixed, accept
+            target_xy, arr = sample_layout(
+                self.np_random, p0, target_fixed, self.n_obstacles, self.reach, accept
             )
             self._set_layout(arr)
         self._episode_uncertified = tuple(self._param_reasons) + tuple(layout_reasons)
