@@ -3,9 +3,9 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-EXTRAS := dev,train,render,report,hj,ray
+EXTRAS := dev,train,render,report,hj,ray,docs
 
-.PHONY: install test test-slow demo examples figures tables sweep lint typecheck bench clean
+.PHONY: install test test-slow demo examples figures tables sweep lint typecheck bench docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -69,10 +69,14 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
+# the docs site (mkdocs.yml, docs/*.md, the API reference from the docstrings) into site/
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+
 bench: $(STAMP)
 	$(PY) benchmarks/env_step.py
 	$(PY) benchmarks/filter_latency.py
 	$(PY) benchmarks/hj.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build site *.egg-info .pytest_cache .mypy_cache .ruff_cache
