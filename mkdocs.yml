@@ -55,6 +55,9 @@ plugins:
 
 nav:
   - Home: index.md
+  - Environments: environments.md
+  - Adding an environment: adding-an-environment.md
+  - The certified region: certified-region.md
   - API reference:
       - api/index.md
       - Core: api/core.md
