@@ -58,6 +58,10 @@ nav:
   - Environments: environments.md
   - Adding an environment: adding-an-environment.md
   - The certified region: certified-region.md
+  - The safety filter and controllers: safety-filter.md
+  - Residual agents: residual-agents.md
+  - 'Shield or constrained RL?': constrained-rl.md
+  - Evaluation and the zoo: evaluation.md
   - API reference:
       - api/index.md
       - Core: api/core.md
