@@ -59,9 +59,13 @@ nav:
   - Adding an environment: adding-an-environment.md
   - The certified region: certified-region.md
   - The safety filter and controllers: safety-filter.md
+  - Vector envs and the batched shield: vector-envs.md
   - Residual agents: residual-agents.md
   - 'Shield or constrained RL?': constrained-rl.md
   - Evaluation and the zoo: evaluation.md
+  - Reachability: reachability.md
+  - Benchmarks: benchmarks.md
+  - History: history.md
   - API reference:
       - api/index.md
       - Core: api/core.md
