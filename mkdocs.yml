@@ -60,11 +60,14 @@ nav:
   - The certified region: certified-region.md
   - The safety filter and controllers: safety-filter.md
   - Vector envs and the batched shield: vector-envs.md
+  - Training: training.md
   - Residual agents: residual-agents.md
   - 'Shield or constrained RL?': constrained-rl.md
+  - Sweeps on a cluster: sweeps.md
   - Evaluation and the zoo: evaluation.md
   - Reachability: reachability.md
   - Benchmarks: benchmarks.md
+  - Tests: testing.md
   - History: history.md
   - API reference:
       - api/index.md
