@@ -32,7 +32,7 @@ demo: $(STAMP)
 examples: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.examples --out reports/examples
 
-# the README's figures: rewrites the tracked files in docs/figures. The chapter's examples,
+# the docs' figures: rewrites the tracked files in docs/figures. The chapter's examples,
 # then the report figures of the built-in controllers (deterministic: the same on any machine),
 # the first episode of seed 0 (the summary charts: 3 seeds x 2 episodes), copied from
 # reports/figures (the animations stay there)
@@ -56,8 +56,8 @@ figures: $(STAMP)
 tables: $(STAMP)
 	$(PY) -m wrappers.hj ship
 
-# the README's training table: SAC, 3 seeds, with and without the CBF shield, 100 evaluation
-# episodes per seed (about an hour on 2 cores; README, "Default algorithm and budget")
+# the training table: SAC, 3 seeds, with and without the CBF shield, 100 evaluation
+# episodes per seed (about an hour on 2 cores; docs/training.md, "Default algorithm and budget")
 sweep: $(STAMP)
 	$(PY) -m train.sweep --algo sac --seeds 0 1 2 --shields none cbf --log-folder runs/sweep \
 		--eval-episodes 100
