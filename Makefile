@@ -3,9 +3,9 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-EXTRAS := dev,train,render,report,hj,ray
+EXTRAS := dev,train,render,report,hj,ray,docs
 
-.PHONY: install test test-slow demo examples figures tables sweep lint typecheck bench clean
+.PHONY: install test test-slow demo examples figures tables sweep lint typecheck bench docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -35,7 +35,7 @@ demo: $(STAMP)
 examples: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.examples --out reports/examples
 
-# the README's figures: rewrites the tracked files in docs/figures. The chapter's examples,
+# the docs' figures: rewrites the tracked files in docs/figures. The chapter's examples,
 # then the report figures of the built-in controllers (deterministic: the same on any machine),
 # the first episode of seed 0 (the summary charts: 3 seeds x 2 episodes), copied from
 # reports/figures (the animations stay there)
@@ -59,8 +59,8 @@ figures: $(STAMP)
 tables: $(STAMP)
 	$(PY) -m wrappers.hj ship
 
-# the README's training table: SAC, 3 seeds, with and without the CBF shield, 100 evaluation
-# episodes per seed (about an hour on 2 cores; README, "Default algorithm and budget")
+# the training table: SAC, 3 seeds, with and without the CBF shield, 100 evaluation
+# episodes per seed (about an hour on 2 cores; docs/training.md, "Default algorithm and budget")
 sweep: $(STAMP)
 	$(PY) -m train.sweep --algo sac --seeds 0 1 2 --shields none cbf --log-folder runs/sweep \
 		--eval-episodes 100
@@ -72,10 +72,14 @@ lint: $(STAMP)
 typecheck: $(STAMP)
 	$(VENV)/bin/mypy
 
+# the docs site (mkdocs.yml, docs/*.md, the API reference from the docstrings) into site/
+docs: $(STAMP)
+	NO_MKDOCS_2_WARNING=1 $(VENV)/bin/mkdocs build --strict --site-dir site
+
 bench: $(STAMP)
 	$(PY) benchmarks/env_step.py
 	$(PY) benchmarks/filter_latency.py
 	$(PY) benchmarks/hj.py
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .mypy_cache .ruff_cache
+	rm -rf $(VENV) build site *.egg-info .pytest_cache .mypy_cache .ruff_cache
