@@ -10,7 +10,7 @@ it. Adding an environment is adding one module whose env class subclasses
 What an env declares (defaults say "nothing to offer" where that is a valid
 answer):
 
-- its **certified region** (issue 11): :meth:`SafeEnv.sample_certified_kwargs`
+- its **certified region**: :meth:`SafeEnv.sample_certified_kwargs`
   draws constructor kwargs from the region where its certificate holds,
   :meth:`SafeEnv.certified_edges` lists configurations at the region's edges;
 - its **nominal controller**: :meth:`SafeEnv.nominal_policy`, the

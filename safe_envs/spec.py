@@ -193,7 +193,7 @@ class Lyapunov:
     """
 
     name: str
-    V: Callable[[Array], Any]  # noqa: N815 - the chapter's symbol
+    V: Callable[[Array], Any]  # the chapter's symbol
     grad: Callable[[Array], Array]
     description: str = ""
 
@@ -494,7 +494,7 @@ class SafetySpec:
         out = guarded[:-1]
         try:
             kernel(x, *args, out)
-        except Exception as error:  # noqa: BLE001 - any failure is the declaration's
+        except Exception as error:  # any failure is the declaration's (re-raised)
             raise SpecificationError(
                 f"SafetySpec.fused_terms_kernel(x, *args, out) failed at the probe state: "
                 f"{type(error).__name__}: {error}"

@@ -7,9 +7,9 @@ import os
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
-import pytest  # noqa: E402
+import pytest
 
-import safe_envs  # noqa: E402
+import safe_envs
 
 ENV_IDS = sorted(safe_envs.ENV_IDS)
 

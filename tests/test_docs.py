@@ -26,6 +26,8 @@ from pathlib import Path
 
 import pytest
 
+from tests.history_marks import HASH, ISSUE
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DOCS = ROOT / "docs"
@@ -169,30 +171,20 @@ def test_the_readme_fits_a_newcomer() -> None:
     assert lines <= README_MAX_LINES, f"README.md has {lines} lines (at most {README_MAX_LINES})"
 
 
-# A commit hash: 7 to 40 hex digits with at least one letter and at least two digits (so neither
-# a number nor a word such as "deadbeef" or "facade"), not part of a longer word, not a colour
-# ("#1f9bc7a"), not a hex literal ("0x1f9bc7a").
-# An all-digit hash ("9633553") counts where it reads as one: in backticks or after "commit".
-_HASH = re.compile(
-    r"(?<![\w#])(?!0x)(?=[0-9a-f]*[a-f])(?=(?:[a-f]*[0-9]){2})[0-9a-f]{7,40}(?!\w)"
-    r"|(?<=`)[0-9]{7,40}(?=`)|(?<=\bcommit )[0-9]{7,40}\b"
-)
-_ISSUE = re.compile(
-    r"\bissues?\s+(?:#\s*)?\d+(?:\s*(?:-|–|to|and|,)\s*\d+)*\b|(?<![\w&/])#\d+\b", re.I
-)
 # benchmarks.md names the commit of each table on one line of this form
 _MEASURED = re.compile(r"^\*Measured on .*, \d{4}-\d\d-\d\d, commit `[0-9a-f]{7,40}`.*\*$")
 
 
 def test_the_hash_and_issue_patterns() -> None:
     text = "on commit 1f9bc7a and `e3c129a`, `9633553`, commit 9633553 and f354349."
-    assert _HASH.findall(text) == ["1f9bc7a", "e3c129a", "9633553", "9633553", "f354349"]
-    for harmless in ("1,000,000", "2024-12-14", "#1f9bc7a", "0x1f9bc7a", "deadbeef", "1234567890"):
-        assert not _HASH.findall(harmless), harmless
+    assert HASH.findall(text) == ["1f9bc7a", "e3c129a", "9633553", "9633553", "f354349"]
+    harmless_hex = ("1,000,000", "2024-12-14", "#1f9bc7a", "0x1f9bc7a", "deadbeef", "1234567890")
+    for harmless in (*harmless_hex, "-3.0517578125e-300"):
+        assert not HASH.findall(harmless), harmless
     for issue in ("issue 12", "Issue 11", "issues 11-13", "issues 12-15", "#12", "(issue 13)"):
-        assert _ISSUE.search(issue), issue
+        assert ISSUE.search(issue), issue
     for harmless in ("an issue with 3 links", "&#8212;", "seed 12", "step #"):
-        assert not _ISSUE.search(harmless), harmless
+        assert not ISSUE.search(harmless), harmless
 
 
 @pytest.mark.parametrize("page", [p for p in PAGES if p != HISTORY], ids=_name)
@@ -201,7 +193,7 @@ def test_no_commit_hash_or_issue_number_outside_the_history(page: Path) -> None:
     for number, line in enumerate(page.read_text().splitlines(), 1):
         if page == BENCHMARKS and _MEASURED.match(line):
             continue
-        found += [f"line {number}: {m}" for m in _HASH.findall(line) + _ISSUE.findall(line)]
+        found += [f"line {number}: {m}" for m in HASH.findall(line) + ISSUE.findall(line)]
     assert not found, f"{_name(page)} names commits or issues (history.md holds them): {found}"
 
 

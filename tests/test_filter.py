@@ -194,8 +194,8 @@ def test_a_broken_backend_gives_the_flagged_fallback(mode: str) -> None:
 
 
 def test_a_pulled_back_reference_that_fails_is_retried_from_the_clipped_proposal() -> None:
-    """A huge proposal's pulled-back reference makes an ill-conditioned QP (issue 12's
-    torque campaign met two, 1e15 proposals at infeasible rows, which the far reference
+    """A huge proposal's pulled-back reference makes an ill-conditioned QP (the torque
+    arm's region campaign met two, 1e15 proposals at infeasible rows, which the far reference
     reported as solver failures): the filter then solves from the clipped proposal, which
     answers (a checked, flagged projection) or proves infeasibility (the backup, with the
     true reason)."""

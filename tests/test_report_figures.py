@@ -1,4 +1,4 @@
-"""Report figures a reader can trust, read back from the matplotlib Figures (issue 14, part 4).
+"""Report figures a reader can trust, read back from the matplotlib Figures.
 
 Coinciding runs are drawn once with a combined label, a short path is not hidden under a
 long one, the zoom on ``h = 0`` zooms, every axis names its unit (the barrier's from the env's

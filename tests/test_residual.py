@@ -1,4 +1,4 @@
-"""Residual agents on a base controller, and potential-based shaping (issue 14, item 1).
+"""Residual agents on a base controller, and potential-based shaping.
 
 The residual wrapper composes ``u = clip(u_base + s half a)`` and sits outside
 the shield, so the plant only ever receives the shield's action; a run folder

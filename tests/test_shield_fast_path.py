@@ -1,4 +1,4 @@
-"""The shield's per-step fast path equals the plain forms it replaced (issue 13).
+"""The shield's per-step fast path equals the plain forms it replaced.
 
 The compiled barrier terms of ArmReach and AdaptiveCruise are checked bit for bit
 against their plain-float references (``_fused_terms_python``) and to 1e-12 against

@@ -1,4 +1,4 @@
-"""Native vector envs: each sub-environment is the single env of the same seed (issue 13).
+"""Native vector envs: each sub-environment is the single env of the same seed.
 
 Every env with a native vector env (``safe_envs.ENV_IDS``' third entry) is run side by
 side with ``gym.make_vec(..., vectorization_mode="sync")`` (single envs seeded

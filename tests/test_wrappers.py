@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gym_check_env
 
-import safe_envs  # noqa: F401
+import safe_envs
 import wrappers.filter.scalar
 import wrappers.gym_wrapper
 import wrappers.policy

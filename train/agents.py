@@ -125,7 +125,7 @@ def _load_model(model_path: Path, algo: str | None) -> tuple[Any, str]:
 def _load_vecnormalize(path: Path) -> Any:
     try:
         with open(path, "rb") as f:
-            vecnorm = pickle.load(f)  # noqa: S301 -- our own run folder
+            vecnorm = pickle.load(f)  # our own run folder, trusted
     except Exception as exc:  # noqa: BLE001
         raise ConfigurationError(
             f"cannot read the normalisation statistics {path}: {exc}"

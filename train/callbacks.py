@@ -97,7 +97,7 @@ class SafetyLogger(BaseCallback):
 
     def _on_training_start(self) -> None:
         self.folder.mkdir(parents=True, exist_ok=True)
-        self._file = open(self.folder / "episodes.csv", "w", newline="")  # noqa: SIM115
+        self._file = open(self.folder / "episodes.csv", "w", newline="")
         self._writer = csv.DictWriter(self._file, fieldnames=EPISODE_FIELDS)
         self._writer.writeheader()
         n = self.training_env.num_envs
@@ -190,7 +190,7 @@ class SafetyLogger(BaseCallback):
         if not rows:
             return
         if self._eval_writer is None:
-            self._eval_file = open(self.folder / "evaluations.csv", "w", newline="")  # noqa: SIM115
+            self._eval_file = open(self.folder / "evaluations.csv", "w", newline="")
             self._eval_writer = csv.DictWriter(self._eval_file, fieldnames=["timestep", *rows[0]])
             self._eval_writer.writeheader()
         for row in rows:

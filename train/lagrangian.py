@@ -243,7 +243,8 @@ class PPOLagrangian(_LagrangianMixin, PPO):
         costs = costs.copy()
         with th.no_grad():
             values = self.cost_value(local["obs_tensor"]).cpu().numpy()
-            for i, done in enumerate(dones):  # as SB3 bootstraps the reward (its issue #633)
+            for i, done in enumerate(dones):  # as SB3 bootstraps the reward
+                # (https://github.com/DLR-RM/stable-baselines3/issues/633)
                 terminal = infos[i].get("terminal_observation")
                 if done and terminal is not None and infos[i].get("TimeLimit.truncated", False):
                     obs = self.policy.obs_to_tensor(terminal)[0]
@@ -473,7 +474,7 @@ class LagrangeLog(BaseCallback):
         self._writer: Any = None
 
     def _on_training_start(self) -> None:
-        self._file = open(self.path, "w", newline="")  # noqa: SIM115
+        self._file = open(self.path, "w", newline="")  # closed when training ends
         self._writer = csv.DictWriter(self._file, fieldnames=LAGRANGE_FIELDS)
         self._writer.writeheader()
 

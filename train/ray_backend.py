@@ -284,7 +284,7 @@ def _run(
         cfg = configs[k]
         try:
             result = ray.get(ref)
-        except Exception as exc:  # a task error or a lost worker: one retry, then reported
+        except Exception as exc:  # noqa: BLE001 - a task error or a lost worker: one retry, then reported
             errors[k].append(_describe(exc, ray))
             attempt = len(errors[k])
             if attempt < ATTEMPTS:

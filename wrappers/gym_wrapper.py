@@ -355,57 +355,75 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         stepped = ~base.autoresetting  # the others reset this step: their actions are ignored
         spec = base.safety
         if spec is not None:
-            self._shields = {id(spec): self._shields[id(spec)]} if id(spec) in self._shields else {}
-            shield = self._shield_for(spec)
-            if hasattr(shield, "filter_batch"):
-                result = shield.filter_batch(X, U)
-                safe = result.actions
-                shield_infos = self._batch_infos(
-                    result, U, self._constant_column(n, "; ".join(spec.uncertified))
-                )
-            else:
-                results = [shield.filter(x, u) for x, u in zip(X, U, strict=True)]
-                safe, shield_infos = self._loop_infos(results, [spec] * n)
-                result = results
+            result, safe, shield_infos = self._filter_one_spec(spec, X, U)
         else:
-            specs = [base.sub_safety(i) for i in range(n)]
-            batched = base.batched_safety()
-            keep = {id(s) for s in specs} | ({id(batched[0])} if batched else set())
-            self._shields = {k: v for k, v in self._shields.items() if k in keep}
-            layout_shield = self._shield_for(batched[0]) if batched else None
-            if batched is not None and hasattr(layout_shield, "filter_batch"):
-                result = layout_shield.filter_batch(batched[1], U)  # type: ignore[union-attr]
-                safe = result.actions
-                reasons = self._constant_column(n, "")
-                if any(s.uncertified for s in specs):
-                    reasons = reasons.copy()
-                    for i, s in enumerate(specs):
-                        if s.uncertified:
-                            reasons[i] = "; ".join(s.uncertified)
-                shield_infos = self._batch_infos(result, U, reasons)
-            else:
-                results = [
-                    self._shield_for(s).filter(x, u) for s, x, u in zip(specs, X, U, strict=True)
-                ]
-                safe, shield_infos = self._loop_infos(results, specs)
-                result = results
+            result, safe, shield_infos = self._filter_per_env_specs(base, X, U)
         self.last_result = result
         obs, rewards, terminated, truncated, infos = self.env.step(safe)
         if self.correction_penalty:
-            corr = shield_infos["correction_norm"]
-            diameter = self._high - self._low
-            w = self.correction_penalty  # as _penalty: w |du|^2, the box diameter^2 if undefined
-            with np.errstate(over="ignore"):  # a huge proposal costs inf, as in _penalty
-                charge = np.where(
-                    np.isfinite(corr), w * corr * corr, w * float(diameter @ diameter)
-                )
-            rewards = rewards - np.where(stepped, charge, 0.0)
+            rewards = rewards - np.where(stepped, self._charges(shield_infos), 0.0)
         infos = dict(infos)
         if stepped.any():  # (as SyncVectorEnv: no key where no sub-environment reported it)
             for key in list(shield_infos):
                 shield_infos["_" + key] = stepped.copy()  # one mask each, as SyncVectorEnv
             infos["shield"], infos["_shield"] = shield_infos, stepped
         return obs, rewards, terminated, truncated, infos
+
+    def _filter_one_spec(
+        self, spec: SafetySpec, X: np.ndarray, U: np.ndarray
+    ) -> tuple[Any, Any, dict[str, Any]]:
+        """``(result, safe actions, shield infos)`` under the one spec every sub-env shares."""
+        n = U.shape[0]
+        self._shields = {id(spec): self._shields[id(spec)]} if id(spec) in self._shields else {}
+        shield = self._shield_for(spec)
+        if hasattr(shield, "filter_batch"):
+            result = shield.filter_batch(X, U)
+            infos = self._batch_infos(
+                result, U, self._constant_column(n, "; ".join(spec.uncertified))
+            )
+            return result, result.actions, infos
+        results = [shield.filter(x, u) for x, u in zip(X, U, strict=True)]
+        safe, infos = self._loop_infos(results, [spec] * n)
+        return results, safe, infos
+
+    def _filter_per_env_specs(
+        self, base: NativeVectorEnv, X: np.ndarray, U: np.ndarray
+    ) -> tuple[Any, Any, dict[str, Any]]:
+        """``(result, safe actions, shield infos)`` with a spec per sub-env (its layout's).
+
+        One batched call where the env offers its specs batched (the layouts as data of
+        one spec), else one filter call per sub-env.
+        """
+        n = U.shape[0]
+        specs = [base.sub_safety(i) for i in range(n)]
+        batched = base.batched_safety()
+        keep = {id(s) for s in specs} | ({id(batched[0])} if batched else set())
+        self._shields = {k: v for k, v in self._shields.items() if k in keep}
+        layout_shield = self._shield_for(batched[0]) if batched else None
+        if batched is not None and hasattr(layout_shield, "filter_batch"):
+            result = layout_shield.filter_batch(batched[1], U)  # type: ignore[union-attr]
+            reasons = self._constant_column(n, "")
+            if any(s.uncertified for s in specs):
+                reasons = reasons.copy()
+                for i, s in enumerate(specs):
+                    if s.uncertified:
+                        reasons[i] = "; ".join(s.uncertified)
+            return result, result.actions, self._batch_infos(result, U, reasons)
+        results = [self._shield_for(s).filter(x, u) for s, x, u in zip(specs, X, U, strict=True)]
+        safe, infos = self._loop_infos(results, specs)
+        return results, safe, infos
+
+    def _charges(self, shield_infos: dict[str, Any]) -> np.ndarray:
+        """The correction penalty of each sub-env, as :func:`_penalty` charges one env.
+
+        ``w |du|^2``, the box diameter squared where the correction is undefined (a huge
+        proposal costs inf).
+        """
+        corr = shield_infos["correction_norm"]
+        diameter = self._high - self._low
+        w = self.correction_penalty
+        with np.errstate(over="ignore"):
+            return np.where(np.isfinite(corr), w * corr * corr, w * float(diameter @ diameter))
 
     def _batch_infos(
         self, result: BatchFilterResult, U: np.ndarray, uncertified: np.ndarray

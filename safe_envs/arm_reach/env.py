@@ -368,6 +368,12 @@ class ArmReachEnv(SafeEnv):
         allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
+        """Check the parameters, derive the design, judge the certified region.
+
+        One pass over the 19 parameters, each checked in the signature's order (the first
+        bad one is the one named), then the design (:func:`~safe_envs.arm_reach.params.arm_design`),
+        the region's reasons and the fixed layout: the body is a list of one-line checks.
+        """
         lengths = check_link_lengths(n_links, link_lengths)
         self.n_links = n = int(n_links)
         reach = float(lengths.sum())

@@ -53,7 +53,7 @@ __all__: list[str] = []
 
 # ---------------------------------------------------------------------- the compiled pass
 @numba.njit(cache=True, fastmath=False, nogil=True)
-def _barrier_terms_kernel(
+def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one compiled pass (docstring)
     x: Array,
     consts: Array,
     w_pairs: Array,
@@ -69,7 +69,7 @@ def _barrier_terms_kernel(
     The numbers of :func:`_stacked_barriers`, the spec's ``f``, ``g`` and disturbance and
     :func:`_rate_bounds` (the module docstring has the math; tested against the generic
     composition of the per-row callables to 1e-12), written into ``out`` (nothing to box
-    on return: the filter calls this once per step). One function by design: the mass
+    on return: the filter calls this once per step). One pass by design: the mass
     matrix's inverse, the jerk bound and the per-link sums are computed once and shared
     by every row, in registers and small local arrays; split into compiled helpers they
     would return arrays (allocations on the hot path) or recompute what the rows share.

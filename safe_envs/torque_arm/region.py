@@ -66,8 +66,8 @@ def _parameter_reasons(d: TorqueArmDesign) -> list[str]:
             f"torque_noise={d.torque_noise:g} N m together with gravity="
             f"{d.gravity:g} m/s^2: under persistent torque noise the backup is not "
             "shown to bring resting contacts under gravity back to where the rows are "
-            "feasible (issue 12); set torque_noise=0 or gravity=0, or pass "
-            "allow_uncertified=True"
+            "feasible (the method's limit, not the physics'); set torque_noise=0 or "
+            "gravity=0, or pass allow_uncertified=True"
         )
     return reasons + _budget_reasons(d)
 

@@ -179,7 +179,7 @@ def test_random_region_draws_and_hard_states_are_covered() -> None:
         assert report.backup_covered == report.infeasible
 
 
-#: issue 12: a former region draw (gravity, noise at its bound, three obstacles; gravity
+#: a former region draw (gravity, noise at its bound, three obstacles; gravity
 #: with noise is refused now, built here with allow_uncertified=True) whose resting
 #: contacts have rows infeasible by far more than the noise's robust term (gravity and the
 #: sampled-data margin at small clearances); braking alone holds them only without noise,
@@ -238,7 +238,7 @@ def test_without_noise_the_backup_holds_every_resting_contact_still() -> None:
 
     Among them one pinched between obstacle 0 and the elbow's angle limit (rows
     infeasible): a backup that retreated there too moved the arm for the whole 5 s
-    without handing it over (``python -m wrappers.certify --region 6``, issue 12);
+    without handing it over (``python -m wrappers.certify --region 6``, an earlier region);
     without noise the backup does not retreat, holds it still, and it is covered.
     """
     env = gym.make(ENV, **{**GRAVITY_NOISE, "torque_noise": 0.0}).unwrapped
@@ -253,7 +253,7 @@ def test_without_noise_the_backup_holds_every_resting_contact_still() -> None:
 
 
 def test_gravity_with_torque_noise_is_refused_and_the_region_avoids_it() -> None:
-    """Issue 12: a 3-link draw with both kept a pinched resting contact uncovered.
+    """A 3-link draw with both kept a pinched resting contact uncovered.
 
     Refused at construction naming both parameters; built with ``allow_uncertified=True``
     the reason is in ``spec.uncertified``; the region's sampler and edges never combine them.

@@ -19,9 +19,9 @@ safe_envs/ArmReach-v0:
   n_timesteps: 150000
 safe_envs/AdaptiveCruise-v0:
   n_timesteps: 100000
-# TorqueArmReach: a first budget, not tuned yet (issue 14)
+# TorqueArmReach: a first budget, not tuned yet
 safe_envs/TorqueArmReach-v0:
   n_timesteps: 300000
-# SteppingStones: a first budget, not tuned (issue 15)
+# SteppingStones: a first budget, not tuned
 safe_envs/SteppingStones-v0:
   n_timesteps: 200000

@@ -36,10 +36,9 @@ safe_envs/ArmReach-v0:
 safe_envs/AdaptiveCruise-v0:
   n_timesteps: 15000
 # TorqueArmReach: episodes are 1,000 steps (10 s at 10 ms); a first budget, not tuned yet
-# (learning behind the shield is issue 14)
 safe_envs/TorqueArmReach-v0:
   n_timesteps: 100000
 # SteppingStones: 300-600-step episodes (the walk over 20 stones at 20 ms); a first budget, not
-# tuned (issue 15): the agent proposes swing-foot velocities, the shield places the footsteps
+# tuned: the agent proposes swing-foot velocities, the shield places the footsteps
 safe_envs/SteppingStones-v0:
   n_timesteps: 50000

@@ -137,7 +137,7 @@ def check_relative_degree(spec: SafetySpec, barriers: Sequence[Barrier]) -> None
             try:
                 grad = np.asarray(b.grad(x), dtype=np.float64)
                 lg = grad @ np.asarray(spec.g(x))
-            except Exception:  # a probe outside the model's domain says nothing
+            except Exception:  # noqa: BLE001 - a probe outside the model's domain says nothing
                 continue
             gmax = float(np.max(np.abs(grad), initial=0.0))
             if np.any(np.abs(lg) > 1e-12 * max(1.0, gmax)):

@@ -648,7 +648,7 @@ class SafetyFilter:
                 candidate = np.asarray(self.spec.backup(x), dtype=np.float64).reshape(self.m)
                 if np.isfinite(candidate).all():
                     action = candidate
-            except Exception as exc:  # a broken backup must not crash the caller
+            except Exception as exc:  # noqa: BLE001 - a broken backup must not crash the caller
                 message = message or f"backup raised {type(exc).__name__}: {exc}"
         action = np.minimum(self._high, np.maximum(self._low, action))
         act = action.tolist()

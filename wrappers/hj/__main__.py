@@ -111,7 +111,7 @@ def _ship(progress: bool) -> int:
 def _compute(args: argparse.Namespace, command: str) -> int:
     import gymnasium as gym
 
-    import safe_envs  # noqa: F401 -- registers the ids
+    import safe_envs  # registers the ids
     from safe_envs.errors import check_choice
     from safe_envs.reachability import problem_for
     from wrappers.hj.compute import solve_problem

@@ -118,7 +118,7 @@ def _solve_goldfarb_idnani(
     return QPResult(None, "failed", "exact:active-set", message="iteration limit")
 
 
-def _solve_goldfarb_idnani_small(
+def _solve_goldfarb_idnani_small(  # noqa: C901, PLR0912, PLR0915 - one pass (docstring)
     p: list, q: list, G: list, h: list, lo: list, hi: list, max_iter: int = 200
 ) -> QPResult:
     """:func:`_solve_goldfarb_idnani` in plain floats, for small problems.

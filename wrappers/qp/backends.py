@@ -107,7 +107,7 @@ class ClarabelQP(QPSolver):
             else:
                 self._solver.update(q=q, A=A.T.ravel().copy(), b=b)
             sol = self._solver.solve()
-        except Exception as exc:  # the backend must never crash a training run
+        except Exception as exc:  # noqa: BLE001 - the backend must never crash a training run
             self._key = None
             return QPResult(None, "failed", self.name, message=f"{type(exc).__name__}: {exc}")
         status = self._clarabel.SolverStatus
@@ -142,7 +142,7 @@ class QpsolversQP(QPSolver):
         )
         try:
             sol = qpsolvers.solve_problem(problem, solver=self.name)
-        except Exception as exc:
+        except Exception as exc:  # noqa: BLE001 - a library backend must never crash a run
             return QPResult(None, "failed", self.name, message=f"{type(exc).__name__}: {exc}")
         if sol.found and sol.x is not None and np.all(np.isfinite(sol.x)):
             return QPResult(np.asarray(sol.x, dtype=np.float64), "optimal", self.name)

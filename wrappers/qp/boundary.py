@@ -93,7 +93,7 @@ def _first_accepted(problem: QPProblem, backends: Sequence[QPBackend]) -> QPResu
     for backend in backends:
         try:
             res = backend(*problem)
-        except Exception as exc:  # a backend must never crash the caller (a training run)
+        except Exception as exc:  # noqa: BLE001 - a backend must never crash the caller (a training run)
             notes.append(f"{backend.name} raised {type(exc).__name__}: {exc}")
             continue
         if res.status == "optimal":
