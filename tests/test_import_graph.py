@@ -240,3 +240,41 @@ def test_only_the_sweep_reaches_up_from_train_to_eval() -> None:
         if t.split(".")[0] == "eval"
     ]
     assert not bad, "\n".join(bad)
+
+
+def _env_packages() -> list[str]:
+    return sorted(
+        m
+        for m in _modules()
+        if m.count(".") == 1
+        and m.startswith("safe_envs.")
+        and _is_package(m)
+        and m != "safe_envs.arms"
+        and f"{m}.env" in _modules()
+    )
+
+
+def test_the_env_packages_are_seen() -> None:
+    names = {p.split(".")[1] for p in _env_packages()}
+    assert {"arm_reach", "torque_arm", "cruise", "stepping_stones"} <= names
+
+
+@pytest.mark.parametrize("package", _env_packages())
+def test_an_env_package_imports_run_one_way(package: str) -> None:
+    """``params`` first, the env and its vector env last; what runs never points back.
+
+    ``params`` imports no other module of its package; only the vector env (and the
+    package's ``__init__``) imports the env when it runs, and nothing imports the vector
+    env but the ``__init__``; the nominal controllers and the reachability problems see
+    the env only as a type.
+    """
+    graph = _graph(runtime=True)
+    inside = [m for m in graph if m.startswith(package + ".")]
+    bad = [f"{package}.params -> {t}" for t in graph.get(f"{package}.params", ()) if t in inside]
+    for m in inside:
+        for t in graph[m]:
+            if t == f"{package}.env" and m != f"{package}.vector":
+                bad.append(f"{m} -> {t} (only the vector env runs the env's module)")
+            if t == f"{package}.vector":
+                bad.append(f"{m} -> {t} (the vector env comes last)")
+    assert not bad, "\n".join(bad)
