@@ -10,11 +10,16 @@ EXTRAS := dev,train,render,report,hj,ray,docs
 $(PY):
 	$(PYTHON) -m venv $(VENV)
 
-# torch first, pinned: this machine serves a CPU build of exactly this version
-# from disk; a looser requirement would download a multi-GB CUDA build.
+# torch first: TORCH is the requirement, TORCH_INDEX an index to take it from. The default
+# pin is served as a CPU build by the package index of the machines this project is developed
+# on; elsewhere a plain torch requirement may pull a multi-GB CUDA build, so pass
+#   make demo TORCH=torch TORCH_INDEX=https://download.pytorch.org/whl/cpu
+TORCH ?= torch==2.13.0
+TORCH_INDEX ?=
 $(STAMP): pyproject.toml | $(PY)
-	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e ".[$(EXTRAS)]"
+	@echo "installing $(TORCH), then safe-envs with the extras $(EXTRAS) into $(VENV) (pip's progress below)"
+	$(PY) -m pip install --progress-bar on $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX)) "$(TORCH)"
+	$(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"
 	touch $(STAMP)
 
 install: $(STAMP)

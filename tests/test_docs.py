@@ -2,7 +2,8 @@
 
 * Every ``python`` block runs ON ITS OWN: each in a fresh interpreter, with no state from an
   earlier block (cwd a temporary folder, ``PYTHONPATH`` the repository root, headless SDL and
-  matplotlib), parametrized by page and block so that a failure names them.
+  matplotlib), parametrized by page and block so that a failure names them; and a page's
+  blocks run IN SEQUENCE too, pasted one after another into one interpreter.
 * The ``bash`` blocks are long jobs (training, the demo, the test suites), so they are checked
   rather than run: every ``make`` target exists in the Makefile, and every ``python -m MODULE``
   command names a module whose ``--help`` lists each option the command passes.
@@ -101,6 +102,31 @@ def test_every_python_block_runs_on_its_own(
     assert proc.returncode == 0, (
         f"{_name(page)}, python block {index}, run alone in a fresh interpreter, failed:\n"
         f"{proc.stderr[-4000:]}"
+    )
+
+
+_SEQUENCED = [page for page in PAGES if len(_blocks(page, "python")) > 1]
+
+
+@pytest.mark.parametrize("page", _SEQUENCED, ids=_name)
+def test_a_page_s_python_blocks_run_in_sequence(page: Path, tmp_path: Path) -> None:
+    """Pasted one after another into one interpreter, as a reader going down the page would."""
+    blocks = _blocks(page, "python")
+    code = "\n".join(
+        f"print('--- block {i}', flush=True)\n{body}" for i, body in enumerate(blocks, 1)
+    )
+    proc = subprocess.run(
+        [sys.executable, "-c", code],
+        cwd=tmp_path,
+        env=_env(),
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    reached = re.findall(r"^--- block (\d+)$", proc.stdout, re.M)
+    assert proc.returncode == 0, (
+        f"{_name(page)}: its {len(blocks)} python blocks in sequence failed in block "
+        f"{reached[-1] if reached else '?'}:\n{proc.stderr[-4000:]}"
     )
 
 
