@@ -386,6 +386,62 @@ def _footstep_region(layout: dict[str, Any], xs: np.ndarray, zs: np.ndarray) -> 
     return inside & outside & above & ((X <= layout["stance"][0]) | (Z >= plane))
 
 
+def _draw_footstep_layout(ax: Any, layout: dict[str, Any], xs: np.ndarray, zs: np.ndarray) -> None:
+    """Draw the safe set, the stones, the two circles, the floor and the safe interval."""
+    xa, xb, plane = layout["safe_interval"]
+    region = _footstep_region(layout, xs, zs)
+    ax.contourf(xs, zs, region.astype(float), levels=[0.5, 1.5], colors=["#cfe3fb"])
+    ax.plot([], [], "s", color="#cfe3fb", ms=10, label="safe set of the swing foot")
+    for i, (start, end, top) in enumerate(layout["stones"]):
+        color = "#8d7a66" if i == 1 else "#b9ab9b"
+        ax.fill([start, end, end, start], [top, top, -0.25, -0.25], color=color, zorder=2)
+    theta = np.linspace(0, 2 * np.pi, 400)
+    for name, style in (("outer", "b--"), ("inner", "--")):
+        cx, cz, r = layout[name]
+        kw = {"color": "#e67e22"} if name == "inner" else {}
+        ax.plot(
+            cx + r * np.cos(theta),
+            cz + r * np.sin(theta),
+            style,
+            lw=1.2,
+            **kw,
+            label=f"{name} circle (through the {'far' if name == 'outer' else 'near'} end)",
+        )
+    floor = np.array(layout["floor"])
+    ax.plot(floor[:, 0], floor[:, 1], "k-", lw=0.8, label="floor")
+    ax.plot(
+        [xa, xb],
+        [plane, plane],
+        color="#c0392b",
+        lw=5,
+        zorder=4,
+        label="safe interval of the next stone",
+    )
+
+
+def _draw_footstep_paths(ax: Any, runs: dict[bool, dict[str, Any]], layout: dict[str, Any]) -> None:
+    """Draw the swing foot's path without and behind the shield, and the stance foot."""
+    blind, safe = runs[False], runs[True]
+    ax.plot(*blind["path"].T, "r--", lw=1.8, zorder=5, label="fixed-step gait alone")
+    ax.plot(*blind["path"][-1], "rX", ms=11, zorder=6)
+    ax.plot(*safe["path"].T, "b-", lw=2.2, zorder=5, label="behind the CBF shield")
+    ax.plot(*safe["path"][-1], "bo", ms=8, zorder=6)
+    ax.plot(layout["stance"][0], layout["stance"][1], "k^", ms=10, zorder=6, label="stance foot")
+
+
+def _footstep_numbers(layout: dict[str, Any], runs: dict[bool, dict[str, Any]]) -> dict[str, Any]:
+    """The safe interval and where the foot lands, on the stone or not, without and with."""
+    xa, xb, _ = layout["safe_interval"]
+    blind, safe = runs[False], runs[True]
+    return {
+        "safe_interval": (round(xa, 4), round(xb, 4)),
+        "unshielded_landing": blind["landing"],
+        "unshielded_on_stone": blind["on_stone"],
+        "shielded_landing": safe["landing"],
+        "shielded_on_stone": safe["on_stone"],
+    }
+
+
 def stepping_stones(out: Path, quick: bool = False) -> dict[str, Any]:
     """Figure 9.5: the safe set for the next footstep and the swing foot with and without it."""
     plt = pyplot()
@@ -394,54 +450,16 @@ def stepping_stones(out: Path, quick: bool = False) -> dict[str, Any]:
     for ax, case, key in zip(axes, FOOTSTEP_CASES, ("near", "far"), strict=True):
         runs = {s: _first_step(case, s) for s in (False, True)}
         layout = runs[True]["layout"]
-        xa, xb, plane = layout["safe_interval"]
+        xb = layout["safe_interval"][1]
         p = layout["stance"][0]
         xs = np.linspace(p - 0.75, xb + 0.45, 500)
         zs = np.linspace(-0.25, 0.5, 300)
-        region = _footstep_region(layout, xs, zs)
-        ax.contourf(xs, zs, region.astype(float), levels=[0.5, 1.5], colors=["#cfe3fb"])
-        ax.plot([], [], "s", color="#cfe3fb", ms=10, label="safe set of the swing foot")
-        for i, (start, end, top) in enumerate(layout["stones"]):
-            color = "#8d7a66" if i == 1 else "#b9ab9b"
-            ax.fill([start, end, end, start], [top, top, -0.25, -0.25], color=color, zorder=2)
-        theta = np.linspace(0, 2 * np.pi, 400)
-        for name, style in (("outer", "b--"), ("inner", "--")):
-            cx, cz, r = layout[name]
-            kw = {"color": "#e67e22"} if name == "inner" else {}
-            ax.plot(
-                cx + r * np.cos(theta),
-                cz + r * np.sin(theta),
-                style,
-                lw=1.2,
-                **kw,
-                label=f"{name} circle (through the {'far' if name == 'outer' else 'near'} end)",
-            )
-        floor = np.array(layout["floor"])
-        ax.plot(floor[:, 0], floor[:, 1], "k-", lw=0.8, label="floor")
-        ax.plot(
-            [xa, xb],
-            [plane, plane],
-            color="#c0392b",
-            lw=5,
-            zorder=4,
-            label="safe interval of the next stone",
-        )
-        blind, safe = runs[False], runs[True]
-        ax.plot(*blind["path"].T, "r--", lw=1.8, zorder=5, label="fixed-step gait alone")
-        ax.plot(*blind["path"][-1], "rX", ms=11, zorder=6)
-        ax.plot(*safe["path"].T, "b-", lw=2.2, zorder=5, label="behind the CBF shield")
-        ax.plot(*safe["path"][-1], "bo", ms=8, zorder=6)
-        ax.plot(p, layout["stance"][1], "k^", ms=10, zorder=6, label="stance foot")
+        _draw_footstep_layout(ax, layout, xs, zs)
+        _draw_footstep_paths(ax, runs, layout)
         ax.set(xlim=(xs[0], xs[-1]), ylim=(zs[0], zs[-1]), aspect="equal", xlabel="x (m)",
                ylabel="height (m)", title=case[0])  # fmt: skip
         ax.grid(alpha=0.25)
-        numbers[key] = {
-            "safe_interval": (round(xa, 4), round(xb, 4)),
-            "unshielded_landing": blind["landing"],
-            "unshielded_on_stone": blind["on_stone"],
-            "shielded_landing": safe["landing"],
-            "shielded_on_stone": safe["on_stone"],
-        }
+        numbers[key] = _footstep_numbers(layout, runs)
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
     fig.subplots_adjust(bottom=0.27, top=0.86, wspace=0.12)
