@@ -235,20 +235,8 @@ def _values(trace: Trace, line: Line) -> np.ndarray:
     return values * line.scale
 
 
-def workspace_figure(results: list[Result], spec: WorkspaceFigure) -> Any:
-    """Planar paths of ``spec.path_signal`` over the first recorded episode's workspace.
-
-    The layout (:meth:`~safe_envs.interface.SafeEnv.report_layout` of that
-    episode): ``disks`` drawn with their clearance, the ``target``, the
-    ``reach`` circle; the start marker is the first configuration's first point.
-    Each path ends in its marker (larger); shorter paths are drawn on top of
-    longer ones. The view zooms on the paths, the target and the disks.
-    """
-    plt = pyplot()
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
-    traces = _first_traces(results)
-    first = traces[0][2]
-    layout = first.layout
+def _draw_workspace_layout(ax: Any, layout: dict[str, Any]) -> list[np.ndarray]:
+    """Draw the reach circle and the disks with their clearance; return the disks' corners."""
     theta = np.linspace(0, 2 * np.pi, 200)
     pts: list[np.ndarray] = []
     if layout.get("reach") is not None:
@@ -269,10 +257,18 @@ def workspace_figure(results: list[Result], spec: WorkspaceFigure) -> Any:
             label="obstacle" if j == 0 else None,
         )
         pts.append(np.array([[cx - rs, cy - rs], [cx + rs, cy + rs]]))
+    return pts
+
+
+def _draw_workspace_paths(
+    ax: Any, traces: list[tuple[int, Result, Trace]], spec: WorkspaceFigure
+) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Draw one path per group of coincident ones, shorter on top; return all paths, drawn ones."""
     paths = [np.asarray(tr.signals[spec.path_signal], dtype=float) for _, _, tr in traces]
     groups = coincident_groups(paths)
     lengths = [float(np.linalg.norm(np.diff(paths[g[0]], axis=0), axis=1).sum()) for g in groups]
     on_top = np.argsort(np.argsort(lengths)[::-1])  # the longest path at the bottom
+    drawn: list[np.ndarray] = []
     for rank, group in enumerate(groups):
         i = traces[group[0]][0]
         p = paths[group[0]]
@@ -282,7 +278,37 @@ def workspace_figure(results: list[Result], spec: WorkspaceFigure) -> Any:
         ax.plot(p[:, 0], p[:, 1], label=label, **style)
         ax.plot(*p[-1], style["marker"], color=style["color"], ms=10, mec="k",
                 zorder=style["zorder"] + 0.5)  # fmt: skip
-        pts.append(p)
+        drawn.append(p)
+    return paths, drawn
+
+
+def _zoom_workspace(ax: Any, pts: list[np.ndarray]) -> None:
+    """Zoom on what happens: the paths, the target and the obstacles, with a margin."""
+    allp = np.concatenate(pts)
+    lo, hi = allp.min(axis=0), allp.max(axis=0)
+    half = max(float((hi - lo).max()) / 2 + 0.3, 0.5)
+    mid = (lo + hi) / 2
+    ax.set_xlim(mid[0] - half, mid[0] + half)
+    ax.set_ylim(mid[1] - half, mid[1] + half)
+
+
+def workspace_figure(results: list[Result], spec: WorkspaceFigure) -> Any:
+    """Planar paths of ``spec.path_signal`` over the first recorded episode's workspace.
+
+    The layout (:meth:`~safe_envs.interface.SafeEnv.report_layout` of that
+    episode): ``disks`` drawn with their clearance, the ``target``, the
+    ``reach`` circle; the start marker is the first configuration's first point.
+    Each path ends in its marker (larger); shorter paths are drawn on top of
+    longer ones. The view zooms on the paths, the target and the disks.
+    """
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    traces = _first_traces(results)
+    first = traces[0][2]
+    layout = first.layout
+    pts = _draw_workspace_layout(ax, layout)
+    paths, drawn = _draw_workspace_paths(ax, traces, spec)
+    pts.extend(drawn)
     ax.plot(*paths[0][0], "ks", ms=7, label="start", zorder=20)
     if layout.get("target") is not None:
         ax.plot(*layout["target"], "o", color="#1e9e4a", ms=11, label="target", zorder=2)
@@ -294,13 +320,7 @@ def workspace_figure(results: list[Result], spec: WorkspaceFigure) -> Any:
         aspect="equal",
         title=f"{spec.title} (episode seed {first.episode_seed})",
     )
-    # zoom on what happens: the paths, the target and the obstacles, with a margin
-    allp = np.concatenate(pts)
-    lo, hi = allp.min(axis=0), allp.max(axis=0)
-    half = max(float((hi - lo).max()) / 2 + 0.3, 0.5)
-    mid = (lo + hi) / 2
-    ax.set_xlim(mid[0] - half, mid[0] + half)
-    ax.set_ylim(mid[1] - half, mid[1] + half)
+    _zoom_workspace(ax, pts)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, loc="best")
     return fig
@@ -662,6 +682,77 @@ def _tables(summaries: dict[str, dict[str, Any]], unit: str | None = None) -> li
     return ["**Task and safety**", "", *task, "", "**Shield and speed**", "", *shield, *warnings]
 
 
+def _write_episodes_csv(results: list[Result], path: Path) -> None:
+    """Write one row per episode of every configuration (env, configuration, its data)."""
+    with open(path, "w", newline="") as f:
+        writer = None
+        for res in results:
+            for ep in res.episodes:
+                row = {"env": res.config.env_id, "configuration": res.config.label, **ep.row()}
+                if writer is None:
+                    writer = csv.DictWriter(f, fieldnames=list(row))
+                    writer.writeheader()
+                writer.writerow(row)
+
+
+def _report_head(
+    title: str, command: str, seeds: list[int], episodes: int, preamble: str
+) -> list[str]:
+    """The report's title, how it was produced and its preamble, as markdown lines."""
+    lines = [
+        f"# {title}",
+        "",
+        f"Produced by safe-envs {safe_envs.__version__} with `{command}`: {episodes} episodes per "
+        f"run, run seeds {seeds} (trained agents: their training seeds); per-episode data in "
+        "`episodes.csv`, every number below in `metrics.json`.",
+        "",
+    ]
+    if preamble:
+        lines += [preamble, ""]
+    return lines
+
+
+def _env_section(
+    env_id: str, env_results: list[Result], out: Path, animation: str | bool
+) -> tuple[dict[str, Any], list[str], list[tuple[str, str]]]:
+    """The env's ``metrics.json`` entry, its report section and its figures (written to ``out``)."""
+    summaries = {r.config.label: summarize(r.episodes) for r in env_results}
+    first = env_results[0].config
+    unit = env_results[0].constraint_unit
+    entry = {
+        "env_kwargs": first.env_kwargs,
+        "constraint_unit": unit,
+        "configurations": {
+            r.config.label: {
+                "policy": [p.name for p in r.config.policies],
+                "shield": r.config.shield,
+                "shield_kwargs": r.config.shield_kwargs,
+                **summaries[r.config.label],
+            }
+            for r in env_results
+        },
+    }
+    kwargs = ", ".join(f"{k}={v}" for k, v in first.env_kwargs.items()) or "defaults"
+    lines = [f"## {env_id} ({kwargs})", "", *_tables(summaries, unit), ""]
+    figures = _env_figures(env_id, env_results, summaries, out, animation)
+    return entry, lines, figures
+
+
+def _figure_lines(figures: list[tuple[str, str]]) -> list[str]:
+    """The report's figures section: each image shown, each other file linked, with a caption."""
+    lines = ["## Figures", ""]
+    for fig, declared in figures:
+        name = Path(fig).name
+        caption = declared or next(
+            (c for suffix, c in CAPTIONS.items() if name.endswith(suffix)), ""
+        )
+        if name.endswith((".png", ".gif")):
+            lines += [f"**{Path(fig).stem}**: {caption}", "", f"![{Path(fig).stem}]({name})", ""]
+        else:
+            lines += [f"[{name}]({name}): {caption}", ""]
+    return lines
+
+
 def write_report(
     results: list[Result],
     out: Path,
@@ -694,56 +785,15 @@ def write_report(
         "episodes_per_run": episodes,
         "environments": {},
     }
-    with open(out / "episodes.csv", "w", newline="") as f:
-        writer = None
-        for res in results:
-            for ep in res.episodes:
-                row = {"env": res.config.env_id, "configuration": res.config.label, **ep.row()}
-                if writer is None:
-                    writer = csv.DictWriter(f, fieldnames=list(row))
-                    writer.writeheader()
-                writer.writerow(row)
-    lines = [
-        f"# {title}",
-        "",
-        f"Produced by safe-envs {safe_envs.__version__} with `{command}`: {episodes} episodes per "
-        f"run, run seeds {seeds} (trained agents: their training seeds); per-episode data in "
-        "`episodes.csv`, every number below in `metrics.json`.",
-        "",
-    ]
-    if preamble:
-        lines += [preamble, ""]
+    _write_episodes_csv(results, out / "episodes.csv")
+    lines = _report_head(title, command, seeds, episodes, preamble)
     figures: list[tuple[str, str]] = []  # (file, caption: "" for the CAPTIONS entry)
     for env_id, env_results in by_env.items():
-        summaries = {r.config.label: summarize(r.episodes) for r in env_results}
-        first = env_results[0].config
-        unit = env_results[0].constraint_unit
-        metrics["environments"][env_id] = {
-            "env_kwargs": first.env_kwargs,
-            "constraint_unit": unit,
-            "configurations": {
-                r.config.label: {
-                    "policy": [p.name for p in r.config.policies],
-                    "shield": r.config.shield,
-                    "shield_kwargs": r.config.shield_kwargs,
-                    **summaries[r.config.label],
-                }
-                for r in env_results
-            },
-        }
-        kwargs = ", ".join(f"{k}={v}" for k, v in first.env_kwargs.items()) or "defaults"
-        lines += [f"## {env_id} ({kwargs})", "", *_tables(summaries, unit), ""]
-        figures += _env_figures(env_id, env_results, summaries, out, animate and animation)
-    lines += ["## Figures", ""]
-    for fig, declared in figures:
-        name = Path(fig).name
-        caption = declared or next(
-            (c for suffix, c in CAPTIONS.items() if name.endswith(suffix)), ""
-        )
-        if name.endswith((".png", ".gif")):
-            lines += [f"**{Path(fig).stem}**: {caption}", "", f"![{Path(fig).stem}]({name})", ""]
-        else:
-            lines += [f"[{name}]({name}): {caption}", ""]
+        entry, section, env_figures = _env_section(env_id, env_results, out, animate and animation)
+        metrics["environments"][env_id] = entry
+        lines += section
+        figures += env_figures
+    lines += _figure_lines(figures)
     lines += ["## Definitions", "", _definitions(), ""]
     (out / "report.md").write_text("\n".join(lines))
     metrics["figures"] = [Path(f).name for f, _ in figures]
