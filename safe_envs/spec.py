@@ -217,6 +217,28 @@ class ValueTableRef:
 
 #: the entry after ``out`` when ``fused_terms_kernel`` is checked: a write past the end changes it
 _KERNEL_GUARD = -3.0517578125e-300
+#: the parts of ``fused_terms`` (and of ``fused_terms_flat``, cut), in their order
+_FUSED_PARTS = ("values", "L_f h", "L_g h", "worst cases", "rate bounds")
+
+
+def _compare_fast_path(name: str, part: str, got: Any, want: Any) -> None:
+    """Raise unless fast path ``name``'s ``part`` is the spec's own rows, to ``FAST_PATH_RTOL``."""
+    want = np.asarray(want, dtype=np.float64)
+    got = np.asarray(got, dtype=np.float64)
+    if got.shape != want.shape:
+        raise SpecificationError(
+            f"SafetySpec.{name}(x): {part} of shape {got.shape}, the spec's rows give {want.shape}"
+        )
+    known = np.isfinite(want)  # (no rate_bound: nothing to compare)
+    scale = max(1.0, float(np.max(np.abs(want[known]), initial=0.0)))
+    if not np.all(np.abs(got[known] - want[known]) <= FAST_PATH_RTOL * scale):
+        raise SpecificationError(
+            f"SafetySpec.{name}(x) disagrees with the spec's own rows at the probe "
+            f"state: {part} {np.round(got, 12).tolist()} against "
+            f"{np.round(want, 12).tolist()} from each row's h, grad and rate_bound "
+            f"(a fast path left over from other barriers? dataclasses.replace(spec, "
+            f"barriers=...) must also replace or clear {name})"
+        )
 
 
 @dataclass(frozen=True)
@@ -410,7 +432,17 @@ class SafetySpec:
         does not, say left over from other barriers after ``dataclasses.replace(spec,
         barriers=...)``, would have the filter enforce rows nobody declared.
         """
-        k, m = len(self.barriers), self.action_dim
+        own = self._own_terms(x, fx, gx, own_h, own_grads)
+        declared = self._declared_terms(x)
+        for name, parts in declared:
+            for part, got in parts.items():
+                _compare_fast_path(name, part, got, own[part])
+
+    def _own_terms(
+        self, x: Array, fx: Array, gx: Array, own_h: list[float], own_grads: list[Array]
+    ) -> dict[str, Array]:
+        """The numbers a fast path restates, by part, from each row's own callables at ``x``."""
+        k = len(self.barriers)
         h = np.array(own_h[:k])
         grads = np.array(own_grads[:k]).reshape(k, x.shape[0])
         worst = self.disturbance.worst_case(grads) if self.disturbance is not None else np.zeros(k)
@@ -420,10 +452,15 @@ class SafetySpec:
                 for b in self.barriers
             ]
         )
-        own = {
+        return {
             "values": h, "L_f h": grads @ fx, "L_g h": (grads @ gx).reshape(-1),
             "worst cases": np.asarray(worst, dtype=np.float64), "rate bounds": rates,
+            "gradients": grads, "constraint values": np.array(own_h[k:]),
         }  # fmt: skip
+
+    def _declared_terms(self, x: Array) -> list[tuple[str, dict[str, Array]]]:
+        """``(name, parts)`` of each declared fast path at ``x``, its shapes checked."""
+        k, m = len(self.barriers), self.action_dim
         declared: list[tuple[str, dict[str, Array]]] = []
         if self.stacked_barriers is not None:
             values, stacked_grads = self.stacked_barriers(x)
@@ -433,11 +470,10 @@ class SafetySpec:
                     f"got {np.shape(values)} and {np.shape(stacked_grads)}"
                 )
             declared.append(("stacked_barriers", {"values": values, "gradients": stacked_grads}))
-            own["gradients"] = grads
         if self.fused_terms is not None:
             terms = self.fused_terms(x)
             parts = [np.asarray(t, dtype=np.float64).reshape(-1) for t in terms]
-            declared.append(("fused_terms", dict(zip(list(own)[:5], parts, strict=True))))
+            declared.append(("fused_terms", dict(zip(_FUSED_PARTS, parts, strict=True))))
         if self.fused_terms_flat is not None:
             flat = np.asarray(self.fused_terms_flat(x), dtype=np.float64)
             if flat.shape != (k * (4 + m),):
@@ -447,34 +483,14 @@ class SafetySpec:
                 )
             cuts = np.cumsum([k, k, k * m, k])
             declared.append(
-                ("fused_terms_flat", dict(zip(list(own)[:5], np.split(flat, cuts), strict=True)))
+                ("fused_terms_flat", dict(zip(_FUSED_PARTS, np.split(flat, cuts), strict=True)))
             )
             if self.fused_terms_kernel is not None:
                 self._check_kernel(x, flat)
         if self.stacked_constraints is not None:
-            each = np.array(own_h[k:])
             stacked = np.asarray(self.stacked_constraints(x), dtype=np.float64)
             declared.append(("stacked_constraints", {"constraint values": stacked}))
-            own["constraint values"] = each
-        for name, parts in declared:
-            for part, got in parts.items():
-                want = np.asarray(own[part], dtype=np.float64)
-                got = np.asarray(got, dtype=np.float64)
-                if got.shape != want.shape:
-                    raise SpecificationError(
-                        f"SafetySpec.{name}(x): {part} of shape {got.shape}, the spec's rows "
-                        f"give {want.shape}"
-                    )
-                known = np.isfinite(want)  # (no rate_bound: nothing to compare)
-                scale = max(1.0, float(np.max(np.abs(want[known]), initial=0.0)))
-                if not np.all(np.abs(got[known] - want[known]) <= FAST_PATH_RTOL * scale):
-                    raise SpecificationError(
-                        f"SafetySpec.{name}(x) disagrees with the spec's own rows at the probe "
-                        f"state: {part} {np.round(got, 12).tolist()} against "
-                        f"{np.round(want, 12).tolist()} from each row's h, grad and rate_bound "
-                        f"(a fast path left over from other barriers? dataclasses.replace(spec, "
-                        f"barriers=...) must also replace or clear {name})"
-                    )
+        return declared
 
     def _check_kernel(self, x: Array, flat: Array) -> None:
         """``fused_terms_kernel`` writes ``fused_terms_flat``'s numbers at ``x``, to the bit."""
