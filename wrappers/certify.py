@@ -367,6 +367,91 @@ def _disturbance_vertices(spec: SafetySpec) -> Array:
     return corners @ dist.matrix.T
 
 
+def _backup_actions(
+    spec: SafetySpec, shield: SafetyFilter, xa: Array, period: int
+) -> tuple[NDArray[np.bool_], NDArray[np.bool_], NDArray[np.bool_], Array]:
+    """``(in S, jointly feasible, at rest, action)`` per state (the filter's where it acts)."""
+    values, G, b = _rows(shield, xa)
+    in_set = np.all(values >= 0.0, axis=-1) & _constraints_met(spec, xa)
+    u = np.clip(
+        _batch(spec.backup, spec, xa).reshape(len(xa), -1),
+        spec.action_low, spec.action_high,
+    )  # fmt: skip
+    rest = np.all(np.abs(_model_xdot(spec, xa, u, np.zeros_like(xa))) <= REST_TOL, -1)
+    feasible = np.zeros(len(xa), dtype=bool)
+    if period:  # the first state is infeasible: that is why it is here
+        feasible = _jointly_feasible(spec, xa, G, b)
+    for i in np.flatnonzero(feasible & ~in_set):  # the filter acts: follow its answer
+        u[i] = shield.filter(xa[i], u[i]).action
+    return in_set, feasible, rest, u
+
+
+def _backup_disturbance(
+    spec: SafetySpec, xa: Array, u: Array, vertices: Array, adversarial: bool, plant: Plant | None
+) -> Array:
+    """The disturbance held over the next period: none, or the vertex ending it lowest."""
+    if adversarial:  # the vertex whose period ends lowest, per state
+        shape = (len(xa), vertices.shape[1])
+        ends = np.stack(
+            [_held_period(spec, xa, u, np.broadcast_to(v, shape), 2, plant)[0]
+             for v in vertices]
+        )  # fmt: skip
+        lowest = np.stack([_lowest_constraint(spec, e) for e in ends])
+        return vertices[np.argmin(lowest, axis=0)]
+    zero = np.zeros_like(vertices[0])
+    return np.broadcast_to(zero, (len(xa), zero.shape[0]))
+
+
+def _follow_backup(
+    spec: SafetySpec,
+    shield: SafetyFilter,
+    xs: Array,
+    periods: int,
+    vertices: Array,
+    adversarial: bool,
+    plant: Plant | None,
+    ok: NDArray[np.bool_],
+    notes: list[str],
+) -> None:
+    """Follow the backup from ``xs`` under one disturbance signal, marking ``ok`` and ``notes``."""
+    x = xs.copy()
+    active = np.arange(len(xs))
+    for period in range(periods + 1):
+        if not len(active):
+            break
+        xa = x[active]
+        in_set, feasible, rest, u = _backup_actions(spec, shield, xa, period)
+        done = np.zeros(len(xa), dtype=bool)
+        t = period * spec.dt
+        for i in np.flatnonzero((feasible & in_set) | rest | (period == periods)):
+            j = active[i]
+            if in_set[i] and (feasible[i] or (rest[i] and not adversarial)):
+                end = "handed over" if feasible[i] else "at rest"
+                notes[j] = notes[j] or f"{end} after {t:.3g} s"
+            elif period == periods:
+                ok[j] = False
+                notes[j] = f"neither back in S with feasible rows nor at rest after {t:.3g} s"
+            else:
+                continue
+            done[i] = True
+        active, xa, u = active[~done], xa[~done], u[~done]
+        if not len(active) or period == periods:
+            break
+        w = _backup_disturbance(spec, xa, u, vertices, adversarial, plant)
+        x_next, low = _held_period(spec, xa, u, w, BACKUP_SUBSTEPS, plant)
+        broke = ~(low >= 0.0)
+        for i in np.flatnonzero(broke):
+            j = active[i]
+            ok[j] = False
+            notes[j] = (
+                f"a constraint reaches {low[i]:.3g} under the backup within "
+                f"{(period + 1) * spec.dt:.3g} s"
+                + (" (adversarial disturbance)" if adversarial else "")
+            )
+        x[active] = x_next
+        active = active[~broke]
+
+
 def _backup_certified(
     spec: SafetySpec, shield: SafetyFilter, xs: Array, horizon: float, plant: Plant | None = None
 ) -> tuple[NDArray[np.bool_], list[str]]:
@@ -381,66 +466,91 @@ def _backup_certified(
     notes = [""] * n
     vertices = _disturbance_vertices(spec) if plant is None else plant[1]
     noisy = bool(np.any(vertices)) if plant is not None else spec.disturbance is not None
-    zero = np.zeros_like(vertices[0])
     periods = max(1, math.ceil(horizon / spec.dt))
     for adversarial in (False, True) if noisy else (False,):
-        x = xs.copy()
-        active = np.arange(n)
-        for period in range(periods + 1):
-            if not len(active):
-                break
-            xa = x[active]
-            values, G, b = _rows(shield, xa)
-            in_set = np.all(values >= 0.0, axis=-1) & _constraints_met(spec, xa)
-            u = np.clip(
-                _batch(spec.backup, spec, xa).reshape(len(xa), -1),
-                spec.action_low, spec.action_high,
-            )  # fmt: skip
-            rest = np.all(np.abs(_model_xdot(spec, xa, u, np.zeros_like(xa))) <= REST_TOL, -1)
-            feasible = np.zeros(len(xa), dtype=bool)
-            if period:  # the first state is infeasible: that is why it is here
-                feasible = _jointly_feasible(spec, xa, G, b)
-            done = np.zeros(len(xa), dtype=bool)
-            t = period * spec.dt
-            for i in np.flatnonzero(feasible & ~in_set):  # the filter acts: follow its answer
-                u[i] = shield.filter(xa[i], u[i]).action
-            for i in np.flatnonzero((feasible & in_set) | rest | (period == periods)):
-                j = active[i]
-                if in_set[i] and (feasible[i] or (rest[i] and not adversarial)):
-                    end = "handed over" if feasible[i] else "at rest"
-                    notes[j] = notes[j] or f"{end} after {t:.3g} s"
-                elif period == periods:
-                    ok[j] = False
-                    notes[j] = f"neither back in S with feasible rows nor at rest after {t:.3g} s"
-                else:
-                    continue
-                done[i] = True
-            active, xa, u = active[~done], xa[~done], u[~done]
-            if not len(active) or period == periods:
-                break
-            if adversarial:  # the vertex whose period ends lowest, per state
-                shape = (len(xa), vertices.shape[1])
-                ends = np.stack(
-                    [_held_period(spec, xa, u, np.broadcast_to(v, shape), 2, plant)[0]
-                     for v in vertices]
-                )  # fmt: skip
-                lowest = np.stack([_lowest_constraint(spec, e) for e in ends])
-                w = vertices[np.argmin(lowest, axis=0)]
-            else:
-                w = np.broadcast_to(zero, (len(xa), zero.shape[0]))
-            x_next, low = _held_period(spec, xa, u, w, BACKUP_SUBSTEPS, plant)
-            broke = ~(low >= 0.0)
-            for i in np.flatnonzero(broke):
-                j = active[i]
-                ok[j] = False
-                notes[j] = (
-                    f"a constraint reaches {low[i]:.3g} under the backup within "
-                    f"{(period + 1) * spec.dt:.3g} s"
-                    + (" (adversarial disturbance)" if adversarial else "")
-                )
-            x[active] = x_next
-            active = active[~broke]
+        _follow_backup(spec, shield, xs, periods, vertices, adversarial, plant, ok, notes)
     return ok, notes
+
+
+def _sample_box(
+    spec: SafetySpec, box: tuple[Sequence[float], Sequence[float]] | None
+) -> tuple[Array, Array]:
+    """``(low, high)`` of the states to sample: ``box``, else the spec's ``state_box``."""
+    if box is None:
+        if spec.state_box is None:
+            raise ConfigurationError(
+                "the spec declares no state_box: pass box=(low, high), the range of states "
+                "to sample"
+            )
+        return (np.asarray(spec.state_box[0]), np.asarray(spec.state_box[1]))
+    return (np.asarray(box[0], dtype=np.float64), np.asarray(box[1], dtype=np.float64))
+
+
+def _record_zero_input(
+    spec: SafetySpec, xs: Array, grads: Array, reports: list[BarrierReport]
+) -> None:
+    """Record each barrier's fraction of samples where ``L_g h`` vanishes (relative degree)."""
+    gx = _batch(spec.g, spec, xs)
+    lg = np.einsum("nki,nim->nkm", grads, gx)
+    scale = 1.0 + np.linalg.norm(grads, axis=-1) * np.linalg.norm(gx, axis=(1, 2))[:, None]
+    zero = np.max(np.abs(lg), axis=-1) <= ZERO_INPUT_TOL * scale
+    for j, r in enumerate(reports):
+        r.zero_input_fraction = float(zero[:, j].mean())
+
+
+def _record_worst_margins(
+    spec: SafetySpec, xs_in: Array, G: Array, b: Array, reports: list[BarrierReport]
+) -> None:
+    """Record each barrier's worst margin ``b_j + sup_u (-G_j u)`` and the state it is at."""
+    lo, hi = spec.action_low, spec.action_high
+    margin = b + np.maximum(-G * lo, -G * hi).sum(axis=-1)  # b_j + sup_u (-G_j u)
+    for j, r in enumerate(reports):
+        i = int(np.argmin(margin[:, j]))
+        r.worst_margin = float(margin[i, j])
+        r.worst_state = xs_in[i].round(6).tolist()
+
+
+def _record_infeasible(
+    report: CertificationReport,
+    spec: SafetySpec,
+    shield: SafetyFilter,
+    xs_in: Array,
+    G: Array,
+    b: Array,
+    horizon: float,
+    plant: Plant | None,
+) -> None:
+    """Record the jointly infeasible states and which of them the backup brings back."""
+    ok = _jointly_feasible(spec, xs_in, G, b)
+    report.infeasible = int((~ok).sum())
+    report.infeasible_states = xs_in[~ok][:5].round(6).tolist()
+    if report.infeasible:
+        bad = xs_in[~ok]
+        covered, notes = _backup_certified(spec, shield, bad[:BACKUP_MAX_STATES], horizon, plant)
+        skipped = len(bad) - len(covered)
+        covered = np.concatenate([covered, np.zeros(skipped, dtype=bool)])
+        notes += [f"not followed: more than {BACKUP_MAX_STATES} infeasible states"] * skipped
+        report.backup_covered = int(covered.sum())
+        report.uncovered = int((~covered).sum())
+        report.uncovered_states = xs_in[~ok][~covered][:5].round(6).tolist()
+        report.uncovered_reasons = [r for r, c in zip(notes, covered, strict=True) if not c][:5]
+
+
+def _record_rates(
+    report: CertificationReport,
+    spec: SafetySpec,
+    xs_in: Array,
+    rate_samples: int,
+    rng: np.random.Generator,
+) -> None:
+    """Record the empirical rate-bound check over ``rate_samples`` of the states inside."""
+    chosen = xs_in[rng.choice(len(xs_in), size=min(rate_samples, len(xs_in)), replace=False)]
+    ratios, _ = _rate_check(spec, chosen, rng)
+    report.rate_checks = len(chosen)
+    for j, r in enumerate(report.barriers):
+        i = int(np.argmax(ratios[:, j]))
+        r.rate_ratio = float(ratios[i, j])
+        r.rate_state = chosen[i].round(6).tolist()
 
 
 def certify(
@@ -476,15 +586,7 @@ def certify(
     Raises:
         ConfigurationError: no box to sample (the spec declares no ``state_box``).
     """
-    if box is None:
-        if spec.state_box is None:
-            raise ConfigurationError(
-                "the spec declares no state_box: pass box=(low, high), the range of states "
-                "to sample"
-            )
-        box_arr = (np.asarray(spec.state_box[0]), np.asarray(spec.state_box[1]))
-    else:
-        box_arr = (np.asarray(box[0], dtype=np.float64), np.asarray(box[1], dtype=np.float64))
+    box_arr = _sample_box(spec, box)
     rng = np.random.default_rng(seed)
     reports = [BarrierReport(b.name) for b in spec.barriers]
     xs = _sample(spec, box_arr, samples, rng)
@@ -498,13 +600,7 @@ def certify(
     report = CertificationReport(
         samples=len(xs), in_set=int(inside.sum()), barriers=reports, uncertified=spec.uncertified
     )
-    # relative degree: L_g h over all samples (inside or not)
-    gx = _batch(spec.g, spec, xs)
-    lg = np.einsum("nki,nim->nkm", grads, gx)
-    scale = 1.0 + np.linalg.norm(grads, axis=-1) * np.linalg.norm(gx, axis=(1, 2))[:, None]
-    zero = np.max(np.abs(lg), axis=-1) <= ZERO_INPUT_TOL * scale
-    for j, r in enumerate(reports):
-        r.zero_input_fraction = float(zero[:, j].mean())
+    _record_zero_input(spec, xs, grads, reports)  # over all samples (inside or not)
     if any(r.relative_degree_two for r in reports) or not len(xs_in):
         return report
     options = {"sampled_data": True, "robust": True, **(filter_options or {})}
@@ -515,34 +611,9 @@ def certify(
             return report
         raise
     _, G, b = _rows(shield, xs_in)
-    lo, hi = spec.action_low, spec.action_high
-    margin = b + np.maximum(-G * lo, -G * hi).sum(axis=-1)  # b_j + sup_u (-G_j u)
-    for j, r in enumerate(reports):
-        i = int(np.argmin(margin[:, j]))
-        r.worst_margin = float(margin[i, j])
-        r.worst_state = xs_in[i].round(6).tolist()
-    ok = _jointly_feasible(spec, xs_in, G, b)
-    report.infeasible = int((~ok).sum())
-    report.infeasible_states = xs_in[~ok][:5].round(6).tolist()
-    if report.infeasible:
-        bad = xs_in[~ok]
-        covered, notes = _backup_certified(
-            spec, shield, bad[:BACKUP_MAX_STATES], backup_horizon, plant
-        )
-        skipped = len(bad) - len(covered)
-        covered = np.concatenate([covered, np.zeros(skipped, dtype=bool)])
-        notes += [f"not followed: more than {BACKUP_MAX_STATES} infeasible states"] * skipped
-        report.backup_covered = int(covered.sum())
-        report.uncovered = int((~covered).sum())
-        report.uncovered_states = xs_in[~ok][~covered][:5].round(6).tolist()
-        report.uncovered_reasons = [r for r, c in zip(notes, covered, strict=True) if not c][:5]
-    chosen = xs_in[rng.choice(len(xs_in), size=min(rate_samples, len(xs_in)), replace=False)]
-    ratios, _ = _rate_check(spec, chosen, rng)
-    report.rate_checks = len(chosen)
-    for j, r in enumerate(reports):
-        i = int(np.argmax(ratios[:, j]))
-        r.rate_ratio = float(ratios[i, j])
-        r.rate_state = chosen[i].round(6).tolist()
+    _record_worst_margins(spec, xs_in, G, b, reports)
+    _record_infeasible(report, spec, shield, xs_in, G, b, backup_horizon, plant)
+    _record_rates(report, spec, xs_in, rate_samples, rng)
     return report
 
 
