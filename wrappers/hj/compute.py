@@ -17,6 +17,7 @@ progress bar. The solver post-processes the value every step: the BRT keeps
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -26,10 +27,8 @@ from wrappers.hj.table import ValueTable
 __all__ = ["solve_problem"]
 
 
-def solve_problem(
-    problem: Any, accuracy: str = "medium", progress: bool = True, snapshots: int = 4
-) -> ValueTable:
-    """Solve ``problem`` (a :class:`safe_envs.reachability.ReachabilityProblem`) to its horizon."""
+def _solver_modules() -> tuple[Any, Any, Any]:
+    """``(hj_reachability, jax, jax.numpy)``, or an ImportError naming the ``hj`` extra."""
     try:
         import hj_reachability as hj
         import jax
@@ -39,17 +38,23 @@ def solve_problem(
             "computing value tables needs JAX and hj_reachability: pip install 'safe-envs[hj]' "
             "(the shipped tables work without them)"
         ) from exc
-    from safe_envs.errors import check_choice
+    return hj, jax, jnp
 
-    check_choice("accuracy", accuracy, ["low", "medium", "high", "very_high"])
-    start = time.perf_counter()
-    dynamics, target, obstacle = problem.builder()
+
+def _grid(hj: Any, problem: Any) -> Any:
+    """The solver's grid over the problem's box, periodic along its periodic coordinates."""
     periodic = tuple(i for i, p in enumerate(problem.periodic) if p)
-    grid = hj.Grid.from_lattice_parameters_and_boundary_conditions(
+    return hj.Grid.from_lattice_parameters_and_boundary_conditions(
         hj.sets.Box(np.array(problem.lo), np.array(problem.hi)),
         problem.shape,
         periodic_dims=periodic if periodic else None,
     )
+
+
+def _initial_and_post(
+    jnp: Any, problem: Any, grid: Any, target: Any, obstacle: Any
+) -> tuple[Any, Callable[[Any, Any], Any]]:
+    """The initial value and the per-step post-processing of the BRT or reach-avoid tube."""
     l0 = target(grid.states)
     if problem.mode == "brt":
         initial = l0
@@ -63,13 +68,18 @@ def solve_problem(
         def post(t: Any, v: Any) -> Any:
             return jnp.maximum(jnp.minimum(v, l0), g0)
 
-    settings = hj.SolverSettings.with_accuracy(accuracy, value_postprocessor=post)
-    times = np.linspace(0.0, -problem.horizon, snapshots + 1)
-    values = hj.solve(settings, dynamics, grid, times, initial, progress_bar=progress)
-    values = np.asarray(jax.device_get(values), dtype=np.float64)
-    final = values[-1]
-    change = float(np.max(np.abs(values[-1] - values[-2])))
-    elapsed = time.perf_counter() - start
+    return initial, post
+
+
+def _value_table(
+    problem: Any,
+    final: np.ndarray,
+    accuracy: str,
+    change: float,
+    elapsed: float,
+    versions: dict[str, str],
+) -> ValueTable:
+    """The table of the final value (``V >= 0`` the certified set) with what it was solved for."""
     stored = final if problem.mode == "brt" else -final  # V >= 0 is the certified set
     coords = problem.coordinates()  # float64 (the solver's grid is float32)
     return ValueTable(
@@ -90,7 +100,28 @@ def solve_problem(
             "accuracy": accuracy,
             "last_snapshot_max_change": change,
             "compute_time_s": elapsed,
-            "hj_reachability": getattr(hj, "__version__", "unknown"),
-            "jax": jax.__version__,
+            **versions,
         },
     )
+
+
+def solve_problem(
+    problem: Any, accuracy: str = "medium", progress: bool = True, snapshots: int = 4
+) -> ValueTable:
+    """Solve ``problem`` (a :class:`safe_envs.reachability.ReachabilityProblem`) to its horizon."""
+    hj, jax, jnp = _solver_modules()
+    from safe_envs.errors import check_choice
+
+    check_choice("accuracy", accuracy, ["low", "medium", "high", "very_high"])
+    start = time.perf_counter()
+    dynamics, target, obstacle = problem.builder()
+    grid = _grid(hj, problem)
+    initial, post = _initial_and_post(jnp, problem, grid, target, obstacle)
+    settings = hj.SolverSettings.with_accuracy(accuracy, value_postprocessor=post)
+    times = np.linspace(0.0, -problem.horizon, snapshots + 1)
+    values = hj.solve(settings, dynamics, grid, times, initial, progress_bar=progress)
+    values = np.asarray(jax.device_get(values), dtype=np.float64)
+    change = float(np.max(np.abs(values[-1] - values[-2])))
+    elapsed = time.perf_counter() - start
+    versions = {"hj_reachability": getattr(hj, "__version__", "unknown"), "jax": jax.__version__}
+    return _value_table(problem, values[-1], accuracy, change, elapsed, versions)
