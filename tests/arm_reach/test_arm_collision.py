@@ -24,8 +24,8 @@ import safe_envs  # noqa: F401
 from safe_envs.arm_reach import LINKS_UNCERTIFIED, arm_problem
 from safe_envs.arms.kinematics import point_clearance_terms, segment_clearances
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
-from tests.arm_testing import finite_differences as _fd
-from tests.arm_testing import proposal
+from tests.arms.common import finite_differences as _fd
+from tests.arms.common import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
 
 ID = "safe_envs/ArmReach-v0"

@@ -20,8 +20,8 @@ from safe_envs.errors import (
 )
 from safe_envs.spec import SafetySpec
 from safe_envs.torque_arm import ArmDynamics, TorqueArmReachEnv
-from tests.arm_testing import finite_differences as _fd
-from tests.arm_testing import proposal
+from tests.arms.common import finite_differences as _fd
+from tests.arms.common import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
 
 ENV = "safe_envs/TorqueArmReach-v0"

@@ -27,7 +27,7 @@ import pytest
 import safe_envs  # noqa: F401
 from safe_envs.errors import UncertifiedConfigurationError
 from safe_envs.torque_arm import TorqueArmReachEnv
-from tests.arm_testing import proposal
+from tests.arms.common import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
 from wrappers.certify import _backup_certified, _constraints_met, _jointly_feasible, _rows, certify
 
