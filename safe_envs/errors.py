@@ -1,28 +1,42 @@
 """The package's exceptions and the helpers that word them.
 
-Every error says what was expected, what was received and how to fix it. All
-of them subclass :class:`ValueError`, so ``except ValueError`` keeps working.
+Every error is one line that names the parameter, the value it received, what is
+allowed and, for a misspelled name, the closest allowed one ("Did you mean ...?").
+All of them subclass :class:`ValueError`, so ``except ValueError`` keeps working;
+:class:`ConfigurationTypeError` (an argument of the wrong kind) is also a
+:class:`TypeError`.
 """
 
 from __future__ import annotations
 
 import difflib
+import functools
+import inspect
 import math
-from collections.abc import Iterable, Mapping
-from typing import Any
+from collections.abc import Callable, Iterable, Mapping
+from typing import Any, TypeVar
 
 __all__ = [
     "ConfigurationError",
+    "ConfigurationTypeError",
     "SafeEnvsError",
     "SpecificationError",
     "UncertifiedConfigurationError",
+    "UnknownOptionError",
     "check_bool",
     "check_certified",
     "check_choice",
+    "check_count",
     "check_finite",
+    "check_keywords",
     "check_range",
     "check_reset_options",
+    "did_you_mean",
+    "keyword_names",
+    "strict_keywords",
 ]
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 
 class SafeEnvsError(ValueError):
@@ -39,6 +53,19 @@ class SpecificationError(SafeEnvsError):
 
 class UncertifiedConfigurationError(ConfigurationError):
     """A configuration outside the env's certified region, refused without ``allow_uncertified``."""
+
+
+class UnknownOptionError(ConfigurationError):
+    """A keyword argument or option name that the callee does not take (a misspelling, mostly).
+
+    Python's own error for an unexpected keyword argument is a :class:`TypeError`
+    without a suggestion; the package's constructors raise this instead, before any
+    work, naming the allowed names and the closest one.
+    """
+
+
+class ConfigurationTypeError(ConfigurationError, TypeError):
+    """An argument of the wrong kind (an env id where an env belongs, an array for a callable)."""
 
 
 def check_certified(
@@ -124,17 +151,96 @@ def check_range(
     return v
 
 
+def check_count(name: str, value: Any, low: int = 0) -> int:
+    """Return ``int(value)`` if it is a whole number ``>= low`` (not a bool), else raise."""
+    if (
+        isinstance(value, bool)
+        or not hasattr(value, "__index__")
+        or getattr(value, "ndim", 0) != 0
+        or value < low
+    ):
+        raise ConfigurationError(f"{name}={value!r} must be an integer >= {low}")
+    return int(value)
+
+
+def did_you_mean(value: Any, options: Iterable[str]) -> str:
+    """``" Did you mean 'x'?"`` for the option closest to ``value`` (``""`` if none is close)."""
+    if not isinstance(value, str):
+        return ""
+    close = difflib.get_close_matches(value, [str(o) for o in options], n=1)
+    return f" Did you mean {close[0]!r}?" if close else ""
+
+
 def check_choice(name: str, value: Any, choices: Iterable[str]) -> str:
     """Return ``value`` if it is one of ``choices``, else raise with a did-you-mean hint."""
     options = list(choices)
     if isinstance(value, str) and value in options:
         return value
-    hint = ""
-    if isinstance(value, str):
-        close = difflib.get_close_matches(value, options, n=1)
-        if close:
-            hint = f" Did you mean {close[0]!r}?"
+    hint = did_you_mean(value, options)
     raise ConfigurationError(f"{name}={value!r} is not one of {options}.{hint}")
+
+
+def check_keywords(
+    owner: str,
+    given: Iterable[str],
+    allowed: Iterable[str],
+    *,
+    what: str = "keyword argument",
+    also: Iterable[str] = (),
+) -> None:
+    """Raise :class:`UnknownOptionError` for the first name of ``given`` not in ``allowed``.
+
+    Args:
+        owner: who takes them, the message's first word (``""``: none).
+        given: the names received.
+        allowed: the names accepted, listed in the message.
+        what: what a name is (``"keyword argument"``, ``"option of the cbf shield"``).
+        also: further names a misspelling may be of (suggested, not allowed here: the
+            wrapper's own arguments beside its shield's options).
+    """
+    names = sorted(set(allowed))
+    for key in given:
+        if key not in names:
+            hint = did_you_mean(key, [*names, *also])
+            prefix = f"{owner}: " if owner else ""
+            listed = ", ".join(names) if names else "none"
+            raise UnknownOptionError(f"{prefix}unknown {what} {key!r}.{hint} Allowed: {listed}")
+
+
+def keyword_names(fn: Callable[..., Any]) -> set[str] | None:
+    """The names ``fn`` takes by keyword (``self`` aside); ``None`` if it takes ``**kwargs``."""
+    try:
+        params = inspect.signature(fn).parameters.values()
+    except (TypeError, ValueError):  # a builtin without a signature: nothing to check
+        return None
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return None
+    return {
+        p.name
+        for p in params
+        if p.kind in (p.POSITIONAL_OR_KEYWORD, p.KEYWORD_ONLY) and p.name != "self"
+    }
+
+
+def strict_keywords(fn: F) -> F:
+    """Make an unknown keyword argument of ``fn`` an :class:`UnknownOptionError` with a hint.
+
+    For a constructor (``__init__``) the message names the instance's class. The
+    signature (``inspect.signature``) stays ``fn``'s.
+    """
+    names = keyword_names(fn)
+    if names is None:
+        return fn
+    owner = fn.__qualname__
+
+    @functools.wraps(fn)
+    def checked(*args: Any, **kwargs: Any) -> Any:
+        if not kwargs.keys() <= names:
+            who = type(args[0]).__name__ if fn.__name__ == "__init__" and args else owner
+            check_keywords(who, kwargs, names)
+        return fn(*args, **kwargs)
+
+    return checked  # type: ignore[return-value]
 
 
 def _flatten(value: Any) -> Iterable[Any]:

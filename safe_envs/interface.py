@@ -36,6 +36,7 @@ its true ``state`` and its ``safety`` spec.
 
 from __future__ import annotations
 
+import functools
 import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -44,7 +45,12 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 
-from safe_envs.errors import ConfigurationError
+from safe_envs.errors import (
+    ConfigurationError,
+    ConfigurationTypeError,
+    check_keywords,
+    keyword_names,
+)
 
 __all__ = [
     "Figure",
@@ -54,6 +60,7 @@ __all__ = [
     "SafeEnv",
     "SignalFigure",
     "WorkspaceFigure",
+    "check_env",
     "env_class",
     "plant_with_spec",
     "safe_env",
@@ -161,7 +168,19 @@ class SafeEnv(gym.Env):
     ``_safety`` (built by ``_build_spec()``, ``None`` before the first reset)
     inherit :meth:`close` and pickling: the canvas is dropped and the spec
     (closures over the env) is rebuilt on unpickling.
+
+    A keyword argument the subclass's constructor does not take is refused before the
+    constructor runs, as an :class:`~safe_envs.errors.UnknownOptionError` that names the
+    closest argument (``gym.make(id, n_link=3)``: "Did you mean 'n_links'?").
     """
+
+    def __new__(cls, *args: Any, **kwargs: Any) -> Any:
+        """Check the constructor's keyword names (the values are the constructor's to check)."""
+        if kwargs:
+            names = _init_keywords(cls)
+            if names is not None and not kwargs.keys() <= names:
+                check_keywords(cls.__name__, kwargs, names)
+        return super().__new__(cls)
 
     #: the id :data:`safe_envs.ENV_IDS` registers the class under (``"safe_envs/Name-v0"``);
     #: what the env writes into its value-table references and reachability problems
@@ -274,6 +293,12 @@ class SafeEnv(gym.Env):
         self.__dict__["_safety"] = self._build_spec() if built else None  # type: ignore[attr-defined]
 
 
+@functools.cache
+def _init_keywords(cls: type) -> frozenset[str] | None:
+    names = keyword_names(cls.__init__)  # type: ignore[misc]
+    return None if names is None else frozenset(names)
+
+
 def env_class(env_id: str) -> type:
     """The class a registered id makes (its entry point, imported), without making an env."""
     entry = gym.spec(env_id).entry_point
@@ -283,11 +308,40 @@ def env_class(env_id: str) -> type:
     return getattr(importlib.import_module(module), name)
 
 
+def check_env(owner: str, env: Any, *, vector: bool = False) -> None:
+    """Refuse what is not a Gymnasium env (``vector``: a vector env), saying what to pass.
+
+    The usual mistakes get their fix: an env id where the env belongs (``gym.make(id)``),
+    a vector env where a single env belongs or the other way round.
+
+    Raises:
+        ConfigurationTypeError: ``env`` is not what ``owner`` wraps.
+    """
+    from gymnasium.vector import VectorEnv
+
+    want, other = (VectorEnv, gym.Env) if vector else (gym.Env, VectorEnv)
+    if isinstance(env, want):
+        return
+    kind = "a gymnasium VectorEnv" if vector else "a gymnasium.Env"
+    if isinstance(env, str):
+        make = f"gym.make_vec({env!r}, num_envs)" if vector else f"gym.make({env!r})"
+        fix = f"; pass {make}, not its id"
+    elif isinstance(env, other):
+        fix = (
+            "; a single env is shielded with CBFSafetyWrapper"
+            if vector
+            else "; a vector env is shielded with VectorCBFSafetyWrapper"
+        )
+    else:
+        fix = ""
+    raise ConfigurationTypeError(f"{owner}: env must be {kind}, got {type(env).__name__}{fix}")
+
+
 def safe_env(env: Any) -> SafeEnv:
     """``env.unwrapped`` (``env`` may be wrapped), checked to be a :class:`SafeEnv`."""
     base = getattr(env, "unwrapped", env)
     if not isinstance(base, SafeEnv):
-        raise TypeError(
+        raise ConfigurationTypeError(
             f"{type(base).__name__} is not a safe_envs.interface.SafeEnv: it declares no nominal "
             "controller, reachability problems or report extras (subclass SafeEnv and implement "
             "them, or pass what you need explicitly)"

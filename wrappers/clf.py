@@ -37,17 +37,30 @@ from __future__ import annotations
 import functools
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from safe_envs.errors import ConfigurationError, check_range
+from safe_envs.errors import (
+    ConfigurationError,
+    ConfigurationTypeError,
+    check_keywords,
+    check_range,
+    keyword_names,
+)
 from safe_envs.spec import Array, Barrier, Lyapunov, SafetySpec
 from wrappers.filter import FilterResult, SafetyFilter
+from wrappers.filter.options import check_barriers_option, check_filter_options
 from wrappers.qp import QPProblem, bounded_reference, select_backends, solve
 
-__all__ = ["CLFCBFController", "CLFController", "clf_terms", "sontag"]
+__all__ = [
+    "CLFCBFController",
+    "CLFController",
+    "check_clf_cbf_options",
+    "clf_terms",
+    "sontag",
+]
 
 
 def clf_terms(
@@ -78,6 +91,56 @@ def _weights(weight: Any, m: int) -> Callable[[Array], Array]:
             f"got {weight!r}"
         )
     return functools.partial(_constant_weight, w.copy())
+
+
+#: :class:`CLFCBFController`'s own options (the rest are the safety filter's)
+_OWN_OPTIONS = ("clf", "weight", "relaxation_penalty", "clf_rate", "feedforward", "barriers")
+
+
+def _check_weight(weight: Any) -> None:
+    """``weight`` is ``None``, a callable or positive finite numbers (their count: the spec's)."""
+    if weight is None or callable(weight):
+        return
+    try:
+        w = np.asarray(weight, dtype=np.float64)
+    except (TypeError, ValueError):
+        w = np.asarray([np.nan])
+    if w.ndim > 1 or w.size == 0 or not np.all(np.isfinite(w)) or np.any(w <= 0):
+        raise ConfigurationError(
+            f"weight={weight!r} must be a positive scalar, positive diagonal entries of H "
+            "(one per action) or a callable x -> entries"
+        )
+
+
+def check_clf_cbf_options(options: Mapping[str, Any]) -> None:
+    """Check the values of :class:`CLFCBFController`'s options that need no spec.
+
+    Its own (``clf``, ``weight``, ``relaxation_penalty``, ``clf_rate``, ``feedforward``,
+    ``barriers``) and the safety filter's (:func:`~wrappers.filter.options.check_filter_options`).
+
+    Raises:
+        ConfigurationError: the first invalid value, naming the option.
+    """
+    rest = dict(options)
+    clf = rest.pop("clf", None)
+    if clf is not None and not isinstance(clf, Lyapunov):
+        raise ConfigurationTypeError(f"clf must be a Lyapunov (or None), got {type(clf).__name__}")
+    _check_weight(rest.pop("weight", None))
+    if "relaxation_penalty" in rest:
+        check_range(
+            "relaxation_penalty", rest.pop("relaxation_penalty"), 0.0, math.inf,
+            low_inclusive=False,
+        )  # fmt: skip
+    rate = rest.pop("clf_rate", None)
+    if rate is not None and not callable(rate):
+        check_range("clf_rate", rate, 0.0, math.inf, low_inclusive=False)
+    feedforward = rest.pop("feedforward", None)
+    if feedforward is not None and not callable(feedforward):
+        raise ConfigurationTypeError(
+            f"feedforward must be a callable x -> u_ff (or None), got {type(feedforward).__name__}"
+        )
+    check_barriers_option(rest.pop("barriers", None), allow_empty=True)
+    check_filter_options(rest)
 
 
 def _called_weight(weight: Callable[[Array], Any], m: int, x: Array) -> Array:
@@ -138,6 +201,9 @@ class CLFCBFController:
         barriers: Sequence[str | Barrier] | None = None,
         **cbf_options: Any,
     ) -> None:
+        if cbf_options:  # the filter's names and this controller's own, listed together
+            allowed = (keyword_names(SafetyFilter.__init__) or set()) | set(_OWN_OPTIONS)
+            check_keywords(type(self).__name__, cbf_options, allowed - {"spec"})
         clf = clf if clf is not None else spec.lyapunov
         if clf is None:
             raise ConfigurationError(

@@ -16,11 +16,11 @@ from gymnasium import spaces
 from gymnasium.vector import VectorActionWrapper, VectorEnv, VectorWrapper
 
 from safe_envs.errors import ConfigurationError, check_bool, check_range
-from safe_envs.interface import plant_with_spec
+from safe_envs.interface import check_env, plant_with_spec
 from safe_envs.spec import SafetySpec
 from safe_envs.vector import NativeVectorEnv, stack_infos
 from wrappers.filter import BatchFilterResult, FilterResult
-from wrappers.registry import Shield, make_shield
+from wrappers.registry import Shield, check_shield, make_shield
 
 __all__ = ["CBFSafetyWrapper", "VectorCBFSafetyWrapper", "shield_info"]
 
@@ -97,6 +97,10 @@ def _penalty(result: FilterResult, weight: float, low: np.ndarray, high: np.ndar
     return weight * corr * corr
 
 
+#: the wrappers' own arguments: what a misspelled shield option may have meant
+_WRAPPER_ARGS = ("shield", "correction_penalty", "report_solve_time")
+
+
 class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
     """Shield an environment: every action passes through a safety filter first.
 
@@ -111,6 +115,11 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             the only entry that is not a function of the seed, so Gymnasium's
             determinism check (which compares infos) needs ``False``.
         **filter_options: passed to the shield (e.g. ``alpha``, ``robust``, ``relax``).
+
+    The shield's name, its option names and every option value that does not depend
+    on the spec are checked here (:func:`wrappers.registry.check_shield`), so a
+    misspelling fails at construction with a did-you-mean, not at the first
+    ``reset()``; the shield itself is built from the episode's spec.
 
     The filter is rebuilt when the episode's specification changes (ArmReach
     samples a new layout each reset). ``info["shield"]`` holds ``intervened``,
@@ -148,11 +157,13 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
             report_solve_time=report_solve_time,
             **filter_options,
         )
+        check_env("CBFSafetyWrapper", env)
         gym.Wrapper.__init__(self, env)
         self.report_solve_time = check_bool("report_solve_time", report_solve_time)
         self._plant = env.unwrapped  # read state and spec without walking the wrapper chain
         _check_plant(env)
         self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)
+        check_shield(shield, filter_options, owner="CBFSafetyWrapper", also=_WRAPPER_ARGS)
         self.shield_name = (
             shield if isinstance(shield, str) else getattr(shield, "__name__", "custom")
         )
@@ -260,7 +271,7 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         correction_penalty: ``w >= 0``; each reward becomes ``r - w ||u_safe - u_proposed||^2``
             (as :class:`CBFSafetyWrapper`'s).
         report_solve_time: put ``solve_time_us`` in the infos (native vector envs).
-        **filter_options: passed to the shield.
+        **filter_options: passed to the shield (checked here, as by :class:`CBFSafetyWrapper`).
 
     Example:
         >>> import gymnasium as gym, numpy as np, safe_envs
@@ -280,9 +291,11 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         report_solve_time: bool = True,
         **filter_options: Any,
     ) -> None:
+        check_env("VectorCBFSafetyWrapper", env, vector=True)
         super().__init__(env)
         self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)
         self.report_solve_time = check_bool("report_solve_time", report_solve_time)
+        check_shield(shield, filter_options, owner="VectorCBFSafetyWrapper", also=_WRAPPER_ARGS)
         self._factory = shield
         self._options = dict(filter_options)
         self.last_result: Any = None

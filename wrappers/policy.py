@@ -16,9 +16,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from safe_envs.errors import ConfigurationTypeError
+from safe_envs.interface import check_env, plant_with_spec
 from safe_envs.spec import Array, SafetySpec
 from wrappers.filter import FilterResult
-from wrappers.registry import Shield, make_shield
+from wrappers.registry import Shield, check_shield, make_shield
 
 __all__ = ["SafePolicy"]
 
@@ -34,6 +36,9 @@ class SafePolicy:
             (called each step; the shield is rebuilt only when it changes).
         shield: a registered shield name or a factory ``spec -> shield``.
         **filter_options: passed to the shield.
+
+    The policy, the two readers, the shield's name and its options are checked here
+    (:func:`wrappers.registry.check_shield`); the shield is built from the first spec.
 
     ``predict`` has SB3's signature and returns ``(safe_action, state)``;
     calling the object returns the safe action only. ``last_result`` keeps the
@@ -59,9 +64,17 @@ class SafePolicy:
         **filter_options: Any,
     ) -> None:
         if not (callable(policy) or hasattr(policy, "predict")):
-            raise TypeError(
-                f"policy must be callable or have a predict method, got {type(policy).__name__}"
+            raise ConfigurationTypeError(
+                f"SafePolicy: policy must be callable or have a predict method, got "
+                f"{type(policy).__name__}"
             )
+        for name, fn, what in (("state_fn", state_fn, "state"), ("spec_fn", spec_fn, "SafetySpec")):
+            if not callable(fn):
+                raise ConfigurationTypeError(
+                    f"SafePolicy: {name} must be a callable () -> the current {what}, got "
+                    f"{type(fn).__name__} (SafePolicy.for_env(policy, env) reads both from env)"
+                )
+        check_shield(shield, filter_options, owner="SafePolicy", also=("shield",))
         self.policy = policy
         self.state_fn = state_fn
         self.spec_fn = spec_fn
@@ -73,9 +86,10 @@ class SafePolicy:
 
     @classmethod
     def for_env(cls, policy: Any, env: gym.Env, **kwargs: Any) -> SafePolicy:
-        """Read the state and specification from ``env.unwrapped``."""
-        base = env.unwrapped
-        return cls(policy, lambda: base.state, lambda: base.safety, **kwargs)  # type: ignore[attr-defined]
+        """Read the state and specification from ``env.unwrapped`` (checked to expose them)."""
+        check_env("SafePolicy.for_env", env)
+        base = plant_with_spec(env, "SafePolicy reads the true state and the SafetySpec")
+        return cls(policy, lambda: base.state, lambda: base.safety, **kwargs)
 
     def _current_shield(self) -> Shield:
         spec = self.spec_fn()

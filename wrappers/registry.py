@@ -5,19 +5,39 @@ has ``filter(x, u_ref) -> FilterResult``: ``cbf`` (:class:`SafetyFilter`),
 ``clf_cbf`` (eq. 9.34), ``hj`` (the least-restrictive HJ switch, eq. 9.52)
 and ``hj_cbf`` (the HJ value function as the barrier). Register new ones with
 :func:`register_shield`.
+
+A shield is built per episode (the spec may change at each reset), but its name
+and options can be checked before any spec exists: :func:`check_shield` refuses an
+unknown name, an option the shield does not take (both with a did-you-mean) and an
+option value that is wrong whatever the spec (a negative gain, a misspelled
+``relax``, a table file that does not exist). The wrappers and
+:class:`~wrappers.SafePolicy` call it in their constructors, so a mistake is
+reported where it is made, not at the first ``reset()``.
 """
 
 from __future__ import annotations
 
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any, Protocol
 
-from safe_envs.errors import check_choice
+from safe_envs.errors import (
+    ConfigurationTypeError,
+    check_choice,
+    check_keywords,
+    keyword_names,
+)
 from safe_envs.spec import Array, SafetySpec
 from wrappers.filter import FilterResult, SafetyFilter
 
-__all__ = ["Shield", "make_shield", "register_shield", "shield_names", "shield_options"]
+__all__ = [
+    "Shield",
+    "check_shield",
+    "make_shield",
+    "register_shield",
+    "shield_names",
+    "shield_options",
+]
 
 
 class Shield(Protocol):
@@ -30,6 +50,8 @@ class Shield(Protocol):
 
 _SHIELDS: dict[str, Callable[..., Shield]] = {}
 _OPTIONS: dict[str, Callable[[], set[str]]] = {}
+_CHECKS: dict[str, Callable[[Mapping[str, Any]], None]] = {}
+_KNOWN_OPTIONS: dict[str, frozenset[str]] = {}  # shield_options' answers, once per name
 
 
 def _parameters(*callables: Callable[..., Any]) -> set[str]:
@@ -42,22 +64,102 @@ def _parameters(*callables: Callable[..., Any]) -> set[str]:
     return names
 
 
+def _no_check(options: Mapping[str, Any]) -> None:
+    """A shield registered without a value check: its constructor checks the values."""
+
+
 def register_shield(
-    name: str, factory: Callable[..., Shield], options: Callable[[], set[str]] | None = None
+    name: str,
+    factory: Callable[..., Shield],
+    options: Callable[[], set[str]] | None = None,
+    check: Callable[[Mapping[str, Any]], None] | None = None,
 ) -> None:
     """Make ``factory(spec, **options)`` available as ``name``.
 
-    ``options()`` lists the option names the shield accepts (for strict
-    command-line checking); by default, the factory's named parameters.
+    Args:
+        name: the shield's name (``--shield NAME``, ``CBFSafetyWrapper(env, shield=NAME)``).
+        factory: ``factory(spec, **options) -> shield``.
+        options: lists the option names the shield accepts (checked before the shield is
+            built, on the command line and in the wrappers); by default, the factory's
+            named parameters.
+        check: ``check(options)`` raises :class:`~safe_envs.errors.ConfigurationError`
+            for a value that is wrong whatever the spec (called by :func:`check_shield`).
+
+    Raises:
+        ConfigurationTypeError: a name that is not a non-empty string, or arguments that
+            are not callable.
     """
+    if not isinstance(name, str) or not name:
+        raise ConfigurationTypeError(f"register_shield: name={name!r} must be a non-empty string")
+    for arg, value in (("factory", factory), ("options", options), ("check", check)):
+        if not callable(value) and not (value is None and arg != "factory"):
+            raise ConfigurationTypeError(
+                f"register_shield: {arg}={value!r} must be callable ({type(value).__name__})"
+            )
     _SHIELDS[name] = factory
     _OPTIONS[name] = options if options is not None else (lambda: _parameters(factory))
+    _CHECKS[name] = check if check is not None else _no_check
+    _KNOWN_OPTIONS.pop(name, None)
 
 
 def shield_options(name: str) -> set[str]:
     """The option names shield ``name`` accepts."""
     check_choice("shield", name, shield_names())
-    return _OPTIONS[name]()
+    if name not in _KNOWN_OPTIONS:
+        _KNOWN_OPTIONS[name] = frozenset(_OPTIONS[name]())
+    return set(_KNOWN_OPTIONS[name])
+
+
+def _factory_options(factory: Callable[..., Any]) -> set[str] | None:
+    """The keyword names a factory takes after its spec (``None``: ``**kwargs``, any)."""
+    names = keyword_names(factory)
+    if names is None:
+        return None
+    params = [
+        p
+        for p in inspect.signature(factory).parameters.values()
+        if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.name != "self"
+    ]
+    return names - {params[0].name} if params else names
+
+
+def check_shield(
+    shield: Any,
+    options: Mapping[str, Any],
+    *,
+    owner: str = "make_shield",
+    also: Iterable[str] = (),
+) -> None:
+    """Check a shield and its options before any spec exists (module docstring).
+
+    Args:
+        shield: a registered name or a factory ``spec -> shield``.
+        options: the shield's options (for a factory: checked against its signature
+            unless it takes ``**kwargs``).
+        owner: who was given them, for the message.
+        also: the caller's own argument names (suggested for a misspelled option).
+
+    Raises:
+        ConfigurationError: an unknown shield name or option (with a did-you-mean), or an
+            option value the shield refuses whatever the spec.
+        ConfigurationTypeError: ``shield`` is neither a string nor callable.
+    """
+    if isinstance(shield, str):
+        check_choice("shield", shield, shield_names())
+        check_keywords(
+            owner, options, shield_options(shield), what=f"{shield} shield option", also=also
+        )
+        _CHECKS[shield](options)
+        return
+    if not callable(shield):
+        raise ConfigurationTypeError(
+            f"{owner}: shield={shield!r} must be a registered name ({', '.join(shield_names())}) "
+            "or a factory spec -> shield"
+        )
+    names = _factory_options(shield)
+    if names is not None:
+        label = getattr(shield, "__name__", type(shield).__name__)
+        check_keywords(owner, options, names, what=f"option of shield factory {label}", also=also)
 
 
 def shield_names() -> list[str]:
@@ -66,10 +168,20 @@ def shield_names() -> list[str]:
 
 
 def make_shield(shield: str | Callable[..., Shield], spec: SafetySpec, **options: Any) -> Shield:
-    """Build ``shield`` for ``spec``: a registered name (did-you-mean if unknown) or a factory."""
+    """Build ``shield`` for ``spec``: a registered name (did-you-mean if unknown) or a factory.
+
+    The name and the option names are checked first (:func:`check_shield`'s
+    did-you-mean); the values are the shield's constructor's to check.
+    """
     if not isinstance(shield, str):
+        if not callable(shield) or options:
+            check_shield(shield, options)
         return shield(spec, **options)
     check_choice("shield", shield, shield_names())
+    if options:
+        check_keywords(
+            "make_shield", options, shield_options(shield), what=f"{shield} shield option"
+        )
     return _SHIELDS[shield](spec, **options)
 
 
@@ -109,7 +221,31 @@ def _hj_cbf_options() -> set[str]:
     return _parameters(HJBarrierFilter.__init__) | {"table", "problem"}
 
 
-register_shield("cbf", SafetyFilter, lambda: _parameters(SafetyFilter.__init__))
-register_shield("clf_cbf", _clf_cbf, _clf_cbf_options)
-register_shield("hj", _hj, _hj_options)
-register_shield("hj_cbf", _hj_cbf, _hj_cbf_options)
+def _check_cbf(options: Mapping[str, Any]) -> None:
+    from wrappers.filter.options import check_filter_options
+
+    check_filter_options(options)
+
+
+def _check_clf_cbf(options: Mapping[str, Any]) -> None:
+    from wrappers.clf import check_clf_cbf_options
+
+    check_clf_cbf_options(options)
+
+
+def _check_hj(options: Mapping[str, Any]) -> None:
+    from wrappers.hj.filters import check_hj_options
+
+    check_hj_options(options)
+
+
+def _check_hj_cbf(options: Mapping[str, Any]) -> None:
+    from wrappers.hj.filters import check_hj_cbf_options
+
+    check_hj_cbf_options(options)
+
+
+register_shield("cbf", SafetyFilter, lambda: _parameters(SafetyFilter.__init__), _check_cbf)
+register_shield("clf_cbf", _clf_cbf, _clf_cbf_options, _check_clf_cbf)
+register_shield("hj", _hj, _hj_options, _check_hj)
+register_shield("hj_cbf", _hj_cbf, _hj_cbf_options, _check_hj_cbf)

@@ -37,7 +37,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from safe_envs.errors import ConfigurationError, check_choice, check_range
+from safe_envs.errors import (
+    ConfigurationError,
+    ConfigurationTypeError,
+    check_bool,
+    check_choice,
+    check_range,
+    strict_keywords,
+)
+from safe_envs.interface import check_env
 from safe_envs.spec import Array
 
 __all__ = [
@@ -159,6 +167,7 @@ class ResidualPolicy:
     :class:`~wrappers.SafePolicy` to filter it too.
     """
 
+    @strict_keywords
     def __init__(
         self,
         agent: Any,
@@ -168,13 +177,19 @@ class ResidualPolicy:
         deterministic: bool = True,
     ) -> None:
         if not (callable(agent) or hasattr(agent, "predict")):
-            raise TypeError(
-                f"agent must be callable or have a predict method, got {type(agent).__name__}"
+            raise ConfigurationTypeError(
+                f"ResidualPolicy: agent must be callable or have a predict method, got "
+                f"{type(agent).__name__}"
+            )
+        if not callable(base):
+            raise ConfigurationTypeError(
+                f"ResidualPolicy: base must be a callable obs -> action, got {base!r} "
+                "(make_policy_base(env, name) builds a named one)"
             )
         self.agent, self.base = agent, base
         self.residual_scale = _check_scale(residual_scale)
         self._low, self._high = _box_bounds(action_space, "ResidualPolicy")
-        self.deterministic = deterministic
+        self.deterministic = check_bool("deterministic", deterministic)
 
     def residual(self, obs: Array) -> Array:
         """The agent's own action ``a`` for ``obs``."""
@@ -220,6 +235,7 @@ class ResidualPolicyWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         True
     """
 
+    @strict_keywords
     def __init__(
         self,
         env: gym.Env,
@@ -230,6 +246,7 @@ class ResidualPolicyWrapper(gym.ActionWrapper, gym.utils.RecordConstructorArgs):
         gym.utils.RecordConstructorArgs.__init__(
             self, base=base, residual_scale=residual_scale, residual_penalty=residual_penalty
         )
+        check_env("ResidualPolicyWrapper", env)
         gym.ActionWrapper.__init__(self, env)
         self._low, self._high = _box_bounds(env.action_space, "ResidualPolicyWrapper")
         self.residual_scale = _check_scale(residual_scale)

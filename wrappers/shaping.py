@@ -25,8 +25,8 @@ from typing import Any
 
 import gymnasium as gym
 
-from safe_envs.errors import ConfigurationError, check_range
-from safe_envs.interface import plant_with_spec
+from safe_envs.errors import ConfigurationError, check_range, strict_keywords
+from safe_envs.interface import check_env, plant_with_spec
 
 __all__ = ["PotentialShapingWrapper"]
 
@@ -54,8 +54,10 @@ class PotentialShapingWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         True
     """
 
+    @strict_keywords
     def __init__(self, env: gym.Env, gamma: float, weight: float = 1.0) -> None:
         gym.utils.RecordConstructorArgs.__init__(self, gamma=gamma, weight=weight)
+        check_env("PotentialShapingWrapper", env)
         gym.Wrapper.__init__(self, env)
         self.gamma = check_range("gamma", gamma, 0.0, 1.0, low_inclusive=False)
         self.weight = check_range(

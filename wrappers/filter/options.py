@@ -4,20 +4,21 @@
 builds anything: the class-K function ``alpha`` of the barrier condition (chapter
 eq. 9.31/9.33: an extended class-K function, Definition 9.4), the barriers it
 enforces, and their relative degree (a barrier whose ``L_g h`` vanishes leaves the
-QP nothing to act on).
+QP nothing to act on). :func:`check_filter_options` checks what needs no spec, for
+the wrappers to call before the first episode's spec exists.
 """
 
 from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Callable, Sequence
-from typing import Literal
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
-from safe_envs.errors import ConfigurationError, check_choice, check_range
+from safe_envs.errors import ConfigurationError, check_bool, check_choice, check_range
 from safe_envs.spec import Barrier, SafetySpec
 from wrappers.qp import EXACT_MAX_SIZE, available_backends
 
@@ -36,6 +37,8 @@ __all__ = [
     "SCREEN_MARGIN",
     "SCREEN_MIN_ROWS",
     "backend_names",
+    "check_barriers_option",
+    "check_filter_options",
     "check_relative_degree",
     "resolve_alpha",
     "resolve_barriers",
@@ -74,7 +77,7 @@ def resolve_alpha(
         warnings.warn(
             f"alpha={gain} is below the gain the spec certifies ({spec.alpha}); "
             "feasibility of the barrier conditions is not guaranteed",
-            stacklevel=3,  # (the filter's caller)
+            stacklevel=4,  # (the filter's caller: resolve_alpha, __init__, strict_keywords)
         )
     return gain, None
 
@@ -98,12 +101,77 @@ def validate_alpha(alpha: Callable[[Array], Array]) -> None:
         )
 
 
+def check_barriers_option(barriers: Any, allow_empty: bool = False) -> None:
+    """``barriers`` is ``None`` or a list of names or :class:`~safe_envs.spec.Barrier` objects.
+
+    A single name (``barriers="wall"``) is refused: iterated, it would be letters.
+    """
+    if barriers is None:
+        return
+    if isinstance(barriers, str | Barrier) or not isinstance(barriers, Sequence | set | frozenset):
+        raise ConfigurationError(
+            f"barriers={barriers!r} must be a list of barrier names or Barrier objects "
+            f"(e.g. barriers=[{barriers!r}])"
+        )
+    for b in barriers:
+        if not isinstance(b, str | Barrier):
+            raise ConfigurationError(
+                f"barriers: {b!r} is neither a barrier name nor a Barrier ({type(b).__name__})"
+            )
+    if not barriers and not allow_empty:
+        raise ConfigurationError("barriers must name at least one barrier")
+
+
+def check_alpha_option(alpha: Any) -> None:
+    """``alpha`` is ``None``, a positive finite gain or an extended class-K function."""
+    if alpha is None:
+        return
+    if callable(alpha):
+        validate_alpha(alpha)
+    else:
+        check_range("alpha", alpha, 0.0, math.inf, low_inclusive=False)
+
+
+#: each option of :class:`~wrappers.filter.SafetyFilter` that can be checked without a spec,
+#: checked as the filter checks it (its names, values and messages)
+_OPTION_CHECKS: dict[str, Callable[[Any], Any]] = {
+    "form": lambda v: check_choice("form", v, FORMS),
+    "reciprocal_barrier": lambda v: check_choice("reciprocal_barrier", v, RECIPROCALS),
+    "robust": lambda v: check_bool("robust", v),
+    "sampled_data": lambda v: check_bool("sampled_data", v),
+    "relax": lambda v: check_choice("relax", v, RELAXATIONS),
+    "slack_penalty": lambda v: check_range("slack_penalty", v, 0.0, math.inf, low_inclusive=False),
+    "solver": lambda v: check_choice("solver", v, ["auto", *backend_names()]),
+    "alpha": check_alpha_option,
+    "barriers": check_barriers_option,
+}
+
+
+def check_filter_options(options: Mapping[str, Any]) -> None:
+    """Check the values of the filter's options that need no spec (names are the caller's).
+
+    What :class:`~wrappers.filter.SafetyFilter` would refuse at its construction whatever the
+    spec: a choice not among its choices (with a did-you-mean), a non-bool flag, a
+    non-positive penalty or gain, an invalid class-K function, barriers that are not a list.
+    Barrier names and the rate bounds ``sampled_data`` needs are the spec's, checked when the
+    filter is built.
+
+    Raises:
+        ConfigurationError: the first invalid value, naming the option.
+    """
+    for name, value in options.items():
+        check = _OPTION_CHECKS.get(name)
+        if check is not None:
+            check(value)
+
+
 def resolve_barriers(
     spec: SafetySpec, barriers: Sequence[str | Barrier] | None
 ) -> tuple[Barrier, ...]:
     """The barriers to enforce: all of ``spec.barriers``, or those named or given."""
     if barriers is None:
         return spec.barriers
+    check_barriers_option(barriers, allow_empty=True)
     known = {b.name: b for b in spec.constraints + spec.barriers}
     out = []
     for b in barriers:

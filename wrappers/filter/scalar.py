@@ -68,7 +68,14 @@ from typing import Any
 
 import numpy as np
 
-from safe_envs.errors import ConfigurationError, check_bool, check_choice, check_range
+from safe_envs.errors import (
+    ConfigurationError,
+    ConfigurationTypeError,
+    check_bool,
+    check_choice,
+    check_range,
+    strict_keywords,
+)
 from safe_envs.spec import Barrier, SafetySpec
 from wrappers.filter.batch import batch_filter, terms_batch
 from wrappers.filter.kernels import _decision_constants, _one_input_decision, _rows_met
@@ -147,6 +154,7 @@ class SafetyFilter:
         (True, True)
     """
 
+    @strict_keywords
     def __init__(
         self,
         spec: SafetySpec,
@@ -162,7 +170,10 @@ class SafetyFilter:
         solver: str = "auto",
     ) -> None:
         if not isinstance(spec, SafetySpec):
-            raise ConfigurationError(f"spec must be a SafetySpec, got {type(spec).__name__}")
+            raise ConfigurationTypeError(
+                f"spec must be a SafetySpec, got {type(spec).__name__} (an env's is "
+                "env.unwrapped.safety, after reset)"
+            )
         self.spec = spec
         self.form = check_choice("form", form, FORMS)
         self.reciprocal_barrier = check_choice(

@@ -39,12 +39,19 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from safe_envs.errors import ConfigurationError, check_bool, check_range
+from safe_envs.errors import (
+    ConfigurationError,
+    ConfigurationTypeError,
+    check_bool,
+    check_range,
+    strict_keywords,
+)
 from safe_envs.spec import SafetySpec
 from wrappers.filter import FilterResult
 from wrappers.hj.table import ValueTable, check_control_period
@@ -53,17 +60,75 @@ from wrappers.qp import QPProblem, bounded_reference, select_backends, solve
 __all__ = [
     "HJBarrierFilter",
     "HJSwitchFilter",
+    "check_hj_cbf_options",
+    "check_hj_options",
     "hj_cbf_filter",
     "hj_filter",
     "resolve_table",
 ]
 
 
+def _check_table(table: Any) -> None:
+    """``table`` is ``None``, a :class:`ValueTable` or the path of an existing file."""
+    if table is None or isinstance(table, ValueTable):
+        return
+    if not isinstance(table, str | Path):
+        raise ConfigurationTypeError(
+            f"table must be a ValueTable or a path, got {type(table).__name__}"
+        )
+    if not Path(table).is_file():
+        reason = "is a folder" if Path(table).is_dir() else "does not exist"
+        raise ConfigurationError(
+            f"table={str(table)!r} {reason}: give a value table file (python -m wrappers.hj "
+            "compute writes one)"
+        )
+
+
+def _check_table_options(options: Mapping[str, Any]) -> dict[str, Any]:
+    """Check ``table`` and ``problem``; the other options."""
+    rest = dict(options)
+    _check_table(rest.pop("table", None))
+    problem = rest.pop("problem", None)
+    if problem is not None and not isinstance(problem, str):
+        raise ConfigurationTypeError(
+            f"problem must be a reachability problem's name, got {type(problem).__name__}"
+        )
+    return rest
+
+
+def check_hj_options(options: Mapping[str, Any]) -> None:
+    """Check the values of the ``hj`` shield's options that need no spec.
+
+    Raises:
+        ConfigurationError: a table path that is no file, a negative ``threshold``, ...
+    """
+    rest = _check_table_options(options)
+    if "threshold" in rest:
+        check_range("threshold", rest["threshold"], 0.0)
+    if "sampled_data" in rest:
+        check_bool("sampled_data", rest["sampled_data"])
+
+
+def check_hj_cbf_options(options: Mapping[str, Any]) -> None:
+    """Check the values of the ``hj_cbf`` shield's options that need no spec.
+
+    Raises:
+        ConfigurationError: a table path that is no file, a non-positive ``alpha``, ...
+    """
+    rest = _check_table_options(options)
+    if rest.get("alpha") is not None:
+        check_range("alpha", rest["alpha"], 0.0, low_inclusive=False)
+    if "margin" in rest:
+        check_range("margin", rest["margin"], 0.0)
+    if "robust" in rest:
+        check_bool("robust", rest["robust"])
+
+
 def _as_table(table: ValueTable | str | Path, spec: SafetySpec) -> ValueTable:
     if isinstance(table, str | Path):
         table = ValueTable.load(table)
     if not isinstance(table, ValueTable):
-        raise ConfigurationError(
+        raise ConfigurationTypeError(
             f"table must be a ValueTable or a path, got {type(table).__name__}"
         )
     n = len(np.asarray(spec.probe_state)) if spec.probe_state is not None else table.values.ndim
@@ -181,6 +246,7 @@ class HJSwitchFilter(_TableFilter):
 
     backend = "hj_switch"
 
+    @strict_keywords
     def __init__(
         self,
         spec: SafetySpec,
@@ -276,6 +342,7 @@ class HJBarrierFilter(_TableFilter):
 
     backend = "hj_cbf"
 
+    @strict_keywords
     def __init__(
         self,
         spec: SafetySpec,
