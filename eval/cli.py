@@ -14,8 +14,10 @@ A policy is a built-in (``random``, ``zero``, ``nominal``, ``clf_cbf``), a run
 folder of ``python -m train``, a model ``.zip`` or a shipped agent
 ``zoo:ALGO/ENV/SHIELD[/seedK]`` (``zoo:sac/ArmReach-v0/cbf``: its seeds, grouped).
 With several ``--env``, built-ins run on each env and trained agents on the
-env they were trained on. Bad input (unknown names, missing or corrupt run
-folders, an agent trained on another env) is a one-line error, exit status 2.
+env they were trained on. Bad input (unknown flags, names and keys, numbers out of
+range, missing or corrupt run folders, an agent trained on another env) is a
+one-line error naming the flag and the value, exit status 2, before any episode
+runs (:mod:`safe_envs.cli`).
 """
 
 from __future__ import annotations
@@ -27,18 +29,22 @@ from typing import Any
 
 from eval.policies import ZOO_PREFIX, configuration_label, expand_policy, resolve_policy
 from eval.runner import Configuration
+from safe_envs.cli import StrictParser, count, not_a_file
+from safe_envs.cli import env_id as env_id_type
 from safe_envs.errors import ConfigurationError, SafeEnvsError, check_choice
-from train.cli import StrictParser
+from train.cli import shield_name
 
 __all__ = ["build_configurations", "build_parser", "main"]
 
 
 def build_parser() -> StrictParser:
     """The command-line interface."""
-    p = StrictParser(prog="python -m eval", description=__doc__.splitlines()[0], allow_abbrev=False)
-    p.add_argument("--env", nargs="+", default=None, help="environment id(s)")
+    p = StrictParser(prog="python -m eval", description=__doc__.splitlines()[0])
+    p.add_argument("--env", type=env_id_type, nargs="+", default=None, help="environment id(s)")
     p.add_argument("--policy", nargs="+", default=None, help="policies (crossed with --shield)")
-    p.add_argument("--shield", nargs="+", default=["none"], help="shields: none, cbf, ...")
+    p.add_argument(
+        "--shield", type=shield_name, nargs="+", default=["none"], help="shields: none, cbf, ..."
+    )
     p.add_argument(
         "--compare",
         nargs="+",
@@ -48,12 +54,15 @@ def build_parser() -> StrictParser:
     )
     p.add_argument("--shield-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    p.add_argument("--episodes", type=int, default=10, help="episodes per run (seed)")
+    p.add_argument("--episodes", type=count(1), default=10, help="episodes per run (seed)")
     p.add_argument(
-        "--seeds", type=int, nargs="+", default=[0, 1, 2], help="run seeds for built-in policies"
+        "--seeds", type=count(0), nargs="+", default=[0, 1, 2],
+        help="run seeds for built-in policies",
+    )  # fmt: skip
+    p.add_argument("--out", type=not_a_file, default="reports/eval", help="report folder")
+    p.add_argument(
+        "--traces", type=count(0), default=1, help="episodes per run kept for the figures"
     )
-    p.add_argument("--out", default="reports/eval", help="report folder")
-    p.add_argument("--traces", type=int, default=1, help="episodes per run kept for the figures")
     p.add_argument("--animate", action="store_true", default=True, help="write the animation")
     p.add_argument("--no-animate", dest="animate", action="store_false")
     p.add_argument("--progress", action="store_true", default=True, help="show a progress bar")
@@ -78,6 +87,19 @@ def _split_entry(entry: str) -> tuple[str, str]:
     return entry, "none"
 
 
+def _check_envs(envs: list[str], env_kwargs: dict[str, Any]) -> None:
+    """Every env id known, and its constructor taking ``env_kwargs`` (names, then values)."""
+    import gymnasium as gym
+
+    from safe_envs import ENV_IDS
+    from safe_envs.cli import check_env_kwargs
+
+    for env in envs:
+        check_choice("--env", env, ENV_IDS)
+        check_env_kwargs(env, env_kwargs)
+        gym.make(env, **env_kwargs).close()
+
+
 def build_configurations(
     envs: list[str] | None,
     entries: list[tuple[str, str]],
@@ -92,10 +114,7 @@ def build_configurations(
         envs = sorted({src.env_id for src, _ in resolved if src.env_id})
         if not envs or any(not src.trained for src, _ in resolved):
             raise ConfigurationError("--env is required when a built-in policy is evaluated")
-    from safe_envs import ENV_IDS
-
-    for env_id in envs:
-        check_choice("env", env_id, ENV_IDS)
+    _check_envs(envs, env_kwargs)
     configs: dict[tuple[Any, ...], Configuration] = {}
     for source, shield in resolved:
         if source.trained:
@@ -112,10 +131,9 @@ def build_configurations(
             targets, key = envs, (source.name, shield)
         shield_opts = shield_kwargs if shield != "none" else {}
         if shield_opts:
-            from train.config import check_keys
-            from wrappers.registry import shield_options
+            from wrappers.registry import check_shield
 
-            check_keys(shield_opts, shield_options(shield), f"{shield} shield kwarg")
+            check_shield(shield, shield_opts, owner="--shield-kwargs")
         for env_id in targets:
             cfg = configs.get((env_id, *key))
             if cfg is None:
@@ -139,7 +157,8 @@ def build_configurations(
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     command = shlex.join(["python", "-m", "eval", *argv])
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     try:
@@ -147,12 +166,12 @@ def main(argv: list[str] | None = None) -> int:
 
         if (args.policy is None) == (args.compare is None):
             raise ConfigurationError("give either --policy (with --shield) or --compare")
-        if args.episodes < 1:
-            raise ConfigurationError(f"--episodes must be >= 1, got {args.episodes}")
         if args.compare is not None:
             entries = [_split_entry(e) for e in args.compare]
         else:
             entries = [(p, s) for p in args.policy for s in args.shield]
+        if args.shield_kwargs and all(s == "none" for _, s in entries):
+            raise ConfigurationError("--shield-kwargs given but no configuration has a shield")
         configs = build_configurations(
             args.env,
             entries,
@@ -167,8 +186,7 @@ def main(argv: list[str] | None = None) -> int:
         out = Path(args.out)
         write_report(results, out, command, args.seeds, args.episodes, animate=args.animate)
     except SafeEnvsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return parser.fail(exc)
     print_summary(results)
     print(f"\nreport: {out / 'report.md'}")
     return 0

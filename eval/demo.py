@@ -52,8 +52,6 @@ def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else argv
     parser = _parser()
     args = parser.parse_args(argv)
-    if args.steps is not None and args.steps <= 0:
-        parser.error(f"--steps must be a positive number of steps, got {args.steps}")
     budgets = {env: args.steps or steps for env, steps in ENVS.items()}
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
     command = shlex.join(["python", "-m", "eval.demo", *argv])
@@ -92,29 +90,32 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _parser() -> argparse.ArgumentParser:
-    """The command line of ``python -m eval.demo``."""
-    parser = argparse.ArgumentParser(
-        prog="python -m eval.demo", description=__doc__.splitlines()[0]
+    """The command line of ``python -m eval.demo`` (every value checked as it is parsed)."""
+    from safe_envs.cli import StrictParser, count, not_a_file
+    from train.algos import ALGOS
+
+    parser = StrictParser(prog="python -m eval.demo", description=__doc__.splitlines()[0])
+    parser.add_argument(
+        "--out", type=not_a_file, default=Path("reports/demo"), help="report folder"
     )
-    parser.add_argument("--out", type=Path, default=Path("reports/demo"), help="report folder")
-    parser.add_argument("--algo", default="sac", help="RL algorithm")
+    parser.add_argument("--algo", default="sac", choices=ALGOS, help="RL algorithm")
     parser.add_argument(
         "--steps",
-        type=int,
+        type=count(1),
         default=None,
         help="training steps on every env (default: each env's budget in safe_envs.TRAINED_ENVS)",
     )
-    parser.add_argument("--episodes", type=int, default=20, help="evaluation episodes")
+    parser.add_argument("--episodes", type=count(1), default=20, help="evaluation episodes")
     parser.add_argument(
         "--controller-episodes",
         "--torque-episodes",
         dest="controller_episodes",
-        type=int,
+        type=count(1),
         default=10,
         help="evaluation episodes on the controller-only envs (TorqueArmReach, SteppingStones)",
     )
-    parser.add_argument("--seed", type=int, default=0, help="training seed")
-    parser.add_argument("--workers", type=int, default=2, help="training processes")
+    parser.add_argument("--seed", type=count(0), default=0, help="training seed")
+    parser.add_argument("--workers", type=count(1), default=2, help="training processes")
     parser.add_argument(
         "--no-zoo", dest="zoo", action="store_false", help="leave the zoo's agents out"
     )

@@ -25,7 +25,6 @@ the nominal controller, the recorded signals, the workspace layout) and spec.
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 from collections.abc import Callable
@@ -462,10 +461,12 @@ EXAMPLES: dict[str, Callable[..., dict[str, Any]]] = {
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: run the chosen examples and print their numbers."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    from safe_envs.cli import StrictParser, not_a_file
+
+    parser = StrictParser(prog="python -m eval.examples", description=__doc__.splitlines()[0])
     parser.add_argument(
         "--out",
-        type=Path,
+        type=not_a_file,
         default=DEFAULT_OUT,
         help=f"output folder (default {DEFAULT_OUT}, untracked; docs/figures: the README's)",
     )

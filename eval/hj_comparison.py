@@ -24,7 +24,6 @@ side (``AdaptiveCruise_configurations.gif``).
 
 from __future__ import annotations
 
-import argparse
 import os
 import shlex
 import sys
@@ -181,13 +180,13 @@ def run_comparison(
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(
-        prog="python -m eval.hj_comparison", description=__doc__.splitlines()[0]
-    )
-    parser.add_argument("--out", type=Path, default=Path("reports/hj"))
+    from safe_envs.cli import StrictParser, count, not_a_file
+
+    parser = StrictParser(prog="python -m eval.hj_comparison", description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=not_a_file, default=Path("reports/hj"))
     parser.add_argument("--policy", default="nominal", help="built-in name or run folder")
-    parser.add_argument("--episodes", type=int, default=20)
-    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--episodes", type=count(1), default=20)
+    parser.add_argument("--seeds", type=count(0), nargs="+", default=[0, 1, 2])
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -200,8 +199,7 @@ def main(argv: list[str] | None = None) -> int:
             args.out, command, args.seeds, args.episodes, args.policy, args.progress
         )
     except SafeEnvsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return parser.fail(exc)
     print_summary(results)
     print("\n" + section)
     print(f"report: {args.out / 'report.md'}")

@@ -35,6 +35,8 @@ from pathlib import Path
 from typing import Any
 
 import safe_envs
+from safe_envs.cli import StrictParser, count, existing_dir
+from safe_envs.cli import env_id as env_id_type
 from safe_envs.errors import ConfigurationError, SafeEnvsError
 
 __all__ = ["evaluate_group", "main", "ship_run"]
@@ -127,10 +129,18 @@ def _markdown(manifest: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> int:
     """Entry point: parse, ship and evaluate every group, write the manifest and ``ZOO.md``."""
     argv = sys.argv[1:] if argv is None else argv
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     command = shlex.join(["python", "-m", "eval.zoo", *argv])
     from wrappers.zoo import ZOO_DIR
 
+    try:
+        for env_id in args.envs:  # every run folder checked before the zoo is touched
+            for shield in args.shields:
+                for seed in args.seeds:
+                    _finished_run(args, env_id, shield, seed)
+    except SafeEnvsError as exc:
+        return parser.fail(exc)
     old = ZOO_DIR / "manifest.json"
     agents = json.loads(old.read_text())["agents"] if old.exists() else {}
     manifest: dict[str, Any] = {"agents": agents}
@@ -146,25 +156,54 @@ def main(argv: list[str] | None = None) -> int:
                     flush=True,
                 )
     except SafeEnvsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return parser.fail(exc)
     (ZOO_DIR / "manifest.json").write_text(json.dumps(manifest, indent=2, allow_nan=False) + "\n")
     (ZOO_DIR / "ZOO.md").write_text(_markdown(manifest))
     print(f"-> {ZOO_DIR / 'manifest.json'}, {ZOO_DIR / 'ZOO.md'}")
     return 0
 
 
-def _parser() -> argparse.ArgumentParser:
-    """The command line of ``python -m eval.zoo``."""
-    p = argparse.ArgumentParser(prog="python -m eval.zoo", description=__doc__.splitlines()[0])
-    p.add_argument("--runs", type=Path, required=True, help="the sweep's --log-folder")
-    p.add_argument("--algo", default="sac")
-    p.add_argument("--envs", nargs="+", default=ENVS)
-    p.add_argument("--shields", nargs="+", default=["none", "cbf"])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("--episodes", type=int, default=100, help="evaluation episodes per seed")
-    p.add_argument("--eval-episodes", type=int, default=100, help="the sweep's --eval-episodes")
+def _parser() -> StrictParser:
+    """The command line of ``python -m eval.zoo`` (every value checked as it is parsed)."""
+    from train.algos import ALGOS
+    from train.cli import shield_name
+
+    p = StrictParser(prog="python -m eval.zoo", description=__doc__.splitlines()[0])
+    p.add_argument("--runs", type=existing_dir, required=True, help="the sweep's --log-folder")
+    p.add_argument("--algo", default="sac", choices=ALGOS)
+    p.add_argument("--envs", type=env_id_type, nargs="+", default=ENVS)
+    p.add_argument("--shields", type=shield_name, nargs="+", default=["none", "cbf"])
+    p.add_argument("--seeds", type=count(0), nargs="+", default=[0, 1, 2])
+    p.add_argument("--episodes", type=count(1), default=100, help="evaluation episodes per seed")
+    p.add_argument(
+        "--eval-episodes", type=count(1), default=100, help="the sweep's --eval-episodes"
+    )
     return p
+
+
+def _finished_run(args: argparse.Namespace, env_id: str, shield: str, seed: int) -> Any:
+    """The run configuration of ``(env_id, shield, seed)`` under ``--runs``, checked finished.
+
+    Raises:
+        ConfigurationError: its run folder is not a finished run of the current defaults.
+    """
+    from train.run import RunConfig, finished
+
+    cfg = RunConfig(
+        algo=args.algo,
+        env=env_id,
+        shield=shield,
+        seed=seed,
+        log_folder=str(args.runs),
+        eval_episodes=args.eval_episodes,
+    )
+    if not finished(cfg):
+        raise ConfigurationError(
+            f"{cfg.run_dir()} is not a finished run of the current defaults (train it with "
+            f"python -m train.sweep --algo {args.algo} --log-folder {args.runs} "
+            f"--eval-episodes {args.eval_episodes})"
+        )
+    return cfg
 
 
 def _ship_group(
@@ -175,26 +214,12 @@ def _ship_group(
     Raises:
         ConfigurationError: a seed's run folder is not a finished run of the current defaults.
     """
-    from train.run import RunConfig, finished
     from wrappers.zoo import ZOO_DIR
 
     summaries, commands = [], set()
     for seed in args.seeds:
-        cfg = RunConfig(
-            algo=args.algo,
-            env=env_id,
-            shield=shield,
-            seed=seed,
-            log_folder=str(args.runs),
-            eval_episodes=args.eval_episodes,
-        )
+        cfg = _finished_run(args, env_id, shield, seed)
         run = cfg.run_dir()
-        if not finished(cfg):
-            raise ConfigurationError(
-                f"{run} is not a finished run of the current defaults (train it with "
-                f"python -m train.sweep --algo {args.algo} --log-folder {args.runs} "
-                f"--eval-episodes {args.eval_episodes})"
-            )
         dest = ZOO_DIR / group / f"seed{seed}"
         if dest.exists():
             shutil.rmtree(dest)

@@ -229,7 +229,7 @@ def parse_json_key_values(items: Iterable[str] | None, flag: str) -> dict[str, A
     for item in items or []:
         key, sep, raw = item.partition(":")
         if not sep or not key:
-            raise ConfigurationError(f"{flag} expects KEY:VALUE pairs, got {item!r}")
+            raise ConfigurationError(f"{flag} expects key:value pairs, got {item!r}")
         if key in out:
             raise ConfigurationError(f"{flag} gives {key!r} twice ({item!r})")
         try:

@@ -280,9 +280,13 @@ def test_compare_trained_runs_groups_seeds_and_plots_training(
 
 
 def _error(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
-    assert main([*argv, "--no-progress", "--no-animate"]) == 2
+    try:
+        code = main([*argv, "--no-progress", "--no-animate"])
+    except SystemExit as exc:  # a value refused while the line is parsed
+        code = exc.code
+    assert code == 2
     err = capsys.readouterr().err
-    assert "Traceback" not in err
+    assert "Traceback" not in err and len(err.splitlines()) == 1
     return err
 
 

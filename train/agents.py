@@ -217,7 +217,14 @@ def zoo_policy(
         >>> env.action_space.contains(pi(obs).astype(env.action_space.dtype))
         True
     """
-    agent = load_agent(zoo_folders(name)[0])
+    from safe_envs.interface import check_env
+    from wrappers.registry import check_shield
+
+    folder = zoo_folders(name)[0]  # the name, the env and the shield checked before any load
+    check_env("zoo_policy", env)
+    if shield is not None:
+        check_shield(shield, filter_options, owner="zoo_policy")
+    agent = load_agent(folder)
     env_id = env.spec.id if env.spec is not None else agent.env_id
     agent.check_env(env_id or "", env)
     if shield is None:

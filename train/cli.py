@@ -8,47 +8,65 @@ r"""``python -m train`` / ``safe-train``: train SB3 agents with or without a shi
     python -m train --env safe_envs/ArmReach-v0 --shield cbf --policy-base nominal
     python -m train --algo sac_lag --env safe_envs/AdaptiveCruise-v0 --cost-limit 0
 
-Unknown flags and unknown keys are errors with a did-you-mean.
+Every argument is checked before anything trains or any folder is written: a
+mistake (an unknown flag, env, shield or key, a number out of range, a malformed
+KEY:VALUE) is one line on stderr naming the flag and the value, with a
+did-you-mean, and exit status 2 (:mod:`safe_envs.cli`).
 """
 
 from __future__ import annotations
 
 import argparse
-import difflib
+import re
 import shlex
 import sys
 from dataclasses import fields, replace
-from typing import Any, NoReturn
+from typing import Any
 
-from safe_envs.errors import SafeEnvsError
+from safe_envs.cli import StrictParser, count, env_id, name_of, not_a_file, number
+from safe_envs.errors import SafeEnvsError, did_you_mean
 
-__all__ = ["build_parser", "main"]
+__all__ = ["StrictParser", "build_parser", "main", "shield_name", "torch_device"]
 
-
-class StrictParser(argparse.ArgumentParser):
-    """argparse that suggests the closest flag for a mistyped one."""
-
-    def error(self, message: str) -> NoReturn:
-        """Add a did-you-mean to unrecognized-argument errors."""
-        if "unrecognized arguments" in message:
-            options = [s for a in self._actions for s in a.option_strings]
-            bad = message.split(":", 1)[1].split()
-            hints = []
-            for word in bad:
-                flag = word.split("=")[0]
-                close = difflib.get_close_matches(flag, options, n=1)
-                if close:
-                    hints.append(f"{flag}: did you mean {close[0]}?")
-            if hints:
-                message += " (" + "; ".join(hints) + ")"
-        super().error(message)
+#: flags of other tools (or near-synonyms) and what this command line calls them
+HINTS = {
+    "--config": "--hyperparams KEY:VALUE (the YAML defaults are train/hyperparams/ALGO.yml)",
+    "--steps": "-n/--n-timesteps",
+    "--total-timesteps": "-n/--n-timesteps",
+    "--out": "--log-folder",
+    "--output": "--log-folder",
+}
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _shield_names() -> list[str]:
+    from wrappers.registry import shield_names
+
+    return ["none", *shield_names()]
+
+
+#: an argument type: ``none`` or a registered shield (with a did-you-mean)
+shield_name = name_of(_shield_names, "shield")
+
+_DEVICE = re.compile(r"(auto|cpu|mps|cuda(:\d+)?)")
+
+
+def torch_device(text: str) -> str:
+    """An argument type: a torch device SB3 accepts (``auto``, ``cpu``, ``cuda``, ``cuda:N``)."""
+    if not _DEVICE.fullmatch(text):
+        hint = (
+            " Did you mean 'cuda'?"
+            if text == "gpu"
+            else did_you_mean(text, ["auto", "cpu", "cuda", "mps"])
+        )
+        raise argparse.ArgumentTypeError(
+            f"unknown torch device {text!r}.{hint} Choose from: auto, cpu, cuda, cuda:N, mps"
+        )
+    return text
+
+
+def build_parser() -> StrictParser:
     """The command-line interface (rl-baselines3-zoo style)."""
-    p = StrictParser(
-        prog="python -m train", description=__doc__.splitlines()[0], allow_abbrev=False
-    )
+    p = StrictParser(prog="python -m train", description=__doc__.splitlines()[0], hints=HINTS)
     _add_run_options(p)
     _add_shield_options(p)
     _add_learning_options(p)
@@ -62,19 +80,21 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     from train.run import VEC_ENVS
 
     p.add_argument("--algo", default="sac", choices=ALGOS, help="RL algorithm (default: SAC)")
-    p.add_argument("--env", default="safe_envs/AdaptiveCruise-v0", help="environment id")
     p.add_argument(
-        "-n", "--n-timesteps", type=int, default=None, help="training steps (YAML default)"
+        "--env", type=env_id, default="safe_envs/AdaptiveCruise-v0", help="environment id"
     )
-    p.add_argument("--seed", type=int, default=0, help="random seed")
+    p.add_argument(
+        "-n", "--n-timesteps", type=count(1), default=None, help="training steps (YAML default)"
+    )
+    p.add_argument("--seed", type=count(0), default=0, help="random seed")
     p.add_argument(
         "--seeds",
-        type=int,
+        type=count(0),
         nargs="+",
         default=None,
         help="several seeds, one process each (overrides --seed)",
     )
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (YAML default)")
+    p.add_argument("--n-envs", type=count(1), default=None, help="parallel envs (YAML default)")
     p.add_argument(
         "--vec-env",
         default="dummy",
@@ -86,7 +106,7 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
 
 def _add_shield_options(p: argparse.ArgumentParser) -> None:
     """The shield and its options, and the env's."""
-    p.add_argument("--shield", default="none", help="none, cbf, clf_cbf, ...")
+    p.add_argument("--shield", type=shield_name, default="none", help="none, cbf, clf_cbf, ...")
     p.add_argument(
         "--shield-kwargs",
         nargs="*",
@@ -107,19 +127,19 @@ def _add_learning_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--residual-scale",
-        type=float,
+        type=number(0.0, 2.0, low_inclusive=False),
         default=None,
         help="u = clip(u_base + scale * a) with a in [-1, 1] (default: the YAML's, else 0.5)",
     )
     p.add_argument(
         "--shaping-weight",
-        type=float,
+        type=number(0.0),
         default=None,
         help="potential-based shaping with Phi = -w V, V the task Lyapunov function (0: off)",
     )
     p.add_argument(
         "--cost-limit",
-        type=float,
+        type=number(0.0),
         default=None,
         help="ppo_lag/sac_lag: the cost limit d, expected cost per episode (sum of info['cost'] "
         "over an episode; default: the YAML's, 0)",
@@ -135,9 +155,11 @@ def _add_learning_options(p: argparse.ArgumentParser) -> None:
 
 def _add_output_options(p: argparse.ArgumentParser) -> None:
     """Where runs go, evaluation during training, progress, device and processes."""
-    p.add_argument("--log-folder", default="runs", help="where run folders go")
-    p.add_argument("--eval-freq", type=int, default=0, help="evaluate every N steps (0: never)")
-    p.add_argument("--eval-episodes", type=int, default=5)
+    p.add_argument("--log-folder", type=not_a_file, default="runs", help="where run folders go")
+    p.add_argument(
+        "--eval-freq", type=count(0), default=0, help="evaluate every N steps (0: never)"
+    )
+    p.add_argument("--eval-episodes", type=count(1), default=5)
     p.add_argument(
         "--eval-both",
         action=argparse.BooleanOptionalAction,
@@ -150,8 +172,8 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
         default=True,
         help="show a progress bar",
     )
-    p.add_argument("--device", default="cpu", help="torch device")
-    p.add_argument("--workers", type=int, default=None, help="processes for --seeds")
+    p.add_argument("--device", type=torch_device, default="cpu", help="torch device")
+    p.add_argument("--workers", type=count(1), default=None, help="processes for --seeds")
 
 
 def config_from_args(args: argparse.Namespace, command: str) -> Any:
@@ -164,13 +186,15 @@ def config_from_args(args: argparse.Namespace, command: str) -> Any:
     for key, flag in (("shield_kwargs", "--shield-kwargs"), ("env_kwargs", "--env-kwargs"),
                       ("hyperparams", "--hyperparams")):  # fmt: skip
         options[key] = parse_key_values(options[key], flag)
+    options["log_folder"] = str(options["log_folder"])
     return RunConfig(**options, command=command)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit status."""
     argv = sys.argv[1:] if argv is None else argv
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
     command = shlex.join(["python", "-m", "train", *argv])
     try:
         from train.run import validate
@@ -182,8 +206,7 @@ def main(argv: list[str] | None = None) -> int:
 
         summaries = train_many(configs, args.workers)
     except SafeEnvsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return parser.fail(exc)
     for cfg, s in zip(configs, summaries, strict=True):
         t = s["training"]
         evals = ", ".join(

@@ -9,15 +9,15 @@ unknown one is an error with a did-you-mean, never silently ignored.
 
 from __future__ import annotations
 
-import difflib
 import inspect
+import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from safe_envs.errors import ConfigurationError
+from safe_envs.errors import ConfigurationError, check_keywords
 
 __all__ = [
     "HYPERPARAMS_DIR",
@@ -49,16 +49,32 @@ RUN_KEYS = {"n_timesteps", "n_envs", "normalize", "policy", *LEARNING_DEFAULTS}
 
 
 def parse_key_values(items: Iterable[str] | None, flag: str) -> dict[str, Any]:
-    """``["a:1", "b:x"]`` -> ``{"a": 1, "b": "x"}``; values are parsed as YAML scalars/lists."""
+    """``["a:1", "b:x", "c:1e-3"]`` -> ``{"a": 1, "b": "x", "c": 0.001}``.
+
+    A value is read as JSON where it is JSON (``1e-3`` is a number, which YAML 1.1 would
+    read as text), else as a YAML scalar or list (``hard_braking``, ``[1, 2]``, ``true``).
+
+    Raises:
+        ConfigurationError: an item without ``KEY:``, a key given twice, or a value that
+            is neither JSON nor YAML; one line naming ``flag`` and the item.
+    """
     out: dict[str, Any] = {}
     for item in items or []:
         key, sep, raw = item.partition(":")
         if not sep or not key:
             raise ConfigurationError(f"{flag} expects key:value pairs, got {item!r}")
+        if key in out:
+            raise ConfigurationError(f"{flag} gives {key!r} twice ({item!r})")
+        try:
+            out[key] = json.loads(raw)
+            continue
+        except json.JSONDecodeError:
+            pass
         try:
             out[key] = yaml.safe_load(raw) if raw != "" else ""
         except yaml.YAMLError as exc:
-            raise ConfigurationError(f"{flag} {item!r}: cannot parse the value ({exc})") from exc
+            reason = " ".join(str(exc).split())
+            raise ConfigurationError(f"{flag} {item!r}: not a value ({reason})") from None
     return out
 
 
@@ -76,12 +92,7 @@ def signature_keys(*callables: Callable[..., Any]) -> set[str]:
 
 def check_keys(given: Iterable[str], allowed: Iterable[str], what: str) -> None:
     """Raise with a did-you-mean for the first key of ``given`` not in ``allowed``."""
-    allowed = sorted(set(allowed))
-    for key in given:
-        if key not in allowed:
-            close = difflib.get_close_matches(key, allowed, n=1)
-            hint = f" Did you mean {close[0]!r}?" if close else ""
-            raise ConfigurationError(f"unknown {what} {key!r}.{hint} Allowed: {', '.join(allowed)}")
+    check_keywords("", given, allowed, what=what)
 
 
 def load_hyperparams(algo: str, env_id: str, folder: Path = HYPERPARAMS_DIR) -> dict[str, Any]:

@@ -24,10 +24,12 @@ for a residual agent on a base controller, ``--policy-base``):
 
 from __future__ import annotations
 
+import contextlib
 import json
 import shlex
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import MISSING, asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -111,8 +113,8 @@ class RunConfig:
 def _split_shield_kwargs(cfg: RunConfig) -> tuple[dict[str, Any], float, str]:
     """Shield options -> (filter options, correction penalty, replay-buffer action)."""
     opts = dict(cfg.shield_kwargs)
-    penalty = float(opts.pop("correction_penalty", 0.0))
-    buffer_action = str(opts.pop("buffer_action", "proposed"))
+    penalty = check_range("correction_penalty", opts.pop("correction_penalty", 0.0), 0.0)
+    buffer_action = opts.pop("buffer_action", "proposed")
     check_choice("buffer_action", buffer_action, ["proposed", "executed"])
     if buffer_action == "executed" and cfg.algo not in OFF_POLICY:
         raise ConfigurationError(
@@ -178,6 +180,15 @@ def start_residual_at_zero(model: Any) -> Any:
     return layers[-1]
 
 
+@contextlib.contextmanager
+def _flag(flag: str) -> Iterator[None]:
+    """Re-raise a :class:`ConfigurationError` as the same error prefixed with ``flag``."""
+    try:
+        yield
+    except ConfigurationError as exc:
+        raise type(exc)(f"{flag}: {exc}") from None
+
+
 def validate(cfg: RunConfig) -> dict[str, Any]:
     """Check every name and key; return the resolved hyperparameters."""
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -197,16 +208,21 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
         )
     check_choice("shield", cfg.shield, ["none", *shield_names()])
     env_cls: Any = env_class(cfg.env)
-    env_init = env_cls.__init__
-    check_keys(cfg.env_kwargs, signature_keys(env_init) - {"render_mode"}, "env kwarg")
+    with _flag("--env-kwargs"):
+        names = signature_keys(env_cls.__init__) - {"render_mode"}
+        check_keys(cfg.env_kwargs, names, f"{cfg.env.split('/')[-1]} argument")
+        gym.make(cfg.env, **cfg.env_kwargs).close()  # the values: the env's constructor checks
     if cfg.shield == "none" and cfg.shield_kwargs:
         raise ConfigurationError("--shield-kwargs given but --shield none")
+    buffer_action = "proposed"
     if cfg.shield != "none":
-        from wrappers.registry import shield_options
+        from wrappers.registry import check_shield, shield_options
 
-        shield_keys = shield_options(cfg.shield) | {"correction_penalty", "buffer_action"}
-        check_keys(cfg.shield_kwargs, shield_keys, f"{cfg.shield} shield kwarg")
-    buffer_action = _split_shield_kwargs(cfg)[2] if cfg.shield != "none" else "proposed"
+        with _flag("--shield-kwargs"):
+            shield_keys = shield_options(cfg.shield) | {"correction_penalty", "buffer_action"}
+            check_keys(cfg.shield_kwargs, shield_keys, f"{cfg.shield} shield option")
+            filter_opts, _, buffer_action = _split_shield_kwargs(cfg)
+            check_shield(cfg.shield, filter_opts, owner="")
     params = load_hyperparams(cfg.algo, cfg.env)
     params.update(cfg.hyperparams)
     if cfg.cost_limit is not None:
@@ -222,18 +238,22 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
     # the constructor arguments of the class and of every SB3 class it extends
     classes = [c for c in algo_class(cfg.algo).__mro__ if issubclass(c, BaseAlgorithm)]
     algo_keys = signature_keys(*(c.__init__ for c in classes))
-    check_keys(
-        params,
-        (algo_keys | RUN_KEYS) - {"env", "seed", "device", "tensorboard_log"},
-        f"{cfg.algo} hyperparameter",
-    )
+    with _flag("--hyperparams"):
+        check_keys(
+            params,
+            (algo_keys | RUN_KEYS) - {"env", "seed", "device", "tensorboard_log"},
+            f"{cfg.algo} hyperparameter",
+        )
     params.update(_check_learning(cfg, buffer_action))
-    if cfg.n_timesteps is not None:
-        params["n_timesteps"] = int(cfg.n_timesteps)
-    if cfg.n_envs is not None:
-        params["n_envs"] = int(cfg.n_envs)
-    if int(params["n_timesteps"]) <= 0 or int(params["n_envs"]) <= 0:
-        raise ConfigurationError("n_timesteps and n_envs must be positive")
+    for key, flag in (("n_timesteps", "-n/--n-timesteps"), ("n_envs", "--n-envs")):
+        given = getattr(cfg, key)
+        value = params[key] if given is None else given
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)  # (a YAML 1e5 written 100000.0)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            where = flag if given is not None else f"the {cfg.algo} YAML's {key}"
+            raise ConfigurationError(f"{key}={value!r} (from {where}) must be an integer >= 1")
+        params[key] = value
     return params
 
 

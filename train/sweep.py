@@ -48,8 +48,9 @@ from typing import Any
 import numpy as np
 
 import safe_envs
+from safe_envs.cli import StrictParser, count, env_id, not_a_dir, not_a_file, number
 from safe_envs.errors import ConfigurationError, SafeEnvsError, check_range
-from train.cli import StrictParser
+from train.cli import HINTS, shield_name
 
 __all__ = ["main", "table"]
 
@@ -233,14 +234,14 @@ def eval_command(configs: list[Any], episodes: int, out: str = "reports/sweep") 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: parse, build and validate the grid, train what is missing, write the table."""
     argv = sys.argv[1:] if argv is None else argv
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args = parser.parse_args(argv)
     command = shlex.join(["python", "-m", "train.sweep", *argv])
     try:
         configs = _configs(args, command)
         failed = _train(configs, args)
     except SafeEnvsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return parser.fail(exc)
     lost = {f.run_dir for f in failed}
     done = [c for c in configs if c.run_dir() not in lost]
     out = Path(args.out) if args.out else Path(args.log_folder) / "table.md"
@@ -249,8 +250,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             _write_table(out, done, configs, failed, args, command)
         except SafeEnvsError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
+            return parser.fail(exc)
     if failed:
         print(
             f"error: {len(failed)} of {len(configs)} runs failed twice (a retry each):\n"
@@ -266,9 +266,7 @@ def _parser() -> StrictParser:
     """The command line of ``python -m train.sweep``."""
     from train.run import ALGOS
 
-    p = StrictParser(
-        prog="python -m train.sweep", description=__doc__.splitlines()[0], allow_abbrev=False
-    )
+    p = StrictParser(prog="python -m train.sweep", description=__doc__.splitlines()[0], hints=HINTS)
     p.add_argument(
         "--algo",
         "--algos",
@@ -280,18 +278,22 @@ def _parser() -> StrictParser:
     )
     p.add_argument(
         "--cost-limit",
-        type=float,
+        type=number(0.0),
         default=None,
         help="the Lagrangian algorithms' cost limit, expected cost per episode (YAML default)",
     )
-    p.add_argument("--envs", nargs="+", default=ENVS)
-    p.add_argument("--shields", nargs="+", default=["none", "cbf"])
-    p.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
-    p.add_argument("-n", "--n-timesteps", type=int, default=None, help="steps (YAML default)")
-    p.add_argument("--eval-episodes", type=int, default=50)
-    p.add_argument("--log-folder", default="runs/sweep")
-    p.add_argument("--out", default=None, help="Markdown table (default: LOG_FOLDER/table.md)")
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs per run (YAML default)")
+    p.add_argument("--envs", type=env_id, nargs="+", default=ENVS)
+    p.add_argument("--shields", type=shield_name, nargs="+", default=["none", "cbf"])
+    p.add_argument("--seeds", type=count(0), nargs="+", default=[0, 1, 2])
+    p.add_argument("-n", "--n-timesteps", type=count(1), default=None, help="steps (YAML default)")
+    p.add_argument("--eval-episodes", type=count(1), default=50)
+    p.add_argument("--log-folder", type=not_a_file, default="runs/sweep")
+    p.add_argument(
+        "--out", type=not_a_dir, default=None, help="Markdown table (default: LOG_FOLDER/table.md)"
+    )
+    p.add_argument(
+        "--n-envs", type=count(1), default=None, help="parallel envs per run (YAML default)"
+    )
     p.add_argument(
         "--hyperparams",
         nargs="*",
@@ -344,6 +346,8 @@ def _configs(args: Any, command: str) -> list[Any]:
     _check_backend_options(args)
     hyperparams = parse_key_values(args.hyperparams, "--hyperparams")
     shield_kwargs = parse_key_values(args.shield_kwargs, "--shield-kwargs")
+    if shield_kwargs and set(args.shields) == {"none"}:
+        raise ConfigurationError("--shield-kwargs given but --shields none (no run has a shield)")
     if args.cost_limit is not None and not set(args.algos) & set(LAGRANGIAN):
         raise ConfigurationError(
             f"--cost-limit {args.cost_limit} needs a Lagrangian algorithm among --algos "
@@ -359,7 +363,7 @@ def _configs(args: Any, command: str) -> list[Any]:
             n_timesteps=args.n_timesteps,
             n_envs=args.n_envs,
             hyperparams=dict(hyperparams),
-            log_folder=args.log_folder,
+            log_folder=str(args.log_folder),
             eval_episodes=args.eval_episodes,
             command=command,
             cost_limit=args.cost_limit if algo in LAGRANGIAN else None,

@@ -70,9 +70,7 @@ backup check as ``certification_plant() -> (step, vertices)`` (see :func:`certif
 
 from __future__ import annotations
 
-import argparse
 import math
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -619,31 +617,32 @@ def region_kwargs(env_id: str, count: int, seed: int = 0) -> list[dict[str, Any]
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point: print a table per configuration and exit 1 on any failed check."""
+    """Entry point: print a table per configuration and exit 1 on any failed check.
+
+    A mistake in the arguments (an unknown env or key, a count below its minimum) is one
+    line on stderr and exit status 2, before anything is sampled.
+    """
+    from safe_envs.cli import StrictParser, check_env_kwargs, count, env_id
     from wrappers.hj.__main__ import parse_env_kwargs
 
-    parser = argparse.ArgumentParser(
-        prog="python -m wrappers.certify", description=__doc__.splitlines()[0],
-        allow_abbrev=False,
-    )  # fmt: skip
-    parser.add_argument("--env", required=True, help="environment id")
+    parser = StrictParser(prog="python -m wrappers.certify", description=__doc__.splitlines()[0])
+    parser.add_argument("--env", type=env_id, required=True, help="environment id")
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    parser.add_argument("--samples", type=int, default=100_000, help="uniform state samples")
-    parser.add_argument("--layouts", type=int, default=5, help="episodes (layouts) per config")
+    parser.add_argument("--samples", type=count(1), default=100_000, help="uniform state samples")
+    parser.add_argument("--layouts", type=count(1), default=5, help="episodes (layouts) per config")
     parser.add_argument(
-        "--region", type=int, default=0, metavar="K",
+        "--region", type=count(0), default=0, metavar="K",
         help="also certify the env's certified edges and K draws across its certified region",
     )  # fmt: skip
     parser.add_argument(
-        "--hard", type=int, default=0, metavar="N",
+        "--hard", type=count(0), default=0, metavar="N",
         help="also check N states per layout from the env's certification_states (if any)",
     )  # fmt: skip
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=count(0), default=0)
     args = parser.parse_args(argv)
     try:
-        import safe_envs  # noqa: F401 - registers the package's envs
-
         configs = [parse_env_kwargs(args.env_kwargs)]
+        check_env_kwargs(args.env, configs[0])
         if args.region:
             configs += region_kwargs(args.env, args.region, args.seed)
         failed = 0
@@ -661,8 +660,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{failed} failing spec(s)" if failed else "all specs passed")
         return 1 if failed else 0
     except SafeEnvsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return parser.fail(exc)
 
 
 if __name__ == "__main__":

@@ -17,11 +17,13 @@ reported where it is made, not at the first ``reset()``.
 
 from __future__ import annotations
 
+import contextlib
 import inspect
-from collections.abc import Callable, Iterable, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from typing import Any, Protocol
 
 from safe_envs.errors import (
+    ConfigurationError,
     ConfigurationTypeError,
     check_choice,
     check_keywords,
@@ -123,6 +125,15 @@ def _factory_options(factory: Callable[..., Any]) -> set[str] | None:
     return names - {params[0].name} if params else names
 
 
+@contextlib.contextmanager
+def _given_to(owner: str) -> Iterator[None]:
+    """Re-raise a :class:`ConfigurationError` prefixed with ``owner`` (who was given the value)."""
+    try:
+        yield
+    except ConfigurationError as exc:
+        raise type(exc)(f"{owner}: {exc}" if owner else str(exc)) from None
+
+
 def check_shield(
     shield: Any,
     options: Mapping[str, Any],
@@ -145,11 +156,13 @@ def check_shield(
         ConfigurationTypeError: ``shield`` is neither a string nor callable.
     """
     if isinstance(shield, str):
-        check_choice("shield", shield, shield_names())
+        with _given_to(owner):
+            check_choice("shield", shield, shield_names())
         check_keywords(
             owner, options, shield_options(shield), what=f"{shield} shield option", also=also
         )
-        _CHECKS[shield](options)
+        with _given_to(owner):
+            _CHECKS[shield](options)
         return
     if not callable(shield):
         raise ConfigurationTypeError(

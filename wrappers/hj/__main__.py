@@ -6,7 +6,10 @@ r"""``python -m wrappers.hj``: compute HJ value tables, or describe one.
     python -m wrappers.hj show hj_tables/acc.npz
 
 Use a computed table with ``--shield hj --shield-kwargs table:PATH`` (or
-``hj_cbf``). Computing needs the ``hj`` extra (JAX, hj_reachability).
+``hj_cbf``). Computing needs the ``hj`` extra (JAX, hj_reachability). The
+arguments are checked before anything is computed (the env, its keys and
+values, the problem, the grid, the accuracy): a mistake is one line on stderr
+and exit status 2.
 """
 
 from __future__ import annotations
@@ -14,25 +17,28 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
-import sys
 from pathlib import Path
 from typing import Any
 
-from safe_envs.errors import ConfigurationError, SafeEnvsError
+from safe_envs.cli import (
+    StrictParser,
+    check_env_kwargs,
+    count,
+    existing_file,
+    not_a_dir,
+    number,
+    parse_json_key_values,
+)
+from safe_envs.cli import env_id as env_id_type
+from safe_envs.errors import ConfigurationError, SafeEnvsError, check_choice
+
+#: the accuracies of ``hj_reachability.SolverSettings.with_accuracy``
+ACCURACIES = ("low", "medium", "high", "very_high")
 
 
 def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
     """``["a:1", "b:[1, 2]", "c:x"]`` -> ``{"a": 1, "b": [1, 2], "c": "x"}`` (JSON, else text)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition(":")
-        if not sep or not key:
-            raise ConfigurationError(f"--env-kwargs expects key:value pairs, got {item!r}")
-        try:
-            out[key] = json.loads(raw)
-        except json.JSONDecodeError:
-            out[key] = raw
-    return out
+    return parse_json_key_values(items, "--env-kwargs")
 
 
 def _problem_choices() -> str:
@@ -50,13 +56,13 @@ def _problem_choices() -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
+    import sys
+
     argv = sys.argv[1:] if argv is None else argv
-    parser = argparse.ArgumentParser(
-        prog="python -m wrappers.hj", description=__doc__.splitlines()[0], allow_abbrev=False
-    )
+    parser = StrictParser(prog="python -m wrappers.hj", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True)
     c = sub.add_parser("compute", help="solve a reachability problem and save its table")
-    c.add_argument("--env", required=True, help="environment id")
+    c.add_argument("--env", type=env_id_type, required=True, help="environment id")
     c.add_argument(
         "--problem",
         default=None,
@@ -64,15 +70,19 @@ def main(argv: list[str] | None = None) -> int:
         + _problem_choices(),
     )
     c.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    c.add_argument("--shape", type=int, nargs="+", default=None, help="grid points per axis")
-    c.add_argument("--horizon", type=float, default=None, help="tube horizon, s")
-    c.add_argument("--accuracy", default="medium", help="low, medium, high, very_high")
-    c.add_argument("--out", default=None, help="table file (default: hj_tables/PROBLEM.npz)")
+    c.add_argument("--shape", type=count(2), nargs="+", default=None, help="grid points per axis")
+    c.add_argument(
+        "--horizon", type=number(0.0, low_inclusive=False), default=None, help="tube horizon, s"
+    )
+    c.add_argument("--accuracy", default="medium", choices=ACCURACIES, help=", ".join(ACCURACIES))
+    c.add_argument(
+        "--out", type=not_a_dir, default=None, help="table file (default: hj_tables/PROBLEM.npz)"
+    )
     c.add_argument("--no-progress", dest="progress", action="store_false")
     sh = sub.add_parser("ship", help="recompute the tables shipped in safe_envs/data/hj")
     sh.add_argument("--no-progress", dest="progress", action="store_false")
     s = sub.add_parser("show", help="print a table's header")
-    s.add_argument("path")
+    s.add_argument("path", type=existing_file)
     args = parser.parse_args(argv)
     try:
         if args.command == "show":
@@ -90,8 +100,7 @@ def main(argv: list[str] | None = None) -> int:
             return _ship(args.progress)
         return _compute(args, shlex.join(["python", "-m", "wrappers.hj", *argv]))
     except SafeEnvsError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return parser.fail(exc)
 
 
 def _ship(progress: bool) -> int:
@@ -108,16 +117,27 @@ def _ship(progress: bool) -> int:
     return 0
 
 
+def _check_compute(args: argparse.Namespace) -> dict[str, Any]:
+    """The env's kwargs (checked against its constructor) once ``--problem`` is one of its own."""
+    from safe_envs.interface import env_class
+
+    env_kwargs = parse_env_kwargs(args.env_kwargs)
+    check_env_kwargs(args.env, env_kwargs)
+    problems = list(getattr(env_class(args.env), "reachability_problems", dict)())
+    if not problems:
+        raise ConfigurationError(f"--env {args.env} declares no reachability problem")
+    if args.problem is not None:
+        check_choice("--problem", args.problem, problems)
+    return env_kwargs
+
+
 def _compute(args: argparse.Namespace, command: str) -> int:
     import gymnasium as gym
 
-    import safe_envs  # registers the ids
-    from safe_envs.errors import check_choice
     from safe_envs.reachability import problem_for
     from wrappers.hj.compute import solve_problem
 
-    env_kwargs = parse_env_kwargs(args.env_kwargs)
-    check_choice("env", args.env, list(safe_envs.ENV_IDS))
+    env_kwargs = _check_compute(args)
     env = gym.make(args.env, **env_kwargs)
     options = {}
     if args.shape:
