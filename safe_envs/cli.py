@@ -1,15 +1,15 @@
 """What every command line of the package shares: its parser, its argument types, its errors.
 
 Every ``python -m`` tool (``train``, ``train.sweep``, ``eval``, ``eval.demo``,
-``eval.examples``, ``eval.zoo``, ``wrappers.certify``, ``wrappers.hj``) checks
-its arguments before any work, and a mistake ends it with exit status 2 and one
-line on stderr that names the flag and the value, never a traceback::
+``eval.examples``, ``eval.zoo``, ``eval.hj_comparison``, ``wrappers.certify``,
+``wrappers.hj``) checks its arguments before any work, and a mistake ends it with
+exit status 2 and one line on stderr that names the flag and the value, never a
+traceback::
 
     $ python -m wrappers.certify --env safe_envs/ArmReach-v0 --samples -10
     python -m wrappers.certify: error: argument --samples: must be an integer >= 1, got '-10'
-    $ python -m train --n-timestep 5
-    python -m train: error: unrecognized arguments: --n-timestep 5 (--n-timestep: did you mean \
---n-timesteps?)
+    $ python -m eval --episode 3
+    python -m eval: error: unrecognized arguments: --episode 3 (--episode: did you mean --episodes?)
 
 :class:`StrictParser` is :class:`argparse.ArgumentParser` with one-line errors and a
 did-you-mean for unknown flags and choices; the argument types below
@@ -248,6 +248,7 @@ def check_env_kwargs(env: str, kwargs: Mapping[str, Any], flag: str = "--env-kwa
     from safe_envs.errors import keyword_names
     from safe_envs.interface import env_class
 
-    names = keyword_names(env_class(env).__init__)
+    cls: Any = env_class(env)
+    names = keyword_names(cls.__init__)
     if names is not None:
         check_keywords(flag, kwargs, names - {"render_mode"}, what=f"{env.split('/')[-1]} argument")

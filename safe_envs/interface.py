@@ -36,7 +36,6 @@ its true ``state`` and its ``safety`` spec.
 
 from __future__ import annotations
 
-import functools
 import importlib
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -293,10 +292,15 @@ class SafeEnv(gym.Env):
         self.__dict__["_safety"] = self._build_spec() if built else None  # type: ignore[attr-defined]
 
 
-@functools.cache
+_INIT_KEYWORDS: dict[type, frozenset[str] | None] = {}
+
+
 def _init_keywords(cls: type) -> frozenset[str] | None:
-    names = keyword_names(cls.__init__)  # type: ignore[misc]
-    return None if names is None else frozenset(names)
+    """The keyword names ``cls.__init__`` takes (``None``: ``**kwargs``), once per class."""
+    if cls not in _INIT_KEYWORDS:
+        names = keyword_names(cls.__init__)  # type: ignore[misc]
+        _INIT_KEYWORDS[cls] = None if names is None else frozenset(names)
+    return _INIT_KEYWORDS[cls]
 
 
 def env_class(env_id: str) -> type:

@@ -191,11 +191,19 @@ def test_the_cli_trains_ppo_lag_and_eval_loads_the_run(tmp_path: Path) -> None:
     assert "PPO_LAG" in json.dumps(metrics)
 
 
+def _exit_status(main: Any, argv: list[str]) -> Any:
+    """``main(argv)``'s exit status, returned or (a value refused while parsing) raised."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
 @pytest.mark.parametrize(
     ("extra", "message"),
     [
-        (["--cost-limit", "-1"], "cost_limit=-1.0 is out of range"),
-        (["--cost-limit", "nan"], "cost_limit must be finite, got nan"),
+        (["--cost-limit", "-1"], "argument --cost-limit: must be a finite number >= 0, got '-1'"),
+        (["--cost-limit", "nan"], "argument --cost-limit: must be a finite number >= 0, got 'nan'"),
         (["--hyperparams", "cost_limit:-0.5"], "cost_limit=-0.5 is out of range"),
         (["--hyperparams", "lambda_l:0.1"], "Did you mean 'lambda_lr'?"),
         (["--hyperparams", "lagrangian_multiplier_init:-1"], "lagrangian_multiplier_init=-1"),
@@ -204,7 +212,9 @@ def test_the_cli_trains_ppo_lag_and_eval_loads_the_run(tmp_path: Path) -> None:
 def test_bad_lagrangian_options_are_refused_naming_the_value(
     tmp_path: Path, extra: list[str], message: str, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    rc = main(["--algo", "ppo_lag", "-n", "64", "--log-folder", str(tmp_path), *extra])
+    rc = _exit_status(
+        main, ["--algo", "ppo_lag", "-n", "64", "--log-folder", str(tmp_path), *extra]
+    )
     assert rc == 2 and message in capsys.readouterr().err
     assert not (tmp_path / "ppo_lag").exists()  # refused before anything is written
 
@@ -258,7 +268,7 @@ def test_the_sweep_compares_algorithms_and_agrees_with_the_eval_report(tmp_path:
     ("extra", "message"),
     [
         (["--algos", "sac", "--cost-limit", "1"], "needs a Lagrangian algorithm among --algos"),
-        (["--algos", "sac", "sac_lag", "--cost-limit", "-2"], "cost_limit=-2.0 is out of range"),
+        (["--algos", "sac", "sac_lag", "--cost-limit", "-2"], "--cost-limit: must be a finite"),
     ],
 )
 def test_the_sweep_refuses_a_cost_limit_it_cannot_use(
@@ -266,5 +276,5 @@ def test_the_sweep_refuses_a_cost_limit_it_cannot_use(
 ) -> None:
     from train.sweep import main as sweep_main
 
-    assert sweep_main([*extra, "--log-folder", str(tmp_path)]) == 2
+    assert _exit_status(sweep_main, [*extra, "--log-folder", str(tmp_path)]) == 2
     assert message in capsys.readouterr().err and not list(tmp_path.iterdir())

@@ -311,8 +311,11 @@ def test_run_folders_record_the_base_and_keep_bases_apart(tmp_path: Path) -> Non
     ("argv", "message"),
     [
         (["--residual-scale", "0.5"], "--policy-base none"),
-        (["--policy-base", "nominal", "--residual-scale", "3"], "residual_scale=3.0 is out"),
-        (["--shaping-weight", "-1"], "shaping_weight=-1.0 is out of range"),
+        (
+            ["--policy-base", "nominal", "--residual-scale", "3"],
+            "--residual-scale: must be a number in (0, 2]",
+        ),
+        (["--shaping-weight", "-1"], "argument --shaping-weight: must be a finite number >= 0"),
         (
             [
                 "--policy-base",
@@ -331,7 +334,11 @@ def test_run_folders_record_the_base_and_keep_bases_apart(tmp_path: Path) -> Non
     ],
 )
 def test_bad_training_options_are_errors(argv, message, capsys) -> None:
-    assert train_main([*argv, "-n", "64"]) == 2
+    try:
+        code = train_main([*argv, "-n", "64"])
+    except SystemExit as exc:  # a value refused while the line is parsed
+        code = exc.code
+    assert code == 2
     assert message in capsys.readouterr().err
 
 
