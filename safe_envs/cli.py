@@ -59,8 +59,8 @@ class StrictParser(argparse.ArgumentParser):
 
     Args:
         *args: as :class:`argparse.ArgumentParser`.
-        hints: what to suggest for flags no difflib match would find (``{"--config":
-            "--hyperparams KEY:VALUE"}``: a flag of another tool, a near-synonym).
+        hints: what to suggest for flags of other tools and near-synonyms, before (and
+            instead of) the closest flag by spelling (``{"--config": "--hyperparams"}``).
         **kwargs: as :class:`argparse.ArgumentParser` (``allow_abbrev`` defaults to false:
             ``--seed`` must not silently mean ``--seeds``).
     """
@@ -91,10 +91,10 @@ class StrictParser(argparse.ArgumentParser):
                 continue
             flag = word.split("=")[0]
             close = difflib.get_close_matches(flag, options, n=1)
-            if close:
-                hints.append(f"{flag}: did you mean {close[0]}?")
-            elif flag in self.hints:
+            if flag in self.hints:  # (before difflib: --out is nearer --env than --log-folder)
                 hints.append(f"{flag}: did you mean {self.hints[flag]}?")
+            elif close:
+                hints.append(f"{flag}: did you mean {close[0]}?")
         if not hints:
             return f" (see {self.prog} --help)"
         return " (" + "; ".join(hints) + ")"

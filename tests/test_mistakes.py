@@ -63,6 +63,7 @@ CLI_CASES: list[tuple[str, list[str], list[str]]] = [
     ("train", ["--seed", "-1"], ["--seed", "'-1'"]),
     ("train", ["--eval-freq", "often"], ["--eval-freq", "'often'"]),
     ("train", ["--config", "a.yml"], ["--config", "did you mean --hyperparams"]),
+    ("train", ["--out", "{missing}"], ["--out", "did you mean --log-folder"]),
     ("train", ["--n-timestep", "5"], ["--n-timestep", "did you mean --n-timesteps"]),
     ("train", ["--algo", "sacc"], ["--algo", "'sacc'", "did you mean 'sac'"]),
     ("train", ["--env", "safe_envs/ArmRech-v0"], ["--env", "did you mean 'safe_envs/ArmReach-v0'"]),

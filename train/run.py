@@ -189,6 +189,49 @@ def _flag(flag: str) -> Iterator[None]:
         raise type(exc)(f"{flag}: {exc}") from None
 
 
+def _check_env_and_shield_kwargs(cfg: RunConfig) -> str:
+    """``--env-kwargs`` (names, then values: the env is built once) and ``--shield-kwargs``.
+
+    Returns:
+        the replay buffer's action (``buffer_action`` of the shield's options).
+    """
+    from train.config import check_keys, signature_keys
+
+    env_cls: Any = env_class(cfg.env)
+    with _flag("--env-kwargs"):
+        names = signature_keys(env_cls.__init__) - {"render_mode"}
+        check_keys(cfg.env_kwargs, names, f"{cfg.env.split('/')[-1]} argument")
+        gym.make(cfg.env, **cfg.env_kwargs).close()  # the values: the env's constructor checks
+    if cfg.shield == "none" and cfg.shield_kwargs:
+        raise ConfigurationError("--shield-kwargs given but --shield none")
+    if cfg.shield == "none":
+        return "proposed"
+    from wrappers.registry import check_shield, shield_options
+
+    with _flag("--shield-kwargs"):
+        shield_keys = shield_options(cfg.shield) | {"correction_penalty", "buffer_action"}
+        check_keys(cfg.shield_kwargs, shield_keys, f"{cfg.shield} shield option")
+        filter_opts, _, buffer_action = _split_shield_kwargs(cfg)
+        check_shield(cfg.shield, filter_opts, owner="")
+    return buffer_action
+
+
+def _check_budget(cfg: RunConfig, params: dict[str, Any]) -> None:
+    """``n_timesteps`` and ``n_envs`` (the flag's, else the YAML's): whole numbers >= 1.
+
+    The error names the value and where it came from; ``params`` gets the integers.
+    """
+    for key, flag in (("n_timesteps", "-n/--n-timesteps"), ("n_envs", "--n-envs")):
+        given = getattr(cfg, key)
+        value = params[key] if given is None else given
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)  # (a YAML 1e5 written 100000.0)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            where = flag if given is not None else f"the {cfg.algo} YAML's {key}"
+            raise ConfigurationError(f"{key}={value!r} (from {where}) must be an integer >= 1")
+        params[key] = value
+
+
 def validate(cfg: RunConfig) -> dict[str, Any]:
     """Check every name and key; return the resolved hyperparameters."""
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -207,22 +250,7 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
             f"{', '.join(native_env_ids(sorted(safe_envs.ENV_IDS)))}); use dummy or subproc"
         )
     check_choice("shield", cfg.shield, ["none", *shield_names()])
-    env_cls: Any = env_class(cfg.env)
-    with _flag("--env-kwargs"):
-        names = signature_keys(env_cls.__init__) - {"render_mode"}
-        check_keys(cfg.env_kwargs, names, f"{cfg.env.split('/')[-1]} argument")
-        gym.make(cfg.env, **cfg.env_kwargs).close()  # the values: the env's constructor checks
-    if cfg.shield == "none" and cfg.shield_kwargs:
-        raise ConfigurationError("--shield-kwargs given but --shield none")
-    buffer_action = "proposed"
-    if cfg.shield != "none":
-        from wrappers.registry import check_shield, shield_options
-
-        with _flag("--shield-kwargs"):
-            shield_keys = shield_options(cfg.shield) | {"correction_penalty", "buffer_action"}
-            check_keys(cfg.shield_kwargs, shield_keys, f"{cfg.shield} shield option")
-            filter_opts, _, buffer_action = _split_shield_kwargs(cfg)
-            check_shield(cfg.shield, filter_opts, owner="")
+    buffer_action = _check_env_and_shield_kwargs(cfg)
     params = load_hyperparams(cfg.algo, cfg.env)
     params.update(cfg.hyperparams)
     if cfg.cost_limit is not None:
@@ -245,15 +273,7 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
             f"{cfg.algo} hyperparameter",
         )
     params.update(_check_learning(cfg, buffer_action))
-    for key, flag in (("n_timesteps", "-n/--n-timesteps"), ("n_envs", "--n-envs")):
-        given = getattr(cfg, key)
-        value = params[key] if given is None else given
-        if isinstance(value, float) and value.is_integer():
-            value = int(value)  # (a YAML 1e5 written 100000.0)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            where = flag if given is not None else f"the {cfg.algo} YAML's {key}"
-            raise ConfigurationError(f"{key}={value!r} (from {where}) must be an integer >= 1")
-        params[key] = value
+    _check_budget(cfg, params)
     return params
 
 
