@@ -54,6 +54,8 @@ _SHIELDS: dict[str, Callable[..., Shield]] = {}
 _OPTIONS: dict[str, Callable[[], set[str]]] = {}
 _CHECKS: dict[str, Callable[[Mapping[str, Any]], None]] = {}
 _KNOWN_OPTIONS: dict[str, frozenset[str]] = {}  # shield_options' answers, once per name
+#: shields registered without an option list whose factory takes ``**kwargs``: any name goes
+_OPEN: set[str] = set()
 
 
 def _parameters(*callables: Callable[..., Any]) -> set[str]:
@@ -83,7 +85,8 @@ def register_shield(
         factory: ``factory(spec, **options) -> shield``.
         options: lists the option names the shield accepts (checked before the shield is
             built, on the command line and in the wrappers); by default, the factory's
-            named parameters.
+            named parameters (a factory that takes ``**kwargs`` and no list: the wrappers
+            pass any name on, the command lines take its named parameters only).
         check: ``check(options)`` raises :class:`~safe_envs.errors.ConfigurationError`
             for a value that is wrong whatever the spec (called by :func:`check_shield`).
 
@@ -102,6 +105,9 @@ def register_shield(
     _OPTIONS[name] = options if options is not None else (lambda: _parameters(factory))
     _CHECKS[name] = check if check is not None else _no_check
     _KNOWN_OPTIONS.pop(name, None)
+    _OPEN.discard(name)
+    if options is None and keyword_names(factory) is None:
+        _OPEN.add(name)
 
 
 def shield_options(name: str) -> set[str]:
@@ -158,9 +164,10 @@ def check_shield(
     if isinstance(shield, str):
         with _given_to(owner):
             check_choice("shield", shield, shield_names())
-        check_keywords(
-            owner, options, shield_options(shield), what=f"{shield} shield option", also=also
-        )
+        if shield not in _OPEN:
+            check_keywords(
+                owner, options, shield_options(shield), what=f"{shield} shield option", also=also
+            )
         with _given_to(owner):
             _CHECKS[shield](options)
         return
@@ -191,7 +198,7 @@ def make_shield(shield: str | Callable[..., Shield], spec: SafetySpec, **options
             check_shield(shield, options)
         return shield(spec, **options)
     check_choice("shield", shield, shield_names())
-    if options:
+    if options and shield not in _OPEN:
         check_keywords(
             "make_shield", options, shield_options(shield), what=f"{shield} shield option"
         )
