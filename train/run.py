@@ -25,6 +25,7 @@ for a residual agent on a base controller, ``--policy-base``):
 from __future__ import annotations
 
 import contextlib
+import inspect
 import json
 import shlex
 import sys
@@ -39,7 +40,7 @@ import numpy as np
 import yaml
 
 import safe_envs
-from safe_envs.errors import ConfigurationError, check_choice, check_range
+from safe_envs.errors import ConfigurationError, check_bool, check_choice, check_range
 from safe_envs.interface import env_class
 from train.algos import ALGOS, LAGRANGIAN, OFF_POLICY, algo_class
 from train.callbacks import ResidualWarmup, SafetyLogger
@@ -216,6 +217,43 @@ def _check_env_and_shield_kwargs(cfg: RunConfig) -> str:
     return buffer_action
 
 
+#: hyperparameters that must be positive, and those that are fractions in [0, 1]
+_POSITIVE = ("learning_rate", "batch_size", "buffer_size", "n_steps", "n_epochs")
+_FRACTIONS = ("gamma", "gae_lambda", "tau")
+
+
+def _check_hyperparam_values(cfg: RunConfig, classes: list[type]) -> None:
+    """``--hyperparams`` values of the default's kind (a number for a number), and in range.
+
+    The default is the YAML's, else the SB3 constructor's: where it is a number the
+    value must be one (or a list, as SB3's ``train_freq: [1, episode]``), where it is a
+    bool a bool; a value whose default is ``None`` or text (``ent_coef: auto`` or a number)
+    is left to SB3.
+    """
+    defaults: dict[str, Any] = {}
+    for c in reversed(classes):  # a subclass's default wins
+        for name, param in inspect.signature(c.__init__).parameters.items():
+            if param.default is not param.empty:
+                defaults[name] = param.default
+    from train.config import load_hyperparams
+
+    defaults.update(load_hyperparams(cfg.algo, cfg.env))
+    for key, value in cfg.hyperparams.items():
+        default = defaults.get(key)
+        if isinstance(default, bool):
+            check_bool(key, value)
+        elif isinstance(default, int | float) and (
+            isinstance(value, bool) or not isinstance(value, int | float | list | tuple)
+        ):  # (a list: SB3's pairs, train_freq:[1, episode])
+            raise ConfigurationError(
+                f"{key}={value!r} must be a number (the default is {default!r})"
+            )
+        if key in _POSITIVE:
+            check_range(key, value, 0.0, low_inclusive=False)
+        elif key in _FRACTIONS:
+            check_range(key, value, 0.0, 1.0)
+
+
 def _check_budget(cfg: RunConfig, params: dict[str, Any]) -> None:
     """``n_timesteps`` and ``n_envs`` (the flag's, else the YAML's): whole numbers >= 1.
 
@@ -272,6 +310,7 @@ def validate(cfg: RunConfig) -> dict[str, Any]:
             (algo_keys | RUN_KEYS) - {"env", "seed", "device", "tensorboard_log"},
             f"{cfg.algo} hyperparameter",
         )
+        _check_hyperparam_values(cfg, classes)
     params.update(_check_learning(cfg, buffer_action))
     _check_budget(cfg, params)
     return params
