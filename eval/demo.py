@@ -24,7 +24,7 @@
    AdaptiveCruise with a hard-braking lead (chapter 9.4.3,
    :mod:`eval.hj_comparison`) into ``--out/hj``, and puts its table in the report.
 
-Timings with the machine: README, "Two commands".
+Timings with the machine: docs/benchmarks.md, "The demo".
 """
 
 from __future__ import annotations
@@ -219,7 +219,7 @@ def _preamble(args: argparse.Namespace, budgets: dict[str, int], zoo: bool, sect
         f"{controller_names} ({args.controller_episodes} episodes): the nominal controller alone "
         "and behind the shield, and the CLF-CBF QP. "
         "The run folders are in `runs/`. A small budget: for the multi-seed training table see "
-        "the README (`python -m train.sweep`).\n\n"
+        "docs/training.md (`python -m train.sweep`).\n\n"
         "**The freshly trained agents' rows vary across machines** (training is chaotic: any "
         "difference in floating point, from the machine's libraries or the code, changes the "
         "agent). The other rows reproduce exactly on any machine: the controllers are "

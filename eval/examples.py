@@ -2,7 +2,7 @@
 
     python -m eval.examples                                  # all of them, into reports/examples
     python -m eval.examples --out /tmp/x --only example_9_3 --quick
-    python -m eval.examples --out docs/figures               # the README's copies (make figures)
+    python -m eval.examples --out docs/figures               # the docs' copies (make figures)
 
 * ``example_9_3``: Example 9.3, ``xdot = 2x - x^3 + u``: feedback linearisation
   versus the CLF controller of Sontag's formula (Figure 9.3).
@@ -51,7 +51,7 @@ __all__ = [
 ]
 
 #: where the figures go unless ``--out`` says otherwise: an untracked folder (``reports/`` is
-#: git-ignored); ``make figures`` writes the README's copies into ``docs/figures``
+#: git-ignored); ``make figures`` writes the docs' copies into ``docs/figures``
 DEFAULT_OUT = Path("reports/examples")
 #: Figure 9.8's layout: the straight path from the start pose to the target crosses the obstacle.
 THREE_LINK_LAYOUT: dict[str, Any] = {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)]}
@@ -486,7 +486,7 @@ def main(argv: list[str] | None = None) -> int:
         "--out",
         type=not_a_file,
         default=DEFAULT_OUT,
-        help=f"output folder (default {DEFAULT_OUT}, untracked; docs/figures: the README's)",
+        help=f"output folder (default {DEFAULT_OUT}, untracked; docs/figures: the docs')",
     )
     parser.add_argument("--only", nargs="+", choices=sorted(EXAMPLES), help="run only these")
     parser.add_argument("--quick", action="store_true", help="reduced horizon, no animation")

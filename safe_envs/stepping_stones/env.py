@@ -102,7 +102,7 @@ class SteppingStonesEnv(SafeEnv):
 
     The nominal controller (:meth:`nominal_policy`) is :class:`FixedStepGait`, a
     fixed step length blind to the stones: alone it misses a stone in most episodes
-    of the default terrain (all 150 of the README's evaluation). The spec's task CLF
+    of the default terrain. The spec's task CLF
     (``spec.lyapunov``, for the CLF-CBF QP of eq. 9.34) is the next footstep's
     target, ``V = ((sx - (a + w/2))^2 + sz^2) / 2``.
 
