@@ -23,8 +23,11 @@ answer):
 - its **report extras**: :meth:`SafeEnv.trace_signals` (per-step signals the
   evaluation records), :meth:`SafeEnv.report_layout` (the episode's workspace
   geometry), :meth:`SafeEnv.report_figures` (declarative figure specs the
-  report draws from those signals) and :meth:`SafeEnv.constraint_unit` (the unit
-  of the constraint values ``h_j(x)``, printed beside every ``min h``).
+  report draws from those signals), :meth:`SafeEnv.constraint_unit` (the unit
+  of the constraint values ``h_j(x)``, printed beside every ``min h``),
+  :meth:`SafeEnv.success_definition` (what ``info["is_success"]`` means, printed
+  beside every success rate) and :meth:`SafeEnv.shield_return_note` (why a
+  shield changes a policy's return, printed where it does).
 
 Everything here is plain data and plain methods: drawing lives in ``eval``,
 solving in ``wrappers``. :func:`env_class` resolves a registered id to its
@@ -98,12 +101,19 @@ class Reference:
 
 @dataclass(frozen=True)
 class Panel:
-    """One axis of a :class:`SignalFigure`: lines over time with their unit."""
+    """One axis of a :class:`SignalFigure`: lines over time with their unit.
+
+    A panel with several ``"solid"`` lines (one per link, per barrier) draws each
+    configuration in its colour and each line in its own line style; the legend
+    keys both, its title naming what the line styles tell apart (``style_key``,
+    e.g. ``"link"``).
+    """
 
     title: str
     ylabel: str
     lines: tuple[Line, ...]
     references: tuple[Reference, ...] = ()
+    style_key: str = "curve"
 
 
 @dataclass(frozen=True)
@@ -243,6 +253,28 @@ class SafeEnv(gym.Env):
     def report_figures(self) -> tuple[Figure, ...]:
         """The figures an evaluation report draws for this env from :meth:`trace_signals`."""
         return ()
+
+    def success_definition(self) -> str | None:
+        """What ``info["is_success"]`` means for this episode's configuration, one sentence.
+
+        The report and the console summary print it beside every success rate (the rate
+        counts episodes whose last step reports success). Plain text, the episode's own
+        numbers in it (a tolerance, a band). ``None`` (the default): not declared, and the
+        report says so.
+        """
+        return None
+
+    def shield_return_note(self, policy: str) -> str | None:
+        """Why a shield changes ``policy``'s return on this env, one sentence (or ``None``).
+
+        ``policy``: a built-in's name (``"nominal"``, ``"clf_cbf"``, ``"random"``,
+        ``"zero"``) or ``"agent"`` (a trained one). The report prints it where the
+        shielded return differs from the unshielded one by more than their intervals
+        (e.g. a controller blind to what the shield enforces is pushed onto a detour
+        that costs reward). ``None`` (the default): nothing declared, and the report says
+        that the return differs without saying why.
+        """
+        return None
 
     def constraint_unit(self) -> str | None:
         """The unit of the constraint values ``h_j(x)`` (``info["min_constraint"]``).

@@ -757,6 +757,32 @@ class ArmReachEnv(SafeEnv):
         """``end_effector``: the position ``p(q)`` (m), at the reset and every step."""
         return {"end_effector": self.end_effector}
 
+    def success_definition(self) -> str:
+        """The end effector within ``success_tolerance`` of the target at the last step."""
+        return (
+            f"the end effector within success_tolerance = {self.success_tolerance:g} m of the "
+            "target at the episode's last step (episodes run to the time limit)"
+        )
+
+    def shield_return_note(self, policy: str) -> str:
+        """The shield holds a policy heading through an obstacle at its clearance: it may stall.
+
+        The reward is ``-||p - p_target||`` per step, so every step held off the target
+        costs return; the nominal controller's straight path is placed through an obstacle.
+        """
+        if policy == "nominal":
+            return (
+                "the nominal controller drives the end effector straight at the target, blind "
+                "to the obstacles, and the layout puts an obstacle on that line: the shield "
+                "holds it at the clearance, where it can stall short of the target (the reward "
+                "is minus the distance to the target at every step)"
+            )
+        return (
+            "the shield holds the end effector at the obstacles' clearance; a policy heading "
+            "through an obstacle is slowed or stalled there, and every step away from the "
+            "target costs reward (minus the distance)"
+        )
+
     def constraint_unit(self) -> str:
         """The unit of ``h_j``: ``m^2`` for the end effector's ``||p - c_j||^2 - R_j^2`` (eq. 68).
 

@@ -495,6 +495,35 @@ class AdaptiveCruiseEnv(SafeEnv):
             out["force"] = float(info["force"])
         return out
 
+    def success_definition(self) -> str:
+        """The headway holds at the last step, tracking the desired speed or following the lead."""
+        return (
+            f"at the episode's last step the headway holds (D - T_h v >= 0, T_h = "
+            f"{self.headway:g} s) and the ego either tracks the desired speed "
+            f"{self.desired_speed:g} m/s within 1 m/s or follows the lead (speed within 1 m/s "
+            "of the lead's, time headway between T_h and 2 T_h): a policy that ends below the "
+            "headway line fails however well it tracks the speed"
+        )
+
+    def shield_return_note(self, policy: str) -> str:
+        """Unshielded, a policy that closes the gap collides and forfeits the rest of the episode.
+
+        The reward is ``1 - ((v - v_d) / v_d)^2 - w u^2`` per step (about 1 at the desired
+        speed) and a collision ends the episode.
+        """
+        if policy == "nominal":
+            return (
+                "the nominal controller tracks the desired speed blind to the lead: without the "
+                "shield it closes the gap and collides, which ends the episode and forfeits the "
+                "remaining steps' reward (about 1 per step); behind the shield it follows the "
+                "lead to the time limit"
+            )
+        return (
+            "a collision ends the episode and forfeits the remaining steps' reward (about 1 "
+            "per step at the desired speed); the shield's braking keeps the episode going "
+            "but holds the speed below the desired one behind a slower lead"
+        )
+
     def constraint_unit(self) -> str:
         """``m``: the headway constraint ``h = D - T_h v``."""
         return "m"

@@ -590,6 +590,31 @@ class SteppingStonesEnv(SafeEnv):
             out["landed"] = float(info["landed"])
         return out
 
+    def success_definition(self) -> str:
+        """Standing on the last stone, no miss and no fall (the episode ends there)."""
+        return (
+            f"the walker reaches the last of the episode's {self._n_real} stones without a "
+            "miss or a fall (the episode ends there); a miss, a fall or the time limit first "
+            "is a failure"
+        )
+
+    def shield_return_note(self, policy: str) -> str:
+        """Unshielded, a missed stone ends the episode and forfeits the rest of the walk.
+
+        The reward is ``1 - min(((v - v_d) / v_d)^2, 2) - w ||u||^2`` per step and a miss or
+        a fall ends the episode.
+        """
+        if policy == "nominal":
+            return (
+                "the nominal gait steps a fixed length, blind to the stones: without the shield "
+                "it lands in a gap, which ends the episode and forfeits the remaining steps' "
+                "reward; behind the shield it adjusts each step onto the next stone and walks on"
+            )
+        return (
+            "a missed stone or a fall ends the episode and forfeits the remaining steps' "
+            "reward; the shield's corrections keep the walker on the stones"
+        )
+
     def constraint_unit(self) -> str:
         """``m``: the stance foot on its stone, the capture point's bounds, the landing domain."""
         return "m"

@@ -67,6 +67,8 @@ from safe_envs.torque_arm.observe import (
     _link_clearances,
     _observation,
     _report_figures,
+    _return_note,
+    _success_text,
 )
 from safe_envs.torque_arm.params import (
     COLLISION_MODES,
@@ -804,6 +806,14 @@ class TorqueArmReachEnv(SafeEnv):
         if info is not None:
             out["torque"] = np.asarray(info["torque"], dtype=float)
         return out
+
+    def success_definition(self) -> str:
+        """The tip within ``success_tolerance`` of the target at the last step."""
+        return _success_text(self.success_tolerance)
+
+    def shield_return_note(self, policy: str) -> str:
+        """The nominal route is blind to what the shield enforces: held off it, the arm detours."""
+        return _return_note(policy)
 
     def constraint_unit(self) -> str:
         """Link clearances (m), joint-speed margins (rad/s) and joint-limit margins (rad)."""

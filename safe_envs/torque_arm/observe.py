@@ -65,6 +65,39 @@ def _constraint_margins(d: TorqueArmDesign, rows: Array, q: Array, qd: Array) ->
     return np.concatenate([rows.reshape(-1), speed - qd, speed + qd, lim - q[1:], lim + q[1:]])
 
 
+def _success_text(tolerance: float) -> str:
+    """``info["is_success"]`` in words: the tip within ``tolerance`` (m) at the last step."""
+    return (
+        f"the tip within success_tolerance = {tolerance:g} m of the target at the episode's "
+        "last step (episodes run to the time limit)"
+    )
+
+
+def _return_note(policy: str) -> str:
+    """Why a shield changes ``policy``'s return (the reward is ``-||p - p_target|| - w ||u||^2``).
+
+    The nominal controller's route planner keeps only the clearance from the obstacles'
+    disks and is blind to what the barriers enforce (the links' cover, braking before the
+    obstacles and the joint limits, the torque limits): held off its route it stalls and
+    replans with a wider margin, which can take the long way round the workspace.
+    """
+    if policy == "nominal":
+        return (
+            "the nominal controller is blind to the obstacles as the shield sees them: its "
+            "route keeps only the clearance from their disks and knows neither the links' "
+            "cover nor the braking the barriers demand; behind the shield it is held off that "
+            "route, stalls, and replans with a wider margin, whose route can swing the arm the "
+            "long way round the workspace (the paths figure); the reward is minus the tip's "
+            "distance to the target at every step, so the detour costs return at the same "
+            "success"
+        )
+    return (
+        "the shield brakes the arm before the obstacles and the joint limits; a policy held "
+        "off its way to the target takes longer or a detour, and every step away from the "
+        "target costs reward (minus the tip's distance)"
+    )
+
+
 def _report_figures(max_torque: Sequence[float]) -> tuple[SignalFigure | WorkspaceFigure, ...]:
     """End-effector paths; link clearances ``c_i(t)``; torques against ``max_torque``.
 
@@ -77,6 +110,7 @@ def _report_figures(max_torque: Sequence[float]) -> tuple[SignalFigure | Workspa
         ylabel="clearance (m)",
         lines=tuple(Line("link_clearance", f"{{config}} link {i}", index=i) for i in range(n)),
         references=(Reference(0.0, "constraint boundary"),),
+        style_key="link",
     )
     torques = tuple(
         Panel(
@@ -93,7 +127,9 @@ def _report_figures(max_torque: Sequence[float]) -> tuple[SignalFigure | Workspa
     return (
         WorkspaceFigure(
             name="paths",
-            caption="end-effector paths of the first episode over the workspace.",
+            caption="end-effector paths of the first episode over the workspace (a violation "
+            "may be any link's clearance or a joint's speed or angle margin: its mark is where "
+            "the tip was at that step).",
             path_signal="end_effector",
             title="End-effector paths",
         ),
