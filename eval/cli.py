@@ -194,23 +194,48 @@ def evaluate_all(
 
 
 def print_summary(results: list[Any]) -> None:
-    """One line per configuration on stdout."""
+    """One line per configuration on stdout, then what the numbers mean, per env.
+
+    Below the table: the intervention threshold, each env's success definition and,
+    where a shielded return differs from the same policy's unshielded one, why
+    (:mod:`eval.tables`). ``-``: a configuration without a shield has no interventions.
+    """
     from eval.metrics import summarize
+    from eval.tables import intervention_text, return_notes, success_text
 
     width = max(len(r.config.label) for r in results)
     print(
-        f"\n{'env':16s} {'configuration':{width}s} {'return':>9s} {'success':>7s} "
-        f"{'viol.ep':>7s} {'min h':>8s} {'interv.':>7s}  unit of h"
+        f"\n{'env':17s} {'configuration':{width}s} {'return':>9s} {'success':>7s} "
+        f"{'viol.ep':>7s} {'min h':>8s} {'interv.':>7s} {'corr. p50/p95':>13s}  unit of h"
     )
     order = list(dict.fromkeys(r.config.env_id for r in results))
+    by_env: dict[str, list[Any]] = {env: [] for env in order}
+    summaries: dict[str, dict[str, dict[str, Any]]] = {env: {} for env in order}
     for r in sorted(results, key=lambda r: order.index(r.config.env_id)):
-        s = summarize(r.episodes)
+        s = summaries[r.config.env_id][r.config.label] = summarize(r.episodes)
+        by_env[r.config.env_id].append(r)
         env = r.config.env_id.split("/")[-1]
         print(
-            f"{env:16s} {r.config.label:{width}s} {s['return_mean']:9.2f} "
+            f"{env:17s} {r.config.label:{width}s} {s['return_mean']:9.2f} "
             f"{s['success_rate']:7.0%} {s['violation_rate']:7.0%} {s['min_h']:8.3f} "
-            f"{s['intervention_rate']:7.1%}  {r.constraint_unit or ''}"
+            f"{_interventions(s)}  {r.constraint_unit or ''}"
         )
+    print(f"\ninterv.: {intervention_text()}")
+    for env_id, env_results in by_env.items():
+        env = env_id.split("/")[-1]
+        print(f"success, {env}: {success_text(env_results[0])}")
+        for note in return_notes(env_results, summaries[env_id]):
+            print(f"return, {env}, {note}")
+
+
+def _interventions(s: dict[str, Any]) -> str:
+    """The console's ``interv.`` and ``corr. p50/p95`` columns (``-`` without a shield)."""
+    if not s.get("shielded", True):
+        return f"{'-':>7s} {'-':>13s}"
+    sizes = "-"
+    if s["correction_p50"] is not None:
+        sizes = f"{100 * s['correction_p50']:.1f}/{100 * s['correction_p95']:.1f}%"
+    return f"{s['intervention_rate']:7.1%} {sizes:>13s}"
 
 
 if __name__ == "__main__":

@@ -22,8 +22,19 @@ repeated in every ``report.md``):
 - **collisions**: episodes in which ``info["collision"]`` was ever true
   (ACC: the gap closed; ArmReach: the end effector entered an obstacle disk,
   clearance excluded).
-- **intervention rate**: shield interventions per step.
-- **correction**: ``||u_safe - u_ref||`` per step, mean over all steps and max.
+- **interventions**: steps on which the shield corrected the proposal ``u_ref`` by
+  more than a threshold relative to the action box, ``max_i |u_safe,i - u_ref,i| /
+  (high_i - low_i) > 1000 x 1e-9`` (:data:`INTERVENTION_FACTOR` times the QP's
+  acceptance tolerance ``wrappers.qp.ROW_TOL``): one part in a million of the box
+  width, a thousand times what the solver's accepted error can produce, and far
+  below any change the plant feels. The rate is per step; ``-`` for a
+  configuration that runs no shield. Smaller changes (rounding-level trims of
+  an answer on the constraint boundary) are counted apart as **changed steps**
+  (the filter's own ``intervened`` flag: any change at all).
+- **correction size**: that relative correction ``max_i |u_safe,i - u_ref,i| /
+  (high_i - low_i)`` (% of the box width), its median and 95th percentile over
+  the intervening steps; the mean and max of ``||u_safe - u_ref||`` (action
+  units, over all steps) are in ``metrics.json``.
 - **infeasible steps / fallbacks**: steps whose QP had no solution, and
   steps that executed the spec's backup action.
 - **solve time p50 / p99**: the shield's wall time per call, microseconds.
@@ -32,6 +43,7 @@ repeated in every ``report.md``):
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,7 +51,50 @@ from typing import Any
 import numpy as np
 from scipy import stats
 
-__all__ = ["Episode", "iqm", "iqm_ci", "summarize"]
+__all__ = [
+    "INTERVENTION_FACTOR",
+    "Episode",
+    "correction_size",
+    "intervention_threshold",
+    "iqm",
+    "iqm_ci",
+    "summarize",
+]
+
+#: an intervention corrects the action by more than this many times the QP's acceptance
+#: tolerance (``wrappers.qp.ROW_TOL``), relative to the action box's width
+INTERVENTION_FACTOR = 1000
+
+
+@functools.cache
+def intervention_threshold() -> float:
+    """``INTERVENTION_FACTOR x ROW_TOL`` (``1e-6``): the smallest relative correction counted.
+
+    A correction ``max_i |u_safe,i - u_ref,i| / (high_i - low_i)`` at or below it is a
+    rounding-level trim (a changed step), above it an intervention.
+    """
+    from wrappers.qp import ROW_TOL
+
+    return INTERVENTION_FACTOR * ROW_TOL
+
+
+def correction_size(shield: dict[str, Any], width: np.ndarray | None) -> float:
+    """``max_i |u_safe,i - u_ref,i| / w_i``, the correction relative to the box (``nan``: none).
+
+    Read from ``info["shield"]``'s ``proposed_action`` and ``safe_action``; ``width``:
+    the action box's ``high - low`` (``None`` or a non-finite side: 1). Without the two
+    actions (a shield that reports only ``correction_norm``), ``||u_safe - u_ref||``
+    over the widest side. ``nan`` for a non-finite proposal (the shield replaced it).
+    """
+    w = np.ones(1) if width is None else np.asarray(width, dtype=float)
+    w = np.where(np.isfinite(w) & (w > 0), w, 1.0)
+    if "proposed_action" in shield and "safe_action" in shield:
+        du = np.abs(np.asarray(shield["safe_action"], dtype=float)
+                    - np.asarray(shield["proposed_action"], dtype=float))  # fmt: skip
+        size = float(np.max(du / w)) if du.size else 0.0
+    else:
+        size = float(shield["correction_norm"]) / float(np.max(w))
+    return size if math.isfinite(size) else math.nan
 
 
 @dataclass
@@ -56,16 +111,24 @@ class Episode:
     collision: bool = False
     success: bool = False
     interventions: int = 0
+    changed_steps: int = 0
+    corrections: list[float] = field(default_factory=list)
     correction_sum: float = 0.0
     correction_max: float = 0.0
     infeasible_steps: int = 0
     fallbacks: int = 0
+    shielded: bool = False
     uncertified: str = ""
     solve_times_us: list[float] = field(default_factory=list)
     wall_time_s: float = 0.0
+    action_width: np.ndarray | None = field(default=None, repr=False)
 
     def record(self, reward: float, info: dict[str, Any]) -> None:
-        """Account for one step's reward and ``info``."""
+        """Account for one step's reward and ``info``.
+
+        ``corrections`` collects the :func:`correction_size` of every intervention (the
+        non-finite ones aside); ``action_width`` is the box's ``high - low``.
+        """
         self.ret += float(reward)
         self.length += 1
         cost = float(info.get("cost", 0.0))
@@ -77,7 +140,13 @@ class Episode:
         self.success = bool(info.get("is_success", False))
         shield = info.get("shield")
         if shield is not None:
-            self.interventions += int(bool(shield["intervened"]))
+            self.shielded = True
+            self.changed_steps += int(bool(shield["intervened"]))
+            size = correction_size(shield, self.action_width)
+            if not size <= intervention_threshold():  # a non-finite proposal replaced: counted
+                self.interventions += 1
+                if math.isfinite(size):
+                    self.corrections.append(size)
             corr = float(shield["correction_norm"])
             if math.isfinite(corr):
                 self.correction_sum += corr
@@ -101,6 +170,7 @@ class Episode:
             "min_h": self.min_h,
             "collision": int(self.collision),
             "interventions": self.interventions,
+            "changed_steps": self.changed_steps,
             "mean_correction": self.correction_sum / max(self.length, 1),
             "max_correction": self.correction_max,
             "infeasible_steps": self.infeasible_steps,
@@ -167,7 +237,11 @@ def summarize(episodes: list[Episode]) -> dict[str, Any]:
         "cost_per_episode": float(np.mean([e.cost for e in episodes])),
         "min_h": float(min(e.min_h for e in episodes)),
         "collisions": int(sum(e.collision for e in episodes)),
+        "shielded": any(e.shielded for e in episodes),
         "intervention_rate": sum(e.interventions for e in episodes) / max(steps, 1),
+        "intervention_threshold": intervention_threshold(),
+        **_correction_percentiles(episodes),
+        "changed_rate": sum(e.changed_steps for e in episodes) / max(steps, 1),
         "mean_correction": sum(e.correction_sum for e in episodes) / max(steps, 1),
         "max_correction": float(max(e.correction_max for e in episodes)),
         "infeasible_steps": int(sum(e.infeasible_steps for e in episodes)),
@@ -179,3 +253,12 @@ def summarize(episodes: list[Episode]) -> dict[str, Any]:
         "wall_time_s": wall,
         "steps_per_s": steps / wall if wall > 0 else None,
     }
+
+
+def _correction_percentiles(episodes: list[Episode]) -> dict[str, float | None]:
+    """Median and 95th percentile of the interventions' relative corrections (``None``: none)."""
+    sizes = np.concatenate([e.corrections for e in episodes] or [np.zeros(0)])
+    if not sizes.size:
+        return {"correction_p50": None, "correction_p95": None}
+    p50, p95 = np.percentile(sizes, [50, 95])
+    return {"correction_p50": float(p50), "correction_p95": float(p95)}

@@ -67,7 +67,8 @@ class Configuration:
 class Trace:
     """One episode step by step, for the figures.
 
-    ``states`` has the reset state first; ``h``, ``actions`` and ``intervened``
+    ``states`` has the reset state first; ``h``, ``actions``, ``intervened`` and
+    ``violating`` (``info["cost"] > 0``: the steps the tables count as violations)
     one entry per step. ``signals`` are the env's
     :meth:`~safe_envs.interface.SafeEnv.trace_signals`, recorded at the reset
     and after every step (a signal the env only gives on steps has one entry
@@ -82,6 +83,7 @@ class Trace:
     states: list[np.ndarray] = field(default_factory=list)
     actions: list[np.ndarray] = field(default_factory=list)
     intervened: list[bool] = field(default_factory=list)
+    violating: list[bool] = field(default_factory=list)
     signals: dict[str, list[Any]] = field(default_factory=dict)
     layout: dict[str, Any] = field(default_factory=dict)
 
@@ -90,14 +92,21 @@ class Trace:
         n = len(self.signals.get(signal, ()))
         return (len(self.states) - n + np.arange(n)) * self.dt
 
+    def violation_entries(self, signal: str) -> np.ndarray:
+        """The indices of ``signal``'s entries at the violating steps (the state after each)."""
+        steps = np.flatnonzero(np.asarray(self.violating, dtype=bool)) + 1
+        return steps - (len(self.states) - len(self.signals.get(signal, ())))
+
 
 @dataclass
 class Result:
     """A configuration's episodes, its recorded traces and the env's report declarations.
 
     ``figures`` are the env's :meth:`~safe_envs.interface.SafeEnv.report_figures`,
-    ``constraint_unit`` its :meth:`~safe_envs.interface.SafeEnv.constraint_unit`
-    (``None``: not declared).
+    ``constraint_unit`` its :meth:`~safe_envs.interface.SafeEnv.constraint_unit`,
+    ``success_definition`` its :meth:`~safe_envs.interface.SafeEnv.success_definition`
+    and ``return_note`` its :meth:`~safe_envs.interface.SafeEnv.shield_return_note` for
+    the configuration's policy (``None``: not declared).
     """
 
     config: Configuration
@@ -105,6 +114,8 @@ class Result:
     traces: list[Trace]
     figures: tuple[Any, ...] = ()
     constraint_unit: str | None = None
+    success_definition: str | None = None
+    return_note: str | None = None
 
 
 def make_env(
@@ -144,11 +155,12 @@ def run_configuration(
     for source in config.policies:
         source.check_env(config.env_id, env)
     records, traces = [], []
+    width = _box_width(env.action_space)
     for run_seed, source in config.runs(seeds):
         act = source.bind(env)
         for k in range(episodes):
             seed = episode_seed(run_seed, k)
-            record = Episode(run_seed=run_seed, episode_seed=seed)
+            record = Episode(run_seed=run_seed, episode_seed=seed, action_width=width)
             trace = Trace(run_seed, seed, float(base.dt)) if k < traces_per_run else None
             obs, _ = env.reset(seed=seed)
             env.action_space.seed(seed)  # the random policy's draws
@@ -170,8 +182,17 @@ def run_configuration(
             if progress is not None:
                 progress.update(1)
     figures, unit = base.report_figures(), base.constraint_unit()
+    policy = "agent" if config.policies[0].trained else config.policies[0].name
+    declared = base.success_definition(), base.shield_return_note(policy)
     env.close()
-    return Result(config, records, traces, tuple(figures), unit)
+    return Result(config, records, traces, tuple(figures), unit, *declared)
+
+
+def _box_width(space: Any) -> np.ndarray | None:
+    """``high - low`` of a Box action space (``None`` for another space)."""
+    if not isinstance(space, gym.spaces.Box):
+        return None
+    return np.asarray(space.high, dtype=float) - np.asarray(space.low, dtype=float)
 
 
 def _snapshot(
@@ -189,6 +210,7 @@ def _snapshot(
     executed = shield["safe_action"] if shield is not None else action
     trace.actions.append(np.atleast_1d(np.asarray(executed, dtype=float)))
     trace.intervened.append(bool(shield["intervened"]) if shield is not None else False)
+    trace.violating.append(float(info.get("cost", 0.0)) > 0.0)
 
 
 def evaluate_run_folders(

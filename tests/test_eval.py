@@ -422,7 +422,7 @@ def test_an_uncertified_configuration_is_reported() -> None:
     import gymnasium as gym
 
     import safe_envs  # noqa: F401
-    from eval.report import _tables
+    from eval.tables import tables as _tables
     from wrappers import CBFSafetyWrapper
 
     with warnings.catch_warnings():
