@@ -36,7 +36,7 @@ import gymnasium as gym
 import numpy as np
 
 import safe_envs  # noqa: F401
-from eval.animation import Clip, compose, save_animation
+from eval.animation import Clip, frame_stride, save_clips
 from eval.plotting import pyplot, save_figure, unit_label
 from safe_envs.spec import Lyapunov
 from wrappers import CBFSafetyWrapper, CLFCBFController, sontag
@@ -185,7 +185,8 @@ def _three_link_run(shielded: bool, steps: int, frames: bool) -> dict[str, Any]:
     obs, _ = env.reset(seed=0)
     layout = base.report_layout()
     path, hs = [base.trace_signals(None)["end_effector"]], []
-    clip = Clip("CBF shield" if shielded else "no shield")
+    stride = frame_stride(base.dt)  # frames at real time
+    clip = Clip("CBF shield" if shielded else "no shield", frame_s=stride * base.dt)
     first_success, violations = None, 0
     if frames:
         clip.add(env.render(), 0.0, 0, False)
@@ -197,7 +198,7 @@ def _three_link_run(shielded: bool, steps: int, frames: bool) -> dict[str, Any]:
         violations += int(violating)
         if info["is_success"] and first_success is None:
             first_success = t + 1
-        if frames and (t % 2 == 1 or terminated or truncated):
+        if frames and ((t + 1) % stride == 0 or terminated or truncated):
             clip.add(env.render(), (t + 1) * base.dt, violations, violating)
         if terminated or truncated:
             break
@@ -253,8 +254,8 @@ def three_link(out: Path, quick: bool = False) -> dict[str, Any]:
     h_png = str(save_figure(fig, out / "figure_9_8_h.png"))
     files = [paths_png, h_png]
     if not quick:
-        frames = compose([runs[False]["clip"], runs[True]["clip"]])
-        files += [str(p) for p in save_animation(frames, out / "figure_9_8.gif")]
+        gif = out / "figure_9_8.gif"
+        files += [str(p) for p in save_clips([runs[False]["clip"], runs[True]["clip"]], gif)]
     return {
         "figures": files,
         **{
