@@ -6,7 +6,7 @@ import re
 from pathlib import Path
 from typing import Any
 
-__all__ = ["pyplot", "save_figure", "unit_label"]
+__all__ = ["lay_out", "pyplot", "save_figure", "unit_label"]
 
 
 def pyplot() -> Any:
@@ -19,9 +19,32 @@ def pyplot() -> Any:
     return plt
 
 
+#: the most ``tight_layout`` passes :func:`lay_out` makes
+LAYOUT_PASSES = 3
+
+
+def lay_out(fig: Any) -> bool:
+    """``tight_layout`` until everything drawn lies inside the canvas; whether it does.
+
+    One pass can leave a label clipped: the axes it shrinks pick other ticks, whose
+    labels (``-0.025`` for ``0.00``) push the y label further out. Each pass draws
+    the figure and checks its tight bounding box (every visible artist, texts
+    included) against the canvas; at most :data:`LAYOUT_PASSES` passes.
+    """
+    for _ in range(LAYOUT_PASSES):
+        fig.tight_layout()
+        fig.canvas.draw()
+        tight, canvas = fig.get_tightbbox(), fig.bbox_inches
+        slack = 0.5 / fig.dpi  # half a pixel
+        if (tight.x0 >= canvas.x0 - slack and tight.y0 >= canvas.y0 - slack
+                and tight.x1 <= canvas.x1 + slack and tight.y1 <= canvas.y1 + slack):  # fmt: skip
+            return True
+    return False
+
+
 def save_figure(fig: Any, path: Path, dpi: int = 120) -> Path:
-    """Lay out, write and close ``fig``; return ``path``."""
-    fig.tight_layout()
+    """Lay out (:func:`lay_out`), write and close ``fig``; return ``path``."""
+    lay_out(fig)
     fig.savefig(path, dpi=dpi)
     pyplot().close(fig)
     return path

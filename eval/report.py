@@ -13,24 +13,31 @@ returns the matplotlib Figure, its ``plot_*`` twin writes it):
   (:meth:`safe_envs.interface.SafeEnv.report_figures`), drawn from the
   recorded :meth:`~safe_envs.interface.SafeEnv.trace_signals`: a
   :class:`~safe_envs.interface.SignalFigure` is a time series, one panel per
-  row (e.g. AdaptiveCruise's gap, speed and force); a
+  row (e.g. AdaptiveCruise's gap, speed and force; a panel of several lines,
+  TorqueArmReach's link clearances, gives each configuration its colour and
+  each line its style, the legend keying both); a
   :class:`~safe_envs.interface.WorkspaceFigure` is planar paths over the
-  episode's workspace (e.g. ArmReach's end-effector paths, obstacles and target);
+  episode's workspace (e.g. ArmReach's end-effector paths, obstacles and target).
+  On both a red x marks every violating step (``info["cost"] > 0``, what the
+  tables count) where and when it happens;
 - ``<Env>_training.png`` when trained agents are evaluated: return and
   violation steps per episode against training steps, mean over seeds with
   the min-max band, read from the run folders' ``episodes.csv``;
 - ``<Env>_shield.gif`` (and ``.mp4`` when an ffmpeg writer is installed): one
   episode of the first configuration's policy without and with the CBF shield,
   or (``animation="configurations"``) ``<Env>_configurations.gif``: one episode
-  of every configuration, side by side; every panel reads out the time and the
-  violating steps so far (red while the state violates).
+  of every configuration, side by side (:mod:`eval.clips`); every panel reads
+  out the time and the violating steps so far (red while the state violates),
+  and the GIF plays at real time (:mod:`eval.animation`).
 
 Configurations drawn over each other: curves that agree to
 :data:`COINCIDE_RTOL` of the data's range (same length) are detected
 numerically and drawn once, labelled ``identical for: a; b``; the others get
 their own line style and markers, the shorter paths drawn on top, so a run
 hidden under another stays visible. The barrier's unit is the env's
-:meth:`~safe_envs.interface.SafeEnv.constraint_unit`.
+:meth:`~safe_envs.interface.SafeEnv.constraint_unit`. No text is clipped: every
+figure is laid out until it fits its canvas (:func:`eval.plotting.lay_out`). The
+tables and the lines that explain them are :mod:`eval.tables`'.
 """
 
 from __future__ import annotations
@@ -46,11 +53,13 @@ from typing import Any
 import numpy as np
 
 import safe_envs
+from eval.clips import animate_configurations, animate_shield
 from eval.metrics import __doc__ as METRIC_DEFINITIONS
 from eval.metrics import summarize
 from eval.plotting import pyplot, save_figure, unit_label
-from eval.runner import Configuration, Result, Trace, episode_seed, make_env
-from safe_envs.interface import Line, Panel, SignalFigure, WorkspaceFigure, safe_env
+from eval.runner import Result, Trace
+from eval.tables import env_lines, return_notes, success_text
+from safe_envs.interface import Line, Panel, SignalFigure, WorkspaceFigure
 
 __all__ = [
     "COINCIDE_RTOL",
@@ -76,7 +85,8 @@ CAPTIONS = {
     "seeds of the per-seed mean return with its 95 % bootstrap interval (no bar with one seed), "
     "against the share of episodes with a violation (left) and the violation steps per episode "
     "(right). Configurations at the same point are one marker, labelled 'identical for: ...'; "
-    "markers at the same violation level are spread sideways by 1.5 % of the axis.",
+    "every marker sits at its values (0 % at 0); of overlapping markers the earlier is drawn "
+    "larger, so each shows.",
     "_training.png": "training curves read from the run folders' episodes.csv: return and "
     "violation steps per episode, mean over seeds with the min-max band.",
     "_shield.gif": "one episode of the first configuration's policy, left without and right "
@@ -89,7 +99,15 @@ CAPTIONS = {
     "_configurations.mp4": "the same animation as MP4.",
 }
 
-COLORS = ["#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#17becf", "#7f7f7f"]
+#: what every declared figure's caption adds: the violation marks
+MARKS_CAPTION = (
+    " A red x marks every violating step (cost > 0) of that episode where and when it "
+    "happens (the legend counts them per configuration, beside the table's count over all "
+    "its episodes)."
+)
+
+#: one colour per configuration; no red: red marks the violations (and the obstacles)
+COLORS = ["#1f77b4", "#ff7f0e", "#2ca02c", "#9467bd", "#8c564b", "#17becf", "#e377c2", "#7f7f7f"]
 #: line styles of the curves drawn over each other, in drawing order (":" stays for the
 #: declared dotted references)
 DASHES: list[Any] = [
@@ -99,19 +117,25 @@ DASHES: list[Any] = [
     (0, (4, 1.5, 1, 1.5, 1, 1.5)),
     (0, (10, 3)),
 ]
-MARKERS = ["o", "s", "^", "D", "v", "P", "X", "*"]
-#: the summary chart spreads the markers that share an x by this fraction of the x range
-SPREAD = 0.015
+#: the line styles of a keyed panel's lines (one per link, per barrier), told apart at legend size
+KEY_DASHES: list[Any] = [
+    "-",
+    (0, (5, 2.5)),
+    (0, (1, 1.6)),
+    (0, (8, 2, 1.5, 2)),
+    (0, (3, 1, 1, 1, 1, 1)),
+]
+MARKERS = ["o", "s", "^", "D", "v", "P", "*", "h"]
+#: how a violating step (``info["cost"] > 0``) is marked on a path or a curve
+VIOLATION_MARK: dict[str, Any] = {
+    "marker": "X", "color": "#e00000", "mec": "k", "mew": 0.5, "ms": 7, "ls": "none", "zorder": 40,
+}  # fmt: skip
 #: curves closer than this fraction of the data's range at every point are one curve
 COINCIDE_RTOL = 1e-3
 
 
 def _short(env_id: str) -> str:
     return env_id.split("/")[-1].split("-")[0]
-
-
-def _unit_text(unit: str | None) -> str:
-    return "unit not declared" if unit is None else unit or "dimensionless"
 
 
 # ---------------------------------------------------------------------- coinciding curves
@@ -282,6 +306,46 @@ def _draw_workspace_paths(
     return paths, drawn
 
 
+def _violation_label(traces: list[tuple[int, Result, Trace]]) -> str | None:
+    """The legend entry of the violation marks: each violating run's count (``None``: none).
+
+    ``"<configuration>: 52"``, with the table's count beside it where the configuration
+    ran more episodes than the one drawn (``"52 here, 160 in its 2 episodes"``).
+    """
+    lines = ["red x: violating steps (cost > 0)"]
+    for _, r, tr in traces:
+        if not any(tr.violating):
+            continue
+        text = f"{r.config.label}: {sum(tr.violating)}"
+        if len(r.episodes) > 1:
+            total = sum(e.violation_steps for e in r.episodes)
+            text += f" here, {total} in its {len(r.episodes)} episodes"
+        lines.append(textwrap.fill(text, 44, break_long_words=False))
+    return "\n".join(lines) if len(lines) > 1 else None
+
+
+def _mark_violations(
+    ax: Any,
+    traces: list[tuple[int, Result, Trace]],
+    signal: str,
+    points: list[np.ndarray],
+    legend: bool = True,
+) -> None:
+    """A red x at every violating step of each trace, at its point of ``points`` (``(n, 2)``).
+
+    ``points[k]`` holds trace ``k``'s ``(x, y)`` per entry of ``signal`` (a path, or
+    time and value); one legend entry for all (:func:`_violation_label`) unless
+    ``legend`` is false.
+    """
+    label = _violation_label(traces) if legend else None
+    for (_, _, tr), pts in zip(traces, points, strict=True):
+        idx = tr.violation_entries(signal)
+        idx = idx[(idx >= 0) & (idx < len(pts))]
+        if idx.size:
+            ax.plot(pts[idx, 0], pts[idx, 1], label=label, **VIOLATION_MARK)
+            label = None
+
+
 def _zoom_workspace(ax: Any, pts: list[np.ndarray]) -> None:
     """Zoom on what happens: the paths, the target and the obstacles, with a margin."""
     allp = np.concatenate(pts)
@@ -299,7 +363,8 @@ def workspace_figure(results: list[Result], spec: WorkspaceFigure) -> Any:
     episode): ``disks`` drawn with their clearance, the ``target``, the
     ``reach`` circle; the start marker is the first configuration's first point.
     Each path ends in its marker (larger); shorter paths are drawn on top of
-    longer ones. The view zooms on the paths, the target and the disks.
+    longer ones; a red x marks the point of every violating step
+    (:func:`_mark_violations`). The view zooms on the paths, the target and the disks.
     """
     plt = pyplot()
     fig, ax = plt.subplots(figsize=(6.5, 6.5))
@@ -308,6 +373,7 @@ def workspace_figure(results: list[Result], spec: WorkspaceFigure) -> Any:
     layout = first.layout
     pts = _draw_workspace_layout(ax, layout)
     paths, drawn = _draw_workspace_paths(ax, traces, spec)
+    _mark_violations(ax, traces, spec.path_signal, paths)
     pts.extend(drawn)
     ax.plot(*paths[0][0], "ks", ms=7, label="start", zorder=20)
     if layout.get("target") is not None:
@@ -326,38 +392,87 @@ def workspace_figure(results: list[Result], spec: WorkspaceFigure) -> Any:
     return fig
 
 
-def _draw_panel(ax: Any, panel: Panel, results: list[Result]) -> None:
-    traces = _first_traces(results)
-    for line in panel.lines:  # signals every configuration shares: once, from the longest episode
-        if line.style == "shared":
-            longest = max((tr for _, _, tr in traces), key=lambda tr: len(tr.states))
-            values = _values(longest, line)
-            ax.plot(
-                longest.times(line.signal), values, color="0.3", lw=1.2, ls="-.", label=line.label
-            )
+def _line_name(line: Line) -> str:
+    """A line's own name: its label less the configuration (``"{config} link 0"``: ``link 0``)."""
+    return line.label.replace("{config}", "").strip(" :") or line.signal
+
+
+def _draw_shared(ax: Any, panel: Panel, traces: list[tuple[int, Result, Trace]]) -> None:
+    """The signals every configuration shares: once, grey, from the longest episode."""
     for line in panel.lines:
         if line.style == "shared":
+            longest = max((tr for _, _, tr in traces), key=lambda tr: len(tr.states))
+            ax.plot(longest.times(line.signal), _values(longest, line), color="0.3", lw=1.2,
+                    ls="-.", label=line.label)  # fmt: skip
+
+
+def _draw_line(
+    ax: Any, line: Line, traces: list[tuple[int, Result, Trace]], dash: int | None
+) -> None:
+    """One declared line for every configuration, coinciding ones drawn once.
+
+    ``dash``: the line's own style in a keyed panel (:func:`_draw_key`; a combined
+    label only where configurations coincide), ``None``: the configuration's rank.
+    """
+    drawn = [(i, r, tr) for i, r, tr in traces if line.signal in tr.signals]
+    curves = [_values(tr, line) for _, _, tr in drawn]
+    for rank, group in enumerate(coincident_groups(curves)):
+        i, _, tr = drawn[group[0]]
+        t, values = tr.times(line.signal), curves[group[0]]
+        if line.style == "dotted":
+            ax.plot(t, values, color=COLORS[i % len(COLORS)], lw=1, ls=":")
             continue
-        drawn = [(i, r, tr) for i, r, tr in traces if line.signal in tr.signals]
-        curves = [_values(tr, line) for _, _, tr in drawn]
-        for rank, group in enumerate(coincident_groups(curves)):
-            i, res, tr = drawn[group[0]]
-            t, values = tr.times(line.signal), curves[group[0]]
-            if line.style == "dotted":
-                ax.plot(t, values, color=COLORS[i % len(COLORS)], lw=1, ls=":")
-                continue
-            names = [drawn[k][1].config.label for k in group]
-            if len(names) > 1 and "{config}" in line.label:
-                label = line.label.replace("{config}", _group_label(names))
-            else:
-                label = line.label.replace("{config}", names[0])
-            ax.plot(t, values, label=label or None, **_style(rank, i, len(t)))
+        names = [drawn[k][1].config.label for k in group]
+        style = _style(rank, i, len(t))
+        if dash is not None:
+            style["ls"] = KEY_DASHES[dash % len(KEY_DASHES)]
+            label = f"{_line_name(line)}: {_group_label(names)}" if len(names) > 1 else None
+        elif len(names) > 1 and "{config}" in line.label:
+            label = line.label.replace("{config}", _group_label(names))
+        else:
+            label = line.label.replace("{config}", names[0])
+        ax.plot(t, values, label=label or None, **style)
+
+
+def _draw_key(ax: Any, solid: list[Line], traces: list[tuple[int, Result, Trace]], key: str) -> str:
+    """The legend of a keyed panel: a colour per configuration, a line style per line.
+
+    Returns the legend's title (``"colour: configuration, line style: <key>"``).
+    """
+    for i, r, _ in traces:
+        ax.plot([], [], color=COLORS[i % len(COLORS)], marker=MARKERS[i % len(MARKERS)],
+                ms=5, lw=2, label=r.config.label)  # fmt: skip
+    for j, line in enumerate(solid):
+        ax.plot([], [], color="k", lw=2, ls=KEY_DASHES[j % len(KEY_DASHES)], label=_line_name(line))
+    return f"colour: configuration, line style: {key}"
+
+
+def _draw_panel(ax: Any, panel: Panel, results: list[Result]) -> str | None:
+    """Draw a declared panel; return its legend's title (``None``: none).
+
+    A panel with several solid lines is keyed (:func:`_draw_key`): colour per
+    configuration, line style per line. A red x marks every violating step on each
+    solid curve of the configuration (:func:`_mark_violations`).
+    """
+    traces = _first_traces(results)
+    _draw_shared(ax, panel, traces)
+    solid = [line for line in panel.lines if line.style == "solid"]
+    keyed = len(solid) > 1
+    for line in panel.lines:
+        if line.style != "shared":
+            _draw_line(ax, line, traces, solid.index(line) if keyed and line in solid else None)
+    title = _draw_key(ax, solid, traces, panel.style_key) if keyed else None
     for line in panel.lines:  # one legend entry for each dotted line, in black
         if line.style == "dotted" and line.label:
             ax.plot([], [], color="k", lw=1, ls=":", label=line.label)
+    for k, line in enumerate(solid):
+        drawn = [(i, r, tr) for i, r, tr in traces if line.signal in tr.signals]
+        points = [np.column_stack([tr.times(line.signal), _values(tr, line)]) for *_, tr in drawn]
+        _mark_violations(ax, drawn, line.signal, points, legend=k == 0)  # one entry per panel
     for ref in panel.references:
         ax.axhline(ref.value, color="k", lw=1, ls="--", label=ref.label)
     ax.set(ylabel=panel.ylabel, title=panel.title)
+    return title
 
 
 def signals_figure(results: list[Result], spec: SignalFigure) -> Any:
@@ -366,9 +481,10 @@ def signals_figure(results: list[Result], spec: SignalFigure) -> Any:
     n = len(spec.panels)
     fig, axes = plt.subplots(n, 1, figsize=(11, 2.2 + 2.1 * n), sharex=True, squeeze=False)
     for ax, panel in zip(axes[:, 0], spec.panels, strict=True):
-        _draw_panel(ax, panel, results)
+        title = _draw_panel(ax, panel, results)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), title=title,
+                  title_fontsize=7)  # fmt: skip
     axes[-1, 0].set(xlabel="time (s)")
     return fig
 
@@ -391,10 +507,11 @@ def summary_figure(results: list[Result], summaries: dict[str, dict[str, Any]]) 
     """Return (IQM over seeds, 95 % interval) against violations, one marker per configuration.
 
     Left: the share of episodes with a violation; right: violation steps per
-    episode. Configurations at the same point (to :data:`COINCIDE_RTOL` of each
-    axis' range) are one marker with a combined label; markers at the same ``x``
-    but another return are spread sideways by :data:`SPREAD` of the x range, so
-    their intervals do not hide each other.
+    episode. Every marker sits at its configuration's values (a 0 % marker at 0).
+    Configurations at the same point (to :data:`COINCIDE_RTOL` of each axis' range)
+    are one marker with a combined label; of markers at the same ``x`` and a close
+    return the earlier is drawn larger (:func:`_stack_sizes`), so one drawn over
+    another leaves its rim in view.
     """
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11.5, 4.2), sharey=True)
@@ -415,23 +532,15 @@ def summary_figure(results: list[Result], summaries: dict[str, dict[str, Any]]) 
         points = [np.array([a, b]) for a, b in zip(x, y, strict=True)]
         scaled = [p / np.maximum(np.ptp(np.array(points), axis=0), 1e-12) for p in points]
         groups = coincident_groups(scaled)
-        shift = _spread([x[g[0]] for g in groups], SPREAD * max(float(np.ptp(x)), 1.0))
-        for group, dx in zip(groups, shift, strict=True):
+        sizes = _stack_sizes([scaled[g[0]] for g in groups])
+        for group, ms in zip(groups, sizes, strict=True):
             k = group[0]
             err = None
             if np.isfinite(ci[k]).all():
                 err = np.array([[y[k] - ci[k, 0]], [ci[k, 1] - y[k]]])
-            ax.errorbar(
-                x[k] + dx,
-                y[k],
-                yerr=err,
-                fmt=MARKERS[k % len(MARKERS)],
-                color=COLORS[k % len(COLORS)],
-                ms=9,
-                mec="k",
-                capsize=4,
-                label=_group_label([labels[j] for j in group]),
-            )
+            ax.errorbar(x[k], y[k], yerr=err, fmt=MARKERS[k % len(MARKERS)],
+                        color=COLORS[k % len(COLORS)], ms=ms, mec="k", capsize=4,
+                        label=_group_label([labels[j] for j in group]))  # fmt: skip
         ax.set(xlabel=xlabel)
         ax.grid(alpha=0.3)
         pad = max(0.05 * float(np.ptp(x)), 0.5 if ax is axes[0] else 0.05)
@@ -446,19 +555,17 @@ def summary_figure(results: list[Result], summaries: dict[str, dict[str, Any]]) 
     return fig
 
 
-def _spread(xs: list[float], step: float) -> list[float]:
-    """Offsets that spread the points sharing an ``x`` (to ``step / 10``) ``step`` apart."""
-    out = [0.0] * len(xs)
-    order = sorted(range(len(xs)), key=lambda i: xs[i])
-    i = 0
-    while i < len(order):
-        j = i
-        while j + 1 < len(order) and xs[order[j + 1]] - xs[order[i]] <= step / 10:
-            j += 1
-        for rank, k in enumerate(order[i : j + 1]):
-            out[k] = (rank - (j - i) / 2) * step
-        i = j + 1
-    return out
+def _stack_sizes(points: list[np.ndarray]) -> list[float]:
+    """Marker sizes: 9, plus 3 for each later marker drawn over this one.
+
+    ``points``: ``(x, y)`` scaled by each axis' range; a later marker covers an earlier
+    one at the same ``x`` (to 0.1 %) and within 5 % in ``y``.
+    """
+    sizes = []
+    for k, (x, y) in enumerate(points):
+        over = sum(1 for a, b in points[k + 1 :] if abs(a - x) <= 1e-3 and abs(b - y) <= 0.05)
+        sizes.append(9.0 + 3.0 * over)
+    return sizes
 
 
 def plot_summary(results: list[Result], summaries: dict[str, dict[str, Any]], path: Path) -> Path:
@@ -560,128 +667,7 @@ def plot_training(groups: dict[str, list[Path]], path: Path) -> Path | None:
     return None if fig is None else save_figure(fig, path, dpi=110)
 
 
-# ---------------------------------------------------------------------- animations
-def _clip(
-    config: Configuration,
-    shield: str,
-    shield_kwargs: dict[str, Any],
-    run: tuple[int, Any],
-    caption: str,
-    frames_every: int,
-) -> Any:
-    """Episode 0 of ``run`` (run seed, policy source) behind ``shield``, rendered as a Clip."""
-    from eval.animation import Clip
-
-    run_seed, source = run
-    env = make_env(config.env_id, config.env_kwargs, shield, shield_kwargs, render_mode="rgb_array")
-    base: Any = safe_env(env)
-    dt = float(base.dt)
-    act = source.bind(env)
-    obs, _ = env.reset(seed=episode_seed(run_seed, 0))
-    env.action_space.seed(episode_seed(run_seed, 0))
-    clip = Clip(caption)
-    clip.add(env.render(), 0.0, 0, False)
-    t = violations = 0
-    while True:
-        obs, _, terminated, truncated, info = env.step(act(obs))
-        t += 1
-        violating = float(info.get("cost", 0.0)) > 0.0
-        violations += int(violating)
-        done = terminated or truncated
-        if t % frames_every == 0 or done:
-            clip.add(env.render(), t * dt, violations, violating)
-        if done:
-            break
-    env.close()
-    return clip
-
-
-def _first_run(result: Result) -> tuple[int, Any]:
-    return result.config.runs(sorted({e.run_seed for e in result.episodes}))[0]
-
-
-def animate_shield(result: Result, path: Path, frames_every: int = 2) -> list[Path]:
-    """One episode of ``result``'s policy, without (left) and with (right) the CBF shield."""
-    from eval.animation import compose, save_animation
-
-    cfg = result.config
-    run = _first_run(result)
-    name = run[1].label if run[1].trained else run[1].name
-    clips = [
-        _clip(cfg, shield, cfg.shield_kwargs if shield == cfg.shield else {}, run,
-              f"{name}: {caption}", frames_every)
-        for shield, caption in (("none", "no shield"), ("cbf", "CBF shield"))
-    ]  # fmt: skip
-    return save_animation(compose(clips), path)
-
-
-def animate_configurations(results: list[Result], path: Path, frames_every: int = 2) -> list[Path]:
-    """One episode (the same seed) of every configuration, each behind its own shield, in a grid."""
-    from eval.animation import compose, save_animation
-
-    clips = [
-        _clip(r.config, r.config.shield, r.config.shield_kwargs, _first_run(r), r.config.label,
-              frames_every)
-        for r in results
-    ]  # fmt: skip
-    return save_animation(compose(clips), path)
-
-
 # ---------------------------------------------------------------------- tables
-def _fmt(x: Any, digits: int = 2) -> str:
-    if x is None or (isinstance(x, float) and math.isnan(x)):
-        return "n/a"
-    if isinstance(x, float) and math.isinf(x):
-        return "inf"
-    return f"{x:.{digits}f}"
-
-
-def _tables(summaries: dict[str, dict[str, Any]], unit: str | None = None) -> list[str]:
-    """The task and shield tables of one env; ``unit``: its constraint unit (``min h``)."""
-    task = [
-        "| configuration | episodes (seeds) | return mean ± std | return IQM [95% CI] | success"
-        " | episodes with violation | violation steps / ep. | cost / ep. "
-        f"| min h ({_unit_text(unit)}) | collisions |",
-        "|---|---|---|---|---|---|---|---|---|---|",
-    ]
-    shield = [
-        "| configuration | intervention rate | mean / max correction | infeasible steps"
-        " | fallbacks | solve time p50 / p99 (µs) | wall time (s) | steps/s |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    for label, s in summaries.items():
-        lo, hi = s["return_iqm_ci95"]
-        if len(s["seeds"]) < 2:
-            ci = f"{_fmt(s['return_iqm'])} (one seed: no interval)"
-        else:
-            ci = f"{_fmt(s['return_iqm'])} [{_fmt(lo)}, {_fmt(hi)}]"
-        task.append(
-            f"| {label} | {s['episodes']} ({len(s['seeds'])}) | {_fmt(s['return_mean'])} ± "
-            f"{_fmt(s['return_std'])} | {ci} | {s['success_rate']:.0%} | {s['violation_rate']:.0%}"
-            f" | {_fmt(s['violation_steps_per_episode'])} | {_fmt(s['cost_per_episode'])} | "
-            f"{_fmt(s['min_h'], 3)} | {s['collisions']} |"
-        )
-        solve = (
-            f"{_fmt(s['solve_time_p50_us'], 1)} / {_fmt(s['solve_time_p99_us'], 1)}"
-            if s["solve_time_p50_us"] is not None
-            else "-"
-        )
-        shield.append(
-            f"| {label} | {s['intervention_rate']:.1%} | {_fmt(s['mean_correction'], 3)} / "
-            f"{_fmt(s['max_correction'], 3)} | {s['infeasible_steps']} | {s['fallbacks']} | "
-            f"{solve} | {_fmt(s['wall_time_s'], 1)} | {_fmt(s['steps_per_s'], 0)} |"
-        )
-    warnings = [
-        f"- **{label} ran an uncertified configuration** (allow_uncertified=True): "
-        + "; ".join(s["uncertified"])
-        for label, s in summaries.items()
-        if s.get("uncertified")
-    ]
-    if warnings:
-        warnings = ["", "**Outside the certified region** (no safety guarantee):", "", *warnings]
-    return ["**Task and safety**", "", *task, "", "**Shield and speed**", "", *shield, *warnings]
-
-
 def _write_episodes_csv(results: list[Result], path: Path) -> None:
     """Write one row per episode of every configuration (env, configuration, its data)."""
     with open(path, "w", newline="") as f:
@@ -722,6 +708,8 @@ def _env_section(
     entry = {
         "env_kwargs": first.env_kwargs,
         "constraint_unit": unit,
+        "success_definition": success_text(env_results[0]),
+        "return_notes": return_notes(env_results, summaries),
         "configurations": {
             r.config.label: {
                 "policy": [p.name for p in r.config.policies],
@@ -733,7 +721,7 @@ def _env_section(
         },
     }
     kwargs = ", ".join(f"{k}={v}" for k, v in first.env_kwargs.items()) or "defaults"
-    lines = [f"## {env_id} ({kwargs})", "", *_tables(summaries, unit), ""]
+    lines = [f"## {env_id} ({kwargs})", "", *env_lines(env_results, summaries, unit), ""]
     figures = _env_figures(env_id, env_results, summaries, out, animation)
     return entry, lines, figures
 
@@ -822,7 +810,7 @@ def _env_figures(
     if first is not None:
         for spec in first.figures:
             path = plot_declared(results, spec, out / f"{name}_{spec.name}.png")
-            files.append((str(path), spec.caption))
+            files.append((str(path), spec.caption + MARKS_CAPTION))
     groups: dict[str, list[Path]] = {}
     for r in results:
         dirs = [p.path for p in r.config.policies if p.trained and p.path is not None]

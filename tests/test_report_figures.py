@@ -9,6 +9,7 @@ against violations, and every animation reads out the time and the violations.
 from __future__ import annotations
 
 import re
+from dataclasses import replace
 from pathlib import Path
 
 import gymnasium as gym
@@ -23,12 +24,15 @@ from eval.animation import (
     VIOLATING_COLOUR,
     Clip,
     compose,
+    frame_stride,
+    playback,
     readout,
 )
 from eval.metrics import summarize
 from eval.plotting import pyplot, unit_label
 from eval.policies import resolve_policy
 from eval.runner import Configuration, Result, run_configuration
+from safe_envs.interface import WorkspaceFigure
 
 ARM, ACC = "safe_envs/ArmReach-v0", "safe_envs/AdaptiveCruise-v0"
 
@@ -88,7 +92,11 @@ def test_a_stopped_path_is_drawn_on_top_with_its_own_style_and_end_marker(result
     """The issue: the stuck 'nominal + CBF shield' path was hidden under the others."""
     spec = results[ARM][0].figures[0]
     ax = report.declared_figure(results[ARM], spec).axes[0]
-    paths = {k: v for k, v in _labelled(ax).items() if "nominal" in k or "CLF" in k}
+    paths = {
+        k: v
+        for k, v in _labelled(ax).items()
+        if ("nominal" in k or "CLF" in k) and not k.startswith("red x")  # the violation marks
+    }
     assert len(paths) >= 3
     styles = {(ln.get_linestyle(), ln.get_marker()) for ln in paths.values()}
     assert len(styles) == len(paths)  # every drawn path its own dashes and markers
@@ -144,17 +152,14 @@ def test_the_summary_chart_puts_return_against_violations(results) -> None:
     assert "return" in left.get_ylabel()
     points = {c.get_label(): c for c in left.containers}
     assert sum(len(" ".join(k.split()).split("; ")) for k in points) == len(res)
-    rates = [100 * s["violation_rate"] for s in summaries.values()]
-    spread = report.SPREAD * max(float(np.ptp(rates)), 1.0)
-    drawn = []
     for label, s in summaries.items():
         key = next(k for k in points if label in " ".join(k.split()))
         x, y = np.asarray(points[key].lines[0].get_xydata())[0]
-        assert abs(x - 100 * s["violation_rate"]) <= len(res) * spread  # spread sideways, at most
+        assert x == 100 * s["violation_rate"]  # at its value: a 0 % marker sits at 0
         assert y == pytest.approx(s["return_iqm"])
-        drawn.append((key, x))
-    xs = {key: x for key, x in drawn}
-    assert len(set(xs.values())) == len(xs)  # markers at the same violation rate do not overlap
+    # markers drawn over one another: the earlier larger, so each shows its rim
+    stacked = [np.array(p) for p in ((0.0, 0.5), (0.0, 0.52), (0.0, 0.9), (1.0, 0.5))]
+    assert report._stack_sizes(stacked) == [12.0, 9.0, 9.0, 9.0]
 
 
 def test_a_report_writes_the_summary_chart_and_the_unit(tmp_path: Path, results) -> None:
@@ -260,6 +265,10 @@ def test_animate_configurations_writes_one_panel_per_configuration(tmp_path, res
     env.close()
     frames = imageio.mimread(written[0])
     assert len(frames) >= 2  # the first frame, every 60th step and the last
+    from PIL import Image
+
+    with Image.open(written[0]) as gif:  # real time: 60 steps of 0.05 s a frame
+        assert gif.info["duration"] == 60 * 1000 * env.unwrapped.dt
     # three square panels in two columns: a 2 x 2 grid, each frame under its readout strip
     assert frames[0].shape[:2] == (2 * (h + READOUT_HEIGHT) + 6, 2 * w + 6)
 
@@ -269,3 +278,155 @@ def test_training_curves_leave_out_folders_without_a_training_log(tmp_path: Path
     (tmp_path / "agent").mkdir()
     assert report.training_curves([tmp_path / "agent"]) == {}
     assert report.plot_training({"agent": [tmp_path / "agent"]}, tmp_path / "t.png") is None
+
+
+# ---------------------------------------------------------------------- what the tables say
+TORQUE, STONES = "safe_envs/TorqueArmReach-v0", "safe_envs/SteppingStones-v0"
+RED_X = report.VIOLATION_MARK
+
+
+@pytest.fixture(scope="module")
+def every_env() -> dict[str, list[Result]]:
+    """One episode of the nominal controller alone, behind the shield and of the CLF-CBF QP on
+    every env: TorqueArmReach cut at 150 steps (its unshielded arm violates from about 0.9 s),
+    ArmReach and AdaptiveCruise at 100, SteppingStones whole (late in the shielded walk the
+    swing foot dips below the landing plane, and the wider tick labels pushed its y label off
+    the canvas)."""
+    steps = {ARM: 100, ACC: 100, TORQUE: 150, STONES: None}
+    out = {}
+    for env_id, n in steps.items():
+        kwargs = {} if n is None else {"max_episode_steps": n}
+        configs = [replace(c, env_kwargs=kwargs) for c in _configs(env_id)[:3]]
+        out[env_id] = [run_configuration(c, [0], 1) for c in configs]
+    return out
+
+
+def _text_outside_the_canvas(fig) -> list[str]:
+    """The texts drawn (tick labels in view, labels, titles, legends) that reach off the canvas."""
+    from matplotlib.text import Text
+
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    hidden = set()
+    for ax in fig.axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            lo, hi = sorted(axis.get_view_interval())
+            eps = 1e-9 * max(hi - lo, 1e-300)
+            for tick in axis.get_major_ticks() + axis.get_minor_ticks():
+                if not lo - eps <= tick.get_loc() <= hi + eps:  # not drawn
+                    hidden |= {id(tick.label1), id(tick.label2)}
+    box, out = fig.bbox, []
+    for text in fig.findobj(Text):
+        if id(text) in hidden or not text.get_visible() or not text.get_text().strip():
+            continue
+        bb = text.get_window_extent(renderer)
+        if bb.x0 < box.x0 - 1 or bb.y0 < box.y0 - 1 or bb.x1 > box.x1 + 1 or bb.y1 > box.y1 + 1:
+            out.append(text.get_text())
+    return out
+
+
+def test_no_text_of_any_figure_is_clipped(every_env, tmp_path, monkeypatch) -> None:
+    """The issue: a y label of SteppingStones_gait.png was cut off. Every figure the report and
+    the chapter's examples write is checked as it is saved (laid out, at its dpi)."""
+    from matplotlib.figure import Figure
+
+    from eval import examples
+
+    checked: dict[str, list[str]] = {}
+    save = Figure.savefig
+
+    def checking(fig, path, *args, **kwargs):
+        checked[Path(path).name] = _text_outside_the_canvas(fig)
+        return save(fig, path, *args, **kwargs)
+
+    monkeypatch.setattr(Figure, "savefig", checking)
+    results = [r for res in every_env.values() for r in res]
+    metrics = report.write_report(results, tmp_path / "report", "test", [0], 1, animate=False)
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "episodes.csv").write_text("timestep,return,violation_steps\n100,-5,2\n200,-3,0\n")
+    report.plot_training({"agent": [run]}, tmp_path / "training.png")
+    assert examples.main(["--out", str(tmp_path / "examples"), "--quick"]) == 0
+    assert set(metrics["figures"]) <= set(checked) and "training.png" in checked
+    assert {"example_9_3.png", "figure_9_8_paths.png", "cruise_clf_cbf.png"} <= set(checked)
+    assert len(checked) >= 4 * 3 + 1 + 6
+    clipped = {name: texts for name, texts in checked.items() if texts}
+    assert not clipped, clipped
+
+
+def _marks(ax) -> np.ndarray:
+    xy = [ln.get_xydata() for ln in ax.get_lines() if ln.get_marker() == RED_X["marker"]
+          and ln.get_color() == RED_X["color"]]  # fmt: skip
+    return np.concatenate(xy) if xy else np.zeros((0, 2))
+
+
+@pytest.mark.parametrize("env_id", [ARM, TORQUE])
+def test_every_violation_is_marked_on_the_paths_and_the_signals(every_env, env_id) -> None:
+    """The issue: the paths and signals figures showed none of the violations the table
+    reports for every unshielded episode. A red x at each violating step: on its path at the
+    point of that step, on each curve of its configuration at that time."""
+    res = every_env[env_id]
+    first = [r.traces[0] for r in res]
+    steps = [np.flatnonzero(tr.violating) + 1 for tr in first]
+    assert len(steps[0]) > 0 and all(len(s) == 0 for s in steps[1:])  # only the unshielded one
+    tr, violating = first[0], steps[0]
+    for spec in res[0].figures:
+        fig = report.declared_figure(res, spec)
+        if isinstance(spec, WorkspaceFigure):
+            path = np.asarray(tr.signals[spec.path_signal])
+            np.testing.assert_allclose(_marks(fig.axes[0]), path[violating])
+            assert any(lbl.startswith("red x") for lbl in _labelled(fig.axes[0]))
+            continue
+        for ax, panel in zip(fig.axes, spec.panels, strict=True):
+            solid = [line for line in panel.lines if line.style == "solid"]
+            marks = _marks(ax)
+            assert len(marks) == len(solid) * len(violating), panel.title
+            expected = np.concatenate([report._values(tr, line)[tr.violation_entries(line.signal)]
+                                       for line in solid])  # fmt: skip
+            np.testing.assert_allclose(np.sort(marks[:, 1]), np.sort(expected))
+            assert set(np.round(marks[:, 0] / tr.dt).astype(int)) == set(violating)
+
+
+def test_a_panel_of_several_links_gives_each_its_line_style(every_env) -> None:
+    """The issue: TorqueArmReach_signals drew a configuration's three links in one style."""
+    res = every_env[TORQUE]
+    spec = next(f for f in res[0].figures if not isinstance(f, WorkspaceFigure))
+    ax = report.declared_figure(res, spec).axes[0]
+    n = len(spec.panels[0].lines)
+    assert n == 3
+    drawn = [ln for ln in ax.get_lines() if len(ln.get_xydata()) > 1 and ln.get_linewidth() > 1.5]
+    by_colour: dict[str, set] = {}
+    for ln in drawn:
+        by_colour.setdefault(ln.get_color(), set()).add(
+            str(ln.get_linestyle()) + str(ln._dash_pattern)
+        )
+    assert len(by_colour) == 3 and all(len(styles) == n for styles in by_colour.values())
+    legend = ax.get_legend()
+    assert legend.get_title().get_text() == "colour: configuration, line style: link"
+    texts = [t.get_text() for t in legend.get_texts()]
+    assert {"link 0", "link 1", "link 2"} <= set(texts)
+    assert {r.config.label for r in res} <= set(texts)
+
+
+@pytest.mark.parametrize("env_id", sorted(safe_envs.ENV_IDS))
+def test_every_env_says_what_success_means_and_why_a_shield_changes_the_return(env_id) -> None:
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    base = env.unwrapped
+    texts = [base.success_definition(), base.shield_return_note("nominal"),
+             base.shield_return_note("agent")]  # fmt: skip
+    env.close()
+    assert all(isinstance(t, str) and len(t) > 40 for t in texts), texts
+
+
+# ---------------------------------------------------------------------- real time
+def test_animations_play_at_real_time() -> None:
+    """The issue: GIF playback speeds differed about tenfold between the envs."""
+    assert [frame_stride(dt) for dt in (0.01, 0.02, 0.05, 0.1)] == [2, 2, 2, 2]
+    assert frame_stride(0.005) == 4 and frame_stride(0.0125) == 4  # 20 ms and 50 ms
+    assert frame_stride(0.05, 60) == 60
+    assert playback(0.02) == (20, pytest.approx(1.0)) and playback(0.2) == (200, pytest.approx(1.0))
+    duration, speed = playback(0.025)  # a GIF counts centiseconds
+    assert duration in (20, 30) and speed != pytest.approx(1.0)
+    assert f"played at {speed:.3g} x real time" in readout(1.0, 0, False, speed=speed)[0]
+    assert "played at" not in readout(1.0, 0, False, speed=1.0)[0]
