@@ -97,3 +97,29 @@ def _alive(pid: int) -> bool:
     except OSError:
         return False
     return state != "Z"  # a zombie has exited
+
+
+def test_each_evaluation_says_which_it_is() -> None:
+    """The issue: the sweep printed a run's own final evaluation on its line and another
+    evaluation in the table, neither saying which. Each now names its episodes and seeds."""
+    from train.run import FINAL_SEED, final_line
+    from train.sweep import table
+
+    final = {"shielded": {"episodes": 5, "mean_return": 270.1, "success_rate": 1.0,
+                          "violation_steps": 0, "episodes_with_violation": 0}}  # fmt: skip
+    line = final_line(final)
+    assert line.startswith(f"final evaluation (5 episodes, reset seeds {FINAL_SEED}-")
+    assert "shielded return 270.1, success 100%" in line
+    summary = {"env": "safe_envs/AdaptiveCruise-v0", "shield": "cbf", "seed": 0,
+               "n_timesteps": 100, "wall_time_s": 1.0, "final_evaluation": final,
+               "training": {"violation_steps": 0, "episodes": 3,
+                            "episodes_with_violation": 0}}  # fmt: skip
+    own, _ = table([summary])
+    assert "return in the runs' own final evaluations (episodes x seeds)" in own
+    assert "270.1 (5 x 1)" in own
+    evaluation = {"episodes": 4, "return_per_seed": [264.2], "return_iqm": 264.2,
+                  "return_iqm_ci95": [float("nan")] * 2, "success_rate": 0.5,
+                  "violation_steps_total": 0, "violation_rate": 0.0}  # fmt: skip
+    swept, _ = table([summary], {("safe_envs/AdaptiveCruise-v0", "", "cbf"): evaluation})
+    assert "return in the sweep's evaluation (episodes x seeds)" in swept
+    assert "264.2 (4 x 1)" in swept and "270.1" not in swept

@@ -212,7 +212,10 @@ def test_status_lines_while_training(tmp_path: Path, capsys: pytest.CaptureFixtu
     steps = [line for line in lines if "/300 steps" in line]
     assert len(steps) >= 250 and "violation steps so far" in steps[-1]
     assert any("last 1 episodes: return" in line for line in steps)
-    assert lines[-1].startswith("[sac/AdaptiveCruise_none_seed0] done: unshielded return")
+    assert lines[-1].startswith(
+        "[sac/AdaptiveCruise_none_seed0] done: final evaluation (1 episode, reset seed 10000): "
+        "unshielded return"
+    )  # the run's own evaluation, saying which it is
     run_training(_tiny_sac(tmp_path / "quiet"))
     assert capsys.readouterr().out == ""
 

@@ -44,9 +44,11 @@ from train.callbacks import ResidualWarmup, SafetyLogger
 
 __all__ = [
     "ALGOS",
+    "FINAL_SEED",
     "RunConfig",
     "algo_class",
     "evaluate_policy",
+    "final_line",
     "finished",
     "run_training",
     "train_many",
@@ -435,7 +437,8 @@ def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
 
     def evaluate(m: Any) -> list[dict[str, Any]]:
         modes = [False, True] if cfg.eval_both and shielded else [shielded]
-        return [row for s in modes for row in evaluate_policy(m, cfg, s, cfg.eval_episodes, 10_000)]
+        episodes = cfg.eval_episodes
+        return [row for s in modes for row in evaluate_policy(m, cfg, s, episodes, FINAL_SEED)]
 
     logger = SafetyLogger(
         out,
@@ -461,7 +464,7 @@ def run_training(cfg: RunConfig, status_every: float = 0.0) -> dict[str, Any]:
     summary = _summary(cfg, model, run.n_timesteps, wall, logger.totals, final)
     (out / "summary.json").write_text(json.dumps(summary, indent=2))
     if status_every > 0:
-        logger.status(f"done: {_final_line(summary['final_evaluation'])}, {wall:.0f} s training")
+        logger.status(f"done: {final_line(summary['final_evaluation'])}, {wall:.0f} s training")
     return summary
 
 
@@ -572,8 +575,17 @@ def _summary(
     return summary
 
 
-def _final_line(final: dict[str, Any]) -> str:
-    return "; ".join(
+def final_line(final: dict[str, Any]) -> str:
+    """A run's own final evaluation (``summary.json``'s ``final_evaluation``), labelled.
+
+    ``"final evaluation (5 episodes, reset seeds 10000-10004): shielded return 270.1, ..."``:
+    the episodes reset with :data:`FINAL_SEED` ``+ k``, the same for every training seed
+    (not the seeds of ``python -m eval`` or ``python -m train.sweep``'s table).
+    """
+    n = max((e["episodes"] for e in final.values()), default=0)
+    seeds = f"{FINAL_SEED}-{FINAL_SEED + n - 1}" if n > 1 else str(FINAL_SEED)
+    count = f"{n} episode{'s' if n != 1 else ''}, reset seed{'s' if n > 1 else ''} {seeds}"
+    return f"final evaluation ({count}): " + "; ".join(
         f"{mode} return {e['mean_return']:.1f}, success {e['success_rate']:.0%}, "
         f"{e['violation_steps']} violation steps"
         for mode, e in final.items()
@@ -593,6 +605,9 @@ def _aggregate(rows: list[dict[str, Any]]) -> dict[str, Any]:
         }
     return out
 
+
+#: the reset seed of a run's first final-evaluation episode (episode k: ``FINAL_SEED + k``)
+FINAL_SEED = 10_000
 
 #: seconds between the status lines of runs in worker processes (:func:`train_many`)
 STATUS_EVERY_S = 10.0

@@ -134,6 +134,24 @@ def _fmt_multiplier(values: list[float] | None) -> str:
     return f"{np.mean(values):.3g} ({min(values):.3g}–{max(values):.3g})"
 
 
+def _table_line(env: str, r: dict[str, Any]) -> str:
+    """One row of the table: the return with its interval and its episodes x seeds."""
+    eval_episodes = r["eval_episodes_per_seed"] * len(r["seeds"])
+    low, high = r["return_iqm_ci95"]
+    interval = f" [{low:.1f}, {high:.1f}]" if np.isfinite(low) else ""
+    return (
+        f"| {env.split('/')[-1]} | {r['algo']} | {r['shield']} | {len(r['seeds'])} | "
+        f"{r['n_timesteps']:,} | {r['return_iqm']:.1f}{interval} "
+        f"({r['eval_episodes_per_seed']} x {len(r['seeds'])}) | "
+        f"{r['success_rate']:.0%} | "
+        f"{r['train_violation_steps']:,} ({r['train_episodes_with_violation']}/"
+        f"{r['train_episodes']}) | {r['eval_violation_steps']:,} "
+        f"({r['eval_episodes_with_violation']}/{eval_episodes}) | "
+        f"{_fmt_multiplier(r['lagrange_multiplier_per_seed'])}"
+        f" | {r['wall_time_s_per_seed']:.0f} s |"
+    )
+
+
 def table(
     summaries: list[dict[str, Any]], evaluations: dict[Key, dict[str, Any]] | None = None
 ) -> tuple[str, dict[str, Any]]:
@@ -155,27 +173,15 @@ def table(
         group = sorted(groups[(env, algo, shield)], key=lambda s: s["seed"])
         evaluation = (evaluations or {}).get((env, algo, shield))
         data.setdefault(env, {})[_key(algo, shield, set(algos))] = _row(group, evaluation)
+    source = "the sweep's evaluation" if evaluations else "the runs' own final evaluations"
     lines = [
-        "| env | algo | shield | seeds | steps | eval return, IQM over seeds [95 % CI] "
-        "| success | violation steps in training (episodes) "
+        f"| env | algo | shield | seeds | steps | return in {source} (episodes x seeds), IQM "
+        "over seeds [95 % CI] | success | violation steps in training (episodes) "
         "| violation steps in evaluation (episodes) | final multiplier λ | wall time / seed |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for env, rows in data.items():
-        for r in rows.values():
-            eval_episodes = r["eval_episodes_per_seed"] * len(r["seeds"])
-            low, high = r["return_iqm_ci95"]
-            interval = f" [{low:.1f}, {high:.1f}]" if np.isfinite(low) else ""
-            lines.append(
-                f"| {env.split('/')[-1]} | {r['algo']} | {r['shield']} | {len(r['seeds'])} | "
-                f"{r['n_timesteps']:,} | {r['return_iqm']:.1f}{interval} | "
-                f"{r['success_rate']:.0%} | "
-                f"{r['train_violation_steps']:,} ({r['train_episodes_with_violation']}/"
-                f"{r['train_episodes']}) | {r['eval_violation_steps']:,} "
-                f"({r['eval_episodes_with_violation']}/{eval_episodes}) | "
-                f"{_fmt_multiplier(r['lagrange_multiplier_per_seed'])}"
-                f" | {r['wall_time_s_per_seed']:.0f} s |"
-            )
+        lines += [_table_line(env, r) for r in rows.values()]
         base_key = _key(algos[0], "none", set(algos))
         if base_key in rows and len(rows) > 1:
             base = rows[base_key]["return_mean"]
@@ -394,10 +400,11 @@ def _train(configs: list[Any], args: Any) -> list[Any]:
             log=lambda line: print(line, flush=True),
         )
     if todo:
-        from train.run import train_many
+        from train.run import final_line, train_many
 
         for cfg, s in zip(todo, train_many(todo, args.workers), strict=True):
-            print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s", flush=True)
+            line = final_line(s["final_evaluation"])
+            print(f"  {cfg.run_dir()}: {s['wall_time_s']:.0f} s; its {line}", flush=True)
     return []
 
 
@@ -409,16 +416,26 @@ def _write_table(
     Raises:
         SafeEnvsError: the evaluation failed.
     """
+    from train.run import FINAL_SEED
+
     summaries = [json.loads((c.run_dir() / "summary.json").read_text()) for c in done]
-    print(f"evaluating {len(done)} runs, {args.eval_episodes} episodes each", flush=True)
+    print(
+        f"evaluating {len(done)} runs for the table: {args.eval_episodes} episodes each, "
+        "episode k of training seed s reset with seed 1,000,000 + 1,000 s + k (the runs' own "
+        f"final evaluations above reset with {FINAL_SEED:,} + k)",
+        flush=True,
+    )
     evaluations = evaluate(done, args.eval_episodes)
     text, data = table(summaries, evaluations)
     again = eval_command(done, args.eval_episodes)
     text += (
-        "\nThe evaluation columns: the run folders through `python -m eval`'s runner, "
-        f"{args.eval_episodes} episodes per seed (episode k of seed s reset with "
-        "1,000,000 + 1,000 s + k), each agent behind the shield it trained with; "
-        f"the same numbers as the report of\n\n    {again}\n"
+        "\nThe evaluation columns are the sweep's evaluation: the run folders through "
+        f"`python -m eval`'s runner, {args.eval_episodes} episodes per seed (episode k of "
+        "seed s reset with 1,000,000 + 1,000 s + k), each agent behind the shield it trained "
+        f"with; the same numbers as the report of\n\n    {again}\n\n"
+        "Each run's own final evaluation (the `done:` line it printed, `final_evaluation` in "
+        f"its summary.json) is another one: {args.eval_episodes} episodes reset with "
+        f"{FINAL_SEED:,} + k, the same for every seed, so its numbers differ from these.\n"
     )
     report: dict[str, Any] = {"command": command, "eval_command": again, "table": data}
     if failed:
