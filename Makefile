@@ -4,6 +4,10 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 EXTRAS := dev,train,render,report,hj,ray,docs
+# what the demo runs (training, rendering, the report, the HJ tables): a smaller, quicker
+# install; the full one (test, docs, sweeps) covers it too
+DEMO_STAMP := $(VENV)/.demo-stamp
+DEMO_EXTRAS := train,render,report,hj
 
 .PHONY: install test test-slow demo examples figures tables sweep lint typecheck bench docs clean
 
@@ -16,11 +20,19 @@ $(PY):
 #   make demo TORCH=torch TORCH_INDEX=https://download.pytorch.org/whl/cpu
 TORCH ?= torch==2.13.0
 TORCH_INDEX ?=
-$(STAMP): pyproject.toml | $(PY)
-	@echo "installing $(TORCH), then safe-envs with the extras $(EXTRAS) into $(VENV) (pip's progress below)"
+define pip_install
+	@echo "installing $(TORCH), then safe-envs with the extras $(1) into $(VENV) (pip's progress below)"
 	$(PY) -m pip install --progress-bar on $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX)) "$(TORCH)"
-	$(PY) -m pip install --progress-bar on -e ".[$(EXTRAS)]"
-	touch $(STAMP)
+	$(PY) -m pip install --progress-bar on -e ".[$(1)]"
+endef
+
+$(STAMP): pyproject.toml | $(PY)
+	$(call pip_install,$(EXTRAS))
+	touch $(STAMP) $(DEMO_STAMP)
+
+$(DEMO_STAMP): pyproject.toml | $(PY)
+	$(call pip_install,$(DEMO_EXTRAS))
+	touch $(DEMO_STAMP)
 
 install: $(STAMP)
 
@@ -33,7 +45,7 @@ test: $(STAMP)
 test-slow: $(STAMP)
 	$(PY) -m pytest -m slow
 
-demo: $(STAMP)
+demo: $(DEMO_STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.demo --out reports/demo
 
 # the chapter's examples into reports/examples (untracked; `make figures` refreshes docs/figures)

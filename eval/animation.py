@@ -44,6 +44,9 @@ _DIVIDER = 6  # pixels between panels
 READOUT_HEIGHT = 26  # the readout strip above each frame, pixels
 #: the shortest GIF frame browsers show as long as it says, seconds
 MIN_FRAME_S = 0.02
+#: the shortest frame a clip is cut into, seconds: 20 frames a second play smoothly, and a
+#: 1,000-step episode at dt = 10 ms renders 200 frames rather than 500
+FRAME_S = 0.05
 
 
 @dataclass
@@ -74,18 +77,18 @@ class Clip:
 
 
 def frame_stride(dt: float, every: int = 2) -> int:
-    """The smallest stride ``>= every`` whose ``dt x stride`` is a multiple of 10 ms, >= 20 ms.
+    """The smallest stride ``>= every`` whose ``dt x stride`` is a multiple of 10 ms, >= 50 ms.
 
     A GIF plays such frames at real time (:func:`playback`). When no stride up to
     ``every + 100`` gives a multiple of 10 ms (an odd ``dt``), the smallest one that is
-    at least 20 ms long.
+    at least :data:`FRAME_S` long.
     """
     every = max(int(every), 1)
     for stride in range(every, every + 101):
         ms = 1000 * dt * stride
-        if ms >= 1000 * MIN_FRAME_S - 1e-9 and abs(ms / 10 - round(ms / 10)) < 1e-6:
+        if ms >= 1000 * FRAME_S - 1e-9 and abs(ms / 10 - round(ms / 10)) < 1e-6:
             return stride
-    return max(every, math.ceil(MIN_FRAME_S / dt - 1e-9))
+    return max(every, math.ceil(FRAME_S / dt - 1e-9))
 
 
 def playback(frame_s: float) -> tuple[int, float]:

@@ -59,11 +59,15 @@ def main(argv: list[str] | None = None) -> int:
     from eval.report import write_report
 
     start = time.perf_counter()
+
+    def say(line: str) -> None:  # every line says how long the demo has run
+        print(f"{line} ({time.perf_counter() - start:.0f} s)", flush=True)
+
     configs = _run_configs(args, budgets, command)
     _train(configs, args)
-    print("[2/4] evaluating", flush=True)
+    say("[2/4] evaluating")
     results, zoo = _evaluate(configs, args)
-    print("[3/4] CBF vs HJ reachability (hard-braking lead)", flush=True)
+    say("[3/4] CBF vs HJ reachability (hard-braking lead)")
     from eval.hj_comparison import run_comparison
 
     _, section = run_comparison(
@@ -73,8 +77,9 @@ def main(argv: list[str] | None = None) -> int:
         args.episodes,
         progress=args.progress,
         title="safe-envs demo: CBF vs HJ reachability",
+        report_progress=lambda what: say(f"      hj: {what}"),
     )
-    print("[4/4] writing the report", flush=True)
+    say("[4/4] writing the report")
     write_report(
         results,
         args.out,
@@ -83,6 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         args.episodes,
         title="safe-envs demo report",
         preamble=_preamble(args, budgets, bool(zoo), section),
+        progress=lambda what: say(f"      {what}"),
     )
     print_summary(results)
     print(f"\nreport: {args.out / 'report.md'} ({time.perf_counter() - start:.0f} s)")
@@ -192,18 +198,35 @@ def _evaluate(
     entries += zoo
     entries += [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")]
     evaluation = build_configurations(list(ENVS), entries, {}, {})
-    results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
-    if CONTROLLER_ENVS:
-        controllers = build_configurations(
-            list(CONTROLLER_ENVS),
-            [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")],
-            {},
-            {},
-        )
-        results += evaluate_all(
-            controllers, [args.seed], args.controller_episodes, 1, args.progress
-        )
+    if not CONTROLLER_ENVS:
+        return evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress), zoo
+    # the controller-only envs in a second process meanwhile (their episodes are the long
+    # ones: 1,000 steps of TorqueArmReach); spawned, as torch does not survive a fork
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    spawn = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=1, mp_context=spawn) as pool:
+        controllers = pool.submit(_evaluate_controllers, args.seed, args.controller_episodes)
+        results = evaluate_all(evaluation, [args.seed], args.episodes, 1, args.progress)
+        if not controllers.done():
+            names = ", ".join(_short(e) for e in CONTROLLER_ENVS)
+            print(f"      waiting for the controllers on {names} (a second process)", flush=True)
+        results += controllers.result()
     return results, zoo
+
+
+def _evaluate_controllers(seed: int, episodes: int) -> list[Any]:
+    """The controllers on :data:`CONTROLLER_ENVS`: nominal alone and shielded, the CLF-CBF QP."""
+    from eval.cli import build_configurations, evaluate_all
+
+    controllers = build_configurations(
+        list(CONTROLLER_ENVS),
+        [("nominal", "none"), ("nominal", "cbf"), ("clf_cbf", "none")],
+        {},
+        {},
+    )
+    return evaluate_all(controllers, [seed], episodes, 1, False)
 
 
 def _preamble(args: argparse.Namespace, budgets: dict[str, int], zoo: bool, section: str) -> str:

@@ -27,6 +27,7 @@ from __future__ import annotations
 import os
 import shlex
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -155,8 +156,12 @@ def run_comparison(
     policy: str = "nominal",
     progress: bool = True,
     title: str = "safe-envs: CBF vs HJ reachability",
+    report_progress: Callable[[str], None] | None = None,
 ) -> tuple[list[Any], str]:
-    """Evaluate the four shields, write their report into ``out``; return results and section."""
+    """Evaluate the four shields, write their report into ``out``; return results and section.
+
+    ``report_progress`` is told each stage of the report (:func:`eval.report.write_report`).
+    """
     from eval.cli import evaluate_all
     from eval.report import write_report
 
@@ -173,6 +178,7 @@ def run_comparison(
         preamble=section,
         animation="configurations",
         extra_metrics={"certified_volumes": volumes},
+        progress=report_progress,
     )
     return results, section
 

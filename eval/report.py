@@ -47,6 +47,7 @@ import json
 import math
 import textwrap
 import warnings
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -699,7 +700,11 @@ def _report_head(
 
 
 def _env_section(
-    env_id: str, env_results: list[Result], out: Path, animation: str | bool
+    env_id: str,
+    env_results: list[Result],
+    out: Path,
+    animation: str | bool,
+    progress: Callable[[str], None],
 ) -> tuple[dict[str, Any], list[str], list[tuple[str, str]]]:
     """The env's ``metrics.json`` entry, its report section and its figures (written to ``out``)."""
     summaries = {r.config.label: summarize(r.episodes) for r in env_results}
@@ -722,7 +727,7 @@ def _env_section(
     }
     kwargs = ", ".join(f"{k}={v}" for k, v in first.env_kwargs.items()) or "defaults"
     lines = [f"## {env_id} ({kwargs})", "", *env_lines(env_results, summaries, unit), ""]
-    figures = _env_figures(env_id, env_results, summaries, out, animation)
+    figures = _env_figures(env_id, env_results, summaries, out, animation, progress)
     return entry, lines, figures
 
 
@@ -752,13 +757,15 @@ def write_report(
     preamble: str = "",
     extra_metrics: dict[str, Any] | None = None,
     animation: str = "shield",
+    progress: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Write the report files into ``out``; return the ``metrics.json`` content.
 
     ``extra_metrics`` are added to ``metrics.json`` at the top level. ``animation``:
     ``"shield"`` (the first configuration's policy without and with the CBF shield,
     :func:`animate_shield`) or ``"configurations"`` (every configuration side by side,
-    :func:`animate_configurations`).
+    :func:`animate_configurations`). ``progress`` is told each file as it is drawn
+    (a line each for a caller that must not go quiet).
     """
     if animation not in ("shield", "configurations"):
         raise ValueError(f"animation must be 'shield' or 'configurations', got {animation!r}")
@@ -777,7 +784,9 @@ def write_report(
     lines = _report_head(title, command, seeds, episodes, preamble)
     figures: list[tuple[str, str]] = []  # (file, caption: "" for the CAPTIONS entry)
     for env_id, env_results in by_env.items():
-        entry, section, env_figures = _env_section(env_id, env_results, out, animate and animation)
+        entry, section, env_figures = _env_section(
+            env_id, env_results, out, animate and animation, progress or (lambda _: None)
+        )
         metrics["environments"][env_id] = entry
         lines += section
         figures += env_figures
@@ -796,12 +805,15 @@ def _env_figures(
     summaries: dict[str, dict[str, Any]],
     out: Path,
     animation: str | bool,
+    progress: Callable[[str], None],
 ) -> list[tuple[str, str]]:
     """``(file, caption)`` of the env's figures (caption ``""``: the :data:`CAPTIONS` entry).
 
-    ``animation``: ``"shield"``, ``"configurations"`` or false (none).
+    ``animation``: ``"shield"``, ``"configurations"`` or false (none); ``progress`` is
+    told before each group of files.
     """
     name = _short(env_id)
+    progress(f"{name}: the figures")
     files = [
         (str(plot_barrier(results, out / f"{name}_barrier.png")), ""),
         (str(plot_summary(results, summaries, out / f"{name}_summary.png")), ""),
@@ -819,6 +831,8 @@ def _env_figures(
     training = plot_training(groups, out / f"{name}_training.png")
     if training is not None:
         files.append((str(training), ""))
+    if animation and results:
+        progress(f"{name}: the animation (the episodes rendered again)")
     if animation == "configurations" and results:
         gif = out / f"{name}_configurations.gif"
         files += [(str(p), "") for p in animate_configurations(results, gif)]

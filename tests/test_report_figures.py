@@ -421,9 +421,9 @@ def test_every_env_says_what_success_means_and_why_a_shield_changes_the_return(e
 
 # ---------------------------------------------------------------------- real time
 def test_animations_play_at_real_time() -> None:
-    """The issue: GIF playback speeds differed about tenfold between the envs."""
-    assert [frame_stride(dt) for dt in (0.01, 0.02, 0.05, 0.1)] == [2, 2, 2, 2]
-    assert frame_stride(0.005) == 4 and frame_stride(0.0125) == 4  # 20 ms and 50 ms
+    """Every env's GIF plays at real time, in frames of at least 50 ms (whole centiseconds)."""
+    assert [frame_stride(dt) for dt in (0.01, 0.02, 0.05, 0.1)] == [5, 3, 2, 2]
+    assert frame_stride(0.005) == 10 and frame_stride(0.0125) == 4  # 50 ms each
     assert frame_stride(0.05, 60) == 60
     assert playback(0.02) == (20, pytest.approx(1.0)) and playback(0.2) == (200, pytest.approx(1.0))
     duration, speed = playback(0.025)  # a GIF counts centiseconds
