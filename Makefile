@@ -20,10 +20,18 @@ $(PY):
 #   make demo TORCH=torch TORCH_INDEX=https://download.pytorch.org/whl/cpu
 TORCH ?= torch==2.13.0
 TORCH_INDEX ?=
+# pip says nothing while it unpacks the wheels it collected (over a minute for the full set):
+# while a command runs, a line every 10 s says it is still at work
+define busy
+	@$(1) & pid=$$!; t=0; while kill -0 $$pid 2>/dev/null; do sleep 1; t=$$((t + 1)); \
+		if [ $$((t % 10)) -eq 0 ] && kill -0 $$pid 2>/dev/null; then \
+			echo "  ... pip still at work ($$t s)"; fi; done; wait $$pid
+endef
+
 define pip_install
 	@echo "installing $(TORCH), then safe-envs with the extras $(1) into $(VENV) (pip's progress below)"
-	$(PY) -m pip install --progress-bar on $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX)) "$(TORCH)"
-	$(PY) -m pip install --progress-bar on -e ".[$(1)]"
+	$(call busy,$(PY) -m pip install --progress-bar on $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX)) "$(TORCH)")
+	$(call busy,$(PY) -m pip install --progress-bar on -e ".[$(1)]")
 endef
 
 $(STAMP): pyproject.toml | $(PY)

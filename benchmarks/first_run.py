@@ -20,14 +20,17 @@ Nothing is timed in the tests; the figures in the docs come from this script
 from __future__ import annotations
 
 import argparse
+import fcntl
 import os
 import pty
 import re
 import select
 import shutil
+import struct
 import subprocess
 import sys
 import tempfile
+import termios
 import time
 from pathlib import Path
 
@@ -49,6 +52,8 @@ def _run(command: list[str], cwd: Path, echo: bool) -> tuple[int, list[tuple[flo
     env = dict(os.environ, SDL_VIDEODRIVER="dummy", MPLBACKEND="Agg", COLUMNS="120")
     env.pop("VIRTUAL_ENV", None)
     leader, follower = pty.openpty()
+    # a terminal of 40 x 120 characters: with no size, progress bars draw nothing
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 40, 120, 0, 0))
     proc = subprocess.Popen(command, cwd=cwd, stdout=follower, stderr=follower, env=env)
     os.close(follower)
     lines: list[tuple[float, str]] = []
