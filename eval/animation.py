@@ -13,8 +13,8 @@ episode apart (the env's ``dt`` times the frame stride, :func:`frame_stride`)
 and the GIF shows each for as long (:func:`playback`). A GIF counts frame
 durations in centiseconds, and browsers slow frames shorter than 20 ms down to
 100 ms, so the stride is chosen to make ``frame_s`` a multiple of 10 ms and at
-least :data:`FRAME_S` (50 ms: 20 frames a second); where no stride does, every readout states the speed-up
-(``played at 1.25 x real time``).
+least :data:`FRAME_S` (50 ms: 20 frames a second); where no stride does, every
+readout states the speed-up (``played at 1.25 x real time``).
 """
 
 from __future__ import annotations

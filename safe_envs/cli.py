@@ -217,8 +217,13 @@ def not_a_dir(text: str) -> Path:
     return path
 
 
-def parse_json_key_values(items: Iterable[str] | None, flag: str) -> dict[str, Any]:
-    """``["a:1", "b:[1, 2]", "c:x"]`` -> ``{"a": 1, "b": [1, 2], "c": "x"}`` (JSON, else text).
+def parse_json_key_values(
+    items: Iterable[str] | None, flag: str, text: Callable[[str, str], Any] | None = None
+) -> dict[str, Any]:
+    """``["a:1", "b:[1, 2]", "c:x"]`` -> ``{"a": 1, "b": [1, 2], "c": "x"}``.
+
+    Each value is read as JSON; one that is not JSON is kept as text, or given to
+    ``text(raw, item)`` where the caller reads more (train's YAML scalars).
 
     Raises:
         ConfigurationError: an item without ``KEY:`` or a key given twice.
@@ -235,7 +240,7 @@ def parse_json_key_values(items: Iterable[str] | None, flag: str) -> dict[str, A
         try:
             out[key] = json.loads(raw)
         except json.JSONDecodeError:
-            out[key] = raw
+            out[key] = raw if text is None else text(raw, item)
     return out
 
 

@@ -10,7 +10,6 @@ unknown one is an error with a did-you-mean, never silently ignored.
 from __future__ import annotations
 
 import inspect
-import json
 from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
@@ -58,24 +57,16 @@ def parse_key_values(items: Iterable[str] | None, flag: str) -> dict[str, Any]:
         ConfigurationError: an item without ``KEY:``, a key given twice, or a value that
             is neither JSON nor YAML; one line naming ``flag`` and the item.
     """
-    out: dict[str, Any] = {}
-    for item in items or []:
-        key, sep, raw = item.partition(":")
-        if not sep or not key:
-            raise ConfigurationError(f"{flag} expects key:value pairs, got {item!r}")
-        if key in out:
-            raise ConfigurationError(f"{flag} gives {key!r} twice ({item!r})")
+    from safe_envs.cli import parse_json_key_values
+
+    def yaml_value(raw: str, item: str) -> Any:
         try:
-            out[key] = json.loads(raw)
-            continue
-        except json.JSONDecodeError:
-            pass
-        try:
-            out[key] = yaml.safe_load(raw) if raw != "" else ""
+            return yaml.safe_load(raw) if raw != "" else ""
         except yaml.YAMLError as exc:
             reason = " ".join(str(exc).split())
             raise ConfigurationError(f"{flag} {item!r}: not a value ({reason})") from None
-    return out
+
+    return parse_json_key_values(items, flag, yaml_value)
 
 
 def signature_keys(*callables: Callable[..., Any]) -> set[str]:
