@@ -106,7 +106,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--rev", default="HEAD", help="the revision to clone (default: HEAD)")
-    p.add_argument("--target", default="demo", help="the make target (default: demo)")
+    p.add_argument(
+        "--target", dest="make_target", default="demo", help="the make target (default: demo)"
+    )
     p.add_argument("--keep", type=Path, default=None, help="clone into DIR and keep it")
     p.add_argument("--quiet", action="store_true", help="do not echo the command's output")
     args = p.parse_args(argv)
@@ -117,9 +119,9 @@ def main(argv: list[str] | None = None) -> int:
     subprocess.run(["git", "clone", "--quiet", str(ROOT), str(clone)], check=True)
     subprocess.run(["git", "-C", str(clone), "checkout", "--quiet", args.rev], check=True)
     start = time.perf_counter()
-    code, lines = _run(["make", args.target], clone, not args.quiet)
+    code, lines = _run(["make", args.make_target], clone, not args.quiet)
     total = time.perf_counter() - start
-    print(f"\nmake {args.target} in a fresh clone of {args.rev}: exit {code}, {total:.0f} s")
+    print(f"\nmake {args.make_target} in a fresh clone of {args.rev}: exit {code}, {total:.0f} s")
     print(f"{'stage':<12} {'seconds':>8}")
     for name, seconds in _stages(lines, total):
         print(f"{name:<12} {seconds:8.0f}")
