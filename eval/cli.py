@@ -31,6 +31,7 @@ from eval.policies import ZOO_PREFIX, configuration_label, expand_policy, resolv
 from eval.runner import Configuration
 from safe_envs.cli import StrictParser, count, not_a_file
 from safe_envs.cli import env_id as env_id_type
+from safe_envs.cli import seed as seed_type
 from safe_envs.errors import ConfigurationError, SafeEnvsError, check_choice
 from train.cli import shield_name
 
@@ -56,7 +57,7 @@ def build_parser() -> StrictParser:
     p.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     p.add_argument("--episodes", type=count(1), default=10, help="episodes per run (seed)")
     p.add_argument(
-        "--seeds", type=count(0), nargs="+", default=[0, 1, 2],
+        "--seeds", type=seed_type, nargs="+", default=[0, 1, 2],
         help="run seeds for built-in policies",
     )  # fmt: skip
     p.add_argument("--out", type=not_a_file, default="reports/eval", help="report folder")

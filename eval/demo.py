@@ -98,6 +98,7 @@ def main(argv: list[str] | None = None) -> int:
 def _parser() -> argparse.ArgumentParser:
     """The command line of ``python -m eval.demo`` (every value checked as it is parsed)."""
     from safe_envs.cli import StrictParser, count, not_a_file
+    from safe_envs.cli import seed as seed_type
     from train.algos import ALGOS
 
     parser = StrictParser(prog="python -m eval.demo", description=__doc__.splitlines()[0])
@@ -120,7 +121,7 @@ def _parser() -> argparse.ArgumentParser:
         default=10,
         help="evaluation episodes on the controller-only envs (TorqueArmReach, SteppingStones)",
     )
-    parser.add_argument("--seed", type=count(0), default=0, help="training seed")
+    parser.add_argument("--seed", type=seed_type, default=0, help="training seed")
     parser.add_argument("--workers", type=count(1), default=2, help="training processes")
     parser.add_argument(
         "--no-zoo", dest="zoo", action="store_false", help="leave the zoo's agents out"

@@ -187,12 +187,13 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     argv = sys.argv[1:] if argv is None else argv
     from safe_envs.cli import StrictParser, count, not_a_file
+    from safe_envs.cli import seed as seed_type
 
     parser = StrictParser(prog="python -m eval.hj_comparison", description=__doc__.splitlines()[0])
     parser.add_argument("--out", type=not_a_file, default=Path("reports/hj"))
     parser.add_argument("--policy", default="nominal", help="built-in name or run folder")
     parser.add_argument("--episodes", type=count(1), default=20)
-    parser.add_argument("--seeds", type=count(0), nargs="+", default=[0, 1, 2])
+    parser.add_argument("--seeds", type=seed_type, nargs="+", default=[0, 1, 2])
     parser.add_argument("--no-progress", dest="progress", action="store_false")
     args = parser.parse_args(argv)
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")

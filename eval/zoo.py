@@ -37,6 +37,7 @@ from typing import Any
 import safe_envs
 from safe_envs.cli import StrictParser, count, existing_dir
 from safe_envs.cli import env_id as env_id_type
+from safe_envs.cli import seed as seed_type
 from safe_envs.errors import ConfigurationError, SafeEnvsError
 
 __all__ = ["evaluate_group", "main", "ship_run"]
@@ -173,7 +174,7 @@ def _parser() -> StrictParser:
     p.add_argument("--algo", default="sac", choices=ALGOS)
     p.add_argument("--envs", type=env_id_type, nargs="+", default=ENVS)
     p.add_argument("--shields", type=shield_name, nargs="+", default=["none", "cbf"])
-    p.add_argument("--seeds", type=count(0), nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=seed_type, nargs="+", default=[0, 1, 2])
     p.add_argument("--episodes", type=count(1), default=100, help="evaluation episodes per seed")
     p.add_argument(
         "--eval-episodes", type=count(1), default=100, help="the sweep's --eval-episodes"

@@ -46,6 +46,7 @@ __all__ = [
     "number",
     "one_line",
     "parse_json_key_values",
+    "seed",
 ]
 
 
@@ -110,20 +111,27 @@ class StrictParser(argparse.ArgumentParser):
             )
 
 
-def count(low: int = 1) -> Callable[[str], int]:
-    """An argument type: a whole number ``>= low`` (``count(0)`` for ``--region 0``)."""
+def count(low: int = 1, high: int | None = None) -> Callable[[str], int]:
+    """An argument type: a whole number in ``[low, high]`` (``count(0)`` for ``--region 0``)."""
+    allowed = f">= {low}" if high is None else f"in [{low}, {high}]"
 
     def parse(text: str) -> int:
         try:
             value = int(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}") from None
-        if value < low:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {low}, got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"must be an integer {allowed}, got {text!r}"
+            ) from None
+        if value < low or (high is not None and value > high):
+            raise argparse.ArgumentTypeError(f"must be an integer {allowed}, got {text!r}")
         return value
 
-    parse.__name__ = f"integer >= {low}"
+    parse.__name__ = f"integer {allowed}"
     return parse
+
+
+#: a seed: numpy's and Gymnasium's generators take 0 .. 2**32 - 1
+seed = count(0, 2**32 - 1)
 
 
 def number(
@@ -195,25 +203,39 @@ def existing_dir(text: str) -> Path:
     return path
 
 
+def _check_writable(path: Path, text: str) -> None:
+    """The nearest existing folder above ``path`` takes a new entry (tried, then removed)."""
+    import tempfile
+
+    for parent in (path, *path.parents):  # a file where a folder must go
+        if parent.exists() and not parent.is_dir():
+            raise argparse.ArgumentTypeError(f"{text!r}: {str(parent)!r} is a file, not a folder")
+    existing = next((p for p in (path, *path.parents) if p.exists()), Path("."))
+    try:
+        Path(tempfile.mkdtemp(dir=existing, prefix=".safe-envs-write-check-")).rmdir()
+    except OSError as exc:
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: cannot write in {str(existing)!r} ({exc.strerror or exc})"
+        ) from None
+
+
 def not_a_file(text: str) -> Path:
     """An argument type: a folder to write into (it may not exist yet; a file is refused)."""
     path = Path(text)
+    if not text:
+        raise argparse.ArgumentTypeError("'' names no folder")
     if path.exists() and not path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a file; give a folder")
-    for parent in path.parents:  # a file where a folder above it must go
-        if parent.exists() and not parent.is_dir():
-            raise argparse.ArgumentTypeError(f"{text!r}: {str(parent)!r} is a file, not a folder")
+    _check_writable(path, text)
     return path
 
 
 def not_a_dir(text: str) -> Path:
     """An argument type: a file to write (it may not exist yet; a folder is refused)."""
     path = Path(text)
-    if path.is_dir():
+    if not text or path.is_dir():
         raise argparse.ArgumentTypeError(f"{text!r} is a folder; give a file name")
-    for parent in path.parents:
-        if parent.exists() and not parent.is_dir():
-            raise argparse.ArgumentTypeError(f"{text!r}: {str(parent)!r} is a file, not a folder")
+    _check_writable(path.parent if str(path.parent) else Path("."), text)
     return path
 
 

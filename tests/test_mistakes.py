@@ -230,6 +230,23 @@ CLI_CASES: list[tuple[str, list[str], list[str]]] = [
     ("eval.demo", ["--workers", "0"], ["--workers", "'0'"]),
     ("eval.demo", ["--out", "{file}"], ["--out", "is a file"]),
     ("eval.demo", ["--no-zo"], ["did you mean --no-zoo"]),
+    # ------------------------------------------------------------ bounds and places to write
+    ("train", ["--seed", "4294967296"], ["--seed", "'4294967296'", "4294967295"]),
+    (
+        "eval",
+        ["--env", ACC, "--policy", "zero", "--seeds", "4294967296"],
+        ["--seeds", "4294967295"],
+    ),
+    ("train", ["--hyperparams", "batch_size:1.5"], ["batch_size=1.5", "whole number"]),
+    ("wrappers.certify", ["--env", ACC, "--samples", "10" * 13], ["--samples", "100000000"]),
+    ("wrappers.hj", ["compute", "--env", ACC, "--shape", "40", "40"], ["--shape 40 40", "has 3"]),
+    (
+        "wrappers.hj",
+        ["compute", "--env", ACC, "--shape", "1001", "1001", "1001"],
+        ["--shape", "grid points"],
+    ),
+    ("eval.demo", ["--out", "/proc/safe-envs-nope"], ["--out", "cannot write"]),
+    ("eval.examples", ["--out", "/proc/safe-envs-nope"], ["--out", "cannot write"]),
     # ------------------------------------------------------------ python -m eval.zoo
     ("eval.zoo", ["--runs", "{missing}"], ["--runs", "does not exist"]),
     ("eval.zoo", ["--runs", "{dir}", "--algo", "sacc"], ["--algo", "did you mean 'sac'"]),
@@ -770,6 +787,19 @@ PY_CASES: list[tuple[str, Callable[[], Any], type[Exception], list[str]]] = [
         lambda: _zoo_policy("sac/AdaptivCruise-v0/cbf"),
         ConfigurationError,
         ["did you mean 'sac/AdaptiveCruise-v0/cbf'"],
+    ),
+    ("zoo-name-not-text", lambda: _zoo_policy(3), ConfigurationTypeError, ["got 3"]),
+    (
+        "arm-n-links-huge",
+        lambda: gym.make(ARM, n_links=10**100),
+        ConfigurationError,
+        ["n_links=", "[2, 16]"],
+    ),
+    (
+        "arm-link-lengths-a-number",
+        lambda: gym.make(ARM, link_lengths=1.0),
+        ConfigurationError,
+        ["link_lengths=1.0", "sequence of 3"],
     ),
 ]
 

@@ -24,6 +24,7 @@ from dataclasses import fields, replace
 from typing import Any
 
 from safe_envs.cli import StrictParser, count, env_id, name_of, not_a_file, number
+from safe_envs.cli import seed as seed_type
 from safe_envs.errors import SafeEnvsError, did_you_mean
 
 __all__ = ["StrictParser", "build_parser", "main", "shield_name", "torch_device"]
@@ -86,10 +87,10 @@ def _add_run_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "-n", "--n-timesteps", type=count(1), default=None, help="training steps (YAML default)"
     )
-    p.add_argument("--seed", type=count(0), default=0, help="random seed")
+    p.add_argument("--seed", type=seed_type, default=0, help="random seed")
     p.add_argument(
         "--seeds",
-        type=count(0),
+        type=seed_type,
         nargs="+",
         default=None,
         help="several seeds, one process each (overrides --seed)",

@@ -250,6 +250,15 @@ def _check_hyperparam_values(cfg: RunConfig, classes: list[type]) -> None:
             raise ConfigurationError(
                 f"{key}={value!r} must be a number (the default is {default!r})"
             )
+        if (
+            isinstance(default, int)
+            and not isinstance(default, bool)
+            and isinstance(value, float)
+            and not value.is_integer()
+        ):  # (SB3 takes batch_size, n_steps, ... as whole numbers)
+            raise ConfigurationError(
+                f"{key}={value!r} must be a whole number (the default is {default!r})"
+            )
         if key in _POSITIVE:
             check_range(key, value, 0.0, low_inclusive=False)
         elif key in _FRACTIONS:

@@ -49,6 +49,7 @@ import numpy as np
 
 import safe_envs
 from safe_envs.cli import StrictParser, count, env_id, not_a_dir, not_a_file, number
+from safe_envs.cli import seed as seed_type
 from safe_envs.errors import ConfigurationError, SafeEnvsError, check_range
 from train.cli import HINTS, shield_name
 
@@ -290,7 +291,7 @@ def _parser() -> StrictParser:
     )
     p.add_argument("--envs", type=env_id, nargs="+", default=ENVS)
     p.add_argument("--shields", type=shield_name, nargs="+", default=["none", "cbf"])
-    p.add_argument("--seeds", type=count(0), nargs="+", default=[0, 1, 2])
+    p.add_argument("--seeds", type=seed_type, nargs="+", default=[0, 1, 2])
     p.add_argument("-n", "--n-timesteps", type=count(1), default=None, help="steps (YAML default)")
     p.add_argument("--eval-episodes", type=count(1), default=50)
     p.add_argument("--log-folder", type=not_a_file, default="runs/sweep")

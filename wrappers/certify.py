@@ -699,7 +699,9 @@ def main(argv: list[str] | None = None) -> int:
     parser = StrictParser(prog="python -m wrappers.certify", description=__doc__.splitlines()[0])
     parser.add_argument("--env", type=env_id, required=True, help="environment id")
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    parser.add_argument("--samples", type=count(1), default=100_000, help="uniform state samples")
+    parser.add_argument(
+        "--samples", type=count(1, 10**8), default=100_000, help="uniform state samples"
+    )
     parser.add_argument("--layouts", type=count(1), default=5, help="episodes (layouts) per config")
     parser.add_argument(
         "--region", type=count(0), default=0, metavar="K",

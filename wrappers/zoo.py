@@ -21,7 +21,7 @@ import difflib
 from pathlib import Path
 
 import safe_envs
-from safe_envs.errors import ConfigurationError
+from safe_envs.errors import ConfigurationError, ConfigurationTypeError
 
 __all__ = ["ZOO_DIR", "zoo_folders", "zoo_names"]
 
@@ -57,6 +57,10 @@ def zoo_folders(name: str, root: Path = ZOO_DIR) -> list[Path]:
     Raises:
         ConfigurationError: a name the zoo does not hold, listing the available ones.
     """
+    if not isinstance(name, str):
+        raise ConfigurationTypeError(
+            f"a zoo agent's name must be text, ALGO/ENV/SHIELD[/seedK], got {name!r}"
+        )
     key = name.removeprefix("zoo:").strip("/")
     names = zoo_names(root)
     parts = key.split("/")

@@ -308,7 +308,7 @@ class ArmReachEnv(SafeEnv):
 
     | Parameter | Type | Default | Description |
     |---|---|---|---|
-    | ``n_links`` | int | ``3`` | number of links (>= 2; certified: 2 or 3) |
+    | ``n_links`` | int | ``3`` | number of links (2-16; certified: 2 or 3) |
     | ``link_lengths`` | tuple or None | ``None`` | lengths ``a_i`` in m; ``None`` means 1.0 each |
     | ``obstacles`` | list or None | ``None`` | fixed ``[(x, y, r), ...]``; ``None`` samples |
     | ``n_obstacles`` | int | ``1`` | number of sampled obstacles |

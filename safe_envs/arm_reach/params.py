@@ -26,6 +26,7 @@ __all__ = [
     "LINKS_UNCERTIFIED",
     "MAX_ABS_ANGLE",
     "MAX_NOISE_RATIO",
+    "MAX_N_LINKS",
     "MAX_OBSTACLE_EXTENT",
     "MAX_POINTS_PER_LINK",
     "MAX_STEP_ANGLE",
@@ -72,6 +73,9 @@ CREVICE_SAFETY = 2.0
 SAMPLING_TRIALS, SAMPLING_HITS = 300, 3
 #: reset options: joint angles beyond this (rad) are refused (wrapping loses all precision)
 MAX_ABS_ANGLE = 1e3
+#: the most links an arm may have (the barriers' singular radii enumerate 2^(n-1) sign
+#: patterns of the folded and straightened arm)
+MAX_N_LINKS = 16
 #: obstacle coordinates and radii beyond this many reaches are refused
 MAX_OBSTACLE_EXTENT = 1e3
 
@@ -129,20 +133,28 @@ class ArmReachDesign:
 
 def check_link_lengths(n_links: int, link_lengths: Sequence[float] | None) -> Array:
     """The link lengths as an array (1 m each for ``None``); ``ConfigurationError`` if invalid."""
-    if isinstance(n_links, bool) or not isinstance(n_links, (int, np.integer)) or n_links < 2:
-        raise ConfigurationError(f"n_links={n_links!r} must be an integer >= 2")
+    if (
+        isinstance(n_links, bool)
+        or not isinstance(n_links, (int, np.integer))
+        or not 2 <= n_links <= MAX_N_LINKS
+    ):
+        raise ConfigurationError(f"n_links={n_links!r} must be an integer in [2, {MAX_N_LINKS}]")
     n = int(n_links)
     if link_lengths is None:
         return np.ones(n)
     check_finite("link_lengths", link_lengths)
+    if isinstance(link_lengths, str) or np.ndim(link_lengths) != 1:
+        raise ConfigurationError(
+            f"link_lengths={link_lengths!r} must be a sequence of {n} lengths (one per link), m"
+        )
     lengths = np.asarray(link_lengths, dtype=np.float64)
     if lengths.shape != (n,):
         raise ConfigurationError(
-            f"link_lengths must have {n} entries (one per link), got {list(link_lengths)}"
+            f"link_lengths must have {n} entries (one per link), got {lengths.tolist()}"
         )
     if np.any(lengths <= 0):
         raise ConfigurationError(
-            f"link_lengths={list(link_lengths)} must all be > 0 (allowed: (0, inf))"
+            f"link_lengths={lengths.tolist()} must all be > 0 (allowed: (0, inf))"
         )
     return lengths
 

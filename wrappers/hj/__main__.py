@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import shlex
 from pathlib import Path
 from typing import Any
@@ -70,7 +71,9 @@ def main(argv: list[str] | None = None) -> int:
         + _problem_choices(),
     )
     c.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
-    c.add_argument("--shape", type=count(2), nargs="+", default=None, help="grid points per axis")
+    c.add_argument(
+        "--shape", type=count(2, 1001), nargs="+", default=None, help="grid points per axis"
+    )
     c.add_argument(
         "--horizon", type=number(0.0, low_inclusive=False), default=None, help="tube horizon, s"
     )
@@ -131,6 +134,25 @@ def _check_compute(args: argparse.Namespace) -> dict[str, Any]:
     return env_kwargs
 
 
+#: grid points a table may have (its values, gradients and the solver's copies fit in memory)
+MAX_GRID_POINTS = 20_000_000
+
+
+def _check_shape(shape: tuple[int, ...], axes: int, name: str) -> None:
+    """The grid (``--shape`` or the default): a count per axis, at most :data:`MAX_GRID_POINTS`."""
+    grid = " ".join(map(str, shape))
+    if len(shape) != axes:
+        raise ConfigurationError(
+            f"--shape {grid}: {len(shape)} axes, but the problem {name} has {axes}"
+        )
+    points = math.prod(shape)
+    if points > MAX_GRID_POINTS:
+        raise ConfigurationError(
+            f"--shape {grid}: {points:,} grid points, more than the {MAX_GRID_POINTS:,} a "
+            "table may have"
+        )
+
+
 def _compute(args: argparse.Namespace, command: str) -> int:
     import gymnasium as gym
 
@@ -150,6 +172,7 @@ def _compute(args: argparse.Namespace, command: str) -> int:
         if isinstance(exc, SafeEnvsError):
             raise
         raise ConfigurationError(str(exc)) from None
+    _check_shape(problem.shape, len(problem.lo), problem.name)
     progress = args.progress
     table = solve_problem(problem, accuracy=args.accuracy, progress=progress)
     table.meta["command"] = command
