@@ -790,6 +790,12 @@ PY_CASES: list[tuple[str, Callable[[], Any], type[Exception], list[str]]] = [
     ),
     ("zoo-name-not-text", lambda: _zoo_policy(3), ConfigurationTypeError, ["got 3"]),
     (
+        "wrapper-factory-returns-no-shield",  # found at the first reset, where the spec exists
+        lambda: _cbf(shield=lambda spec: 3).reset(seed=0),
+        ConfigurationTypeError,
+        ["returned int, not a shield", "filter(x, u_ref)"],
+    ),
+    (
         "arm-n-links-huge",
         lambda: gym.make(ARM, n_links=10**100),
         ConfigurationError,

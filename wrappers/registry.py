@@ -196,7 +196,14 @@ def make_shield(shield: str | Callable[..., Shield], spec: SafetySpec, **options
     if not isinstance(shield, str):
         if not callable(shield) or options:
             check_shield(shield, options)
-        return shield(spec, **options)
+        built = shield(spec, **options)
+        if not callable(getattr(built, "filter", None)):
+            name = getattr(shield, "__name__", repr(shield))
+            raise ConfigurationTypeError(
+                f"shield factory {name} returned {type(built).__name__}, not a shield: a shield "
+                "has filter(x, u_ref) -> FilterResult (see wrappers.registry.Shield)"
+            )
+        return built
     check_choice("shield", shield, shield_names())
     if options and shield not in _OPEN:
         check_keywords(
