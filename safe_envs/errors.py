@@ -33,8 +33,19 @@ __all__ = [
     "check_reset_options",
     "did_you_mean",
     "keyword_names",
+    "method_reason",
+    "physics_reason",
+    "refusal_kind",
     "strict_keywords",
 ]
+
+#: How a reason in ``SafetySpec.uncertified`` begins: who says no.
+#: ``physics``: no admissible action keeps the constraint from some state of the
+#: set (the reason names that state, its witness); ``method``: the certificate's
+#: argument does not cover the configuration (the physics may well allow it: these
+#: are the list of what is left to certify).
+PHYSICS = "physics: "
+METHOD = "method: "
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -66,6 +77,24 @@ class UnknownOptionError(ConfigurationError):
 
 class ConfigurationTypeError(ConfigurationError, TypeError):
     """An argument of the wrong kind (an env id where an env belongs, an array for a callable)."""
+
+
+def physics_reason(text: str) -> str:
+    """A refusal the physics makes: no admissible action keeps the constraint (name the witness)."""
+    return text if text.startswith(PHYSICS) else PHYSICS + text
+
+
+def method_reason(text: str) -> str:
+    """A refusal the method makes: the certificate's argument does not cover the configuration."""
+    return text if text.startswith(METHOD) else METHOD + text
+
+
+def refusal_kind(reason: str) -> str | None:
+    """``"physics"``, ``"method"`` or ``None`` (a reason that does not say) for one reason."""
+    for kind, prefix in (("physics", PHYSICS), ("method", METHOD)):
+        if reason.startswith(prefix):
+            return kind
+    return None
 
 
 def check_certified(
