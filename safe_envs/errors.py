@@ -17,6 +17,8 @@ from collections.abc import Callable, Iterable, Mapping
 from typing import Any, TypeVar
 
 __all__ = [
+    "METHOD",
+    "PHYSICS",
     "ConfigurationError",
     "ConfigurationTypeError",
     "SafeEnvsError",
@@ -24,7 +26,6 @@ __all__ = [
     "UncertifiedConfigurationError",
     "UnknownOptionError",
     "check_bool",
-    "check_certified",
     "check_choice",
     "check_count",
     "check_finite",
@@ -36,6 +37,7 @@ __all__ = [
     "method_reason",
     "physics_reason",
     "refusal_kind",
+    "refuse_uncertified",
     "strict_keywords",
 ]
 
@@ -63,7 +65,7 @@ class SpecificationError(SafeEnvsError):
 
 
 class UncertifiedConfigurationError(ConfigurationError):
-    """A configuration outside the env's certified region, refused without ``allow_uncertified``."""
+    """A shield given a spec outside its env's certified region, without ``allow_uncertified``."""
 
 
 class UnknownOptionError(ConfigurationError):
@@ -97,38 +99,34 @@ def refusal_kind(reason: str) -> str | None:
     return None
 
 
-def check_certified(
-    env_name: str, reasons: Iterable[str], allow_uncertified: bool
-) -> tuple[str, ...]:
-    """Refuse a configuration the env's certificate does not cover, unless explicitly allowed.
+def refuse_uncertified(owner: str, reasons: Iterable[str], allow_uncertified: bool) -> None:
+    """Refuse a spec its env's certificate does not cover, unless explicitly allowed.
+
+    The envs build every configuration in their documented ranges and record why one
+    lies outside the certified region in the spec's ``uncertified``; the shields that
+    rely on the certificate call this at their construction.
 
     Args:
-        env_name: the env's class name, for the message.
-        reasons: one line per violated condition of the certified region, each naming the
-            parameters, their values and the certified limit (empty: certified).
-        allow_uncertified: the user's explicit opt-in.
-
-    Returns:
-        ``tuple(reasons)``: what the spec's ``uncertified`` field records (empty if certified).
+        owner: who refuses (the shield's class), for the message.
+        reasons: the spec's ``uncertified`` (empty: certified, nothing happens).
+        allow_uncertified: the user's explicit opt-in (then it warns instead).
 
     Raises:
         UncertifiedConfigurationError: some reason applies and ``allow_uncertified`` is false.
     """
     found = tuple(reasons)
-    if found and not allow_uncertified:
+    if not found:
+        return
+    if not allow_uncertified:
         raise UncertifiedConfigurationError(
-            f"{env_name}: this configuration is outside the certified region: "
+            f"{owner}: this configuration is outside its env's certified region: "
             + "; ".join(found)
-            + ". Change the parameters, or pass allow_uncertified=True to run it anyway "
-            "(every shield then reports the configuration as uncertified)"
+            + ". Change the env's parameters, or pass allow_uncertified=True to the shield "
+            "to run it anyway (it then reports the reasons in info['shield']['uncertified'])"
         )
-    if found:
-        import warnings
+    import warnings
 
-        warnings.warn(
-            f"{env_name} runs an uncertified configuration: " + "; ".join(found), stacklevel=3
-        )
-    return found
+    warnings.warn(f"{owner} shields an uncertified spec: " + "; ".join(found), stacklevel=3)
 
 
 def check_finite(name: str, value: Any) -> None:

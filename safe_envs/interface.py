@@ -185,6 +185,14 @@ class SafeEnv(gym.Env):
 
     def __new__(cls, *args: Any, **kwargs: Any) -> Any:
         """Check the constructor's keyword names (the values are the constructor's to check)."""
+        if "allow_uncertified" in kwargs:
+            raise ConfigurationError(
+                f"{cls.__name__}: allow_uncertified is a shield's option: the env builds every "
+                "configuration in its documented ranges (env.unwrapped.safety.uncertified says "
+                "why one is not certified); pass allow_uncertified=True to the shield instead "
+                "(CBFSafetyWrapper(env, allow_uncertified=True), "
+                "SafetyFilter(spec, allow_uncertified=True))"
+            )
         if kwargs:
             names = _init_keywords(cls)
             if names is not None and not kwargs.keys() <= names:
@@ -198,6 +206,19 @@ class SafeEnv(gym.Env):
     default_reachability_problem: ClassVar[str | None] = None
 
     # ------------------------------------------------------------------ region
+    @property
+    def uncertified(self) -> tuple[str, ...]:
+        """Why this configuration lies outside the env's certified region (empty: certified).
+
+        One line per violated condition, each beginning ``physics:`` or ``method:``
+        (:func:`~safe_envs.errors.refusal_kind`): the constructor's verdict on the
+        parameters and any fixed layout (subclasses record it as ``_uncertified``). An
+        episode's spec may add what its layout adds (``SafetySpec.uncertified``). The
+        env builds either way; the shields refuse an uncertified spec unless given
+        ``allow_uncertified=True``.
+        """
+        return tuple(getattr(self, "_uncertified", ()))
+
     @classmethod
     def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
         """Constructor kwargs drawn at random from the certified region."""

@@ -79,10 +79,8 @@ def test_a_false_rate_bound_is_caught() -> None:
 
 
 def test_an_uncertifiable_configuration_fails_the_check() -> None:
-    """The dense check sees what the construction-time region refuses (allowed explicitly)."""
-    with pytest.warns(UserWarning, match="uncertified configuration"):
-        env = gym.make(ARM, max_joint_speed=2.0, joint_speed_noise=0.4, dt=0.2,
-                       allow_uncertified=True).unwrapped  # fmt: skip
+    """The dense check sees what the construction-time region refuses."""
+    env = gym.make(ARM, max_joint_speed=2.0, joint_speed_noise=0.4, dt=0.2).unwrapped
     env.reset(seed=0)
     report = certify(env.safety, 2_000, rate_samples=200)
     assert not report.passed and report.uncertified

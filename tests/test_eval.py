@@ -420,7 +420,7 @@ def test_sweep_table_compares_shielded_with_unshielded() -> None:
 
 
 def test_an_uncertified_configuration_is_reported() -> None:
-    """An env built with allow_uncertified=True says so in the metrics and the report tables."""
+    """A shield given allow_uncertified=True says so in the metrics and the report tables."""
     import warnings
 
     import gymnasium as gym
@@ -431,8 +431,9 @@ def test_an_uncertified_configuration_is_reported() -> None:
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        env = CBFSafetyWrapper(gym.make("safe_envs/AdaptiveCruise-v0", dt=0.5, headway=0.6,
-                                        allow_uncertified=True))  # fmt: skip
+        env = CBFSafetyWrapper(
+            gym.make("safe_envs/AdaptiveCruise-v0", dt=0.5, headway=0.6), allow_uncertified=True
+        )
     env.reset(seed=0)
     episode = Episode(run_seed=0, episode_seed=0)
     for _ in range(3):

@@ -177,15 +177,15 @@ def test_the_warm_start_rejects_a_wrong_active_set_of_a_large_scale_spec() -> No
         {},
         {"n_links": 2},
         {"n_links": 4, "dt": 0.005},
-        {"collision": "end_effector", "allow_uncertified": True},  # outside the region
+        {"collision": "end_effector"},  # outside the region
     ],
 )
-@pytest.mark.filterwarnings("ignore:.*uncertified configuration:UserWarning")
+@pytest.mark.filterwarnings("ignore:.*uncertified spec:UserWarning")
 def test_absurd_finite_states_fall_back_and_never_raise(kwargs: dict) -> None:
     env = gym.make(TORQUE, **kwargs)
     env.reset(seed=0)
     n = env.unwrapped.n_links
-    shield = SafetyFilter(env.unwrapped.safety)
+    shield = SafetyFilter(env.unwrapped.safety, allow_uncertified=True)
     states = []
     for v in (1e100, 1e103, 1e155, 1e300, 1.7e308):
         for j in range(2 * n):

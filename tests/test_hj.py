@@ -115,8 +115,7 @@ def test_a_longer_control_period_than_the_tables_is_refused(shield: str, acc_tab
     """Tables record the period they are certified for; a longer one is refused, a shorter kept."""
     with pytest.raises(ConfigurationError, match=r"dt <= 0\.1 s.*dt=0\.2"):
         CBFSafetyWrapper(gym.make(ACC, dt=0.2), shield)
-    with pytest.warns(UserWarning, match="uncertified"):  # the arm's own region refuses it too
-        arm = gym.make(ARM, **{**SHIPPED_ARM_LAYOUTS[3], "dt": 0.1, "allow_uncertified": True})
+    arm = gym.make(ARM, **{**SHIPPED_ARM_LAYOUTS[3], "dt": 0.1})
     arm.reset(seed=0)
     with pytest.raises(ConfigurationError, match=r"dt <= 0\.05 s"):
         make_shield(shield, arm.unwrapped.safety)

@@ -42,10 +42,10 @@ ARM_CONFIGS = [
     {"n_links": 2},
     {"n_links": 2, "n_obstacles": 3, "joint_speed_noise": 0.05},
     {"n_obstacles": 2, "joint_speed_noise": 0.1},
-    {"n_links": 4, "n_obstacles": 2, "allow_uncertified": True},
-    {"n_links": 4, "n_obstacles": 3, "joint_speed_noise": 0.02, "allow_uncertified": True},
-    {"collision": "links", "n_obstacles": 2, "allow_uncertified": True},
-    {"collision": "links", "n_links": 2, "joint_speed_noise": 0.05, "allow_uncertified": True},
+    {"n_links": 4, "n_obstacles": 2},
+    {"n_links": 4, "n_obstacles": 3, "joint_speed_noise": 0.02},
+    {"collision": "links", "n_obstacles": 2},
+    {"collision": "links", "n_links": 2, "joint_speed_noise": 0.05},
 ]
 
 
@@ -227,9 +227,7 @@ def test_shield_info_equals_the_reference_on_every_kind_of_decision() -> None:
                 )
 
 
-@pytest.mark.parametrize(
-    ("env_id", "kwargs"), [(ARM, {}), (ACC, {"allow_uncertified": True, "dt": 0.5})]
-)
+@pytest.mark.parametrize(("env_id", "kwargs"), [(ARM, {}), (ACC, {"dt": 0.5})])
 def test_the_wrapper_reports_the_reference_info_and_the_spec_reasons(
     env_id: str, kwargs: dict
 ) -> None:

@@ -238,11 +238,11 @@ ARM_CONFIGS = {
     "extreme-noise": {"joint_speed_noise": 0.02, "noise_mode": "extreme"},
     "adversarial": {"joint_speed_noise": 0.02, "noise_mode": "adversarial"},
     "two-links-three-obstacles": {"n_links": 2, "n_obstacles": 3},
-    "links": {"collision": "links", "allow_uncertified": True},
+    "links": {"collision": "links"},
 }
 
 
-@pytest.mark.filterwarnings("ignore:ArmReachEnv runs an uncertified configuration")
+@pytest.mark.filterwarnings("ignore:.*uncertified spec")
 @pytest.mark.parametrize(  # 3: the single env's step one by one; 20: the arrays
     ("name", "n"), [("default", 3), *((name, 20) for name in ARM_CONFIGS)]
 )
@@ -259,7 +259,7 @@ def test_arm_matches_across_the_certified_region(draw: int) -> None:
     _run_side_by_side(env_id, 12, draw, 50, max_episode_steps=25, **kwargs)
 
 
-@pytest.mark.filterwarnings("ignore:ArmReachEnv runs an uncertified configuration")
+@pytest.mark.filterwarnings("ignore:.*uncertified spec")
 def test_arm_layout_spec_gives_each_episode_its_own_rows() -> None:
     """The spec over (q, layout) gives, at each sub-env's extended state, its own spec's terms."""
     envs = gym.make_vec("safe_envs/ArmReach-v0", num_envs=16, n_obstacles=2, joint_speed_noise=0.01)
@@ -281,8 +281,7 @@ def test_arm_layout_spec_gives_each_episode_its_own_rows() -> None:
         for a, b in zip(generic, spec.barrier_terms(X[i]), strict=True):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(spec.backup(X[i]), own.backup(q))
-    links = gym.make_vec("safe_envs/ArmReach-v0", num_envs=2, collision="links",
-                         allow_uncertified=True)  # fmt: skip
+    links = gym.make_vec("safe_envs/ArmReach-v0", num_envs=2, collision="links")  # fmt: skip
     links.reset(seed=0)
     assert links.unwrapped.batched_safety() is None
 
@@ -374,7 +373,7 @@ TORQUE_CONFIGS = {
     "uniform-noise": {"torque_noise": 0.2},
     "extreme-noise": {"torque_noise": 0.2, "noise_mode": "extreme"},
     "adversarial": {"torque_noise": 0.2, "noise_mode": "adversarial"},
-    "end-effector": {"collision": "end_effector", "allow_uncertified": True},
+    "end-effector": {"collision": "end_effector"},
     "two-links-two-obstacles": {"n_links": 2, "n_obstacles": 2, "terminate_on_violation": True},
 }
 
@@ -392,8 +391,7 @@ def test_torque_arm_batched_hold_is_the_single_hold() -> None:
     """``_hold_batch_kernel`` row by row is ``ArmDynamics.step`` (the compiled single hold)."""
     from safe_envs.torque_arm.vector import _hold_batch_kernel
 
-    env = gym.make("safe_envs/TorqueArmReach-v0", gravity=9.81, n_links=4,
-                   allow_uncertified=True).unwrapped  # fmt: skip
+    env = gym.make("safe_envs/TorqueArmReach-v0", gravity=9.81, n_links=4).unwrapped  # fmt: skip
     rng = np.random.default_rng(0)
     q, qd = rng.uniform(-3, 3, (50, 4)), rng.uniform(-1, 1, (50, 4))
     tau = rng.uniform(-40, 40, (50, 4))
@@ -511,17 +509,24 @@ def test_merge_infos_masks_the_groups_that_reported() -> None:
 
 
 # ---------------------------------------------------------------------- the batched shield
-def _shielded_pair(env_id: str, n: int, shield: str = "cbf", penalty: float = 0.0, **kwargs):
+def _shielded_pair(
+    env_id: str, n: int, shield: str = "cbf", penalty: float = 0.0, allow: bool = False, **kwargs
+):
     from wrappers import CBFSafetyWrapper, VectorCBFSafetyWrapper
 
+    opts = {"allow_uncertified": True} if allow else {}
+
     def wrap(e):
-        return CBFSafetyWrapper(e, shield, correction_penalty=penalty, report_solve_time=False)
+        return CBFSafetyWrapper(
+            e, shield, correction_penalty=penalty, report_solve_time=False, **opts
+        )
 
     native = VectorCBFSafetyWrapper(
         gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", **kwargs),
         shield,
         correction_penalty=penalty,
         report_solve_time=False,
+        **opts,
     )
     sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", wrappers=[wrap], **kwargs)
     return native, sync
@@ -597,9 +602,9 @@ def test_batched_shield_reports_infeasible_rows_and_uncertified_configurations()
     """Start outside the certified set (no action can meet the rows): the backup acts."""
     env_id = "safe_envs/AdaptiveCruise-v0"
     n = 24
-    kwargs = {"dt": 0.5, "headway": 0.5, "allow_uncertified": True}
+    kwargs = {"dt": 0.5, "headway": 0.5}
     with pytest.warns(UserWarning, match="uncertified"):
-        native, sync = _shielded_pair(env_id, n, **kwargs)
+        native, sync = _shielded_pair(env_id, n, allow=True, **kwargs)
     rng = np.random.default_rng(8)
     states = np.stack([rng.uniform(10, 30, n), rng.uniform(0, 5, n), rng.uniform(2, 40, n)], axis=1)
     native.reset(seed=0, options={"state": states})
@@ -612,7 +617,7 @@ def test_batched_shield_reports_infeasible_rows_and_uncertified_configurations()
     assert set(infos["shield"]["uncertified"].tolist()) != {""}
 
 
-@pytest.mark.filterwarnings("ignore:ArmReachEnv runs an uncertified configuration")
+@pytest.mark.filterwarnings("ignore:.*uncertified spec")
 @pytest.mark.parametrize(
     ("name", "n"), [("default", 3), ("default", 20), ("uniform-noise", 20), ("links", 12)]
 )

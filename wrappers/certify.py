@@ -71,6 +71,7 @@ backup check as ``certification_plant() -> (step, vertices)`` (see :func:`certif
 from __future__ import annotations
 
 import math
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -601,9 +602,13 @@ def certify(
     _record_zero_input(spec, xs, grads, reports)  # over all samples (inside or not)
     if any(r.relative_degree_two for r in reports) or not len(xs_in):
         return report
+    # the report says whether the spec is certified; the rows are checked either way
     options = {"sampled_data": True, "robust": True, **(filter_options or {})}
+    options["allow_uncertified"] = True
     try:
-        shield = SafetyFilter(spec, **options)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            shield = SafetyFilter(spec, **options)
     except ConfigurationError:
         if any(r.zero_input_fraction > 0.99 for r in reports):
             return report

@@ -20,7 +20,7 @@ from safe_envs.interface import check_env, plant_with_spec
 from safe_envs.spec import SafetySpec
 from safe_envs.vector import NativeVectorEnv, stack_infos
 from wrappers.filter import BatchFilterResult, FilterResult
-from wrappers.registry import Shield, check_shield, make_shield
+from wrappers.registry import Shield, check_shield, make_shield, refuse_uncertified_env
 
 __all__ = ["CBFSafetyWrapper", "VectorCBFSafetyWrapper", "shield_info"]
 
@@ -164,6 +164,7 @@ class CBFSafetyWrapper(gym.Wrapper, gym.utils.RecordConstructorArgs):
         _check_plant(env)
         self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)
         check_shield(shield, filter_options, owner="CBFSafetyWrapper", also=_WRAPPER_ARGS)
+        refuse_uncertified_env("CBFSafetyWrapper", self._plant, shield, filter_options)
         self.shield_name = (
             shield if isinstance(shield, str) else getattr(shield, "__name__", "custom")
         )

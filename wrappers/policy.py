@@ -20,7 +20,7 @@ from safe_envs.errors import ConfigurationTypeError
 from safe_envs.interface import check_env, plant_with_spec
 from safe_envs.spec import Array, SafetySpec
 from wrappers.filter import FilterResult
-from wrappers.registry import Shield, check_shield, make_shield
+from wrappers.registry import Shield, check_shield, make_shield, refuse_uncertified_env
 
 __all__ = ["SafePolicy"]
 
@@ -89,7 +89,9 @@ class SafePolicy:
         """Read the state and specification from ``env.unwrapped`` (checked to expose them)."""
         check_env("SafePolicy.for_env", env)
         base = plant_with_spec(env, "SafePolicy reads the true state and the SafetySpec")
-        return cls(policy, lambda: base.state, lambda: base.safety, **kwargs)
+        built = cls(policy, lambda: base.state, lambda: base.safety, **kwargs)
+        refuse_uncertified_env("SafePolicy.for_env", base, built._factory, built._options)
+        return built
 
     def _current_shield(self) -> Shield:
         spec = self.spec_fn()

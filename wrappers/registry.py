@@ -28,6 +28,7 @@ from safe_envs.errors import (
     check_choice,
     check_keywords,
     keyword_names,
+    refuse_uncertified,
 )
 from safe_envs.spec import Array, SafetySpec
 from wrappers.filter import FilterResult, SafetyFilter
@@ -36,6 +37,7 @@ __all__ = [
     "Shield",
     "check_shield",
     "make_shield",
+    "refuse_uncertified_env",
     "register_shield",
     "shield_names",
     "shield_options",
@@ -180,6 +182,21 @@ def check_shield(
     if names is not None:
         label = getattr(shield, "__name__", type(shield).__name__)
         check_keywords(owner, options, names, what=f"option of shield factory {label}", also=also)
+
+
+def refuse_uncertified_env(owner: str, plant: Any, shield: Any, options: Mapping[str, Any]) -> None:
+    """Refuse, at a wrapper's construction, an env its shield's certificate does not cover.
+
+    For a registered shield that takes ``allow_uncertified`` (those that rely on the
+    env's certificate: ``cbf``, ``clf_cbf``), an env whose ``uncertified`` lists reasons
+    is refused unless the options say ``allow_uncertified=True`` (the shield warns when
+    it is built). An episode's own layout is checked when its shield is built.
+    """
+    if not isinstance(shield, str) or "allow_uncertified" not in shield_options(shield):
+        return
+    if options.get("allow_uncertified") is True:
+        return
+    refuse_uncertified(owner, getattr(plant, "uncertified", ()), False)
 
 
 def shield_names() -> list[str]:

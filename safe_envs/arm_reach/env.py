@@ -61,6 +61,7 @@ from safe_envs.arm_reach.region import (
     layout_reasons,
     parameter_reasons,
     region_edges,
+    rows_parameter_reasons,
     sampling_reasons,
 )
 from safe_envs.arms.kinematics import forward_kinematics, joint_positions
@@ -68,7 +69,6 @@ from safe_envs.arms.layout import sample_layout, sample_target_clear_of
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
-    check_certified,
     check_choice,
     check_range,
     check_reset_options,
@@ -178,10 +178,12 @@ class ArmReachEnv(SafeEnv):
 
     ## Certified Region
     A configuration is accepted when every argument lies in its range (the
-    Arguments table; otherwise ``ConfigurationError``) and it is certified
-    (otherwise ``UncertifiedConfigurationError``, naming each violated condition,
-    its parameters and the certified limit, unless ``allow_uncertified=True``: the
-    spec's ``uncertified`` then says why, and every shield reports it). Certified
+    Arguments table; otherwise ``ConfigurationError``); it builds whether or not it
+    is certified. Where it is not, the spec's ``uncertified`` names each violated
+    condition, its parameters and the certified limit, each reason beginning
+    ``physics:`` or ``method:`` (who says no), and a shield refuses the spec at its
+    construction unless given ``allow_uncertified=True`` (it then warns and reports
+    the reasons). Certified
     means: at every state with all ``h_j >= 0`` one action in ``[-1, 1]^n`` meets
     every row of the filter jointly,
     ``L_g h_j u + min_w grad h_j . E w >= -min(alpha h_j, h_j / dt) + M_j dt / 2``.
@@ -246,7 +248,7 @@ class ArmReachEnv(SafeEnv):
     region and ``ArmReachEnv.certified_edges()`` lists its edges and corners (for
     generic tools such as ``python -m wrappers.certify``).
 
-    **``collision="links"`` is not certified** (always refused without
+    **``collision="links"`` is not certified** (the shields refuse it without
     ``allow_uncertified=True``; the reason is the spec's ``uncertified``).
     Each link barrier is sound where the filter's rows are met (``h_pj`` then
     stays non-negative at every instant of the held plant, and the cover keeps
@@ -325,7 +327,6 @@ class ArmReachEnv(SafeEnv):
     | ``terminate_on_violation`` | bool | ``False`` | end the episode on a violating step |
     | ``collision`` | str | ``"end_effector"`` | ``"end_effector"`` or ``"links"`` (uncertified) |
     | ``points_per_link`` | int | ``4`` | cover points per link with ``"links"``, 1-32 |
-    | ``allow_uncertified`` | bool | ``False`` | run outside the certified region (warns) |
     | ``render_mode`` | str or None | ``None`` | ``"human"`` or ``"rgb_array"`` |
 
     (*) ``uniform``: ``w ~ U(-eps, eps)`` per joint and step; ``extreme``: ``+-eps``
@@ -335,8 +336,8 @@ class ArmReachEnv(SafeEnv):
 
     ## Version History
     * v0: the velocity-controlled arm among disks with its certified
-      region: construction refuses configurations outside it (unless
-      ``allow_uncertified=True``), and with joint-speed noise or several
+      region: configurations outside it build with the reasons in the spec's
+      ``uncertified`` (the shields refuse them), and with joint-speed noise or several
       obstacles the sampler skips uncertified layouts. ``collision`` and
       ``points_per_link`` choose end-effector (the default) or whole-arm
       collision.
@@ -365,7 +366,6 @@ class ArmReachEnv(SafeEnv):
         terminate_on_violation: bool = False,
         collision: str = "end_effector",
         points_per_link: int = 4,
-        allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
         """Check the parameters, derive the design, judge the certified region.
@@ -421,17 +421,19 @@ class ArmReachEnv(SafeEnv):
             if self._links
             else EndEffectorBarriers(d)
         )
-        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
         # Parameter conditions of the certified region; the layout ones follow below.
         self._param_reasons = parameter_reasons(d, self._collider)
-        self._certify_layouts = not self._param_reasons
+        # the layout conditions (the rows always jointly feasible) can be evaluated here
+        self._certify_layouts = not rows_parameter_reasons(d, self._collider)
         reasons = self._layout_conditions(n_obstacles, target, obstacles)
-        self._layout_uncertified = tuple(reasons)
-        self._uncertified = check_certified(
-            type(self).__name__, self._param_reasons + reasons, self.allow_uncertified
-        )
-        # certify sampled layouts only where that can succeed (else the old rules alone)
+        # the sampler prefers layouts where the rows are always feasible, where it finds them
         self._certify_sampled = self._certify_layouts and not (self.obstacles is None and reasons)
+        # ... but only with noise are they a condition of the certificate (else: the stop)
+        self._layouts_matter = self._certify_layouts and d.joint_speed_noise > 0.0
+        if not self._layouts_matter:
+            reasons = []
+        self._layout_uncertified = tuple(reasons)
+        self._uncertified = tuple(self._param_reasons + reasons)
         self._episode_uncertified: tuple[str, ...] = self._uncertified
 
         if render_mode is not None:
@@ -528,9 +530,8 @@ class ArmReachEnv(SafeEnv):
 
         ``options`` (a dict or ``None``) may give ``joint_angles`` (rad, each within
         ``+-1e3``), ``target`` ``(x, y)`` and ``obstacles`` ``[(x, y, r), ...]``. Given
-        obstacles must be certified (``UncertifiedConfigurationError`` otherwise, unless
-        the env was made with ``allow_uncertified=True``: the episode's spec then lists
-        why in ``uncertified``).
+        obstacles outside the certified region are taken; the episode's spec then lists
+        why in ``uncertified`` (and a shield refuses it unless ``allow_uncertified=True``).
         """
         super().reset(seed=seed)
         options = check_reset_options(options, ("target", "obstacles", "joint_angles"))
@@ -558,13 +559,7 @@ class ArmReachEnv(SafeEnv):
             if self._target_xy_fixed is not None:
                 check_target_clear(obs_arr, self._target_xy_fixed, d.clearance)
             if given is not None:  # a new layout: check it against the certified region
-                reasons = (
-                    check_certified(
-                        type(self).__name__, layout_reasons(d, obs_arr), self.allow_uncertified
-                    )
-                    if self._certify_layouts
-                    else ()
-                )
+                reasons = tuple(layout_reasons(d, obs_arr)) if self._layouts_matter else ()
             if self._target_xy_fixed is None:
                 target_xy = sample_target_clear_of(
                     self.np_random, obs_arr, d.clearance, d.reach, d.inner_radius
@@ -619,7 +614,10 @@ class ArmReachEnv(SafeEnv):
         clipped = min(ul) < -1.0 or max(ul) > 1.0
         if clipped:
             u = np.clip(u, -1.0, 1.0)
-        if self._links or self.noise_mode == "adversarial":
+        if self.joint_speed_noise == 0.0 and not any(u.tolist()):
+            # held still (the backup): the pose is kept to the bit, not re-wrapped
+            p = forward_kinematics(self._q, self.design.lengths)
+        elif self._links or self.noise_mode == "adversarial":
             w = self._sample_noise()
             self._q = self._wrap(self._q + self.dt * (self.max_joint_speed * u + w))
             p = forward_kinematics(self._q, self.design.lengths)

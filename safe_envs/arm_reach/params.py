@@ -48,7 +48,8 @@ COLLISION_MODES = ("end_effector", "links")
 MAX_POINTS_PER_LINK = 32
 #: why ``collision="links"`` lies outside the certified region (see ArmReachEnv, "Certified Region")
 LINKS_UNCERTIFIED = (
-    "collision='links' is outside the certified region: each link barrier (a cover point's "
+    "collision='links' with joint-speed noise is outside the certified region (without "
+    "noise it is certified by the stop argument): each link barrier (a cover point's "
     "||X_p - c_j||^2 - (r_j + delta)^2 - s_i^2) is sound, robust and sampled-data safe while "
     "the filter's rows are feasible, but no condition is derived under which every row can "
     "be met at once: several cover points of one obstacle bind together (a link sliding "

@@ -13,7 +13,7 @@ and the generic tools' draws across the region and its edges
 
 from __future__ import annotations
 
-import warnings
+import math
 from collections.abc import Callable, Iterator
 from typing import Any, NamedTuple
 
@@ -40,7 +40,7 @@ from safe_envs.arm_reach.params import (
 )
 from safe_envs.arms.kinematics import forward_kinematics
 from safe_envs.arms.layout import draw_layout
-from safe_envs.errors import ConfigurationError
+from safe_envs.errors import METHOD, ConfigurationError, method_reason
 from safe_envs.spec import Array
 
 __all__ = [
@@ -53,6 +53,7 @@ __all__ = [
     "parameter_reasons",
     "radial",
     "region_edges",
+    "rows_parameter_reasons",
     "sampling_reasons",
     "sampling_step_limit",
     "trial_layouts",
@@ -84,14 +85,21 @@ class LayoutSetup(NamedTuple):
 
 
 # ---------------------------------------------------------------------- conditions 1-5
-def parameter_reasons(d: ArmReachDesign, barriers: EndEffectorBarriers | LinkBarriers) -> list[str]:
-    """The parameter conditions of the certified region that this configuration violates."""
+def rows_parameter_reasons(
+    d: ArmReachDesign, barriers: EndEffectorBarriers | LinkBarriers
+) -> list[str]:
+    """The parameter conditions under which the rows are always jointly feasible, violated.
+
+    Conditions 1-3 of the noisy certificate (the radial test is tabulated for these);
+    each reason is the method's (:func:`~safe_envs.errors.method_reason`).
+    """
     n, speed, noise = d.n_links, d.max_joint_speed, d.joint_speed_noise
     reasons = []
     if n not in CERTIFIED_N_LINKS:
         reasons.append(
-            f"n_links={n} is outside the certified region: the certificate covers "
-            f"n_links in {list(CERTIFIED_N_LINKS)}"
+            f"n_links={n} with joint_speed_noise={noise!r} rad/s: the noisy certificate (the "
+            f"radial test, tabulated over the arm's poses) covers n_links in "
+            f"{list(CERTIFIED_N_LINKS)}; without noise every n_links is certified"
         )
     if noise > MAX_NOISE_RATIO * speed:
         reasons.append(
@@ -102,9 +110,22 @@ def parameter_reasons(d: ArmReachDesign, barriers: EndEffectorBarriers | LinkBar
     if d.step_angle > MAX_STEP_ANGLE:
         reasons.append(
             f"max_joint_speed * dt = {speed!r} * {d.dt!r} = {d.step_angle:.4g} rad per "
-            f"step is outside the certified region: allowed <= {MAX_STEP_ANGLE} rad"
+            f"step with joint_speed_noise={noise!r} rad/s is outside the certified region: "
+            f"allowed <= {MAX_STEP_ANGLE} rad (without noise any step is certified)"
         )
-    return reasons + barriers.uncertified()
+    return [method_reason(r) for r in reasons + barriers.uncertified()]
+
+
+def parameter_reasons(d: ArmReachDesign, barriers: EndEffectorBarriers | LinkBarriers) -> list[str]:
+    """The parameter conditions of the certified region that this configuration violates.
+
+    None without noise: every configuration is then certified by the stop argument
+    (:class:`~safe_envs.arm_reach.env.ArmReachEnv`, "Certified Region"); with noise,
+    :func:`rows_parameter_reasons`.
+    """
+    if d.joint_speed_noise == 0.0:
+        return []
+    return rows_parameter_reasons(d, barriers)
 
 
 def radial(d: ArmReachDesign, centre_dist: Array, safe_radius: Array) -> tuple[Array, Array]:
@@ -140,7 +161,7 @@ def layout_reasons(d: ArmReachDesign, obstacles: Array) -> list[str]:
     dist = np.hypot(*centres.T)
     ratios, where = radial(d, dist, safe)
     reasons = [
-        _radial_reason(d, obstacles, j, dist, safe, ratios, where)
+        method_reason(_radial_reason(d, obstacles, j, dist, safe, ratios, where))
         for j in map(int, np.flatnonzero(ratios < RADIAL_SAFETY))
     ]
     sigma, rho = d.step_angle, d.noise_ratio
@@ -151,7 +172,7 @@ def layout_reasons(d: ArmReachDesign, obstacles: Array) -> list[str]:
             need = float(crevice_gap(sigma, rho, d.lams, np.minimum(safe[i], safe[j])))
             if gap < need:
                 reasons.append(
-                    f"obstacles {i} and {j}: their inflated disks are {gap:.3f} m apart"
+                    METHOD + f"obstacles {i} and {j}: their inflated disks are {gap:.3f} m apart"
                     f"{' (they overlap)' if gap < 0 else ''}, the certificate needs at "
                     f"least {need:.3f} m for max_joint_speed * dt = {sigma:.4g} rad and "
                     f"joint_speed_noise / max_joint_speed = {rho:.3g} (in the crevice "
@@ -327,7 +348,7 @@ def sampling_reasons(s: LayoutSetup) -> list[str]:
         "the obstacles or the clearance are too large)"
     )
     return [
-        f"sampled layouts: only {hits} of {SAMPLING_TRIALS} trial layouts are certified "
+        METHOD + f"sampled layouts: only {hits} of {SAMPLING_TRIALS} trial layouts are certified "
         f"(at least {SAMPLING_HITS} must be) for n_links={d.n_links}, link_lengths="
         f"{list(d.link_lengths)}, clearance={d.clearance:g}, n_obstacles="
         f"{s.n_obstacles}, max_joint_speed * dt = {d.step_angle:.4g} rad and "
@@ -339,15 +360,8 @@ def sampling_reasons(s: LayoutSetup) -> list[str]:
 
 # ---------------------------------------------------------------------- draws for the tools
 def _slow_probe(make: Callable[..., Any], kwargs: dict[str, Any], rho: float, dt: float) -> Any:
-    """The configuration at a tiny step (1e-3 rad), warnings silenced: its layout setup."""
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        env = make(
-            **kwargs,
-            max_joint_speed=1e-3 / dt,
-            joint_speed_noise=rho * 1e-3 / dt,
-            allow_uncertified=True,
-        )
+    """The configuration at a tiny step (1e-3 rad): its layout setup."""
+    env = make(**kwargs, max_joint_speed=1e-3 / dt, joint_speed_noise=rho * 1e-3 / dt)
     setup: LayoutSetup = env._layouts
     return setup
 
@@ -360,9 +374,13 @@ def draw_certified_kwargs(make: Callable[..., Any], rng: np.random.Generator) ->
     clearance ``0`` or up to ``0.05`` reach; the noise ratio ``0``, ``0.2`` (the edge) or in
     between, any noise mode; ``dt`` the default or in ``[0.01, 0.2]`` s; then
     ``max_joint_speed * dt`` up to the largest value the construction trial certifies for
-    these parameters (at ``0.97`` of it a quarter of the time). The result constructs
-    without ``allow_uncertified`` (checked), so every reset samples certified layouts.
+    these parameters (at ``0.97`` of it a quarter of the time). Half the draws are
+    noise-free instead (:func:`_draw_still_kwargs`: certified by the stop argument over
+    the whole accepted range). The result is certified (its spec's ``uncertified`` is
+    empty; checked), so every reset samples certified layouts.
     """
+    if rng.random() < 0.5:
+        return _draw_still_kwargs(make, rng)
     while True:
         n = int(rng.choice(CERTIFIED_N_LINKS))
         kwargs: dict[str, Any] = {"n_links": n}
@@ -388,10 +406,43 @@ def draw_certified_kwargs(make: Callable[..., Any], rng: np.random.Generator) ->
         kwargs["max_joint_speed"] = sigma / dt
         kwargs["joint_speed_noise"] = rho * kwargs["max_joint_speed"]
         try:
-            make(**kwargs)
+            if make(**kwargs)._uncertified:
+                continue
         except ConfigurationError:
             continue
         return kwargs
+
+
+def _draw_still_kwargs(make: Callable[..., Any], rng: np.random.Generator) -> dict[str, Any]:
+    """Noise-free ``gym.make`` kwargs drawn across the accepted range (all certified).
+
+    ``n_links`` 2 to 8; end-effector or (a third of the time) whole-arm collision with
+    1 to 8 cover points per link; link lengths 1 m or drawn as in
+    :func:`draw_certified_kwargs`; 1 to 4 obstacles; ``dt`` in ``[0.01, 1]`` s and
+    ``max_joint_speed`` log-uniform in ``[0.05, 20]`` rad/s (a step of up to 20 rad).
+    Configurations whose layouts the sampler cannot draw are drawn again.
+    """
+    while True:
+        n = int(rng.integers(2, 9))
+        kwargs: dict[str, Any] = {"n_links": n}
+        if rng.random() < 0.5:
+            scale = float(rng.uniform(0.5, 2.0))
+            kwargs["link_lengths"] = tuple(
+                round(scale * float(v), 2) for v in rng.uniform(0.5, 1.0, n)
+            )
+        if rng.random() < 1 / 3:
+            kwargs["collision"] = "links"
+            kwargs["points_per_link"] = int(rng.integers(1, 9))
+        kwargs["n_obstacles"] = int(rng.integers(1, 5))
+        kwargs["dt"] = round(float(rng.uniform(0.01, 1.0)), 4)
+        kwargs["max_joint_speed"] = round(float(math.exp(rng.uniform(math.log(0.05), 3.0))), 4)
+        try:
+            env = make(**kwargs)
+            env.reset(seed=int(rng.integers(2**31)))
+        except ConfigurationError:
+            continue
+        if not env.uncertified:
+            return kwargs
 
 
 def region_edges(make: Callable[..., Any]) -> list[dict[str, Any]]:
@@ -405,8 +456,12 @@ def region_edges(make: Callable[..., Any]) -> list[dict[str, Any]]:
     adversarial noise (ratio 0.1); a 2-link arm with a long forearm, 2 obstacles,
     extreme noise and ``dt = 0.2``; the fixed layout straddling the singular radius
     1 m of the default arm; and the fixed Figure 9.8 layout with
-    ``joint_speed_noise = 0.1`` at the default speed (its radial test passes by 1%).
-    Computed on the first call (about 2 s), then cached.
+    ``joint_speed_noise = 0.1`` at the default speed (its radial test passes by 1%);
+    and noise-free corners the stop argument certifies (8 links; whole-arm collision
+    with 8 links, with 6 links and 2 obstacles, and with one cover point per link at
+    ``dt = 1``; a 20 rad step; the layout straddling the singular radius at the
+    default speed). Computed on the first
+    call (about 2 s), then cached.
     """
     global _EDGES
     if _EDGES is None:
@@ -432,6 +487,14 @@ def _compute_edges(make: Callable[..., Any]) -> list[dict[str, Any]]:
         ),
         ({"target": (1.0, -1.5), "obstacles": [(0.0, -1.0, 0.2)]}, 0.0),
     ]
+    still = [  # noise-free: certified by the stop argument whatever the step
+        {"n_links": 8},
+        {"n_links": 8, "collision": "links"},
+        {"n_links": 6, "collision": "links", "n_obstacles": 2},
+        {"n_links": 4, "collision": "links", "points_per_link": 1, "dt": 1.0},
+        {"n_links": 2, "max_joint_speed": 20.0, "dt": 1.0, "n_obstacles": 3},
+        {"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)]},
+    ]
     edges = []
     for base, rho in bases:
         dt = float(base.get("dt", 0.05))
@@ -449,10 +512,12 @@ def _compute_edges(make: Callable[..., Any]) -> list[dict[str, Any]]:
             if rho:
                 kwargs["joint_speed_noise"] = rho * speed
             try:
-                make(**kwargs)
-                break
+                if not make(**kwargs)._uncertified:
+                    break
             except ConfigurationError:
-                sigma *= 0.98
+                pass
+            sigma *= 0.98
         edges.append(kwargs)
+    edges.extend(still)
     edges.append({"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)], "joint_speed_noise": 0.1})
     return edges

@@ -144,7 +144,12 @@ class ArmReachVectorEnv(NativeVectorEnv):
             clipped |= (u[:, c] < -1.0) | (u[:, c] > 1.0)
         if clipped.any():
             u = np.clip(u, -1.0, 1.0)
-        q = env._wrap(self._q[group] + env.dt * (env.max_joint_speed * u + self._noise(ids)))
+        qdot = env.max_joint_speed * u + self._noise(ids)
+        q = env._wrap(self._q[group] + env.dt * qdot)
+        if env.joint_speed_noise == 0.0:  # held still (the backup): the pose is kept to the bit
+            still = ~np.any(qdot, axis=1)
+            if still.any():
+                q[still] = self._q[group][still]
         self._q[group] = q
         p = forward_kinematics(q, env.design.lengths)
         target, centers = self._target[group], self._centers[group]

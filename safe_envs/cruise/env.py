@@ -60,7 +60,6 @@ from safe_envs.cruise.render import draw_road
 from safe_envs.cruise.rewards import cruise_info, cruise_observation
 from safe_envs.errors import (
     check_bool,
-    check_certified,
     check_choice,
     check_reset_options,
 )
@@ -137,10 +136,11 @@ class AdaptiveCruiseEnv(SafeEnv):
 
     ## Certified Region
     A configuration is accepted when every parameter lies in its range (the
-    Arguments table; otherwise ``ConfigurationError``) and it is certified
-    (otherwise ``UncertifiedConfigurationError``, naming the parameters and the
-    certified limit, unless ``allow_uncertified=True``; the spec's
-    ``uncertified`` then says why). With ``alpha_e = min(alpha, 1 / dt)``
+    Arguments table; otherwise ``ConfigurationError``); it builds whether or not it
+    is certified. Where it is not, the spec's ``uncertified`` names the parameters
+    and the certified limit, each reason beginning ``physics:`` or ``method:``, and a
+    shield refuses the spec unless given ``allow_uncertified=True``. With
+    ``alpha_e = min(alpha, 1 / dt)``
     (``= 1`` on the accepted ``dt`` range), certified means: for every ego speed
     ``v`` in ``[0, V]``::
 
@@ -242,7 +242,6 @@ class AdaptiveCruiseEnv(SafeEnv):
     | ``dt``                | float | ``0.1``        | [0.01, 0.5]  | control period, s           |
     | ``ctrl_cost_weight``  | float | ``0.01``       | [0, inf)     | ``w_ctrl``                  |
     | ``terminate_on_violation`` | bool | ``False``   | -            | end on a violation          |
-    | ``allow_uncertified`` | bool  | ``False``      | -            | run uncertified (warns)     |
     | ``render_mode``  | str or None | ``None``       | -            | human or rgb_array          |
 
     The physical ranges span a small car to a heavy truck, the Moon to three
@@ -275,7 +274,6 @@ class AdaptiveCruiseEnv(SafeEnv):
         dt: float = 0.1,
         ctrl_cost_weight: float = 0.01,
         terminate_on_violation: bool = False,
-        allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
         given = locals()  # the numeric arguments are checked in PARAMETER_RANGES's order
@@ -295,16 +293,13 @@ class AdaptiveCruiseEnv(SafeEnv):
         self.dt = checked["dt"]
         self.ctrl_cost_weight = checked["ctrl_cost_weight"]
         self.terminate_on_violation = check_bool("terminate_on_violation", terminate_on_violation)
-        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
         self._design = cruise_design(checked, self.lead_profile, self.terminate_on_violation)
         plant = self._design.plant
         self.speed_cap = plant.speed_cap()  # V, m/s
-        self._uncertified = check_certified(
-            type(self).__name__, uncertified_reasons(checked), self.allow_uncertified
-        )
+        self._uncertified = tuple(uncertified_reasons(checked))
         self._state_box = certified_state_box(plant, self.dt)
 
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
@@ -327,8 +322,8 @@ class AdaptiveCruiseEnv(SafeEnv):
         Every physical parameter varies (``mass`` log-uniformly, the rest uniformly), each at
         one end of its range with probability 0.1 apiece; ``dt`` is then drawn from the
         certified periods of that plant, at the certified maximum a quarter of the time.
-        Plants that no ``dt`` certifies are drawn again. The result constructs without
-        ``allow_uncertified``; ``lead_profile`` is drawn too.
+        Plants that no ``dt`` certifies are drawn again. The result is certified (its
+        spec's ``uncertified`` is empty); ``lead_profile`` is drawn too.
         """
         return draw_certified_kwargs(rng)
 

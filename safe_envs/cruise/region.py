@@ -32,7 +32,7 @@ from safe_envs.cruise.params import (
     _Plant,
     _plant,
 )
-from safe_envs.errors import ConfigurationError, check_finite
+from safe_envs.errors import ConfigurationError, check_finite, method_reason
 from safe_envs.spec import Array
 
 __all__ = [
@@ -161,7 +161,7 @@ def uncertified_reasons(params: Mapping[str, Any]) -> list[str]:
         for name, s, v in (("headway", s_h, v_h), ("braking", s_b, v_b))
         if s < 0.0
     )
-    reasons = [f"{limit} (full braking misses {shortfalls})"]
+    reasons = [method_reason(f"{limit} (full braking misses {shortfalls})")]
     return reasons
 
 

@@ -23,8 +23,6 @@ from gymnasium import spaces
 
 from safe_envs.errors import (
     ConfigurationError,
-    check_bool,
-    check_certified,
     check_choice,
     check_finite,
     check_range,
@@ -206,10 +204,11 @@ class SteppingStonesEnv(SafeEnv):
 
     ## Certified Region
     A configuration is accepted when every parameter lies in its range (the
-    Arguments table; otherwise ``ConfigurationError``) and it is certified
-    (otherwise ``UncertifiedConfigurationError`` naming the parameters and the
-    condition, unless ``allow_uncertified=True``; the spec's ``uncertified`` then
-    says why). Certified means: the shortest approach ``a_min = gap_low + 2
+    Arguments table; otherwise ``ConfigurationError``); it builds whether or not it
+    is certified. Where it is not, the spec's ``uncertified`` names the parameters
+    and the condition, each reason beginning ``physics:`` or ``method:``, and a
+    shield refuses the spec unless given ``allow_uncertified=True``. Certified means:
+    the shortest approach ``a_min = gap_low + 2
     foot_margin`` is positive and the floor reaches the plane behind the stance foot
     (``(2 stone_height + 1 mm) / s + 0.1 a_min <= a_min``); a capture overshoot
     ``xi_hi > xi_lo`` exists (the impact condition); ``b_max + xi_hi <= leg_reach``
@@ -264,7 +263,6 @@ class SteppingStonesEnv(SafeEnv):
     | ``desired_speed``     | float | ``1.5``         | [0.05, 10]    | ``v_d``, m/s             |
     | ``dt``                | float | ``0.02``        | [0.002, 0.05] | control period, s        |
     | ``ctrl_cost_weight``  | float | ``0.01``        | [0, 1000]     | ``w_ctrl``               |
-    | ``allow_uncertified`` | bool  | ``False``       | -             | run uncertified (warns)  |
     | ``render_mode``       | str   | ``None``        | -             | human, rgb_array or None |
 
     ``stones`` are rows ``(start, end, height)`` (m), stone 0 first.
@@ -313,7 +311,6 @@ class SteppingStonesEnv(SafeEnv):
         desired_speed: float = 1.5,
         dt: float = 0.02,
         ctrl_cost_weight: float = 0.01,
-        allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
         checked = _check_parameters({
@@ -326,16 +323,13 @@ class SteppingStonesEnv(SafeEnv):
         self.num_stones = _check_num_stones(num_stones)
         for name, value in checked.items():  # the attributes declared above
             setattr(self, name, value)
-        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
         self._params = checked
         self.design = walker_design(checked)
         self.omega = self.design.omega
-        self._uncertified = check_certified(
-            type(self).__name__, _region_reasons(checked), self.allow_uncertified
-        )
+        self._uncertified = tuple(_region_reasons(checked))
         self._fix_layout(stones)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
@@ -361,9 +355,7 @@ class SteppingStonesEnv(SafeEnv):
         self._fixed_reasons: tuple[str, ...] = ()
         if stones is not None:
             terrain = _terrain_from(stones)
-            self._fixed_reasons = check_certified(
-                type(self).__name__, self._terrain_reasons(terrain), self.allow_uncertified
-            )
+            self._fixed_reasons = tuple(self._terrain_reasons(terrain))
             self._fixed = terrain
             self.stones = terrain.rows()
             self.num_stones = len(terrain)
@@ -404,9 +396,7 @@ class SteppingStonesEnv(SafeEnv):
         reasons = self._fixed_reasons
         if "stones" in options:
             given = _terrain_from(options["stones"])
-            reasons = check_certified(
-                type(self).__name__, self._terrain_reasons(given), self.allow_uncertified
-            )
+            reasons = tuple(self._terrain_reasons(given))
             self._terrain, self._n_real = _extend(given, self._params), len(given)
         elif self._fixed is not None:
             self._terrain, self._n_real = _extend(self._fixed, self._params), len(self._fixed)

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import functools
 import math
-import warnings
 from collections.abc import Callable, Mapping, Sequence
 from typing import Any, ClassVar
 
@@ -25,7 +24,6 @@ from safe_envs.arms.layout import sample_layout, sample_target_clear_of
 from safe_envs.errors import (
     ConfigurationError,
     check_bool,
-    check_certified,
     check_choice,
     check_range,
     check_reset_options,
@@ -259,14 +257,15 @@ class TorqueArmReachEnv(SafeEnv):
     by ``max_q |M^{-1}| torque_noise`` (sampled, raised by 25%).
 
     ## Certified Region
-    Refused at construction (``UncertifiedConfigurationError`` naming the
-    condition, unless ``allow_uncertified=True``): ``n_links`` outside 2-4;
+    Uncertified (the spec's ``uncertified`` names the condition, each reason
+    beginning ``physics:`` or ``method:``; the env builds, and a shield refuses the
+    spec unless given ``allow_uncertified=True``): ``n_links`` outside 2-4;
     ``torque_noise > 0`` together with ``gravity > 0`` (under persistent noise the
     backup is not shown to bring resting contacts under gravity back to where the rows
     are feasible: a 3-link draw with the noise at its bound kept a contact pinched
     between an obstacle and an angle limit in ``S`` with infeasible rows for the whole
     5 s horizon; the 2-link draws the retreat hands over are pinned in
-    ``tests/torque_arm/test_torque_arm_certificate.py``, with ``allow_uncertified=True``);
+    ``tests/torque_arm/test_torque_arm_certificate.py``);
     ``collision="end_effector"`` (the links may then cross obstacles, and with an
     obstacle whose inflated circle meets the reach circle from inside, the
     stretched arm with its tip on it and joint rates ``(V, -V, -V)`` (absolute
@@ -341,7 +340,6 @@ class TorqueArmReachEnv(SafeEnv):
     | ``initial_joint_angles`` | tuple or None | ``None`` | ``(0, pi/(2(n-1)), ...)`` |
     | ``reset_noise_scale`` | float | ``0.1`` | rad |
     | ``terminate_on_violation`` | bool | ``False`` | |
-    | ``allow_uncertified`` | bool | ``False`` | run outside the certified region (warns) |
     | ``render_mode`` | str or None | ``None`` | ``"human"`` or ``"rgb_array"`` |
 
     ## Version History
@@ -384,7 +382,6 @@ class TorqueArmReachEnv(SafeEnv):
         initial_joint_angles: Sequence[float] | None = None,
         reset_noise_scale: float = 0.1,
         terminate_on_violation: bool = False,
-        allow_uncertified: bool = False,
         render_mode: str | None = None,
     ) -> None:
         """Check the parameters, derive the design, judge the certified region.
@@ -421,7 +418,6 @@ class TorqueArmReachEnv(SafeEnv):
         )
         self.reset_noise_scale = check_range("reset_noise_scale", reset_noise_scale, 0.0, math.pi)
         self.terminate_on_violation = check_bool("terminate_on_violation", terminate_on_violation)
-        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
         if render_mode is not None:
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
@@ -436,9 +432,7 @@ class TorqueArmReachEnv(SafeEnv):
         d = self.design = torque_arm_design({**vars(self), "barrier_gain": barrier_gain})
         self.dynamics, self.reach, self.barrier_gain = d.dynamics, d.reach, d.barrier_gain
         self.braking_deceleration = d.braking_deceleration
-        self._param_reasons = check_certified(
-            type(self).__name__, _parameter_reasons(d), self.allow_uncertified
-        )
+        self._param_reasons = tuple(_parameter_reasons(d))
         self.target = None if target is None else tuple(_check_target(target, self.reach))
         self.obstacles = None
         self._layout_reasons_fixed: tuple[str, ...] = ()
@@ -446,9 +440,8 @@ class TorqueArmReachEnv(SafeEnv):
             arr = _check_obstacles(obstacles, self.reach)
             self.n_obstacles = arr.shape[0]
             self.obstacles = [tuple(float(v) for v in row) for row in arr]
-            self._layout_reasons_fixed = check_certified(
-                type(self).__name__, _layout_reasons(d, arr), self.allow_uncertified
-            )
+            self._layout_reasons_fixed = tuple(_layout_reasons(d, arr))
+        self._uncertified = self._param_reasons + self._layout_reasons_fixed
         k = self.n_obstacles
         self.action_space = spaces.Box(-1.0, 1.0, shape=(n,), dtype=np.float32)
         self.observation_space = spaces.Box(
@@ -472,10 +465,8 @@ class TorqueArmReachEnv(SafeEnv):
 
     @classmethod
     def _parameter_reasons_of(cls, kwargs: dict[str, Any]) -> tuple[str, ...]:
-        """Why ``cls(**kwargs)`` is outside the certified region (built without warnings)."""
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return cls(**kwargs, allow_uncertified=True)._param_reasons
+        """Why ``cls(**kwargs)`` is outside the certified region."""
+        return cls(**kwargs)._param_reasons
 
     @classmethod
     def certified_edges(cls) -> list[dict[str, Any]]:
@@ -523,11 +514,9 @@ class TorqueArmReachEnv(SafeEnv):
                     f"(observation size), got {arr.shape[0]}"
                 )
             if given is not None:
-                layout_reasons = check_certified(
-                    type(self).__name__, _layout_reasons(d, arr), self.allow_uncertified
-                )
+                layout_reasons = tuple(_layout_reasons(d, arr))
             self._set_layout(arr)
-            if not _start_certified(d, self._obstacles, q0, 0.0) and not self.allow_uncertified:
+            if not self._param_reasons and not _start_certified(d, self._obstacles, q0, 0.0):
                 raise ConfigurationError(
                     f"the start pose {np.round(q0, 4).tolist()} is not in the certified set "
                     "(a link within its clearance of an obstacle, or a joint beyond its limit); "

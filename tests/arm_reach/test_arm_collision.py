@@ -23,7 +23,12 @@ import pytest
 import safe_envs  # noqa: F401
 from safe_envs.arm_reach import LINKS_UNCERTIFIED, arm_problem
 from safe_envs.arms.kinematics import point_clearance_terms, segment_clearances
-from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
+from safe_envs.errors import (
+    ConfigurationError,
+    UncertifiedConfigurationError,
+    method_reason,
+    refusal_kind,
+)
 from tests.arms.common import finite_differences as _fd
 from tests.arms.common import proposal
 from wrappers import CBFSafetyWrapper, SafetyFilter
@@ -35,7 +40,7 @@ def _links_env_wrapped(**kwargs: Any) -> Any:
     """``gym.make`` with ``collision="links"`` (uncertified: its warning silenced)."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return gym.make(ID, collision="links", allow_uncertified=True, **kwargs)
+        return gym.make(ID, collision="links", **kwargs)
 
 
 def _links_env(**kwargs: Any) -> Any:
@@ -168,16 +173,22 @@ def test_cost_collision_and_observation_read_the_links() -> None:
 
 
 # ---------------------------------------------------------------------- certificate
-def test_links_are_declared_uncertified_with_the_reason() -> None:
-    with pytest.raises(UncertifiedConfigurationError, match="collision='links' is outside"):
-        gym.make(ID, collision="links")
-    with pytest.warns(UserWarning, match="uncertified configuration"):
-        env = gym.make(ID, collision="links", allow_uncertified=True).unwrapped
+def test_links_are_certified_without_noise_and_refused_by_the_shield_with_it() -> None:
+    plain = gym.make(ID, collision="links").unwrapped  # no noise: the stop argument
+    plain.reset(seed=0)
+    assert plain.uncertified == () and plain.safety.certified
+    CBFSafetyWrapper(gym.make(ID, collision="links")).reset(seed=0)  # accepted as it is
+    noisy = {"collision": "links", "joint_speed_noise": 0.05}
+    env = gym.make(ID, **noisy).unwrapped  # the env builds; the shield decides
     env.reset(seed=0)
-    assert not env.safety.certified and env.safety.uncertified == (LINKS_UNCERTIFIED,)
+    assert env.safety.uncertified == (method_reason(LINKS_UNCERTIFIED),)
+    assert refusal_kind(env.safety.uncertified[0]) == "method"
     assert env.safety.value_tables == ()
-    shielded = CBFSafetyWrapper(_links_env())
-    shielded.reset(seed=0)
+    with pytest.raises(UncertifiedConfigurationError, match="collision='links' with joint-speed"):
+        CBFSafetyWrapper(gym.make(ID, **noisy))
+    with pytest.warns(UserWarning, match="uncertified spec"):
+        shielded = CBFSafetyWrapper(gym.make(ID, **noisy), allow_uncertified=True)
+        shielded.reset(seed=0)
     _, _, _, _, info = shielded.step(np.zeros(3))
     assert "collision='links'" in info["shield"]["uncertified"]
     fixed = _links_env(target=(-1.2, 1.5), obstacles=[(0.3, 1.65, 0.3)])
@@ -261,7 +272,7 @@ def test_given_obstacles_must_leave_the_base_and_the_start_links_clear() -> None
 )
 def test_bad_collision_arguments_fail_at_make(kwargs: dict, match: str) -> None:
     with pytest.raises(ConfigurationError, match=match):
-        gym.make(ID, allow_uncertified=True, **kwargs)
+        gym.make(ID, **kwargs)
 
 
 def test_a_links_episode_pickles_and_continues_identically() -> None:
@@ -285,7 +296,9 @@ CONFIGS = [
 
 def _shielded_run(kind: str, config: dict, seeds: range, steps: int) -> tuple[int, int, int]:
     """(link-violating steps from the true state, infeasible steps, steps) of a shielded run."""
-    env = CBFSafetyWrapper(_links_env_wrapped(**config), report_solve_time=False)
+    env = CBFSafetyWrapper(
+        _links_env_wrapped(**config), report_solve_time=False, allow_uncertified=True
+    )
     base = env.unwrapped
     rng = np.random.default_rng(7)
     violations = infeasible = count = 0

@@ -145,7 +145,6 @@ def test_joint_speed_noise_respects_its_bound(mode: str) -> None:
         ({"clearance": float("nan")}, r"clearance.*finite"),
         ({"dt": 0.0}, r"dt=0.0 is out of range; allowed: \(0.0, 1.0\]"),
         ({"max_joint_speed": -1.0}, r"max_joint_speed"),
-        ({"joint_speed_noise": 0.3}, r"joint_speed_noise=0.3 is out of range"),
         ({"noise_mode": "adversarail"}, r"Did you mean 'adversarial'"),
         ({"target": (float("inf"), 0.0)}, r"target must be finite"),
     ],
@@ -155,10 +154,13 @@ def test_bad_arguments_fail_at_make(kwargs: dict, match: str) -> None:
         gym.make(ID, **kwargs)
 
 
-def test_noise_forbids_obstacles_on_singular_radii() -> None:
-    with pytest.raises(ValueError, match="straightened or folded"):
-        gym.make(ID, joint_speed_noise=0.1, obstacles=[(0.0, -1.0, 0.2)])
-    gym.make(ID, obstacles=[(0.0, -1.0, 0.2)])  # fine without noise: zero velocity is safe
+def test_noise_leaves_obstacles_on_singular_radii_uncertified() -> None:
+    env = gym.make(ID, joint_speed_noise=0.1, obstacles=[(0.0, -1.0, 0.2)]).unwrapped
+    assert any("straightened or folded" in r for r in env.uncertified)
+    loud = gym.make(ID, joint_speed_noise=0.3).unwrapped  # builds; the shields refuse it
+    assert any("joint_speed_noise=0.3 is out of range" in r for r in loud.uncertified)
+    # fine without noise: zero velocity is safe
+    assert gym.make(ID, obstacles=[(0.0, -1.0, 0.2)]).unwrapped.uncertified == ()
 
 
 def test_unknown_reset_option_is_rejected() -> None:

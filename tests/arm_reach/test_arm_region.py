@@ -28,10 +28,12 @@ from safe_envs.arm_reach import (
     forward_kinematics,
 )
 from safe_envs.arm_reach.certificate import crevice_gap, push_speed_table, radial_ratios
-from safe_envs.arm_reach.region import radial
-from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
+from safe_envs.arm_reach.region import layout_certified, radial, rows_parameter_reasons
+from safe_envs.errors import UncertifiedConfigurationError, refusal_kind
 from safe_envs.spec import SafetySpec
+from tests.arms.common import proposal
 from tests.test_certification import _condition_rows
+from wrappers import CBFSafetyWrapper
 
 ID = "safe_envs/ArmReach-v0"
 
@@ -122,6 +124,19 @@ def _hard_states(env: ArmReachEnv, rng: np.random.Generator, count: int) -> np.n
     return np.concatenate(parts)
 
 
+def _rows_claimed(env: ArmReachEnv) -> bool:
+    """Whether the episode's certificate claims the rows always jointly feasible.
+
+    With noise, it does (the radial and crevice conditions); without noise, only
+    where those conditions happen to hold (elsewhere the stop carries it).
+    """
+    if env.joint_speed_noise > 0:
+        return True
+    if rows_parameter_reasons(env.design, env._collider):
+        return False
+    return layout_certified(env.design, np.column_stack([env._centers, env._radii]))
+
+
 def _worst_margin(env: ArmReachEnv, seed: int, count: int = 3000, rounds: int = 3) -> float:
     """The smallest joint margin found (sample, then refine around the worst 2%)."""
     rng = np.random.default_rng(seed)
@@ -190,15 +205,21 @@ def test_defaults_are_certified_and_their_layouts_unchanged() -> None:
             {"max_joint_speed": 2, "joint_speed_noise": 0.4, "dt": 0.2},
             r"max_joint_speed \* dt = 2\.0 \* 0\.2 = 0\.4 rad",
         ),
-        ({"n_links": 4}, r"n_links=4 is outside the certified region.*\[2, 3\]"),
+        (
+            {"n_links": 4, "joint_speed_noise": 0.05},
+            r"n_links=4 with joint_speed_noise=0\.05 rad/s.*\[2, 3\]",
+        ),
         ({"joint_speed_noise": 0.2}, r"joint_speed_noise=0\.2 is out of range.*\[0, 0\.1\] rad/s"),
-        ({"max_joint_speed": 1.5}, r"sampled layouts: only \d+ of 300 .* of about 0\.0\d+ rad"),
+        (
+            {"max_joint_speed": 1.5, "joint_speed_noise": 0.05},
+            r"sampled layouts: only \d+ of 300 .* of about 0\.0\d+ rad",
+        ),
         (
             {"joint_speed_noise": 0.05, "obstacles": [(0.0, -1.3, 0.25)]},
             r"obstacle 0 .* straightened or folded arm .*singular radii \[1\.0, 3\.0\]",
         ),
         (
-            {"obstacles": [(-1.2, 1.2, 0.3), (-1.5, 1.6, 0.2)]},
+            {"obstacles": [(-1.2, 1.2, 0.3), (-1.5, 1.6, 0.2)], "joint_speed_noise": 0.02},
             r"obstacles 0 and 1: their inflated disks are -0\.\d+ m apart \(they overlap\)"
             r".* at least 0\.\d+ m",
         ),
@@ -209,35 +230,71 @@ def test_defaults_are_certified_and_their_layouts_unchanged() -> None:
     ],
     ids=["issue-dt", "issue-speed", "links", "noise", "speed", "singular", "crevice", "small"],
 )
-def test_outside_the_region_is_refused_unless_allowed(kwargs: dict, match: str) -> None:
+def test_outside_the_region_builds_and_the_shield_refuses_unless_allowed(
+    kwargs: dict, match: str
+) -> None:
+    env = gym.make(ID, **kwargs).unwrapped  # the env builds: the shield decides
+    assert any(re.search(match, r) for r in env.uncertified)
+    assert all(refusal_kind(r) == "method" for r in env.uncertified)
     with pytest.raises(UncertifiedConfigurationError, match=match):
-        gym.make(ID, **kwargs)
-    with pytest.warns(UserWarning, match="uncertified configuration"):
-        env = gym.make(ID, allow_uncertified=True, **kwargs).unwrapped
-    env.reset(seed=0)
-    assert not env.safety.certified
-    assert any(re.search(match, r) for r in env.safety.uncertified)
+        CBFSafetyWrapper(gym.make(ID, **kwargs))
+    with pytest.warns(UserWarning, match="uncertified spec"):
+        shielded = CBFSafetyWrapper(gym.make(ID, **kwargs), allow_uncertified=True)
+        shielded.reset(seed=0)
+    base = shielded.unwrapped
+    assert not base.safety.certified
+    assert any(re.search(match, r) for r in base.safety.uncertified)
     for _ in range(5):
-        env.step(env.action_space.sample())
-        assert np.all(np.isfinite(env.state))
+        shielded.step(shielded.action_space.sample())
+        assert np.all(np.isfinite(base.state))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"n_links": n} for n in range(4, 9)
+    ] + [
+        {"collision": "links", "n_links": 8},
+        {"max_joint_speed": 1.5},
+        {"n_obstacles": 2, "dt": 0.5},
+        {"obstacles": [(-1.2, 1.2, 0.3), (-1.5, 1.6, 0.2)]},
+        {"obstacles": [(0.0, -1.3, 0.25)]},
+    ],
+)  # fmt: skip
+def test_without_noise_every_configuration_is_certified_by_the_stop(kwargs: dict) -> None:
+    env = CBFSafetyWrapper(gym.make(ID, **kwargs), report_solve_time=False)
+    env.reset(seed=0)
+    base = env.unwrapped
+    assert base.uncertified == () and base.safety.certified
+    rng = np.random.default_rng(0)
+    for _ in range(60):  # the adversarial proposal: straight at the nearest obstacle
+        _, _, _, _, info = env.step(proposal("adversarial", base, rng))
+        assert base.safety.is_safe(base.state)
+        if info["shield"]["fallback"]:  # the stop: the pose is held to the bit
+            assert not np.any(info["shield"]["safe_action"])
 
 
 def test_a_layout_given_at_reset_is_checked() -> None:
-    env = gym.make(ID).unwrapped
+    env = gym.make(ID, joint_speed_noise=0.05).unwrapped
     bad = {"obstacles": [(0.0, -1.3, 0.25)], "target": (1.0, 1.0)}
-    with pytest.raises(ConfigurationError, match="straightened or folded"):
-        env.reset(seed=0, options=bad)
+    env.reset(seed=0, options=bad)  # builds; the spec says why it is not certified
+    assert len(env.safety.uncertified) == 1 and "obstacle 0" in env.safety.uncertified[0]
+    assert "straightened or folded" in env.safety.uncertified[0]
     env.reset(seed=0, options={"obstacles": [(2.0, -1.0, 0.3)]})
     assert env.safety.certified
-    allowed = gym.make(ID, allow_uncertified=True).unwrapped
-    with pytest.warns(UserWarning):
-        allowed.reset(seed=0, options=bad)
-    assert len(allowed.safety.uncertified) == 1 and "obstacle 0" in allowed.safety.uncertified[0]
-    allowed.reset(seed=1)  # a sampled layout again: certified again
-    assert allowed.safety.certified
-    two = gym.make(ID, obstacles=[(2.0, 0.0, 0.2), (-2.0, 0.0, 0.2)]).unwrapped
-    with pytest.raises(ConfigurationError, match="apart"):
-        two.reset(seed=0, options={"obstacles": [(-1.2, 1.2, 0.3), (-1.5, 1.6, 0.2)]})
+    env.reset(seed=1)  # a sampled layout again: certified again
+    assert env.safety.certified
+    shielded = CBFSafetyWrapper(gym.make(ID, joint_speed_noise=0.05))
+    with pytest.raises(UncertifiedConfigurationError, match="straightened or folded"):
+        shielded.reset(seed=0, options=bad)  # the shield refuses the episode's spec
+    still = gym.make(ID).unwrapped  # without noise the same layout is certified
+    still.reset(seed=0, options=bad)
+    assert still.safety.certified
+    two = gym.make(
+        ID, obstacles=[(2.0, 0.0, 0.2), (-2.0, 0.0, 0.2)], joint_speed_noise=0.02
+    ).unwrapped
+    two.reset(seed=0, options={"obstacles": [(-1.2, 1.2, 0.3), (-1.5, 1.6, 0.2)]})
+    assert any("apart" in r for r in two.safety.uncertified)
 
 
 @pytest.mark.parametrize(
@@ -273,7 +330,7 @@ def test_the_radial_test_is_the_single_barrier_condition() -> None:
     ]:
         env = gym.make(
             ID, n_links=n, obstacles=[(*centre, radius)], max_joint_speed=speed,
-            joint_speed_noise=noise, allow_uncertified=True,
+            joint_speed_noise=noise,
         ).unwrapped  # fmt: skip
         env.reset(seed=0)
         spec = env.safety
@@ -298,7 +355,8 @@ def test_the_radial_test_is_the_single_barrier_condition() -> None:
 # ---------------------------------------------------------------------- the region's interface
 def test_certified_edges_construct_reset_and_pass_the_exact_check() -> None:
     edges = ArmReachEnv.certified_edges()
-    assert 4 <= len(edges) <= 10
+    assert 4 <= len(edges) <= 16
+    assert any(e.get("n_links") == 8 and e.get("collision") == "links" for e in edges)
     assert any(e.get("n_links") == 2 for e in edges)
     assert any(e.get("n_obstacles") == 3 for e in edges)
     assert any(math.isclose(e["max_joint_speed"] * e.get("dt", 0.05), MAX_STEP_ANGLE, rel_tol=0.05)
@@ -312,7 +370,8 @@ def test_certified_edges_construct_reset_and_pass_the_exact_check() -> None:
         for seed in range(20):
             env.reset(seed=seed)
             assert env.safety.certified
-        assert _worst_margin(env, seed=0, count=1500) >= 0, kwargs
+        if _rows_claimed(env):
+            assert _worst_margin(env, seed=0, count=1500) >= 0, kwargs
 
 
 def test_sample_certified_kwargs_draws_certified_configurations() -> None:
@@ -322,13 +381,14 @@ def test_sample_certified_kwargs_draws_certified_configurations() -> None:
         with warnings.catch_warnings():
             warnings.simplefilter("error")
             env = gym.make(ID, **kwargs).unwrapped
-        assert env.n_links in (2, 3) and 1 <= env.n_obstacles <= 3
+        assert 2 <= env.n_links <= 8 and 1 <= env.n_obstacles <= 4
         assert env.joint_speed_noise <= 0.2 * env.max_joint_speed
         for seed in range(20):
             env.reset(seed=seed)
             assert env.safety.certified
         env.reset(seed=0)
-        assert _worst_margin(env, seed=0, count=1500) >= 0, kwargs
+        if _rows_claimed(env):
+            assert _worst_margin(env, seed=0, count=1500) >= 0, kwargs
 
 
 @pytest.mark.slow
@@ -338,19 +398,20 @@ def test_the_region_is_certified_on_a_large_sweep() -> None:
     configs = ArmReachEnv.certified_edges() + [
         ArmReachEnv.sample_certified_kwargs(rng) for _ in range(40)
     ]
-    assert len({c.get("n_links", 3) for c in configs}) == 2
+    assert len({c.get("n_links", 3) for c in configs}) >= 2
     worst = math.inf
     for kwargs in configs:
         env = gym.make(ID, **kwargs).unwrapped
         for seed in range(5):
             env.reset(seed=seed)
+            if not _rows_claimed(env):
+                continue
             worst = min(worst, _worst_margin(env, seed=seed, count=4000, rounds=5))
             assert worst >= 0, (kwargs, seed)
 
 
 def test_an_uncertified_spec_pickles_with_its_reasons() -> None:
-    with pytest.warns(UserWarning):
-        env = gym.make(ID, n_links=4, allow_uncertified=True).unwrapped
+    env = gym.make(ID, n_links=4, joint_speed_noise=0.05).unwrapped
     env.reset(seed=0)
     clone = pickle.loads(pickle.dumps(env.safety))
     assert clone.uncertified == env.safety.uncertified != ()

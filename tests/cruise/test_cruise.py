@@ -207,7 +207,7 @@ EXTREMES = {
 def _extreme_env(name: str) -> AdaptiveCruiseEnv:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the physics is tested, certified or not
-        return AdaptiveCruiseEnv(**EXTREMES[name], allow_uncertified=True)
+        return AdaptiveCruiseEnv(**EXTREMES[name])
 
 
 def _terminal_speed(env: AdaptiveCruiseEnv) -> float:

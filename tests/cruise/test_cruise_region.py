@@ -10,6 +10,7 @@ outside the region a counterexample exists (the conditions are also necessary).
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import gymnasium as gym
@@ -27,8 +28,9 @@ from safe_envs.cruise.barriers import cruise_rate_bounds
 from safe_envs.cruise.env import _defaults
 from safe_envs.cruise.params import _plant
 from safe_envs.cruise.region import max_certified_dt
-from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
+from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError, refusal_kind
 from tests.test_certification import _condition_rows
+from wrappers import CBFSafetyWrapper
 
 ID = "safe_envs/AdaptiveCruise-v0"
 EDGES = AdaptiveCruiseEnv.certified_edges()
@@ -89,38 +91,36 @@ def test_just_outside_the_region_a_state_has_no_feasible_action(kwargs: dict) ->
     assert dt_max is not None
     if dt_max * 1.03 > PARAMETER_RANGES["dt"][1]:
         pytest.skip("certified up to the largest accepted dt")
-    with pytest.warns(UserWarning, match="uncertified"):
-        env = gym.make(ID, **{**kwargs, "dt": dt_max * 1.03}, allow_uncertified=True).unwrapped
+    env = gym.make(ID, **{**kwargs, "dt": dt_max * 1.03}).unwrapped
     assert not env.safety.certified
     slack = _backup_slack(env, _hard_states(env, np.random.default_rng(1), 20_000))
     assert slack.min() < 0.0
 
 
-def test_outside_the_region_is_refused_naming_the_parameters() -> None:
+def test_outside_the_region_builds_and_the_shield_refuses_naming_the_parameters() -> None:
     edge = {"headway": 0.6, "lead_max_brake": 9.0, "dt": 0.5}
+    env = gym.make(ID, **edge).unwrapped  # the env builds; the shield decides
+    assert env.safety.uncertified and not env.safety.certified
+    assert env.uncertified == env.safety.uncertified
+    assert refusal_kind(env.uncertified[0]) == "method"
     with pytest.raises(UncertifiedConfigurationError) as info:
-        gym.make(ID, **edge)
+        CBFSafetyWrapper(gym.make(ID, **edge))
     msg = str(info.value)
     assert "dt=0.5 s exceeds the certified 0.05" in msg
     for part in ("headway=0.6 s", "lead_max_brake=9.0 m/s^2", "force_coefficient=0.3", "mass="):
         assert part in msg
     assert "allow_uncertified=True" in msg
-    with pytest.warns(UserWarning, match="uncertified configuration"):
-        env = gym.make(ID, **edge, allow_uncertified=True).unwrapped
-    assert env.safety.uncertified and not env.safety.certified
-    assert "dt=0.5 s exceeds" in env.safety.uncertified[0]
-    # no control period at all: the message says what headway would do
-    with pytest.raises(UncertifiedConfigurationError, match=r"no dt >= 0.01 s certifies.*headway"):
-        gym.make(ID, headway=0.5, dt=0.01)
+    # no control period at all: the reason says what headway would do
+    (reason,) = gym.make(ID, headway=0.5, dt=0.01).unwrapped.uncertified
+    assert re.search(r"no dt >= 0.01 s certifies.*headway", reason)
 
 
-def test_an_uncertified_env_pickles_without_warning_again() -> None:
+def test_an_uncertified_env_pickles_without_warning() -> None:
     import pickle
 
-    with pytest.warns(UserWarning):
-        env = gym.make(ID, headway=0.6, dt=0.5, allow_uncertified=True).unwrapped
     with warnings.catch_warnings():
         warnings.simplefilter("error")
+        env = gym.make(ID, headway=0.6, dt=0.5).unwrapped
         clone = pickle.loads(pickle.dumps(env))
         spec = pickle.loads(pickle.dumps(env.safety))
     assert clone.safety.uncertified == env.safety.uncertified == spec.uncertified
@@ -133,9 +133,9 @@ def test_sample_certified_kwargs_spans_the_region() -> None:
         AdaptiveCruiseEnv.sample_certified_kwargs(np.random.default_rng(5))
     )
     with warnings.catch_warnings():
-        warnings.simplefilter("error")  # certified: constructs without allow_uncertified
+        warnings.simplefilter("error")
         for kwargs in draws:
-            gym.make(ID, **kwargs)
+            assert gym.make(ID, **kwargs).unwrapped.uncertified == ()
     for name, (low, high, _, _) in PARAMETER_RANGES.items():
         if name == "ctrl_cost_weight":
             continue
@@ -177,8 +177,7 @@ def test_state_box_and_reset_box() -> None:
     # the largest gap bound over the corners of the whole accepted region, certified or not
     corner = {"force_coefficient": 0.05, "gravity": 1.0, "headway": 5.0, "dt": 0.5}
     for extra in ({}, {"mass": 500.0, "f0": 1000.0, "f1": 100.0, "f2": 5.0}):
-        with pytest.warns(UserWarning):
-            env = gym.make(ID, **corner, **extra, allow_uncertified=True).unwrapped
+        env = gym.make(ID, **corner, **extra).unwrapped
         assert env.safety.state_box[1][2] <= GAP_CAP
 
 
@@ -212,7 +211,7 @@ def test_the_minimum_safe_gap_lies_in_the_certified_set() -> None:
                 assert env.safety.in_certified_set(x), (v, vl, x)
 
 
-@pytest.mark.parametrize("flag", ["allow_uncertified", "terminate_on_violation"])
+@pytest.mark.parametrize("flag", ["terminate_on_violation"])
 @pytest.mark.parametrize("value", ["False", 1, None, np.nan])
 def test_flags_must_be_booleans(flag: str, value) -> None:
     with pytest.raises(ConfigurationError, match=f"{flag}=.*must be True or False"):

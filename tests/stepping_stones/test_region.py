@@ -46,7 +46,7 @@ def test_uncertified_configurations_are_refused_with_the_reason(kwargs, words) -
     for word in words:
         assert word in str(err.value), (word, str(err.value))
     with pytest.warns(UserWarning, match="uncertified"):
-        env = make_env(**kwargs, allow_uncertified=True)
+        env = make_env(**kwargs)
     env.reset(seed=0)
     assert env.safety.uncertified and not env.safety.certified
 

@@ -89,7 +89,7 @@ def test_friction_dissipates_at_the_viscous_rate() -> None:
 def test_integration_matches_a_tight_scipy_reference(n: int) -> None:
     rng = np.random.default_rng(10 + n)
     with pytest.warns(UserWarning, match="uncertified"):  # gravity needs more torque to brake
-        env = TorqueArmReachEnv(n_links=n, gravity=9.81, allow_uncertified=True)
+        env = TorqueArmReachEnv(n_links=n, gravity=9.81)
     dyn = env.dynamics
     q, qd = rng.uniform(-3, 3, n), rng.uniform(-0.5, 0.5, n)
     worst = 0.0
@@ -193,7 +193,7 @@ FUSED_CONFIGS = [
     {"n_links": 4, "dt": 0.005, "n_obstacles": 2},
     {"torque_noise": 0.3, "noise_mode": "adversarial", "n_obstacles": 2},
     {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
-    {"collision": "end_effector", "n_obstacles": 3, "allow_uncertified": True},
+    {"collision": "end_effector", "n_obstacles": 3},
     {"mass_model": "point", "points_per_link": 3, "joint_friction": 0.4},
 ]
 
@@ -297,7 +297,7 @@ def test_uncertified_configurations_are_refused_or_reported(kwargs: dict, match:
     with pytest.raises(UncertifiedConfigurationError, match=match):
         TorqueArmReachEnv(**kwargs)
     with pytest.warns(UserWarning, match="uncertified"):
-        env = TorqueArmReachEnv(**kwargs, allow_uncertified=True)
+        env = TorqueArmReachEnv(**kwargs)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
@@ -375,7 +375,7 @@ def test_the_shield_keeps_links_clear_against_anyproposal(kind: str) -> None:
 def test_an_uncertified_high_gain_violates() -> None:
     """The contrast: a gain far above b / (2 V) asks for more braking than the torques give."""
     with pytest.warns(UserWarning, match="uncertified"):
-        env = CBFSafetyWrapper(gym.make(ENV, barrier_gain=40.0, allow_uncertified=True))
+        env = CBFSafetyWrapper(gym.make(ENV, barrier_gain=40.0))
     base = env.unwrapped
     rng = np.random.default_rng(1)
     violations = 0

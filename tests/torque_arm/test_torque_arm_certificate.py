@@ -122,7 +122,6 @@ def _end_effector_counterexample() -> tuple[TorqueArmReachEnv, np.ndarray]:
     """
     env = gym.make(
         ENV, collision="end_effector", obstacles=[(3.0 - (RADIUS + CLEARANCE), 0.0, RADIUS)],
-        allow_uncertified=True,
     ).unwrapped  # fmt: skip
     assert isinstance(env, TorqueArmReachEnv)
     env.reset(seed=0, options={"joint_angles": [0.0, 0.6, 0.6]})
@@ -219,7 +218,7 @@ def test_the_retreat_covers_resting_contacts_under_gravity_and_noise() -> None:
     in ``S``), not merely at rest.
     """
     with pytest.warns(UserWarning, match="uncertified"):
-        env = gym.make(ENV, **GRAVITY_NOISE, allow_uncertified=True).unwrapped
+        env = gym.make(ENV, **GRAVITY_NOISE).unwrapped
     assert isinstance(env, TorqueArmReachEnv)
     spec, shield, bad = _infeasible_hard_states(env)
     chosen = [
@@ -264,7 +263,7 @@ def test_gravity_with_torque_noise_is_refused_and_the_region_avoids_it() -> None
     assert "torque_noise=0.123588 N m together with gravity=9.81" in message
     assert "set torque_noise=0 or gravity=0, or pass allow_uncertified=True" in message
     with pytest.warns(UserWarning, match="uncertified"):
-        env = gym.make(ENV, **GRAVITY_NOISE, allow_uncertified=True).unwrapped
+        env = gym.make(ENV, **GRAVITY_NOISE).unwrapped
     env.reset(seed=0)
     assert any("together with gravity=9.81" in r for r in env.safety.uncertified)
     for kwargs in ({**GRAVITY_NOISE, "torque_noise": 0.0}, {**GRAVITY_NOISE, "gravity": 0.0}):
@@ -279,7 +278,7 @@ def test_gravity_with_torque_noise_is_refused_and_the_region_avoids_it() -> None
 def test_the_backup_stays_in_the_torque_budget_and_is_finite() -> None:
     """Its accelerations within ``b``, its torques in the box, its retreat within 0.1 V."""
     with pytest.warns(UserWarning, match="uncertified"):  # gravity with noise: the budget's worst
-        env = gym.make(ENV, **GRAVITY_NOISE, allow_uncertified=True).unwrapped
+        env = gym.make(ENV, **GRAVITY_NOISE).unwrapped
     assert isinstance(env, TorqueArmReachEnv)
     env.reset(seed=0)
     rng = np.random.default_rng(3)

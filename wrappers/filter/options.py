@@ -139,6 +139,7 @@ _OPTION_CHECKS: dict[str, Callable[[Any], Any]] = {
     "reciprocal_barrier": lambda v: check_choice("reciprocal_barrier", v, RECIPROCALS),
     "robust": lambda v: check_bool("robust", v),
     "sampled_data": lambda v: check_bool("sampled_data", v),
+    "allow_uncertified": lambda v: check_bool("allow_uncertified", v),
     "relax": lambda v: check_choice("relax", v, RELAXATIONS),
     "slack_penalty": lambda v: check_range("slack_penalty", v, 0.0, math.inf, low_inclusive=False),
     "solver": lambda v: check_choice("solver", v, ["auto", *backend_names()]),

@@ -74,6 +74,7 @@ from safe_envs.errors import (
     check_bool,
     check_choice,
     check_range,
+    refuse_uncertified,
     strict_keywords,
 )
 from safe_envs.spec import Barrier, SafetySpec
@@ -142,6 +143,11 @@ class SafetyFilter:
         slack_penalty: ``rho`` of the slack-relaxed QP.
         solver: ``"auto"`` (exact when small), ``"exact"``, ``"clarabel"`` or any
             qpsolvers backend name.
+        allow_uncertified: shield a spec whose env reports it outside the certified
+            region (``spec.uncertified`` not empty) anyway, with a warning; by default
+            such a spec is refused here (:class:`~safe_envs.errors.UncertifiedConfigurationError`
+            naming the reasons): the rows are then not known to be always feasible, and
+            the backup then carries no guarantee either.
 
     Example:
         >>> import gymnasium as gym, numpy as np, safe_envs
@@ -168,12 +174,15 @@ class SafetyFilter:
         relax: Relax = "backup",
         slack_penalty: float = 1e6,
         solver: str = "auto",
+        allow_uncertified: bool = False,
     ) -> None:
         if not isinstance(spec, SafetySpec):
             raise ConfigurationTypeError(
                 f"spec must be a SafetySpec, got {type(spec).__name__} (an env's is "
                 "env.unwrapped.safety, after reset)"
             )
+        self.allow_uncertified = check_bool("allow_uncertified", allow_uncertified)
+        refuse_uncertified(type(self).__name__, spec.uncertified, self.allow_uncertified)
         self.spec = spec
         self.form = check_choice("form", form, FORMS)
         self.reciprocal_barrier = check_choice(
