@@ -110,7 +110,8 @@ def _braking_torque(d: TorqueArmDesign, o: _Obstacles, x: Array) -> Array:
 
     With torque noise ``v`` is :func:`_retreat_velocity` (zero away from the
     constraints); without noise ``v = 0``, the braking law (it holds a resting arm
-    still, a fixed point). A batch of states ``(N, 2 n)`` gives ``(N, n)``.
+    still, a fixed point). Clipped to the spec's action box ``|u| <= s``. A batch of
+    states ``(N, 2 n)`` gives ``(N, n)``.
     """
     x = np.asarray(x, dtype=np.float64)
     if x.ndim == 2:
@@ -120,4 +121,4 @@ def _braking_torque(d: TorqueArmDesign, o: _Obstacles, x: Array) -> Array:
     ahead = qd - _retreat_velocity(d, o, q) if d.torque_noise > 0 else qd
     qdd = -np.clip(ahead / BRAKING_TIME, -d.braking, d.braking)
     tau = d.dynamics.mass_matrix(q) @ qdd + d.dynamics.bias(q, qd)
-    return np.clip(tau / d.max_torque, -1.0, 1.0)
+    return np.clip(tau / d.max_torque, -d.action_bound, d.action_bound)

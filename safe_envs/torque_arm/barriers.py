@@ -78,10 +78,11 @@ def _barrier_terms_kernel(  # noqa: C901, PLR0912, PLR0915 - one compiled pass (
     Args:
         x: the state ``(q, qd)``, ``2 n``.
         consts: ``n`` each: ``max_torque``, the joint-acceleration bounds ``A``, ``A dt``,
-            the speed limits ``V``, the noise's joint-acceleration bound, ``(max_torque +
-            torque_noise) / max_torque``, the gravity moments, friction, armature and the
-            diagonal ``W_kk + I_k``; then ``dt``, the joint limit, the gain ``k`` and 1
-            when torque noise is declared (0 otherwise).
+            the speed limits ``V``, the noise's joint-acceleration bound, ``(s max_torque +
+            torque_noise) / max_torque`` (``s`` the spec's action box), the gravity
+            moments, friction, armature and the diagonal ``W_kk + I_k``; then ``dt``,
+            the joint limit, the gain ``k`` and 1 when torque noise is declared (0
+            otherwise).
         w_pairs: ``W`` of :class:`~safe_envs.torque_arm.dynamics.ArmDynamics` (``n x n``).
         levers: the cover points' levers ``l_pm`` (``P x n``).
         centers: the obstacles' centres (``K x 2``).
@@ -435,8 +436,9 @@ def _jerk_bound(d: TorqueArmDesign, speed: Array) -> Array:
 
     ``qddd = d/dt M(q)^{-1} (tau + w - C qd - N - D qd)`` along the flow,
     sampled (:func:`~safe_envs.torque_arm.dynamics._jerk_table`: 4,000 poses, speeds and
-    torque corners per speed cap, raised by 25%) for caps of 5% to 150% of the speed
-    limit; the cap used is the smallest one at or above ``max_k speed_k / V_k``.
+    corners of the spec's torque box plus noise per speed cap, raised by 25%) for caps
+    of 5% to 150% of the speed limit; the cap used is the smallest one at or above
+    ``max_k speed_k / V_k``.
     """
     ratio = float(np.max(speed / d.speed))
     i = int(np.searchsorted(JERK_CAPS, ratio - 1e-12))
@@ -453,10 +455,10 @@ def _rate_bounds(d: TorqueArmDesign, o: _Obstacles, x: Array, dt: float) -> Arra
     ``d`` twice, so ``d/ds dpsi/ds = d3 + k d2`` (``dj`` the ``j``-th time
     derivative) with ``|d3| <= |X3| + 3 |X1| |X2| / d + 3 |X1|^3 / d^2`` and
     ``|d2| <= |X2| + |X1|^2 / d``. Over the period ``|X1| <= |G qd| + dt |X2|``,
-    ``|X2| <= 1.25 (sum_k |(G M^-1)_k| (tau_k + w_k) + |G M^-1 bias|) + l . w1^2``
+    ``|X2| <= 1.25 (sum_k |(G M^-1)_k| (s tau_k + w_k) + |G M^-1 bias|) + l . w1^2``
     (the point's Jacobian ``G`` and ``M^-1`` at ``x``, 25% for their change over
-    the period, ``w1`` the absolute-angle speed bounds) and ``|X3| <= l . (w3 + 3
-    w1 w2 + w1^3)`` from the joint acceleration and jerk bounds.
+    the period, ``s`` the spec's action box, ``w1`` the absolute-angle speed bounds) and
+    ``|X3| <= l . (w3 + 3 w1 w2 + w1^3)`` from the joint acceleration and jerk bounds.
     """
     n, k = d.n, d.barrier_gain
     q, qd = x[:n], x[n:]
@@ -470,7 +472,9 @@ def _rate_bounds(d: TorqueArmDesign, o: _Obstacles, x: Array, dt: float) -> Arra
     w1, w2, w3 = cum @ speed, cum @ A, cum @ jerk  # absolute-angle rate bounds
     L = d.levers  # (P, n)
     gm = G @ minv  # (P, 2, n): joint torques to point accelerations
-    push = np.sqrt(np.einsum("pdk,pdk->pk", gm, gm)) @ (d.max_torque + d.torque_noise)
+    push = np.sqrt(np.einsum("pdk,pdk->pk", gm, gm)) @ (
+        d.action_bound * d.max_torque + d.torque_noise
+    )
     drag = gm @ bias
     acc = 1.25 * (push + np.hypot(drag[:, 0], drag[:, 1])) + L @ (w1 * w1)
     vel = speed0 + acc * dt
@@ -492,7 +496,8 @@ def _kernel_args(d: TorqueArmDesign, o: _Obstacles) -> tuple[Array, ...]:
     consts = np.concatenate(
         [d.max_torque, d.accel, d.accel * d.dt, d.speed,
          d.noise_accel if noise else np.zeros(n),
-         (d.max_torque + d.torque_noise) / d.max_torque, dyn.gravity_moment, dyn.friction,
+         (d.action_bound * d.max_torque + d.torque_noise) / d.max_torque,
+         dyn.gravity_moment, dyn.friction,
          dyn.armature, np.diag(dyn.W) + dyn.inertia,
          [d.dt, d.joint_limit, d.barrier_gain, 1.0 if noise else 0.0]]
     )  # fmt: skip

@@ -2,8 +2,9 @@
 
 :func:`torque_arm_design` turns the checked constructor parameters into a
 :class:`TorqueArmDesign`: the model (:class:`~safe_envs.torque_arm.dynamics.ArmDynamics`),
-the sampled dynamic bounds, the braking deceleration ``b`` and the gain it certifies, and
-the cover of the links by points. Nothing in it depends on the episode's layout; the
+the analytic dynamic bounds (:mod:`~safe_envs.torque_arm.bounds`) and the sampled jerk
+table, the spec's action box, the braking deceleration ``b`` and the gain it certifies,
+and the cover of the links by points. Nothing in it depends on the episode's layout; the
 barriers, the backup and the certified region are free functions of ``(design, x)``
 (with the episode's obstacles where they matter).
 """
@@ -19,8 +20,15 @@ import numpy as np
 from safe_envs.arms.kinematics import cover_points
 from safe_envs.errors import check_range
 from safe_envs.spec import Array
-from safe_envs.torque_arm.dynamics import ArmDynamics, _dynamic_bounds, _jerk_table
-from safe_envs.torque_arm.params import BRAKING_FRACTION
+from safe_envs.torque_arm.bounds import (
+    InertiaFloor,
+    acceleration_bound,
+    bias_bound,
+    inertia_floor,
+    mass_row_bound,
+)
+from safe_envs.torque_arm.dynamics import ArmDynamics, _jerk_table
+from safe_envs.torque_arm.params import BRAKING_FRACTION, MAX_SPEED_STEP
 
 __all__ = ["TorqueArmDesign", "torque_arm_design"]
 
@@ -44,15 +52,20 @@ class TorqueArmDesign:
         barrier_gain: the gain ``k`` of the high-order barriers, 1/s.
         reach: the sum of the link lengths, m.
         dynamics: the model of eq. 9.2.
-        bias_bound: ``max |C qd + N + D qd|`` per joint for ``|qd| <= V``, N m (sampled).
-        mass_rows: ``max_q sum_k |M_ik|`` per joint, kg m^2 (sampled).
-        inv_mass: ``max_q |M^-1|`` elementwise, ``(n, n)`` (sampled).
-        accel: ``A``, the largest joint accelerations over every admissible torque and
-            noise, rad/s^2 (sampled).
-        jerk_table: the joint-jerk bounds per speed cap of ``JERK_CAPS`` (rows), rad/s^3.
+        action_bound: ``s``, the spec's action box ``|u_i| <= s`` (fractions of
+            ``max_torque``): the largest ``s <= 1`` with ``A dt <= MAX_SPEED_STEP V``
+            (0: none).
+        bias_bound: ``max |C qd + N + D qd|`` per joint for ``|qd| <= V``, N m (analytic).
+        mass_rows: ``max_q sum_k |M_ik|`` per joint, kg m^2 (analytic, exact).
+        inv_mass: ``max_q |M^-1|`` elementwise, ``(n, n)`` (analytic).
+        accel: ``A``, the largest joint accelerations over every torque of the spec's
+            box and noise and ``|qd| <= 1.5 V``, rad/s^2 (analytic).
+        jerk_table: the joint-jerk bounds per speed cap of ``JERK_CAPS`` (rows), rad/s^3
+            (sampled with the box's torques).
         noise_accel: the noise's joint-acceleration bound ``max_q |M^-1| torque_noise``,
             rad/s^2.
-        braking_spare: the torque left to brake at the speed limit per joint, N m.
+        braking_spare: the torque of the box left to brake at the speed limit per
+            joint, N m.
         braking_deceleration: ``b``, rad/s^2 (not positive: no braking is certified).
         braking: ``max(b, 1e-9)`` per joint: the backup's deceleration bound, rad/s^2.
         gain_limit: ``b / (2 V)``, the largest certified gain, 1/s.
@@ -78,6 +91,7 @@ class TorqueArmDesign:
     barrier_gain: float
     reach: float
     dynamics: ArmDynamics
+    action_bound: float
     bias_bound: Array
     mass_rows: Array
     inv_mass: Array
@@ -103,11 +117,13 @@ class TorqueArmDesign:
 def torque_arm_design(params: Mapping[str, Any]) -> TorqueArmDesign:
     """The design for checked constructor parameters (``TorqueArmReachEnv``'s names).
 
-    The sampled bounds (:func:`~safe_envs.torque_arm.dynamics._dynamic_bounds`,
-    :func:`~safe_envs.torque_arm.dynamics._jerk_table`), the braking deceleration ``b``
-    (``BRAKING_FRACTION`` of the largest the torque budget allows at every pose and speed),
-    the certified gain ``b / (2 V)`` and the default gain ``b / (4 V)`` (a given
-    ``barrier_gain`` is checked here), and the cover points of the links.
+    The analytic bounds (:mod:`~safe_envs.torque_arm.bounds`), the action box
+    (:func:`_action_bound`), the sampled jerk table
+    (:func:`~safe_envs.torque_arm.dynamics._jerk_table`, for the box's torques), the
+    braking deceleration ``b`` (``BRAKING_FRACTION`` of the largest the box's torques
+    allow at every pose and speed), the certified gain ``b / (2 V)`` and the default gain
+    ``b / (4 V)`` (a given ``barrier_gain`` is checked here), and the cover points of
+    the links.
     """
     n = int(params["n_links"])
     a = np.asarray(params["link_lengths"])
@@ -117,14 +133,17 @@ def torque_arm_design(params: Mapping[str, Any]) -> TorqueArmDesign:
     friction, gravity, noise = params["joint_friction"], params["gravity"], params["torque_noise"]
     armature = params["armature"]
     dynamics = ArmDynamics(a, np.asarray(masses), model, friction, gravity, np.asarray(armature))
-    bias_bound, mass_rows, inv_mass, accel = _dynamic_bounds(
-        tuple(a), tuple(masses), model, friction, gravity, tuple(speed), tuple(tau), noise,
-        tuple(armature),
-    )  # fmt: skip
+    floor = inertia_floor(dynamics)
+    scale = _action_bound(dynamics, floor, tau, noise, speed, params["dt"])
+    box = scale * tau
+    bias = bias_bound(dynamics, speed)
+    mass_rows = mass_row_bound(dynamics)
+    inv_mass = floor.elementwise
+    accel = acceleration_bound(dynamics, floor, 1.5 * speed, box + noise)
     key = (tuple(a), tuple(masses), model, friction, gravity, tuple(armature))
-    jerk_table = _jerk_table(key, tuple(speed), tuple(tau), noise)
+    jerk_table = _jerk_table(key, tuple(speed), tuple(box), noise)
     noise_accel = inv_mass @ np.full(n, noise)
-    spare = tau - noise - bias_bound
+    spare = box - noise - bias
     b = BRAKING_FRACTION * float(np.min(spare / mass_rows))
     gain_limit = 0.5 * max(b, 0.0) / float(speed.max())
     collision = params["collision"]
@@ -147,7 +166,8 @@ def torque_arm_design(params: Mapping[str, Any]) -> TorqueArmDesign:
         barrier_gain=0.5 * gain_limit if gain is None else gain,
         reach=float(a.sum()),
         dynamics=dynamics,
-        bias_bound=bias_bound,
+        action_bound=scale,
+        bias_bound=bias,
         mass_rows=mass_rows,
         inv_mass=inv_mass,
         accel=accel,
@@ -163,6 +183,32 @@ def torque_arm_design(params: Mapping[str, Any]) -> TorqueArmDesign:
         cum=np.tril(np.ones((n, n))),
         levers=levers,
     )
+
+
+def _action_bound(
+    dyn: ArmDynamics, floor: InertiaFloor, tau: Array, noise: float, speed: Array, dt: float
+) -> float:
+    """The spec's action box ``|u| <= s``: the largest ``s <= 1`` with ``A dt <= 0.75 V``.
+
+    ``A`` (:func:`~safe_envs.torque_arm.bounds.acceleration_bound`, speeds up to ``1.5 V``)
+    grows with ``s``; bisection to a relative ``2^-30`` (rounded down, so the condition
+    holds at the ``s`` returned); 1 when the whole box meets it, 0 when not even zero
+    torque does (the bias and the noise alone change a speed by more).
+    """
+
+    def fits(s: float) -> bool:
+        accel = acceleration_bound(dyn, floor, 1.5 * speed, s * tau + noise)
+        return bool(np.all(accel * dt <= MAX_SPEED_STEP * speed))
+
+    if fits(1.0):
+        return 1.0
+    if not fits(0.0):
+        return 0.0
+    low, high = 0.0, 1.0
+    for _ in range(30):
+        mid = 0.5 * (low + high)
+        low, high = (mid, high) if fits(mid) else (low, mid)
+    return low
 
 
 def _cover(a: Array, per_link: int, collision: str) -> tuple[Array, Array, Array, Array]:

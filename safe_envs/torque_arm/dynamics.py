@@ -2,8 +2,8 @@
 
 :class:`ArmDynamics` is the model ``M(q) qdd + C(q, qd) qd + N(q) + D qd = tau``; the
 compiled kernels (numba) give one state's mass matrix, bias, acceleration and held step
-with the same arithmetic; :func:`_dynamic_bounds` and :func:`_jerk_table` are the sampled
-bounds the certificate reads (inverse mass matrix, accelerations, jerk).
+with the same arithmetic; :func:`_jerk_table` is the sampled jerk bound the certificate
+reads (the other bounds are analytic, :mod:`~safe_envs.torque_arm.bounds`).
 """
 
 from __future__ import annotations
@@ -283,72 +283,6 @@ def _hold_kernel(
         q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
         qd = qd + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
     return q, qd
-
-
-def _inverse_mass_bound(
-    lengths: tuple[float, ...], masses: tuple[float, ...], model: str, armature: tuple[float, ...]
-) -> Array:
-    """``max_q |M(q)^{-1}|`` elementwise on a dense grid of the relative angles.
-
-    ``M`` depends on ``q_2 .. q_n`` only; the grid has 721 (2 links), 121^2 (3)
-    or 41^3 (4) points over a full turn per angle.
-    """
-    dyn = ArmDynamics(np.array(lengths), np.array(masses), model, armature=np.array(armature))
-    n = dyn.n
-    points = {2: 721, 3: 121, 4: 41}.get(n, 21)
-    axes = [np.linspace(-math.pi, math.pi, points)] * (n - 1)
-    rel = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, n - 1)
-    q = np.concatenate([np.zeros((rel.shape[0], 1)), rel], axis=1)
-    out = np.zeros((n, n))
-    for chunk in np.array_split(q, max(1, q.shape[0] // 20_000)):
-        inv = np.linalg.inv(dyn.mass_matrix(chunk))
-        out = np.maximum(out, np.abs(inv).max(axis=0))
-    return out
-
-
-@functools.lru_cache(maxsize=64)
-def _dynamic_bounds(
-    lengths: tuple[float, ...],
-    masses: tuple[float, ...],
-    model: str,
-    friction: float,
-    gravity: float,
-    speed: tuple[float, ...],
-    torque: tuple[float, ...],
-    noise: float,
-    armature: tuple[float, ...],
-) -> tuple[Array, Array, Array, Array]:
-    """Sampled bounds over every pose and ``|qd_k| <= 1.5 speed_k``, raised by 25%.
-
-    Returns ``(bias, mass_rows, inv_mass, accel)``: ``max |C qd + N + D qd|_i`` (for
-    ``|qd| <= V``),
-    ``max_q sum_k |M_ik|``, ``max_q |M^{-1}|_ki`` elementwise and ``max |qdd_k|``
-    over every torque in the box plus noise (the torque box's corners, which
-    attain the maximum of ``|M^{-1} (tau - bias)|_k`` for fixed ``q, qd``).
-    Poses: 20,000 draws of every joint angle from a fixed seed plus, for the
-    mass matrix, the dense grid of :func:`_inverse_mass_bound`.
-    """
-    dyn = ArmDynamics(
-        np.array(lengths), np.array(masses), model, friction, gravity, np.array(armature)
-    )
-    n = dyn.n
-    rng = np.random.default_rng(12345)
-    q = rng.uniform(-math.pi, math.pi, (20_000, n))
-    vmax = 1.5 * np.array(speed)
-    qd = rng.choice([-1.0, 1.0], (20_000, n)) * vmax
-    qd[::2] *= rng.uniform(0.0, 1.0, (10_000, n))
-    bias = np.abs(dyn.bias(q, qd))  # up to 1.5 V: the speeds within one period
-    brake_bias = np.abs(dyn.bias(q, qd / 1.5))  # up to V: the certified set, where braking acts
-    mass = dyn.mass_matrix(q)
-    inv = np.linalg.inv(mass)
-    rows = np.abs(mass).sum(axis=2).max(axis=0)
-    drive = np.abs(inv) @ (np.array(torque) + noise)  # (N, n): the best torque corner per joint
-    accel = (drive + np.abs(np.einsum("nki,ni->nk", inv, bias))).max(axis=0)
-    inv_max = np.maximum(
-        np.abs(inv).max(axis=0), _inverse_mass_bound(lengths, masses, model, armature)
-    )
-    s = SAMPLED_BOUND_SAFETY
-    return brake_bias.max(axis=0) * s, rows * s, inv_max * s, accel * s
 
 
 @functools.lru_cache(maxsize=64)

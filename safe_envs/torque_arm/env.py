@@ -78,6 +78,7 @@ from safe_envs.torque_arm.params import (
     _check_count,
     _check_obstacles,
     _check_target,
+    _defaults_for,
     _per_link,
 )
 from safe_envs.torque_arm.region import (
@@ -367,7 +368,7 @@ class TorqueArmReachEnv(SafeEnv):
         armature: float | Sequence[float] = 1.0,
         gravity: float = 0.0,
         max_torque: float | Sequence[float] | None = None,
-        max_joint_speed: float = 0.5,
+        max_joint_speed: float | None = None,
         torque_noise: float = 0.0,
         noise_mode: str = "uniform",
         collision: str = "links",
@@ -395,14 +396,15 @@ class TorqueArmReachEnv(SafeEnv):
         the fixed target and obstacles: the body is a list of one-line checks.
         """
         n = self.n_links = _check_count("n_links", n_links, 2, 8, " in [2, 8]")
-        self.link_lengths = _per_link("link_lengths", link_lengths, n, 1.0, 0.05, 10.0)
-        self.link_masses = _per_link("link_masses", link_masses, n, 1.0, 1e-3, 1e3)
+        link_lengths, link_masses, max_torque, max_joint_speed = _defaults_for(
+            n, link_lengths, link_masses, max_torque, max_joint_speed
+        )
+        self.link_lengths = _per_link("link_lengths", link_lengths, n, None, 0.05, 10.0)
+        self.link_masses = _per_link("link_masses", link_masses, n, None, 1e-3, 1e3)
         self.mass_model = check_choice("mass_model", mass_model, MASS_MODELS)
         self.joint_friction = check_range("joint_friction", joint_friction, 0.0, 100.0)
         self.armature = _per_link("armature", armature, n, None, 0.0, 1e3)
         self.gravity = check_range("gravity", gravity, 0.0, 20.0)
-        if max_torque is None:  # 10 (n - i) N m: proximal joints carry the arm
-            max_torque = [10.0 * (n - i) for i in range(n)]
         self.max_torque = _per_link("max_torque", max_torque, n, None, 1e-3, 1e4)
         self.max_joint_speed = check_range(
             "max_joint_speed", max_joint_speed, 0.0, 10.0, low_inclusive=False
@@ -730,8 +732,8 @@ class TorqueArmReachEnv(SafeEnv):
             f=self._drift,
             g=self._input_matrix,
             dt=self.dt,
-            action_low=-np.ones(n),
-            action_high=np.ones(n),
+            action_low=-d.action_bound * np.ones(n),
+            action_high=d.action_bound * np.ones(n),
             constraints=constraints,
             barriers=barriers,
             backup=self.braking_torque,

@@ -22,6 +22,10 @@ __all__ = [
     "CERTIFIED_N_LINKS",
     "CLF_HORIZON",
     "COLLISION_MODES",
+    "DEFAULT_ARM_LENGTH",
+    "DEFAULT_ARM_MASS",
+    "DEFAULT_BASE_TORQUE",
+    "DEFAULT_TIP_RATE",
     "JERK_CAPS",
     "MASS_MODELS",
     "MAX_NOISE_RATIO",
@@ -36,6 +40,10 @@ __all__ = [
     "RETREAT_SPEED",
     "RETREAT_SWEEPS",
     "SAMPLED_BOUND_SAFETY",
+    "default_link_lengths",
+    "default_link_masses",
+    "default_max_joint_speed",
+    "default_max_torque",
 ]
 
 NOISE_MODES = ("uniform", "extreme", "adversarial")
@@ -44,7 +52,7 @@ MASS_MODELS = ("rod", "point")
 
 # The certified region (see TorqueArmReachEnv, "Certified Region").
 #: link counts the certificate covers
-CERTIFIED_N_LINKS = (2, 3, 4)
+CERTIFIED_N_LINKS = (2, 3, 4, 5, 6, 7, 8)
 #: the collision modes of the certified region (the tip alone is not: class docstring)
 CERTIFIED_COLLISION = ("links",)
 #: largest certified torque_noise / max_torque (per joint)
@@ -53,10 +61,22 @@ MAX_NOISE_RATIO = 0.1
 BRAKING_FRACTION = 0.9
 #: the noise may undo at most this share of the braking deceleration (the backup's margin)
 NOISE_BRAKING_SHARE = 0.5
-#: one period of full torque may change a joint speed by at most this many speed limits
+#: one period of the spec's largest torque may change a joint speed by at most this many
+#: speed limits (the spec's action box shrinks until it does)
 MAX_SPEED_STEP = 0.75
-#: sampled bounds (inverse mass matrix, accelerations) are raised by this factor
+#: the sampled jerk table is raised by this factor
 SAMPLED_BOUND_SAFETY = 1.25
+
+# The defaults per link count: the same arm split into n equal links (n = 3: 1 m and
+# 1 kg links, torque limits (30, 20, 10) N m, 0.5 rad/s).
+#: the default arm's length (m), split into n equal links
+DEFAULT_ARM_LENGTH = 3.0
+#: the default arm's mass (kg), split into n equal links
+DEFAULT_ARM_MASS = 3.0
+#: the default torque limit of the base joint (N m); joint i (from 0) gets (n - i) / n of it
+DEFAULT_BASE_TORQUE = 30.0
+#: the default speed limits keep the last link's absolute rate n V at this (rad/s)
+DEFAULT_TIP_RATE = 1.5
 #: the backup's braking law decelerates like qd / BRAKING_TIME (s), at most b
 BRAKING_TIME = 0.1
 #: the backup's retreat: its speed (fraction of max_joint_speed) along the retreat direction
@@ -78,6 +98,46 @@ MAX_SUBSTEP = 0.005
 
 #: the task CLF's look-ahead: ``V`` measures the pose the arm would coast to in this many s
 CLF_HORIZON = 0.5
+
+
+def default_link_lengths(n: int) -> tuple[float, ...]:
+    """``DEFAULT_ARM_LENGTH / n`` per link (m): the reach is the same for every ``n``."""
+    return (DEFAULT_ARM_LENGTH / n,) * n
+
+
+def default_link_masses(n: int) -> tuple[float, ...]:
+    """``DEFAULT_ARM_MASS / n`` per link (kg)."""
+    return (DEFAULT_ARM_MASS / n,) * n
+
+
+def default_max_torque(n: int) -> tuple[float, ...]:
+    """``DEFAULT_BASE_TORQUE (n - i) / n`` for joint ``i = 0 .. n-1`` (N m).
+
+    The proximal joints carry the arm: at 3 links ``(30, 20, 10)``.
+    """
+    return tuple(DEFAULT_BASE_TORQUE * (n - i) / n for i in range(n))
+
+
+def default_max_joint_speed(n: int) -> float:
+    """``DEFAULT_TIP_RATE / n`` (rad/s): the absolute rate of the last link stays bounded.
+
+    With every joint at its limit the last link turns at ``n V``; the Coriolis and
+    centrifugal torques grow with the square of it, and at a fixed ``V`` they exceed
+    the default torque limits from 6 links on.
+    """
+    return DEFAULT_TIP_RATE / n
+
+
+def _defaults_for(
+    n: int, lengths: Any, masses: Any, torque: Any, speed: Any
+) -> tuple[Any, Any, Any, Any]:
+    """The given link lengths, masses, torque and speed limits, each ``None`` by its default."""
+    return (
+        default_link_lengths(n) if lengths is None else lengths,
+        default_link_masses(n) if masses is None else masses,
+        default_max_torque(n) if torque is None else torque,
+        default_max_joint_speed(n) if speed is None else speed,
+    )
 
 
 # ---------------------------------------------------------------------- checks

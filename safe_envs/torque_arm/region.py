@@ -19,17 +19,21 @@ from typing import Any
 
 import numpy as np
 
+from safe_envs.errors import method_reason, physics_reason
 from safe_envs.spec import Array
 from safe_envs.torque_arm.barriers import _Obstacles, _point_terms
 from safe_envs.torque_arm.design import TorqueArmDesign
 from safe_envs.torque_arm.params import (
     CERTIFIED_COLLISION,
     CERTIFIED_N_LINKS,
+    DEFAULT_TIP_RATE,
     MASS_MODELS,
     MAX_NOISE_RATIO,
     MAX_SPEED_STEP,
     NOISE_BRAKING_SHARE,
     NOISE_MODES,
+    default_link_lengths,
+    default_link_masses,
 )
 
 __all__: list[str] = []
@@ -40,91 +44,132 @@ def _parameter_reasons(d: TorqueArmDesign) -> list[str]:
     """Why the design's parameters are outside the certified region (one line each).
 
     The model's (link count, collision mode, noise), then the torque budget's
-    (:func:`_budget_reasons`).
+    (:func:`_budget_reasons`). Each says who refuses
+    (:func:`~safe_envs.errors.physics_reason`, :func:`~safe_envs.errors.method_reason`).
     """
     reasons = []
     n = d.n
     if n not in CERTIFIED_N_LINKS:
-        reasons.append(f"n_links={n} is outside the certified 2-4 (the bounds are sampled)")
+        reasons.append(
+            method_reason(
+                f"n_links={n} is outside the certified "
+                f"{CERTIFIED_N_LINKS[0]}-{CERTIFIED_N_LINKS[-1]}"
+            )
+        )
     if d.collision not in CERTIFIED_COLLISION:
         reasons.append(
-            f"collision={d.collision!r} is outside the certified "
-            f"{list(CERTIFIED_COLLISION)}: "
-            "with the links free to cross obstacles, the tip of a stretched arm can touch "
-            "an obstacle that lies on the arm, with joints turning, where no torque changes "
-            "its radial acceleration and the centripetal terms carry it inside (class "
-            "docstring, Certified Region)"
+            physics_reason(
+                f"collision={d.collision!r} is outside the certified "
+                f"{list(CERTIFIED_COLLISION)}: "
+                "with the links free to cross obstacles, the tip of a stretched arm can touch "
+                "an obstacle that lies on the arm, with joints turning, where no torque "
+                "changes its radial acceleration and the centripetal terms carry it inside "
+                "(witness: the stretched arm, its tip on the inflated circle, joint rates "
+                "(V, -V, -V); class docstring, Certified Region)"
+            )
         )
     ratio = d.torque_noise / float(np.min(d.max_torque))
     if ratio > MAX_NOISE_RATIO:
         reasons.append(
-            f"torque_noise={d.torque_noise:g} N m is {ratio:.3g} of max_torque; "
-            f"certified up to {MAX_NOISE_RATIO:g}"
+            method_reason(
+                f"torque_noise={d.torque_noise:g} N m is {ratio:.3g} of max_torque; "
+                f"certified up to {MAX_NOISE_RATIO:g}"
+            )
         )
     if d.torque_noise > 0 and d.gravity > 0:
         reasons.append(
-            f"torque_noise={d.torque_noise:g} N m together with gravity="
-            f"{d.gravity:g} m/s^2: under persistent torque noise the backup is not "
-            "shown to bring resting contacts under gravity back to where the rows are "
-            "feasible (the method's limit, not the physics'); set torque_noise=0 or "
-            "gravity=0, or pass allow_uncertified=True"
+            method_reason(
+                f"torque_noise={d.torque_noise:g} N m together with gravity="
+                f"{d.gravity:g} m/s^2: under persistent torque noise the backup is not "
+                "shown to bring resting contacts under gravity back to where the rows are "
+                "feasible; set torque_noise=0 or gravity=0, or pass allow_uncertified=True"
+            )
         )
     return reasons + _budget_reasons(d)
 
 
 def _budget_reasons(d: TorqueArmDesign) -> list[str]:
-    """Why the torque budget does not certify the design (braking, noise, period, gain)."""
+    """Why the torque budget does not certify the design (box, braking, noise, gain).
+
+    All the method's: each compares analytic upper bounds (of the bias, the
+    accelerations, the inverse mass matrix) with the torque limits, so the physics may
+    allow what they refuse.
+    """
     reasons = []
     max_torque = d.max_torque.tolist()
-    if d.braking_deceleration <= 0:
-        worst = int(np.argmin(d.braking_spare))
+    if d.action_bound <= 0:
         reasons.append(
-            f"max_torque={max_torque} N m cannot brake at the joint-speed limit "
-            f"{d.max_joint_speed:g} rad/s: on joint {worst} gravity, Coriolis and "
-            f"friction need up to {d.bias_bound[worst]:.4g} N m and the noise "
-            f"{d.torque_noise:g}; raise max_torque or lower max_joint_speed or gravity"
+            method_reason(
+                f"no action box keeps one period's speed change within {MAX_SPEED_STEP:g} "
+                f"x max_joint_speed: at dt={d.dt:g} s the bounds on the bias and the noise "
+                "alone change a joint speed by more; lower dt, max_joint_speed or the noise"
+            )
+        )
+    if d.braking_deceleration <= 0:
+        worst = int(np.argmin(d.braking_spare / d.mass_rows))
+        reasons.append(
+            method_reason(
+                f"max_torque={max_torque} N m within the action box |u| <= "
+                f"{d.action_bound:.4g} cannot brake at the joint-speed limit "
+                f"{d.max_joint_speed:g} rad/s: on joint {worst} the bound on gravity, "
+                f"Coriolis and friction is {d.bias_bound[worst]:.4g} N m and the noise "
+                f"{d.torque_noise:g}; raise max_torque or lower max_joint_speed or gravity"
+            )
         )
     if d.braking_deceleration > 0 and np.max(d.noise_accel) > (
         NOISE_BRAKING_SHARE * d.braking_deceleration
     ):
         reasons.append(
-            f"torque_noise={d.torque_noise:g} N m can change joint accelerations by up to "
-            f"{float(np.max(d.noise_accel)):.3g} rad/s^2, more than "
-            f"{NOISE_BRAKING_SHARE:g} of the braking deceleration b = "
-            f"{d.braking_deceleration:.3g} rad/s^2 the backup relies on; lower the noise "
-            "or raise max_torque"
-        )
-    step = d.accel * d.dt
-    if np.any(step > MAX_SPEED_STEP * d.speed):
-        k = int(np.argmax(step / d.speed))
-        reasons.append(
-            f"one period of full torque changes joint {k}'s speed by up to "
-            f"A dt = {step[k]:.3g} rad/s (max_torque={max_torque} N m, "
-            f"dt={d.dt:g} s), more than {MAX_SPEED_STEP:g} x max_joint_speed = "
-            f"{MAX_SPEED_STEP * d.speed[k]:.3g} rad/s: the sampled-data margins "
-            "cannot be met; lower max_torque or dt"
+            method_reason(
+                f"torque_noise={d.torque_noise:g} N m can change joint accelerations by up "
+                f"to {float(np.max(d.noise_accel)):.3g} rad/s^2, more than "
+                f"{NOISE_BRAKING_SHARE:g} of the braking deceleration b = "
+                f"{d.braking_deceleration:.3g} rad/s^2 the backup relies on; lower the noise "
+                "or raise max_torque"
+            )
         )
     if d.barrier_gain > d.gain_limit:
         reasons.append(
-            f"barrier_gain={d.barrier_gain:g} 1/s is above the certified "
-            f"{d.gain_limit:.4g} = braking deceleration / (2 max_joint_speed) "
-            f"(braking deceleration {d.braking_deceleration:.4g} rad/s^2): the barrier "
-            "would ask for more deceleration than the torque limits give"
+            method_reason(
+                f"barrier_gain={d.barrier_gain:g} 1/s is above the certified "
+                f"{d.gain_limit:.4g} = braking deceleration / (2 max_joint_speed) "
+                f"(braking deceleration {d.braking_deceleration:.4g} rad/s^2): the barrier "
+                "would ask for more deceleration than the braking law's budget"
+            )
         )
     return reasons
 
 
 def _layout_reasons(d: TorqueArmDesign, obstacles: Array) -> list[str]:
-    """Why the obstacle rows ``(x, y, r)`` are outside the certified region (one line each)."""
+    """Why the obstacle rows ``(x, y, r)`` are outside the certified region (one line each).
+
+    An obstacle whose inflated disk holds the base: physics (link 1 starts at the base
+    in every pose, so every state violates its constraint). One that reaches the base
+    only with the cover's half-spacing: the method's (the cover points cannot keep it).
+    """
     reasons = []
     radii = obstacles[:, 2] + d.clearance + float(d.cover_half.max())
     base = np.hypot(obstacles[:, 0], obstacles[:, 1])
     for j in np.flatnonzero(base <= radii + 1e-9):
-        reasons.append(
+        where = (
             f"obstacle {j} at ({obstacles[j, 0]:.3g}, {obstacles[j, 1]:.3g}) with radius "
-            f"{obstacles[j, 2]:.3g} reaches the base within its clearance plus the cover's "
-            f"half-spacing {radii[j] - obstacles[j, 2]:.3g} m: link 1 cannot move away from it"
+            f"{obstacles[j, 2]:.3g}"
         )
+        if base[j] < obstacles[j, 2] + d.clearance:
+            reasons.append(
+                physics_reason(
+                    f"{where} holds the base within its clearance {d.clearance:.3g} m: "
+                    "link 1 starts there in every pose (witness: any state)"
+                )
+            )
+        else:
+            reasons.append(
+                method_reason(
+                    f"{where} reaches the base within its clearance plus the cover's "
+                    f"half-spacing {radii[j] - obstacles[j, 2]:.3g} m: link 1's cover "
+                    "points cannot move away from it"
+                )
+            )
     return reasons
 
 
@@ -148,17 +193,19 @@ def _sample_certified_kwargs(
     parameters' reasons; an empty sequence inside).
     """
     for _ in range(1000):
-        n = int(rng.integers(2, 5))
+        n = int(rng.integers(CERTIFIED_N_LINKS[0], CERTIFIED_N_LINKS[-1] + 1))
+        lengths = np.array(default_link_lengths(n)) * rng.uniform(0.5, 1.2, n)
+        masses = np.array(default_link_masses(n)) * rng.uniform(0.5, 2.0, n)
         kwargs: dict[str, Any] = {
             "n_links": n,
-            "link_lengths": tuple(float(v) for v in rng.uniform(0.5, 1.2, n)),
-            "link_masses": tuple(float(v) for v in rng.uniform(0.5, 2.0, n)),
+            "link_lengths": tuple(float(v) for v in lengths),
+            "link_masses": tuple(float(v) for v in masses),
             "mass_model": str(rng.choice(MASS_MODELS)),
             "joint_friction": float(rng.uniform(0.0, 0.5)),
             "armature": float(rng.uniform(0.3, 2.0)),
             "gravity": float(rng.choice([0.0, 9.81])),
             "max_torque": float(rng.uniform(20.0, 120.0)),
-            "max_joint_speed": float(rng.uniform(0.3, 1.0)),
+            "max_joint_speed": float(rng.uniform(0.6, 2.0)) * DEFAULT_TIP_RATE / n,
             "collision": str(rng.choice(CERTIFIED_COLLISION)),
             "n_obstacles": int(rng.integers(1, 4)),
             "noise_mode": str(rng.choice(NOISE_MODES)),
@@ -180,10 +227,12 @@ def _sample_certified_kwargs(
 
 
 def _certified_edges() -> list[dict[str, Any]]:
-    """Configurations at the region's edges: 2 and 4 links, noise at its bound, gravity."""
+    """Configurations at the region's edges: 2, 4 and 8 links, dt 0.02 s, noise, gravity."""
     return [
         {"n_links": 2},
         {"n_links": 4, "dt": 0.005},
+        {"n_links": 8},
+        {"dt": 0.02},
         {"torque_noise": 0.3, "noise_mode": "adversarial"},
         {"gravity": 9.81, "max_torque": (90.0, 40.0, 12.0), "armature": 2.0, "dt": 0.005},
         {"n_obstacles": 3},
