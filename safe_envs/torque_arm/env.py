@@ -185,7 +185,8 @@ class TorqueArmReachEnv(SafeEnv):
        speed, acceleration and jerk (``|d^3 ||X - C|| / ds^3| <= |X'''| + 3 |X'|
        |X''| / d + 3 |X'|^3 / d^2``, ``|d^2 ||X - C|| / ds^2| <= |X''| + |X'|^2 /
        d``) with joint speeds up to ``|qd| + A dt``, the largest joint
-       acceleration ``A`` over every admissible torque and noise, and the jerk
+       acceleration ``A`` over every torque of the spec's action box and noise (an
+       analytic bound, :mod:`~safe_envs.torque_arm.bounds`, item 5), and the jerk
        of the held-torque dynamics (sampled per speed cap, raised by 25%).
     3. *Gains certified for the limits.* On ``psi = 0`` the arm approaches at ``dc/dt = -k c``;
        stopping that approach must stay within what the torques can brake. The braking law
@@ -193,7 +194,8 @@ class TorqueArmReachEnv(SafeEnv):
        like this toward a small retreat velocity, step 4, its ``|qdd_k| <= b`` all the same)
        needs ``tau = M(q) qdd + C qd + N + D qd``, at most ``sum_k |M_ik| b + bias_i(V)`` on
        joint ``i``; ``b`` is 0.9 of the largest value that keeps this plus the noise within
-       ``max_torque_i`` at every pose and speed (sampled bounds raised by 25%), and the
+       the action box's ``s max_torque_i`` at every pose and speed (the analytic bounds of
+       :mod:`~safe_envs.torque_arm.bounds`: the mass rows exact, the bias), and the
        certified gains are ``k <= b / (2 V)`` (default ``b / (4 V)``). A larger gain demands
        decelerations the motors do not have near obstacles, and the arm collides
        (``tests/torque_arm/test_torque_arm.py`` shows it). This bounds the continuous-time
@@ -257,11 +259,20 @@ class TorqueArmReachEnv(SafeEnv):
 
     The torque noise ``|w_i| <= torque_noise`` enters ``qdd`` through
     ``M^{-1}``; the spec declares it as a joint-acceleration disturbance bounded
-    by ``max_q |M^{-1}| torque_noise`` (sampled, raised by 25%).
+    by ``E torque_noise`` (``E >= |M(q)^{-1}|`` elementwise at every pose, analytic:
+    :mod:`~safe_envs.torque_arm.bounds`, item 2).
+
+    *The action box.* The spec's actions are ``|u_i| <= s`` (``design.action_bound``):
+    the largest ``s <= 1`` for which one period of any torque in the box changes no
+    joint speed by more than 0.75 of its limit (``A dt <= 0.75 V``, ``A`` the analytic
+    acceleration bound for speeds up to ``1.5 V``); the shields and the backup keep to
+    it, the env itself still takes the whole ``[-1, 1]``. At the defaults ``s`` is 1 at 2
+    links, 0.932 at 3 and 0.118 at 8 (``benchmarks/torque_arm_scaling.py``).
 
     ## Certified Region
     Refused at construction (``UncertifiedConfigurationError`` naming the
-    condition, unless ``allow_uncertified=True``): ``n_links`` outside 2-4;
+    condition and who refuses, ``physics:`` or ``method:``, unless
+    ``allow_uncertified=True``): ``n_links`` outside 2-8;
     ``torque_noise > 0`` together with ``gravity > 0`` (under persistent noise the
     backup is not shown to bring resting contacts under gravity back to where the rows
     are feasible: a 3-link draw with the noise at its bound kept a contact pinched
@@ -279,15 +290,14 @@ class TorqueArmReachEnv(SafeEnv):
     torque noise above 10% of the smallest ``max_torque``, or one that can change
     a joint acceleration by more than half the braking deceleration ``b`` (the
     backup must out-brake it); a torque budget too
-    small to brake at the speed limit (``b <= 0``: gravity, Coriolis and
-    friction terms at ``V`` and the noise use it all); a control period in which
-    full torque changes a joint speed by more than 0.75 of its limit (``A_k dt >
-    0.75 V_k``,
-    ``A_k`` the largest joint acceleration); ``barrier_gain`` above ``b / (2
-    V)``; obstacles (given ones, at construction or reset) that reach the base
-    within their clearance; a given start pose outside the certified set.
+    small to brake at the speed limit within the action box (``b <= 0``: the bounds
+    on gravity, Coriolis and friction at ``V`` and the noise use it all); a control
+    period in which even zero torque may change a joint speed by more than 0.75 of
+    its limit (no action box is left; a larger box is not refused, it shrinks);
+    ``barrier_gain`` above ``b / (2 V)``; obstacles (given ones, at construction or
+    reset) that reach the base within their clearance; a given start pose outside the certified set.
     ``TorqueArmReachEnv.sample_certified_kwargs(rng)`` draws configurations
-    across the region (2-4 links, lengths, masses, rods or point masses,
+    across the region (2-8 links, lengths and masses around the defaults, rods or point masses,
     friction, armature, gravity, torque limits, speed limits, noise at 0 or, without
     gravity, at its bound, link collision, 1-3 obstacles) and ``certified_edges()`` lists
     its edges, for ``python -m wrappers.certify --region K`` and the campaigns.
@@ -317,15 +327,15 @@ class TorqueArmReachEnv(SafeEnv):
 
     | Parameter | Type | Default | Description |
     |---|---|---|---|
-    | ``n_links`` | int | ``3`` | number of links (certified: 2-4) |
-    | ``link_lengths`` | tuple or None | ``None`` | m; ``None``: 1.0 each |
-    | ``link_masses`` | tuple or None | ``None`` | kg; ``None``: 1.0 each |
+    | ``n_links`` | int | ``3`` | number of links (certified: 2-8) |
+    | ``link_lengths`` | tuple or None | ``None`` | m; ``None``: ``3 / n`` each (a 3 m arm) |
+    | ``link_masses`` | tuple or None | ``None`` | kg; ``None``: ``3 / n`` each (3 kg) |
     | ``mass_model`` | str | ``"rod"`` | ``"rod"`` (uniform) or ``"point"`` (at the tip) |
     | ``joint_friction`` | float | ``0.1`` | viscous friction, N m s/rad, in [0, 100] |
     | ``armature`` | float or tuple | ``1.0`` | reflected rotor inertia per joint, kg m^2 |
     | ``gravity`` | float | ``0.0`` | m/s^2 along ``-y``, in [0, 20] (certified: without noise) |
-    | ``max_torque`` | float, tuple or None | ``None`` | N m per joint; ``None``: ``10 (n - i)`` |
-    | ``max_joint_speed`` | float | ``0.5`` | rad/s, in (0, 10] |
+    | ``max_torque`` | float, tuple or None | ``None`` | N m per joint; ``None``: ``30 (n-i)/n`` |
+    | ``max_joint_speed`` | float or None | ``None`` | rad/s, in (0, 10]; ``None``: ``1.5 / n`` |
     | ``torque_noise`` | float | ``0.0`` | per joint, N m (certified: <= 10% torque, no gravity) |
     | ``noise_mode`` | str | ``"uniform"`` | ``uniform``, ``extreme``, ``adversarial`` |
     | ``collision`` | str | ``"links"`` | ``"links"`` or ``"end_effector"`` (certified: links) |
@@ -346,7 +356,7 @@ class TorqueArmReachEnv(SafeEnv):
     | ``render_mode`` | str or None | ``None`` | ``"human"`` or ``"rgb_array"`` |
 
     ## Version History
-    * v0: the arm of eq. 9.2 (2-4 links, rods or point masses, friction, armature,
+    * v0: the arm of eq. 9.2 (2-8 links, rods or point masses, friction, armature,
       gravity, torque noise) reaching past obstacles under torque, speed and angle
       limits; high-order barriers on a cover of the links with a gain certified for the
       torque limits, the braking backup that retreats under noise, and a native vector

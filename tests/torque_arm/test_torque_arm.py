@@ -276,7 +276,7 @@ def test_configuration_errors_name_the_parameter() -> None:
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"n_links": 5}, "n_links"),
+        ({"dt": 0.05, "max_joint_speed": 0.01, "gravity": 20.0}, "no action box"),
         ({"torque_noise": 5.0}, "torque_noise"),
         ({"barrier_gain": 50.0}, "barrier_gain"),
         ({"max_joint_speed": 3.0}, "brake"),
