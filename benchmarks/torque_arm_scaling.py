@@ -27,7 +27,7 @@ import gymnasium as gym, numpy as np
 import safe_envs
 warnings.simplefilter("ignore")
 n = int(sys.argv[1])
-gym.make("safe_envs/TorqueArmReach-v0", n_links=2).reset(seed=0)  # the compiled kernels
+gym.make("safe_envs/TorqueArmReach-v0", n_links=2, max_joint_speed=0.1).reset(seed=0)  # kernels
 before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 t = time.perf_counter()
 env = gym.make("safe_envs/TorqueArmReach-v0", n_links=n)
