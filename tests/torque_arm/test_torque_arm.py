@@ -88,8 +88,7 @@ def test_friction_dissipates_at_the_viscous_rate() -> None:
 @pytest.mark.parametrize("n", [2, 3, 4])
 def test_integration_matches_a_tight_scipy_reference(n: int) -> None:
     rng = np.random.default_rng(10 + n)
-    with pytest.warns(UserWarning, match="uncertified"):  # gravity needs more torque to brake
-        env = TorqueArmReachEnv(n_links=n, gravity=9.81)
+    env = TorqueArmReachEnv(n_links=n, gravity=9.81)  # gravity may leave it uncertified
     dyn = env.dynamics
     q, qd = rng.uniform(-3, 3, n), rng.uniform(-0.5, 0.5, n)
     worst = 0.0
@@ -276,7 +275,7 @@ def test_configuration_errors_name_the_parameter() -> None:
 @pytest.mark.parametrize(
     "kwargs, match",
     [
-        ({"n_links": 5}, "n_links"),
+        ({"dt": 0.05, "max_joint_speed": 0.01, "gravity": 20.0}, "no action box"),
         ({"torque_noise": 5.0}, "torque_noise"),
         ({"barrier_gain": 50.0}, "barrier_gain"),
         ({"max_joint_speed": 3.0}, "brake"),
@@ -294,10 +293,10 @@ def test_configuration_errors_name_the_parameter() -> None:
     ],
 )
 def test_uncertified_configurations_are_refused_or_reported(kwargs: dict, match: str) -> None:
+    env = TorqueArmReachEnv(**kwargs)  # the env builds: the shield decides
+    assert any(match in r for r in env.uncertified)
     with pytest.raises(UncertifiedConfigurationError, match=match):
-        TorqueArmReachEnv(**kwargs)
-    with pytest.warns(UserWarning, match="uncertified"):
-        env = TorqueArmReachEnv(**kwargs)
+        CBFSafetyWrapper(TorqueArmReachEnv(**kwargs))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         try:
@@ -375,7 +374,8 @@ def test_the_shield_keeps_links_clear_against_anyproposal(kind: str) -> None:
 def test_an_uncertified_high_gain_violates() -> None:
     """The contrast: a gain far above b / (2 V) asks for more braking than the torques give."""
     with pytest.warns(UserWarning, match="uncertified"):
-        env = CBFSafetyWrapper(gym.make(ENV, barrier_gain=40.0))
+        env = CBFSafetyWrapper(gym.make(ENV, barrier_gain=40.0), allow_uncertified=True)
+        env.reset(seed=0)
     base = env.unwrapped
     rng = np.random.default_rng(1)
     violations = 0
