@@ -36,7 +36,12 @@ import numpy as np
 import pytest
 
 import safe_envs  # noqa: F401 - registers the ids
-from safe_envs.errors import ConfigurationError, ConfigurationTypeError, UnknownOptionError
+from safe_envs.errors import (
+    ConfigurationError,
+    ConfigurationTypeError,
+    UncertifiedConfigurationError,
+    UnknownOptionError,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 ACC = "safe_envs/AdaptiveCruise-v0"
@@ -806,6 +811,24 @@ PY_CASES: list[tuple[str, Callable[[], Any], type[Exception], list[str]]] = [
         lambda: gym.make(ARM, link_lengths=1.0),
         ConfigurationError,
         ["link_lengths=1.0", "sequence of 3"],
+    ),
+    (
+        "allow-uncertified-given-to-the-env",  # the env always builds: it is the shield's
+        lambda: gym.make(ARM, allow_uncertified=True),
+        ConfigurationError,
+        ["allow_uncertified is a shield's option", "CBFSafetyWrapper(env, allow_uncertified=True)"],
+    ),
+    (
+        "uncertified-spec-to-a-shield",
+        lambda: _cbf(gym.make(ARM, n_links=5, joint_speed_noise=0.05)),
+        UncertifiedConfigurationError,
+        ["n_links=5", "method:", "allow_uncertified=True to the shield"],
+    ),
+    (
+        "allow-uncertified-not-a-bool",
+        lambda: _cbf(allow_uncertified="yes"),
+        ConfigurationError,
+        ["allow_uncertified=", "True or False"],
     ),
 ]
 

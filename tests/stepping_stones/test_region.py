@@ -6,6 +6,7 @@ import pytest
 
 from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
 from tests.stepping_stones.common import LAYOUT, make_env
+from wrappers import CBFSafetyWrapper
 
 
 @pytest.mark.parametrize(
@@ -40,15 +41,14 @@ def test_bad_parameters_are_refused_naming_the_value_and_the_range(kwargs, words
         ({"stones": [(-1.0, 0.0, 0.0), (0.2, 0.3, 0.05)]}, ["stones[1] is 0.1 m", "top at 0.05"]),
     ],
 )  # fmt: skip
-def test_uncertified_configurations_are_refused_with_the_reason(kwargs, words) -> None:
-    with pytest.raises(UncertifiedConfigurationError) as err:
-        make_env(**kwargs)
-    for word in words:
-        assert word in str(err.value), (word, str(err.value))
-    with pytest.warns(UserWarning, match="uncertified"):
-        env = make_env(**kwargs)
+def test_uncertified_configurations_build_and_the_shield_refuses_them(kwargs, words) -> None:
+    env = make_env(**kwargs)  # the env builds; the shield decides
     env.reset(seed=0)
     assert env.safety.uncertified and not env.safety.certified
+    with pytest.raises(UncertifiedConfigurationError) as err:
+        CBFSafetyWrapper(make_env(**kwargs))
+    for word in words:
+        assert word in str(err.value), (word, str(err.value))
 
 
 def test_a_fixed_layout_is_used_and_a_reset_layout_is_checked() -> None:
@@ -61,8 +61,8 @@ def test_a_fixed_layout_is_used_and_a_reset_layout_is_checked() -> None:
     other = [(-1.0, 0.0, 0.0), (0.2, 0.45, 0.0)]
     env.reset(seed=0, options={"stones": other})
     assert env.report_layout()["stones"] == other
-    with pytest.raises(UncertifiedConfigurationError, match="gap before stones"):
-        env.reset(seed=0, options={"stones": [(-1.0, 0.0, 0.0), (0.9, 1.1, 0.0)]})
+    env.reset(seed=0, options={"stones": [(-1.0, 0.0, 0.0), (0.9, 1.1, 0.0)]})
+    assert any("gap before stones" in r for r in env.safety.uncertified)
     with pytest.raises(ConfigurationError, match="unknown reset option"):
         env.reset(seed=0, options={"terrain": LAYOUT})
     with pytest.raises(ConfigurationError, match="stance="):
