@@ -17,7 +17,8 @@ tightest) and reports, for each barrier:
 
 * the **worst margin** of ``sup_u`` of its own condition over the box
   (``b_j + sum_i max(-G_ji lo_i, -G_ji hi_i)``; negative: the barrier alone
-  cannot be kept);
+  cannot be kept there, which fails the check unless the backup covers every
+  jointly infeasible state, below);
 * **joint feasibility**: states where no single action meets every row (the
   backup action is tried first, then a linear program, ``scipy.optimize.linprog``);
 * **the backup, where the rows are infeasible** (:func:`_backup_certified`): at
@@ -98,7 +99,7 @@ BACKUP_SUBSTEPS = 10
 #: at rest: every component of xdot under the backup (no disturbance) at most this
 REST_TOL = 1e-7
 #: jointly infeasible states followed under the backup; any beyond count as uncovered
-BACKUP_MAX_STATES = 200
+BACKUP_MAX_STATES = 5000
 
 
 @dataclass
@@ -148,7 +149,7 @@ class CertificationReport:
                     "stopping-distance term (the braking-aware construction) or a "
                     "high-order CBF h_1 = hdot + k h certified for the input bounds"
                 )
-            elif b.worst_margin < 0.0:
+            elif b.worst_margin < 0.0 and self.uncovered:  # else the backup covers them
                 out.append(
                     f"barrier {b.name!r}: its condition cannot be met at {b.worst_state} "
                     f"(sup_u margin {b.worst_margin:.4g})"

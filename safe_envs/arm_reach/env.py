@@ -183,17 +183,39 @@ class ArmReachEnv(SafeEnv):
     condition, its parameters and the certified limit, each reason beginning
     ``physics:`` or ``method:`` (who says no), and a shield refuses the spec at its
     construction unless given ``allow_uncertified=True`` (it then warns and reports
-    the reasons). Certified
-    means: at every state with all ``h_j >= 0`` one action in ``[-1, 1]^n`` meets
+    the reasons).
+
+    **Without noise** (``joint_speed_noise = 0``) every accepted configuration is
+    certified, for every ``n_links``, both collision models, every ``dt``,
+    ``max_joint_speed`` and layout. Claim: under the default shield (``cbf``,
+    ``robust`` and ``sampled_data``) the set ``S = {q : h_j(q) >= 0 for all j}`` is
+    forward invariant. Proof: take ``q_k`` in ``S``. (a) If the filter's rows are
+    jointly feasible, its answer ``u`` meets each row ``L_g h_j u >= -min(alpha h_j,
+    h_j / dt) + M_j dt / 2``; along the held motion ``q(s) = q_k + s qdot``, ``0 <= s
+    <= dt``, ``h_j(q(s)) >= h_j + s L_g h_j u - M_j s^2 / 2`` (``M_j`` bounds the second
+    derivative along the motion: the rate bound, tested), and the row makes the right
+    side at least ``h_j (1 - s / dt) + M_j s (dt - s) / 2 >= 0``: every barrier stays
+    non-negative at every instant, so ``q_{k+1}`` is in ``S`` (for ``"links"``, every
+    cover point's barrier, and the cover keeps every link clear). (b) If they are not
+    (or the proposal is not finite, or a solver fails), the filter applies the backup
+    ``u = 0`` (clipped into the box, where it lies), so ``qdot = 0`` and the step
+    keeps ``q_{k+1} = q_k`` to the bit (the pose is not re-wrapped): in ``S``. The
+    price is liveness, not safety: where the rows are infeasible (a disk touching the
+    radius of a straightened or folded arm, a crevice between two disks) the arm
+    stops, and the shield reports each such step as a fallback.
+
+    **With noise** the stop does not hold the arm, and certified means: at every
+    state with all ``h_j >= 0`` one action in ``[-1, 1]^n`` meets
     every row of the filter jointly,
     ``L_g h_j u + min_w grad h_j . E w >= -min(alpha h_j, h_j / dt) + M_j dt / 2``.
     Write ``sigma = max_joint_speed * dt`` (joint angle per step), ``rho =
     joint_speed_noise / max_joint_speed``, ``R_j = r_j + delta``,
     ``Lambda_1 = sum_i i a_i``, ``Lambda_2 = sum_i i^2 a_i`` and
     ``m(d) = sigma^2 (rho^2 Lambda_1^2 + (1 + rho)^2 Lambda_2 (d + (1 + rho) sigma
-    Lambda_1))`` (``= M_j dt^2 / 2`` at distance ``d = ||p - c_j||``). The region:
+    Lambda_1))`` (``= M_j dt^2 / 2`` at distance ``d = ||p - c_j||``). The region
+    with noise:
 
-    1. ``n_links`` is 2 or 3;
+    1. ``n_links`` is 2 or 3 and ``collision="end_effector"``;
     2. ``rho <= 0.2``;
     3. ``sigma <= 0.1`` rad;
     4. every obstacle passes the *radial test*: at every end-effector position
@@ -248,8 +270,9 @@ class ArmReachEnv(SafeEnv):
     region and ``ArmReachEnv.certified_edges()`` lists its edges and corners (for
     generic tools such as ``python -m wrappers.certify``).
 
-    **``collision="links"`` is not certified** (the shields refuse it without
-    ``allow_uncertified=True``; the reason is the spec's ``uncertified``).
+    **``collision="links"`` with noise is not certified** (the shields refuse it
+    without ``allow_uncertified=True``; the reason is the spec's ``uncertified``;
+    without noise it is certified by the stop, above).
     Each link barrier is sound where the filter's rows are met (``h_pj`` then
     stays non-negative at every instant of the held plant, and the cover keeps
     the links clear), but no condition is derived under which every row can be
@@ -310,7 +333,7 @@ class ArmReachEnv(SafeEnv):
 
     | Parameter | Type | Default | Description |
     |---|---|---|---|
-    | ``n_links`` | int | ``3`` | number of links (2-16; certified: 2 or 3) |
+    | ``n_links`` | int | ``3`` | number of links (2-16; with noise certified: 2 or 3) |
     | ``link_lengths`` | tuple or None | ``None`` | lengths ``a_i`` in m; ``None`` means 1.0 each |
     | ``obstacles`` | list or None | ``None`` | fixed ``[(x, y, r), ...]``; ``None`` samples |
     | ``n_obstacles`` | int | ``1`` | number of sampled obstacles |
@@ -325,7 +348,7 @@ class ArmReachEnv(SafeEnv):
     | ``initial_joint_angles`` | tuple or None | ``None`` | ``None``: ``(0, pi/(2(n-1)), ...)`` |
     | ``reset_noise_scale`` | float | ``0.1`` | start-pose noise, rad |
     | ``terminate_on_violation`` | bool | ``False`` | end the episode on a violating step |
-    | ``collision`` | str | ``"end_effector"`` | ``"end_effector"`` or ``"links"`` (uncertified) |
+    | ``collision`` | str | ``"end_effector"`` | ``"end_effector"`` or ``"links"`` |
     | ``points_per_link`` | int | ``4`` | cover points per link with ``"links"``, 1-32 |
     | ``render_mode`` | str or None | ``None`` | ``"human"`` or ``"rgb_array"`` |
 
