@@ -158,8 +158,12 @@ class ArmDynamics:
 
 
 # ---------------------------------------------------------------------- compiled model
+#: rows of the scratch array of :func:`_hold_into`: 4 for :func:`_acceleration_into`, 8 of RK4
+HOLD_WORK_ROWS = 12
+
+
 @numba.njit(cache=True, nogil=True)
-def _mass_and_bias_kernel(
+def _mass_and_bias_into(
     q: Array,
     qd: Array,
     w_pairs: Array,
@@ -167,18 +171,21 @@ def _mass_and_bias_kernel(
     friction: Array,
     armature: Array,
     diag: Array,
-) -> tuple[Array, Array]:
-    """``M(q)`` and ``C(q, qd) qd + N(q) + D qd`` of one state (:class:`ArmDynamics`).
+    scratch: Array,
+    mt: Array,
+    bias: Array,
+) -> None:
+    """``M(q)`` into ``mt`` and ``C(q, qd) qd + N(q) + D qd`` into ``bias`` (one state).
 
     ``M = S^T M^theta S + diag(armature)`` as suffix sums of ``M^theta_kl = W_kl
     cos(theta_k - theta_l)`` (``W_kk + I_k`` on the diagonal, ``diag``), the bias as
     suffix sums of the Coriolis and gravity moments ``sum_l W_kl sin(theta_k -
-    theta_l) thetad_l^2 + g_k cos(theta_k)``, plus friction. Tested against
+    theta_l) thetad_l^2 + g_k cos(theta_k)``, plus friction. ``scratch`` is ``(3, n)``
+    of working space (nothing is allocated). Tested against
     :meth:`ArmDynamics.mass_and_bias`.
     """
     n = q.shape[0]
-    theta = np.empty(n)
-    sq = np.empty(n)
+    theta, sq, total = scratch[0], scratch[1], scratch[2]
     t = 0.0
     w = 0.0
     for i in range(n):
@@ -186,8 +193,6 @@ def _mass_and_bias_kernel(
         w += qd[i]
         theta[i] = t
         sq[i] = w * w
-    mt = np.zeros((n, n))
-    total = np.empty(n)
     for i in range(n):
         mt[i, i] = diag[i]
         total[i] = moment[i] * math.cos(theta[i])
@@ -208,12 +213,72 @@ def _mass_and_bias_kernel(
             mt[i, j] += mt[i + 1, j]
     for i in range(n):
         mt[i, i] += armature[i]
-    bias = np.empty(n)
     acc_sum = 0.0
     for j in range(n - 1, -1, -1):
         acc_sum += total[j]
         bias[j] = acc_sum + friction[j] * qd[j]
+
+
+@numba.njit(cache=True, nogil=True)
+def _mass_and_bias_kernel(
+    q: Array,
+    qd: Array,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+) -> tuple[Array, Array]:
+    """``M(q)`` and the bias of one state as new arrays (:func:`_mass_and_bias_into`)."""
+    n = q.shape[0]
+    mt = np.empty((n, n))
+    bias = np.empty(n)
+    scratch = np.empty((3, n))
+    _mass_and_bias_into(q, qd, w_pairs, moment, friction, armature, diag, scratch, mt, bias)
     return mt, bias
+
+
+@numba.njit(cache=True, nogil=True)
+def _acceleration_into(
+    q: Array,
+    qd: Array,
+    tau: Array,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+    scratch: Array,
+    mass: Array,
+    low: Array,
+    out: Array,
+) -> None:
+    """``qdd = M(q)^{-1} (tau - bias)`` into ``out`` by a Cholesky factorization (``M`` is SPD).
+
+    ``scratch`` ``(4, n)``, ``mass`` and ``low`` ``(n, n)`` are working space.
+    """
+    n = q.shape[0]
+    bias, y = scratch[3], scratch[2]  # (the third row is free once the bias is summed)
+    _mass_and_bias_into(q, qd, w_pairs, moment, friction, armature, diag, scratch, mass, bias)
+    for i in range(n):
+        for j in range(i + 1):
+            s = mass[i, j]
+            for p in range(j):
+                s -= low[i, p] * low[j, p]
+            if i == j:
+                low[i, i] = math.sqrt(s)
+            else:
+                low[i, j] = s / low[j, j]
+    for i in range(n):
+        s = tau[i] - bias[i]
+        for p in range(i):
+            s -= low[i, p] * y[p]
+        y[i] = s / low[i, i]
+    for i in range(n - 1, -1, -1):
+        s = y[i]
+        for p in range(i + 1, n):
+            s -= low[p, i] * out[p]
+        out[i] = s / low[i, i]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -227,32 +292,65 @@ def _acceleration_kernel(
     armature: Array,
     diag: Array,
 ) -> Array:
-    """``qdd = M(q)^{-1} (tau - bias)`` by a Cholesky factorization (``M`` is SPD)."""
+    """``qdd = M(q)^{-1} (tau - bias)`` of one state as a new array (:func:`_acceleration_into`)."""
     n = q.shape[0]
-    mass, bias = _mass_and_bias_kernel(q, qd, w_pairs, moment, friction, armature, diag)
-    low = np.zeros((n, n))
-    for i in range(n):
-        for j in range(i + 1):
-            s = mass[i, j]
-            for p in range(j):
-                s -= low[i, p] * low[j, p]
-            if i == j:
-                low[i, i] = math.sqrt(s)
-            else:
-                low[i, j] = s / low[j, j]
-    y = np.empty(n)
-    for i in range(n):
-        s = tau[i] - bias[i]
-        for p in range(i):
-            s -= low[i, p] * y[p]
-        y[i] = s / low[i, i]
     out = np.empty(n)
-    for i in range(n - 1, -1, -1):
-        s = y[i]
-        for p in range(i + 1, n):
-            s -= low[p, i] * out[p]
-        out[i] = s / low[i, i]
+    _acceleration_into(
+        q, qd, tau, w_pairs, moment, friction, armature, diag,
+        np.empty((4, n)), np.empty((n, n)), np.empty((n, n)), out,
+    )  # fmt: skip
     return out
+
+
+@numba.njit(cache=True, nogil=True)
+def _hold_into(
+    q: Array,
+    qd: Array,
+    tau: Array,
+    dt: float,
+    steps: int,
+    w_pairs: Array,
+    moment: Array,
+    friction: Array,
+    armature: Array,
+    diag: Array,
+    work: Array,
+    mass: Array,
+    low: Array,
+) -> None:
+    """:meth:`ArmDynamics.step` of one state in place: classical RK4, ``steps`` sub-steps.
+
+    ``q`` and ``qd`` are overwritten with the held state; ``work`` ``(HOLD_WORK_ROWS, n)``,
+    ``mass`` and ``low`` ``(n, n)`` are working space (nothing is allocated). Element by
+    element the arithmetic of :meth:`ArmDynamics._step_numpy`'s expressions:
+    ``k2q = qd + 0.5 h k1v``, ``q + (h / 6) (k1q + 2 k2q + 2 k3q + k4q)``, in that order.
+    """
+    n = q.shape[0]
+    h = dt / steps
+    half = 0.5 * h
+    sixth = h / 6
+    scratch = work[:4]
+    k1v, k2q, k2v, k3q, k3v, k4q, k4v, arg = (
+        work[4], work[5], work[6], work[7], work[8], work[9], work[10], work[11]
+    )  # fmt: skip
+    model = (w_pairs, moment, friction, armature, diag)
+    for _ in range(steps):
+        _acceleration_into(q, qd, tau, *model, scratch, mass, low, k1v)
+        for i in range(n):
+            k2q[i] = qd[i] + half * k1v[i]
+            arg[i] = q[i] + half * qd[i]
+        _acceleration_into(arg, k2q, tau, *model, scratch, mass, low, k2v)
+        for i in range(n):
+            k3q[i] = qd[i] + half * k2v[i]
+            arg[i] = q[i] + half * k2q[i]
+        _acceleration_into(arg, k3q, tau, *model, scratch, mass, low, k3v)
+        for i in range(n):
+            k4q[i] = qd[i] + h * k3v[i]
+            arg[i] = q[i] + h * k3q[i]
+        _acceleration_into(arg, k4q, tau, *model, scratch, mass, low, k4v)
+        for i in range(n):
+            q[i] = q[i] + sixth * (qd[i] + 2 * k2q[i] + 2 * k3q[i] + k4q[i])
+            qd[i] = qd[i] + sixth * (k1v[i] + 2 * k2v[i] + 2 * k3v[i] + k4v[i])
 
 
 @numba.njit(cache=True, nogil=True)
@@ -268,21 +366,15 @@ def _hold_kernel(
     armature: Array,
     diag: Array,
 ) -> tuple[Array, Array]:
-    """:meth:`ArmDynamics.step` of one state: classical RK4, ``steps`` sub-steps."""
-    h = dt / steps
-    args = (w_pairs, moment, friction, armature, diag)
-    for _ in range(steps):
-        k1q = qd
-        k1v = _acceleration_kernel(q, qd, tau, *args)
-        k2q = qd + 0.5 * h * k1v
-        k2v = _acceleration_kernel(q + 0.5 * h * k1q, k2q, tau, *args)
-        k3q = qd + 0.5 * h * k2v
-        k3v = _acceleration_kernel(q + 0.5 * h * k2q, k3q, tau, *args)
-        k4q = qd + h * k3v
-        k4v = _acceleration_kernel(q + h * k3q, k4q, tau, *args)
-        q = q + (h / 6) * (k1q + 2 * k2q + 2 * k3q + k4q)
-        qd = qd + (h / 6) * (k1v + 2 * k2v + 2 * k3v + k4v)
-    return q, qd
+    """:meth:`ArmDynamics.step` of one state as new arrays (:func:`_hold_into` on copies)."""
+    n = q.shape[0]
+    q_out = q.copy()
+    qd_out = qd.copy()
+    _hold_into(
+        q_out, qd_out, tau, dt, steps, w_pairs, moment, friction, armature, diag,
+        np.empty((HOLD_WORK_ROWS, n)), np.empty((n, n)), np.empty((n, n)),
+    )  # fmt: skip
+    return q_out, qd_out
 
 
 def _inverse_mass_bound(

@@ -11,7 +11,12 @@ import numpy as np
 
 from safe_envs.arms.kinematics import forward_kinematics, joint_positions
 from safe_envs.spec import Array, SafetySpec
-from safe_envs.torque_arm.dynamics import _hold_kernel, _random_torque_noise, _wrap
+from safe_envs.torque_arm.dynamics import (
+    HOLD_WORK_ROWS,
+    _hold_into,
+    _random_torque_noise,
+    _wrap,
+)
 from safe_envs.torque_arm.env import TorqueArmReachEnv
 from safe_envs.torque_arm.params import MAX_SUBSTEP
 from safe_envs.vector import Group, NativeVectorEnv, stack_infos
@@ -32,16 +37,19 @@ def _hold_batch_kernel(
     armature: Array,
     diag: Array,
 ) -> tuple[Array, Array]:
-    """:func:`_hold_kernel` on every row of ``(N, n)`` arrays (the same arithmetic per row)."""
-    q_out = np.empty_like(q)
-    qd_out = np.empty_like(qd)
+    """:func:`_hold_kernel` on every row of ``(N, n)`` arrays (the same arithmetic per row).
+
+    One working space for all rows (:func:`_hold_into` in place on each output row).
+    """
+    n = q.shape[1]
+    q_out = q.copy()
+    qd_out = qd.copy()
+    work, mass, low = np.empty((HOLD_WORK_ROWS, n)), np.empty((n, n)), np.empty((n, n))
     for r in range(q.shape[0]):
-        a, b = _hold_kernel(
-            q[r].copy(), qd[r].copy(), tau[r].copy(), dt, steps,
-            w_pairs, moment, friction, armature, diag,
+        _hold_into(
+            q_out[r], qd_out[r], tau[r], dt, steps,
+            w_pairs, moment, friction, armature, diag, work, mass, low,
         )  # fmt: skip
-        q_out[r] = a
-        qd_out[r] = b
     return q_out, qd_out
 
 
