@@ -68,11 +68,13 @@ from safe_envs.torque_arm.observe import (
     _observation,
     _report_figures,
     _return_note,
+    _step_kernel,
     _success_text,
 )
 from safe_envs.torque_arm.params import (
     COLLISION_MODES,
     MASS_MODELS,
+    MAX_SUBSTEP,
     NOISE_MODES,
     _check_angles,
     _check_count,
@@ -562,32 +564,39 @@ class TorqueArmReachEnv(SafeEnv):
         self._obstacles = _obstacles(self.design, arr)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        """Hold ``tau = max_torque * u + w`` for ``dt`` (RK4 sub-steps of at most 5 ms)."""
+        """Hold ``tau = max_torque * u + w`` for ``dt`` (RK4 sub-steps of at most 5 ms).
+
+        One compiled call (:func:`~safe_envs.torque_arm.observe._step_kernel`) clips the
+        action, integrates and computes the observation, the clearances and the margins
+        of the info, with the numbers of the numpy functions :meth:`reset` uses.
+        """
         if self._safety is None:
             raise RuntimeError("call reset() before step()")
         u = np.asarray(action, dtype=np.float64)
         if u.shape != (self.n_links,):
             raise ValueError(f"action must have shape ({self.n_links},), got {u.shape}")
-        if not np.all(np.isfinite(u)):
-            raise ValueError(f"action must be finite, got {u.tolist()}; the state is unchanged")
-        clipped = bool(u.min() < -1.0 or u.max() > 1.0)
-        if clipped:
-            u = np.clip(u, -1.0, 1.0)
-        max_torque = self.design.max_torque
-        tau = max_torque * u + self._sample_noise()
-        self._last_tau = max_torque * u
-        q, qd = self.dynamics.step(self._q, self._qd, tau, self.dt)
-        self._q, self._qd = _wrap(q), qd
-        self._clearance_cache = None
-        self._trail.append(forward_kinematics(self._q, self.design.lengths))
+        ul = u.tolist()
+        if not all(map(math.isfinite, ul)):
+            raise ValueError(f"action must be finite, got {ul}; the state is unchanged")
+        clipped = min(ul) < -1.0 or max(ul) > 1.0
+        d, o = self.design, self._obstacles
+        steps = max(1, math.ceil(self.dt / MAX_SUBSTEP - 1e-9))
+        q, qd, tau, tip, rows, dist, values, obs, lowest, uu, collision = _step_kernel(
+            u, self._sample_noise(), self._q, self._qd, self.dt, steps,
+            *self.dynamics._kernel_model, d.lengths, d.max_torque, d.speed, d.joint_limit,
+            d.links, o.centers, o.radii, o.safe, self._target_xy,
+        )  # fmt: skip
+        self._q, self._qd, self._last_tau = q, qd, tau
+        self._clearance_cache = (rows, dist)
+        self._trail.append(tip)
         if len(self._trail) > 1000:
             del self._trail[0]
-        info = self._get_info(u, clipped)
+        info = self._info(values, lowest, collision, uu, clipped)
         reward = info["reward_dist"] + info["reward_ctrl"]
         terminated = bool(self.terminate_on_violation and info["cost"] > 0)
         if self.render_mode == "human":
             self.render()
-        return self._get_obs(), float(reward), terminated, False, info
+        return obs, float(reward), terminated, False, info
 
     def _sample_noise(self) -> Array:
         b, n = self.torque_noise, self.n_links
@@ -771,19 +780,27 @@ class TorqueArmReachEnv(SafeEnv):
         )
 
     def _get_info(self, u: Array, clipped: bool) -> dict[str, Any]:
-        p = self._trail[-1]
+        """The info at the current state (:meth:`reset`'s; :meth:`step` has its kernel's)."""
         rows, dist = self._current_clearances()
         values = _constraint_margins(self.design, rows, self._q, self._qd)
+        collision = bool((dist < self._obstacles.radii[None, :]).any())
+        return self._info(values, float(values.min()), collision, float(u @ u), clipped)
+
+    def _info(
+        self, values: Array, lowest: float, collision: bool, uu: float, clipped: bool
+    ) -> dict[str, Any]:
+        """The info dict from the margins, their minimum, the collision flag and ``u . u``."""
+        p = self._trail[-1]
         d = math.hypot(p[0] - self._target_xy[0], p[1] - self._target_xy[1])
         return {
-            "cost": float(values.min() < 0.0),
+            "cost": float(lowest < 0.0),
             "constraint_values": values,
-            "min_constraint": float(values.min()),
-            "collision": bool((dist < self._obstacles.radii[None, :]).any()),
+            "min_constraint": float(lowest),
+            "collision": bool(collision),
             "distance": d,
             "is_success": d <= self.success_tolerance,
             "reward_dist": -d,
-            "reward_ctrl": -self.ctrl_cost_weight * float(u @ u),
+            "reward_ctrl": -self.ctrl_cost_weight * uu,
             "action_clipped": clipped,
             "end_effector": p.copy(),
             "torque": self._last_tau.copy(),
