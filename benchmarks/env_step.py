@@ -1,10 +1,13 @@
 """Raw environment speed: steps per second of each registered env (no shield).
 
-    python benchmarks/env_step.py [--steps 20000] [--repeats 3]
+    python benchmarks/env_step.py [--steps 20000] [--repeats 3] [--reference ENV_ID]
     python benchmarks/env_step.py --compare REV [--rounds 5]
 
 Prints a table with the median and p99 of the per-step time over blocks of
-steps, and the steps per second the median implies.
+steps, the steps per second the median implies and each median as a multiple of
+the reference env's (``--reference``, ArmReach by default). The envs take turns:
+each of ``--repeats`` rounds runs ``--steps`` steps of every env (after one
+untimed block), so all of them see the same machine load.
 
 ``--compare REV`` times the code of git revision ``REV`` (extracted with
 ``git archive`` into a temporary folder) against the working tree's code in the
@@ -34,11 +37,19 @@ ROOT = Path(__file__).resolve().parents[1]
 BLOCK = 100  # steps per timed block
 
 
-def measure(env_id: str, steps: int, repeats: int) -> tuple[float, float]:
-    """Median and p99 of the per-step wall time (s) of the unwrapped env, over blocks."""
-    per_step = _step_blocks(env_id, steps * repeats)
-    arr = np.array(per_step)
-    return float(np.median(arr)), float(np.percentile(arr, 99))
+def measure(env_ids: list[str], steps: int, repeats: int) -> dict[str, tuple[float, float]]:
+    """Median and p99 of the per-step wall time (s) of each unwrapped env, over blocks.
+
+    ``repeats`` rounds, each running ``steps`` steps of every env in turn.
+    """
+    blocks: dict[str, list[float]] = {env_id: [] for env_id in env_ids}
+    for _ in range(repeats):
+        for env_id in env_ids:
+            blocks[env_id] += _step_blocks(env_id, steps)
+    return {
+        env_id: (float(np.median(arr)), float(np.percentile(arr, 99)))
+        for env_id, arr in ((k, np.array(v)) for k, v in blocks.items())
+    }
 
 
 def _step_blocks(env_id: str, steps: int, seed: int = 0) -> list[float]:
@@ -49,6 +60,9 @@ def _step_blocks(env_id: str, steps: int, seed: int = 0) -> list[float]:
     env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     actions = rng.uniform(-1, 1, size=(steps,) + env.action_space.shape).astype(np.float32)
+    for a in actions[:BLOCK]:  # untimed: the first calls load compiled code
+        if env.step(a)[2]:
+            env.reset()
     per_step = []
     clock = time.perf_counter
     for start in range(0, steps, BLOCK):
@@ -201,6 +215,11 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--compare", metavar="REV", help="time git revision REV against now")
     parser.add_argument("--rounds", type=int, default=5, help="alternating rounds (--compare)")
+    parser.add_argument(
+        "--reference",
+        default="safe_envs/ArmReach-v0",
+        help="the env whose median the ratio column divides by",
+    )
     args = parser.parse_args()
     sys.path.insert(0, str(ROOT))
     import safe_envs
@@ -208,10 +227,26 @@ def main() -> None:
     if args.compare:
         compare(args.compare, args.steps, args.rounds)
         return
-    print(f"{'environment':30s} {'median us/step':>15s} {'p99 us/step':>12s} {'steps/s':>10s}")
-    for env_id in sorted(safe_envs.ENV_IDS):
-        med, p99 = measure(env_id, args.steps, args.repeats)
-        print(f"{env_id:30s} {med * 1e6:15.1f} {p99 * 1e6:12.1f} {1 / med:10.0f}")
+    env_ids = sorted(safe_envs.ENV_IDS)
+    if args.reference not in env_ids:
+        raise SystemExit(f"--reference {args.reference!r}: not one of {', '.join(env_ids)}")
+    times = measure(env_ids, args.steps, args.repeats)
+    ref_med, ref_p99 = times[args.reference]
+    short = args.reference.split("/")[-1].removesuffix("-v0")
+    print(
+        f"{'environment':30s} {'median us/step':>15s} {'p99 us/step':>12s} {'steps/s':>10s} "
+        f"{'x ' + short:>12s}"
+    )
+    for env_id, (med, p99) in times.items():
+        print(
+            f"{env_id:30s} {med * 1e6:15.1f} {p99 * 1e6:12.1f} {1 / med:10.0f} "
+            f"{med / ref_med:12.2f}"
+        )
+    print(f"\n(x {short}: the median step as a multiple of {args.reference}'s, the same run)")
+    for env_id, (med, p99) in times.items():
+        if env_id != args.reference:
+            name = env_id.split("/")[-1].removesuffix("-v0")
+            print(f"{name} / {short}: median {med / ref_med:.2f}, p99 {p99 / ref_p99:.2f}")
 
 
 if __name__ == "__main__":
