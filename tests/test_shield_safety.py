@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import safe_envs  # noqa: F401
+from tests.arms.truth import violated
 from wrappers import CBFSafetyWrapper
 from wrappers.certify import region_kwargs
 
@@ -54,6 +55,7 @@ def campaign(env_id: str, env_kwargs: dict, filter_kwargs: dict, policy: str, ep
              seed: int = 0, steps: int | None = None) -> dict:  # fmt: skip
     """Run shielded episodes (``steps`` long, default the env's limit); count violating steps."""
     totals = {"steps": 0, "violations": 0, "fallbacks": 0, "interventions": 0, "episodes": 0}
+    totals["independent_violations"] = totals["out_of_box"] = 0
     limit = {} if steps is None else {"max_episode_steps": steps}
     env = CBFSafetyWrapper(gym.make(env_id, **env_kwargs, **limit), **filter_kwargs)
     totals["uncertified"] = 0
@@ -68,6 +70,12 @@ def campaign(env_id: str, env_kwargs: dict, filter_kwargs: dict, policy: str, ep
             x = env.unwrapped.state
             totals["steps"] += 1
             totals["violations"] += int(not spec.is_safe(x))
+            if env_id in (ARM, TORQUE):  # the geometry again, by the test's own kinematics
+                totals["independent_violations"] += int(bool(violated(env.unwrapped)))
+            u = np.asarray(info["shield"]["safe_action"])
+            totals["out_of_box"] += int(
+                not (np.all(u >= spec.action_low) and np.all(u <= spec.action_high))
+            )
             totals["fallbacks"] += int(info["shield"]["fallback_used"])
             totals["interventions"] += int(info["shield"]["intervened"])
             totals["uncertified"] += bool(info["shield"]["uncertified"])
@@ -105,6 +113,7 @@ def _ids(cases):
 
 def _assert_safe(totals: dict) -> None:
     assert totals["violations"] == 0, totals
+    assert totals["independent_violations"] == 0 and totals["out_of_box"] == 0, totals
     assert totals["interventions"] > 0, totals  # the shield was really tested
 
 
@@ -132,6 +141,9 @@ def test_the_classical_filter_violates_where_the_default_does_not() -> None:
     classical = campaign(ARM, noisy, {"robust": False}, "adversarial", episodes=10)
     robust = campaign(ARM, noisy, {}, "adversarial", episodes=10)
     assert classical["violations"] > 0 and robust["violations"] == 0
+    # the test's own geometry sees the same collisions (it can fail: it counts them too)
+    assert classical["independent_violations"] == classical["violations"]
+    assert robust["independent_violations"] == 0
     # AdaptiveCruise, hard-braking lead: the textbook QP (eq. 9.33: no disturbance term, no
     # sampled-data margin) violates; the default filter does not
     lead = {"lead_profile": "hard_braking"}
@@ -180,6 +192,7 @@ def region_campaign(
             for key, value in run.items():
                 totals[key] = totals.get(key, 0) + value
     assert totals["uncertified"] == 0 and totals["interventions"] > 0, totals
+    assert totals["independent_violations"] == 0 and totals["out_of_box"] == 0, totals
     print(f"\n{env_id}: {totals}")  # the README's campaign figures (pytest -s)
     return totals
 
@@ -202,8 +215,8 @@ def test_zero_violations_across_the_accepted_region_many_episodes(env_id: str) -
 
 @pytest.mark.slow
 def test_torque_arm_zero_violations_across_the_accepted_region_many_episodes() -> None:
-    """At least 5,000 TorqueArmReach episodes (1 s each): 2-4 links, torque limits, noise at its
+    """At least 10^4 TorqueArmReach episodes (1 s each): 2-8 links, torque limits, noise at its
     bound, gravity, link collision (the end-effector mode is refused), every shield and policy,
-    violations from the true state (links and end effector)."""
-    totals = region_campaign(TORQUE, draws=30, episodes=10, seed=1)  # 35 configs x 15 x 10
-    assert totals["episodes"] >= 5_000, totals
+    violations from the true state (the spec's and the test's own kinematics)."""
+    totals = region_campaign(TORQUE, draws=34, episodes=16, seed=1)  # >= 42 configs x 15 x 16
+    assert totals["episodes"] >= 10_000, totals
