@@ -294,7 +294,15 @@ class TorqueArmReachEnv(SafeEnv):
     on gravity, Coriolis and friction at ``V`` and the noise use it all); a control
     period in which even zero torque may change a joint speed by more than 0.75 of
     its limit (no action box is left; a larger box is not refused, it shrinks);
-    ``barrier_gain`` above ``b / (2 V)``; obstacles (given ones, at construction or
+    ``barrier_gain`` above ``b / (2 V)``; gravity whose moment on the links beyond
+    some joint, stretched horizontally, out-weighs that joint's ``max_torque`` by more
+    than the noise, the friction and the Coriolis torques at the speed limit can make
+    up, for long enough: physics (witness: the stretched horizontal arm at rest; by
+    Lagrange's equation for that joint's momentum, bounded by its exact mass-row bound
+    times ``V`` while the speeds keep their limits, some joint speed passes the limit
+    within a computed time whatever the torques: ``region._fall_time``; at 3 links
+    ``gravity=9.81`` on the base, ``gravity=20`` on the base and joint 1, checked on the
+    plant in ``tests/torque_arm/test_torque_arm_region.py``); obstacles (given ones, at construction or
     reset) that reach the base within their clearance; a given start pose outside the certified set.
     ``TorqueArmReachEnv.sample_certified_kwargs(rng)`` draws configurations
     across the region (2-8 links, lengths and masses around the defaults, rods or point masses,

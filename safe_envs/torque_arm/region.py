@@ -1,8 +1,10 @@
 """TorqueArmReach's certified region: its reasons, its sampler and edges, its hard states.
 
 The region (the env's docstring, "Certified Region"): the parameters the certificate
-covers (:func:`_parameter_reasons`: link counts, collision mode, noise; and
-:func:`_budget_reasons`: braking, the speed a period of full torque adds, the gain), the
+covers (:func:`_parameter_reasons`: link counts, collision mode, noise;
+:func:`_gravity_reasons`: the joints whose torque cannot hold the horizontal arm, a
+physics refusal proved by :func:`_fall_time`; and :func:`_budget_reasons`: braking, the
+speed a period of full torque adds, the gain), the
 layouts (:func:`_layout_reasons`: obstacles clear of the base) and the start poses
 (:func:`_start_certified`). What ``python -m wrappers.certify`` and the campaigns draw
 from it: :func:`_sample_certified_kwargs`, :func:`_certified_edges`, the hardest states
@@ -43,8 +45,9 @@ __all__: list[str] = []
 def _parameter_reasons(d: TorqueArmDesign) -> list[str]:
     """Why the design's parameters are outside the certified region (one line each).
 
-    The model's (link count, collision mode, noise), then the torque budget's
-    (:func:`_budget_reasons`). Each says who refuses
+    The model's (link count, collision mode, noise), gravity's (:func:`_gravity_reasons`),
+    then the torque budget's (:func:`_budget_reasons`; a physics refusal under gravity
+    comes with the budget's method reasons it implies, which stay listed). Each says who refuses
     (:func:`~safe_envs.errors.physics_reason`, :func:`~safe_envs.errors.method_reason`).
     """
     reasons = []
@@ -86,7 +89,93 @@ def _parameter_reasons(d: TorqueArmDesign) -> list[str]:
                 "to the shield"
             )
         )
-    return reasons + _budget_reasons(d)
+    return reasons + _gravity_reasons(d) + _budget_reasons(d)
+
+
+def _gravity_reasons(d: TorqueArmDesign) -> list[str]:
+    """The joints whose torque cannot keep the horizontal arm from exceeding the speed limit.
+
+    A physics reason per joint ``i`` for which :func:`_fall_time` finds a time: from
+    the witness (the arm stretched horizontally at rest, ``q = 0``) every torque lets
+    some joint speed pass ``max_joint_speed`` by then. None without gravity.
+    """
+    reasons = []
+    for i in range(d.n):
+        t = _fall_time(d, i)
+        if t is None:
+            continue
+        moment = float(d.dynamics.gravity_moment[i:].sum())
+        reasons.append(
+            physics_reason(
+                f"gravity={d.gravity:g} m/s^2: the links beyond joint {i} stretched "
+                f"horizontally weigh {moment:.4g} N m about it, more than its max_torque "
+                f"{d.max_torque[i]:g} N m can hold (with the torque noise, friction and "
+                "Coriolis torques at the speed limit counted in its favour): from rest there "
+                f"some joint speed exceeds {d.max_joint_speed:g} rad/s within {t:.3g} s "
+                "whatever the torques (witness: the arm stretched horizontally at rest, "
+                "q = 0, in S when no obstacle's cover circle meets it; q_0 = pi mirrors it; "
+                "region._fall_time proves it); raise max_torque or lower gravity"
+            )
+        )
+    return reasons
+
+
+def _fall_time(d: TorqueArmDesign, i: int) -> float | None:
+    r"""A time by which joint ``i`` cannot keep the horizontal arm within the speed limit.
+
+    From the witness ``q = 0``, ``qd = 0`` (the arm stretched along ``+x``, at rest):
+    if every joint speed stayed within ``V`` over ``[0, T]`` for some torques
+    ``|tau_i| <= max_torque_i`` (the env clips the action) and noise ``|w_i| <=
+    torque_noise``, a contradiction follows for the ``T`` returned; ``None`` when the
+    argument below finds none (the configuration may still be physically refused, the
+    method does not show it).
+
+    Proof. With the generalized momentum ``p_i = dT/dqd_i = (M(q) qd)_i``, Lagrange's
+    equation of eq. 9.2 reads ``dp_i/dt = tau_i + w_i - d_i qd_i + dT/dq_i - G_i(q)``
+    with the potential ``sum_k g_k sin(theta_k)`` (``g_k >= 0`` the gravity moments of
+    :class:`~safe_envs.torque_arm.dynamics.ArmDynamics`) and ``G_i(q) = sum_{k >= i}
+    g_k cos(theta_k)``, the gravity moment of the links beyond joint ``i`` about it.
+    The kinetic energy depends on ``q`` through ``theta_k - theta_l`` only, and
+    ``d(theta_k - theta_l)/dq_i = [k >= i] - [l >= i]``, so ``dT/dq_i = -sum_{k >= i >
+    l} W_kl sin(theta_k - theta_l) thetad_k thetad_l`` (the pairs ``(k, l)`` and ``(l,
+    k)`` add up; zero for the base, ``i = 0``). Suppose ``|qd_m| <= V`` on ``[0, T]``.
+    Then ``|thetad_k| <= Omega_k = (k + 1) V``, ``|theta_k(t)| <= Omega_k t`` (from
+    ``theta = 0``), so ``cos(theta_k(t)) >= cos(min(Omega_k t, pi))`` and ``G_i(q(t))
+    >= sum_{k >= i} g_k cos(min(Omega_k t, pi))``; ``|dT/dq_i| <= K_i = sum_{k >= i >
+    l} W_kl Omega_k Omega_l`` and ``|d_i qd_i| <= d_i V``. Hence ``dp_i/dt <=
+    -delta_i(t)`` with ``delta_i(t) = sum_{k >= i} g_k cos(min(Omega_k t, pi)) -
+    max_torque_i - torque_noise - d_i V - K_i``, and from ``p_i(0) = 0``, ``p_i(T) <=
+    -P_i(T)``, ``P_i(T) = int_0^T delta_i = sum_{k >= i} g_k c_k(T) - (max_torque_i +
+    torque_noise + d_i V + K_i) T`` in closed form (``c_k(T) = sin(Omega_k T) /
+    Omega_k`` while ``Omega_k T <= pi``, then ``-(T - pi / Omega_k)``). But ``|p_i| <=
+    sum_j |M_ij(q)| |qd_j| <= R_i V`` with ``R_i = max_q sum_j |M_ij(q)|``
+    (``design.mass_rows``, exact: :mod:`~safe_envs.torque_arm.bounds`, item 1). So
+    ``P_i(T) > R_i V`` is a contradiction: some joint speed exceeds ``V`` at some time
+    in ``[0, T]``, whatever the torques and the noise. ``T`` is the first point of a
+    grid of 4000 on ``[0, pi / V]`` where ``P_i(T) > (1 + 1e-9) R_i V`` (a looser
+    ``T`` is still a valid one). ``q = 0`` is inside the angle limits, and at rest
+    ``psi = k c``, so the witness is in ``S`` wherever the layout leaves the stretched
+    arm clear; ``q_0 = pi`` (along ``-x``) is its mirror image, with the signs of
+    ``qd``, ``tau`` and ``p`` flipped.
+    """
+    dyn = d.dynamics
+    g = dyn.gravity_moment
+    if not np.any(g[i:] > 0):
+        return None
+    v = d.max_joint_speed
+    omega = v * np.arange(1, d.n + 1)
+    coriolis = float((dyn.W[i:, :i] * np.outer(omega[i:], omega[:i])).sum())
+    hold = float(d.max_torque[i]) + d.torque_noise + float(dyn.friction[i]) * v + coriolis
+    t = np.linspace(0.0, math.pi / v, 4001)[1:]
+    phase = np.outer(t, omega[i:])
+    c = np.where(
+        phase <= math.pi,
+        np.sin(np.minimum(phase, math.pi)) / omega[i:],
+        -(t[:, None] - math.pi / omega[i:]),
+    )
+    pushed = c @ g[i:] - hold * t
+    over = np.flatnonzero(pushed > (1.0 + 1e-9) * float(d.mass_rows[i]) * v)
+    return float(t[over[0]]) if over.size else None
 
 
 def _budget_reasons(d: TorqueArmDesign) -> list[str]:
@@ -108,12 +197,20 @@ def _budget_reasons(d: TorqueArmDesign) -> list[str]:
         )
     if d.braking_deceleration <= 0:
         worst = int(np.argmin(d.braking_spare / d.mass_rows))
+        drag = float(d.dynamics.friction[worst]) * d.max_joint_speed
+        friction = ""
+        if drag > 0.5 * d.bias_bound[worst]:
+            friction = (
+                f" (friction {drag:.4g} N m of it: it brakes the arm, but the braking law "
+                "prescribes its deceleration and pushes against friction that would stop "
+                "the arm sooner)"
+            )
         reasons.append(
             method_reason(
                 f"max_torque={max_torque} N m within the action box |u| <= "
                 f"{d.action_bound:.4g} cannot brake at the joint-speed limit "
                 f"{d.max_joint_speed:g} rad/s: on joint {worst} the bound on gravity, "
-                f"Coriolis and friction is {d.bias_bound[worst]:.4g} N m and the noise "
+                f"Coriolis and friction is {d.bias_bound[worst]:.4g} N m{friction} and the noise "
                 f"{d.torque_noise:g}; raise max_torque or lower max_joint_speed or gravity"
             )
         )
