@@ -302,8 +302,9 @@ class TorqueArmReachEnv(SafeEnv):
     times ``V`` while the speeds keep their limits, some joint speed passes the limit
     within a computed time whatever the torques: ``region._fall_time``; at 3 links
     ``gravity=9.81`` on the base, ``gravity=20`` on the base and joint 1, checked on the
-    plant in ``tests/torque_arm/test_torque_arm_region.py``); obstacles (given ones, at construction or
-    reset) that reach the base within their clearance; a given start pose outside the certified set.
+    plant in ``tests/torque_arm/test_torque_arm_region.py``); obstacles (given ones, at
+    construction or reset) that reach the base within their clearance; a given start pose
+    outside the certified set.
     ``TorqueArmReachEnv.sample_certified_kwargs(rng)`` draws configurations
     across the region (2-8 links, lengths and masses around the defaults, rods or point masses,
     friction, armature, gravity, torque limits, speed limits, noise at 0 or, without
