@@ -12,7 +12,8 @@ answer):
 
 - its **certified region**: :meth:`SafeEnv.sample_certified_kwargs`
   draws constructor kwargs from the region where its certificate holds,
-  :meth:`SafeEnv.certified_edges` lists configurations at the region's edges;
+  :meth:`SafeEnv.certified_edges` lists configurations at the region's edges,
+  :meth:`SafeEnv.region_map_grid` the sweep ``python -m eval.region_map`` maps it on;
 - its **nominal controller**: :meth:`SafeEnv.nominal_policy`, the
   safety-blind reference ``k(x)`` a shield corrects (chapter eq. 9.33);
 - its **reachability problems** (chapter 9.4): :meth:`SafeEnv.reachability_problems`
@@ -53,6 +54,7 @@ from safe_envs.errors import (
     check_keywords,
     keyword_names,
 )
+from safe_envs.region_grid import RegionGrid
 
 __all__ = [
     "Figure",
@@ -228,6 +230,16 @@ class SafeEnv(gym.Env):
     def certified_edges(cls) -> list[dict[str, Any]]:
         """Constructor kwargs at the edges of the certified region (may be empty)."""
         return []
+
+    @classmethod
+    def region_map_grid(cls) -> RegionGrid | None:
+        """The grid ``python -m eval.region_map`` maps the certified region on (or ``None``).
+
+        A :class:`~safe_envs.region_grid.RegionGrid`: every parameter that matters for the
+        certificate varied alone over its documented range, and 2-D slices where two
+        interact. ``None`` (the default): none declared, and the map says so.
+        """
+        return None
 
     def certification_states(self, rng: np.random.Generator, count: int) -> np.ndarray | None:
         """Up to ``count`` states where this episode's certificate is hardest (or ``None``).

@@ -59,6 +59,7 @@ from safe_envs.arm_reach.region import (
     draw_certified_kwargs,
     layout_ok,
     layout_reasons,
+    map_grid,
     parameter_reasons,
     region_edges,
     rows_parameter_reasons,
@@ -75,6 +76,7 @@ from safe_envs.errors import (
 )
 from safe_envs.interface import Figure, SafeEnv, WorkspaceFigure
 from safe_envs.reachability import ReachabilityProblem
+from safe_envs.region_grid import RegionGrid
 from safe_envs.spec import Array, BarrierTerms, SafetySpec
 
 __all__ = ["ArmReachEnv"]
@@ -544,6 +546,14 @@ class ArmReachEnv(SafeEnv):
         See :func:`safe_envs.arm_reach.region.region_edges`.
         """
         return region_edges(cls)
+
+    @classmethod
+    def region_map_grid(cls) -> RegionGrid:
+        """The grid ``python -m eval.region_map`` maps the certified region on.
+
+        See :func:`safe_envs.arm_reach.region.map_grid`.
+        """
+        return map_grid()
 
     # ------------------------------------------------------------------ Gymnasium API
     def reset(

@@ -7,7 +7,8 @@ The parameter conditions (:func:`parameter_reasons`), the layout conditions
 (:func:`trial_layouts`, :func:`sampling_reasons`), the largest certified
 ``max_joint_speed * dt`` (:func:`layout_step_limit`, :func:`sampling_step_limit`)
 and the generic tools' draws across the region and its edges
-(:func:`draw_certified_kwargs`, :func:`region_edges`). See
+(:func:`draw_certified_kwargs`, :func:`region_edges`) and the grid of the region map
+(:func:`map_grid`). See
 :class:`~safe_envs.arm_reach.env.ArmReachEnv`, "Certified Region".
 """
 
@@ -41,6 +42,7 @@ from safe_envs.arm_reach.params import (
 from safe_envs.arms.kinematics import forward_kinematics
 from safe_envs.arms.layout import draw_layout
 from safe_envs.errors import METHOD, ConfigurationError, method_reason
+from safe_envs.region_grid import RegionGrid, grid_slice, sweep
 from safe_envs.spec import Array
 
 __all__ = [
@@ -53,6 +55,7 @@ __all__ = [
     "parameter_reasons",
     "radial",
     "region_edges",
+    "map_grid",
     "rows_parameter_reasons",
     "sampling_reasons",
     "sampling_step_limit",
@@ -521,3 +524,65 @@ def _compute_edges(make: Callable[..., Any]) -> list[dict[str, Any]]:
     edges.extend(still)
     edges.append({"target": (-1.2, 1.5), "obstacles": [(0.3, 1.65, 0.3)], "joint_speed_noise": 0.1})
     return edges
+
+
+# ---------------------------------------------------------------------- the region map
+#: the fixed obstacle of the noise x obstacle-size slice: its centre 2 m from the base,
+#: between the default arm's singular radii 1 and 3 m and clear of the start pose
+MAP_OBSTACLE_CENTRE = (-1.2, 1.6)
+
+
+def map_grid() -> RegionGrid:
+    """The grid ``python -m eval.region_map`` maps ArmReach's certified region on.
+
+    Two sweeps: from the defaults (noise-free: certified by the stop argument) and with
+    ``joint_speed_noise=0.05`` rad/s (0.1 of the default speed: the noisy certificate's
+    conditions apply); ``n_links`` 2-8, both collision models, ``max_joint_speed``,
+    ``dt`` up to its end 1 s, ``joint_speed_noise`` to 0.2 of the speed and beyond,
+    ``n_obstacles`` over its range 1-8 and ``clearance`` up to the reach. Two slices:
+    ``dt`` x ``max_joint_speed`` at the noise ratio 0.1, and ``joint_speed_noise`` x the
+    radius of one fixed obstacle (:data:`MAP_OBSTACLE_CENTRE`). Every point runs the
+    adversarial noise (``noise_mode`` does not enter the certificate, which covers the
+    worst case).
+    """
+    base = {"noise_mode": "adversarial"}
+    shared = {
+        "n_links": list(range(2, 9)),
+        "collision": ["end_effector", "links"],
+        "max_joint_speed": [0.05, 0.25, 0.5, 1.0, 2.0, 5.0, 20.0],
+        "dt": [0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0],
+    }
+    layouts = {"n_obstacles": list(range(1, 9)), "clearance": [0.0, 0.05, 0.1, 0.25, 0.5, 1.0, 3.0]}
+    noise = {"joint_speed_noise": [0.0, 0.025, 0.05, 0.1, 0.15, 0.25, 0.5, 1.0]}
+    noisy = {**base, "joint_speed_noise": 0.05}
+    cx, cy = MAP_OBSTACLE_CENTRE
+    return RegionGrid(
+        sweeps=(
+            sweep("from the defaults", {**shared, **noise, **layouts}, base=base),
+            sweep("with joint_speed_noise=0.05 rad/s", {**shared, **layouts}, base=noisy),
+        ),
+        slices=(
+            grid_slice(
+                "ArmReach_dt_speed",
+                "dt x max_joint_speed, joint_speed_noise = 0.1 max_joint_speed",
+                ("dt", [0.01, 0.025, 0.05, 0.1, 0.2, 0.5, 1.0]),
+                ("max_joint_speed", [0.1, 0.25, 0.5, 1.0, 2.0, 4.0]),
+                base=base,
+                kwargs_of={
+                    "max_joint_speed": lambda v: {"max_joint_speed": v, "joint_speed_noise": v / 10}
+                },
+            ),
+            grid_slice(
+                "ArmReach_noise_obstacle",
+                f"joint_speed_noise x radius of one obstacle at ({cx:g}, {cy:g}) m",
+                ("joint_speed_noise", [0.0, 0.025, 0.05, 0.075, 0.1, 0.125, 0.15, 0.25]),
+                ("obstacle radius", [0.05, 0.1, 0.2, 0.4, 0.6, 0.8, 0.9]),
+                base=base,
+                kwargs_of={"obstacle radius": lambda r: {"obstacles": [(cx, cy, r)]}},
+            ),
+        ),
+        episode_seconds=3.0,
+        note='Every point runs `noise_mode="adversarial"` (the noise pushes the end effector '
+        "toward the nearest obstacle; the certificate covers that worst case, so the mode does "
+        "not change a verdict).",
+    )

@@ -54,6 +54,7 @@ from safe_envs.cruise.region import (
     check_reset_state,
     draw_certified_kwargs,
     edge_configurations,
+    map_grid,
     uncertified_reasons,
 )
 from safe_envs.cruise.render import draw_road
@@ -65,6 +66,7 @@ from safe_envs.errors import (
 )
 from safe_envs.interface import Figure, Line, Panel, Reference, SafeEnv, SignalFigure
 from safe_envs.reachability import ReachabilityProblem, value_table_refs
+from safe_envs.region_grid import RegionGrid
 from safe_envs.spec import Array, BarrierTerms, SafetySpec
 
 __all__ = ["AdaptiveCruiseEnv"]
@@ -339,6 +341,14 @@ class AdaptiveCruiseEnv(SafeEnv):
         car; and a corner of a short headway, a harsh lead and weak brakes on a light car.
         """
         return edge_configurations(_defaults())
+
+    @classmethod
+    def region_map_grid(cls) -> RegionGrid:
+        """The grid ``python -m eval.region_map`` maps the certified region on.
+
+        See :func:`safe_envs.cruise.region.map_grid`.
+        """
+        return map_grid(_defaults())
 
     # ------------------------------------------------------------------ physics
     def resistance(self, v: Any) -> Any:

@@ -10,7 +10,8 @@ speed ``v`` in ``[0, V]``::
 the derivation is the env's docstring, section Certified Region). :func:`certificate_slack`
 bounds both from below on 2048 speed cells, a proof rather than a sample; the constructor
 refuses what fails with :func:`uncertified_reasons`. :func:`draw_certified_kwargs` and
-:func:`edge_configurations` give configurations across the region and at its corners.
+:func:`edge_configurations` give configurations across the region and at its corners;
+:func:`map_grid` is the grid ``python -m eval.region_map`` maps it on.
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ from safe_envs.cruise.params import (
     _plant,
 )
 from safe_envs.errors import ConfigurationError, check_finite, method_reason
+from safe_envs.region_grid import RegionGrid, grid_slice, sweep
 from safe_envs.spec import Array
 
 __all__ = [
@@ -44,6 +46,7 @@ __all__ = [
     "is_certified",
     "max_certified_dt",
     "min_certified_headway",
+    "map_grid",
     "state_box_gap",
     "uncertified_reasons",
 ]
@@ -264,3 +267,64 @@ def edge_configurations(defaults: Mapping[str, Any]) -> list[dict[str, Any]]:
     for dt in (0.1, PARAMETER_RANGES["dt"][0]):  # the shortest certified headway
         edges.insert(1, {"headway": min_certified_headway(shortest, dt), "dt": dt})
     return edges
+
+
+# ---------------------------------------------------------------------- the region map
+def _range_values(name: str, default: float) -> list[float]:
+    """Six values across ``name``'s accepted range, its ends included, and the default.
+
+    Geometric where the ends are 50 or more apart (the mass, ``dt``), else even; an
+    open lower end (``desired_speed``) starts at a fortieth of the upper one; a value
+    within 10% of the default gives way to it.
+    """
+    low, high, low_inclusive, _ = PARAMETER_RANGES[name]
+    if not low_inclusive:
+        low = high / 40
+    if low > 0 and high / low >= 50:
+        grid = np.geomspace(low, high, 6)
+    else:
+        grid = np.linspace(low, high, 6)
+    inner = [float(f"{v:.3g}") for v in grid[1:-1]]
+    inner = [v for v in inner if abs(v - default) > 0.1 * abs(default)]  # none beside it
+    return sorted({float(low), *inner, float(default), float(high)})
+
+
+def map_grid(defaults: Mapping[str, Any]) -> RegionGrid:
+    """The grid ``python -m eval.region_map`` maps AdaptiveCruise's certified region on.
+
+    ``defaults`` are the constructor's. One sweep from the defaults: every parameter of
+    :data:`~safe_envs.cruise.params.PARAMETER_RANGES` but ``ctrl_cost_weight`` (a
+    reward weight, unbounded) over its range (:func:`_range_values`). Two slices of
+    ``dt`` x ``headway``: the default lead, and the harshest lead (``lead_max_brake=10``,
+    ``lead_max_accel=5``). Every point runs the hard-braking lead (the lead profile does
+    not enter the certificate, which covers every lead within the bounds).
+    """
+    base = {"lead_profile": "hard_braking"}
+    names = [n for n in PARAMETER_RANGES if n != "ctrl_cost_weight"]
+    values = {n: _range_values(n, float(defaults[n])) for n in names}
+    dts = [0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5]
+    headways = [0.5, 0.6, 0.8, 1.0, 1.4, 1.8, 2.5, 5.0]
+    harsh = {**base, "lead_max_brake": 10.0, "lead_max_accel": 5.0}
+    return RegionGrid(
+        sweeps=(sweep("from the defaults", values, base=base),),
+        slices=(
+            grid_slice(
+                "AdaptiveCruise_dt_headway",
+                "dt x headway, the default lead (lead_max_brake 2.943 m/s^2)",
+                ("dt", dts),
+                ("headway", headways),
+                base=base,
+            ),
+            grid_slice(
+                "AdaptiveCruise_dt_headway_harsh",
+                "dt x headway, the harshest lead (lead_max_brake 10, lead_max_accel 5 m/s^2)",
+                ("dt", dts),
+                ("headway", headways),
+                base=harsh,
+            ),
+        ),
+        episode_seconds=12.0,
+        note='Every point runs `lead_profile="hard_braking"` (the lead cruises 2-8 s, then '
+        "brakes at `lead_max_brake`; the certificate covers every lead within its bounds, so "
+        "the profile does not change a verdict).",
+    )

@@ -29,6 +29,7 @@ from safe_envs.errors import (
     check_reset_options,
 )
 from safe_envs.interface import SafeEnv, SignalFigure, WorkspaceFigure
+from safe_envs.region_grid import RegionGrid
 from safe_envs.spec import Array, BarrierTerms, Lyapunov, SafetySpec
 from safe_envs.torque_arm.backup import _braking_torque, _retreat_velocity
 from safe_envs.torque_arm.barriers import (
@@ -86,6 +87,7 @@ from safe_envs.torque_arm.region import (
     _certification_states,
     _certified_edges,
     _layout_reasons,
+    _map_grid,
     _parameter_reasons,
     _sample_certified_kwargs,
     _start_certified,
@@ -485,6 +487,14 @@ class TorqueArmReachEnv(SafeEnv):
     def certified_edges(cls) -> list[dict[str, Any]]:
         """Configurations at the region's edges: 2 and 4 links, noise at its bound, gravity."""
         return _certified_edges()
+
+    @classmethod
+    def region_map_grid(cls) -> RegionGrid:
+        """The grid ``python -m eval.region_map`` maps the certified region on.
+
+        See :func:`~safe_envs.torque_arm.region._map_grid`.
+        """
+        return _map_grid()
 
     def certification_states(self, rng: np.random.Generator, count: int) -> Array:
         """``count`` states where this episode's certificate is hardest (``wrappers.certify``).

@@ -6,8 +6,8 @@ covers (:func:`_parameter_reasons`: link counts, collision mode, noise; and
 layouts (:func:`_layout_reasons`: obstacles clear of the base) and the start poses
 (:func:`_start_certified`). What ``python -m wrappers.certify`` and the campaigns draw
 from it: :func:`_sample_certified_kwargs`, :func:`_certified_edges`, the hardest states
-of an episode (:func:`_certification_states`) and the true held plant
-(:func:`_certification_plant`).
+of an episode (:func:`_certification_states`), the true held plant
+(:func:`_certification_plant`) and the grid of the region map (:func:`_map_grid`).
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from safe_envs.errors import method_reason, physics_reason
+from safe_envs.region_grid import RegionGrid, grid_slice, sweep
 from safe_envs.spec import Array
 from safe_envs.torque_arm.barriers import _Obstacles, _point_terms
 from safe_envs.torque_arm.design import TorqueArmDesign
@@ -34,6 +35,7 @@ from safe_envs.torque_arm.params import (
     NOISE_MODES,
     default_link_lengths,
     default_link_masses,
+    default_max_torque,
 )
 
 __all__: list[str] = []
@@ -308,3 +310,77 @@ def _certification_plant(
     corners = np.array(list(itertools.product((-1.0, 1.0), repeat=n)))
     vertices = d.torque_noise * corners if d.torque_noise > 0 else np.zeros((1, n))
     return step, vertices
+
+
+# ---------------------------------------------------------------------- the region map
+def _scaled_torque(n: int) -> Callable[[float], dict[str, Any]]:
+    """``scale -> {"max_torque": the default limits of n links times scale}``."""
+    return lambda s: {"max_torque": tuple(round(s * t, 6) for t in default_max_torque(n))}
+
+
+def _map_grid() -> RegionGrid:
+    """The grid ``python -m eval.region_map`` maps TorqueArmReach's certified region on.
+
+    One sweep from the defaults: ``n_links`` 2-8, both collision models, ``dt`` over
+    its range 0.001-0.05 s, ``gravity``, ``joint_friction``, ``torque_noise`` (to its
+    range's end), the torque limits scaled (``max_torque x``: the default ``30 (n-i)/n``
+    N m times the factor, to the range's ends), ``barrier_gain`` (``None``: ``b / (4
+    V)``), ``max_joint_speed``, ``armature``, ``joint_limit``, ``n_obstacles``,
+    ``clearance`` and the mass model. Three slices: ``dt`` x ``n_links``, ``gravity`` x
+    the torque scale at ``dt = 0.0025`` s (where the scale decides: at the default
+    period gravity's bias alone leaves no action box whatever the torque) and
+    ``gravity`` x ``dt``. Every point runs the adversarial noise (the mode does not enter
+    the certificate).
+    """
+    base = {"noise_mode": "adversarial"}
+    values = {
+        "n_links": list(range(2, 9)),
+        "collision": ["links", "end_effector"],
+        "dt": [0.001, 0.0025, 0.005, 0.01, 0.02, 0.03, 0.05],
+        "gravity": [0.0, 1.0, 2.5, 5.0, 9.81, 20.0],
+        "joint_friction": [0.0, 0.1, 1.0, 5.0, 10.0, 30.0, 100.0],
+        "torque_noise": [0.0, 0.1, 0.3, 0.5, 1.0, 3.0, 1e4],
+        "max_torque x": [1e-4, 0.1, 0.5, 1.0, 2.0, 10.0, 333.0],
+        "barrier_gain": [None, 0.01, 0.1, 0.5, 1.0, 2.0, 10.0, 1e3],
+        "max_joint_speed": [0.05, 0.25, 0.5, 1.0, 2.0, 5.0, 10.0],
+        "armature": [0.0, 0.3, 1.0, 3.0, 10.0, 1e3],
+        "joint_limit": [0.5, 1.0, 2.0, 2.6, 3.0],
+        "n_obstacles": list(range(1, 6)),
+        "clearance": [0.0, 0.05, 0.2, 0.5, 1.0],
+        "mass_model": list(MASS_MODELS),
+    }
+    torque = {"max_torque x": _scaled_torque(3)}
+    gravities = [0.0, 1.0, 2.5, 5.0, 9.81, 15.0, 20.0]
+    return RegionGrid(
+        sweeps=(sweep("from the defaults", values, base=base, kwargs_of=torque),),
+        slices=(
+            grid_slice(
+                "TorqueArmReach_dt_links",
+                "dt x n_links, the defaults of each link count",
+                ("dt", [0.001, 0.0025, 0.005, 0.01, 0.02, 0.035, 0.05]),
+                ("n_links", list(range(2, 9))),
+                base=base,
+            ),
+            grid_slice(
+                "TorqueArmReach_gravity_torque",
+                "gravity x max_torque x (the 3-link limits 30, 20, 10 N m scaled), dt = 0.0025 s",
+                ("gravity", gravities),
+                ("max_torque x", [0.5, 1.0, 2.0, 3.0, 5.0, 10.0]),
+                base={**base, "dt": 0.0025},
+                kwargs_of=torque,
+            ),
+            grid_slice(
+                "TorqueArmReach_gravity_dt",
+                "gravity x dt, the default torque limits",
+                ("gravity", gravities),
+                ("dt", [0.001, 0.0025, 0.005, 0.01, 0.02, 0.035, 0.05]),
+                base=base,
+            ),
+        ),
+        episode_seconds=0.6,
+        note='Every point runs `noise_mode="adversarial"` (the certificate covers the worst '
+        "noise, so the mode does not change a verdict). `max_torque x` scales the default "
+        "torque limits `30 (n-i)/n` N m. Where the refusal is that no action box is left "
+        "(`|u| <= 0`), the shield run anyway keeps to that box: it applies no torque, and "
+        "under gravity the arm falls through its speed limits whatever the torque limits.",
+    )
