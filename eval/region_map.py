@@ -115,12 +115,18 @@ class EnvMap:
         grid: its :class:`~safe_envs.region_grid.RegionGrid` (``None``: none declared).
         results: ``key(kwargs)`` -> result (:func:`point_key`).
         seconds: wall time of its points.
+        episodes: the shield check's episodes per refused point.
+        steps: its steps per episode (the least, where the grid declares a duration).
+        max_steps: the most.
     """
 
     env_id: str
     grid: Any
     results: dict[str, PointResult] = field(default_factory=dict)
     seconds: float = 0.0
+    episodes: int = 4
+    steps: int = 60
+    max_steps: int = 600
 
     def result(self, kwargs: Mapping[str, Any]) -> PointResult:
         """The result at ``kwargs``."""
@@ -276,7 +282,7 @@ def shield_check(
     *,
     episodes: int = 4,
     steps: int = 60,
-    max_steps: int = 200,
+    max_steps: int = 600,
     seconds: float | None = None,
 ) -> ShieldCheck:
     """Run the ``cbf`` shield anyway (``allow_uncertified=True``); count violating steps.
@@ -313,7 +319,7 @@ def map_env(
     *,
     episodes: int = 4,
     steps: int = 60,
-    max_steps: int = 200,
+    max_steps: int = 600,
     log: Callable[[str], None] | None = None,
 ) -> EnvMap:
     """Judge every point of ``grid`` (each distinct point once); shield-check the refused.
@@ -322,7 +328,7 @@ def map_env(
     to map).
     """
     start = time.perf_counter()
-    out = EnvMap(env_id, grid)
+    out = EnvMap(env_id, grid, episodes=episodes, steps=steps, max_steps=max_steps)
     seconds = None if grid is None else grid.episode_seconds
     for kwargs in _grid_points(grid):
         key = point_key(kwargs)
@@ -397,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
         "--steps", type=count(1), default=60, help="steps per episode (the least, where an "
         "env declares its episodes' duration)"
     )  # fmt: skip
-    parser.add_argument("--max-steps", type=count(1), default=200, help="the most per episode")
+    parser.add_argument("--max-steps", type=count(1), default=600, help="the most per episode")
     parser.add_argument(
         "--limit", type=count(1), default=None, help="at most this many points per sweep and "
         "values per slice axis (a quick look)"

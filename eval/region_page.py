@@ -181,7 +181,7 @@ def _fraction(pair: tuple[int, int]) -> str:
 def slice_figure(env_map: EnvMap, grid_slice: Any, path: Path) -> Path:
     """A heat map of one slice: a cell per pair, coloured by verdict, violations written in.
 
-    A refused cell shows its violating steps (of the shield check's steps); ``r``: the
+    A refused cell shows the share of its shield check's steps that violate; ``r``: the
     episodes could not start (the reset refused).
     """
     import numpy as np
@@ -197,11 +197,9 @@ def slice_figure(env_map: EnvMap, grid_slice: Any, path: Path) -> Path:
     for i, j, kwargs in grid_slice.points():
         r = env_map.result(kwargs)
         codes[j, i] = VERDICTS.index(r.verdict)
-        label = ""
-        if r.check is not None:
-            label = str(r.check.violations) if r.check.steps else "r"
-        elif r.reset_error:
-            label = "r"
+        label = "r" if r.reset_error else ""
+        if r.check is not None and r.check.steps:
+            label = _share(r.check.violations, r.check.steps)
         ax.text(i, j, label, ha="center", va="center", fontsize=8)
     cmap = ListedColormap([COLOURS[v] for v in VERDICTS])
     ax.imshow(codes, cmap=cmap, vmin=-0.5, vmax=len(VERDICTS) - 0.5, origin="lower", aspect="auto")
@@ -220,6 +218,14 @@ def slice_figure(env_map: EnvMap, grid_slice: Any, path: Path) -> Path:
         frameon=False,
     )
     return save_figure(fig, path, dpi=100)
+
+
+def _share(part: int, whole: int) -> str:
+    """``part`` of ``whole`` as a heat map's label: ``0``, ``<1%`` or a percentage."""
+    if part == 0:
+        return "0"
+    share = 100 * part / whole
+    return "<1%" if share < 1 else f"{share:.0f}%"
 
 
 def _distinct(maps: Sequence[EnvMap], kind: str) -> list[tuple[str, str, list[str]]]:
@@ -249,6 +255,13 @@ def _env_section(env_map: EnvMap, out: Path, figures: Path) -> list[str]:
         ]
     if grid.note:
         lines += [grid.note, ""]
+    length = (
+        f"{grid.episode_seconds:g} s of simulated time each (at least {env_map.steps} and at "
+        f"most {env_map.max_steps} steps)"
+        if grid.episode_seconds is not None
+        else f"{env_map.steps} steps each"
+    )
+    lines += [f"The shield check: {env_map.episodes} episodes per refused point, {length}.", ""]
     frac = fractions(env_map)
     lines += [
         f"{len(env_map.results)} distinct points in {env_map.seconds:.0f} s; certified: "
@@ -374,8 +387,9 @@ def write_page(
         "too, and the column says where it differs. Zero violations at a refused point "
         "measure how conservative the certificate is there (a short check, not a proof).",
         "",
-        "In the heat maps a refused cell shows its violating steps; `r`: the env could not "
-        "reset there (the layout sampler found no layout).",
+        "In the heat maps a refused cell shows the share of its shield check's steps that "
+        "violate (`0`: none); `r`: the env could not reset there (the layout sampler found "
+        "no layout, or the start pose was not in the certified set).",
         "",
         "An env joins the map by overriding `SafeEnv.region_map_grid()` (a "
         "`safe_envs.region_grid.RegionGrid`, built with `sweep` and `grid_slice`); one that "

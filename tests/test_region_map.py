@@ -55,7 +55,7 @@ def test_the_envs_declare_grids() -> None:
 @pytest.mark.parametrize("env_id", GRIDS)
 def test_every_declared_grid_value_lies_in_the_documented_ranges(env_id: str) -> None:
     grid = env_class(env_id).region_map_grid()
-    assert grid.sweeps and grid.slices
+    assert grid.sweeps and all(s.points for s in grid.sweeps)
     for sl in grid.slices:
         assert len(sl.cells) == len(sl.y_values) and all(
             len(r) == len(sl.x_values) for r in sl.cells
