@@ -9,7 +9,7 @@ EXTRAS := dev,train,render,report,hj,ray,docs
 DEMO_STAMP := $(VENV)/.demo-stamp
 DEMO_EXTRAS := train,render,report,hj
 
-.PHONY: install test test-slow demo examples figures tables sweep lint typecheck bench docs clean
+.PHONY: install test test-slow demo examples figures region-map tables sweep lint typecheck bench docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -59,6 +59,12 @@ demo: $(DEMO_STAMP)
 # the chapter's examples into reports/examples (untracked; `make figures` refreshes docs/figures)
 examples: $(STAMP)
 	SDL_VIDEODRIVER=dummy $(PY) -m eval.examples --out reports/examples
+
+# the map of the certified region: rewrites docs/region-map.md and its heat maps in
+# docs/figures (the page names the machine and the time it took)
+region-map: $(STAMP)
+	SDL_VIDEODRIVER=dummy MPLBACKEND=Agg $(PY) -m eval.region_map --out docs/region-map.md \
+		--figures docs/figures
 
 # the docs' figures: rewrites the tracked files in docs/figures. The chapter's examples,
 # then the report figures of the built-in controllers (deterministic: the same on any machine),

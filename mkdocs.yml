@@ -58,6 +58,7 @@ nav:
   - Environments: environments.md
   - Adding an environment: adding-an-environment.md
   - The certified region: certified-region.md
+  - The certified region, mapped: region-map.md
   - The safety filter and controllers: safety-filter.md
   - Vector envs and the batched shield: vector-envs.md
   - Training: training.md
