@@ -246,7 +246,8 @@ def layout_ok(
 
     Every inflated disk inside the workspace, ``margin`` clear of the start end-effector
     position ``p0`` and of the target, and away from the singular radii (by ``margin /
-    2``, more with noise). With ``collision="links"`` (and the start pose ``q0``) the base
+    2``, more with noise where the noisy certificate reads the layout: 2-3 links,
+    end-effector collision). With ``collision="links"`` (and the start pose ``q0``) the base
     and every cover point of the start pose must also keep ``margin / 2`` beyond their
     cover radius ``sqrt(R_j^2 + s_i^2)``.
     """
@@ -261,7 +262,11 @@ def layout_ok(
     if np.any(np.linalg.norm(centers - target, axis=1) < radii + margin):
         return False
     ring = np.abs(dist_c[:, None] - d.singular_radii[None, :]).min(axis=1)
-    ring_margin = 0.5 * margin * (1.0 + 8.0 * d.joint_speed_noise / d.max_joint_speed)
+    # with noise a certified layout needs its disks well away from the singular radii;
+    # where the certificate does not read the layout that only starves the sampler
+    readable = d.n_links in CERTIFIED_N_LINKS and isinstance(barriers, EndEffectorBarriers)
+    rho = min(d.joint_speed_noise / d.max_joint_speed, MAX_NOISE_RATIO) * readable
+    ring_margin = 0.5 * margin * (1.0 + 8.0 * rho)
     if not np.all(ring > radii + ring_margin):
         return False
     return not certify or layout_certified(d, obstacles)
