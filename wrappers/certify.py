@@ -37,7 +37,9 @@ tightest) and reports, for each barrier:
   (its rows give ``h_j(t_k + s) >= h_j(t_k) (1 - s / dt)``: every barrier is
   back at zero within the period). A constraint below zero, or neither end
   within ``backup_horizon`` seconds, leaves the state **uncovered**, and the
-  check fails (as do all beyond the first ``BACKUP_MAX_STATES``, unfollowed).
+  check fails (as do all beyond the first ``BACKUP_MAX_STATES``, unfollowed;
+  without a disturbance a state the backup holds at rest in ``S`` is covered at
+  once and not counted among them).
   The others are counted as *covered by the backup*. (Two
   disturbance signals and one proposal, not every signal: this too is a
   sample.)
@@ -99,7 +101,7 @@ BACKUP_SUBSTEPS = 10
 #: at rest: every component of xdot under the backup (no disturbance) at most this
 REST_TOL = 1e-7
 #: jointly infeasible states followed under the backup; any beyond count as uncovered
-BACKUP_MAX_STATES = 5000
+BACKUP_MAX_STATES = 200
 
 
 @dataclass
@@ -452,6 +454,13 @@ def _follow_backup(
         active = active[~broke]
 
 
+def _noisy(spec: SafetySpec, plant: Plant | None) -> bool:
+    """Whether the backup is followed against a disturbance (the plant's, else the spec's)."""
+    if plant is not None:
+        return bool(np.any(plant[1]))
+    return spec.disturbance is not None
+
+
 def _backup_certified(
     spec: SafetySpec, shield: SafetyFilter, xs: Array, horizon: float, plant: Plant | None = None
 ) -> tuple[NDArray[np.bool_], list[str]]:
@@ -465,7 +474,7 @@ def _backup_certified(
     ok = np.ones(n, dtype=bool)
     notes = [""] * n
     vertices = _disturbance_vertices(spec) if plant is None else plant[1]
-    noisy = bool(np.any(vertices)) if plant is not None else spec.disturbance is not None
+    noisy = _noisy(spec, plant)
     periods = max(1, math.ceil(horizon / spec.dt))
     for adversarial in (False, True) if noisy else (False,):
         _follow_backup(spec, shield, xs, periods, vertices, adversarial, plant, ok, notes)
@@ -526,10 +535,20 @@ def _record_infeasible(
     report.infeasible_states = xs_in[~ok][:5].round(6).tolist()
     if report.infeasible:
         bad = xs_in[~ok]
-        covered, notes = _backup_certified(spec, shield, bad[:BACKUP_MAX_STATES], horizon, plant)
-        skipped = len(bad) - len(covered)
-        covered = np.concatenate([covered, np.zeros(skipped, dtype=bool)])
-        notes += [f"not followed: more than {BACKUP_MAX_STATES} infeasible states"] * skipped
+        covered = np.zeros(len(bad), dtype=bool)
+        notes = [f"not followed: more than {BACKUP_MAX_STATES} infeasible states"] * len(bad)
+        if not _noisy(spec, plant):  # held at rest in S by the backup: covered at once
+            in_set, _, rest, _ = _backup_actions(spec, shield, bad, 0)
+            still = in_set & rest
+            covered[still] = True
+            for i in np.flatnonzero(still):
+                notes[i] = "at rest after 0 s"
+        todo = np.flatnonzero(~covered)[:BACKUP_MAX_STATES]
+        if len(todo):
+            done, followed = _backup_certified(spec, shield, bad[todo], horizon, plant)
+            covered[todo] = done
+            for i, note in zip(todo, followed, strict=True):
+                notes[i] = note
         report.backup_covered = int(covered.sum())
         report.uncovered = int((~covered).sum())
         report.uncovered_states = xs_in[~ok][~covered][:5].round(6).tolist()
