@@ -22,15 +22,17 @@ from safe_envs.spec import Array
 from safe_envs.stepping_stones.barriers import _barrier_values_and_grads, _u0_interval
 from safe_envs.stepping_stones.design import WalkerDesign, walker_design
 from safe_envs.stepping_stones.params import (
+    _PAIRS,
     DOMAIN_SLOPE,
     DOMAIN_SMOOTHING,
+    NUM_STONES_RANGE,
     PARAMETER_RANGES,
     RATE_FLOOR,
     SLOPE_FRACTION,
 )
 from safe_envs.stepping_stones.terrain import Terrain
 
-__all__: list[str] = []
+__all__ = ["single_parameter_grid"]
 
 
 # ---------------------------------------------------------------------- the conditions
@@ -330,3 +332,34 @@ def _certified_edges() -> list[dict[str, Any]]:
         {"gravity": 3.7, "leg_reach": 1.5},
         {"com_height": 2.0, "leg_reach": 1.5},
     ]
+
+
+# ---------------------------------------------------------------------- the region's map
+def _seven(low: float, high: float) -> list[float]:
+    """Seven values across ``[low, high]``: geometric where ``low > 0`` and ``high >= 10 low``."""
+    if low > 0.0 and high >= 10.0 * low:
+        return [float(v) for v in np.geomspace(low, high, 7)]
+    return [float(v) for v in np.linspace(low, high, 7)]
+
+
+def single_parameter_grid() -> list[dict[str, Any]]:
+    """``gym.make`` kwargs, each varying one parameter from the defaults across its range.
+
+    Seven values per parameter of the Arguments table with a range (those of
+    :data:`~safe_envs.stepping_stones.params.PARAMETER_RANGES` in its order, then
+    ``num_stones``): evenly spaced, or evenly spaced in the logarithm where the range spans a
+    factor of 10 or more from a positive end (``gravity``, ``com_height``, the speeds,
+    ``first_stone_width``, ``leg_reach``, ``desired_speed``, ``dt``, ``num_stones``, the
+    last rounded to integers). A ``(low, high)`` pair (``stone_width``, ``gap``) takes the
+    range cut into seven equal windows, ``(e_i, e_{i+1})`` of ``e = linspace(low, high, 8)``.
+    Each dict holds the one varied parameter; the defaults fill the rest.
+    """
+    out: list[dict[str, Any]] = []
+    for name, (low, high, _) in PARAMETER_RANGES.items():
+        if name in _PAIRS:
+            ends = [float(v) for v in np.linspace(low, high, 8)]
+            out += [{name: (ends[i], ends[i + 1])} for i in range(7)]
+        else:
+            out += [{name: v} for v in _seven(low, high)]
+    out += [{"num_stones": round(v)} for v in _seven(*NUM_STONES_RANGE)]
+    return out

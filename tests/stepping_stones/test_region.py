@@ -69,3 +69,21 @@ def test_a_fixed_layout_is_used_and_a_reset_layout_is_checked() -> None:
         env.reset(seed=0, options={"stance": 0.5})
     with pytest.raises(ConfigurationError, match="outside the certified set"):
         env.reset(seed=0, options={"state": (0.0, 5.0, -0.3, 0.0)})  # xi far beyond E(sx)
+
+
+def test_the_single_parameter_grid_varies_each_parameter_across_its_range() -> None:
+    from safe_envs.stepping_stones import PARAMETER_RANGES
+    from safe_envs.stepping_stones.params import NUM_STONES_RANGE
+    from safe_envs.stepping_stones.region import single_parameter_grid
+
+    grid = single_parameter_grid()
+    names = [next(iter(kw)) for kw in grid]
+    assert all(len(kw) == 1 for kw in grid) and len(grid) == 7 * (len(PARAMETER_RANGES) + 1)
+    assert names == [n for n in [*PARAMETER_RANGES, "num_stones"] for _ in range(7)]
+    ranges = {**{n: r[:2] for n, r in PARAMETER_RANGES.items()}, "num_stones": NUM_STONES_RANGE}
+    for name in ranges:
+        values = [kw[name] for kw in grid if name in kw]
+        low, high = ranges[name]
+        ends = [v for pair in values for v in pair] if name in ("gap", "stone_width") else values
+        assert min(ends) == low and max(ends) == high, name
+        assert all(low <= v <= high for v in ends), name
