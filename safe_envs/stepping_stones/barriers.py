@@ -151,18 +151,23 @@ def _lip_drift(d: WalkerDesign, x: Array) -> Array:
 
 
 def _swing_input(d: WalkerDesign, x: Array) -> Array:
-    """``g(x)``: the swing foot's velocity ``(V_x u_0, V_z u_1)``, shape ``(..., 8, 2)``."""
+    """``g(x)``: the swing foot's velocity ``(swing_speed u_0, lift_speed u_1)``, ``(..., 8, 2)``.
+
+    (The certificate's ``V_x, V_z`` are these speeds times the shield's box ``box_x, box_z``.)
+    """
     out = np.zeros(np.shape(x)[:-1] + (8, 2))
-    out[..., 2, 0] = d.vx
-    out[..., 3, 1] = d.vz
+    out[..., 2, 0] = d.swing_speed
+    out[..., 3, 1] = d.lift_speed
     return out
 
 
 def _rows(d: WalkerDesign, x: Array) -> tuple[Array, Array]:
-    """The filter's rows at the spec's gain, ``L_g h_j u >= c_j``: ``(Lg (..., 5, 2), c (..., 5))``.
+    """The filter's rows at the spec's gain, ``L_g h_j u' >= c_j``: ``Lg (..., 5, 2), c (..., 5)``.
 
     ``c_j = -L_f h_j - min(alpha, 1/dt) h_j + M_j dt / 2`` (robust and sampled-data, as
-    :class:`~wrappers.filter.SafetyFilter` builds them with the spec's ``alpha``).
+    :class:`~wrappers.filter.SafetyFilter` builds them with the spec's ``alpha``), in the
+    certificate's action units ``u' = u / box`` (``|u'_i| <= 1``: velocities ``(V_x u'_0,
+    V_z u'_1)``).
     """
     values, grads = _barrier_values_and_grads(d, x)
     lf = grads[..., 0] * x[..., 1, None] + grads[..., 1] * (d.omega**2 * x[..., 0, None])
@@ -220,7 +225,8 @@ def _backup_action(d: WalkerDesign, x: Array) -> Array:
     is taken, then the midpoint of the interval of ``u_1`` the geometric rows leave at that
     ``u_0``. On the certified set both intervals meet (the argument of
     :class:`~safe_envs.stepping_stones.SteppingStonesEnv`, "Safe Set"; checked at construction
-    and by ``python -m wrappers.certify``).
+    and by ``python -m wrappers.certify``). All of it in the units of :func:`_rows`; the action
+    returned is ``u = box u'``, inside the spec's bounds ``|u_i| <= box_i``.
     """
     x = np.asarray(x, dtype=np.float64)
     lg, c = _rows(d, x)
@@ -237,7 +243,7 @@ def _backup_action(d: WalkerDesign, x: Array) -> Array:
             lo1 = np.where(g1 > 0, np.maximum(lo1, bound), lo1)
             hi1 = np.where(g1 < 0, np.minimum(hi1, bound), hi1)
         u1 = np.clip(0.5 * (lo1 + np.maximum(lo1, hi1)), -1.0, 1.0)
-    out = np.stack([u0, u1], axis=-1)
+    out = np.stack([u0 * d.box_x, u1 * d.box_z], axis=-1)
     return np.where(np.isfinite(out), out, 0.0)
 
 
@@ -297,7 +303,7 @@ def _fused_terms(d: WalkerDesign, x: Array) -> BarrierTerms:
     e = (b + d.xi_hi) * math.exp(-om * (b - sx) / d.progress)
     vmax = math.hypot(d.vx, d.vz)
     grow = om * om * math.exp(om * d.dt)
-    vx, vz = d.vx, d.vz
+    vx, vz = d.swing_speed, d.lift_speed  # L_g h of the spec's actions u
     return BarrierTerms(
         [r1 - rho1, rho2 - a * math.sqrt(0.25 + k * k), sz - psi, e - xi,
          xi - d.xi_lo - sx],
@@ -422,8 +428,8 @@ def _walker_spec(
         f=functools.partial(_lip_drift, d),
         g=functools.partial(_swing_input, d),
         dt=d.dt,
-        action_low=-np.ones(2),
-        action_high=np.ones(2),
+        action_low=-np.array([d.box_x, d.box_z]),
+        action_high=np.array([d.box_x, d.box_z]),
         constraints=_constraints(d),
         barriers=_barriers(d),
         backup=functools.partial(_backup_action, d),

@@ -1,7 +1,8 @@
 """The walker's design: the linear inverted pendulum and the safe set's derived constants.
 
 :class:`WalkerDesign` is frozen data (units in its attributes); :func:`walker_design` derives it
-from checked parameters. Everything else of the package is a function of ``(design, x)``.
+from checked parameters and a :class:`DesignChoice` (the free constants of the certificate's
+construction). Everything else of the package is a function of ``(design, x)``.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -20,11 +21,12 @@ from safe_envs.stepping_stones.params import (
     FLOOR_BLEND,
     FLOOR_CLEARANCE,
     PROGRESS_FRACTION,
+    REACH_CLEARANCE,
     REAR_CLEARANCE,
     SLOPE_FRACTION,
 )
 
-__all__ = ["WalkerDesign", "lip_flow", "walker_design"]
+__all__ = ["DesignChoice", "WalkerDesign", "lip_flow", "walker_design"]
 
 
 # ---------------------------------------------------------------------- the LIP
@@ -39,14 +41,45 @@ def lip_flow(y: Any, v: Any, omega: float, t: Any) -> tuple[Any, Any]:
 
 
 # ---------------------------------------------------------------------- the design
+class DesignChoice(NamedTuple):
+    """The free constants of the safe set's construction (the proof holds for any of them).
+
+    Attributes:
+        box_x: the share of ``swing_speed`` the certificate (and the shield) uses, in (0, 1].
+        box_z: the share of ``lift_speed`` it uses, in (0, 1].
+        target_width: ``w_c``, m: the walker aims at the last ``w_c`` of each safe interval
+            (``inf``: the whole interval).
+        progress_fraction: ``V`` as a share of the certified ``V_x``.
+        slope_fraction: the circles' slope ``s`` as a share of ``V_z / L_max``.
+        rear_clearance: how far behind the longest step the outer circle meets the plane, m.
+    """
+
+    box_x: float = 1.0
+    box_z: float = 1.0
+    target_width: float = math.inf
+    progress_fraction: float = PROGRESS_FRACTION
+    slope_fraction: float = SLOPE_FRACTION
+    rear_clearance: float = REAR_CLEARANCE
+
+
+#: the default construction: the whole speed box and safe interval, the constants of ``params``
+DEFAULT_CHOICE = DesignChoice()
+
+
 @dataclass(frozen=True)
 class WalkerDesign:
     """The constants of the walker's safe set, derived from its parameters (see the env's docs).
 
     Attributes:
         omega: ``sqrt(g / z0)``, 1/s.
-        vx: the swing foot's horizontal speed bound ``V_x``, m/s.
-        vz: its vertical speed bound ``V_z``, m/s.
+        vx: the swing foot's horizontal speed bound ``V_x`` the certificate uses, m/s:
+            ``box_x swing_speed``.
+        vz: its vertical speed bound ``V_z``, m/s: ``box_z lift_speed``.
+        swing_speed: the swing foot's horizontal speed at ``|u_0| = 1``, m/s.
+        lift_speed: its vertical speed at ``|u_1| = 1``, m/s.
+        box_x: ``V_x / swing_speed``: the shield's bound on ``|u_0|``.
+        box_z: ``V_z / lift_speed``: the shield's bound on ``|u_1|``.
+        target_width: ``w_c``: the target is the last ``w_c`` of the safe interval, m.
         dt: the control period, s.
         alpha: the spec's linear class-K gain (``1 / dt``), 1/s.
         progress: ``V``, the design speed of the late capture barrier, m/s.
@@ -54,10 +87,10 @@ class WalkerDesign:
             swing speed the timing barriers may demand, m/s.
         slope: ``s``, both circles' slope where they meet the landing plane (at most).
         margin: ``m``, the foot margin: the safe interval is the stone less ``m`` at each end.
-        a_min: the nearest safe end of a target stone from the stance foot, m.
+        a_min: the nearest near end of a target from the stance foot, m.
         a_max: the farthest near end, m.
-        w_lo: the shortest safe interval ``b - a``, m.
-        w_hi: the longest safe interval, m.
+        w_lo: the shortest target ``b - a``, m.
+        w_hi: the longest target, m.
         b_min: the nearest far end, m.
         b_max: the farthest far end (the longest step), m.
         rear: ``l_1 < 0``, where the outer circle meets the landing plane behind, m.
@@ -81,6 +114,11 @@ class WalkerDesign:
     omega: float
     vx: float
     vz: float
+    swing_speed: float
+    lift_speed: float
+    box_x: float
+    box_z: float
+    target_width: float
     dt: float
     alpha: float
     progress: float
@@ -148,21 +186,33 @@ class WalkerDesign:
         return (b + self.xi_hi) * np.exp(-self.omega * (b - x) / self.progress)
 
 
-def walker_design(params: Mapping[str, Any]) -> WalkerDesign:
-    """The safe set's constants for checked parameters (see :class:`SteppingStonesEnv`)."""
+def walker_design(params: Mapping[str, Any], choice: DesignChoice = DEFAULT_CHOICE) -> WalkerDesign:
+    """The safe set's constants for checked parameters (see :class:`SteppingStonesEnv`).
+
+    ``choice`` fixes the construction's free constants (the default: the whole speed box and
+    safe interval, the constants of :mod:`~safe_envs.stepping_stones.params`). ``xi_hi`` is
+    ``0.95`` of the largest overshoot the impact condition allows, lowered to ``leg_reach -
+    b_max - 1 mm`` where that is smaller (the certified set then stays in the capture region).
+    """
     g, z0 = float(params["gravity"]), float(params["com_height"])
-    vx, vz, dt = float(params["swing_speed"]), float(params["lift_speed"]), float(params["dt"])
+    swing, lift = float(params["swing_speed"]), float(params["lift_speed"])
+    vx, vz, dt = choice.box_x * swing, choice.box_z * lift, float(params["dt"])
     w_min, w_max = (float(v) for v in params["stone_width"])
     g_min, g_max = (float(v) for v in params["gap"])
     height, m = float(params["stone_height"]), float(params["foot_margin"])
     omega = math.sqrt(g / z0)
-    progress = PROGRESS_FRACTION * vx
+    progress = choice.progress_fraction * vx
     lead_max = progress * (1.0 + omega * math.exp(omega * dt) * dt / 2.0)
-    slope = SLOPE_FRACTION * vz / lead_max
+    slope = choice.slope_fraction * vz / lead_max
     a_min, a_max = g_min + 2.0 * m, g_max + w_max
     w_lo, w_hi = w_min - 2.0 * m, w_max - 2.0 * m
+    cap = choice.target_width
+    if w_hi > cap:  # the target is the interval's last w_c (a_max stays: a <= w_c + g + W - w_c)
+        if w_lo > cap:
+            a_min = g_min + w_min - cap
+        w_lo, w_hi = min(w_lo, cap), cap
     b_min, b_max = a_min + w_lo, a_max + w_hi
-    rear = -(b_max + REAR_CLEARANCE)
+    rear = -(b_max + choice.rear_clearance)
     outer_depth = 0.5 * (b_max - rear) / slope
     floor_depth = 2.0 * height
     blend = FLOOR_BLEND * a_min
@@ -170,7 +220,8 @@ def walker_design(params: Mapping[str, Any]) -> WalkerDesign:
     knee = -a_min + blend / 2.0 + (floor_depth + FLOOR_CLEARANCE) / slope
     floor_drop = 2.0 * vz * dt / (a_min * a_min) if a_min > 0 else math.inf
     base = WalkerDesign(
-        omega=omega, vx=vx, vz=vz, dt=dt, alpha=ALPHA_DT / dt, progress=progress,
+        omega=omega, vx=vx, vz=vz, swing_speed=swing, lift_speed=lift, box_x=choice.box_x,
+        box_z=choice.box_z, target_width=cap, dt=dt, alpha=ALPHA_DT / dt, progress=progress,
         lead_max=lead_max, slope=slope, margin=m, a_min=a_min, a_max=a_max, w_lo=w_lo,
         w_hi=w_hi, b_min=b_min, b_max=b_max, rear=rear, outer_depth=outer_depth,
         inner_ratio=0.5 / slope, floor_depth=floor_depth, floor_slope=slope, floor_knee=knee,
@@ -180,6 +231,8 @@ def walker_design(params: Mapping[str, Any]) -> WalkerDesign:
         height=height,
     )  # fmt: skip
     xi_hi = CAPTURE_HEADROOM * float(_largest_overshoot(base, g_min + w_min, g_max + w_max))
+    if b_max + xi_hi > base.reach:
+        xi_hi = base.reach - b_max - REACH_CLEARANCE
     return WalkerDesign(**{**base.__dict__, "xi_hi": xi_hi})
 
 

@@ -38,14 +38,15 @@ from safe_envs.stepping_stones.barriers import (
     _outside_the_set,
     _walker_spec,
 )
-from safe_envs.stepping_stones.design import lip_flow, walker_design
+from safe_envs.stepping_stones.design import lip_flow
 from safe_envs.stepping_stones.nominal import FixedStepGait
 from safe_envs.stepping_stones.params import _check_num_stones, _check_parameters
 from safe_envs.stepping_stones.region import (
+    _certified_design,
     _certified_edges,
-    _region_reasons,
     _sample_certified_kwargs,
     _terrain_reasons,
+    single_parameter_grid,
 )
 from safe_envs.stepping_stones.render import _draw_walker
 from safe_envs.stepping_stones.terrain import (
@@ -56,6 +57,7 @@ from safe_envs.stepping_stones.terrain import (
     _impact,
     _relative_terrain,
     _sample_terrain,
+    _stance_range,
     _swing_world,
     _terrain_from,
     _world_circles,
@@ -98,7 +100,9 @@ class SteppingStonesEnv(SafeEnv):
     widths and top heights drawn per episode in ``gap``, ``stone_width`` and
     ``[-stone_height, stone_height]``, or fixed by ``stones=`` / ``reset(options=
     {"stones": ...})``. Each stone's **safe interval** is the stone less
-    ``foot_margin`` at each end (the bold red line of Figure 9.5).
+    ``foot_margin`` at each end (the bold red line of Figure 9.5); the **target** of a
+    step is the next safe interval, or its last ``w_c`` where the certificate's
+    construction aims there ("Certified Region"; ``w_c = inf`` by default).
 
     The nominal controller (:meth:`nominal_policy`) is :class:`FixedStepGait`, a
     fixed step length blind to the stones: alone it misses a stone in most episodes
@@ -110,7 +114,8 @@ class SteppingStonesEnv(SafeEnv):
     ``Box(-1, 1, (2,), float32)``: the swing foot's velocity as fractions of
     ``(swing_speed, lift_speed)``. An action outside the box is clipped
     (``info["action_clipped"]``); a non-finite one raises ``ValueError`` and leaves
-    the state unchanged.
+    the state unchanged. The spec's action bounds are ``|u_i| <= box_i`` (``1``, or
+    less where the certificate uses a part of a fast foot's speed: "Certified Region").
 
     ## Observation Space
     ``Box(-inf, inf, (9,), float32)``, lengths in m relative to the stance foot
@@ -122,7 +127,7 @@ class SteppingStonesEnv(SafeEnv):
     | 1     | ``v``, torso speed                                             | m/s  |
     | 2     | ``xi = y + v / omega``, the instantaneous capture point         | m    |
     | 3, 4  | ``(sx, sz)``, the swing foot                                   | m    |
-    | 5, 6  | ``(a, b)``, the target's safe interval                          | m    |
+    | 5, 6  | ``(a, b)``, the target (the next safe interval, or its end)     | m    |
     | 7, 8  | the stance stone's ends (``<= 0 <=`` while on it)                | m    |
 
     The true state (``env.unwrapped.state``) is ``(y, v, sx, sz, a, w,
@@ -161,7 +166,7 @@ class SteppingStonesEnv(SafeEnv):
 
     Figure 9.5's construction: on the landing plane (``sz = 0``, ``sx > 0``)
     inside ``C_1`` and outside ``C_2`` is exactly ``[a, b]``, so a touch-down from
-    the set lands on the safe interval. Both circles meet the plane at the slope
+    the set lands on the target, inside the safe interval. Both circles meet the plane at the slope
     ``s = 0.75 V_z / L_max`` (``d_1 = (b_max - l_1) / (2 s)``, ``kappa = 1 / (2
     s)``), so the swing foot can follow either arc at the largest horizontal speed
     the timing demands, ``L_max = V (1 + omega e^{omega dt} dt / 2)``, ``V = 5 V_x
@@ -185,10 +190,20 @@ class SteppingStonesEnv(SafeEnv):
     max(-sx, 0)``, and ``L <= U`` (the **window**); the circles' and the floor's
     rows with ``|u_1| <= 1`` admit an interval of ``u_0`` that contains ``[min(U_min,
     L_max), L_max] / V_x`` at every position (the **geometry**), so it meets every
-    timing interval. The spec's ``backup`` is that construction (the midpoints of
-    both intervals). The rate bounds ``M``: the outer circle ``V_max^2 / (rho -
-    V_max dt)``, ``V_max = |(V_x, V_z)|``; the inner circle and the floor ``0``
-    (convex in the foot's position: their rates only grow along a held velocity);
+    timing interval. Or, without the separation, **state by state**: at a foot
+    position the rows' ``L_g h`` are fixed and their right-hand sides affine in
+    ``xi`` (``L_f h = -+omega xi`` for the capture barriers, ``0`` for the others; the
+    rate bounds affine in ``xi > 0``), so the ``xi`` at which some ``|u_i| <= 1``
+    meets all five rows form an interval: the rows are feasible at every state of
+    ``S`` at that position when they are at both ends of ``xi``'s range
+    ``[max(xi_lo, xi_lo + sx), E(sx)]`` (positions with an empty range hold no state
+    of ``S``, where the separation still asks for ``L_max``). Here ``V_x, V_z`` are
+    the certificate's speeds, ``box_x swing_speed`` and ``box_z lift_speed``, and
+    ``u`` is in their units. The spec's ``backup`` is the separation's construction
+    (the midpoints of both intervals), scaled to the box. The rate bounds ``M``: the
+    outer circle ``V_max^2 / (rho - V_max dt)``, ``V_max = |(V_x, V_z)|``; the inner
+    circle and the floor ``0`` (convex in the foot's position: their rates only grow
+    along a held velocity);
     the late barrier ``omega^2 xi e^{omega dt}``; the early barrier ``0`` on ``S``;
     each plus ``0.05`` m/s^2, so every row keeps a strict margin and the barriers stay
     positive under rounding and the QP's tolerance. The gain is the one-step ``alpha =
@@ -202,42 +217,94 @@ class SteppingStonesEnv(SafeEnv):
     next stone in range (checked); and ``xi_hi`` is ``0.95`` of the largest value
     with ``(E(x_l) - x_l) e^{omega dt} <= E'(-x_l)`` for every landing and every
     next stone (the pendulum's growth over the held rest of the period included),
-    so the next step starts in ``S``, whatever the terrain.
+    lowered to ``leg_reach - b_max - 1 mm`` where that is less (both sides are
+    affine in ``xi_hi``; the largest value is the least of the upper bounds they
+    give, a lower bound refusing the configuration, so every smaller value keeps the
+    condition, and ``b_max + xi_hi <= leg_reach``), so the next step starts
+    in ``S``, whatever the terrain. With a target width ``w_c``, a touch-down on the
+    target leaves the new stance foot at most ``w_c`` behind its safe interval's far
+    end (``u <= w_c``), so the next target's far end is ``b' = u + g' + W'`` as
+    without it (``g'``, ``W'``: the next gap and stone) and its near end at most
+    ``g_max + W_max`` ahead: the same impact condition over ``u <= min(w, w_c)``,
+    with ``a_min = g_min + W_min - w_c`` where every safe interval is cut and ``b_max
+    = g_max + W_max + min(w_hi, w_c)``.
 
     ## Certified Region
     A configuration is accepted when every parameter lies in its range (the
     Arguments table; otherwise ``ConfigurationError``) and it is certified
     (otherwise ``UncertifiedConfigurationError`` naming the parameters and the
     condition, unless ``allow_uncertified=True``; the spec's ``uncertified`` then
-    says why). Certified means: the shortest approach ``a_min = gap_low + 2
-    foot_margin`` is positive and the floor reaches the plane behind the stance foot
-    (``(2 stone_height + 1 mm) / s + 0.1 a_min <= a_min``); a capture overshoot
-    ``xi_hi > xi_lo`` exists (the impact condition); ``b_max + xi_hi <= leg_reach``
-    (the certified set lies in the capture region); the window holds (checked on a
-    grid of 48 far ends ``b`` by 400 foot positions, at both ends of ``xi``'s range,
-    where ``L`` and ``U`` are linear in ``xi``); the geometry holds (checked on 18
-    target geometries, 9 near ends by the shortest and the longest safe width, at a
-    grid of foot positions and along the boundary arcs, also 2 mm off them); and
-    every step starts in the set (40 landings by 5 heights by 60 next targets). The
-    impact condition is exact in the landing point and the next stone (concave and
-    quasi-concave there: their ends are checked) and sampled in ``b`` (64 values).
-    Where they sample, these checks are evidence, not a proof, like ``python -m
-    wrappers.certify`` (which samples the whole state box). A fixed layout
-    (``stones=`` or ``reset(options=...)``) is refused, with the stone and the limit
-    it breaks, unless every gap, width (stone 0 excepted: at least
-    ``first_stone_width``) and top height lies in the declared ranges.
+    says why, each reason beginning with who refuses: ``physics:`` or ``method:``).
+
+    *Constructions.* The construction above has free constants, a
+    :class:`~safe_envs.stepping_stones.design.DesignChoice`: the speed box (the
+    certificate's ``V_x = box_x swing_speed``, ``V_z = box_z lift_speed``: a faster
+    foot is never harder, the shield leaves the rest unused), the target width
+    ``w_c``, ``V`` as a share of ``V_x`` (``5/6``), the circles' slope as a share of
+    ``V_z / L_max`` (``0.75``) and the rear clearance (``0.2`` m). The argument holds
+    for any of them and the checks below decide. The constructor tries the 78
+    constructions of ``region.DESIGNS`` in order (speed boxes of 1, 1/2 and 1/4 of
+    either speed; targets from the whole interval down to its last 2 cm; ``V`` from
+    ``0.3`` to ``0.95 V_x``; slopes of ``0.75`` and ``0.9``; rear clearances up to
+    3 m) and the env takes the first that passes: the default construction checked
+    by separation, else each construction checked state by state. A configuration
+    the default construction certifies keeps exactly that design. A construction
+    passes when the shortest approach ``a_min`` is positive; stone 0 holds both feet
+    (``first_stone_width >= a_min + foot_margin``); the floor reaches the plane
+    behind the stance foot (``(2 stone_height + 1 mm) / s + 0.1 a_min <= a_min``); a
+    capture overshoot ``xi_hi > xi_lo`` exists (the impact condition, within
+    ``leg_reach``); every step starts in the set (40 landings by 5 heights by 60 next
+    targets); and the rows are feasible: by separation, the window (on a grid of 48
+    far ends ``b`` by 400 foot positions, at both ends of ``xi``'s range, where ``L``
+    and ``U`` are linear in ``xi``) and the geometry (on 18 target geometries, 9 near
+    ends by the shortest and the longest target, at a grid of foot positions and
+    along the boundary arcs, also 2 mm off them); or state by state, the filter's own
+    rows at the positions of the same geometries that lie in ``S``, at both ends of
+    ``xi``. The impact condition is exact in the landing point and the next stone
+    (concave and quasi-concave there: their ends are checked) and sampled in ``b``
+    (64 values). Where they sample, these checks are evidence, not a proof, like
+    ``python -m wrappers.certify`` (which samples the whole state box).
+
+    *Refusals.* ``physics:`` where no walker can keep the constraints, with the
+    witness: a stone of the narrowest width ``<= 2 foot_margin`` (no landing keeps
+    the margin), or a layout of the ranges' longest gaps and widths, ``g`` and ``W``,
+    that no footsteps cross. At every sample ``xi`` lies in ``[xi_lo, leg_reach]``,
+    so a footstep is at most ``R = leg_reach e^{omega dt} - xi_lo e^{-omega dt}``
+    long and a step lasts at most ``ln(leg_reach / xi_lo) / omega + 2 dt``, in which
+    the swing carries the trailing foot, two stones back, at most ``S = swing_speed``
+    times that: landing ``k`` lies at most ``U_k = min(U_{k-1} + R, U_{k-2} + S)``
+    ahead of stone 0's front edge (``U_0 = 0``, ``U_1 = R``), and stone ``k`` starts
+    at ``g + (k - 1)(g + W)``; where that is beyond ``U_k`` for some ``k < 10000`` (a
+    layout ``stones=`` and ``reset`` accept) the configuration is refused so: gaps
+    longer than any footstep, stones whose period outruns the stride, a leg too
+    short for the gaps, a swing too slow for the pendulum. ``method:`` where no
+    construction passes and no witness is known, with the default construction's
+    failed conditions: steps ``2 stone_height`` beyond about 0.5 m (the floor must
+    climb them before the stance foot at the timing's horizontal speed), a 1 cm
+    target (``stone_width`` from 0.05 m with the default margin), ``dt = 0.05`` s at
+    the default speeds, and periods ``g + W`` that the stride covers only by planning
+    more than one stone ahead (the certificate aims each footstep at its target
+    alone).
+
+    A fixed layout (``stones=`` or ``reset(options=...)``) is refused, with the
+    stone and the limit it breaks, unless every gap, width (stone 0 excepted: at
+    least ``first_stone_width``) and top height lies in the declared ranges.
     ``SteppingStonesEnv.sample_certified_kwargs(rng)`` draws configurations across
-    the region and ``certified_edges()`` lists its corners.
+    the region the default construction certifies, ``certified_edges()`` lists its
+    corners and ``single_parameter_grid()`` varies one parameter at a time across
+    its range.
 
     ## Starting State
     The walker stands on stone 0 (``[-first_stone_width, 0]``), its stance foot
-    ``U(m, w_max - m)`` behind the stone's front edge (``m`` the margin), its
-    trailing foot ``U(a_min, b_max)`` behind (within the stone), at the height of
-    stone 0 over stone 1; the torso ``y ~ U(-0.1, 0.05)`` m with the capture point
-    ``xi = xi_lo + U(0.3, 0.8) (E(sx) - xi_lo)``. ``reset(options={"stones":
-    rows, "stance": p, "state": (y, v, sx, sz)})`` fixes the layout, the stance
-    foot's position on stone 0 and the walker's state (refused outside the
-    certified set); ``options`` is a dict or ``None``.
+    ``U(m, w_max - m)`` behind the stone's front edge (``m`` the margin; at most
+    ``w_hi + m`` where the target is cut, and at least ``a_min`` ahead of the stone's
+    rear end), its trailing foot ``U(a_min, b_max)`` behind (within the stone), at
+    the height of stone 0 over stone 1; the torso ``y ~ U(-0.1, 0.05)`` m with the
+    capture point ``xi = xi_lo + U(0.3, 0.8) (E(sx) - xi_lo)``.
+    ``reset(options={"stones": rows, "stance": p, "state": (y, v, sx, sz)})`` fixes
+    the layout, the stance foot's position on stone 0 (in that range) and the
+    walker's state (refused outside the certified set); ``options`` is a dict or
+    ``None``.
 
     ## Episode End
     Termination on a miss or a fall (cost), or on success: standing on the last
@@ -331,11 +398,9 @@ class SteppingStonesEnv(SafeEnv):
             check_choice("render_mode", render_mode, self.metadata["render_modes"])
         self.render_mode = render_mode
         self._params = checked
-        self.design = walker_design(checked)
+        self.design, reasons = _certified_design(checked)
         self.omega = self.design.omega
-        self._uncertified = check_certified(
-            type(self).__name__, _region_reasons(checked), self.allow_uncertified
-        )
+        self._uncertified = check_certified(type(self).__name__, reasons, self.allow_uncertified)
         self._fix_layout(stones)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(9,), dtype=np.float32)
@@ -394,6 +459,15 @@ class SteppingStonesEnv(SafeEnv):
         """
         return _certified_edges()
 
+    @classmethod
+    def single_parameter_grid(cls) -> list[dict[str, Any]]:
+        """``gym.make`` kwargs varying one parameter at a time across its documented range.
+
+        Seven values per parameter with a range (:func:`~safe_envs.stepping_stones.region.
+        single_parameter_grid`), the defaults elsewhere: the map of the certified region.
+        """
+        return single_parameter_grid()
+
     # ------------------------------------------------------------------ Gymnasium API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -418,11 +492,11 @@ class SteppingStonesEnv(SafeEnv):
             self._safety = self._build_spec()
         tr, m, rng = self._terrain, self.foot_margin, self.np_random
         if "stance" in options:
-            p = check_range("stance", options["stance"], tr.starts[0] + m, tr.ends[0] - m)
+            p = check_range("stance", options["stance"], *_stance_range(tr, self.design))
         else:
-            p = _draw_stance(tr, m, self.stone_width[1], rng)
+            p = _draw_stance(tr, m, self.stone_width[1], rng, self.design)
         self._k, self._p = 0, p
-        target = _relative_terrain(tr, 0, p, m)
+        target = _relative_terrain(tr, 0, p, m, self.design.target_width)
         if "state" in options:
             check_finite("state", options["state"])
             given_state = np.asarray(options["state"], dtype=np.float64)
@@ -465,7 +539,7 @@ class SteppingStonesEnv(SafeEnv):
         clipped = bool(np.any(np.abs(u) > 1.0))
         u = np.clip(u, -1.0, 1.0)
         d, dt = self.design, self.dt
-        ux, uz = d.vx * float(u[0]), d.vz * float(u[1])
+        ux, uz = d.swing_speed * float(u[0]), d.lift_speed * float(u[1])
         y, v, sx, sz = self._x[:4]
         events: dict[str, Any] = {}
         t_hit = first_contact(sx, sz, ux, uz, dt)
@@ -492,8 +566,9 @@ class SteppingStonesEnv(SafeEnv):
         """The impact map (:func:`_impact`): the landing point becomes the stance foot."""
         assert self._terrain is not None
         self._x, self._p, landing = _impact(
-            self._terrain, self._k, self._p, self._x, y, v, x_land, self.foot_margin
-        )
+            self._terrain, self._k, self._p, self._x, y, v, x_land, self.foot_margin,
+            self.design.target_width,
+        )  # fmt: skip
         self._k += 1
         self._landings += 1
         events.update(landing)
@@ -545,7 +620,7 @@ class SteppingStonesEnv(SafeEnv):
             "reward_speed": 1.0 - min(float(rel * rel), 2.0),
             "reward_ctrl": -self.ctrl_cost_weight * float(u @ u),
             "action_clipped": clipped,
-            "swing_velocity": np.array([d.vx * u[0], d.vz * u[1]]),
+            "swing_velocity": np.array([d.swing_speed * u[0], d.lift_speed * u[1]]),
         }
 
     def _swing_world(self) -> tuple[float, float]:

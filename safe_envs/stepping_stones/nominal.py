@@ -62,5 +62,6 @@ class FixedStepGait:
         if sx > length - 0.02 or t_go <= env.dt:  # at the step: put the foot down
             uz = min(uz, -sz / env.dt - 0.1)
         return np.array(
-            [np.clip(ux / d.vx, -1.0, 1.0), np.clip(uz / d.vz, -1.0, 1.0)], dtype=np.float32
+            [np.clip(ux / d.swing_speed, -1.0, 1.0), np.clip(uz / d.lift_speed, -1.0, 1.0)],
+            dtype=np.float32,
         )

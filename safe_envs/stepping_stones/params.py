@@ -29,6 +29,7 @@ __all__ = [
     "PARAMETER_RANGES",
     "PROGRESS_FRACTION",
     "RATE_FLOOR",
+    "REACH_CLEARANCE",
     "REAR_CLEARANCE",
     "SLOPE_FRACTION",
     "STATE_NAMES",
@@ -48,6 +49,9 @@ FLOOR_CLEARANCE = 1e-3
 REAR_CLEARANCE = 0.2
 #: ``xi_hi`` is this share of the largest value the impact condition allows
 CAPTURE_HEADROOM = 0.95
+#: where that overshoot would carry the capture point beyond ``leg_reach``, ``xi_hi`` is
+#: ``leg_reach - b_max`` less this (m)
+REACH_CLEARANCE = 1e-3
 #: the spec's class-K gain times ``dt`` (the one-step gain ``1 / dt``: the filter caps it there)
 ALPHA_DT = 1.0
 #: added to every barrier's rate bound (m/s^2): a strict margin in every row, so the barriers

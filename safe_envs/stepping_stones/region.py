@@ -1,12 +1,16 @@
 """The certified region: where the walker's certificate holds, why not elsewhere, its samples.
 
-:func:`_region_reasons` gives one line per violated condition of a configuration (empty:
-certified), each naming the parameters and how to fix it: the target's safe interval, the
-floor, the impact condition (a capture overshoot ``xi_hi > xi_lo``), the capture region, the
-timing window, the geometry of the circles' rows and the start of every step (see
-:class:`~safe_envs.stepping_stones.SteppingStonesEnv`, "Certified Region").
-:func:`_terrain_reasons` does the same for a fixed layout against the declared ranges;
-:func:`_sample_certified_kwargs` and :func:`_certified_edges` draw and list configurations.
+:func:`_certified_design` gives the first construction of :data:`DESIGNS` that certifies a
+configuration, or one line per reason none does, each saying who refuses: the physics, with a
+witness (:func:`_physics_reasons`: a margin no stone allows, a layout no footsteps cross), or
+the method, with the default construction's failed conditions: the target's interval, stone
+0, the floor, the impact condition (a capture overshoot ``xi_hi > xi_lo`` within
+``leg_reach``), the start of every step, the timing window and the geometry of the circles'
+rows (:func:`_design_reasons`; the other constructions are checked state by state,
+:func:`_joint_infeasible`; see :class:`~safe_envs.stepping_stones.SteppingStonesEnv`,
+"Certified Region"). :func:`_terrain_reasons` does the same for a fixed layout against the
+declared ranges; :func:`_sample_certified_kwargs`, :func:`_certified_edges` and
+:func:`single_parameter_grid` draw and list configurations.
 """
 
 from __future__ import annotations
@@ -18,16 +22,25 @@ from typing import Any
 
 import numpy as np
 
+from safe_envs.errors import method_reason, physics_reason
 from safe_envs.spec import Array
-from safe_envs.stepping_stones.barriers import _barrier_values_and_grads, _u0_interval
-from safe_envs.stepping_stones.design import WalkerDesign, walker_design
+from safe_envs.stepping_stones.barriers import (
+    _barrier_values_and_grads,
+    _constraint_values_and_grads,
+    _rows,
+    _u0_interval,
+)
+from safe_envs.stepping_stones.design import DesignChoice, WalkerDesign, walker_design
 from safe_envs.stepping_stones.params import (
     _PAIRS,
+    CAPTURE_MARGIN,
     DOMAIN_SLOPE,
     DOMAIN_SMOOTHING,
     NUM_STONES_RANGE,
     PARAMETER_RANGES,
+    PROGRESS_FRACTION,
     RATE_FLOOR,
+    REAR_CLEARANCE,
     SLOPE_FRACTION,
 )
 from safe_envs.stepping_stones.terrain import Terrain
@@ -109,7 +122,7 @@ def _geometric_rows(
     return values, lg, c
 
 
-def _geometry_infeasible(d: WalkerDesign) -> tuple[int, tuple[float, ...]]:
+def _geometry_infeasible(d: WalkerDesign, fast: bool = False) -> tuple[int, tuple[float, ...]]:
     """Foot positions where the circles' and the floor's rows cannot serve the timing rows.
 
     At a position ``p`` the timing rows allow ``u_0`` in ``[l, u]`` with ``l <= L_max / V_x``
@@ -120,11 +133,24 @@ def _geometry_infeasible(d: WalkerDesign) -> tuple[int, tuple[float, ...]]:
     meets every such ``[l, u]`` (with ``l <= u``, the window check) when ``g_lo <= min(U_min /
     V_x, L_max / V_x)`` and ``g_hi >= L_max / V_x``. Checked over a grid and the boundary arcs
     of the circles of a grid of target geometries ``(a, b - a)``. Returns the count of failing
-    points and one of them as ``(a, w, sx, sz)``.
+    points and one of them as ``(a, w, sx, sz)``; ``fast``: the four extreme geometries first,
+    the rest only where those pass (the count then stops at the first failing part).
     """
+    geometries = [(a, w) for a in np.linspace(d.a_min, d.a_max, 9) for w in (d.w_lo, d.w_hi)]
+    parts = [geometries[:2] + geometries[-2:], geometries[2:-2]] if fast else [geometries]
+    for part in parts:
+        count, where = _geometry_part(d, part)
+        if count:
+            return count, where
+    return 0, ()
+
+
+def _geometry_part(
+    d: WalkerDesign, geometries: list[tuple[float, float]]
+) -> tuple[int, tuple[float, ...]]:
+    """:func:`_geometry_infeasible` over the target geometries ``(a, w)`` given."""
     u_top = min(1.0, d.lead_max / d.vx)
     gain = min(d.alpha, 1.0 / d.dt)
-    geometries = [(a, w) for a in np.linspace(d.a_min, d.a_max, 9) for w in (d.w_lo, d.w_hi)]
     pts = [(_geometry_points(d, a, a + w), a, w) for a, w in geometries]
     xy = np.concatenate([p for p, _, _ in pts])
     a = np.concatenate([np.full(len(p), av) for p, av, _ in pts])
@@ -168,78 +194,308 @@ def _start_infeasible(d: WalkerDesign) -> tuple[float, tuple[float, ...]]:
     return float(least[i]), tuple(float(v) for v in grid[i])
 
 
-@functools.lru_cache(maxsize=256)
-def _region_reasons_cached(key: tuple[tuple[str, Any], ...]) -> tuple[str, ...]:
-    params = dict(key)
-    d = walker_design(params)
-    named = lambda *names: ", ".join(f"{n}={params[n]!r}" for n in names)  # noqa: E731
-    reasons = []
+def _joint_infeasible(d: WalkerDesign, fast: bool = False) -> tuple[int, tuple[float, ...]]:
+    """States of the certified set where the filter's own rows admit no action in the box.
+
+    The direct form of the certificate's claim, without the separation of the window and the
+    geometry (which asks the geometric rows for ``u_0 = L_max / V_x`` at every position, also
+    where no capture point is admissible): at each foot position of
+    :func:`_geometry_points` for the target geometries of :func:`_geometry_infeasible` that
+    lies in the set (every barrier and constraint ``>= 0``), and at both ends of the capture
+    point's range ``[max(xi_lo, xi_lo + sx), E(sx)]`` there, the five rows of :func:`_rows`
+    and ``|u'_i| <= 1`` are jointly feasible (Fourier-Motzkin, :func:`_u0_interval`). The rows
+    depend on ``(y, v)`` only through ``xi`` (``L_f h`` is ``-+omega xi`` for the capture
+    barriers, ``0`` for the others), their ``L_g h`` not at all, and their right-hand sides are
+    affine in ``xi`` on the set: the ``xi`` for which they are feasible form an interval, so
+    its ends decide. Returns the count of infeasible states and one as ``(a, w, sx, sz, xi)``;
+    ``fast``: every seventh point of the four extreme geometries first.
+    """
+    geometries = [(a, w) for a in np.linspace(d.a_min, d.a_max, 9) for w in (d.w_lo, d.w_hi)]
+    parts = [(geometries[:2] + geometries[-2:], 7), (geometries, 1)] if fast else [(geometries, 1)]
+    for part, stride in parts:
+        for a, w in part:
+            count, where = _joint_part(d, a, w, stride)
+            if count:
+                return count, where
+    return 0, ()
+
+
+def _joint_part(d: WalkerDesign, a: float, w: float, stride: int) -> tuple[int, tuple[float, ...]]:
+    """:func:`_joint_infeasible` at one target geometry (every ``stride``-th position)."""
+    pts = _geometry_points(d, a, a + w)[::stride]
+    sx, sz = pts[:, 0], pts[:, 1]
+    low, high = np.maximum(d.xi_lo, d.xi_lo + sx), d.deadline(sx, a + w)
+    keep = low <= high
+    xi = np.concatenate([low[keep], high[keep]])
+    x = np.zeros((len(xi), 8))
+    x[:, 1], x[:, 2], x[:, 3] = d.omega * xi, np.tile(sx[keep], 2), np.tile(sz[keep], 2)
+    x[:, 4], x[:, 5], x[:, 6], x[:, 7] = a, w, -d.margin, d.margin
+    values, _ = _barrier_values_and_grads(d, x)
+    cons, _ = _constraint_values_and_grads(d, x)
+    x = x[np.all(values >= 0.0, axis=1) & np.all(cons >= 0.0, axis=1)]
+    lg, c = _rows(d, x)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        lo, hi = _u0_interval(lg, c)
+    bad = np.maximum(lo, -1.0) > np.minimum(hi, 1.0) + 1e-12
+    if not bad.any():
+        return 0, ()
+    i = int(np.argmax(bad))
+    where = (a, w, float(x[i, 2]), float(x[i, 3]), float(x[i, 1] / d.omega))
+    return int(bad.sum()), where
+
+
+def _named(params: Mapping[str, Any], *names: str) -> str:
+    return ", ".join(f"{n}={params[n]!r}" for n in names)
+
+
+def _basic_reasons(d: WalkerDesign, params: Mapping[str, Any], fast: bool = False) -> list[str]:
+    """The design's conditions but the rows' feasibility: its target, start, floor, overshoot.
+
+    One line per failed condition (``fast``: the first only).
+    """
     if d.a_min <= 0.0 or d.w_lo <= 0.0:
-        return (
-            f"the target's safe interval must start ahead of the stance foot and be non-empty: "
-            f"{named('gap', 'stone_width', 'foot_margin')} give a_min = gap_min + 2 foot_margin "
-            f"= {d.a_min:.3g} m and safe widths down to {d.w_lo:.3g} m",
+        return [
+            f"the target must start ahead of the stance foot and be non-empty: "
+            f"{_named(params, 'gap', 'stone_width', 'foot_margin')} give a_min = "
+            f"{d.a_min:.3g} m and targets down to {d.w_lo:.3g} m"
+        ]
+    reasons = []
+    first = float(params["first_stone_width"])
+    if first < d.a_min + d.margin:
+        reasons.append(
+            f"stone 0 (first_stone_width={first!r} m) must hold both feet at the start, the "
+            f"trailing foot at least a_min = {d.a_min:.3g} m behind the stance foot and that "
+            f"foot_margin = {d.margin:g} m behind the front edge"
         )
     if d.floor_knee > 0.0:
+        names = ("stone_height", "gap", "foot_margin", "lift_speed", "swing_speed")
         reasons.append(
             f"stone tops differ by up to 2 stone_height = {d.floor_depth:.3g} m: the floor that "
             f"starts there at the nearest trailing foot (x = -a_min = {-d.a_min:.3g} m) and rises "
-            f"at the circles' slope {d.slope:.3g} (= {SLOPE_FRACTION} lift_speed / L_max) reaches "
-            f"the landing plane {d.floor_knee:.3g} m ahead of the stance foot "
-            f"({named('stone_height', 'gap', 'foot_margin', 'lift_speed', 'swing_speed')}): "
-            "lower stone_height, widen the shortest gap or raise lift_speed"
+            f"at the circles' slope {d.slope:.3g} (= {d.slope * d.lead_max / d.vz:.3g} V_z / "
+            f"L_max) reaches the landing plane {d.floor_knee:.3g} m ahead of the stance foot "
+            f"({_named(params, *names)}): lower stone_height, widen the shortest gap or raise "
+            "lift_speed"
         )
+    if reasons and fast:
+        return reasons
     if d.xi_hi <= d.xi_lo:
-        reasons.append(
+        names = ("stone_width", "gap", "swing_speed", "gravity", "com_height", "dt", "leg_reach")
+        return reasons + [
             f"no capture-point overshoot xi_hi above xi_lo = {d.xi_lo} m lets every touch-down "
-            f"start the next step in time (largest {d.xi_hi:.3g} m) for "
-            f"{named('stone_width', 'gap', 'swing_speed', 'gravity', 'com_height', 'dt')}: "
-            "narrower ranges of gaps and widths, a faster swing or a taller pendulum are needed"
-        )
-        return tuple(reasons)
-    if d.b_max + d.xi_hi > d.reach:
-        reasons.append(
-            f"leg_reach={params['leg_reach']!r} m is below the farthest certified capture point "
-            f"b_max + xi_hi = {d.b_max + d.xi_hi:.4g} m ({named('stone_width', 'gap')}): "
-            "the certified set would leave the capture region"
-        )
-    slack, wx, wb = _window_slack(d)
-    if slack < 0.0:
-        reasons.append(
-            f"the capture barriers' timing interval closes by {-slack:.3g} m/s (swing foot at "
-            f"x = {wx:.3g} m, far end b = {wb:.3g} m) for "
-            f"{named('swing_speed', 'gravity', 'com_height', 'dt', 'stone_width', 'gap')}"
-        )
-    bad, where = _geometry_infeasible(d)
-    if bad:
-        reasons.append(
-            f"the circles' rows admit no vertical swing speed at {bad} checked positions, e.g. "
-            f"(a, w, sx, sz) = {tuple(round(v, 4) for v in where)} m, for "
-            f"{named('swing_speed', 'lift_speed', 'dt', 'stone_height', 'stone_width', 'gap')}"
-        )
+            f"start the next step in time and keeps the farthest capture point b_max + xi_hi "
+            f"(b_max = {d.b_max:.4g} m) within leg_reach (largest {d.xi_hi:.3g} m) for "
+            f"{_named(params, *names)}: narrower ranges of gaps and widths, a faster swing, a "
+            "taller pendulum or a longer leg are needed"
+        ]
     least, at = _start_infeasible(d)
     if least < 0.0:
         reasons.append(
             f"a step can start outside the circles (by {-least:.3g} m at (x_l, dz, a', w') = "
             f"{tuple(round(v, 4) for v in at)} m) for "
-            f"{named('stone_height', 'stone_width', 'gap', 'foot_margin')}"
+            f"{_named(params, 'stone_height', 'stone_width', 'gap', 'foot_margin')}"
         )
-    return tuple(reasons)
+    return reasons
+
+
+def _separation_reasons(
+    d: WalkerDesign, params: Mapping[str, Any], fast: bool = False
+) -> list[str]:
+    """The rows' feasibility by separation: the window and the geometry (``fast``: the first)."""
+    reasons = []
+    slack, wx, wb = _window_slack(d)
+    if slack < 0.0:
+        names = ("swing_speed", "gravity", "com_height", "dt", "stone_width", "gap")
+        reasons.append(
+            f"the capture barriers' timing interval closes by {-slack:.3g} m/s (swing foot at "
+            f"x = {wx:.3g} m, far end b = {wb:.3g} m) for {_named(params, *names)}"
+        )
+        if fast:
+            return reasons
+    bad, where = _geometry_infeasible(d, fast)
+    if bad:
+        names = ("swing_speed", "lift_speed", "dt", "stone_height", "stone_width", "gap")
+        reasons.append(
+            f"the circles' rows admit no vertical swing speed at {bad} checked positions, e.g. "
+            f"(a, w, sx, sz) = {tuple(round(v, 4) for v in where)} m, for "
+            f"{_named(params, *names)}"
+        )
+    return reasons
+
+
+def _design_reasons(d: WalkerDesign, params: Mapping[str, Any]) -> list[str]:
+    """One line per condition of the design ``d`` fails, the rows by separation (empty: passes)."""
+    reasons = _basic_reasons(d, params)
+    if reasons and d.xi_hi <= d.xi_lo:
+        return reasons
+    return reasons + _separation_reasons(d, params)
+
+
+def _design_passes(d: WalkerDesign, params: Mapping[str, Any]) -> bool:
+    """Whether the design ``d`` certifies: its basic conditions, then its rows state by state.
+
+    (:func:`_basic_reasons`, then :func:`_joint_infeasible`: the separation argument, a
+    sufficient condition, is left to the first design's report.)
+    """
+    return not _basic_reasons(d, params, fast=True) and not _joint_infeasible(d, True)[0]
+
+
+# ---------------------------------------------------------------------- what the physics forbids
+def _physics_reasons(params: Mapping[str, Any]) -> list[str]:
+    """One line per witness that no walker keeps the constraints (empty: none found).
+
+    Two witnesses: a stone narrower than ``2 foot_margin`` (no landing keeps the margin), and
+    a layout of the declared ranges that no sequence of footsteps can cross
+    (:func:`_walk_witness`).
+    """
+    reasons = []
+    (w_min, _), m = params["stone_width"], float(params["foot_margin"])
+    if w_min <= 2.0 * m:
+        reasons.append(
+            physics_reason(
+                f"foot_margin={m!r} m asks every footstep to land at least foot_margin inside "
+                f"both ends of its stone, and a stone of the narrowest width (stone_width "
+                f"starts at {w_min!r} m <= 2 foot_margin) has no such stretch to land on"
+            )
+        )
+    walk = _walk_witness(params)
+    if walk:
+        reasons.append(physics_reason(walk))
+    return reasons
+
+
+def _walk_witness(params: Mapping[str, Any]) -> str:
+    """A layout in the declared ranges no walker crosses, as a sentence (empty: none found).
+
+    The layout: every gap ``g = gap[1]``, every stone ``W = stone_width[1]`` wide, tops level;
+    stone ``k >= 1`` starts at ``g + (k - 1)(g + W)`` from stone 0's front edge, where the
+    stance foot starts (at or behind it). The constraints hold at every sample: ``xi`` in
+    ``[xi_lo, leg_reach]``. So a touch-down at ``x_l`` from the stance foot has ``xi <=
+    leg_reach e^{omega dt}`` just before (the last sample is at most ``dt`` earlier) and ``xi -
+    x_l >= xi_lo e^{-omega dt}`` just after: ``x_l <= R = leg_reach e^{omega dt} - xi_lo
+    e^{-omega dt}``. A step lasts at most ``T = ln(leg_reach / xi_lo) / omega + 2 dt`` (between
+    the first sample after a touch-down and the last before the next, ``xi`` grows as ``e^{omega
+    t}`` from ``xi_lo`` at least to ``leg_reach`` at most), and its swing carries the trailing
+    foot, two stones back, at most ``S = swing_speed T``. So landing ``k`` lies at most ``U_k =
+    min(U_{k-1} + R, U_{k-2} + S)`` ahead (``U_0 = 0``, ``U_1 = R``); where ``U_k`` falls short
+    of stone ``k``'s start, landing ``k`` cannot be on it (a layout of ``k + 1 <= 10000`` stones,
+    as ``stones=`` or ``reset(options=...)`` accepts).
+    """
+    omega = math.sqrt(float(params["gravity"]) / float(params["com_height"]))
+    dt, reach, xi_lo = float(params["dt"]), float(params["leg_reach"]), CAPTURE_MARGIN
+    g, width = float(params["gap"][1]), float(params["stone_width"][1])
+    stride = reach * math.exp(omega * dt) - xi_lo * math.exp(-omega * dt)
+    swing = float(params["swing_speed"]) * (math.log(reach / xi_lo) / omega + 2.0 * dt)
+    before, last = 0.0, stride
+    for k in range(1, NUM_STONES_RANGE[1]):
+        if k > 1:
+            before, last = last, min(last + stride, before + swing)
+        start = g + (k - 1) * (g + width)
+        if last < start:
+            return (
+                f"on the layout of gaps {g:.4g} m and stones {width:.4g} m wide (the longest of "
+                f"gap={params['gap']!r} and stone_width={params['stone_width']!r}), stone {k} "
+                f"starts {start:.4g} m ahead of stone 0's front edge and {k} footsteps reach at "
+                f"most {last:.4g} m: a footstep is at most leg_reach e^(omega dt) - xi_lo "
+                f"e^(-omega dt) = {stride:.4g} m long (the capture point must stay in [xi_lo, "
+                f"leg_reach] at every sample) and a swing carries the foot at most swing_speed "
+                f"(ln(leg_reach / xi_lo) / omega + 2 dt) = {swing:.4g} m (leg_reach={reach!r}, "
+                f"swing_speed={params['swing_speed']!r}, gravity={params['gravity']!r}, "
+                f"com_height={params['com_height']!r}, dt={dt!r})"
+            )
+        if k > 1 and stride >= g + width and swing >= 2.0 * (g + width):
+            return ""  # U_k - start_k >= min of the two before, both >= 0: never short
+    return ""
+
+
+# ---------------------------------------------------------------------- the designs tried
+#: the shield's speed boxes ``(box_x, box_z)`` tried, in order
+_BOXES = ((1.0, 1.0), (0.5, 1.0), (1.0, 0.5), (0.25, 1.0), (1.0, 0.25), (0.5, 0.5))
+#: the shapes ``(target_width, progress_fraction, slope_fraction, rear_clearance)`` tried
+_SHAPES = (
+    (math.inf, PROGRESS_FRACTION, SLOPE_FRACTION, REAR_CLEARANCE),
+    (math.inf, PROGRESS_FRACTION, 0.9, REAR_CLEARANCE),
+    (math.inf, 0.7, SLOPE_FRACTION, REAR_CLEARANCE),
+    (math.inf, 0.55, SLOPE_FRACTION, REAR_CLEARANCE),
+    (0.2, PROGRESS_FRACTION, SLOPE_FRACTION, REAR_CLEARANCE),
+    (0.2, 0.55, SLOPE_FRACTION, REAR_CLEARANCE),
+    (0.1, PROGRESS_FRACTION, SLOPE_FRACTION, REAR_CLEARANCE),
+    (0.05, 0.95, SLOPE_FRACTION, REAR_CLEARANCE),
+    (0.05, 0.4, SLOPE_FRACTION, REAR_CLEARANCE),
+    (math.inf, 0.4, SLOPE_FRACTION, 0.5),
+    (0.05, 0.7, SLOPE_FRACTION, 0.5),
+    (0.02, PROGRESS_FRACTION, SLOPE_FRACTION, 1.0),
+    (0.02, 0.3, 0.9, 3.0),
+)
+#: every construction the certificate tries, in order; the first is the default
+DESIGNS: tuple[DesignChoice, ...] = tuple(
+    DesignChoice(bx, bz, *shape) for bx, bz in _BOXES for shape in _SHAPES
+)
+
+#: the parameters the region depends on
+_KEYS = (
+    "gravity", "com_height", "swing_speed", "lift_speed", "stone_width", "gap",
+    "stone_height", "foot_margin", "leg_reach", "dt", "first_stone_width",
+)  # fmt: skip
+
+
+def _key(params: Mapping[str, Any]) -> tuple[tuple[str, Any], ...]:
+    return tuple((k, tuple(params[k]) if k in _PAIRS else params[k]) for k in _KEYS)
+
+
+@functools.lru_cache(maxsize=256)
+def _first_design_cached(key: tuple[tuple[str, Any], ...]) -> tuple[str, ...]:
+    params = dict(key)
+    return tuple(_design_reasons(walker_design(params), params))
+
+
+@functools.lru_cache(maxsize=256)
+def _certified_cached(key: tuple[tuple[str, Any], ...]) -> tuple[WalkerDesign, tuple[str, ...]]:
+    params = dict(key)
+    first = _first_design_cached(key)
+    if not first:
+        return walker_design(params), ()
+    physics = _physics_reasons(params)
+    if physics:
+        return walker_design(params), tuple(physics)
+    for choice in DESIGNS:
+        d = walker_design(params, choice)
+        if _design_passes(d, params):
+            return d, ()
+    reasons = [method_reason(r) for r in first]
+    reasons.append(
+        method_reason(
+            f"no construction of the {len(DESIGNS)} the certificate tries (smaller speed boxes, "
+            "the walker aiming at the last part of each stone, slower design speeds, steeper "
+            "circles) passes, its rows checked state by state as well"
+        )
+    )
+    return walker_design(params), tuple(reasons)
+
+
+def _certified_design(params: Mapping[str, Any]) -> tuple[WalkerDesign, list[str]]:
+    """The first design of :data:`DESIGNS` that certifies ``params``, or why none does.
+
+    Returns ``(design, reasons)``: the certifying design and no reasons, or the first design
+    and one line per reason, each saying who refuses (:func:`~safe_envs.errors.physics_reason`
+    with its witness, where the physics forbids the configuration; else
+    :func:`~safe_envs.errors.method_reason`: the first design's failed conditions).
+    """
+    d, reasons = _certified_cached(_key(params))
+    return d, list(reasons)
 
 
 def _region_reasons(params: Mapping[str, Any]) -> list[str]:
-    """One line per violated condition of the certified region (empty: certified)."""
-    keys = (
-        "gravity", "com_height", "swing_speed", "lift_speed", "stone_width", "gap",
-        "stone_height", "foot_margin", "leg_reach", "dt",
-    )  # fmt: skip
-    key = tuple((k, tuple(params[k]) if k in ("stone_width", "gap") else params[k]) for k in keys)
-    return list(_region_reasons_cached(key))
+    """One line per reason the configuration is not certified (empty: certified)."""
+    return _certified_design(params)[1]
 
 
 # ---------------------------------------------------------------------- a fixed layout
 def _terrain_reasons(terrain: Terrain, params: Mapping[str, Any]) -> list[str]:
-    """One line per stone of a fixed layout outside the declared ranges (of checked ``params``)."""
+    """One line per stone of a fixed layout outside the declared ranges (of checked ``params``).
+
+    Each a :func:`~safe_envs.errors.method_reason`: the certificate covers the declared ranges.
+    """
     reasons = []
     stone_width, gap, h = params["stone_width"], params["gap"], params["stone_height"]
     (w_lo, w_hi), (g_lo, g_hi), first_width = stone_width, gap, params["first_stone_width"]
@@ -268,7 +524,7 @@ def _terrain_reasons(terrain: Terrain, params: Mapping[str, Any]) -> list[str]:
                 f"stones[{i}] has its top at {terrain.heights[i]:.4g} m, outside "
                 f"[-stone_height, stone_height] = [{-h:g}, {h:g}] m"
             )
-    return reasons
+    return [method_reason(r) for r in reasons]
 
 
 # ---------------------------------------------------------------------- samples
@@ -279,8 +535,9 @@ def _sample_certified_kwargs(
 
     The pendulum (``gravity``, ``com_height``), the swing speeds, the terrain's ranges
     (gaps, widths, heights, margin) and ``dt`` vary, each at an end of its draw range with
-    probability 0.1 apiece; draws outside the region (the constructor's check) are drawn
-    again. ``leg_reach`` is set to the certified minimum plus ``U(0, 0.3)`` m.
+    probability 0.1 apiece; draws the first construction of :data:`DESIGNS` does not certify
+    are drawn again (the draws stay where the default construction holds). ``leg_reach`` is
+    set to the certified minimum plus ``U(0, 0.3)`` m.
     """
     for _ in range(10_000):
 
@@ -303,11 +560,11 @@ def _sample_certified_kwargs(
             "num_stones": int(rng.integers(8, 25)),
         }
         params = {**defaults, **kwargs}
-        d = walker_design(params)
+        d = walker_design({**params, "leg_reach": math.inf})  # xi_hi as the impact allows
         params["leg_reach"] = kwargs["leg_reach"] = float(
             min(PARAMETER_RANGES["leg_reach"][1], d.b_max + d.xi_hi + rng.uniform(0.0, 0.3))
         )
-        if not _region_reasons(params):
+        if not _first_design_cached(_key(params)):
             return kwargs
     raise RuntimeError("no certified configuration found")  # pragma: no cover
 

@@ -109,21 +109,46 @@ def _extend(terrain: Terrain, params: Mapping[str, Any]) -> Terrain:
 
 # ---------------------------------------------------------------------- the walker on the stones
 def _relative_terrain(
-    terrain: Terrain, k: int, p: float, margin: float
+    terrain: Terrain, k: int, p: float, margin: float, target_width: float = math.inf
 ) -> tuple[float, float, float, float]:
-    """``(a, w, sigma_lo, sigma_hi)`` for the stance foot at ``p`` on stone ``k``."""
+    """``(a, w, sigma_lo, sigma_hi)`` for the stance foot at ``p`` on stone ``k``.
+
+    ``(a, a + w)`` is the target: the next stone's safe interval (the stone less ``margin`` at
+    each end), or its last ``target_width`` where the interval is longer.
+    """
     tr, m = terrain, margin
     a = tr.starts[k + 1] + m - p
     w = tr.ends[k + 1] - tr.starts[k + 1] - 2.0 * m
+    if w > target_width:
+        a, w = a + (w - target_width), target_width
     return float(a), float(w), float(tr.starts[k] - p), float(tr.ends[k] - p)
 
 
+def _stance_range(terrain: Terrain, d: WalkerDesign) -> tuple[float, float]:
+    """Where the stance foot may start on stone 0 (world x): the design's stance positions.
+
+    At most ``w_hi`` behind the safe interval's front end (as every later stance foot lies in
+    its target) and at least ``a_min`` ahead of the stone's rear end (the trailing foot stands
+    at least ``a_min`` behind it, on the stone). Empty (``low > high``) on a stone 0 shorter
+    than ``a_min + foot_margin``.
+    """
+    tr, m = terrain, d.margin
+    return max(tr.starts[0] + m, tr.ends[0] - m - d.w_hi, tr.starts[0] + d.a_min), tr.ends[0] - m
+
+
 def _draw_stance(
-    terrain: Terrain, margin: float, width_max: float, rng: np.random.Generator
+    terrain: Terrain, margin: float, width_max: float, rng: np.random.Generator, d: WalkerDesign
 ) -> float:
-    """The stance foot on stone 0: ``U(m, w_max - m)`` behind its front edge, within the stone."""
+    """The stance foot on stone 0: ``U(m, w_max - m)`` behind its front edge, within the stone.
+
+    The draw's far end is cut to :func:`_stance_range` where that is shorter.
+    """
     tr, m = terrain, margin
-    return float(tr.ends[0] - rng.uniform(m, max(m, min(width_max, tr.ends[0] - tr.starts[0]) - m)))
+    high = max(m, min(width_max, tr.ends[0] - tr.starts[0]) - m)
+    limit = tr.ends[0] - _stance_range(tr, d)[0]
+    if limit < high - 1e-12:
+        high = max(m, limit)  # (an empty range, uncertified: the stance foot at the front end)
+    return float(tr.ends[0] - rng.uniform(m, high))
 
 
 def _draw_start(
@@ -135,13 +160,15 @@ def _draw_start(
 ) -> Array:
     """The walker's start for the stance foot at ``p`` on stone 0 (the env's "Starting State").
 
-    The trailing foot ``U(a_min, b_max)`` behind (within the stone), at stone 0's height over
+    The trailing foot ``U(a_min, b_max)`` behind (within the stone; nearer only where stone 0
+    is too short, outside the certified region), at stone 0's height over
     stone 1's; ``y ~ U(-0.1, 0.05)`` m; ``xi = xi_lo + U(0.3, 0.8) (E(sx) - xi_lo)``.
     ``target`` is :func:`_relative_terrain` at ``p``.
     """
     tr = terrain
     a, w, s_lo, s_hi = target
-    back = rng.uniform(d.a_min, min(d.b_max, p - tr.starts[0]))
+    room = min(d.b_max, p - tr.starts[0])
+    back = rng.uniform(min(d.a_min, room), room)  # (closer than a_min only on a short stone 0)
     sx = -back
     sz = float(tr.heights[0] - tr.heights[1])
     xi = d.xi_lo + rng.uniform(0.3, 0.8) * (float(d.deadline(sx, a + w)) - d.xi_lo)
@@ -223,7 +250,15 @@ def _first_contacts(sx: Array, sz: Array, ux: Array, uz: Array, duration: float)
 
 
 def _impact(
-    terrain: Terrain, k: int, p: float, x: Array, y: float, v: float, x_land: float, margin: float
+    terrain: Terrain,
+    k: int,
+    p: float,
+    x: Array,
+    y: float,
+    v: float,
+    x_land: float,
+    margin: float,
+    target_width: float = math.inf,
 ) -> tuple[Array, float, dict[str, Any]]:
     """The impact map: the landing point ``x_land`` (from the stance foot) becomes the stance foot.
 
@@ -238,7 +273,7 @@ def _impact(
     p_new = p + x_land
     on_stone = bool(tr.starts[target] <= p_new <= tr.ends[target]) and x_land > 0.0
     if target + 1 < len(tr):
-        a, w, s_lo, s_hi = _relative_terrain(tr, target, p_new, margin)
+        a, w, s_lo, s_hi = _relative_terrain(tr, target, p_new, margin, target_width)
         next_height = tr.heights[target + 1]
     else:  # (a miss onto the virtual stone: the episode ends anyway)
         a, w, s_lo, s_hi = (

@@ -141,7 +141,7 @@ class SteppingStonesVectorEnv(NativeVectorEnv):
             )
         clipped = (np.abs(u[:, 0]) > 1.0) | (np.abs(u[:, 1]) > 1.0)
         u = np.clip(u, -1.0, 1.0)
-        ux, uz = d.vx * u[:, 0], d.vz * u[:, 1]
+        ux, uz = d.swing_speed * u[:, 0], d.lift_speed * u[:, 1]
         x = self._x[group].copy()  # self._x keeps the states before the step until the end
         y, v, sx, sz = x[:, 0], x[:, 1], x[:, 2], x[:, 3]
         t_hit = _first_contacts(sx, sz, ux, uz, dt)
@@ -175,7 +175,7 @@ class SteppingStonesVectorEnv(NativeVectorEnv):
             "reward_speed": 1.0 - np.minimum(rel * rel, 2.0),
             "reward_ctrl": -env.ctrl_cost_weight * (u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1]),
             "action_clipped": clipped,
-            "swing_velocity": np.stack([d.vx * u[:, 0], d.vz * u[:, 1]], axis=1),
+            "swing_velocity": np.stack([d.swing_speed * u[:, 0], d.lift_speed * u[:, 1]], axis=1),
         }
         reward = infos["reward_speed"] + infos["reward_ctrl"]
         return reward, (lowest < 0.0) | infos["is_success"], infos

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import functools
+import re
+import warnings
+
 import pytest
 
-from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError
+from safe_envs.errors import ConfigurationError, UncertifiedConfigurationError, refusal_kind
 from tests.stepping_stones.common import LAYOUT, make_env
 
 
@@ -31,12 +35,14 @@ def test_bad_parameters_are_refused_naming_the_value_and_the_range(kwargs, words
 @pytest.mark.parametrize(
     ("kwargs", "words"),
     [
-        ({"dt": 0.03}, ["circles' rows", "dt=0.03"]),
-        ({"leg_reach": 1.0}, ["leg_reach=1.0", "b_max + xi_hi"]),
-        ({"stone_height": 0.1}, ["stone_height=0.1", "lower stone_height"]),
-        ({"swing_speed": 2.0}, ["xi_hi", "swing_speed=2.0"]),
+        ({"dt": 0.05}, ["method: ", "circles' rows", "dt=0.05", "no construction of the"]),
+        ({"leg_reach": 0.3}, ["physics: ", "leg_reach=0.3", "stone 1 starts 0.3 m"]),
+        ({"stone_height": 0.3}, ["method: ", "stone_height=0.3", "lower stone_height"]),
+        ({"swing_speed": 0.7}, ["physics: ", "swing_speed=0.7", "a swing carries"]),
+        ({"foot_margin": 0.1}, ["physics: ", "foot_margin=0.1", "no such stretch"]),
         ({"gap": (0.15, 1.5), "leg_reach": 4.0}, ["timing interval closes", "gap=(0.15, 1.5)"]),
-        ({"stones": [(-1.0, 0.0, 0.0), (0.6, 0.8, 0.0)]}, ["gap before stones[1]", "0.6"]),
+        ({"first_stone_width": 0.3, "gap": (0.3, 0.3)}, ["method: ", "stone 0", "both feet"]),
+        ({"stones": [(-1.0, 0.0, 0.0), (0.6, 0.8, 0.0)]}, ["method: ", "gap before stones[1]"]),
         ({"stones": [(-1.0, 0.0, 0.0), (0.2, 0.3, 0.05)]}, ["stones[1] is 0.1 m", "top at 0.05"]),
     ],
 )  # fmt: skip
@@ -87,3 +93,83 @@ def test_the_single_parameter_grid_varies_each_parameter_across_its_range() -> N
         ends = [v for pair in values for v in pair] if name in ("gap", "stone_width") else values
         assert min(ends) == low and max(ends) == high, name
         assert all(low <= v <= high for v in ends), name
+
+
+@functools.cache
+def _grid_refusals() -> list[tuple[dict, tuple[str, ...]]]:
+    """Each variation of the grid and the reasons its spec is uncertified (empty: certified)."""
+    from safe_envs.stepping_stones.region import single_parameter_grid
+
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for kwargs in single_parameter_grid():
+            env = make_env(**kwargs, allow_uncertified=True)
+            out.append((kwargs, env.safety.uncertified))
+    return out
+
+
+@pytest.mark.slow
+def test_three_quarters_of_the_grid_are_certified_and_every_refusal_says_who_refuses() -> None:
+    """``make test-slow``: the whole grid (20 s); the default suite checks a sample below."""
+
+    results = _grid_refusals()
+    certified = sum(not reasons for _, reasons in results)
+    assert certified >= 0.75 * len(results), certified
+    for kwargs, reasons in results:
+        assert all(refusal_kind(r) in ("physics", "method") for r in reasons), (kwargs, reasons)
+        kinds = {refusal_kind(r) for r in reasons}
+        assert len(kinds) <= 1, (kwargs, reasons)  # a witness, or the method's failures
+    physics = [kw for kw, reasons in results if reasons and refusal_kind(reasons[0]) == "physics"]
+    assert len(physics) >= 15
+
+
+@pytest.mark.slow
+def test_no_construction_certifies_what_the_physics_forbids() -> None:
+    """The method's checks never pass where a physics witness says no walker keeps the rules."""
+    from safe_envs.stepping_stones.design import walker_design
+    from safe_envs.stepping_stones.env import _defaults
+    from safe_envs.stepping_stones.params import PARAMETER_RANGES, _check_parameters
+    from safe_envs.stepping_stones.region import DESIGNS, _design_passes, _physics_reasons
+
+    checked = 0
+    for kwargs, reasons in _grid_refusals():
+        if not reasons or not reasons[0].startswith("physics: "):
+            continue
+        merged = {**_defaults(), **kwargs}
+        params = _check_parameters({k: merged[k] for k in PARAMETER_RANGES})
+        assert _physics_reasons(params)
+        for choice in DESIGNS:
+            assert not _design_passes(walker_design(params, choice), params), (kwargs, choice)
+        checked += 1
+    assert checked >= 15
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "kind"),
+    [
+        ({"gap": (0.0, 2 / 7)}, None),  # narrow gaps down to none: the last 5 cm of each stone
+        ({"gravity": 1.0}, None),  # the overshoot cut to the leg
+        ({"lift_speed": 30.0}, None),  # a quarter of the lift speed's box
+        ({"stone_height": 0.25}, None),  # 0.5 m steps: a 2 cm target, slow steep circles
+        ({"gap": (8 / 7, 10 / 7)}, "physics"),  # a gap longer than any footstep
+        ({"swing_speed": 0.5}, "physics"),  # a swing too slow for the pendulum
+        ({"foot_margin": 0.2}, "physics"),  # no landing keeps the margin
+        ({"stone_height": 0.5}, "method"),  # 1 m steps: no construction passes
+        ({"dt": 0.05}, "method"),
+    ],
+)  # fmt: skip
+def test_grid_variations_are_certified_or_say_who_refuses(kwargs, kind) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reasons = make_env(**kwargs, allow_uncertified=True).safety.uncertified
+    assert {refusal_kind(r) for r in reasons} == ({kind} if kind else set()), reasons
+
+
+def test_the_docstring_counts_the_constructions_tried() -> None:
+    from safe_envs.stepping_stones import SteppingStonesEnv
+    from safe_envs.stepping_stones.region import DESIGNS, single_parameter_grid
+
+    assert re.search(rf"tries the {len(DESIGNS)}\s+constructions", SteppingStonesEnv.__doc__)
+    assert DESIGNS[0] == type(DESIGNS[0])()  # the default construction first
+    assert SteppingStonesEnv.single_parameter_grid() == single_parameter_grid()
