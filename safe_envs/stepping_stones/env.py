@@ -193,17 +193,18 @@ class SteppingStonesEnv(SafeEnv):
     timing interval. Or, without the separation, **state by state**: at a foot
     position the rows' ``L_g h`` are fixed and their right-hand sides affine in
     ``xi`` (``L_f h = -+omega xi`` for the capture barriers, ``0`` for the others; the
-    rate bounds affine in ``xi > 0``), so the ``xi`` at which some ``|u_i| <= 1``
-    meets all five rows form an interval: the rows are feasible at every state of
-    ``S`` at that position when they are at both ends of ``xi``'s range
-    ``[max(xi_lo, xi_lo + sx), E(sx)]`` (positions with an empty range hold no state
-    of ``S``, where the separation still asks for ``L_max``). Here ``V_x, V_z`` are
-    the certificate's speeds, ``box_x swing_speed`` and ``box_z lift_speed``, and
+    rate bounds affine in ``xi > 0``), so the ``xi`` at which some ``0 <= u_0 <= 1``,
+    ``|u_1| <= 1`` meets all five rows form an interval: the rows are feasible at
+    every state of ``S`` at that position when they are at both ends of ``xi``'s
+    range ``[max(xi_lo, xi_lo + sx), E(sx)]`` (positions with an empty range hold no
+    state of ``S``, where the separation still asks for ``L_max``). Here ``V_x, V_z``
+    are the certificate's speeds, ``box_x swing_speed`` and ``box_z lift_speed``, and
     ``u`` is in their units. The spec's ``backup`` is the separation's construction
-    (the midpoints of both intervals), scaled to the box. The rate bounds ``M``: the
-    outer circle ``V_max^2 / (rho - V_max dt)``, ``V_max = |(V_x, V_z)|``; the inner
-    circle and the floor ``0`` (convex in the foot's position: their rates only grow
-    along a held velocity);
+    (the midpoints of the timing rows' and the geometric rows' intervals of ``u_0``,
+    which meet wherever the rows are feasible, then of ``u_1``), scaled to the box.
+    The rate bounds ``M``: the outer circle ``V_max^2 / (rho - V_max dt)``, ``V_max =
+    |(V_x, V_z)|``; the inner circle and the floor ``0`` (convex in the foot's
+    position: their rates only grow along a held velocity);
     the late barrier ``omega^2 xi e^{omega dt}``; the early barrier ``0`` on ``S``;
     each plus ``0.05`` m/s^2, so every row keeps a strict margin and the barriers stay
     positive under rounding and the QP's tolerance. The gain is the one-step ``alpha =
@@ -245,8 +246,8 @@ class SteppingStonesEnv(SafeEnv):
     for any of them and the checks below decide. The constructor tries the 78
     constructions of ``region.DESIGNS`` in order (speed boxes of 1, 1/2 and 1/4 of
     either speed; targets from the whole interval down to its last 2 cm; ``V`` from
-    ``0.3`` to ``0.95 V_x``; slopes of ``0.75`` and ``0.9``; rear clearances up to
-    3 m) and the env takes the first that passes: the default construction checked
+    ``0.4`` to ``0.95 V_x``; slopes of ``0.75`` to ``0.9``; rear clearances up to
+    2 m) and the env takes the first that passes: the default construction checked
     by separation, else each construction checked state by state. A configuration
     the default construction certifies keeps exactly that design. A construction
     passes when the shortest approach ``a_min`` is positive; stone 0 holds both feet
@@ -258,12 +259,13 @@ class SteppingStonesEnv(SafeEnv):
     far ends ``b`` by 400 foot positions, at both ends of ``xi``'s range, where ``L``
     and ``U`` are linear in ``xi``) and the geometry (on 18 target geometries, 9 near
     ends by the shortest and the longest target, at a grid of foot positions and
-    along the boundary arcs, also 2 mm off them); or state by state, the filter's own
-    rows at the positions of the same geometries that lie in ``S``, at both ends of
-    ``xi``. The impact condition is exact in the landing point and the next stone
-    (concave and quasi-concave there: their ends are checked) and sampled in ``b``
-    (64 values). Where they sample, these checks are evidence, not a proof, like
-    ``python -m wrappers.certify`` (which samples the whole state box).
+    along the boundary arcs, also 2 mm off them); or state by state, the filter's own rows at
+    those positions and more crowded into the funnel onto the target, for 51 target
+    geometries (17 near ends by the shortest, the middle and the longest target), wherever
+    they lie in ``S``, at both ends of ``xi``. The impact condition is exact in the landing
+    point and the next stone (concave and quasi-concave there: their ends are checked) and
+    sampled in ``b`` (64 values). Where they sample, these checks are evidence, not a proof,
+    like ``python -m wrappers.certify`` (which samples the whole state box).
 
     *Refusals.* ``physics:`` where no walker can keep the constraints, with the
     witness: a stone of the narrowest width ``<= 2 foot_margin`` (no landing keeps

@@ -95,6 +95,30 @@ def _geometry_points(d: WalkerDesign, a: float, b: float) -> Array:
     return np.concatenate([pts, pts + [0.0, 2e-3], pts + [0.0, -2e-3], pts + [2e-3, 0.0]])
 
 
+def _corner_points(d: WalkerDesign, a: float, b: float) -> Array:
+    """Foot positions ``(N, 2)`` crowded where the funnel onto the target narrows.
+
+    Along the outer circle's arc up from ``(b, 0)``, the inner circle's arcs up from ``(a, 0)``
+    and from ``(0, 0)`` (angles ``1e-5`` to ``0.3`` rad from each), each also 0.1 % of the
+    radius inside the set, and over the target itself (``1e-5`` to ``2`` cm above it).
+    """
+    c1x, c1z, r1 = d.outer_circle(b)
+    c2x, c2z, r2 = d.inner_circle(a)
+    step = np.geomspace(1e-5, 0.3, 60)
+    end1 = math.atan2(-c1z, b - c1x)
+    end2 = math.atan2(-c2z, a - c2x)
+    arcs = []
+    for scale in (1.0, 1.0 - 1e-3):
+        arcs.append(np.stack([c1x + scale * r1 * np.cos(end1 + step),
+                              c1z + scale * r1 * np.sin(end1 + step)], axis=-1))  # fmt: skip
+    for scale in (1.0, 1.0 + 1e-3):
+        for angle in (end2 + step, math.pi - end2 - step):
+            arcs.append(np.stack([c2x + scale * r2 * np.cos(angle),
+                                  c2z + scale * r2 * np.sin(angle)], axis=-1))  # fmt: skip
+    over = np.stack(np.meshgrid(np.linspace(a, b, 40), np.geomspace(1e-5, 0.02, 12)), axis=-1)
+    return np.concatenate([*arcs, over.reshape(-1, 2)])
+
+
 def _geometric_rows(
     d: WalkerDesign, sx: Array, sz: Array, a: Array, b: Array
 ) -> tuple[Array, Array, Array]:
@@ -199,19 +223,24 @@ def _joint_infeasible(d: WalkerDesign, fast: bool = False) -> tuple[int, tuple[f
 
     The direct form of the certificate's claim, without the separation of the window and the
     geometry (which asks the geometric rows for ``u_0 = L_max / V_x`` at every position, also
-    where no capture point is admissible): at each foot position of
-    :func:`_geometry_points` for the target geometries of :func:`_geometry_infeasible` that
-    lies in the set (every barrier and constraint ``>= 0``), and at both ends of the capture
-    point's range ``[max(xi_lo, xi_lo + sx), E(sx)]`` there, the five rows of :func:`_rows`
-    and ``|u'_i| <= 1`` are jointly feasible (Fourier-Motzkin, :func:`_u0_interval`). The rows
-    depend on ``(y, v)`` only through ``xi`` (``L_f h`` is ``-+omega xi`` for the capture
-    barriers, ``0`` for the others), their ``L_g h`` not at all, and their right-hand sides are
-    affine in ``xi`` on the set: the ``xi`` for which they are feasible form an interval, so
-    its ends decide. Returns the count of infeasible states and one as ``(a, w, sx, sz, xi)``;
-    ``fast``: every seventh point of the four extreme geometries first.
+    where no capture point is admissible): at each foot position (below) that lies in the set
+    (every barrier and constraint ``>= 0``), and at both ends of the capture point's range
+    ``[max(xi_lo, xi_lo + sx), E(sx)]`` there, the five rows of :func:`_rows`, ``0 <= u'_0 <=
+    1`` and ``|u'_1| <= 1`` are jointly feasible (Fourier-Motzkin, :func:`_u0_interval`; the
+    spec's backup then meets them: the timing rows bound ``u'_0`` alone, so the feasible
+    ``u'_0`` are its interval, and at each some ``u'_1``). The rows depend on ``(y, v)`` only
+    through ``xi`` (``L_f h`` is ``-+omega xi`` for the capture barriers, ``0`` for the
+    others), their ``L_g h`` not at all, and their right-hand sides are affine in ``xi`` on the
+    set: the ``xi`` for which they are feasible form an interval, so its ends decide. The
+    positions: those of :func:`_geometry_points` and :func:`_corner_points`, for 17 near
+    ends by the shortest, the middle and the longest target. Returns the count of infeasible
+    states and one as ``(a, w, sx, sz, xi)``; ``fast``: every seventh position of the four
+    extreme geometries first.
     """
-    geometries = [(a, w) for a in np.linspace(d.a_min, d.a_max, 9) for w in (d.w_lo, d.w_hi)]
-    parts = [(geometries[:2] + geometries[-2:], 7), (geometries, 1)] if fast else [(geometries, 1)]
+    widths = (d.w_lo, 0.5 * (d.w_lo + d.w_hi), d.w_hi)
+    geometries = [(a, w) for a in np.linspace(d.a_min, d.a_max, 17) for w in widths]
+    extremes = [geometries[0], geometries[2], geometries[-3], geometries[-1]]
+    parts = [(extremes, 7), (geometries, 1)] if fast else [(geometries, 1)]
     for part, stride in parts:
         for a, w in part:
             count, where = _joint_part(d, a, w, stride)
@@ -222,7 +251,7 @@ def _joint_infeasible(d: WalkerDesign, fast: bool = False) -> tuple[int, tuple[f
 
 def _joint_part(d: WalkerDesign, a: float, w: float, stride: int) -> tuple[int, tuple[float, ...]]:
     """:func:`_joint_infeasible` at one target geometry (every ``stride``-th position)."""
-    pts = _geometry_points(d, a, a + w)[::stride]
+    pts = np.concatenate([_geometry_points(d, a, a + w), _corner_points(d, a, a + w)])[::stride]
     sx, sz = pts[:, 0], pts[:, 1]
     low, high = np.maximum(d.xi_lo, d.xi_lo + sx), d.deadline(sx, a + w)
     keep = low <= high
@@ -236,7 +265,7 @@ def _joint_part(d: WalkerDesign, a: float, w: float, stride: int) -> tuple[int, 
     lg, c = _rows(d, x)
     with np.errstate(divide="ignore", invalid="ignore"):
         lo, hi = _u0_interval(lg, c)
-    bad = np.maximum(lo, -1.0) > np.minimum(hi, 1.0) + 1e-12
+    bad = np.maximum(lo, 0.0) > np.minimum(hi, 1.0) + 1e-12  # u'_0 in [0, 1], as the backup
     if not bad.any():
         return 0, ()
     i = int(np.argmax(bad))
@@ -425,7 +454,7 @@ _SHAPES = (
     (math.inf, 0.4, SLOPE_FRACTION, 0.5),
     (0.05, 0.7, SLOPE_FRACTION, 0.5),
     (0.02, PROGRESS_FRACTION, SLOPE_FRACTION, 1.0),
-    (0.02, 0.3, 0.9, 3.0),
+    (0.02, 0.6, 0.8, 2.0),
 )
 #: every construction the certificate tries, in order; the first is the default
 DESIGNS: tuple[DesignChoice, ...] = tuple(

@@ -151,7 +151,7 @@ def test_no_construction_certifies_what_the_physics_forbids() -> None:
         ({"gap": (0.0, 2 / 7)}, None),  # narrow gaps down to none: the last 5 cm of each stone
         ({"gravity": 1.0}, None),  # the overshoot cut to the leg
         ({"lift_speed": 30.0}, None),  # a quarter of the lift speed's box
-        ({"stone_height": 0.25}, None),  # 0.5 m steps: a 2 cm target, slow steep circles
+        ({"stone_height": 0.25}, None),  # 0.5 m steps: a 2 cm target, half the swing speed
         ({"gap": (8 / 7, 10 / 7)}, "physics"),  # a gap longer than any footstep
         ({"swing_speed": 0.5}, "physics"),  # a swing too slow for the pendulum
         ({"foot_margin": 0.2}, "physics"),  # no landing keeps the margin
@@ -173,3 +173,45 @@ def test_the_docstring_counts_the_constructions_tried() -> None:
     assert re.search(rf"tries the {len(DESIGNS)}\s+constructions", SteppingStonesEnv.__doc__)
     assert DESIGNS[0] == type(DESIGNS[0])()  # the default construction first
     assert SteppingStonesEnv.single_parameter_grid() == single_parameter_grid()
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"gravity": 30.0}, {"swing_speed": 30.0}, {"lift_speed": 30.0}, {"stone_height": 0.25}],
+)
+def test_the_backup_meets_every_row_of_the_other_constructions(kwargs) -> None:
+    """Where the rows are checked state by state, the spec's backup still meets them all.
+
+    At the positions of the check's target geometries in the set, at both ends and the middle
+    of the capture point's range, in the spec's action bounds.
+    """
+    import numpy as np
+
+    from safe_envs.stepping_stones.barriers import (
+        _barrier_values_and_grads,
+        _constraint_values_and_grads,
+        _rows,
+    )
+    from safe_envs.stepping_stones.region import _geometry_points
+
+    env = make_env(**kwargs)
+    d, spec = env.design, env.safety
+    checked = 0
+    for a in np.linspace(d.a_min, d.a_max, 4):
+        for w in (d.w_lo, d.w_hi):
+            pts = _geometry_points(d, a, a + w)
+            low, high = np.maximum(d.xi_lo, d.xi_lo + pts[:, 0]), d.deadline(pts[:, 0], a + w)
+            keep = low <= high
+            for share in (0.0, 0.5, 1.0):
+                x = np.zeros((int(keep.sum()), 8))
+                x[:, 1] = d.omega * (low + share * (high - low))[keep]
+                x[:, 2:4], x[:, 4], x[:, 5], x[:, 6], x[:, 7] = pts[keep], a, w, -0.01, 0.01
+                inside = np.all(_barrier_values_and_grads(d, x)[0] >= 0.0, axis=1)
+                x = x[inside & np.all(_constraint_values_and_grads(d, x)[0] >= 0.0, axis=1)]
+                u = spec.backup(x)
+                assert np.all(np.abs(u) <= spec.action_high + 1e-12)
+                lg, c = _rows(d, x)
+                slack = np.einsum("nij,nj->ni", lg, u / spec.action_high) - c
+                assert slack.min() >= -1e-9, (a, w, share, slack.min())
+                checked += len(x)
+    assert checked > 10_000
