@@ -124,7 +124,7 @@ def test_the_tool_on_a_tiny_grid(tmp_path: Path) -> None:
 
 
 def test_a_reset_that_fails_is_reported_not_raised() -> None:
-    check = shield_check(ARM, {"joint_speed_noise": 1.0}, episodes=1, steps=5)
+    check = shield_check(ARM, {"clearance": 2.0}, episodes=1, steps=5)  # no layout fits
     assert check.steps == 0 and "reset 0" in check.error
 
 
