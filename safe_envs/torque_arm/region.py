@@ -303,7 +303,9 @@ def _sample_certified_kwargs(
             "mass_model": str(rng.choice(MASS_MODELS)),
             "joint_friction": float(rng.uniform(0.0, 0.5)),
             "armature": float(rng.uniform(0.3, 2.0)),
-            "gravity": float(rng.choice([0.0, 9.81])),
+            # gravity a third of the time, at strengths the default torques can hold (full
+            # gravity on these torques is mostly refused: the edges carry a certified one)
+            "gravity": float(rng.choice([0.0, 0.0, 1.0, 2.5])),
             "max_torque": float(rng.uniform(20.0, 120.0)),
             "max_joint_speed": float(rng.uniform(0.6, 2.0)) * DEFAULT_TIP_RATE / n,
             "collision": str(rng.choice(CERTIFIED_COLLISION)),
