@@ -303,7 +303,7 @@ def _sample_certified_kwargs(
             "mass_model": str(rng.choice(MASS_MODELS)),
             "joint_friction": float(rng.uniform(0.0, 0.5)),
             "armature": float(rng.uniform(0.3, 2.0)),
-            # gravity a third of the time, at strengths the default torques can hold (full
+            # gravity half the time, at strengths the default torques can hold (full
             # gravity on these torques is mostly refused: the edges carry a certified one)
             "gravity": float(rng.choice([0.0, 0.0, 1.0, 2.5])),
             "max_torque": float(rng.uniform(20.0, 120.0)),
