@@ -297,6 +297,9 @@ class VectorCBFSafetyWrapper(VectorWrapper):
         self.correction_penalty = check_range("correction_penalty", correction_penalty, 0.0)
         self.report_solve_time = check_bool("report_solve_time", report_solve_time)
         check_shield(shield, filter_options, owner="VectorCBFSafetyWrapper", also=_WRAPPER_ARGS)
+        # a native vector env's configuration is its single env's (sub-envs: their wrappers')
+        plant = getattr(env.unwrapped, "single_env", None)
+        refuse_uncertified_env("VectorCBFSafetyWrapper", plant, shield, filter_options)
         self._factory = shield
         self._options = dict(filter_options)
         self.last_result: Any = None
