@@ -825,6 +825,20 @@ PY_CASES: list[tuple[str, Callable[[], Any], type[Exception], list[str]]] = [
         ["n_links=5", "method:", "allow_uncertified=True to the shield"],
     ),
     (
+        "uncertified-native-vector-env-to-a-shield",
+        lambda: _vcbf(
+            gym.make_vec(
+                ARM,
+                num_envs=2,
+                vectorization_mode="vector_entry_point",
+                n_links=5,
+                joint_speed_noise=0.05,
+            )
+        ),
+        UncertifiedConfigurationError,
+        ["VectorCBFSafetyWrapper", "n_links=5", "allow_uncertified=True to the shield"],
+    ),  # fmt: skip
+    (
         "allow-uncertified-not-a-bool",
         lambda: _cbf(allow_uncertified="yes"),
         ConfigurationError,
