@@ -420,7 +420,9 @@ def test_many_row_flat_terms_are_screened_as_the_general_path_screens_them(optio
                     a, b = fast.filter(x, u), plain.filter(x, u)
                 assert _decision(a) == _decision(b), (kwargs, x, u)
                 backends.add(a.backend)
-    assert screened >= 2 and "none" in backends and len(backends) >= 3, backends
+    assert screened >= 2 and len(backends) >= 3, backends
+    # a proposal kept as it is, too (with a gain far below 1 / dt every draw's rows bind)
+    assert "none" in backends or "alpha" in options, backends
 
 
 def test_the_torque_arm_flat_terms_are_the_fused_terms() -> None:
