@@ -218,5 +218,5 @@ def test_torque_arm_zero_violations_across_the_accepted_region_many_episodes() -
     """At least 10^4 TorqueArmReach episodes (1 s each): 2-8 links, torque limits, noise at its
     bound, gravity, link collision (the end-effector mode is refused), every shield and policy,
     violations from the true state (the spec's and the test's own kinematics)."""
-    totals = region_campaign(TORQUE, draws=34, episodes=16, seed=1)  # >= 42 configs x 15 x 16
+    totals = region_campaign(TORQUE, draws=35, episodes=16, seed=1)  # 7 edges + 35 draws, x 15 x 16
     assert totals["episodes"] >= 10_000, totals
