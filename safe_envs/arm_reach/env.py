@@ -647,7 +647,7 @@ class ArmReachEnv(SafeEnv):
         clipped = min(ul) < -1.0 or max(ul) > 1.0
         if clipped:
             u = np.clip(u, -1.0, 1.0)
-        if self.joint_speed_noise == 0.0 and not any(u.tolist()):
+        if self.joint_speed_noise == 0.0 and not any(ul):  # clipping keeps zeros zero
             # held still (the backup): the pose is kept to the bit, not re-wrapped
             p = forward_kinematics(self._q, self.design.lengths)
         elif self._links or self.noise_mode == "adversarial":
