@@ -3,7 +3,7 @@ PYTHON ?= python3
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
-EXTRAS := dev,train,render,report,hj,ray,docs
+EXTRAS := dev,train,render,report,hj,ray,docs,mujoco
 # what the demo runs (training, rendering, the report, the HJ tables): a smaller, quicker
 # install; the full one (test, docs, sweeps) covers it too
 DEMO_STAMP := $(VENV)/.demo-stamp

@@ -61,6 +61,7 @@ nav:
   - The certified region, mapped: region-map.md
   - The safety filter and controllers: safety-filter.md
   - Vector envs and the batched shield: vector-envs.md
+  - Shield a MuJoCo robot: mujoco.md
   - Training: training.md
   - Residual agents: residual-agents.md
   - 'Shield or constrained RL?': constrained-rl.md
