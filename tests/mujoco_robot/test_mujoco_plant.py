@@ -49,13 +49,22 @@ def _proposal(policy: str, env: MujocoPlant, rng: np.random.Generator) -> np.nda
     return np.sign(jac[:, :2].T @ toward) * high
 
 
+def _episode(rng: np.random.Generator, shielded: bool) -> tuple[MujocoPlant, gym.Env]:
+    """A plant whose reset state lies in the certified set (keep-outs redrawn until it does)."""
+    while True:
+        plant = MujocoPlant(gym.make("Reacher-v5"), keep_out=_keep_out(rng))
+        env = CBFSafetyWrapper(plant, report_solve_time=False) if shielded else plant
+        env.reset(seed=int(rng.integers(2**31)))
+        spec = plant.safety
+        if spec.in_certified_set(plant.state) and spec.is_safe(plant.state):
+            return plant, env
+
+
 def _campaign(episodes: int, steps: int, shielded: bool, seed: int) -> dict[str, int]:
     rng = np.random.default_rng(seed)
     counts = {"episodes": 0, "violating_episodes": 0, "collisions": 0, "out_of_box": 0}
     for ep in range(episodes):
-        plant = MujocoPlant(gym.make("Reacher-v5"), keep_out=_keep_out(rng))
-        env = CBFSafetyWrapper(plant, report_solve_time=False) if shielded else plant
-        env.reset(seed=int(rng.integers(2**31)))
+        plant, env = _episode(rng, shielded)
         policy = POLICIES[ep % len(POLICIES)]
         spec = plant.safety
         bad = False
