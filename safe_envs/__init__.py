@@ -69,6 +69,10 @@ ENV_IDS: dict[str, tuple[str, int, str | None]] = {
         600,
         "safe_envs.stepping_stones:SteppingStonesVectorEnv",
     ),
+    # MuJoCo's Franka Panda (the mujoco extra; 1,500 steps of 2 ms: 3 s). No native vector
+    # env: each sub-env's MuJoCo step is one compiled call already, and the shield's rows
+    # need one MuJoCo pass per state (SyncVectorEnv steps them the same way).
+    "safe_envs/PandaReach-v0": ("safe_envs.panda:PandaReachEnv", 1500, None),
 }
 
 #: The envs the package trains RL agents on (its learning benchmarks), each with the short

@@ -12,8 +12,8 @@ id in ``safe_envs.ENV_IDS``, so a new env is checked as soon as it is registered
     ``wrappers/``, ``train/``, ``eval/`` and ``benchmarks/`` except that package's
     files and the registration in ``safe_envs/__init__.py``) imports the env's
     package, and no generic module (those, less every env package, the shared
-    wings such as ``safe_envs/arms/`` and any module defining a ``SafeEnv``
-    subclass, which have their own physics and vocabulary) names what the
+    wings such as ``safe_envs/arms/`` and ``safe_envs/mujoco_robot/``, and any module
+    defining a ``SafeEnv`` subclass, which have their own physics and vocabulary) names what the
     package defines or reads an attribute only that env has (checked on the
     syntax tree);
 (c) generic code does not dispatch on the env's id (comparisons, ``startswith``,
@@ -54,7 +54,7 @@ ALLOWED_ATTRIBUTES: frozenset[str] = frozenset({"_backup", "collision"})
 
 # ---------------------------------------------------------------------- facts about each env
 #: Shared wings: packages of env code that several env packages import (never generic code)
-WINGS = (ROOT / "safe_envs" / "arms",)
+WINGS = (ROOT / "safe_envs" / "arms", ROOT / "safe_envs" / "mujoco_robot")
 
 
 @dataclass(frozen=True)

@@ -116,7 +116,7 @@ def _backup(d: MujocoArmDesign) -> Callable[[Array], Array]:
         dyn = d.dynamics
         dyn.set_state(x)
         qdd = -np.clip(x[n:] / BRAKING_TIME, -d.braking, d.braking)
-        tau = dyn.mass() @ qdd + dyn.bias_torque()
+        tau = dyn.joint_inertia() @ qdd + dyn.bias_torque()
         return np.clip(b_inv @ tau, d.action_low, d.action_high)
 
     return backup

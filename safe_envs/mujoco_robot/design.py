@@ -19,11 +19,13 @@ speed limits ``V`` and the control period ``dt`` (``frame_skip`` MuJoCo steps of
   <= V``: one period moves no joint speed by more than its limit, so speeds stay within
   ``2 V``, where the bounds were sampled.
 * **Braking.** The backup ``qdd_k = -sat(qd_k / BRAKING_TIME, b)`` needs ``|tau_i| <=
-  max(M_ii b, D_i 2 V) + sum_{k != i} |M_ik| b + beta_i <= s tau_max_i`` (the joint's own
+  max(M_ii b, D_i V) + sum_{k != i} |M_ik| b + beta_i <= s tau_max_i`` (the joint's own
   inertia term and its damping ``D_i qd_i`` have opposite signs while it brakes: the
-  larger counts); ``b`` is ``BRAKING_SHARE`` of the largest such value. The certified
-  gains are ``k <= b / (2 V)`` (default ``b / (4 V)``), as for
-  TorqueArmReach: on ``psi = 0`` the approach ``dc/dt = -k c`` must stay within braking.
+  larger counts; braking starts in ``S``, where ``|qd| <= V``, and only slows the joints,
+  so ``beta`` and the inertia are sampled at speeds up to ``V``); ``b`` is
+  ``BRAKING_SHARE`` of the largest such value. The certified gains are ``k <= b / (2 V)``
+  (default ``b / (4 V)``), as for TorqueArmReach: on ``psi = 0`` the approach ``dc/dt =
+  -k c`` must stay within braking.
 * **The integrator.** MuJoCo's semi-implicit Euler (``q+ = q + h qd+``, ``qd+ = qd + h
   a~``, damping implicit: ``a~ - a = -h (M + h D)^-1 D a``) departs from the model's flow.
   Summing ``psi``'s one-step changes over the period, ``psi_K >= psi_0 + dt (psi'(x_0) -
@@ -88,6 +90,7 @@ class MujocoArmDesign:
         gain: ``k``, 1/s.
         joint_low: the joints' lower limits (``-inf`` where unlimited).
         joint_high: their upper limits.
+        chains: each point's controlled hinges, root first (joint ids).
         integrator: ``"euler"`` or ``"rk4"``, MuJoCo's.
         uncertified: reasons (``method:``/``physics:``), empty when certified.
     """
@@ -111,6 +114,7 @@ class MujocoArmDesign:
     gain: float
     joint_low: Array
     joint_high: Array
+    chains: tuple[tuple[int, ...], ...] = ()
     integrator: str = "euler"
     uncertified: tuple[str, ...] = field(default=())
 
@@ -137,19 +141,22 @@ def _chain(model: mujoco.MjModel, body: int, joint_ids: set[int]) -> list[int]:
     return chain[::-1]
 
 
-def _levers(dyn: MujocoDynamics, points: CoverPoints) -> Array:
+def _levers(dyn: MujocoDynamics, points: CoverPoints) -> tuple[Array, tuple[tuple[int, ...], ...]]:
+    """``L_p`` per point and its chain of controlled hinges (root first)."""
     model, d = dyn.model, dyn.data
     dyn.set_state(np.concatenate([model.qpos0[dyn.qpos_adr], np.zeros(dyn.n)]))
     levers = np.zeros(points.count)
     ids = set(dyn.joint_ids)
+    chains = []
     for i in range(points.count):
         b = int(points.body[i])
         chain = _chain(model, b, ids)
+        chains.append(tuple(chain))
         p = d.xpos[b] + d.xmat[b].reshape(3, 3) @ points.local[i]
         anchors = [np.asarray(d.xanchor[j]) for j in chain] + [p]
         levers[i] = sum(float(np.linalg.norm(anchors[t + 1] - anchors[t]))
                         for t in range(len(anchors) - 1))  # fmt: skip
-    return levers
+    return levers, tuple(chains)
 
 
 def _joint_limits(model: mujoco.MjModel, joint_ids: Sequence[int]) -> tuple[Array, Array]:
@@ -194,7 +201,7 @@ def _sampled_bounds(
     inv_mass = np.zeros((n, n))
     for x in states:
         dyn.set_state(x)
-        mass = dyn.mass()
+        mass = dyn.joint_inertia()
         inv = np.abs(np.linalg.inv(mass))
         bias = dyn.bias_torque()
         inv_mass = np.maximum(inv_mass, inv)
@@ -266,47 +273,19 @@ def mujoco_arm_design(
         u_low = np.maximum(u_low, np.asarray(action_low, dtype=np.float64))
         u_high = np.minimum(u_high, np.asarray(action_high, dtype=np.float64))
     dyn = MujocoDynamics(model, joint_ids, acts)
-    n = dyn.n
-    speed = np.broadcast_to(np.asarray(max_joint_speed, dtype=np.float64), (n,)).copy()
+    speed = np.broadcast_to(np.asarray(max_joint_speed, dtype=np.float64), (dyn.n,)).copy()
     h = float(model.opt.timestep)
     dt = h * frame_skip
     points = cover_points(model, list(robot_geoms), spacing)
-    levers = _levers(dyn, points)
+    levers, chains = _levers(dyn, points)
     joint_low, joint_high = _joint_limits(model, joint_ids)
-    rng = np.random.default_rng(seed)
-    cap = SPEED_CAP * speed
-    states = _sample_states(dyn, joint_low, joint_high, cap, rng)
-    sampled = _sampled_bounds(dyn, states, u_low, u_high, rng)
-    tau_max = np.abs(acts.B) @ np.maximum(np.abs(u_low), np.abs(u_high))
-    damping = np.asarray(model.dof_damping[dyn.dof_adr], dtype=np.float64)
-    reasons = []
-    # the largest s with A dt <= (SPEED_CAP - 1) V, A = RAISE (s drive + drag)
-    drive, drag = RAISE * sampled.drive, RAISE * sampled.drag
-    room = ((SPEED_CAP - 1.0) * speed / dt - drag) / np.maximum(drive, 1e-300)
-    s = float(min(1.0, np.min(room)))
-    if s <= 0.0:
-        reasons.append(method_reason(
-            f"even zero control may change a joint speed by more than {SPEED_CAP - 1:g} of its "
-            f"limit within one period (dt = {dt:g} s): no action box is left"
-        ))  # fmt: skip
-        s = 1e-3
-    accel = s * drive + drag
-    jerk = RAISE * sampled.jerk  # sampled at the full box: the smaller box's are within it
-    braking = _braking(sampled, s, tau_max, damping, cap)
-    if braking <= 0.0:
-        reasons.append(method_reason(
-            "the torques left in the action box after the bias torques (gravity and Coriolis "
-            f"at {SPEED_CAP:g}x the speed limit, joint damping) cannot brake: b <= 0"
-        ))  # fmt: skip
-        braking = 1e-6
-    inv_mass = RAISE * sampled.inv_mass
-    mass_rows = RAISE * (sampled.mass_diag + sampled.mass_off)
-    bias = RAISE * sampled.bias
-    k = float(gain) if gain is not None else braking / (4.0 * float(np.max(speed)))
-    if k > braking / (2.0 * float(np.max(speed))) * (1 + 1e-12):
+    reasons: list[str] = []
+    box = _box_and_bounds(dyn, u_low, u_high, speed, dt, joint_low, joint_high, seed, reasons)
+    k = float(gain) if gain is not None else box["braking"] / (4.0 * float(np.max(speed)))
+    if k > box["braking"] / (2.0 * float(np.max(speed))) * (1 + 1e-12):
         reasons.append(method_reason(
             f"barrier_gain {k:g} is above the certified b / (2 V) = "
-            f"{braking / (2.0 * float(np.max(speed))):g} 1/s"
+            f"{box['braking'] / (2.0 * float(np.max(speed))):g} 1/s"
         ))  # fmt: skip
     integrator = INTEGRATORS.get(int(model.opt.integrator), "")
     if not integrator:
@@ -318,11 +297,54 @@ def mujoco_arm_design(
         int(model.opt.disableflags) & int(mujoco.mjtDisableBit.mjDSBL_EULERDAMP)
     )
     damping = np.asarray(model.dof_damping[dyn.dof_adr], dtype=np.float64)
-    damping_accel = inv_mass @ (damping * accel) if eulerdamp else np.zeros(n)
+    damping_accel = box["inv_mass"] @ (damping * box["accel"]) if eulerdamp else np.zeros(dyn.n)
+    s = box.pop("action_bound")
     return MujocoArmDesign(
         dynamics=dyn, points=points, levers=levers, speed_limit=speed, dt=dt, substep=h,
-        action_low=s * u_low, action_high=s * u_high, action_bound=s,
-        accel=accel, jerk=jerk, inv_mass=inv_mass, mass_rows=mass_rows, bias=bias,
-        damping_accel=damping_accel, braking=braking, gain=k, joint_low=joint_low,
-        joint_high=joint_high, integrator=integrator or "euler", uncertified=tuple(reasons),
+        action_low=s * u_low, action_high=s * u_high, action_bound=s, **box,
+        damping_accel=damping_accel, gain=k, joint_low=joint_low, joint_high=joint_high,
+        chains=chains, integrator=integrator or "euler", uncertified=tuple(reasons),
     )  # fmt: skip
+
+
+def _box_and_bounds(
+    dyn: MujocoDynamics, u_low: Array, u_high: Array, speed: Array, dt: float,
+    joint_low: Array, joint_high: Array, seed: int, reasons: list[str],
+) -> dict:  # fmt: skip
+    """The action box ``s``, the bounds ``A``, ``J``, ``E``, ``beta`` and the braking ``b``.
+
+    Appends to ``reasons`` where no box or no braking is left (module docstring).
+    """
+    rng = np.random.default_rng(seed)
+    states = _sample_states(dyn, joint_low, joint_high, SPEED_CAP * speed, rng)
+    sampled = _sampled_bounds(dyn, states, u_low, u_high, rng)
+    tau_max = np.abs(dyn.actuators.B) @ np.maximum(np.abs(u_low), np.abs(u_high))
+    damping = np.asarray(dyn.model.dof_damping[dyn.dof_adr], dtype=np.float64)
+    # the largest s with A dt <= (SPEED_CAP - 1) V, A = RAISE (s drive + drag)
+    drive, drag = RAISE * sampled.drive, RAISE * sampled.drag
+    room = ((SPEED_CAP - 1.0) * speed / dt - drag) / np.maximum(drive, 1e-300)
+    s = float(min(1.0, np.min(room)))
+    if s <= 0.0:
+        reasons.append(method_reason(
+            f"even zero control may change a joint speed by more than {SPEED_CAP - 1:g} of its "
+            f"limit within one period (dt = {dt:g} s): no action box is left"
+        ))  # fmt: skip
+        s = 1e-3
+    # the jerks at the spec's own box (controls at its vertices), sampled again
+    boxed = _sampled_bounds(dyn, states, s * u_low, s * u_high, rng) if s < 1.0 else sampled
+    # braking starts in S (|qd| <= V) and only slows the joints: its bias at speeds <= V
+    at_limit = _sampled_bounds(dyn, _sample_states(dyn, joint_low, joint_high, speed, rng),
+                               u_low, u_high, rng)  # fmt: skip
+    braking = _braking(at_limit, s, tau_max, damping, speed)
+    if braking <= 0.0:
+        reasons.append(method_reason(
+            "the torques left in the action box after the bias torques (gravity and Coriolis "
+            "at the speed limit, joint damping) cannot brake: b <= 0"
+        ))  # fmt: skip
+        braking = 1e-6
+    return {
+        "action_bound": s, "accel": s * drive + drag, "jerk": RAISE * boxed.jerk,
+        "inv_mass": RAISE * sampled.inv_mass, "braking": braking,
+        "mass_rows": RAISE * (sampled.mass_diag + sampled.mass_off),
+        "bias": RAISE * sampled.bias,
+    }  # fmt: skip

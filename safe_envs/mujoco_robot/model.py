@@ -221,7 +221,7 @@ class MujocoDynamics:
         mujoco.mj_fullM(self.model, self.data, self._full_m)
         return self._full_m.copy()
 
-    def mass(self) -> Array:
+    def joint_inertia(self) -> Array:
         """``M(q)`` of the controlled joints at the set state, ``(n, n)``."""
         return self.full_mass()[np.ix_(self.dof_adr, self.dof_adr)]
 

@@ -83,6 +83,8 @@ def row_layout(d: MujocoArmDesign, keep_out: list[KeepOut]) -> RowLayout:
     moving = [i for i in range(pts.count) if d.levers[i] > FIXED_LEVER]
     for ko in keep_out:
         for i in moving:
+            if ko.is_plane and _level(d, i, ko.normal):
+                continue  # its height over the plane never changes: no row (checked at reset)
             if ko.is_plane:
                 point.append(i)
                 centre.append(np.zeros(3))
@@ -110,6 +112,23 @@ def row_layout(d: MujocoArmDesign, keep_out: list[KeepOut]) -> RowLayout:
         np.array(normal).reshape(-1, 3), np.array(offset), np.array(plane, dtype=bool),
         tuple(names), limited,
     )  # fmt: skip
+
+
+def _level(d: MujocoArmDesign, point: int, normal: Array) -> bool:
+    """Whether point ``point`` moves only by world-fixed hinges about ``normal``.
+
+    Only the root joint's axis is fixed in the world; a chain of that one joint about the
+    plane's normal keeps the point's height over the plane (its row would be constant,
+    with ``L_g psi = 0`` everywhere).
+    """
+    chain = d.chains[point] if d.chains else ()
+    if len(chain) != 1:
+        return False
+    axis = d.dynamics.model.jnt_axis[chain[0]]
+    body = d.dynamics.model.jnt_bodyid[chain[0]]
+    dyn = d.dynamics
+    world_axis = dyn.data.xmat[body].reshape(3, 3) @ axis  # (the root body's frame is fixed)
+    return bool(np.linalg.norm(np.cross(world_axis, normal)) < 1e-9)
 
 
 def _kinematics(d: MujocoArmDesign, x: Array, partials: bool) -> tuple[Array, ...]:

@@ -5,11 +5,11 @@ the ``gymnasium-robotics`` wheel (``envs/assets/kitchen_franka/franka_assets``: 
 of Franka's published parameters, joint ranges from Franka's control constants); read
 from the installed wheel, nothing downloaded. What this scene changes, and why:
 
-* **torque control**: seven ``motor`` actuators with Franka's torque limits (87 N m on
-  joints 1-4, 12 N m on 5-7) instead of the kitchen's position servos. A motor is exactly
-  control-affine over its whole range; a force-clamped servo is not (its force saturates
-  at ``forcerange`` as a function of the state), so a certificate over the servo would
-  cover only the states where it does not clamp;
+* **torque control**: seven ``motor`` actuators with Franka's torque limits as gears (87 N m
+  on joints 1-4, 12 N m on 5-7; the actions are in ``[-1, 1]``) instead of the kitchen's
+  position servos. A motor is exactly control-affine over its whole range; a force-clamped
+  servo is not (its force saturates at ``forcerange`` as a function of the state), so a
+  certificate over the servo would cover only the states where it does not clamp;
 * **gravity compensated** (``gravcomp="1"`` on every link): the commanded torque is on top
   of the arm's weight, as on Franka's own torque interface, where the robot's controller
   compensates gravity;
@@ -17,10 +17,14 @@ from the installed wheel, nothing downloaded. What this scene changes, and why:
   kitchen's 100 and 10 stand in for servo friction and would leave the motors no torque
   to move with);
 * **no fingers** (the hand is rigid): a reaching task;
-* **keep-out geoms** ``obstacle_0``, ``obstacle_1`` (spheres) and ``shelf`` (a box) on the
-  world body with ``contype = conaffinity = 0``: they exert no force (the dynamics are the
-  arm's alone) and MuJoCo's ``mj_geomDistance`` judges the clearance to them; each
-  episode moves and sizes them;
+* **no contacts**: the collision meshes (group 3) have ``contype = conaffinity = 0``, so
+  MuJoCo simulates no self-contact (the spec's model has none: a contact force would be
+  a disturbance it does not declare); they are what ``mj_geomDistance`` measures to the
+  keep-outs. Self-collision is not a constraint of this scene;
+* **keep-out geoms** ``obstacle_0``, ``obstacle_1`` (spheres), ``shelf`` (a box) and
+  ``table`` (the plane the arm stands on) on the world body with ``contype = conaffinity =
+  0``: they exert no force (the dynamics are the arm's alone) and MuJoCo's
+  ``mj_geomDistance`` judges the clearance to them; each episode moves and sizes them;
 * MuJoCo's semi-implicit Euler at ``timestep = 2 ms``, the model's own.
 """
 
@@ -30,12 +34,14 @@ import importlib.util
 import os
 import re
 
-__all__ = ["HOME", "KEEP_OUT", "franka_assets", "scene_xml"]
+__all__ = ["HOME", "KEEP_OUT", "TORQUE_LIMITS", "franka_assets", "scene_xml"]
 
 #: the arm's home pose (rad): elbow up, the hand pointing down
 HOME = (0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785)
 #: the keep-out geoms' names
-KEEP_OUT = ("obstacle_0", "obstacle_1", "shelf")
+KEEP_OUT = ("obstacle_0", "obstacle_1", "shelf", "table")
+#: Franka's joint torque limits, N m: the motors' gears (the actions are in [-1, 1])
+TORQUE_LIMITS = (87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0)
 
 
 def franka_assets() -> str:
@@ -75,8 +81,8 @@ def scene_xml() -> str:
         for kind, folder in (("col", "collision"), ("viz", "visual"))
     )
     motors = "".join(
-        f'<motor name="joint{i}" joint="joint{i}" ctrlrange="-{lim} {lim}" ctrllimited="true"/>'
-        for i, lim in zip(range(1, 8), (87, 87, 87, 87, 12, 12, 12), strict=True)
+        f'<motor name="joint{i}" joint="joint{i}" gear="{lim}" ctrlrange="-1 1"/>'
+        for i, lim in zip(range(1, 8), TORQUE_LIMITS, strict=True)
     )
     return f"""
 <mujoco model="panda_reach">
@@ -88,7 +94,7 @@ def scene_xml() -> str:
       <joint pos="0 0 0" axis="0 0 1" limited="true" armature="0.1"/>
       <default class="panda_viz"><geom contype="0" conaffinity="0" group="0" type="mesh"
         rgba=".95 .99 .92 1" mass="0"/></default>
-      <default class="panda_col"><geom contype="1" conaffinity="1" group="3" type="mesh"
+      <default class="panda_col"><geom contype="0" conaffinity="0" group="3" type="mesh"
         rgba=".5 .6 .7 1"/></default>
       <default class="panda_arm"><joint damping="1"/></default>
       <default class="panda_forearm"><joint damping="0.5"/></default>
@@ -96,7 +102,8 @@ def scene_xml() -> str:
   </default>
   <worldbody>
     <light pos="0 0 3" dir="0 0 -1" directional="true"/>
-    <geom name="floor" type="plane" size="2 2 0.1" rgba=".8 .8 .8 1" contype="0" conaffinity="0"/>
+    <geom name="table" type="plane" size="1.5 1.5 0.1" rgba=".8 .8 .8 1" contype="0"
+      conaffinity="0"/>
     {_chain(assets)}
     <geom name="obstacle_0" type="sphere" size="0.08" pos="0.5 0.3 0.5" contype="0"
       conaffinity="0" group="1" rgba=".9 .2 .2 .5"/>
