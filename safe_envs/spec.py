@@ -51,6 +51,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from safe_envs.enclosure import Enclosures
 from safe_envs.errors import SpecificationError
 
 Array = NDArray[np.float64]
@@ -302,6 +303,10 @@ class SafetySpec:
             certified set the certificate covers (angles over one period, speeds up
             to the largest reachable one, gaps up to where every barrier condition is
             slack); ``python -m wrappers.certify`` samples it. ``None``: unknown.
+        enclosures: optional interval enclosures of the rows' terms over boxes of
+            states (:class:`~safe_envs.enclosure.Enclosures`): with them and a
+            ``state_box``, ``python -m wrappers.certify --prove`` proves the
+            certificate by branch-and-bound; without them it is only sampled.
 
     Every fast path (``stacked_barriers``, ``stacked_constraints``, ``fused_terms``,
     ``fused_terms_flat``) is checked at ``probe_state`` against the rows' own ``h``,
@@ -339,6 +344,7 @@ class SafetySpec:
     value_tables: tuple[ValueTableRef, ...] = ()
     uncertified: tuple[str, ...] = ()
     state_box: tuple[Array, Array] | None = None
+    enclosures: Enclosures | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.dt) and self.dt > 0):

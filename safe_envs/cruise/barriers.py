@@ -25,6 +25,7 @@ import numba
 import numpy as np
 
 from safe_envs.cruise.dynamics import cruise_drift, cruise_input_matrix
+from safe_envs.cruise.enclosures import cruise_enclosures
 from safe_envs.cruise.params import _COMPILED_MIN, CERTIFIED_ALPHA, CruiseDesign, _Plant
 from safe_envs.spec import (
     Array,
@@ -436,4 +437,5 @@ def cruise_spec(
         ),
         uncertified=uncertified,
         state_box=state_box,
+        enclosures=cruise_enclosures(d),
     )
