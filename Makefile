@@ -9,7 +9,7 @@ EXTRAS := dev,train,render,report,hj,ray,docs
 DEMO_STAMP := $(VENV)/.demo-stamp
 DEMO_EXTRAS := train,render,report,hj
 
-.PHONY: install test test-slow demo examples figures region-map tables sweep lint typecheck bench docs clean
+.PHONY: install test test-slow demo examples figures region-map tables proofs sweep lint typecheck bench docs clean
 
 $(PY):
 	$(PYTHON) -m venv $(VENV)
@@ -89,6 +89,13 @@ figures: $(STAMP)
 # the HJ value tables shipped in safe_envs/data/hj (JAX; about half a minute)
 tables: $(STAMP)
 	$(PY) -m wrappers.hj ship
+
+# the shipped proofs in safe_envs/data/proofs (interval branch-and-bound; seconds), then
+# their re-check without the search (what the test suite runs)
+proofs: $(STAMP)
+	$(PY) -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --prove \
+		--out safe_envs/data/proofs/AdaptiveCruise-v0.json
+	$(PY) -m wrappers.certify --check safe_envs/data/proofs/AdaptiveCruise-v0.json
 
 # the training table: SAC, 3 seeds, with and without the CBF shield, 100 evaluation
 # episodes per seed (about an hour on 2 cores; docs/training.md, "Default algorithm and budget")

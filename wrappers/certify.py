@@ -722,7 +722,7 @@ def main(argv: list[str] | None = None) -> int:
     from wrappers.hj.__main__ import parse_env_kwargs
 
     parser = StrictParser(prog="python -m wrappers.certify", description=__doc__.splitlines()[0])
-    parser.add_argument("--env", type=env_id, required=True, help="environment id")
+    parser.add_argument("--env", type=env_id, default=None, help="environment id")
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     parser.add_argument(
         "--samples", type=count(1, 10**8), default=100_000, help="uniform state samples"
@@ -737,8 +737,13 @@ def main(argv: list[str] | None = None) -> int:
         help="also check N states per layout from the env's certification_states (if any)",
     )  # fmt: skip
     parser.add_argument("--seed", type=count(0), default=0)
+    _proof_arguments(parser)
     args = parser.parse_args(argv)
     try:
+        if args.check is not None or args.prove or args.out is not None:
+            return _proof_command(parser, args)
+        if args.env is None:
+            return parser.fail("--env is required: an environment id (or --check FILE)")
         configs = [parse_env_kwargs(args.env_kwargs)]
         check_env_kwargs(args.env, configs[0])
         if args.region:
@@ -752,6 +757,7 @@ def main(argv: list[str] | None = None) -> int:
             for i, (_, report) in enumerate(results):
                 print(f"== {args.env} {kwargs or '(defaults)'} layout {i}")
                 print(report.table())
+                print(_method_line(args.env, kwargs))
                 for line in report.problems:
                     print(f"FAIL: {line}")
                 failed += not report.passed
@@ -759,6 +765,54 @@ def main(argv: list[str] | None = None) -> int:
         return 1 if failed else 0
     except SafeEnvsError as exc:
         return parser.fail(exc)
+
+
+def _proof_arguments(parser: Any) -> None:
+    """``--prove``, ``--out``, ``--check`` and the proof's budget (:mod:`wrappers.prove`)."""
+    from safe_envs.cli import count
+
+    parser.add_argument(
+        "--prove", action="store_true",
+        help="prove by interval branch-and-bound instead of sampling (needs the spec's enclosures)",
+    )  # fmt: skip
+    parser.add_argument("--out", default=None, metavar="FILE.json", help="with --prove: write it")
+    parser.add_argument(
+        "--check", default=None, metavar="FILE", help="re-verify a proof file (no search)"
+    )
+    parser.add_argument("--max-cells", type=count(1), default=200_000, help="--prove's budget")
+    parser.add_argument("--max-depth", type=count(1, 200), default=40, help="--prove's depth")
+
+
+def _proof_command(parser: Any, args: Any) -> int:
+    """``--prove [--out FILE]`` or ``--check FILE`` (:mod:`wrappers.prove.command`)."""
+    from safe_envs.cli import check_env_kwargs
+    from wrappers.hj.__main__ import parse_env_kwargs
+    from wrappers.prove.command import run_check, run_prove
+
+    if args.check is not None:
+        if args.prove or args.out is not None or args.env is not None:
+            return parser.fail(
+                f"--check {args.check!r} takes no --env, --prove or --out (the file names its "
+                "spec); allowed: --check FILE alone"
+            )
+        return run_check(args.check)
+    if not args.prove:
+        return parser.fail(f"--out {args.out!r} needs --prove; allowed: --prove --out FILE.json")
+    if args.env is None:
+        return parser.fail("--prove needs --env: an environment id")
+    kwargs = parse_env_kwargs(args.env_kwargs)
+    check_env_kwargs(args.env, kwargs)
+    return run_prove(
+        args.env, kwargs, args.out, max_cells=args.max_cells, max_depth=args.max_depth
+    )
+
+
+def _method_line(env: str, kwargs: dict[str, Any]) -> str:
+    """Which certification this was: sampled, and whether the spec could be proved."""
+    spec = _specs(env, kwargs, 1)[0][0]
+    if spec.enclosures is None:
+        return "method: sampling (the spec declares no enclosures; sampling cannot exclude gaps)"
+    return "method: sampling (the spec declares enclosures: --prove proves it)"
 
 
 if __name__ == "__main__":
