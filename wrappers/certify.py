@@ -802,9 +802,7 @@ def _proof_command(parser: Any, args: Any) -> int:
         return parser.fail("--prove needs --env: an environment id")
     kwargs = parse_env_kwargs(args.env_kwargs)
     check_env_kwargs(args.env, kwargs)
-    return run_prove(
-        args.env, kwargs, args.out, max_cells=args.max_cells, max_depth=args.max_depth
-    )
+    return run_prove(args.env, kwargs, args.out, max_cells=args.max_cells, max_depth=args.max_depth)
 
 
 def _method_line(env: str, kwargs: dict[str, Any]) -> str:

@@ -86,8 +86,11 @@ def write_proof(
         "spec": spec_record(spec),
         "enclosures": result.enclosures,
         "figures": {
-            "cells": result.cells, "depth": result.depth, "seconds": round(result.seconds, 3),
-            "volume_proved": result.volume_proved, "row_slack": result.row_slack,
+            "cells": result.cells,
+            "depth": result.depth,
+            "seconds": round(result.seconds, 3),
+            "volume_proved": result.volume_proved,
+            "row_slack": result.row_slack,
             "rate_slack": result.rate_slack,
         },  # fmt: skip
         "tree": result.tree,
@@ -181,8 +184,13 @@ def _walk(tree: str, lo: list[float], hi: list[float]) -> list[tuple[list[float]
 
 def _leaves(doc: dict[str, Any]) -> list[Leaf]:
     return [
-        Leaf(e["box"][0], e["box"][1], _NAMES[e["verdict"]], e.get("witness"),
-             e.get("counterexample"))  # fmt: skip
+        Leaf(
+            e["box"][0],
+            e["box"][1],
+            _NAMES[e["verdict"]],
+            e.get("witness"),
+            e.get("counterexample"),
+        )  # fmt: skip
         for e in doc["leaves"]
     ]
 
