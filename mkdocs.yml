@@ -59,6 +59,7 @@ nav:
   - Adding an environment: adding-an-environment.md
   - The certified region: certified-region.md
   - The certified region, mapped: region-map.md
+  - "Proofs: interval branch-and-bound": proofs.md
   - The safety filter and controllers: safety-filter.md
   - Vector envs and the batched shield: vector-envs.md
   - Training: training.md

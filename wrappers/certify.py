@@ -58,9 +58,13 @@ tightest) and reports, for each barrier:
 The exit status is non-zero when any check fails, or when the env reports its
 configuration as outside its certified region (``SafetySpec.uncertified``).
 Sampling is evidence, not proof: it finds counterexamples, it cannot exclude
-them. ``--region K`` draws ``K`` parameter sets across the env's certified
-region (the env class's ``sample_certified_kwargs``, plus its
-``certified_edges``) and certifies each.
+them. Where the spec declares interval enclosures (``SafetySpec.enclosures``),
+``--prove`` proves the certificate over the ``state_box`` by interval
+branch-and-bound instead, ``--prove --out FILE.json`` writes the proof and
+``--check FILE.json`` re-verifies one without the search (:mod:`wrappers.prove`);
+the sampling report says which of the two a spec can have. ``--region K`` draws
+``K`` parameter sets across the env's certified region (the env class's
+``sample_certified_kwargs``, plus its ``certified_edges``) and certifies each.
 
     python -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --samples 200000
     python -m wrappers.certify --env safe_envs/ArmReach-v0 --layouts 20 --region 10
@@ -85,6 +89,11 @@ from numpy.typing import NDArray
 from safe_envs.errors import ConfigurationError, SafeEnvsError
 from safe_envs.spec import SafetySpec
 from wrappers.filter import SafetyFilter
+from wrappers.point_rows import batch as _batch
+from wrappers.point_rows import constraints_met as _constraints_met
+from wrappers.point_rows import filter_rows as _rows
+from wrappers.point_rows import jointly_feasible as _jointly_feasible
+from wrappers.point_rows import values_and_grads as _values_grads
 
 Array = NDArray[np.float64]
 #: an env's true held plant: ``(step(x, u, w, h) -> x, disturbance vertices (V, p))``
@@ -193,29 +202,6 @@ class CertificationReport:
         return "\n".join(lines)
 
 
-def _batch(fn: Any, spec: SafetySpec, xs: Array) -> Array:
-    if spec.vectorized:
-        return np.asarray(fn(xs), dtype=np.float64)
-    return np.stack([np.asarray(fn(x), dtype=np.float64) for x in xs])
-
-
-def _values_grads(spec: SafetySpec, xs: Array) -> tuple[Array, Array]:
-    """Barrier values ``(N, k)`` and gradients ``(N, k, n)`` at states ``(N, n)``."""
-    if spec.vectorized:
-        values, grads = spec.barrier_values_and_grads(xs)
-        return np.asarray(values, dtype=np.float64), np.asarray(grads, dtype=np.float64)
-    pairs = [spec.barrier_values_and_grads(x) for x in xs]
-    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
-
-
-def _constraints_met(spec: SafetySpec, xs: Array) -> NDArray[np.bool_]:
-    """Whether each state meets every constraint (the certified set lies inside them)."""
-    ok = np.ones(len(xs), dtype=bool)
-    for c in spec.constraints:
-        ok &= _batch(c.h, spec, xs).reshape(len(xs)) >= 0.0
-    return ok
-
-
 def _sample(spec: SafetySpec, box: tuple[Array, Array], n: int, rng: np.random.Generator) -> Array:
     """Uniform samples of ``box`` plus copies pulled onto each barrier's zero level."""
     low, high = box
@@ -231,42 +217,6 @@ def _sample(spec: SafetySpec, box: tuple[Array, Array], n: int, rng: np.random.G
             near = np.clip(near - step[:, None] * gj, low, high)
         shells.append(near + 1e-9 * rng.standard_normal(near.shape) * (high - low))
     return np.concatenate(shells)
-
-
-def _rows(shield: SafetyFilter, xs: Array) -> tuple[Array, Array, Array]:
-    """Values ``(N, k)``, rows ``G`` ``(N, k, m)`` and ``b`` ``(N, k)`` of the filter at ``xs``."""
-    if shield.spec.vectorized and shield.spec.fused_terms is None:
-        return shield._terms_batch(xs)
-    out = [shield._rows(x) for x in xs]
-    return (
-        np.array([o[0] for o in out], dtype=np.float64),
-        np.array([o[1] for o in out], dtype=np.float64).reshape(len(xs), shield.k, shield.m),
-        np.array([o[2] for o in out], dtype=np.float64),
-    )
-
-
-def _jointly_feasible(spec: SafetySpec, xs: Array, G: Array, b: Array) -> NDArray[np.bool_]:
-    """Per state, whether some action in the box meets every row.
-
-    Candidates first (the backup action, and for each row the box vertex that
-    serves it best), then a linear program for the states none of them serves.
-    """
-    from scipy.optimize import linprog
-
-    lo, hi = spec.action_low, spec.action_high
-    candidates = [np.where(-G[:, j, :] > 0.0, hi, lo) for j in range(G.shape[1])]
-    try:
-        candidates.append(np.clip(_batch(spec.backup, spec, xs).reshape(len(xs), -1), lo, hi))
-    except Exception:  # noqa: BLE001 - a broken backup is one candidate fewer
-        pass
-    ok = np.zeros(len(xs), dtype=bool)
-    for u in candidates:
-        ok |= np.all(np.einsum("Nkm,Nm->Nk", G, u) <= b, axis=-1)
-    bounds = list(zip(lo.tolist(), hi.tolist(), strict=True))
-    for i in np.flatnonzero(~ok):
-        res = linprog(np.zeros(G.shape[2]), A_ub=G[i], b_ub=b[i], bounds=bounds, method="highs")
-        ok[i] = res.status == 0
-    return ok
 
 
 def _rate_check(

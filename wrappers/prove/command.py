@@ -36,9 +36,11 @@ def envs_with_enclosures() -> list[str]:
 
 
 def _spec(env_id: str, kwargs: dict[str, Any]) -> SafetySpec:
-    from wrappers.certify import _specs
+    import gymnasium as gym
 
-    spec = _specs(env_id, kwargs, 1)[0][0]
+    env = gym.make(env_id, **kwargs).unwrapped
+    env.reset(seed=0)
+    spec: SafetySpec = env.safety  # type: ignore[attr-defined]
     if spec.enclosures is None:
         allowed = ", ".join(envs_with_enclosures()) or "none registered"
         raise ConfigurationError(

@@ -27,8 +27,9 @@ from numpy.typing import NDArray
 
 from safe_envs.errors import ConfigurationError
 from safe_envs.spec import SafetySpec
-from wrappers.certify import _batch, _constraints_met, _jointly_feasible, _rows, _values_grads
 from wrappers.filter import SafetyFilter
+from wrappers.point_rows import batch, constraints_met, jointly_feasible, values_and_grads
+from wrappers.point_rows import filter_rows as shield_rows
 from wrappers.prove.rows import row_setting
 
 Array = NDArray[np.float64]
@@ -44,9 +45,9 @@ _SHIELDS: dict[int, tuple[SafetySpec, SafetyFilter | None]] = {}
 
 def in_certified_set(spec: SafetySpec, xs: Array) -> NDArray[np.bool_]:
     """Whether each state lies in ``S``: every barrier and every constraint ``>= 0``."""
-    values, _ = _values_grads(spec, xs)
+    values, _ = values_and_grads(spec, xs)
     finite = np.all(np.isfinite(values), axis=-1)
-    return np.all(values >= 0.0, axis=-1) & finite & _constraints_met(spec, xs)
+    return np.all(values >= 0.0, axis=-1) & finite & constraints_met(spec, xs)
 
 
 def _shield(spec: SafetySpec) -> SafetyFilter | None:
@@ -77,7 +78,7 @@ def filter_rows(spec: SafetySpec, xs: Array) -> tuple[Array, Array, str]:
     """
     shield = _shield(spec)
     if shield is not None:
-        _, G, b = _rows(shield, xs)
+        _, G, b = shield_rows(shield, xs)
         return G, b, "filter"
     s = row_setting(spec)
     Gs, bs = [], []
@@ -100,7 +101,7 @@ def infeasible_states(spec: SafetySpec, xs: Array) -> tuple[NDArray[np.bool_], s
     if not inside.any():
         return bad, "filter"
     G, b, source = filter_rows(spec, xs[inside])
-    bad[inside] = ~_jointly_feasible(spec, xs[inside], G, b)
+    bad[inside] = ~jointly_feasible(spec, xs[inside], G, b)
     return bad, source
 
 
@@ -110,13 +111,13 @@ def _vertices(low: Array, high: Array) -> list[Array]:
 
 def _phi(spec: SafetySpec, x: Array, u: Array, ew: Array) -> Array:
     """``phi_j = grad h_j . (f + g u + E w)`` with ``u``, ``w`` held, ``(N, k)``."""
-    _, grads = _values_grads(spec, x)
+    _, grads = values_and_grads(spec, x)
     return np.einsum("nki,ni->nk", grads, _xdot(spec, x, u, ew))
 
 
 def _xdot(spec: SafetySpec, x: Array, u: Array, ew: Array) -> Array:
-    g = _batch(spec.g, spec, x)
-    return _batch(spec.f, spec, x) + np.einsum("nij,j->ni", g, u) + ew
+    g = batch(spec.g, spec, x)
+    return batch(spec.f, spec, x) + np.einsum("nij,j->ni", g, u) + ew
 
 
 def _rates(spec: SafetySpec, xs: Array) -> Array:

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 from safe_envs.errors import ConfigurationError
 from safe_envs.intervals import Interval
 from safe_envs.spec import SafetySpec
-from wrappers.certify import _batch
+from wrappers.point_rows import batch
 from wrappers.prove.assess import assess, row_slack
 from wrappers.prove.counterexample import filter_rows, infeasible_states, rate_violations
 from wrappers.prove.rows import RowSetting, row_setting
@@ -127,7 +127,7 @@ def _candidates(spec: SafetySpec, centres: Array, inherited: Array) -> list[Arra
     n = len(centres)
     out = [inherited]
     try:
-        out.append(np.clip(_batch(spec.backup, spec, centres).reshape(n, -1), lo, hi))
+        out.append(np.clip(batch(spec.backup, spec, centres).reshape(n, -1), lo, hi))
     except Exception:  # noqa: BLE001 - a backup that fails at a centre is one candidate fewer
         pass
     m = lo.shape[0]
