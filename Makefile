@@ -95,7 +95,10 @@ tables: $(STAMP)
 proofs: $(STAMP)
 	$(PY) -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --prove \
 		--out safe_envs/data/proofs/AdaptiveCruise-v0.json
+	$(PY) -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --prove --parameters \
+		--out safe_envs/data/proofs/AdaptiveCruise-v0-mass.json
 	$(PY) -m wrappers.certify --check safe_envs/data/proofs/AdaptiveCruise-v0.json
+	$(PY) -m wrappers.certify --check safe_envs/data/proofs/AdaptiveCruise-v0-mass.json
 
 # the training table: SAC, 3 seeds, with and without the CBF shield, 100 evaluation
 # episodes per seed (about an hour on 2 cores; docs/training.md, "Default algorithm and budget")

@@ -55,6 +55,7 @@ from safe_envs.errors import (
     keyword_names,
 )
 from safe_envs.region_grid import RegionGrid
+from safe_envs.spec import SafetySpec
 
 __all__ = [
     "Figure",
@@ -247,6 +248,16 @@ class SafeEnv(gym.Env):
         ``python -m wrappers.certify --hard N`` checks them beside its uniform samples
         (boundary states the uniform draw rarely hits: resting contacts, ``psi = 0``).
         Whether a state is in the certified set is left to the caller. The default: none.
+        """
+        return None
+
+    def parametric_safety(self) -> SafetySpec | None:
+        """The spec with the certificate's parameters as constant state coordinates (or ``None``).
+
+        A proof over its state box (``python -m wrappers.certify --prove --parameters``)
+        covers every parameter value in the box's ranges at once: each parameter is a
+        coordinate with zero dynamics, so every trajectory keeps its value. The default:
+        none.
         """
         return None
 

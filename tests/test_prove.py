@@ -151,12 +151,42 @@ def test_cruise_at_its_defaults_is_proved(cruise: SafetySpec, tmp_path: Path) ->
     assert check_proof(path).passed
 
 
-def test_the_shipped_proof_re_checks(capsys: pytest.CaptureFixture[str]) -> None:
-    path = SHIPPED / "AdaptiveCruise-v0.json"
+@pytest.mark.parametrize("name", ["AdaptiveCruise-v0.json", "AdaptiveCruise-v0-mass.json"])
+def test_the_shipped_proofs_re_check(name: str, capsys: pytest.CaptureFixture[str]) -> None:
+    path = SHIPPED / name
     result = check_proof(path)
     assert result.passed and result.proved > 100, result.summary()
     assert main(["--check", str(path)]) == 0
     assert "CHECKED" in capsys.readouterr().out
+
+
+def test_the_mass_proof_covers_the_whole_mass_range() -> None:
+    doc = json.loads((SHIPPED / "AdaptiveCruise-v0-mass.json").read_text())
+    assert doc["parameters"] and doc["spec"]["state_names"][3] == "mass"
+    lo, hi = doc["spec"]["state_box"]
+    assert (lo[3], hi[3]) == (500.0, 50_000.0)
+
+
+@pytest.mark.parametrize("mass", [500.0, 1650.0, 50_000.0])
+def test_the_mass_range_spec_is_the_env_s_at_each_mass(mass: float) -> None:
+    env = gym.make(ACC, mass=mass).unwrapped
+    env.reset(seed=0)
+    own, wide = env.safety, env.parametric_safety()
+    rng = np.random.default_rng(4)
+    xs = rng.uniform(own.state_box[0], own.state_box[1], (300, 3))
+    xm = np.concatenate([xs, np.full((300, 1), mass)], axis=1)
+    for x, y in zip(xs, xm, strict=True):
+        a, b = own.barrier_terms(x, generic=True), wide.barrier_terms(y, generic=True)
+        for p, q in zip(a, b, strict=True):
+            np.testing.assert_allclose(np.asarray(p), np.asarray(q), rtol=1e-12, atol=1e-12)
+    boxes = Interval(xm - 0.01, xm + 0.01)
+    t = wide.enclosures.terms(boxes)
+    for i, y in enumerate(xm):
+        p = wide.barrier_terms(y, generic=True)
+        assert t.values[i].contains(p.values).all() and t.drift[i].contains(p.drift).all()
+        assert t.rate_bound[i].contains(p.rate_bound).all()
+        assert t.disturbance[i].contains(p.disturbance).all()
+        assert t.input[i].contains(np.asarray(p.input)).all()
 
 
 def _tampered(tmp_path: Path, change) -> Path:
@@ -198,6 +228,11 @@ def test_the_checker_refuses_a_tampered_proof(tmp_path: Path) -> None:
         (["--check", "no/such/proof.json"], ["--check", "no/such/proof.json", "allowed"]),
         (["--env", "safe_envs/ArmReach-v0", "--prove"], ["--prove", "enclosures", "allowed"]),
         (["--env", ACC, "--out", "x.json"], ["--out", "needs --prove"]),
+        (["--env", ACC, "--parameters"], ["--parameters", "needs --prove"]),
+        (
+            ["--env", "safe_envs/SteppingStones-v0", "--prove", "--parameters"],
+            ["--parameters", "parametric", "allowed"],
+        ),
         (["--check", "a.json", "--prove"], ["--check", "allowed"]),
         ([], ["--env"]),
     ],

@@ -690,7 +690,7 @@ def main(argv: list[str] | None = None) -> int:
     _proof_arguments(parser)
     args = parser.parse_args(argv)
     try:
-        if args.check is not None or args.prove or args.out is not None:
+        if args.check is not None or args.prove or args.out is not None or args.parameters:
             return _proof_command(parser, args)
         if args.env is None:
             return parser.fail("--env is required: an environment id (or --check FILE)")
@@ -727,6 +727,10 @@ def _proof_arguments(parser: Any) -> None:
     )  # fmt: skip
     parser.add_argument("--out", default=None, metavar="FILE.json", help="with --prove: write it")
     parser.add_argument(
+        "--parameters", action="store_true",
+        help="with --prove: prove the env's parametric spec (its parameters' ranges as states)",
+    )  # fmt: skip
+    parser.add_argument(
         "--check", default=None, metavar="FILE", help="re-verify a proof file (no search)"
     )
     parser.add_argument("--max-cells", type=count(1), default=200_000, help="--prove's budget")
@@ -740,19 +744,24 @@ def _proof_command(parser: Any, args: Any) -> int:
     from wrappers.prove.command import run_check, run_prove
 
     if args.check is not None:
-        if args.prove or args.out is not None or args.env is not None:
+        if args.prove or args.out is not None or args.env is not None or args.parameters:
             return parser.fail(
                 f"--check {args.check!r} takes no --env, --prove or --out (the file names its "
                 "spec); allowed: --check FILE alone"
             )
         return run_check(args.check)
     if not args.prove:
+        if args.parameters:
+            return parser.fail("--parameters needs --prove; allowed: --prove --parameters")
         return parser.fail(f"--out {args.out!r} needs --prove; allowed: --prove --out FILE.json")
     if args.env is None:
         return parser.fail("--prove needs --env: an environment id")
     kwargs = parse_env_kwargs(args.env_kwargs)
     check_env_kwargs(args.env, kwargs)
-    return run_prove(args.env, kwargs, args.out, max_cells=args.max_cells, max_depth=args.max_depth)
+    return run_prove(
+        args.env, kwargs, args.out, max_cells=args.max_cells, max_depth=args.max_depth,
+        parameters=args.parameters,
+    )  # fmt: skip
 
 
 def _method_line(env: str, kwargs: dict[str, Any]) -> str:

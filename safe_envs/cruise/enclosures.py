@@ -32,7 +32,18 @@ from safe_envs.cruise.params import CruiseDesign, _Plant
 from safe_envs.enclosure import Enclosures, TermEnclosure
 from safe_envs.intervals import Interval, stack
 
-__all__ = ["cruise_enclosures", "cruise_flow", "cruise_rates", "cruise_terms"]
+__all__ = [
+    "cruise_enclosures",
+    "cruise_flow",
+    "cruise_rates",
+    "cruise_terms",
+    "plant_rates",
+    "plant_terms",
+    "plant_vdot",
+]
+
+#: the mass: the plant's constant, or an interval (a range of masses as a state dimension)
+Mass = float | Interval
 
 
 def _resistance(p: _Plant, v: Interval) -> Interval:
@@ -40,9 +51,9 @@ def _resistance(p: _Plant, v: Interval) -> Interval:
     return p.f0 + p.f1 * v + p.f2 * v.sqr()
 
 
-def _rate_bounds(p: _Plant, v: Interval, dt: float) -> tuple[Interval, Interval]:
+def _rate_bounds(p: _Plant, v: Interval, dt: float, m: Mass) -> tuple[Interval, Interval]:
     """``(M_0, M_b)`` over ``v`` (:func:`~safe_envs.cruise.barriers.cruise_rate_bounds`)."""
-    a, b, th, m = p.a, p.b, p.headway, p.mass
+    a, b, th = p.a, p.b, p.headway
     v_max = v + Interval.point(a) * dt
     big_a = a + _resistance(p, v_max) / m
     big_b = Interval.point(max(p.lead_max_brake, p.lead_max_accel))
@@ -52,11 +63,9 @@ def _rate_bounds(p: _Plant, v: Interval, dt: float) -> tuple[Interval, Interval]
     return m0, mb
 
 
-def cruise_terms(d: CruiseDesign, x: Interval) -> TermEnclosure:
-    """Every term of the headway and braking rows over boxes ``x`` ``(N, 3)`` (module doc)."""
-    p = d.plant
-    a, b, th, m = p.a, p.b, p.headway, p.mass
-    scale = d.force_scale / m  # the float g(x) holds
+def plant_terms(p: _Plant, dt: float, scale: float, m: Mass, x: Interval) -> TermEnclosure:
+    """The rows' terms over boxes ``x`` (``(v, v_lead, D)`` first), mass ``m``, ``s = scale``."""
+    a, b, th = p.a, p.b, p.headway
     v, vl, gap = x[..., 0], x[..., 1], x[..., 2]
     fr_m = _resistance(p, v) / m
     h0 = gap - th * v
@@ -68,7 +77,7 @@ def cruise_terms(d: CruiseDesign, x: Interval) -> TermEnclosure:
     gbl = vl / b
     worst_b = (gbl * -p.lead_max_brake).minimum(gbl * p.lead_max_accel)
     worst = stack([0.0 * v, worst_b])
-    m0, mb = _rate_bounds(p, v, d.dt)
+    m0, mb = _rate_bounds(p, v, dt, m)
     return TermEnclosure(
         values=stack([h0, hb]),
         drift=drift,
@@ -78,11 +87,35 @@ def cruise_terms(d: CruiseDesign, x: Interval) -> TermEnclosure:
     )
 
 
+def plant_vdot(p: _Plant, scale: float, m: Mass, v: Interval, u: Interval) -> Interval:
+    """``vdot = -F_r(v) / m + s u``."""
+    return -(_resistance(p, v) / m) + scale * u
+
+
+def plant_rates(
+    p: _Plant, scale: float, m: Mass, x: Interval, u: Interval, w: Interval, w_signal: Interval
+) -> Interval:
+    """``d/ds phi_j`` of both barriers over ``x`` (module docstring), ``(N, 2)``."""
+    a, b, th = p.a, p.b, p.headway
+    v = x[..., 0]
+    vdot = plant_vdot(p, scale, m, v, u[..., 0])
+    dfr = p.f1 + 2.0 * p.f2 * v
+    ws = w_signal[..., 0] + 0.0 * v
+    rate0 = ws - vdot + th * dfr * vdot / m
+    rate_b = -(vdot.sqr() / a) + (th + v / a) * dfr * vdot / m + ws * (1.0 + w[..., 0] / b) - vdot
+    return stack([rate0, rate_b])
+
+
+def cruise_terms(d: CruiseDesign, x: Interval) -> TermEnclosure:
+    """Every term of the headway and braking rows over boxes ``x`` ``(N, 3)`` (module doc)."""
+    return plant_terms(d.plant, d.dt, d.force_scale / d.plant.mass, d.plant.mass, x)
+
+
 def cruise_flow(d: CruiseDesign, x: Interval, u: Interval, w: Interval) -> Interval:
     """``xdot = (-F_r(v) / m + s u, w, v_l - v)`` over ``x`` ``(N, 3)``, ``u`` ``(1,)``, ``w``."""
     p = d.plant
     v, vl = x[..., 0], x[..., 1]
-    vdot = -(_resistance(p, v) / p.mass) + (d.force_scale / p.mass) * u[..., 0]
+    vdot = plant_vdot(p, d.force_scale / p.mass, p.mass, v, u[..., 0])
     return stack([vdot, 0.0 * v + w[..., 0], vl - v])
 
 
@@ -91,14 +124,7 @@ def cruise_rates(
 ) -> Interval:
     """``d/ds phi_j`` of both barriers over ``x`` ``(N, 3)`` (module docstring), ``(N, 2)``."""
     p = d.plant
-    a, b, th, m = p.a, p.b, p.headway, p.mass
-    v = x[..., 0]
-    vdot = -(_resistance(p, v) / m) + (d.force_scale / m) * u[..., 0]
-    dfr = p.f1 + 2.0 * p.f2 * v
-    ws = w_signal[..., 0] + 0.0 * v
-    rate0 = ws - vdot + th * dfr * vdot / m
-    rate_b = -(vdot.sqr() / a) + (th + v / a) * dfr * vdot / m + ws * (1.0 + w[..., 0] / b) - vdot
-    return stack([rate0, rate_b])
+    return plant_rates(p, d.force_scale / p.mass, p.mass, x, u, w, w_signal)
 
 
 def cruise_enclosures(d: CruiseDesign) -> Enclosures:

@@ -40,6 +40,7 @@ from safe_envs.cruise.lead import (
     lead_command,
     start_lead_profile,
 )
+from safe_envs.cruise.mass_range import mass_range_spec
 from safe_envs.cruise.nominal import CruiseSpeedTracking
 from safe_envs.cruise.params import (
     ENV_ID,
@@ -317,6 +318,14 @@ class AdaptiveCruiseEnv(SafeEnv):
         self._canvas: Any = None
 
     # ------------------------------------------------------------------ the certified region
+    def parametric_safety(self) -> SafetySpec:
+        """The spec over every accepted mass (500-50,000 kg), the mass a constant state.
+
+        The other parameters are this env's; see :mod:`safe_envs.cruise.mass_range`.
+        """
+        low, high = PARAMETER_RANGES["mass"][:2]
+        return mass_range_spec(self._design, low, high)
+
     @classmethod
     def sample_certified_kwargs(cls, rng: np.random.Generator) -> dict[str, Any]:
         """``gym.make`` kwargs drawn across the whole accepted and certified region.

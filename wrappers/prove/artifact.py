@@ -51,6 +51,7 @@ def spec_record(spec: SafetySpec) -> dict[str, Any]:
     d = spec.disturbance
     return {
         "state_box": [np.asarray(b).tolist() for b in spec.state_box or ()],
+        "state_names": list(spec.state_names),
         "dt": spec.dt,
         "alpha": spec.alpha,
         "action_low": spec.action_low.tolist(),
@@ -67,8 +68,12 @@ def write_proof(
     *,
     env_id: str | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    parameters: bool = False,
 ) -> Path:
-    """Write ``result`` for ``spec`` (built by ``env_id`` with ``env_kwargs``) to ``path``."""
+    """Write ``result`` for ``spec`` (built by ``env_id`` with ``env_kwargs``) to ``path``.
+
+    ``parameters``: ``spec`` is the env's ``parametric_safety()`` (the checker rebuilds that).
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     leaves = []
@@ -83,6 +88,7 @@ def write_proof(
         "format": FORMAT,
         "env": env_id,
         "env_kwargs": dict(env_kwargs or {}),
+        "parameters": parameters,
         "spec": spec_record(spec),
         "enclosures": result.enclosures,
         "figures": {
@@ -196,18 +202,14 @@ def _leaves(doc: dict[str, Any]) -> list[Leaf]:
 
 
 def _spec_of(doc: dict[str, Any]) -> SafetySpec:
-    import gymnasium as gym
-
-    import safe_envs  # noqa: F401 - registers the envs
+    from wrappers.prove.specs import env_spec
 
     if not doc.get("env"):
         raise ConfigurationError(
             "--check: the proof names no env; allowed: a proof of an env's spec, or "
             "check_proof(path, spec=...) with the user's spec"
         )
-    env = gym.make(doc["env"], **doc.get("env_kwargs", {})).unwrapped
-    env.reset(seed=0)
-    return env.safety  # type: ignore[attr-defined, no-any-return]
+    return env_spec(doc["env"], doc.get("env_kwargs", {}), bool(doc.get("parameters")))
 
 
 def check_proof(path: str | Path, spec: SafetySpec | None = None) -> CheckResult:

@@ -2,6 +2,10 @@
 
     python -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --prove --out proof.json
     python -m wrappers.certify --check proof.json
+    python -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --prove --parameters
+
+``--parameters`` proves the env's ``parametric_safety()`` spec instead: the
+certificate's parameters as constant state coordinates, one proof for a whole range.
 
 ``--prove`` prints the proof's figures and exits 0 when every cell is proved or empty,
 1 otherwise (the unproved cells and counterexamples are listed); ``--check`` exits 0
@@ -13,42 +17,9 @@ from __future__ import annotations
 
 from typing import Any
 
-from safe_envs.errors import ConfigurationError
-from safe_envs.spec import SafetySpec
+from wrappers.prove.specs import env_spec
 
-__all__ = ["envs_with_enclosures", "run_check", "run_prove"]
-
-
-def envs_with_enclosures() -> list[str]:
-    """The registered envs whose spec (at its defaults) declares enclosures."""
-    import gymnasium as gym
-
-    import safe_envs
-
-    out = []
-    for env_id in safe_envs.ENV_IDS:
-        env = gym.make(env_id).unwrapped
-        env.reset(seed=0)
-        if getattr(env, "safety", None) is not None and env.safety.enclosures is not None:
-            out.append(env_id)
-        env.close()
-    return out
-
-
-def _spec(env_id: str, kwargs: dict[str, Any]) -> SafetySpec:
-    import gymnasium as gym
-
-    env = gym.make(env_id, **kwargs).unwrapped
-    env.reset(seed=0)
-    spec: SafetySpec = env.safety  # type: ignore[attr-defined]
-    if spec.enclosures is None:
-        allowed = ", ".join(envs_with_enclosures()) or "none registered"
-        raise ConfigurationError(
-            f"--prove: {env_id} declares no enclosures (its SafetySpec.enclosures is None); "
-            f"allowed: an env whose spec declares them ({allowed}), or certify {env_id} by "
-            "sampling (drop --prove)"
-        )
-    return spec
+__all__ = ["run_check", "run_prove"]
 
 
 def run_prove(
@@ -58,19 +29,22 @@ def run_prove(
     *,
     max_cells: int,
     max_depth: int,
+    parameters: bool = False,
 ) -> int:
     """Prove the spec of ``env_id`` at ``kwargs``; print the figures; write ``out``."""
     from wrappers.prove.artifact import write_proof
     from wrappers.prove.search import prove
 
-    spec = _spec(env_id, kwargs)
+    spec = env_spec(env_id, kwargs, parameters)
     result = prove(spec, max_cells=max_cells, max_depth=max_depth)
     print(f"== {env_id} {kwargs or '(defaults)'}")
     print(result.summary())
     for leaf in [f for f in result.leaves if f.verdict in "UR"][:10]:
         print(f"open cell {leaf.lo} .. {leaf.hi}: {leaf.counterexample or 'no counterexample'}")
     if out is not None:
-        path = write_proof(result, spec, out, env_id=env_id, env_kwargs=kwargs)
+        path = write_proof(
+            result, spec, out, env_id=env_id, env_kwargs=kwargs, parameters=parameters
+        )
         print(f"wrote {path} ({len(result.leaves)} leaves)")
     return 0 if result.passed else 1
 
