@@ -246,9 +246,21 @@ def test_a_mistake_is_one_line(argv: list[str], words: list[str], capsys) -> Non
 
 def test_a_file_that_is_no_proof_is_one_line(tmp_path: Path, capsys) -> None:
     path = tmp_path / "x.json"
-    path.write_text("{}")
-    assert main(["--check", str(path)]) == 2
-    assert "not a proof" in capsys.readouterr().err
+    for text, words in [
+        ("{}", "not a proof"),
+        ("[1,", "not JSON"),
+        ('{"format": "safe-envs interval proof, version 1"}', "lacks spec"),
+    ]:
+        path.write_text(text)
+        assert main(["--check", str(path)]) == 2
+        err = capsys.readouterr().err
+        assert words in err and len(err.strip().splitlines()) == 1, err
+
+    def bad_leaf(doc: dict) -> None:
+        doc["leaves"][3] = {"verdict": "proved"}
+
+    assert main(["--check", str(_tampered(tmp_path, bad_leaf))]) == 2
+    assert "leaf 3 is malformed" in capsys.readouterr().err
 
 
 def test_a_spec_without_enclosures_is_refused_by_the_api(cruise: SafetySpec) -> None:

@@ -130,6 +130,13 @@ def read_proof(path: str | Path) -> dict[str, Any]:
             f"--check: {str(path)!r} is not a proof of format {FORMAT!r}; allowed: a proof "
             "written by --prove --out"
         )
+    kinds = {"spec": dict, "tree": str, "leaves": list, "env_kwargs": dict}
+    bad = [k for k, kind in kinds.items() if not isinstance(doc.get(k), kind)]
+    if bad or not isinstance(doc["spec"].get("state_box"), list):
+        raise ConfigurationError(
+            f"--check: {str(path)!r} lacks {', '.join(bad) or 'spec.state_box'} (or has the "
+            "wrong kind); allowed: a proof written by --prove --out, unedited"
+        )
     return doc
 
 
@@ -189,16 +196,19 @@ def _walk(tree: str, lo: list[float], hi: list[float]) -> list[tuple[list[float]
 
 
 def _leaves(doc: dict[str, Any]) -> list[Leaf]:
-    return [
-        Leaf(
-            e["box"][0],
-            e["box"][1],
-            _NAMES[e["verdict"]],
-            e.get("witness"),
-            e.get("counterexample"),
-        )  # fmt: skip
-        for e in doc["leaves"]
-    ]
+    """The file's leaves (a malformed one is a one-line error naming it)."""
+    out = []
+    for k, e in enumerate(doc["leaves"]):
+        try:
+            lo, hi = (list(map(float, b)) for b in e["box"])
+            leaf = Leaf(lo, hi, _NAMES[e["verdict"]], e.get("witness"), e.get("counterexample"))
+        except (KeyError, TypeError, ValueError):
+            raise ConfigurationError(
+                f"--check: leaf {k} is malformed ({str(e)[:80]}); allowed: a leaf with a box "
+                f"[lo, hi] and a verdict in {sorted(_NAMES)}"
+            ) from None
+        out.append(leaf)
+    return out
 
 
 def _spec_of(doc: dict[str, Any]) -> SafetySpec:
