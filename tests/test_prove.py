@@ -15,7 +15,7 @@ from scipy.integrate import solve_ivp
 import safe_envs  # noqa: F401
 from safe_envs import Barrier, SafetySpec
 from safe_envs.enclosure import Enclosures, TermEnclosure
-from safe_envs.errors import ConfigurationError
+from safe_envs.errors import ConfigurationError, SpecificationError
 from safe_envs.intervals import Interval, stack
 from wrappers import SafetyFilter
 from wrappers.certify import _rows, certify, main
@@ -266,6 +266,12 @@ def test_a_file_that_is_no_proof_is_one_line(tmp_path: Path, capsys) -> None:
 def test_a_spec_without_enclosures_is_refused_by_the_api(cruise: SafetySpec) -> None:
     with pytest.raises(ConfigurationError, match="enclosures"):
         prove(dataclasses.replace(cruise, enclosures=None))
+
+
+def test_enclosures_left_over_from_other_barriers_are_refused(cruise: SafetySpec) -> None:
+    stale = dataclasses.replace(_small_rate_spec(cruise), enclosures=cruise.enclosures)
+    with pytest.raises(SpecificationError, match="rate_bound"):
+        prove(stale)
 
 
 # ---------------------------------------------------------------------- refusals

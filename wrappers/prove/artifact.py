@@ -36,7 +36,7 @@ import numpy as np
 from safe_envs.errors import ConfigurationError
 from safe_envs.intervals import Interval
 from safe_envs.spec import SafetySpec
-from wrappers.prove.assess import assess
+from wrappers.prove.assess import assess, check_enclosures
 from wrappers.prove.rows import row_setting
 from wrappers.prove.search import VERDICTS, Leaf, ProofResult
 
@@ -227,6 +227,7 @@ def check_proof(path: str | Path, spec: SafetySpec | None = None) -> CheckResult
 
     Raises:
         ConfigurationError: no such file, not a proof, or a spec without enclosures.
+        SpecificationError: the spec's enclosures do not hold its own terms.
     """
     doc = read_proof(path)
     spec = spec if spec is not None else _spec_of(doc)
@@ -250,6 +251,9 @@ def check_proof(path: str | Path, spec: SafetySpec | None = None) -> CheckResult
     for k, (box, leaf) in enumerate(zip(boxes, leaves, strict=True)):
         if box != (leaf.lo, leaf.hi):
             out.problems.append(f"cover: leaf {k} records {leaf.lo, leaf.hi}, the tree gives {box}")
+    centres = np.array([np.clip(0.5 * (np.array(f.lo) + np.array(f.hi)), f.lo, f.hi)
+                        for f in leaves[:: max(1, len(leaves) // 64)]])  # fmt: skip
+    check_enclosures(spec, centres)
     _verify_leaves(spec, leaves, out)
     return out
 

@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from safe_envs.enclosure import Enclosures, TermEnclosure
+from safe_envs.errors import SpecificationError
 from safe_envs.intervals import Interval
 from safe_envs.spec import SafetySpec
 from wrappers.prove.reach import rate_slack
@@ -25,7 +26,11 @@ from wrappers.prove.rows import RowSetting, empty_cells, row_bounds
 
 Array = NDArray[np.float64]
 
-__all__ = ["Assessment", "assess", "row_slack"]
+__all__ = ["Assessment", "assess", "check_enclosures", "row_slack"]
+
+#: how far a point value may sit outside its point enclosure (relative to its scale):
+#: the spec's callables round to nearest, the enclosure contains the real value
+ENCLOSURE_RTOL = 1e-9
 
 
 class Assessment(NamedTuple):
@@ -73,3 +78,31 @@ def assess(
     rows = row_slack(terms, setting, witness)
     slack = rate_slack(spec, enc, cells, terms) if rates else np.full(len(rows), np.inf)
     return Assessment(empty, rows, slack), terms
+
+
+def check_enclosures(spec: SafetySpec, states: Array) -> None:
+    """Refuse enclosures that do not hold the spec's own terms at ``states`` ``(N, n)``.
+
+    Each state's point enclosure must contain what the spec's callables give there
+    (:meth:`~safe_envs.spec.SafetySpec.barrier_terms`, the generic composition), to
+    ``ENCLOSURE_RTOL``: an enclosure left over from other barriers (after
+    ``dataclasses.replace(spec, barriers=...)``) would prove rows nobody declared.
+
+    Raises:
+        SpecificationError: naming the term, the state and both numbers.
+    """
+    enc = spec.enclosures
+    assert enc is not None
+    terms = enc.terms(Interval.point(states))
+    for i, x in enumerate(states):
+        own = spec.barrier_terms(x, generic=True)
+        for name, box, value in zip(own._fields, terms, own, strict=True):
+            value = np.asarray(value, dtype=np.float64).reshape(box.lo[i].shape)
+            tol = ENCLOSURE_RTOL * (1.0 + np.abs(value))
+            if not np.all((box.lo[i] - tol <= value) & (value <= box.hi[i] + tol)):
+                raise SpecificationError(
+                    f"spec.enclosures disagree with the spec's own {name} at {x.tolist()}: "
+                    f"{np.round(value, 9).tolist()} not in [{np.round(box.lo[i], 9).tolist()}, "
+                    f"{np.round(box.hi[i], 9).tolist()}] (left over from other barriers? replace "
+                    "the enclosures with the barriers)"
+                )

@@ -38,7 +38,7 @@ from safe_envs.errors import ConfigurationError
 from safe_envs.intervals import Interval
 from safe_envs.spec import SafetySpec
 from wrappers.point_rows import batch
-from wrappers.prove.assess import assess, row_slack
+from wrappers.prove.assess import assess, check_enclosures, row_slack
 from wrappers.prove.counterexample import filter_rows, infeasible_states, rate_violations
 from wrappers.prove.rows import RowSetting, row_setting
 
@@ -50,6 +50,8 @@ __all__ = ["Leaf", "ProofResult", "prove"]
 VERDICTS = {"P": "proved", "E": "empty", "U": "unproved", "R": "refuted"}
 #: states sampled in each unproved leaf for a counterexample
 LEAF_SAMPLES = 64
+#: states of the box where the enclosures are checked against the spec's callables first
+ENCLOSURE_PROBES = 64
 #: at most this many cells per level get a linear-program witness
 LP_WITNESS_MAX = 2000
 
@@ -304,6 +306,8 @@ def prove(
     Raises:
         ConfigurationError: the spec declares no enclosures, no state box or a barrier
             without a rate bound.
+        SpecificationError: the enclosures do not hold the spec's own terms at states
+            of the box (:func:`~wrappers.prove.assess.check_enclosures`).
     """
     t0 = time.perf_counter()
     box_lo, box_hi = _check_spec(spec)
@@ -312,6 +316,8 @@ def prove(
     setting = row_setting(spec)
     scale = np.where(box_hi > box_lo, box_hi - box_lo, 1.0)
     rng = np.random.default_rng(seed)
+    probes = rng.uniform(box_lo, box_hi, size=(ENCLOSURE_PROBES, box_lo.shape[0]))
+    check_enclosures(spec, probes)
     tree = _Tree()
     nodes = np.array([0])
     cells = Interval(box_lo[None].copy(), box_hi[None].copy())
