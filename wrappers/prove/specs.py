@@ -26,7 +26,8 @@ def envs_with_enclosures() -> list[str]:
     for env_id in safe_envs.ENV_IDS:
         env = gym.make(env_id).unwrapped
         env.reset(seed=0)
-        if getattr(env, "safety", None) is not None and env.safety.enclosures is not None:
+        spec = getattr(env, "safety", None)
+        if spec is not None and spec.enclosures is not None:
             out.append(env_id)
         env.close()
     return out
