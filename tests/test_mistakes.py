@@ -194,6 +194,10 @@ CLI_CASES: list[tuple[str, list[str], list[str]]] = [
     ("wrappers.certify", ["--env", ACC, "--env-kwargs", "headway:-1"], ["headway=-1"]),
     ("wrappers.certify", ["--samples", "10"], ["--env", "required"]),
     ("wrappers.certify", ["--env", ACC, "--sample", "10"], ["did you mean --samples"]),
+    ("wrappers.certify", ["--check", "no_such_proof.json"], ["--check", "no_such_proof.json"]),
+    ("wrappers.certify", ["--env", ARM, "--prove"], ["--prove", "enclosures", "allowed"]),
+    ("wrappers.certify", ["--env", ACC, "--out", "p.json"], ["--out", "needs --prove"]),
+    ("wrappers.certify", ["--env", ACC, "--prove", "--max-cells", "0"], ["--max-cells", "'0'"]),
     # ------------------------------------------------------------ python -m wrappers.hj
     ("wrappers.hj", ["comput", "--env", ACC], ["'comput'", "did you mean 'compute'"]),
     (

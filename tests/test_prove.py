@@ -235,6 +235,7 @@ def test_the_checker_refuses_a_tampered_proof(tmp_path: Path) -> None:
         ),
         (["--check", "a.json", "--prove"], ["--check", "allowed"]),
         ([], ["--env"]),
+        (["--env", ACC, "--prove", "--region", "3"], ["--region 3", "sampling", "allowed"]),
     ],
 )
 def test_a_mistake_is_one_line(argv: list[str], words: list[str], capsys) -> None:

@@ -743,6 +743,12 @@ def _proof_command(parser: Any, args: Any) -> int:
     from wrappers.hj.__main__ import parse_env_kwargs
     from wrappers.prove.command import run_check, run_prove
 
+    sampling = [f"--{k}" for k in ("region", "hard") if getattr(args, k)]
+    if sampling:
+        return parser.fail(
+            f"{sampling[0]} {getattr(args, sampling[0][2:])} is a sampling option; allowed "
+            "with --prove: --env-kwargs, --parameters, --out, --max-cells, --max-depth"
+        )
     if args.check is not None:
         if args.prove or args.out is not None or args.env is not None or args.parameters:
             return parser.fail(
