@@ -294,9 +294,15 @@ def _small_rate_spec(spec: SafetySpec) -> SafetySpec:
     )  # fmt: skip
 
 
-def test_a_rate_bound_ten_percent_too_small_is_refused(cruise: SafetySpec) -> None:
-    wrong = _small_rate_spec(cruise)
-    result = prove(wrong, max_cells=1500)
+@pytest.fixture(scope="module")
+def small_rate(cruise: SafetySpec) -> tuple[SafetySpec, object]:
+    """Cruise with every rate bound 10 % too small, and its (refused) proof."""
+    spec = _small_rate_spec(cruise)
+    return spec, prove(spec, max_cells=1500)
+
+
+def test_a_rate_bound_ten_percent_too_small_is_refused(small_rate: tuple) -> None:
+    wrong, result = small_rate
     assert not result.passed
     broken = [c for c in result.counterexamples() if c["kind"] == "rate bound broken"]
     assert broken
@@ -395,3 +401,14 @@ def test_every_sampled_counterexample_lies_in_an_open_cell(weak: tuple) -> None:
     for x in report.infeasible_states:
         inside = np.all((lo <= x) & (x <= hi), axis=1)
         assert not inside.any(), f"{x} was sampled infeasible but lies in a proved cell"
+
+
+def test_the_sampler_s_rate_violations_lie_in_open_cells(small_rate: tuple) -> None:
+    wrong, result = small_rate
+    report = certify(wrong, 500, rate_samples=2000, seed=3)
+    broken = [b.rate_state for b in report.barriers if b.rate_ratio > 1.0 + 1e-6]
+    assert broken, "the sampler finds the false rate bound too"
+    closed = [f for f in result.leaves if f.verdict == "P"]
+    lo, hi = np.array([f.lo for f in closed]), np.array([f.hi for f in closed])
+    for x in broken:
+        assert not np.all((lo <= x) & (x <= hi), axis=1).any(), f"{x} lies in a proved cell"
