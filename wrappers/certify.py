@@ -734,7 +734,7 @@ def _proof_arguments(parser: Any) -> None:
         "--check", default=None, metavar="FILE", help="re-verify a proof file (no search)"
     )
     parser.add_argument("--max-cells", type=count(1), default=200_000, help="--prove's budget")
-    parser.add_argument("--max-depth", type=count(1, 200), default=40, help="--prove's depth")
+    parser.add_argument("--max-depth", type=count(1, 200), default=80, help="--prove's depth")
 
 
 def _proof_command(parser: Any, args: Any) -> int:

@@ -297,7 +297,7 @@ def _close_leaves(
 def prove(
     spec: SafetySpec,
     *,
-    max_depth: int = 40,
+    max_depth: int = 80,
     max_cells: int = 200_000,
     seed: int = 0,
 ) -> ProofResult:
