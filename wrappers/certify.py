@@ -58,9 +58,13 @@ tightest) and reports, for each barrier:
 The exit status is non-zero when any check fails, or when the env reports its
 configuration as outside its certified region (``SafetySpec.uncertified``).
 Sampling is evidence, not proof: it finds counterexamples, it cannot exclude
-them. ``--region K`` draws ``K`` parameter sets across the env's certified
-region (the env class's ``sample_certified_kwargs``, plus its
-``certified_edges``) and certifies each.
+them. Where the spec declares interval enclosures (``SafetySpec.enclosures``),
+``--prove`` proves the certificate over the ``state_box`` by interval
+branch-and-bound instead, ``--prove --out FILE.json`` writes the proof and
+``--check FILE.json`` re-verifies one without the search (:mod:`wrappers.prove`);
+the sampling report says which of the two a spec can have. ``--region K`` draws
+``K`` parameter sets across the env's certified region (the env class's
+``sample_certified_kwargs``, plus its ``certified_edges``) and certifies each.
 
     python -m wrappers.certify --env safe_envs/AdaptiveCruise-v0 --samples 200000
     python -m wrappers.certify --env safe_envs/ArmReach-v0 --layouts 20 --region 10
@@ -85,6 +89,11 @@ from numpy.typing import NDArray
 from safe_envs.errors import ConfigurationError, SafeEnvsError
 from safe_envs.spec import SafetySpec
 from wrappers.filter import SafetyFilter
+from wrappers.point_rows import batch as _batch
+from wrappers.point_rows import constraints_met as _constraints_met
+from wrappers.point_rows import filter_rows as _rows
+from wrappers.point_rows import jointly_feasible as _jointly_feasible
+from wrappers.point_rows import values_and_grads as _values_grads
 
 Array = NDArray[np.float64]
 #: an env's true held plant: ``(step(x, u, w, h) -> x, disturbance vertices (V, p))``
@@ -193,29 +202,6 @@ class CertificationReport:
         return "\n".join(lines)
 
 
-def _batch(fn: Any, spec: SafetySpec, xs: Array) -> Array:
-    if spec.vectorized:
-        return np.asarray(fn(xs), dtype=np.float64)
-    return np.stack([np.asarray(fn(x), dtype=np.float64) for x in xs])
-
-
-def _values_grads(spec: SafetySpec, xs: Array) -> tuple[Array, Array]:
-    """Barrier values ``(N, k)`` and gradients ``(N, k, n)`` at states ``(N, n)``."""
-    if spec.vectorized:
-        values, grads = spec.barrier_values_and_grads(xs)
-        return np.asarray(values, dtype=np.float64), np.asarray(grads, dtype=np.float64)
-    pairs = [spec.barrier_values_and_grads(x) for x in xs]
-    return np.stack([p[0] for p in pairs]), np.stack([p[1] for p in pairs])
-
-
-def _constraints_met(spec: SafetySpec, xs: Array) -> NDArray[np.bool_]:
-    """Whether each state meets every constraint (the certified set lies inside them)."""
-    ok = np.ones(len(xs), dtype=bool)
-    for c in spec.constraints:
-        ok &= _batch(c.h, spec, xs).reshape(len(xs)) >= 0.0
-    return ok
-
-
 def _sample(spec: SafetySpec, box: tuple[Array, Array], n: int, rng: np.random.Generator) -> Array:
     """Uniform samples of ``box`` plus copies pulled onto each barrier's zero level."""
     low, high = box
@@ -231,42 +217,6 @@ def _sample(spec: SafetySpec, box: tuple[Array, Array], n: int, rng: np.random.G
             near = np.clip(near - step[:, None] * gj, low, high)
         shells.append(near + 1e-9 * rng.standard_normal(near.shape) * (high - low))
     return np.concatenate(shells)
-
-
-def _rows(shield: SafetyFilter, xs: Array) -> tuple[Array, Array, Array]:
-    """Values ``(N, k)``, rows ``G`` ``(N, k, m)`` and ``b`` ``(N, k)`` of the filter at ``xs``."""
-    if shield.spec.vectorized and shield.spec.fused_terms is None:
-        return shield._terms_batch(xs)
-    out = [shield._rows(x) for x in xs]
-    return (
-        np.array([o[0] for o in out], dtype=np.float64),
-        np.array([o[1] for o in out], dtype=np.float64).reshape(len(xs), shield.k, shield.m),
-        np.array([o[2] for o in out], dtype=np.float64),
-    )
-
-
-def _jointly_feasible(spec: SafetySpec, xs: Array, G: Array, b: Array) -> NDArray[np.bool_]:
-    """Per state, whether some action in the box meets every row.
-
-    Candidates first (the backup action, and for each row the box vertex that
-    serves it best), then a linear program for the states none of them serves.
-    """
-    from scipy.optimize import linprog
-
-    lo, hi = spec.action_low, spec.action_high
-    candidates = [np.where(-G[:, j, :] > 0.0, hi, lo) for j in range(G.shape[1])]
-    try:
-        candidates.append(np.clip(_batch(spec.backup, spec, xs).reshape(len(xs), -1), lo, hi))
-    except Exception:  # noqa: BLE001 - a broken backup is one candidate fewer
-        pass
-    ok = np.zeros(len(xs), dtype=bool)
-    for u in candidates:
-        ok |= np.all(np.einsum("Nkm,Nm->Nk", G, u) <= b, axis=-1)
-    bounds = list(zip(lo.tolist(), hi.tolist(), strict=True))
-    for i in np.flatnonzero(~ok):
-        res = linprog(np.zeros(G.shape[2]), A_ub=G[i], b_ub=b[i], bounds=bounds, method="highs")
-        ok[i] = res.status == 0
-    return ok
 
 
 def _rate_check(
@@ -722,7 +672,7 @@ def main(argv: list[str] | None = None) -> int:
     from wrappers.hj.__main__ import parse_env_kwargs
 
     parser = StrictParser(prog="python -m wrappers.certify", description=__doc__.splitlines()[0])
-    parser.add_argument("--env", type=env_id, required=True, help="environment id")
+    parser.add_argument("--env", type=env_id, default=None, help="environment id")
     parser.add_argument("--env-kwargs", nargs="*", default=[], metavar="KEY:VALUE")
     parser.add_argument(
         "--samples", type=count(1, 10**8), default=100_000, help="uniform state samples"
@@ -737,8 +687,13 @@ def main(argv: list[str] | None = None) -> int:
         help="also check N states per layout from the env's certification_states (if any)",
     )  # fmt: skip
     parser.add_argument("--seed", type=count(0), default=0)
+    _proof_arguments(parser)
     args = parser.parse_args(argv)
     try:
+        if args.check is not None or args.prove or args.out is not None or args.parameters:
+            return _proof_command(parser, args)
+        if args.env is None:
+            return parser.fail("--env is required: an environment id (or --check FILE)")
         configs = [parse_env_kwargs(args.env_kwargs)]
         check_env_kwargs(args.env, configs[0])
         if args.region:
@@ -752,6 +707,7 @@ def main(argv: list[str] | None = None) -> int:
             for i, (_, report) in enumerate(results):
                 print(f"== {args.env} {kwargs or '(defaults)'} layout {i}")
                 print(report.table())
+                print(_method_line(args.env, kwargs))
                 for line in report.problems:
                     print(f"FAIL: {line}")
                 failed += not report.passed
@@ -759,6 +715,67 @@ def main(argv: list[str] | None = None) -> int:
         return 1 if failed else 0
     except SafeEnvsError as exc:
         return parser.fail(exc)
+
+
+def _proof_arguments(parser: Any) -> None:
+    """``--prove``, ``--out``, ``--check`` and the proof's budget (:mod:`wrappers.prove`)."""
+    from safe_envs.cli import count
+
+    parser.add_argument(
+        "--prove", action="store_true",
+        help="prove by interval branch-and-bound instead of sampling (needs the spec's enclosures)",
+    )  # fmt: skip
+    parser.add_argument("--out", default=None, metavar="FILE.json", help="with --prove: write it")
+    parser.add_argument(
+        "--parameters", action="store_true",
+        help="with --prove: prove the env's parametric spec (its parameters' ranges as states)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--check", default=None, metavar="FILE", help="re-verify a proof file (no search)"
+    )
+    parser.add_argument("--max-cells", type=count(1), default=200_000, help="--prove's budget")
+    parser.add_argument("--max-depth", type=count(1, 200), default=80, help="--prove's depth")
+
+
+def _proof_command(parser: Any, args: Any) -> int:
+    """``--prove [--out FILE]`` or ``--check FILE`` (:mod:`wrappers.prove.command`)."""
+    from safe_envs.cli import check_env_kwargs
+    from wrappers.hj.__main__ import parse_env_kwargs
+    from wrappers.prove.command import run_check, run_prove
+
+    sampling = [f"--{k}" for k in ("region", "hard") if getattr(args, k)]
+    if sampling:
+        return parser.fail(
+            f"{sampling[0]} {getattr(args, sampling[0][2:])} is a sampling option; allowed "
+            "with --prove: --env-kwargs, --parameters, --out, --max-cells, --max-depth"
+        )
+    if args.check is not None:
+        if args.prove or args.out is not None or args.env is not None or args.parameters:
+            return parser.fail(
+                f"--check {args.check!r} takes no --env, --prove or --out (the file names its "
+                "spec); allowed: --check FILE alone"
+            )
+        return run_check(args.check)
+    if not args.prove:
+        if args.parameters:
+            return parser.fail("--parameters needs --prove; allowed: --prove --parameters")
+        return parser.fail(f"--out {args.out!r} needs --prove; allowed: --prove --out FILE.json")
+    if args.env is None:
+        return parser.fail("--prove needs --env: an environment id")
+    kwargs = parse_env_kwargs(args.env_kwargs)
+    check_env_kwargs(args.env, kwargs)
+    return run_prove(
+        args.env, kwargs, args.out, max_cells=args.max_cells, max_depth=args.max_depth,
+        parameters=args.parameters,
+    )  # fmt: skip
+
+
+def _method_line(env: str, kwargs: dict[str, Any]) -> str:
+    """Which certification this was: sampled, and whether the spec could be proved."""
+    spec = _specs(env, kwargs, 1)[0][0]
+    if spec.enclosures is None:
+        return "method: sampling (the spec declares no enclosures; sampling cannot exclude gaps)"
+    return "method: sampling (the spec declares enclosures: --prove proves it)"
 
 
 if __name__ == "__main__":
