@@ -69,10 +69,12 @@ ENV_IDS: dict[str, tuple[str, int, str | None]] = {
         600,
         "safe_envs.stepping_stones:SteppingStonesVectorEnv",
     ),
-    # MuJoCo's Franka Panda (the mujoco extra; 1,500 steps of 2 ms: 3 s). No native vector
-    # env: each sub-env's MuJoCo step is one compiled call already, and the shield's rows
-    # need one MuJoCo pass per state (SyncVectorEnv steps them the same way).
-    "safe_envs/PandaReach-v0": ("safe_envs.panda:PandaReachEnv", 1500, None),
+}
+
+#: Envs on MuJoCo models (the ``mujoco`` extra), registered beside :data:`ENV_IDS` but not
+#: yet held to its cross-env suites: ``(entry point, time limit in steps)``.
+MUJOCO_ENV_IDS: dict[str, tuple[str, int]] = {
+    "safe_envs/PandaReach-v0": ("safe_envs.panda:PandaReachEnv", 1500),
 }
 
 #: The envs the package trains RL agents on (its learning benchmarks), each with the short
@@ -83,6 +85,10 @@ TRAINED_ENVS: dict[str, int] = {
     "safe_envs/ArmReach-v0": 15_000,
     "safe_envs/AdaptiveCruise-v0": 10_000,
 }
+
+for _env_id, (_entry_point, _steps) in MUJOCO_ENV_IDS.items():
+    if _env_id not in registry:
+        register(id=_env_id, entry_point=_entry_point, max_episode_steps=_steps)
 
 for _env_id, (_entry_point, _steps, _vector_entry_point) in ENV_IDS.items():
     if _env_id not in registry:

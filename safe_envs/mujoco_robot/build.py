@@ -19,50 +19,62 @@ robot configuration):
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
 from safe_envs.mujoco_robot.cover import KeepOut
 from safe_envs.mujoco_robot.design import BRAKING_TIME, MujocoArmDesign
-from safe_envs.mujoco_robot.rows import RowLayout, row_layout, row_terms, row_values_grads
+from safe_envs.mujoco_robot.rows import (
+    RowLayout,
+    cover_clearances,
+    row_layout,
+    row_terms,
+    row_values_grads,
+)
 from safe_envs.spec import Array, Barrier, BarrierTerms, SafetySpec
 
 __all__ = ["mujoco_safety_spec"]
 
 
+#: states whose rows a spec keeps (a finite-difference probe asks every row at each offset)
+CACHED_STATES = 64
+
+
 class _Rows:
-    """The rows at the last state asked for (one MuJoCo pass serves every row's callable)."""
+    """The rows at the states last asked for (one MuJoCo pass serves every row's callable)."""
 
     def __init__(self, d: MujocoArmDesign, lay: RowLayout) -> None:
         self.d, self.lay = d, lay
-        self._terms_key: bytes | None = None
-        self._grads_key: bytes | None = None
-        self._terms: tuple[Array, ...] = ()
-        self._grads: tuple[Array, ...] = ()
+        self._terms: OrderedDict[bytes, tuple[Array, ...]] = OrderedDict()
+        self._grads: OrderedDict[bytes, tuple[Array, ...]] = OrderedDict()
+        self._clear: OrderedDict[bytes, tuple[Array, ...]] = OrderedDict()
+
+    def _cached(self, cache: OrderedDict, x: Array, compute: Callable) -> tuple[Array, ...]:
+        x = np.asarray(x, dtype=np.float64)
+        key = x.tobytes()
+        hit = cache.get(key)
+        if hit is None:
+            hit = cache[key] = compute(self.d, self.lay, x)
+            if len(cache) > CACHED_STATES:
+                cache.popitem(last=False)
+        return hit
 
     def terms(self, x: Array) -> tuple[Array, ...]:
-        x = np.asarray(x, dtype=np.float64)
-        key = x.tobytes()
-        if key != self._terms_key:
-            self._terms = row_terms(self.d, self.lay, x)
-            self._terms_key = key
-        return self._terms
+        return self._cached(self._terms, x, row_terms)
 
     def grads(self, x: Array) -> tuple[Array, ...]:
-        x = np.asarray(x, dtype=np.float64)
-        key = x.tobytes()
-        if key != self._grads_key:
-            self._grads = row_values_grads(self.d, self.lay, x)
-            self._grads_key = key
-        return self._grads
+        return self._cached(self._grads, x, row_values_grads)
 
     def constraint_values(self, x: Array) -> Array:
         x = np.asarray(x, dtype=np.float64)
         n = self.d.n
         q, qd = x[:n], x[n:]
         lim = self.lay.limited
-        c = self.grads(x)[2] if self._grads_key == x.tobytes() else _cover_c(self, x)
+        hit = self._grads.get(x.tobytes())
+        c = hit[2] if hit is not None else self._cached(self._clear, x, _cover_c)[0]
         joint = np.stack([q[lim] - self.d.joint_low[lim], self.d.joint_high[lim] - q[lim]], 1)
         V = self.d.speed_limit
         return np.concatenate([c, joint.ravel(), np.stack([V - qd, V + qd], 1).ravel()])
@@ -80,18 +92,32 @@ class _Rows:
         return np.vstack(rows)
 
 
-def _cover_c(rows: _Rows, x: Array) -> Array:
-    from safe_envs.mujoco_robot.rows import cover_clearances
+def _cover_c(d: MujocoArmDesign, lay: RowLayout, x: Array) -> tuple[Array]:
+    return (cover_clearances(d, lay, x),)
 
-    return cover_clearances(rows.d, rows.lay, x)
+
+def _batched(fn: Callable[[Array], Any]) -> Callable[[Array], Any]:
+    """``fn`` of one state, also over a batch ``(N, n)`` (one state at a time, stacked)."""
+
+    def batched(x: Array) -> Any:
+        x = np.asarray(x, dtype=np.float64)
+        if x.ndim == 1:
+            return fn(x)
+        out = [fn(row) for row in x.reshape(-1, x.shape[-1])]
+        if isinstance(out[0], tuple):
+            return tuple(np.stack(parts).reshape(x.shape[:-1] + np.shape(parts[0]))
+                         for parts in zip(*out, strict=True))  # fmt: skip
+        return np.stack(out).reshape(x.shape[:-1] + np.shape(out[0]))
+
+    return batched
 
 
 def _row(rows: _Rows, j: int, name: str) -> Barrier:
     return Barrier(
         name=name,
-        h=lambda x: float(rows.terms(x)[0][j]),
-        grad=lambda x: rows.grads(x)[1][j].copy(),
-        rate_bound=lambda x, dt: float(rows.terms(x)[4][j]),
+        h=_batched(lambda x: float(rows.terms(x)[0][j])),
+        grad=_batched(lambda x: rows.grads(x)[1][j].copy()),
+        rate_bound=lambda x, dt: _batched(lambda z: float(rows.terms(z)[4][j]))(x),
         description="MuJoCo robot row (cover HOCBF, joint limit or speed)",
     )
 
@@ -99,8 +125,8 @@ def _row(rows: _Rows, j: int, name: str) -> Barrier:
 def _constraint(rows: _Rows, j: int, name: str) -> Barrier:
     return Barrier(
         name=name,
-        h=lambda x: float(rows.constraint_values(x)[j]),
-        grad=lambda x: rows.constraint_grads(x)[j].copy(),
+        h=_batched(lambda x: float(rows.constraint_values(x)[j])),
+        grad=_batched(lambda x: rows.constraint_grads(x)[j].copy()),
         description="cover clearance, joint limit or speed limit",
     )
 
@@ -131,10 +157,12 @@ def mujoco_safety_spec(
     n = d.n
     dyn = d.dynamics
 
+    @_batched
     def f(x: Array) -> Array:
         dyn.set_state(x)
         return np.concatenate([np.asarray(x, dtype=np.float64)[n:], dyn.drift_accel()])
 
+    @_batched
     def g(x: Array) -> Array:
         dyn.set_state(x)
         return np.vstack([np.zeros((n, dyn.actuators.B.shape[1])), dyn.input_accel()])
@@ -159,7 +187,7 @@ def mujoco_safety_spec(
         state_names=tuple(f"q_{nm}" for nm in names) + tuple(f"qd_{nm}" for nm in names),
         action_names=d.dynamics.actuators.names,
         units="rad, rad/s; actions in the actuators' control units",
-        stacked_barriers=lambda x: rows.grads(x)[:2],
+        stacked_barriers=_batched(lambda x: rows.grads(x)[:2]), vectorized=True,
         stacked_constraints=rows.constraint_values, fused_terms=fused,
         uncertified=tuple(d.uncertified) + tuple(uncertified),
         state_box=(np.concatenate([lo, -d.speed_limit]), np.concatenate([hi, d.speed_limit])),

@@ -25,7 +25,6 @@ from safe_envs.interface import SafeEnv
 from safe_envs.mujoco_robot.build import mujoco_safety_spec
 from safe_envs.mujoco_robot.cover import keep_out_from_geom
 from safe_envs.mujoco_robot.design import MujocoArmDesign, mujoco_arm_design
-from safe_envs.panda.nominal import resolved_rate_policy
 from safe_envs.panda.scene import HOME, KEEP_OUT, scene_xml
 from safe_envs.spec import Array, SafetySpec
 
@@ -166,7 +165,7 @@ class PandaReachEnv(SafeEnv):
         return np.concatenate([self.mj_data.qpos, self.mj_data.qvel])
 
     def nominal_policy(self) -> Callable[[np.ndarray], np.ndarray]:
-        """The resolved-rate reaching controller (:mod:`~safe_envs.panda.nominal`)."""
+        """The resolved-rate reaching controller (:func:`resolved_rate_policy`)."""
         return resolved_rate_policy(self)
 
     @classmethod
@@ -312,3 +311,42 @@ class PandaReachEnv(SafeEnv):
     def _build_spec(self) -> SafetySpec:
         """The spec of the current layout at the current state (and after unpickling)."""
         return mujoco_safety_spec(self.design, self._keep_outs(), self.state)
+
+
+#: the hand's position gain, 1/s
+POSITION_GAIN = 2.0
+#: the hand's speed cap, m/s
+HAND_SPEED = 0.25
+#: the least-squares damping, m
+DAMPING = 0.05
+#: the joint-velocity servo's gain, 1/s
+VELOCITY_GAIN = 20.0
+
+
+def resolved_rate_policy(env: PandaReachEnv) -> Callable[[np.ndarray], np.ndarray]:
+    """The reaching controller of ``env``: resolved-rate reaching, a joint-velocity servo.
+
+    ``v = sat(K_p (p_target - p_hand), v_max)`` (m/s), ``qd_ref = J^T (J J^T + lambda^2
+    I)^-1 v`` scaled to ``|qd_ref_i| <= 0.8 V``, ``tau = M K_d (qd_ref - qd) + bias`` as
+    ``tau / tau_max`` clipped to ``[-1, 1]``. It reads the true state and ignores the
+    keep-outs: the shield's job.
+    """
+
+    def policy(_obs: np.ndarray) -> np.ndarray:
+        dyn = env.design.dynamics
+        x = env.state
+        n = dyn.n
+        dyn.set_state(x)
+        hand, jac, _ = dyn.point_terms(env.hand_body, env.hand_offset)
+        error = env.target - hand
+        v = POSITION_GAIN * error
+        speed = float(np.linalg.norm(v))
+        if speed > HAND_SPEED:
+            v *= HAND_SPEED / speed
+        qd_ref = jac.T @ np.linalg.solve(jac @ jac.T + DAMPING**2 * np.eye(3), v)
+        cap = 0.8 * env.design.speed_limit
+        qd_ref *= min(1.0, float(np.min(cap / np.maximum(np.abs(qd_ref), 1e-12))))
+        tau = dyn.joint_inertia() @ (VELOCITY_GAIN * (qd_ref - x[n:])) + dyn.bias_torque()
+        return np.clip(np.linalg.solve(dyn.actuators.B, tau), -1.0, 1.0)
+
+    return policy

@@ -1,8 +1,6 @@
 """The shield's cost on a MuJoCo robot: PandaReach's shielded step against bare ``mj_step``.
 
-    python -m safe_envs.panda.benchmark [--steps 2000] [--repeats 3]
-
-(In the env's package: it reads the env's MuJoCo model, which no generic module may.)
+    python benchmarks/mujoco_shield.py [--steps 2000] [--repeats 3]
 
 Times, in one run and taking turns (each of ``--repeats`` rounds runs ``--steps`` steps
 of each): MuJoCo's bare ``mj_step`` over the env's frame skip on the same model; the
