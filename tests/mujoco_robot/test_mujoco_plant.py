@@ -11,6 +11,7 @@ import gymnasium as gym  # noqa: E402
 
 from safe_envs.errors import ConfigurationError, refusal_kind  # noqa: E402
 from safe_envs.mujoco_robot.plant import MujocoPlant, Sphere  # noqa: E402
+from tests.mujoco_robot.campaign import tally  # noqa: E402
 from wrappers import CBFSafetyWrapper  # noqa: E402
 
 POLICIES = ("random", "bang_bang", "greedy", "huge", "nan")
@@ -73,15 +74,7 @@ def _campaign(episodes: int, steps: int, shielded: bool, seed: int) -> dict[str,
             if not shielded and policy in ("huge", "nan"):
                 a = np.nan_to_num(np.clip(a, -1, 1))
             _, _, _, _, info = env.step(a)
-            collided = info["clearance"] < 0.0
-            counts["collisions"] += int(collided)
-            bad |= collided
-            if shielded:
-                u = np.asarray(info["shield"]["safe_action"])
-                counts["out_of_box"] += int(
-                    not (np.all(np.isfinite(u)) and np.all(u >= spec.action_low - 1e-12)
-                         and np.all(u <= spec.action_high + 1e-12))
-                )  # fmt: skip
+            bad |= tally(counts, info, spec, shielded)
         counts["episodes"] += 1
         counts["violating_episodes"] += int(bad)
     return counts

@@ -11,6 +11,7 @@ pytest.importorskip("gymnasium_robotics")  # (only its asset files are read)
 
 import safe_envs  # noqa: E402, F401
 from safe_envs.errors import ConfigurationError  # noqa: E402
+from tests.mujoco_robot.campaign import tally  # noqa: E402
 from wrappers import CBFSafetyWrapper  # noqa: E402
 
 POLICIES = ("nominal", "random", "bang_bang", "greedy", "huge", "nan")
@@ -52,14 +53,7 @@ def _campaign(episodes: int, steps: int, shielded: bool, seed: int) -> dict[str,
             if not shielded:
                 a = np.nan_to_num(np.clip(a, -1, 1))
             _, _, _, _, info = env.step(a)
-            bad |= info["clearance"] < 0.0
-            counts["collisions"] += int(info["clearance"] < 0.0)
-            if shielded:
-                u = np.asarray(info["shield"]["safe_action"])
-                counts["out_of_box"] += int(
-                    not (np.all(np.isfinite(u)) and np.all(u >= spec.action_low - 1e-12)
-                         and np.all(u <= spec.action_high + 1e-12))
-                )  # fmt: skip
+            bad |= tally(counts, info, spec, shielded)
         counts["episodes"] += 1
         counts["violating_episodes"] += int(bad)
     return counts

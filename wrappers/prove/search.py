@@ -234,8 +234,8 @@ def _check_spec(spec: SafetySpec) -> tuple[Array, Array]:
     if spec.enclosures is None:
         raise ConfigurationError(
             "spec.enclosures is None: --prove needs a spec that declares interval enclosures "
-            "of its rows (SafetySpec.enclosures, e.g. AdaptiveCruise's); without them certify "
-            "it by sampling (drop --prove)"
+            "of its rows (SafetySpec.enclosures; docs/proofs.md lists the specs that do); "
+            "without them certify it by sampling (drop --prove)"
         )
     if spec.state_box is None:
         raise ConfigurationError("spec.state_box is None: --prove needs a box of states to cover")

@@ -52,8 +52,8 @@ def env_spec(env_id: str, kwargs: dict[str, Any], parameters: bool = False) -> S
         if spec is None:
             raise ConfigurationError(
                 f"--parameters: {env_id} declares no parametric spec (parametric_safety() "
-                "is None); allowed: an env that declares one (safe_envs/AdaptiveCruise-v0), "
-                "or drop --parameters"
+                "is None); allowed: an env that declares one (its parametric_safety() "
+                "returns a spec), or drop --parameters"
             )
     assert spec is not None
     if spec.enclosures is None:
