@@ -29,7 +29,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from safe_envs.errors import ConfigurationError
+from safe_envs.errors import ConfigurationError, check_range
 from safe_envs.mujoco_robot.build import mujoco_safety_spec
 from safe_envs.mujoco_robot.cover import keep_out_from_geom
 from safe_envs.mujoco_robot.design import mujoco_arm_design
@@ -121,6 +121,10 @@ class MujocoPlant(gym.Env):
         spheres = [_check_sphere(i, s) for i, s in enumerate(keep_out)]
         if not (np.isfinite(clearance) and clearance >= 0):
             raise ConfigurationError(f"clearance = {clearance!r}: expected a number >= 0")
+        check_range("max_joint_speed", max_joint_speed, 0.0, low_inclusive=False)
+        check_range("spacing", spacing, 0.0, low_inclusive=False)
+        if gain is not None:
+            check_range("gain", gain, 0.0, low_inclusive=False)
         self.env = env
         self.action_space = env.action_space
         self.observation_space = env.observation_space

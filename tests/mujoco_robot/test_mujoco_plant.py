@@ -132,6 +132,9 @@ def test_pusher_is_refused_by_the_method():
         ({"keep_out": [Sphere((0.1, 0.1), 0.02)]}, r"keep_out\[0\].centre"),
         ({"keep_out": [Sphere((0.1, 0.1, 0.0), -1.0)]}, r"keep_out\[0\].radius = -1.0"),
         ({"keep_out": [], "clearance": -0.1}, r"clearance = -0.1"),
+        ({"keep_out": [], "max_joint_speed": -1.0}, r"max_joint_speed=-1.0 is out of range"),
+        ({"keep_out": [], "spacing": float("nan")}, r"spacing must be finite, got nan"),
+        ({"keep_out": [], "gain": 0.0}, r"gain=0.0 is out of range"),
     ],
 )
 def test_mistakes_fail_in_one_line(kwargs, match):
